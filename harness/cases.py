@@ -1,0 +1,292 @@
+"""Cases: TOML files of `[[case]]` tables -> validated, immutable Case objects.
+
+One validation function per entry point (`load`); every message names the file, the case,
+the field and the fix. Built-in suites live in `harness/suites/` in the same format users write.
+"""
+from __future__ import annotations
+
+import difflib
+import tomllib
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import CaseError
+from .expr import Expr, ExprError, parse
+
+SUITES_DIR = Path(__file__).parent / "suites"
+
+ESTIMATORS = ("uniform", "stratified", "importance", "mis", "control_variate", "roulette", "kernel")
+HEURISTICS = ("average", "maximum", "balance", "power")
+PRECISIONS = ("float", "double")
+# A planted bug per family, so tests can show the checks catch it (see kernels/integrals.cl).
+DEFECTS = {
+    "uniform": ("shared_sample",),
+    "stratified": ("overlapping_strata",),
+    "importance": ("no_pdf_division",),
+    "mis": ("weights_above_one",),
+    "control_variate": ("independent_control",),
+    "roulette": ("no_survival_division",),
+    "kernel": (),
+}
+
+_COMMON = {"id", "estimator", "description", "precision", "mean", "variance", "trials", "defect"}
+_FIELDS = {
+    "uniform": {"integrand", "samples"},
+    "stratified": {"integrand", "strata"},
+    "importance": {"integrand", "pdf", "sample", "samples"},
+    "mis": {"integrand", "techniques", "heuristic", "beta"},
+    "control_variate": {"integrand", "control", "control_integral", "samples"},
+    "roulette": {"integrand", "survival", "samples"},
+    "kernel": {"source", "samples"},
+}
+_REQUIRED = {
+    "uniform": {"integrand"},
+    "stratified": {"integrand", "strata"},
+    "importance": {"integrand", "pdf", "sample"},
+    "mis": {"integrand", "techniques", "heuristic"},
+    "control_variate": {"integrand", "control"},
+    "roulette": {"integrand", "survival"},
+    "kernel": {"source", "mean"},
+}
+_TECHNIQUE_FIELDS = {"pdf", "sample", "samples"}
+MAX_SAMPLES = 1 << 16
+MIN_TRIALS = 1 << 12
+
+
+@dataclass(frozen=True)
+class Technique:
+    pdf: Expr
+    sample: Expr
+    samples: int = 1
+
+
+@dataclass(frozen=True)
+class Case:
+    id: str
+    estimator: str
+    where: str                      # "file.toml: case 'id'", the prefix of every message about it
+    integrand: Expr | None = None
+    samples: int = 1
+    strata: int = 0
+    pdf: Expr | None = None
+    sample: Expr | None = None
+    techniques: tuple[Technique, ...] = ()
+    heuristic: str = ""
+    beta: float = 2.0
+    control: Expr | None = None
+    control_integral: float | None = None
+    survival: float = 1.0
+    source: str = ""
+    mean: float | None = None
+    variance: float | None = None
+    precision: str = "float"
+    trials: int | None = None
+    defect: str = ""
+    description: str = ""
+
+    @property
+    def dims(self) -> int:
+        return 2 if self.integrand is not None and "y" in self.integrand.variables else 1
+
+    @property
+    def key(self) -> int:
+        """The case's word of the RNG counter: a function of its id alone, so a case
+        draws the same numbers in any suite and any order."""
+        return zlib.crc32(self.id.encode())
+
+    @property
+    def draws_per_trial(self) -> int:
+        """Uniforms one trial uses (a cost measure); user kernels count as `samples`."""
+        if self.estimator == "mis":
+            return sum(t.samples for t in self.techniques)
+        if self.estimator == "stratified":
+            return self.strata * self.dims
+        per = self.dims * (2 if self.defect == "independent_control" else 1)
+        return self.samples * per
+
+    def field_where(self, name: str) -> str:
+        return f"{self.where}, field '{name}'"
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    path: Path
+    cases: tuple[Case, ...] = field(default_factory=tuple)
+    description: str = ""
+
+
+def builtin_suites() -> dict[str, Path]:
+    return {p.stem.replace("_", "-"): p for p in sorted(SUITES_DIR.glob("*.toml"))}
+
+
+def resolve(target: str) -> Suite:
+    """A built-in suite name or a case file path."""
+    suites = builtin_suites()
+    if target in suites:
+        return load(suites[target], name=target)
+    path = Path(target)
+    if not path.exists():
+        hint = difflib.get_close_matches(target, suites, n=1)
+        fix = f"did you mean the suite '{hint[0]}'?" if hint else f"built-in suites: {', '.join(suites)}"
+        raise CaseError(target, "no such suite or case file", fix)
+    return load(path)
+
+
+def load(path: Path, name: str | None = None) -> Suite:
+    label = path.name if path.parent == SUITES_DIR else str(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise CaseError(label, f"not valid TOML ({e})", "fix the syntax at the line named") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise CaseError(label, f"cannot be read ({e})") from None
+    unknown = set(data) - {"case", "description", "trials"}
+    if unknown:
+        raise CaseError(label, f"unknown top-level key {sorted(unknown)[0]!r}",
+                        "a case file holds [[case]] tables and optionally 'description' and 'trials'")
+    tables = data.get("case")
+    if not isinstance(tables, list) or not tables:
+        raise CaseError(label, "no [[case]] tables", "add at least one [[case]] table")
+    default_trials = data.get("trials")
+    cases: list[Case] = []
+    seen: set[str] = set()
+    for i, table in enumerate(tables):
+        if not isinstance(table, dict):
+            raise CaseError(f"{label}: case #{i + 1}", "is not a table", "write it as [[case]]")
+        if default_trials is not None and "trials" not in table:
+            table = {**table, "trials": default_trials}
+        case = _case(table, label, i)
+        if case.id in seen:
+            raise CaseError(case.field_where("id"), f"duplicate id {case.id!r}", "give every case its own id")
+        seen.add(case.id)
+        cases.append(case)
+    return Suite(name or path.stem, path, tuple(cases), str(data.get("description", "")))
+
+
+def _case(t: dict[str, Any], label: str, index: int) -> Case:
+    cid = t.get("id")
+    if not isinstance(cid, str) or not cid.strip():
+        raise CaseError(f"{label}: case #{index + 1}, field 'id'", f"missing or not a string: {cid!r}",
+                        "give each case an id = \"...\"")
+    where = f"{label}: case {cid!r}"
+
+    def at(name: str) -> str:
+        return f"{where}, field '{name}'"
+
+    est = t.get("estimator")
+    if est not in ESTIMATORS:
+        hint = difflib.get_close_matches(str(est), ESTIMATORS, n=1)
+        raise CaseError(at("estimator"), f"unknown estimator {est!r}",
+                        f"did you mean {hint[0]!r}?" if hint else f"use one of {', '.join(ESTIMATORS)}")
+    allowed = _COMMON | _FIELDS[est]
+    for key in t:
+        if key not in allowed:
+            hint = difflib.get_close_matches(key, sorted(allowed), n=1)
+            raise CaseError(at(key), f"not a field of a {est!r} case",
+                            f"did you mean {hint[0]!r}?" if hint else f"fields: {', '.join(sorted(allowed))}")
+    for key in sorted(_REQUIRED[est]):
+        if key not in t:
+            raise CaseError(at(key), f"required for estimator {est!r} but missing", f"add {key} = ...")
+
+    def expr(name: str, variables: tuple[str, ...], value: Any = None, label_: str | None = None) -> Expr:
+        value = t.get(name) if value is None else value
+        w = at(label_ or name)
+        if not isinstance(value, str):
+            raise CaseError(w, f"must be an expression string, got {value!r}", 'write it in quotes, e.g. "x**2"')
+        try:
+            return parse(value, variables)
+        except ExprError as e:
+            raise CaseError(w, f"cannot parse {value!r}: {e.message}",
+                            f"expressions use {', '.join(variables)}, numbers, pi, + - * / **, "
+                            "exp log sqrt sin cos tan abs pow min max") from None
+
+    def integer(name: str, default: int, lo: int, hi: int) -> int:
+        v = t.get(name, default)
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise CaseError(at(name), f"must be an integer in [{lo}, {hi}], got {v!r}")
+        return v
+
+    def number(name: str, default: float | None = None) -> float | None:
+        v = t.get(name, default)
+        if v is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise CaseError(at(name), f"must be a number, got {v!r}")
+        return float(v)
+
+    kw: dict[str, Any] = {"id": cid, "estimator": est, "where": where,
+                          "description": str(t.get("description", ""))}
+    precision = t.get("precision", "float")
+    if precision not in PRECISIONS:
+        raise CaseError(at("precision"), f"must be 'float' or 'double', got {precision!r}")
+    kw["precision"] = precision
+    kw["mean"] = number("mean")
+    variance = number("variance")
+    if variance is not None and not variance >= 0:
+        raise CaseError(at("variance"), f"must be >= 0 (or inf), got {variance!r}")
+    kw["variance"] = variance
+    if "trials" in t:
+        kw["trials"] = integer("trials", 0, MIN_TRIALS, 1 << 40)
+    defect = t.get("defect", "")
+    if defect and defect not in DEFECTS[est]:
+        raise CaseError(at("defect"), f"unknown defect {defect!r} for {est!r}",
+                        f"defects of this family: {', '.join(DEFECTS[est]) or 'none'}")
+    kw["defect"] = defect
+
+    if est != "kernel":
+        kw["integrand"] = expr("integrand", ("x", "y") if est in ("uniform", "stratified") else ("x",))
+    if "samples" in _FIELDS[est]:
+        kw["samples"] = integer("samples", 1, 1, MAX_SAMPLES)
+    if est == "stratified":
+        kw["strata"] = integer("strata", 0, 1, 4096)
+    if est == "importance":
+        kw["pdf"] = expr("pdf", ("x",))
+        kw["sample"] = expr("sample", ("u",))
+    if est == "mis":
+        techs = t["techniques"]
+        if not isinstance(techs, list) or not techs or not all(isinstance(x, dict) for x in techs):
+            raise CaseError(at("techniques"), "must be a non-empty list of {pdf, sample, samples} tables")
+        if len(techs) > 16:
+            raise CaseError(at("techniques"), f"at most 16 techniques, got {len(techs)}")
+        parsed = []
+        for j, tech in enumerate(techs):
+            name = f"techniques[{j}]"
+            extra = set(tech) - _TECHNIQUE_FIELDS
+            if extra or not {"pdf", "sample"} <= set(tech):
+                raise CaseError(at(name), f"needs pdf and sample (and optionally samples), got keys {sorted(tech)}")
+            n = tech.get("samples", 1)
+            if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_SAMPLES:
+                raise CaseError(at(f"{name}.samples"), f"must be an integer in [1, {MAX_SAMPLES}], got {n!r}")
+            parsed.append(Technique(expr("", ("x",), tech["pdf"], f"{name}.pdf"),
+                                    expr("", ("u",), tech["sample"], f"{name}.sample"), n))
+        kw["techniques"] = tuple(parsed)
+        h = t["heuristic"]
+        if h not in HEURISTICS:
+            raise CaseError(at("heuristic"), f"unknown heuristic {h!r}", f"use one of {', '.join(HEURISTICS)}")
+        kw["heuristic"] = h
+        beta = number("beta", 2.0)
+        if not 0 < beta <= 1000:
+            raise CaseError(at("beta"), f"must be in (0, 1000], got {beta!r}")
+        if "beta" in t and h != "power":
+            raise CaseError(at("beta"), f"only the power heuristic takes beta (heuristic is {h!r})")
+        kw["beta"] = beta
+    if est == "control_variate":
+        kw["control"] = expr("control", ("x",))
+        kw["control_integral"] = number("control_integral")
+    if est == "roulette":
+        p = number("survival")
+        if not 0 < p <= 1:
+            raise CaseError(at("survival"), f"must be in (0, 1], got {p!r}")
+        kw["survival"] = p
+    if est == "kernel":
+        src = t["source"]
+        if not isinstance(src, str) or "return" not in src:
+            raise CaseError(at("source"), "must be OpenCL C statements that return the trial's value",
+                            "e.g. source = \"REAL u = next_uniform(rng); return u*u;\"")
+        kw["source"] = src
+    if kw.get("integrand") is not None and "y" in kw["integrand"].variables and est not in ("uniform", "stratified"):
+        raise CaseError(at("integrand"), "2-D integrands (using y) are supported by uniform and stratified only")
+    return Case(**kw)

@@ -1,0 +1,115 @@
+"""Command line: parses arguments and delegates; nothing else lives here."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, HarnessError
+
+
+def _positive_int(s: str) -> int:
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {v}")
+    return v
+
+
+def _seed(s: str) -> int:
+    try:
+        v = int(s, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer seed, got {s!r}") from None
+    if not 0 <= v < 2 ** 64:
+        raise argparse.ArgumentTypeError(f"must be in [0, 2^64), got {v}")
+    return v
+
+
+def _alpha(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
+    if not 0 < v < 1:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1), got {v}")
+    return v
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # bad arguments are bad input: exit code 2, one line
+        self.print_usage(sys.stderr)
+        print(f"mc-harness: error: {message}", file=sys.stderr)
+        sys.exit(EXIT_BAD_INPUT)
+
+
+def parser() -> argparse.ArgumentParser:
+    from .run import DEFAULT_SEED
+    from .session import DEFAULT_ALPHA
+    p = _Parser(prog="mc-harness", description="Statistical tests of Monte Carlo estimators on OpenCL.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    r = sub.add_parser("run", help="run suites or case files and decide pass/fail")
+    r.add_argument("targets", nargs="+", metavar="TARGET", help="a built-in suite name or a case file (.toml)")
+    r.add_argument("--trials", type=_positive_int, help="trials per case (default: enough to detect a 0.5%% bias)")
+    r.add_argument("--seed", type=_seed, default=DEFAULT_SEED, help=f"RNG seed (default {DEFAULT_SEED})")
+    r.add_argument("--alpha", type=_alpha, default=DEFAULT_ALPHA,
+                   help=f"family-wise false-alarm rate of the run (default {DEFAULT_ALPHA})")
+    r.add_argument("--json", type=Path, metavar="FILE", help="write the JSON result here")
+    r.add_argument("--html", type=Path, metavar="FILE", help="write the HTML report here")
+    sub.add_parser("list", help="list built-in suites and their cases")
+    b = sub.add_parser("bench", help="throughput of the kernels against NumPy, in one run")
+    b.add_argument("--quick", action="store_true", help="a short smoke run")
+    b.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args, argv)
+        if args.command == "list":
+            return _list()
+        if args.command == "bench":
+            from .bench import main as bench_main
+            return bench_main(quick=args.quick, json_path=args.json)
+    except HarnessError as e:
+        print(f"mc-harness: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print("mc-harness: interrupted; nothing was written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 0
+
+
+def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
+    from . import results, session
+    from .report import summary_text
+    progress = None
+    if sys.stderr.isatty():
+        def progress(msg: str) -> None:
+            print(f"\r\033[K{msg}", end="", file=sys.stderr, flush=True)
+    command = ["python", "-m", "harness", *(argv if argv is not None else sys.argv[1:])]
+    result = session.run(args.targets, trials=args.trials, seed=args.seed, alpha=args.alpha,
+                         progress=progress, command=command)
+    if progress:
+        print("\r\033[K", end="", file=sys.stderr)
+    if args.json:
+        results.write_atomic(args.json, results.dumps(result))
+    if args.html:
+        from reports.render import render
+        results.write_atomic(args.html, render(result))
+    print(summary_text(result))
+    return 1 if result["summary"]["failed"] else 0
+
+
+def _list() -> int:
+    from .cases import builtin_suites, load
+    for name, path in builtin_suites().items():
+        suite = load(path, name=name)
+        print(f"{name}: {suite.description}")
+        for c in suite.cases:
+            print(f"  {c.id:32s} {c.estimator:16s} {c.description}")
+    return 0

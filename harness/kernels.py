@@ -1,0 +1,188 @@
+"""OpenCL side: device choice, kernel specialisation (a KernelSpec per case), builds
+memoised per context and cached across runs.
+
+A case becomes generated OpenCL C (its expressions as inline functions) plus -D knobs for
+kernels/integrals.cl; only what the case needs is compiled in.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+from .cases import Case
+from .errors import BuildError, DeviceError
+
+KERNEL_DIR = Path(__file__).resolve().parent.parent / "kernels"
+CACHE_DIR = Path(os.environ.get("MC_HARNESS_CACHE", Path.home() / ".cache" / "mc-harness"))
+# PoCL reads this when the platform is first opened; our own directory keeps its cache ours.
+os.environ.setdefault("POCL_CACHE_DIR", str(CACHE_DIR / "pocl"))
+
+CHUNK = 4096                     # trials per work-item (moments.h)
+LANES = {"float": 16, "double": 8}
+
+_EST = {"uniform": 1, "stratified": 2, "importance": 3, "mis": 4, "control_variate": 5, "roulette": 6,
+        "kernel": 7}
+_DEFECT = {"": 0, "shared_sample": 1, "overlapping_strata": 2, "no_pdf_division": 3,
+           "weights_above_one": 4, "independent_control": 5, "no_survival_division": 6}
+_HEURISTIC = {"average": 1, "maximum": 2, "balance": 3, "power": 4}
+
+
+def _headers_hash() -> str:
+    h = hashlib.sha256()
+    for p in sorted(KERNEL_DIR.glob("*")):
+        if p.suffix in (".h", ".cl"):
+            h.update(p.name.encode() + p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class KernelSpec:
+    """Everything that decides a program's binary: generated source and -D knobs."""
+    source: str
+    defines: tuple[tuple[str, str], ...]
+    path: str                      # "vector" (LANES lanes per work-item) or "scalar"
+
+    @property
+    def lanes(self) -> int:
+        return int(dict(self.defines)["LANES"])
+
+    def options(self) -> list[str]:
+        # The headers' hash makes any edit of kernels/ a different build for every cache.
+        return [f"-I{KERNEL_DIR}", f"-DMCH_HEADERS={_headers_hash()}",
+                *(f"-D{k}={v}" for k, v in self.defines)]
+
+
+def _lit(v: float, precision: str) -> str:
+    r = repr(float(v))
+    if "e" not in r and "." not in r and "inf" not in r:
+        r += ".0"
+    return r + ("f" if precision == "float" else "")
+
+
+def spec_for(case: Case) -> KernelSpec:
+    """Specialise integrals.cl to one case."""
+    prec = case.precision
+    path = "vector"
+    lanes = LANES[prec]
+    if case.estimator == "kernel" or (case.estimator == "stratified" and case.dims == 2):
+        path, lanes = "scalar", 1
+    fns: list[str] = []
+
+    def fn(name: str, args: str, expr) -> None:
+        fns.append(f"static inline REALV {name}({args}) {{ return {expr.to_c(prec)}; }}")
+
+    if case.integrand is not None:
+        fn("integrand", "REALV x, REALV y" if case.dims == 2 else "REALV x", case.integrand)
+    if case.estimator == "importance":
+        fn("pdf", "REALV x", case.pdf)
+        fn("sample", "REALV u", case.sample)
+    if case.estimator == "control_variate":
+        fn("control", "REALV x", case.control)
+    if case.estimator == "mis":
+        for i, t in enumerate(case.techniques):
+            fn(f"pdf_{i}", "REALV x", t.pdf)
+            fn(f"sample_{i}", "REALV u", t.sample)
+        n = len(case.techniques)
+        cases_n = " ".join(f"case {i}: return {t.samples};" for i, t in enumerate(case.techniques))
+        cases_s = " ".join(f"case {i}: return sample_{i}(u);" for i in range(n))
+        fills = " ".join(f"q[{i}] = (REAL){t.samples} * pdf_{i}(x);" for i, t in enumerate(case.techniques))
+        fns.append(f"static inline int tech_samples(int i) {{ switch (i) {{ {cases_n} }} return 0; }}")
+        fns.append(f"static inline REALV tech_sample(int i, REALV u) {{ switch (i) {{ {cases_s} }} return u; }}")
+        fns.append(f"static inline void tech_pdfs(REALV x, REALV *q) {{ {fills} }}")
+    if case.estimator == "kernel":
+        # #line makes compiler messages point into the user's own source text
+        fns.append(f'static inline REAL estimate(rng_t *rng) {{\n#line 1 "{case.id}.source"\n{case.source}\n}}')
+    source = "#include \"rng.h\"\n#include \"moments.h\"\n" + "\n".join(fns) + "\n#include \"integrals.cl\"\n"
+    d: dict[str, str] = {
+        "LANES": str(lanes),
+        "REAL_IS_DOUBLE": "1" if prec == "double" else "0",
+        "CHUNK": str(CHUNK),
+        "ESTIMATOR": str(_EST[case.estimator]),
+        "DEFECT": str(_DEFECT[case.defect]),
+        "DIMS": str(case.dims),
+        "SAMPLES": str(case.samples),
+    }
+    if case.estimator == "stratified":
+        d["STRATA"] = str(case.strata)
+    if case.estimator == "mis":
+        d["N_TECH"] = str(len(case.techniques))
+        d["HEURISTIC"] = str(_HEURISTIC[case.heuristic])
+        d["BETA"] = _lit(case.beta, "double")
+        d["BETA_IS_TWO"] = "1" if case.beta == 2 else "0"
+    if case.estimator == "roulette":
+        d["SURVIVAL"] = _lit(case.survival, "double")
+    if case.estimator == "control_variate":
+        from .truth import integrate01  # J derived when the case does not give it
+        J = case.control_integral if case.control_integral is not None else integrate01(case.control.to_numpy())[0]
+        d["CONTROL_INTEGRAL"] = _lit(J, "double")
+    return KernelSpec(source, tuple(d.items()), path)
+
+
+class Device:
+    """One OpenCL device with its context, queue and a memo of built programs."""
+
+    def __init__(self, preference: str | None = None):
+        try:
+            import pyopencl as cl
+        except ImportError as e:  # pragma: no cover - install problem
+            raise DeviceError(f"pyopencl cannot be imported ({e}); run ./setup.sh to install it") from None
+        self.cl = cl
+        try:
+            platforms = cl.get_platforms()
+        except cl.Error:
+            platforms = []
+        preference = preference or os.environ.get("MC_HARNESS_PLATFORM", "")
+        devices = [(p, d) for p in platforms for d in p.get_devices()
+                   if not preference or preference.lower() in (p.name + " " + d.name).lower()]
+        devices.sort(key=lambda pd: ("portable computing language" not in pd[0].name.lower(),
+                                     pd[1].type != cl.device_type.CPU))
+        if not devices:
+            raise DeviceError("no OpenCL platform found" + (f" matching {preference!r}" if preference else "")
+                              + "; install PoCL: `apt-get install pocl-opencl-icd` (Debian) or "
+                              "`pip install pocl-binary-distribution`, or run ./setup.sh")
+        self.platform, self.device = devices[0]
+        self.context = cl.Context([self.device])
+        self.queue = cl.CommandQueue(self.context)
+        self._programs: dict[tuple[str, tuple[str, ...]], object] = {}
+        self._lock = threading.Lock()
+        if not self.device.double_fp_config:
+            raise DeviceError(f"device {self.device.name!r} has no double precision, which accumulation needs")
+
+    @cached_property
+    def info(self) -> dict[str, str]:
+        m = re.search(r"PoCL\s+([\w.+~-]+)", self.platform.version)
+        return {"platform": self.platform.name, "platform_version": self.platform.version,
+                "device": self.device.name, "device_version": self.device.version,
+                "driver_version": self.device.driver_version, "compute_units": str(self.device.max_compute_units),
+                "pocl": m.group(1) if m else None}
+
+    def build(self, spec: KernelSpec, label: str):
+        """The program for spec, built once per context (PoCL also caches binaries on disk)."""
+        key = (spec.source, tuple(spec.options()))
+        with self._lock:
+            if key in self._programs:
+                return self._programs[key]
+        cl = self.cl
+        try:
+            prg = cl.Program(self.context, spec.source).build(options=list(key[1]))
+        except cl.RuntimeError as e:
+            log = str(e)
+            lines = [ln for ln in log.splitlines() if "error" in ln.lower() or "warning" in ln.lower()]
+            raise BuildError(f"{label}: kernel failed to compile; the compiler said:\n  "
+                             + "\n  ".join(lines[:20] or log.splitlines()[:20])) from None
+        with self._lock:
+            self._programs[key] = prg
+        return prg
+
+    def build_all(self, jobs: list[tuple[KernelSpec, str]], workers: int = 2) -> None:
+        """Warm the memo in parallel (PoCL compiles release the GIL)."""
+        todo = {(s.source, tuple(s.options())): (s, lbl) for s, lbl in jobs}
+        with ThreadPoolExecutor(max_workers=workers) as ex:
+            for f in [ex.submit(self.build, s, lbl) for s, lbl in todo.values()]:
+                f.result()

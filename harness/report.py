@@ -1,0 +1,32 @@
+"""A run's readable summary for the terminal (the HTML report is in reports/)."""
+from __future__ import annotations
+
+from typing import Any
+
+
+def summary_text(result: dict[str, Any]) -> str:
+    h, s = result["harness"], result["summary"]
+    lines = [f"mc-harness {h['version']}  seed {h['seed']}  α {h['alpha']:g} (Holm over {h['family_size']} checks)  "
+             f"{h['device']}  PoCL {h['pocl']}"]
+    for c in sorted(result["cases"], key=lambda c: c["verdict"] != "fail"):
+        mark = "✔ pass" if c["verdict"] == "pass" else "✘ FAIL"
+        det = c["detectable_relative_bias"]
+        lines.append(f"{mark}  {c['id']:30s} {c['estimator']:16s} mean {_g(c['mean'])} ± {_g(c['std_error'], 2)} "
+                     f"(truth {_g(c['expected_mean'])}), var {_g(c['variance'], 4)} (theory {_g(c['expected_variance'], 4)}), "
+                     f"detects {_pct(det)} bias, {_g(c['trials_per_second'] / 1e6, 3)} M trials/s")
+        for r in c["reasons"]:
+            lines.append(f"          {r}")
+    lines.append(f"{s['passed']} passed, {s['failed']} failed of {s['cases']} cases in {h['seconds']:.1f} s")
+    return "\n".join(lines)
+
+
+def _g(x: Any, digits: int = 7) -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, str):
+        return "∞" if x == "inf" else x
+    return f"{x:.{digits}g}"
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None else f"{100 * x:.2g} %"

@@ -1,0 +1,113 @@
+"""The versioned JSON result of a run, written atomically. Reports read only this."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .verdicts import CaseVerdict, detectable_bias, family_size
+
+SCHEMA = 1
+
+
+def _num(x: float | None) -> float | str | None:
+    """JSON has no infinities: they are written as the strings "inf" / "-inf"."""
+    if x is None:
+        return None
+    x = float(x)
+    if math.isnan(x):
+        return None
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return x
+
+
+def case_json(v: CaseVerdict, alpha: float, m: int) -> dict[str, Any]:
+    r, c, t = v.run, v.run.case, v.run.truth
+    lo, hi = v.variance.confidence_interval(0.99)
+    ci = v.bias.confidence_interval(0.99)
+    return {
+        "id": c.id,
+        "estimator": c.estimator,
+        "description": c.description,
+        "defect": c.defect or None,
+        "precision": c.precision,
+        "verdict": v.verdict,
+        "reasons": v.failed_reasons,
+        "checks": [{"name": k.name, "outcome": k.outcome, "p_value": _num(k.p_value),
+                    "adjusted_p_value": _num(k.adjusted_p), "reason": k.reason} for k in v.checks],
+        "trials": r.trials,
+        "samples": c.samples if c.estimator != "mis" else sum(x.samples for x in c.techniques),
+        "draws_per_trial": c.draws_per_trial,
+        "mean": _num(v.bias.estimate),
+        "std_error": _num(v.bias.std_error),
+        "mean_interval_99": [_num(ci[0]), _num(ci[1])],
+        "expected_mean": _num(t.mean),
+        "mean_source": t.mean_source,
+        "variance": _num(v.variance.estimate),
+        "expected_variance": _num(t.variance),
+        "variance_source": t.variance_source,
+        "variance_interval": [_num(lo), _num(hi)],
+        "variance_outcome": v.variance.outcome,
+        "skewness": _num(v.total.skewness),
+        "kurtosis": _num(v.total.kurtosis),
+        "tail_index": _num(v.tail.xi),
+        "tail_index_se": _num(v.tail.xi_se),
+        "vov": _num(v.tail.vov),
+        "min": _num(float(v.total.lo[0])),
+        "max": _num(float(v.total.hi[0])),
+        "non_finite": int(v.total.non_finite[0]),
+        "detectable_bias": _num(detectable_bias(v, alpha, m)),
+        "detectable_relative_bias": _num(detectable_bias(v, alpha, m) / abs(t.mean)) if t.mean else None,
+        "seconds": r.seconds,
+        "trials_per_second": _num(r.trials_per_second),
+        "kernel_path": r.spec.path,
+        "lanes": r.spec.lanes,
+    }
+
+
+def run_json(verdicts: list[CaseVerdict], *, seed: int, alpha: float, device: dict[str, str],
+             command: list[str], targets: list[str], seconds: float) -> dict[str, Any]:
+    m = family_size(verdicts)
+    cases = [case_json(v, alpha, m) for v in verdicts]
+    return {
+        "schema": SCHEMA,
+        "harness": {"version": __version__, "seed": seed, "alpha": alpha, "family_size": m,
+                    "device": device.get("device"), "pocl": device.get("pocl"), "opencl": device,
+                    "command": command, "targets": targets, "seconds": seconds},
+        "summary": {"cases": len(cases), "passed": sum(c["verdict"] == "pass" for c in cases),
+                    "failed": sum(c["verdict"] == "fail" for c in cases)},
+        "cases": cases,
+    }
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write to a temporary file beside the target and rename it into place: a reader,
+    or an interrupted run, never sees a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def dumps(result: dict[str, Any]) -> str:
+    return json.dumps(result, indent=1, allow_nan=False) + "\n"
+
+
+def load(path: Path) -> dict[str, Any]:
+    return json.loads(Path(path).read_text(encoding="utf-8"))

@@ -1,0 +1,88 @@
+"""Running cases on the device: trials in chunks, launches in batches, moments back.
+
+Chunk c holds trials [c·CHUNK, (c+1)·CHUNK) and is always reduced by one work-item, so
+the per-chunk records, and everything computed from them in a fixed order, are the
+same whatever the work-group size or the number of chunks per launch.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .cases import Case
+from .kernels import CHUNK, Device, KernelSpec, spec_for
+from .moments import WORDS, Moments
+from .statistics import BATCHES, POWER
+from .truth import Truth
+
+DEFAULT_SEED = 20261214
+MIN_AUTO_TRIALS = 1 << 22
+MAX_AUTO_TRIALS = 1 << 28
+TARGET_RELATIVE_BIAS = 0.005      # default trials make a 0.5 % bias detectable
+LOCAL_SIZE = 8                    # explicit: left to choose, PoCL may use one core
+DRAWS_PER_LAUNCH = 1 << 25        # launches of ~tens of ms amortise the ~0.4 ms launch cost
+
+
+def round_trials(trials: int) -> int:
+    """Whole chunks, and at least one chunk per batch of the bias test."""
+    return max(BATCHES, math.ceil(trials / CHUNK)) * CHUNK
+
+
+def auto_trials(truth: Truth, alpha: float) -> int:
+    """Enough trials that a bias of TARGET_RELATIVE_BIAS of the mean is detected with
+    probability POWER at level alpha (normal approximation), within fixed bounds."""
+    from scipy import stats
+    var = truth.variance
+    if var is None or not math.isfinite(var) or truth.mean == 0:
+        return round_trials(1 << 24)
+    z = stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(POWER)
+    need = var * (z / (TARGET_RELATIVE_BIAS * abs(truth.mean))) ** 2
+    need = 1 << max(0, math.ceil(math.log2(max(need * 1.15, 1.0))))   # 1.15: t(63) vs normal
+    return round_trials(min(MAX_AUTO_TRIALS, max(MIN_AUTO_TRIALS, need)))
+
+
+@dataclass(frozen=True)
+class CaseRun:
+    case: Case
+    truth: Truth
+    spec: KernelSpec
+    trials: int
+    chunks: Moments
+    seconds: float          # device time of the trials, builds excluded
+
+    @property
+    def trials_per_second(self) -> float:
+        return self.trials / self.seconds if self.seconds > 0 else math.inf
+
+
+def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
+             local_size: int = LOCAL_SIZE, launch_chunks: int | None = None,
+             progress: Callable[[float], None] | None = None) -> CaseRun:
+    cl = device.cl
+    spec = spec_for(case)
+    prg = device.build(spec, case.where)
+    kernel = cl.Kernel(prg, "run_trials")
+    trials = round_trials(trials)
+    n_chunks = trials // CHUNK
+    if launch_chunks is None:
+        launch_chunks = max(1, DRAWS_PER_LAUNCH // (CHUNK * max(1, case.draws_per_trial)))
+    launch_chunks = max(local_size, (launch_chunks // local_size) * local_size)
+    launch_chunks = min(launch_chunks, math.ceil(n_chunks / local_size) * local_size)
+    rec = np.empty((n_chunks, WORDS), dtype=np.float64)
+    buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, launch_chunks * WORDS * 8)
+    shift = np.float64(truth.mean if math.isfinite(truth.mean) else 0.0)
+    t0 = time.perf_counter()
+    for first in range(0, n_chunks, launch_chunks):
+        count = min(launch_chunks, n_chunks - first)
+        global_size = math.ceil(count / local_size) * local_size
+        kernel(device.queue, (global_size,), (local_size,), np.uint64(seed), np.uint32(case.key),
+               np.uint64(first), np.uint32(count), shift, buf)
+        cl.enqueue_copy(device.queue, rec[first:first + count], buf, is_blocking=True)
+        if progress:
+            progress((first + count) / n_chunks)
+    seconds = time.perf_counter() - t0
+    return CaseRun(case, truth, spec, trials, Moments.from_chunks(rec, float(shift)), seconds)

@@ -1,0 +1,63 @@
+"""One run of the harness: targets -> cases -> truth -> kernels -> moments -> verdicts -> JSON.
+
+The CLI and the tests both come through `run`, so built-in suites and user files take
+exactly the same path.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from .cases import Case, resolve
+from .kernels import Device, spec_for
+from .run import DEFAULT_SEED, auto_trials, round_trials, run_case
+from .truth import Truth, check_theory, derive
+from .verdicts import decide, examine
+from . import results
+
+DEFAULT_ALPHA = 0.01
+
+
+@dataclass(frozen=True)
+class Prepared:
+    case: Case
+    truth: Truth
+
+
+def prepare(targets: list[str]) -> list[Prepared]:
+    """Load every target and derive every truth before touching the device, so bad input
+    fails fast with exit code 2."""
+    out: list[Prepared] = []
+    seen: dict[str, str] = {}
+    for target in targets:
+        for case in resolve(target).cases:
+            if case.id in seen:
+                from .errors import CaseError
+                raise CaseError(case.field_where("id"), f"id {case.id!r} also appears in {seen[case.id]}",
+                                "case ids must be unique within a run (they key the random streams)")
+            seen[case.id] = case.where
+            check_theory(case)
+            out.append(Prepared(case, derive(case)))
+    return out
+
+
+def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SEED, alpha: float = DEFAULT_ALPHA,
+        device: Device | None = None, progress: Callable[[str], None] | None = None,
+        command: list[str] | None = None) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    prepared = prepare(targets)
+    device = device or Device()
+    # builds of all cases first, two at a time (the machine has two cores)
+    device.build_all([(spec_for(p.case), p.case.where) for p in prepared])
+    verdicts = []
+    for i, p in enumerate(prepared):
+        n = trials or p.case.trials or auto_trials(p.truth, alpha / max(1, 2 * len(prepared)))
+        label = f"[{i + 1}/{len(prepared)}] {p.case.id}"
+        cb = (lambda f, label=label: progress(f"{label} {100 * f:3.0f}%")) if progress else None
+        verdicts.append(examine(run_case(device, p.case, p.truth, round_trials(n), seed, progress=cb)))
+    verdicts = decide(verdicts, alpha)
+    return results.run_json(verdicts, seed=seed, alpha=alpha, device=device.info,
+                            command=command or ["python", "-m", "harness", *sys.argv[1:]],
+                            targets=targets, seconds=time.perf_counter() - t0)

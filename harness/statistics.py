@@ -1,0 +1,195 @@
+"""Statistical checks on moments alone (no OpenCL): bias, variance, heavy tails, and
+family-wise control of false alarms across a run.
+
+Each check returns a frozen result with its p-value, a `confidence_interval()` and a
+one-line `summary()`; `holm` turns a run's p-values into verdicts at family-wise α.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from .moments import Moments
+
+BATCHES = 64          # batch means for the bias test: robust to heavy tails, t with 63 dof
+POWER = 0.8           # detectable bias: the bias found with this probability
+TAIL_K = 64           # exceedances used by the Hill estimator
+VOV_LIMIT = 0.1       # MCNP's limit on the relative variance of the variance
+
+
+@dataclass(frozen=True)
+class BiasTest:
+    """Batch-means t-test of the trial mean against the truth."""
+    estimate: float
+    expected: float
+    std_error: float
+    dof: int
+    p_value: float
+    resolution: float = 0.0
+
+    @property
+    def t(self) -> float:
+        return (self.estimate - self.expected) / self.std_error if self.std_error > 0 else (
+            0.0 if self.estimate == self.expected else math.copysign(math.inf, self.estimate - self.expected))
+
+    def confidence_interval(self, level: float = 0.99) -> tuple[float, float]:
+        h = stats.t.ppf(0.5 + level / 2, self.dof) * self.std_error
+        return self.estimate - h, self.estimate + h
+
+    def detectable_bias(self, alpha: float, power: float = POWER) -> float:
+        """Smallest |bias| a two-sided test at level alpha detects with the given power."""
+        return float((stats.t.ppf(1 - alpha / 2, self.dof) + stats.t.ppf(power, self.dof)) * self.std_error)
+
+    def summary(self) -> str:
+        res = f", biases below {self.resolution:.2g} untested" if self.resolution > 0 else ""
+        return (f"mean {self.estimate:.9g} ± {self.std_error:.3g} vs {self.expected:.9g} "
+                f"(t = {self.t:+.2f}, p = {self.p_value:.3g}{res})")
+
+
+def bias_test(batches: Moments, expected: float, resolution: float = 0.0) -> BiasTest:
+    """Batches are independent, near-normal means of many trials; unequal sizes weighted.
+
+    `resolution`: a bias this small is below what the arithmetic can represent (float
+    rounding of a zero-variance estimator, say) and is not tested: H0 is |bias| ≤ resolution."""
+    n = batches.n
+    N = n.sum()
+    mean = float((n * batches.mean).sum() / N)
+    B = int((n > 0).sum())
+    if B < 2:
+        raise ValueError("the bias test needs at least two non-empty batches")
+    var_mean = float((n ** 2 * (batches.mean - mean) ** 2).sum() / N ** 2 * B / (B - 1))
+    se = math.sqrt(var_mean)
+    dof = B - 1
+    excess = max(0.0, abs(mean - expected) - resolution)
+    if se > 0:
+        p = float(2 * stats.t.sf(excess / se, dof))
+    else:
+        p = 1.0 if excess == 0 else 0.0
+    return BiasTest(mean, expected, se, dof, p, resolution)
+
+
+@dataclass(frozen=True)
+class TailDiagnostic:
+    """Hill estimates of the tail index ξ of both tails (k̂ of Pareto-smoothed IS; the
+    variance is infinite for ξ ≥ 1/2, the 4th moment for ξ ≥ 1/4), from the largest
+    exceedances of the chunk extremes, and MCNP's relative variance of the variance."""
+    xi: float            # the heavier of the two tails
+    xi_se: float
+    k: int
+    vov: float
+
+    def confidence_interval(self, level: float = 0.99) -> tuple[float, float]:
+        h = stats.norm.ppf(0.5 + level / 2) * self.xi_se
+        return self.xi - h, self.xi + h
+
+    @property
+    def fourth_moment_unreliable(self) -> bool:
+        """ξ significantly above 1/4 (at 0.1 %), or the variance itself too noisy to use."""
+        return (self.xi - stats.norm.ppf(0.999) * self.xi_se > 0.25) or self.vov > VOV_LIMIT
+
+    def p_infinite(self) -> float:
+        """p-value of H0 'ξ ≥ 1/2' (variance infinite): small when the tail is clearly lighter."""
+        if self.xi_se <= 0:
+            return 0.0 if self.xi < 0.5 else 1.0
+        return float(stats.norm.cdf((self.xi - 0.5) / self.xi_se))
+
+    def summary(self) -> str:
+        return f"tail index ξ̂ = {self.xi:.3f} ± {self.xi_se:.3f} (k = {self.k}), VOV = {self.vov:.2g}"
+
+
+def hill(exceedances: np.ndarray, k: int = TAIL_K) -> tuple[float, float, int]:
+    x = np.sort(exceedances[exceedances > 0])[::-1]
+    k = min(k, x.size - 1)
+    if k < 8:
+        return 0.0, 0.0, max(k, 0)
+    xi = float(np.mean(np.log(x[:k] / x[k])))
+    return xi, xi / math.sqrt(k), k
+
+
+def tail_diagnostic(chunks: Moments, total: Moments) -> TailDiagnostic:
+    """Largest chunk extremes stand in for the largest order statistics of all trials
+    (exact when no chunk holds two of the top k, which is the typical case)."""
+    mean = float(total.mean[0])
+    up = hill(chunks.hi - mean)
+    down = hill(mean - chunks.lo)
+    xi, se, k = max(up, down, key=lambda h: h[0])
+    m2, m4, n = float(total.m2[0]), float(total.m4[0]), float(total.n[0])
+    vov = m4 / (m2 * m2) - 1.0 / n if m2 > 0 else 0.0
+    return TailDiagnostic(xi, se, k, vov)
+
+
+@dataclass(frozen=True)
+class VarianceTest:
+    """Empirical variance of one trial against the analytic one.
+
+    The interval is on log s² with the sample kurtosis (the 4th-moment asymptotic
+    interval, Bonett 2006 form): it stays right for skewed, long-tailed estimators where the
+    chi-square interval, which assumes normal trials, is far too narrow."""
+    estimate: float
+    expected: float | None
+    log_se: float              # standard error of log s²
+    p_value: float | None      # None when no test could be made
+    outcome: str               # "test", "infinite", "unverifiable", "zero", "unknown"
+    reason: str
+
+    def confidence_interval(self, level: float = 0.99) -> tuple[float, float]:
+        if not math.isfinite(self.log_se) or self.estimate <= 0:
+            return (self.estimate, math.inf) if self.estimate > 0 else (0.0, math.inf)
+        h = stats.norm.ppf(0.5 + level / 2) * self.log_se
+        return self.estimate * math.exp(-h), self.estimate * math.exp(h)
+
+    @property
+    def ratio(self) -> float | None:
+        if self.expected is None or not math.isfinite(self.expected) or self.expected == 0:
+            return None
+        return self.estimate / self.expected
+
+    def summary(self) -> str:
+        return self.reason
+
+
+def variance_test(total: Moments, expected: float | None, tail: TailDiagnostic,
+                  zero_tolerance: float) -> VarianceTest:
+    """zero_tolerance: the variance rounding alone can produce (for zero-variance estimators)."""
+    n = float(total.n[0])
+    s2 = total.variance
+    kurt = total.kurtosis
+    log_se = math.sqrt(max(kurt - (n - 3) / (n - 1), 1e-300) / n) if math.isfinite(kurt) else math.inf
+    if expected is None:
+        return VarianceTest(s2, None, log_se, None, "unknown", "no analytic variance: give `variance` in the case")
+    if math.isinf(expected):
+        p = tail.p_infinite()
+        return VarianceTest(s2, expected, log_se, p, "infinite",
+                            f"variance is infinite in theory; empirical {tail.summary()}, "
+                            f"{'consistent with' if p > 0.01 else 'lighter than'} ξ ≥ 1/2 (p = {p:.3g})")
+    if expected == 0:
+        ok = s2 <= zero_tolerance
+        return VarianceTest(s2, expected, log_se, None, "zero",
+                            f"zero variance in theory; empirical {s2:.3g} "
+                            f"{'within' if ok else 'exceeds'} rounding tolerance {zero_tolerance:.3g}")
+    if tail.fourth_moment_unreliable:
+        return VarianceTest(s2, expected, log_se, None, "unverifiable",
+                            f"variance cannot be verified: heavy tail, {tail.summary()} "
+                            f"(the 4th moment is infinite or the variance estimate too noisy)")
+    if s2 <= 0:
+        z = math.inf
+    else:
+        z = (math.log(s2) - math.log(expected)) / log_se
+    p = float(2 * stats.norm.sf(abs(z)))
+    return VarianceTest(s2, expected, log_se, p, "test",
+                        f"variance {s2:.6g} vs {expected:.6g} (ratio {s2 / expected:.4f}, z = {z:+.2f}, p = {p:.3g})")
+
+
+def holm(p_values: list[float], alpha: float) -> tuple[list[bool], list[float]]:
+    """Holm's step-down procedure: (rejected, adjusted p) per input, family-wise error ≤ alpha."""
+    m = len(p_values)
+    order = sorted(range(m), key=lambda i: p_values[i])
+    adjusted = [0.0] * m
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p_values[i]))
+        adjusted[i] = running
+    return [a <= alpha for a in adjusted], adjusted

@@ -1,0 +1,360 @@
+"""The truth of a case: its true mean and the analytic variance of one trial, derived
+from the case by the formulas of THEORY.md, by adaptive quadrature (1-D) or refined
+Gauss-Legendre product rules (2-D), to a relative accuracy of 1e-10 or better.
+
+Before deriving anything, the case is checked against what the theory requires
+(`check_theory`): a pdf that integrates to 1, is non-negative and positive wherever the
+integrand is not zero; an inverse CDF that matches its pdf; MIS weights that sum to 1;
+a control integral that is the integral of the control.
+
+Variances are integrated as integrals of squared deviations, never as E[X^2] - E[X]^2,
+so that a good estimator's small variance is not lost to cancellation.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from scipy import integrate
+
+from .cases import Case
+from .errors import CaseError
+
+RTOL = 1e-10          # accuracy promised for every derived number
+_PANELS = 64          # [0,1] is integrated as this many panels, so quad sees kinks and peaks
+_GRID = np.concatenate([np.linspace(0, 1, 20001)[1:-1], np.geomspace(1e-12, 1e-3, 200),
+                        1 - np.geomspace(1e-12, 1e-3, 200)])
+_GRID.sort()
+
+Fn = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Truth:
+    mean: float
+    variance: float | None          # of one trial; math.inf when the second moment diverges
+    mean_source: str                # "derived" or "case"
+    variance_source: str            # "derived", "case" or "unknown"
+    mean_error: float = 0.0         # quadrature error estimate
+    variance_error: float = 0.0
+
+
+class Divergent(Exception):
+    pass
+
+
+def _quad(fn: Fn, a: float, b: float, epsabs: float = 0.0) -> tuple[float, float]:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        v, e = integrate.quad(lambda x: float(fn(np.float64(x))), a, b, epsabs=epsabs, epsrel=1e-13, limit=2000)
+    return v, e
+
+
+def integrate01(fn: Fn, edges: np.ndarray | None = None, floor: float = 0.0) -> tuple[float, float]:
+    """∫_0^1 fn over panels; raises Divergent when the integral is infinite. Absolute
+    errors below `floor` count as converged (a variance that is zero up to rounding)."""
+    edges = np.linspace(0.0, 1.0, _PANELS + 1) if edges is None else edges
+    total, err = 0.0, 0.0
+    for a, b in zip(edges[:-1], edges[1:]):
+        v, e = _quad(fn, a, b, floor * (b - a) * 1e-3)
+        if not math.isfinite(v) or e > max(1e-6 * abs(v), floor):
+            v, e = _endpoint_check(fn, a, b)
+        total += v
+        err += e
+    return total, err
+
+
+def _endpoint_check(fn: Fn, a: float, b: float) -> tuple[float, float]:
+    """quad did not converge: tell an integrable endpoint singularity from a divergent one
+    by integrating up to δ from each end and watching the increments as δ shrinks."""
+    mid = 0.5 * (a + b)
+    total, err = 0.0, 0.0
+    for lo, hi, toward in ((a, mid, a), (mid, b, b)):
+        prev, incs = None, []
+        for k in range(2, 17, 2):
+            d = (hi - lo) * 10.0 ** (-k)
+            v, e = _quad(fn, lo + d, hi) if toward == lo else _quad(fn, lo, hi - d)
+            if not math.isfinite(v):
+                raise Divergent
+            if prev is not None:
+                incs.append(abs(v - prev))
+            prev = v
+        # convergent: increments fall geometrically; divergent (e.g. ∫dx/x): they do not
+        if len(incs) >= 3 and incs[-1] > 0.3 * incs[-2] and incs[-1] > 1e-9 * abs(prev):
+            raise Divergent
+        total += prev
+        err += incs[-1] if incs else e
+    return total, err
+
+
+def _grid_eval(fn: Fn, x: np.ndarray) -> np.ndarray:
+    return np.broadcast_to(np.asarray(fn(x), dtype=np.float64), x.shape)
+
+
+def check_theory(case: Case) -> None:
+    """Refuse, with a clear message, a case whose estimator the theory says is invalid."""
+    if case.estimator == "kernel":
+        return
+    f = case.integrand.to_numpy("x", "y") if case.dims == 2 else case.integrand.to_numpy("x")
+    if case.dims == 1:
+        fx = _grid_eval(f, _GRID)
+        bad = ~np.isfinite(fx)
+        if bad.mean() > 0.001:
+            x0 = _GRID[bad][0]
+            raise CaseError(case.field_where("integrand"), f"is not finite at x = {x0:.6g} (value {fx[bad][0]})",
+                            "the integrand must be finite on (0,1) except at isolated points")
+    if case.estimator == "importance":
+        _check_density(case, "pdf", "sample", case.pdf.to_numpy(), case.sample.to_numpy(), f)
+    elif case.estimator == "mis":
+        for j, t in enumerate(case.techniques):
+            _check_density(case, f"techniques[{j}].pdf", f"techniques[{j}].sample",
+                           t.pdf.to_numpy(), t.sample.to_numpy(), None)
+        _check_mis_weights(case, f)
+    elif case.estimator == "control_variate" and case.control_integral is not None:
+        j, err = integrate01(case.control.to_numpy())
+        if abs(j - case.control_integral) > 1e-9 * max(1.0, abs(j)) + 10 * err:
+            raise CaseError(case.field_where("control_integral"),
+                            f"is {case.control_integral!r} but the integral of the control over [0,1] is {j!r}",
+                            "correct it, or omit it to have it derived")
+
+
+def _check_density(case: Case, pdf_name: str, sample_name: str, p: Fn, s: Fn, f: Fn | None) -> None:
+    px = _grid_eval(p, _GRID)
+    if np.any(~np.isfinite(px) & (np.arange(px.size) % 997 != 0)) and (~np.isfinite(px)).mean() > 0.001:
+        x0 = _GRID[~np.isfinite(px)][0]
+        raise CaseError(case.field_where(pdf_name), f"is not finite at x = {x0:.6g}")
+    if np.any(px < 0):
+        x0 = _GRID[px < 0][0]
+        raise CaseError(case.field_where(pdf_name), f"is negative at x = {x0:.6g} ({float(p(np.float64(x0))):.6g})",
+                        "a density must be >= 0")
+    try:
+        total, _ = integrate01(p)
+    except Divergent:
+        raise CaseError(case.field_where(pdf_name), "does not have a finite integral over [0,1]") from None
+    if abs(total - 1.0) > 1e-8:
+        raise CaseError(case.field_where(pdf_name), f"integrates to {total:.12g} over [0,1], not 1",
+                        f"normalise it (divide by {total:.12g})")
+    if f is not None:
+        fx = _grid_eval(f, _GRID)
+        zero = (px == 0) & np.isfinite(fx) & (np.abs(fx) > 0)
+        if np.any(zero):
+            x0 = _GRID[zero][0]
+            raise CaseError(case.field_where(pdf_name), f"is zero at x = {x0:.6g} where the integrand is not "
+                            f"({float(fx[zero][0]):.6g}): the estimator would miss that part of the integral",
+                            "use a pdf that is positive wherever the integrand is non-zero")
+    # The inverse CDF must satisfy P(sample(u)) = u: compare with the integrated pdf.
+    us = np.array([1e-6, 1e-3, 0.01, 0.1, 0.25, 0.37, 0.5, 0.63, 0.75, 0.9, 0.99, 0.999, 1 - 1e-6])
+    xs = _grid_eval(s, us)
+    if np.any(~np.isfinite(xs)) or np.any(xs < 0) or np.any(xs > 1):
+        k = int(np.flatnonzero(~(np.isfinite(xs) & (xs >= 0) & (xs <= 1)))[0])
+        raise CaseError(case.field_where(sample_name), f"maps u = {us[k]:g} to {xs[k]!r}, outside [0,1]",
+                        "sample must be the inverse CDF of the pdf, mapping (0,1) into [0,1]")
+    if np.any(np.diff(xs) < 0):
+        raise CaseError(case.field_where(sample_name), "is not increasing in u, so it is not an inverse CDF")
+    for u, x in zip(us, xs):
+        cdf, _ = _quad(p, 0.0, float(x))
+        if abs(cdf - u) > 1e-6:
+            raise CaseError(case.field_where(sample_name),
+                            f"does not invert the pdf's CDF: sample({u:g}) = {x:.9g} but CDF({x:.9g}) = {cdf:.9g}",
+                            f"make sample the inverse of the CDF of {pdf_name}")
+
+
+def mis_weights(case: Case, x: np.ndarray) -> np.ndarray:
+    """w_i(x) for every technique i (rows), as the kernel computes them from q_k = n_k p_k."""
+    q = np.array([t.samples * _grid_eval(t.pdf.to_numpy(), x) for t in case.techniques])
+    n = len(case.techniques)
+    with np.errstate(all="ignore"):
+        if case.heuristic == "average":
+            return np.full_like(q, 1.0 / n)
+        if case.heuristic == "balance":
+            return q / q.sum(axis=0)
+        if case.heuristic == "power":
+            qmax = q.max(axis=0)
+            r = (q / qmax) ** case.beta
+            return r / r.sum(axis=0)
+        # maximum: ties to the lowest index
+        w = np.zeros_like(q)
+        w[np.argmax(q, axis=0), np.arange(x.size)] = 1.0
+        return w
+
+
+def _check_mis_weights(case: Case, f: Fn) -> None:
+    w = mis_weights(case, _GRID)
+    fx = _grid_eval(f, _GRID)
+    s = w.sum(axis=0)
+    bad = (np.abs(fx) > 0) & ~(np.abs(s - 1.0) <= 1e-9)
+    if np.any(bad):
+        x0 = _GRID[bad][0]
+        raise CaseError(case.field_where("techniques"),
+                        f"the {case.heuristic} weights sum to {s[bad][0]:.6g} at x = {x0:.6g}, where the integrand "
+                        "is non-zero (every technique's pdf is zero there?)",
+                        "MIS weights must sum to 1 wherever the integrand is non-zero")
+
+
+# ---------------------------------------------------------------- derivation
+
+def derive(case: Case) -> Truth:
+    """The true mean and one trial's analytic variance (THEORY.md §1-5, §7)."""
+    if case.estimator == "kernel":
+        return Truth(case.mean, case.variance, "case", "case" if case.variance is not None else "unknown")
+    try:
+        if case.dims == 2:
+            mean, var, me, ve = _derive_2d(case)
+        else:
+            mean, var, me, ve = _derive_1d(case)
+    except Divergent:
+        raise CaseError(case.field_where("integrand"), "its integral over [0,1] is not finite",
+                        "the harness estimates finite integrals only") from None
+    if me > RTOL * max(abs(mean), 1e-300) and case.mean is None:
+        raise CaseError(case.field_where("integrand"),
+                        f"the true mean could not be derived to 1e-10 (quadrature error {me:.2g} on {mean:.12g})",
+                        "give mean = ... (and variance) in the case")
+    if var is not None and math.isfinite(var) and ve > max(RTOL * var, ZERO_VARIANCE * mean * mean) \
+            and case.variance is None:
+        raise CaseError(case.field_where("integrand"),
+                        f"the analytic variance could not be derived accurately (error {ve:.2g} on {var:.12g})",
+                        "give variance = ... in the case")
+    return Truth(
+        mean=case.mean if case.mean is not None else mean,
+        variance=case.variance if case.variance is not None else var,
+        mean_source="case" if case.mean is not None else "derived",
+        variance_source="case" if case.variance is not None else "derived",
+        mean_error=0.0 if case.mean is not None else me,
+        variance_error=0.0 if case.variance is not None else ve,
+    )
+
+
+ZERO_VARIANCE = 1e-24   # relative to mean²: below this a variance is rounding, i.e. zero
+
+
+def _variance(fn: Fn, centre: float, edges: np.ndarray | None = None) -> tuple[float, float]:
+    floor = ZERO_VARIANCE * max(centre * centre, 1e-300)
+    try:
+        v, e = integrate01(lambda x: (fn(x) - centre) ** 2, edges, floor)
+    except Divergent:
+        return math.inf, 0.0
+    return (0.0, e) if v < floor else (v, e)
+
+
+def _derive_1d(case: Case) -> tuple[float, float, float, float]:
+    f = case.integrand.to_numpy("x")
+    mean, me = integrate01(f)
+    n = case.samples
+    est = case.estimator
+    if est == "uniform":
+        var, ve = _variance(f, mean)
+        return mean, var / n, me, ve / n
+    if est == "stratified":
+        # σ² = (1/N) Σ_i ∫_{A_i} (f − N I_i)² dx, one sample in each of N equal strata
+        N = case.strata
+        var = err = 0.0
+        for i in range(N):
+            a, b = i / N, (i + 1) / N
+            edges = np.linspace(a, b, max(2, _PANELS // N) + 1)
+            Ii, ei = integrate01(f, edges)
+            vi, vei = _variance(f, N * Ii, edges)
+            var += vi
+            err += vei
+        return mean, var / N, me, err / N
+    if est == "importance":
+        # in u-space: the trial is f(P⁻¹(u))/p(P⁻¹(u)), u uniform
+        g = _ratio(f, case.pdf.to_numpy(), case.sample.to_numpy())
+        var, ve = _variance(g, mean)
+        return mean, var / n, me, ve / n
+    if est == "mis":
+        # σ² = Σ_i (1/n_i) Var_u[w_i f / p_i (P_i⁻¹(u))] (Veach's multi-sample model, THEORY §4)
+        var = err = 0.0
+        for i, t in enumerate(case.techniques):
+            s, p = t.sample.to_numpy(), t.pdf.to_numpy()
+
+            def term(u: np.ndarray, s=s, p=p, i=i) -> np.ndarray:
+                x = _grid_eval(s, np.atleast_1d(u))
+                with np.errstate(all="ignore"):
+                    v = mis_weights(case, x)[i] * f(x) / _grid_eval(p, x)
+                return np.where(np.isfinite(v), v, 0.0).reshape(np.shape(u))
+            mi, _ = integrate01(term)
+            vi, vei = _variance(term, mi)
+            var += vi / t.samples
+            err += vei / t.samples
+        return mean, var, me, err
+    if est == "control_variate":
+        g = case.control.to_numpy()
+        J = case.control_integral
+        if J is None:
+            J, _ = integrate01(g)
+        var, ve = _variance(lambda x: f(x) - g(x), mean - J)
+        return mean, var / n, me, ve / n
+    if est == "roulette":
+        # X = f(ξ/P)/P if ξ < P else 0: Var = P ∫ (f/P − I)² dx + (1 − P) I²
+        P = case.survival
+        v, ve = _variance(lambda x: f(x) / P, mean)
+        var = P * v + (1 - P) * mean * mean
+        return mean, var / n, me, (P * ve + 2 * (1 - P) * abs(mean) * me) / n
+    raise AssertionError(est)
+
+
+def _ratio(f: Fn, p: Fn, s: Fn) -> Fn:
+    def g(u: np.ndarray) -> np.ndarray:
+        x = s(u)
+        with np.errstate(all="ignore"):
+            return f(x) / p(x)
+    return g
+
+
+# ---------------------------------------------------------------- 2-D
+
+def _gl_grid(panels: int, nodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes on [0,1] split into equal panels; also each node's panel."""
+    t, w = np.polynomial.legendre.leggauss(nodes)
+    t, w = (t + 1) / 2, w / 2
+    x = ((np.arange(panels)[:, None] + t[None, :]) / panels).ravel()
+    wx = np.tile(w / panels, panels)
+    return x, wx, np.repeat(np.arange(panels), nodes)
+
+
+def _moments_2d(case: Case, nodes: int) -> tuple[float, float]:
+    f = case.integrand.to_numpy("x", "y")
+    N = case.strata if case.estimator == "stratified" else 1
+    panels = N * max(1, 32 // N)
+    x, w, panel = _gl_grid(panels, nodes)
+    X, Y = np.meshgrid(x, x, indexing="ij")
+    F = np.broadcast_to(np.asarray(f(X, Y), dtype=np.float64), X.shape)
+    if not np.all(np.isfinite(F)):
+        raise CaseError(case.field_where("integrand"), "is not finite on [0,1]²",
+                        "2-D integrands must be bounded (give mean and variance for others)")
+    mean = float(w @ F @ w)
+    if case.estimator == "uniform":
+        return mean, float(w @ ((F - mean) ** 2) @ w) / case.samples
+    # N-rooks (Latin hypercube) with N points: Var = σ²/N + (N−1)/N · Cov(f(X1), f(X2)), where a pair
+    # of distinct design points has, per axis, density N/(N−1) off the same-stratum blocks.
+    stratum = panel * N // panels
+    sigma2 = float(w @ ((F - mean) ** 2) @ w)
+    G = (F - mean) * w[:, None] * w[None, :]          # centred: Cov = E[(f1−I)(f2−I)]
+    tot = G.sum() ** 2
+    both = np.zeros((N, N))
+    np.add.at(both, (stratum[:, None], stratum[None, :]), G)
+    same_x = float(np.sum(_block_sq(G, stratum, axis=0)))
+    same_y = float(np.sum(_block_sq(G, stratum, axis=1)))
+    same_xy = float(np.sum(both ** 2))
+    cov = (N / (N - 1)) ** 2 * (tot - same_x - same_y + same_xy) if N > 1 else 0.0
+    return mean, sigma2 / N + (N - 1) / N * cov
+
+
+def _block_sq(G: np.ndarray, stratum: np.ndarray, axis: int) -> np.ndarray:
+    """Σ_s (Σ over pairs whose `axis` coordinates share stratum s) = Σ_s Σ_{b,b'} (Σ_{a∈s} G_ab)(Σ_{a'∈s} G_a'b')."""
+    N = stratum.max() + 1
+    H = np.zeros((N, G.shape[1 - axis]))
+    if axis == 0:
+        np.add.at(H, stratum, G)
+    else:
+        np.add.at(H, stratum, G.T)
+    return H.sum(axis=1) ** 2
+
+
+def _derive_2d(case: Case) -> tuple[float, float, float, float]:
+    m1, v1 = _moments_2d(case, 12)
+    m2, v2 = _moments_2d(case, 24)
+    return m2, v2, abs(m2 - m1), abs(v2 - v1)

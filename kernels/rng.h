@@ -1,0 +1,160 @@
+/* rng.h: Philox4x32-10 (Salmon et al., SC'11) and conversions to uniforms in (0,1).
+ *
+ * Every random number is a pure function of (seed, case, trial, draw):
+ *   word d of trial t is word d % 4 of Philox4x32-10 at
+ *   counter = (t_lo, t_hi, d / 4, case_key), key = (seed_lo, seed_hi).
+ * So results do not depend on work-group size, launch size or lane count.
+ *
+ * Knobs (-D), defaults here:
+ *   LANES      trials computed together per work-item as OpenCL vectors (1, 4, 8, 16)
+ *   REAL_IS_DOUBLE  0: REAL = float, 24-bit uniforms; 1: REAL = double, 53-bit uniforms
+ */
+#ifndef MCH_RNG_H
+#define MCH_RNG_H
+
+#ifndef LANES
+#define LANES 16
+#endif
+#ifndef REAL_IS_DOUBLE
+#define REAL_IS_DOUBLE 0
+#endif
+
+#if REAL_IS_DOUBLE
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+#endif
+
+#define MCH_PASTE_(a, b) a##b
+#define MCH_PASTE(a, b) MCH_PASTE_(a, b)
+#if LANES == 1
+#define VEC(T) T
+#else
+#define VEC(T) MCH_PASTE(T, LANES)
+#endif
+#define CONVERT(T, x) MCH_PASTE(convert_, T)(x)
+
+#define uintv VEC(uint)
+#define ulongv VEC(ulong)
+#define intv VEC(int)
+#define longv VEC(long)
+#define doublev VEC(double)
+#if REAL_IS_DOUBLE
+#define REAL double
+#define REALV doublev
+#define MASKV longv      /* what comparisons of REALV return */
+#else
+#define REAL float
+#define REALV VEC(float)
+#define MASKV intv
+#endif
+
+#define PHILOX_M0 0xD2511F53u
+#define PHILOX_M1 0xCD9E8D57u
+#define PHILOX_W0 0x9E3779B9u
+#define PHILOX_W1 0xBB67AE85u
+
+/* mul_hi() is slow in PoCL (built from 16-bit products); a 64-bit product is not. */
+#define PHILOX_DEFINE(NAME, U, UL)                                                     \
+  typedef struct { U v[4]; } NAME##_block;                                             \
+  static inline NAME##_block NAME(U c0, U c1, U c2, U c3, uint k0, uint k1) {          \
+    for (int r = 0; r < 10; ++r) {                                                     \
+      UL p0 = CONVERT(UL, c0) * (ulong)PHILOX_M0;                                      \
+      UL p1 = CONVERT(UL, c2) * (ulong)PHILOX_M1;                                      \
+      U hi0 = CONVERT(U, p0 >> 32), lo0 = CONVERT(U, p0);                              \
+      U hi1 = CONVERT(U, p1 >> 32), lo1 = CONVERT(U, p1);                              \
+      c0 = hi1 ^ c1 ^ k0; c1 = lo1; c2 = hi0 ^ c3 ^ k1; c3 = lo0;                      \
+      k0 += PHILOX_W0; k1 += PHILOX_W1;                                                \
+    }                                                                                  \
+    NAME##_block b; b.v[0] = c0; b.v[1] = c1; b.v[2] = c2; b.v[3] = c3;                \
+    return b;                                                                          \
+  }
+
+PHILOX_DEFINE(philox4x32_10, uint, ulong)
+#if LANES > 1
+PHILOX_DEFINE(philox4x32_10v, uintv, ulongv)
+#else
+#define philox4x32_10v philox4x32_10
+#define philox4x32_10v_block philox4x32_10_block
+#endif
+
+/* 24 high bits, lowest forced to 1: strictly inside (0,1), so log(u) and log(1-u) are finite. */
+static inline float u01_float(uint x) { return convert_float((x >> 8) | 1u) * 0x1p-24f; }
+#if LANES > 1
+static inline VEC(float) u01_floatv(uintv x) { return CONVERT(VEC(float), (x >> 8) | 1u) * 0x1p-24f; }
+#else
+#define u01_floatv u01_float
+#endif
+#if REAL_IS_DOUBLE
+/* 53 bits from two words, lowest forced to 1. */
+static inline double u01_double(uint a, uint b) {
+  return convert_double(((((ulong)a) << 21) | (b >> 11)) | 1ul) * 0x1p-53;
+}
+#if LANES > 1
+static inline doublev u01_doublev(uintv a, uintv b) {
+  return CONVERT(doublev, ((CONVERT(ulongv, a) << 21) | CONVERT(ulongv, b >> 11)) | 1ul) * 0x1p-53;
+}
+#else
+#define u01_doublev u01_double
+#endif
+#endif
+
+/* One stream per trial; lane l of a work-item's vector is trial first + l. Draws are
+ * taken in the same order in every lane, so the buffer index is one scalar for all lanes.
+ * (Trial-major counters use the full 16-wide Philox; a block of four words per trial
+ * is wasted only on trials that draw fewer than four words.) */
+#if LANES == 1
+#define LANE_IOTA ((ulong)0)
+#elif LANES == 4
+#define LANE_IOTA ((ulong4)(0, 1, 2, 3))
+#elif LANES == 8
+#define LANE_IOTA ((ulong8)(0, 1, 2, 3, 4, 5, 6, 7))
+#elif LANES == 16
+#define LANE_IOTA ((ulong16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15))
+#else
+#error "LANES must be 1, 4, 8 or 16"
+#endif
+
+typedef struct {
+  uintv t0, t1;   /* trial index, low and high words */
+  uint block;     /* next Philox block of this trial */
+  uint case_key, k0, k1;
+  philox4x32_10v_block buf;
+  uint used;      /* words of buf already consumed (4 = empty) */
+} rng_t;
+
+static inline rng_t rng_init(ulong first_trial, uint case_key, ulong seed) {
+  rng_t r;
+  ulongv t = (ulongv)(first_trial) + LANE_IOTA;
+  r.t0 = CONVERT(uintv, t);
+  r.t1 = CONVERT(uintv, t >> 32);
+  r.block = 0; r.case_key = case_key;
+  r.k0 = (uint)seed; r.k1 = (uint)(seed >> 32);
+  r.used = 4;
+  return r;
+}
+
+static inline uintv next_u32(rng_t *r) {
+  if (r->used == 4) {
+    r->buf = philox4x32_10v(r->t0, r->t1, (uintv)(r->block), (uintv)(r->case_key), r->k0, r->k1);
+    r->block += 1; r->used = 0;
+  }
+  uint i = r->used++;
+  return i == 0 ? r->buf.v[0] : i == 1 ? r->buf.v[1] : i == 2 ? r->buf.v[2] : r->buf.v[3];
+}
+
+/* A REAL uniform in (0,1): one word in float, two in double. */
+static inline REALV next_uniform(rng_t *r) {
+#if REAL_IS_DOUBLE
+  uintv a = next_u32(r);
+  uintv b = next_u32(r);
+  return u01_doublev(a, b);
+#else
+  return u01_floatv(next_u32(r));
+#endif
+}
+
+/* An integer uniform in [0, n): the high word of a 64-bit product (bias <= n / 2^32). */
+static inline uintv next_below(rng_t *r, uint n) {
+  return CONVERT(uintv, (CONVERT(ulongv, next_u32(r)) * (ulong)n) >> 32);
+}
+
+#endif
