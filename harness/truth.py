@@ -184,7 +184,7 @@ def mis_weights(case: Case, x: np.ndarray) -> np.ndarray:
 def _check_mis_weights(case: Case, f: Fn) -> None:
     w = mis_weights(case, _GRID)
     fx = _grid_eval(f, _GRID)
-    s = w.sum(axis=0)
+    s = np.nan_to_num(w.sum(axis=0))     # 0/0 where every pdf is zero: no weight at all
     bad = (np.abs(fx) > 0) & ~(np.abs(s - 1.0) <= 1e-9)
     if np.any(bad):
         x0 = _GRID[bad][0]

@@ -1,0 +1,130 @@
+"""The command line end to end: the built-in suites, the broken twins, and every kind of
+bad input with its one-line message and exit code."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from harness.errors import EXIT_BAD_INPUT, EXIT_BUILD, EXIT_DEVICE
+
+
+def cli(*args, env=None, cwd=None):
+    e = {**os.environ, **(env or {})}
+    return subprocess.run([sys.executable, "-m", "harness", *args], capture_output=True, text=True, env=e, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def integrals(tmp_path_factory):
+    d = tmp_path_factory.mktemp("run")
+    r = cli("run", "integrals", "--json", str(d / "r.json"), "--html", str(d / "r.html"))
+    return r, json.loads((d / "r.json").read_text()), (d / "r.html").read_text()
+
+
+def test_integrals_suite_passes(integrals):
+    r, result, _ = integrals
+    assert r.returncode == 0, r.stdout + r.stderr
+    h = result["harness"]
+    assert h["pocl"] and h["device"] and h["seed"] == 20261214 and h["alpha"] == 0.01
+    estimators = {c["estimator"] for c in result["cases"]}
+    assert estimators == {"uniform", "stratified", "importance", "mis", "control_variate", "roulette", "kernel"}
+    for c in result["cases"]:
+        assert c["verdict"] == "pass", c
+        for key in ("id", "checks", "trials", "samples", "mean", "std_error", "expected_mean", "variance",
+                    "expected_variance", "variance_interval", "non_finite", "detectable_bias", "seconds",
+                    "trials_per_second"):
+            assert key in c
+        # default trial counts resolve a bias of 0.5 % of the mean, after Holm over the run
+        assert c["detectable_relative_bias"] <= 0.005, c["id"]
+        assert {k["name"] for k in c["checks"]} == {"finite", "bias", "variance"}
+    infinite = next(c for c in result["cases"] if c["id"] == "uniform-inverse-sqrt")
+    assert infinite["expected_variance"] == "inf" and infinite["variance_outcome"] == "infinite"
+
+
+def test_html_report_is_self_contained(integrals):
+    _, result, html = integrals
+    assert html.startswith("<!DOCTYPE html>") and 'id="summary"' in html
+    assert "http://" not in html and "https://" not in html and "<script" not in html
+    for c in result["cases"]:
+        assert c["id"] in html
+    assert "✔ pass" in html
+
+
+def test_broken_twins_fail(tmp_path):
+    r = cli("run", "integrals-broken", "--json", str(tmp_path / "b.json"))
+    assert r.returncode == 1, r.stdout + r.stderr
+    cases = json.loads((tmp_path / "b.json").read_text())["cases"]
+    families = {c["estimator"] for c in cases}
+    assert families == {"uniform", "stratified", "importance", "mis", "control_variate", "roulette", "kernel"}
+    for c in cases:
+        assert c["verdict"] == "fail", c["id"]
+    by_id = {c["id"]: c for c in cases}
+    # the variance-only defects are caught by the variance check, not by luck in the bias check
+    for cid in ("broken-uniform-shared-sample", "broken-control-independent"):
+        outcomes = {k["name"]: k["outcome"] for k in by_id[cid]["checks"]}
+        assert outcomes["variance"] == "fail" and outcomes["bias"] == "pass", cid
+
+
+def write(tmp_path, text, name="cases.toml"):
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text))
+    return str(p)
+
+
+BAD = {
+    "toml": ("[[case]\nid = 1", "not valid TOML"),
+    "unknown-field": ('[[case]]\nid = "a"\nestimator = "uniform"\nintegrand = "x"\nsampels = 3', "field 'sampels'"),
+    "unknown-estimator": ('[[case]]\nid = "a"\nestimator = "uniformm"\nintegrand = "x"', "did you mean 'uniform'"),
+    "expression": ('[[case]]\nid = "a"\nestimator = "uniform"\nintegrand = "x^2"', "field 'integrand'"),
+    "eval-attempt": ('[[case]]\nid = "a"\nestimator = "uniform"\nintegrand = "__import__(os)"', "field 'integrand'"),
+    "pdf-zero": ('[[case]]\nid = "a"\nestimator = "importance"\nintegrand = "1"\npdf = "8*max(0, x - 0.5)"\n'
+                 'sample = "0.5 + sqrt(u)/2"', "is zero at"),
+    "pdf-norm": ('[[case]]\nid = "a"\nestimator = "importance"\nintegrand = "x"\npdf = "x"\nsample = "sqrt(2*u)"',
+                 "integrates to"),
+    "inverse-cdf": ('[[case]]\nid = "a"\nestimator = "importance"\nintegrand = "x"\npdf = "2*x"\nsample = "u"',
+                    "does not invert"),
+    "missing-field": ('[[case]]\nid = "a"\nestimator = "roulette"\nintegrand = "x"', "field 'survival'"),
+    "survival": ('[[case]]\nid = "a"\nestimator = "roulette"\nintegrand = "x"\nsurvival = 1.5', "field 'survival'"),
+    "kernel-no-mean": ('[[case]]\nid = "a"\nestimator = "kernel"\nsource = "return 1;"', "field 'mean'"),
+    "duplicate-id": ('[[case]]\nid = "a"\nestimator = "uniform"\nintegrand = "x"\n'
+                     '[[case]]\nid = "a"\nestimator = "uniform"\nintegrand = "x"', "duplicate id"),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(BAD))
+def test_bad_case_files(tmp_path, kind):
+    text, words = BAD[kind]
+    path = write(tmp_path, text)
+    r = cli("run", path)
+    assert r.returncode == EXIT_BAD_INPUT, r.stdout + r.stderr
+    msg = r.stderr.strip()
+    assert len(msg.splitlines()) == 1 and "cases.toml" in msg and words in msg, msg
+    assert "Traceback" not in r.stderr
+
+
+def test_bad_arguments_and_missing_file(tmp_path):
+    r = cli("run", "integrals", "--alpha", "2")
+    assert r.returncode == EXIT_BAD_INPUT and "--alpha" in r.stderr
+    r = cli("run", "integralz")
+    assert r.returncode == EXIT_BAD_INPUT and "did you mean the suite 'integrals'" in r.stderr
+
+
+def test_kernel_that_does_not_compile(tmp_path):
+    path = write(tmp_path, '[[case]]\nid = "k"\nestimator = "kernel"\nmean = 0.5\n'
+                           'source = "REAL u = next_uniform(rng);\\nreturn u + undefined_thing;"\n')
+    r = cli("run", path)
+    assert r.returncode == EXIT_BUILD, r.stdout + r.stderr
+    assert "case 'k'" in r.stderr and "undefined_thing" in r.stderr and "k.source:2" in r.stderr
+
+
+def test_no_opencl_platform():
+    r = cli("run", "integrals", env={"MC_HARNESS_PLATFORM": "no-such-platform"})
+    assert r.returncode == EXIT_DEVICE and "install PoCL" in r.stderr
+
+
+def test_list():
+    r = cli("list")
+    assert r.returncode == 0 and "integrals:" in r.stdout and "integrals-broken:" in r.stdout
+    assert "mis-balance" in r.stdout

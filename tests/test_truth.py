@@ -1,0 +1,118 @@
+"""Truth derivation against closed forms, and the theory checks that refuse bad cases."""
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+from harness.cases import load
+from harness.errors import CaseError
+from harness.truth import check_theory, derive
+
+
+def case(tmp_path, body):
+    p = tmp_path / "c.toml"
+    p.write_text(textwrap.dedent(body))
+    return load(p).cases[0]
+
+
+def test_uniform_closed_form(tmp_path):
+    t = derive(case(tmp_path, '[[case]]\nid="a"\nestimator="uniform"\nintegrand="x**2"\nsamples=4\n'))
+    assert t.mean == pytest.approx(1 / 3, rel=1e-13)
+    assert t.variance == pytest.approx((1 / 5 - 1 / 9) / 4, rel=1e-12)
+
+
+def test_stratified_closed_form(tmp_path):
+    N = 8
+    t = derive(case(tmp_path, f'[[case]]\nid="a"\nestimator="stratified"\nintegrand="x"\nstrata={N}\n'))
+    # one uniform point per stratum of width 1/N: Var(x_i) = 1/(12 N²); mean of N of them: 1/(12 N³)
+    assert t.variance == pytest.approx(1 / (12 * N ** 3), rel=1e-12)
+
+
+def test_importance_zero_variance_and_infinite_variance(tmp_path):
+    t = derive(case(tmp_path, '''
+        [[case]]
+        id = "a"
+        estimator = "importance"
+        integrand = "2*x"
+        pdf = "2*x"
+        sample = "sqrt(u)"
+        '''))
+    assert t.mean == pytest.approx(1.0) and t.variance == 0.0
+    t = derive(case(tmp_path, '[[case]]\nid="b"\nestimator="uniform"\nintegrand="1/sqrt(x)"\n'))
+    assert t.mean == pytest.approx(2.0, rel=1e-12) and math.isinf(t.variance)
+
+
+def test_roulette_and_control_variate(tmp_path):
+    t = derive(case(tmp_path, '[[case]]\nid="a"\nestimator="roulette"\nintegrand="x"\nsurvival=0.25\n'))
+    assert t.variance == pytest.approx((1 / 3) / 0.25 - 0.25, rel=1e-12)     # E[X²] = ∫f²/P
+    t = derive(case(tmp_path, '[[case]]\nid="a"\nestimator="control_variate"\nintegrand="x**2"\ncontrol="x"\n'))
+    d = np.polynomial.Polynomial([0, -1, 1])       # f − g = x² − x
+    v = (d ** 2).integ()(1) - d.integ()(1) ** 2
+    assert t.variance == pytest.approx(v, rel=1e-12)
+
+
+def test_mis_balance_closed_form(tmp_path):
+    # f = 1, p1 = 1, p2 = 2x, balance: σ² = ∫ 1/(1+2x) dx − Σ_i (∫ p_i/(1+2x))²
+    t = derive(case(tmp_path, '''
+        [[case]]
+        id = "a"
+        estimator = "mis"
+        integrand = "1"
+        heuristic = "balance"
+        techniques = [ { pdf = "1", sample = "u" }, { pdf = "2*x", sample = "sqrt(u)" } ]
+        '''))
+    a = math.log(3) / 2                       # ∫ 1/(1+2x)
+    b = 1 - a                                 # ∫ 2x/(1+2x)
+    assert t.mean == pytest.approx(1.0, rel=1e-12)
+    assert t.variance == pytest.approx(a - a * a - b * b, rel=1e-9)
+
+
+def test_nrooks_variance_against_simulation(tmp_path):
+    c = case(tmp_path, '[[case]]\nid="a"\nestimator="stratified"\nintegrand="exp(-x*y) + x*y**2"\nstrata=4\n')
+    t = derive(c)
+    rng = np.random.default_rng(5)
+    f = c.integrand.to_numpy("x", "y")
+    n, N = 400_000, 4
+    px = np.argsort(rng.random((n, N)), axis=1)
+    x = (np.arange(N) + rng.random((n, N))) / N
+    y = (px + rng.random((n, N))) / N
+    est = f(x, y).mean(axis=1)
+    assert est.mean() == pytest.approx(t.mean, abs=5 * est.std() / math.sqrt(n))
+    assert est.var() == pytest.approx(t.variance, rel=0.02)
+
+
+@pytest.mark.parametrize("body, field, words", [
+    ('integrand="x"\npdf="x"\nsample="sqrt(2*u)"', "pdf", "integrates to 0.5"),
+    ('integrand="x"\npdf="3*x - 0.5"\nsample="u"', "pdf", "negative"),
+    ('integrand="1"\npdf="2*x"\nsample="sqrt(u)"', "pdf", None),
+    ('integrand="1 + x"\npdf="4*max(0, x - 0.5)*2"\nsample="0.5 + sqrt(u)/2"', "pdf", "zero at"),
+    ('integrand="x"\npdf="2*x"\nsample="u"', "sample", "does not invert"),
+])
+def test_theory_violations_are_refused(tmp_path, body, field, words):
+    c = case(tmp_path, f'[[case]]\nid="a"\nestimator="importance"\n{body}\n')
+    if words is None:     # a valid case (pdf zero only at a point where f is 1: measure zero)
+        check_theory(c)
+        return
+    with pytest.raises(CaseError) as e:
+        check_theory(c)
+    assert f"field '{field}'" in str(e.value) and words in str(e.value) and "c.toml" in str(e.value)
+
+
+def test_mis_weights_that_cannot_sum_to_one(tmp_path):
+    c = case(tmp_path, '''
+        [[case]]
+        id = "a"
+        estimator = "mis"
+        integrand = "1"
+        heuristic = "balance"
+        techniques = [ { pdf = "8*max(0, x - 0.5)", sample = "0.5 + sqrt(u)/2" } ]
+        ''')
+    with pytest.raises(CaseError, match="weights sum to 0"):
+        check_theory(c)
+
+
+def test_wrong_control_integral(tmp_path):
+    c = case(tmp_path, '[[case]]\nid="a"\nestimator="control_variate"\nintegrand="x"\ncontrol="x"\ncontrol_integral=0.4\n')
+    with pytest.raises(CaseError, match="control_integral"):
+        check_theory(c)
