@@ -101,8 +101,10 @@ class TailDiagnostic:
 
 
 def hill(exceedances: np.ndarray, k: int = TAIL_K) -> tuple[float, float, int]:
+    """Hill's estimator from the k largest of the chunks' extremes; k stays well below the
+    number of chunks, so the largest extremes are (nearly always) the largest trials."""
     x = np.sort(exceedances[exceedances > 0])[::-1]
-    k = min(k, x.size - 1)
+    k = min(k, exceedances.size // 8, x.size - 1)
     if k < 8:
         return 0.0, 0.0, max(k, 0)
     xi = float(np.mean(np.log(x[:k] / x[k])))

@@ -12,7 +12,7 @@ from .statistics import BATCHES, BiasTest, TailDiagnostic, VarianceTest, bias_te
 # What the arithmetic of each precision cannot resolve, relative to the mean: a bias this
 # small is rounding (of f/p in float, say), and a zero-variance estimator's variance
 # is at most its square. Both are far below the 0.5 % the default trial counts resolve.
-RESOLUTION = {"float": 2.0 ** -18, "double": 2.0 ** -46}
+RESOLUTION = {"float": 2.0 ** -22, "double": 2.0 ** -50}
 
 
 @dataclass(frozen=True)
