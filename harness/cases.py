@@ -17,7 +17,8 @@ from .expr import Expr, ExprError, parse
 
 SUITES_DIR = Path(__file__).parent / "suites"
 
-ESTIMATORS = ("uniform", "stratified", "importance", "mis", "control_variate", "roulette", "kernel")
+ESTIMATORS = ("uniform", "stratified", "importance", "mis", "control_variate", "roulette", "kernel", "walk")
+WALK_METHODS = ("truncated", "roulette", "collision", "next_event")
 HEURISTICS = ("average", "maximum", "balance", "power")
 PRECISIONS = ("float", "double")
 # A planted bug per family, so tests can show the checks catch it (see kernels/integrals.cl).
@@ -29,9 +30,12 @@ DEFECTS = {
     "control_variate": ("independent_control",),
     "roulette": ("no_survival_division",),
     "kernel": (),
+    "walk": ("no_survival_division", "source_twice", "skips_last_vertex"),
 }
+_WALK_DEFECT_METHOD = {"no_survival_division": "roulette", "source_twice": "next_event",
+                       "skips_last_vertex": "collision"}
 
-_COMMON = {"id", "estimator", "description", "precision", "mean", "variance", "trials", "defect"}
+_COMMON = {"id", "estimator", "description", "precision", "mean", "variance", "trials", "defect", "expect"}
 _FIELDS = {
     "uniform": {"integrand", "samples"},
     "stratified": {"integrand", "strata"},
@@ -40,6 +44,7 @@ _FIELDS = {
     "control_variate": {"integrand", "control", "control_integral", "samples"},
     "roulette": {"integrand", "survival", "samples"},
     "kernel": {"source", "samples"},
+    "walk": {"source", "kernel", "at", "method", "depth", "survival", "sampling", "next_event"},
 }
 _REQUIRED = {
     "uniform": {"integrand"},
@@ -49,6 +54,7 @@ _REQUIRED = {
     "control_variate": {"integrand", "control"},
     "roulette": {"integrand", "survival"},
     "kernel": {"source", "mean"},
+    "walk": {"source", "kernel", "at", "method"},
 }
 _TECHNIQUE_FIELDS = {"pdf", "sample", "samples"}
 MAX_SAMPLES = 1 << 16
@@ -84,7 +90,19 @@ class Case:
     precision: str = "float"
     trials: int | None = None
     defect: str = ""
+    expect: str = ""                # "biased": the estimator is known to be biased (truncated walks)
     description: str = ""
+    # random walks (estimator = "walk"): f(x) = g(x) + ∫ K(x,y) f(y) dy at x = at
+    walk_source: Expr | None = None         # g, in x
+    walk_kernel: Expr | None = None         # K, in x and y
+    at: float = 0.5
+    method: str = ""
+    depth: int = 0
+    walk_survival: Expr | None = None       # P, in x (a constant is an expression too)
+    sampling_pdf: Expr | None = None        # p(y | x), in x and y
+    sampling_sample: Expr | None = None     # its inverse CDF, in x and u
+    nee_pdf: Expr | None = None             # q, in x
+    nee_sample: Expr | None = None          # its inverse CDF, in u
 
     @property
     def dims(self) -> int:
@@ -103,6 +121,8 @@ class Case:
             return sum(t.samples for t in self.techniques)
         if self.estimator == "stratified":
             return self.strata * self.dims
+        if self.estimator == "walk":
+            return 3
         per = self.dims * (2 if self.defect == "independent_control" else 1)
         return self.samples * per
 
@@ -236,6 +256,12 @@ def _case(t: dict[str, Any], label: str, index: int) -> Case:
                         f"defects of this family: {', '.join(DEFECTS[est]) or 'none'}")
     kw["defect"] = defect
 
+    expect = t.get("expect", "")
+    if expect not in ("", "biased"):
+        raise CaseError(at("expect"), f"must be 'biased' if given, got {expect!r}")
+    kw["expect"] = expect
+    if est == "walk":
+        return Case(**kw, **_walk_fields(t, at, expr, integer))
     if est != "kernel":
         kw["integrand"] = expr("integrand", ("x", "y") if est in ("uniform", "stratified") else ("x",))
     if "samples" in _FIELDS[est]:
@@ -290,3 +316,61 @@ def _case(t: dict[str, Any], label: str, index: int) -> Case:
     if kw.get("integrand") is not None and "y" in kw["integrand"].variables and est not in ("uniform", "stratified"):
         raise CaseError(at("integrand"), "2-D integrands (using y) are supported by uniform and stratified only")
     return Case(**kw)
+
+
+def _walk_fields(t: dict[str, Any], at, expr, integer) -> dict[str, Any]:
+    kw: dict[str, Any] = {}
+    method = t["method"]
+    if method not in WALK_METHODS:
+        hint = difflib.get_close_matches(str(method), WALK_METHODS, n=1)
+        raise CaseError(at("method"), f"unknown method {method!r}",
+                        f"did you mean {hint[0]!r}?" if hint else f"use one of {', '.join(WALK_METHODS)}")
+    kw["method"] = method
+    kw["walk_source"] = expr("source", ("x",))
+    kw["walk_kernel"] = expr("kernel", ("x", "y"))
+    point = t["at"]
+    if isinstance(point, bool) or not isinstance(point, (int, float)) or not 0 <= point <= 1:
+        raise CaseError(at("at"), f"must be a number in [0, 1], got {point!r}")
+    kw["at"] = float(point)
+    if method == "truncated":
+        if "depth" not in t:
+            raise CaseError(at("depth"), "required for method 'truncated' but missing", "add depth = ...")
+        kw["depth"] = integer("depth", 0, 0, 100000)
+        for f in ("survival", "next_event"):
+            if f in t:
+                raise CaseError(at(f), "a truncated walk has no roulette or next-event estimation")
+    elif "depth" in t:
+        raise CaseError(at("depth"), f"only method 'truncated' takes depth (method is {method!r})")
+    if method in ("roulette", "collision", "next_event"):
+        if "survival" not in t:
+            raise CaseError(at("survival"), f"required for method {method!r} but missing",
+                            "add survival = P (a number or an expression in x)")
+        sv = t["survival"]
+        if isinstance(sv, bool) or not isinstance(sv, (int, float, str)):
+            raise CaseError(at("survival"), f"must be a number or an expression in x, got {sv!r}")
+        if not isinstance(sv, str) and not 0 < sv <= 1:
+            raise CaseError(at("survival"), f"must be in (0, 1], got {sv!r}")
+        kw["walk_survival"] = expr("survival", ("x",), str(float(sv)) if not isinstance(sv, str) else sv)
+    sampling = t.get("sampling")
+    if sampling is None:
+        if method in ("collision", "next_event"):
+            raise CaseError(at("sampling"), f"required for method {method!r}: the subcritical walk samples "
+                            "y from K(x,y)/P(x)", 'add sampling = { pdf = "...", sample = "..." }')
+        sampling = {"pdf": "1", "sample": "u"}
+    if not isinstance(sampling, dict) or set(sampling) != {"pdf", "sample"}:
+        raise CaseError(at("sampling"), f"must be a table {{pdf, sample}}, got {sampling!r}")
+    kw["sampling_pdf"] = expr("", ("x", "y"), sampling["pdf"], "sampling.pdf")
+    kw["sampling_sample"] = expr("", ("x", "u"), sampling["sample"], "sampling.sample")
+    nee = t.get("next_event")
+    if method == "next_event":
+        if not isinstance(nee, dict) or set(nee) != {"pdf", "sample"}:
+            raise CaseError(at("next_event"), "method 'next_event' needs next_event = { pdf = q(x), sample = "
+                            "inverse CDF in u }, with q shaped like the source")
+        kw["nee_pdf"] = expr("", ("x",), nee["pdf"], "next_event.pdf")
+        kw["nee_sample"] = expr("", ("u",), nee["sample"], "next_event.sample")
+    elif nee is not None:
+        raise CaseError(at("next_event"), f"only method 'next_event' takes next_event (method is {method!r})")
+    defect = t.get("defect", "")
+    if defect and _WALK_DEFECT_METHOD[defect] != method:
+        raise CaseError(at("defect"), f"defect {defect!r} belongs to method {_WALK_DEFECT_METHOD[defect]!r}")
+    return kw

@@ -31,6 +31,8 @@ _EST = {"uniform": 1, "stratified": 2, "importance": 3, "mis": 4, "control_varia
 _DEFECT = {"": 0, "shared_sample": 1, "overlapping_strata": 2, "no_pdf_division": 3,
            "weights_above_one": 4, "independent_control": 5, "no_survival_division": 6}
 _HEURISTIC = {"average": 1, "maximum": 2, "balance": 3, "power": 4}
+_METHOD = {"truncated": 1, "roulette": 2, "collision": 3, "next_event": 4}
+_WALK_DEFECT = {"": 0, "no_survival_division": 1, "source_twice": 2, "skips_last_vertex": 3}
 
 
 def _headers_hash() -> str:
@@ -47,6 +49,8 @@ class KernelSpec:
     source: str
     defines: tuple[tuple[str, str], ...]
     path: str                      # "vector" (LANES lanes per work-item) or "scalar"
+    entry: str = "run_trials"      # the kernel function
+    words: int = 8                 # doubles each work-item writes
 
     @property
     def lanes(self) -> int:
@@ -66,7 +70,9 @@ def _lit(v: float, precision: str) -> str:
 
 
 def spec_for(case: Case) -> KernelSpec:
-    """Specialise integrals.cl to one case."""
+    """Specialise integrals.cl (or walks.cl) to one case."""
+    if case.estimator == "walk":
+        return _walk_spec(case)
     prec = case.precision
     path = "vector"
     lanes = LANES[prec]
@@ -122,6 +128,29 @@ def spec_for(case: Case) -> KernelSpec:
         J = case.control_integral if case.control_integral is not None else integrate01(case.control.to_numpy())[0]
         d["CONTROL_INTEGRAL"] = _lit(J, "double")
     return KernelSpec(source, tuple(d.items()), path)
+
+
+def _walk_spec(case: Case) -> KernelSpec:
+    prec = case.precision
+    fns: list[str] = []
+
+    def fn(name: str, args: str, expr) -> None:
+        fns.append(f"static inline REALV {name}({args}) {{ return {expr.to_c(prec)}; }}")
+
+    fn("source", "REALV x", case.walk_source)
+    fn("kern", "REALV x, REALV y", case.walk_kernel)
+    if case.walk_survival is not None:
+        fn("survival", "REALV x", case.walk_survival)
+    fn("sampling_pdf", "REALV x, REALV y", case.sampling_pdf)
+    fn("sampling_sample", "REALV x, REALV u", case.sampling_sample)
+    if case.nee_pdf is not None:
+        fn("nee_pdf", "REALV x", case.nee_pdf)
+        fn("nee_sample", "REALV u", case.nee_sample)
+    source = "#include \"rng.h\"\n#include \"moments.h\"\n" + "\n".join(fns) + "\n#include \"walks.cl\"\n"
+    d = {"LANES": str(LANES[prec]), "REAL_IS_DOUBLE": "1" if prec == "double" else "0", "CHUNK": str(CHUNK),
+         "METHOD": str(_METHOD[case.method]), "DEPTH": str(case.depth), "AT": _lit(case.at, "double"),
+         "DEFECT": str(_WALK_DEFECT[case.defect])}
+    return KernelSpec(source, tuple(d.items()), "vector", entry="run_walks", words=12)
 
 
 class Device:

@@ -8,7 +8,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from . import __version__
+from . import __version__, series
 from .verdicts import CaseVerdict, detectable_bias, family_size
 
 SCHEMA = 1
@@ -67,6 +67,10 @@ def case_json(v: CaseVerdict, alpha: float, m: int) -> dict[str, Any]:
         "trials_per_second": _num(r.trials_per_second),
         "kernel_path": r.spec.path,
         "lanes": r.spec.lanes,
+        "expect": c.expect or None,
+        "estimator_mean": _num(t.estimator_mean),
+        **({"method": c.method, "at": c.at} if c.estimator == "walk" else {}),
+        **({k: _num(x) for k, x in v.walk.items()} if v.walk else {}),
     }
 
 

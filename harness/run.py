@@ -53,6 +53,7 @@ class CaseRun:
     trials: int
     chunks: Moments
     seconds: float          # device time of the trials, builds excluded
+    extra: np.ndarray | None = None   # per-chunk words beyond the moments (walk lengths)
 
     @property
     def trials_per_second(self) -> float:
@@ -65,15 +66,16 @@ def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
     cl = device.cl
     spec = spec_for(case)
     prg = device.build(spec, case.where)
-    kernel = cl.Kernel(prg, "run_trials")
+    kernel = cl.Kernel(prg, spec.entry)
     trials = round_trials(trials)
     n_chunks = trials // CHUNK
     if launch_chunks is None:
-        launch_chunks = max(1, DRAWS_PER_LAUNCH // (CHUNK * max(1, case.draws_per_trial)))
+        draws = case.draws_per_trial * (1 + (truth.mean_steps or 0))
+        launch_chunks = max(1, int(DRAWS_PER_LAUNCH // (CHUNK * max(1, draws))))
     launch_chunks = max(local_size, (launch_chunks // local_size) * local_size)
     launch_chunks = min(launch_chunks, math.ceil(n_chunks / local_size) * local_size)
-    rec = np.empty((n_chunks, WORDS), dtype=np.float64)
-    buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, launch_chunks * WORDS * 8)
+    rec = np.empty((n_chunks, spec.words), dtype=np.float64)
+    buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, launch_chunks * spec.words * 8)
     shift = np.float64(truth.mean if math.isfinite(truth.mean) else 0.0)
     t0 = time.perf_counter()
     for first in range(0, n_chunks, launch_chunks):
@@ -85,4 +87,5 @@ def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
         if progress:
             progress((first + count) / n_chunks)
     seconds = time.perf_counter() - t0
-    return CaseRun(case, truth, spec, trials, Moments.from_chunks(rec, float(shift)), seconds)
+    return CaseRun(case, truth, spec, trials, Moments.from_chunks(rec[:, :WORDS], float(shift)), seconds,
+                   rec[:, WORDS:] if spec.words > WORDS else None)

@@ -40,6 +40,8 @@ class Truth:
     variance_source: str            # "derived", "case" or "unknown"
     mean_error: float = 0.0         # quadrature error estimate
     variance_error: float = 0.0
+    estimator_mean: float | None = None   # E[trial] when the estimator is biased by design (truncated walks)
+    mean_steps: float | None = None       # walks: expected steps per walk
 
 
 class Divergent(Exception):
@@ -97,6 +99,9 @@ def _grid_eval(fn: Fn, x: np.ndarray) -> np.ndarray:
 def check_theory(case: Case) -> None:
     """Refuse, with a clear message, a case whose estimator the theory says is invalid."""
     if case.estimator == "kernel":
+        return
+    if case.estimator == "walk":
+        _check_walk(case)
         return
     f = case.integrand.to_numpy("x", "y") if case.dims == 2 else case.integrand.to_numpy("x")
     if case.dims == 1:
@@ -197,9 +202,20 @@ def _check_mis_weights(case: Case, f: Fn) -> None:
 # ---------------------------------------------------------------- derivation
 
 def derive(case: Case) -> Truth:
-    """The true mean and one trial's analytic variance (THEORY.md §1-5, §7)."""
+    """The true mean and one trial's analytic variance (THEORY.md §1-5, §7; walks §6-8)."""
     if case.estimator == "kernel":
         return Truth(case.mean, case.variance, "case", "case" if case.variance is not None else "unknown")
+    if case.estimator == "walk":
+        from .nystrom import derive_walk
+        w = derive_walk(case)
+        return Truth(
+            mean=case.mean if case.mean is not None else w.solution,
+            variance=case.variance if case.variance is not None else w.variance,
+            mean_source="case" if case.mean is not None else "derived",
+            variance_source="case" if case.variance is not None else "derived",
+            mean_error=w.solution_error, variance_error=w.variance_error,
+            estimator_mean=w.estimator_mean if w.estimator_mean != w.solution else None,
+            mean_steps=w.mean_steps)
     try:
         if case.dims == 2:
             mean, var, me, ve = _derive_2d(case)
@@ -358,3 +374,46 @@ def _derive_2d(case: Case) -> tuple[float, float, float, float]:
     m1, v1 = _moments_2d(case, 12)
     m2, v2 = _moments_2d(case, 24)
     return m2, v2, abs(m2 - m1), abs(v2 - v1)
+
+
+_X_PROBES = np.array([1e-9, 0.01, 0.137, 0.25, 0.5, 0.618, 0.75, 0.9, 1 - 1e-9])
+
+
+def _check_walk(case: Case) -> None:
+    K = case.walk_kernel.to_numpy("x", "y")
+    g = case.walk_source.to_numpy("x")
+    gx = _grid_eval(g, _GRID)
+    if not np.all(np.isfinite(gx)):
+        raise CaseError(case.field_where("source"), f"is not finite at x = {_GRID[~np.isfinite(gx)][0]:.6g}")
+    if case.walk_survival is not None:
+        P = _grid_eval(case.walk_survival.to_numpy("x"), _GRID)
+        if not np.all((P > 0) & (P <= 1)):
+            x0 = _GRID[~((P > 0) & (P <= 1))][0]
+            raise CaseError(case.field_where("survival"), f"must lie in (0, 1] but is {float(P[_GRID == x0][0]):.6g} "
+                            f"at x = {x0:.6g}")
+    pf = case.sampling_pdf.to_numpy("x", "y")
+    sf = case.sampling_sample.to_numpy("x", "u")
+    for x0 in _X_PROBES:
+        kx = (lambda y, x0=x0: K(np.full_like(y, x0), y))
+        try:
+            _check_density(case, "sampling.pdf", "sampling.sample",
+                           lambda y, x0=x0: pf(np.full_like(np.asarray(y, dtype=float), x0), y),
+                           lambda u, x0=x0: sf(np.full_like(np.asarray(u, dtype=float), x0), u), kx)
+        except CaseError as e:
+            raise CaseError(e.where, f"{e.problem} (for the walk at x = {x0:.6g}, the density is over y)", e.fix) from None
+        if case.method in ("collision", "next_event"):
+            # the subcritical walk: K(x, y) = P(x) p(y|x), so every weight is 1
+            y = _GRID
+            lhs = _grid_eval(kx, y)
+            rhs = float(_grid_eval(case.walk_survival.to_numpy("x"), np.array([x0]))[0]) * _grid_eval(
+                lambda yy: pf(np.full_like(yy, x0), yy), y)
+            bad = np.abs(lhs - rhs) > 1e-9 * np.maximum(np.abs(lhs), 1e-300) + 1e-300
+            if np.any(bad):
+                y0 = y[bad][0]
+                raise CaseError(case.field_where("sampling"),
+                                f"K(x,y) = {float(lhs[bad][0]):.9g} but P(x)·p(y|x) = {float(rhs[bad][0]):.9g} at "
+                                f"x = {x0:.6g}, y = {y0:.6g}: method {case.method!r} needs the subcritical walk",
+                                "give survival = ∫K(x,y)dy and sampling.pdf = K(x,y)/survival")
+    if case.method == "next_event":
+        _check_density(case, "next_event.pdf", "next_event.sample", case.nee_pdf.to_numpy("x"),
+                       case.nee_sample.to_numpy("u"), g)

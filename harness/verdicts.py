@@ -3,6 +3,8 @@ procedure holding the family-wise false-alarm rate of the whole run at α."""
 from __future__ import annotations
 
 import math
+
+import numpy as np
 from dataclasses import dataclass, field, replace
 
 from .moments import Moments
@@ -32,6 +34,7 @@ class CaseVerdict:
     variance: VarianceTest
     tail: TailDiagnostic
     checks: tuple[Check, ...] = field(default_factory=tuple)
+    walk: dict | None = None
 
     @property
     def verdict(self) -> str:
@@ -50,7 +53,8 @@ def examine(run: CaseRun) -> CaseVerdict:
     batches = chunks.batches(BATCHES)
     truth = run.truth
     res = RESOLUTION[run.case.precision] * abs(truth.mean)
-    bias = bias_test(batches, truth.mean, res)
+    expected = truth.estimator_mean if truth.estimator_mean is not None else truth.mean
+    bias = bias_test(batches, expected, res)
     tail = tail_diagnostic(chunks, total)
     tol = max(res * res, 1e-300)
     var = variance_test(total, truth.variance, tail, tol)
@@ -68,19 +72,54 @@ def examine(run: CaseRun) -> CaseVerdict:
         checks.append(Check("variance", "not_applicable", None, var.reason))
     else:
         checks.append(Check("variance", "fail", None, var.reason))
-    return CaseVerdict(run, total, bias, var, tail, tuple(checks))
+    if truth.estimator_mean is not None:
+        # biased by design (a truncated walk): its mean is checked against its own expectation
+        # above, and here against the solution, where the bias should show
+        sol = bias_test(batches, truth.mean, res)
+        checks.append(Check("solution", "pending", sol.p_value,
+                            f"against the solution f = {truth.mean:.9g}: {sol.summary()}; theory's bias "
+                            f"{expected - truth.mean:+.3g}"))
+    walk = walk_stats(run)
+    if walk is not None:
+        capped = int(walk["capped"])
+        checks.append(Check("walk_cap", "fail" if capped else "pass", None,
+                            f"{capped} walks hit the safety cap of {MAX_STEPS} steps and were cut short"
+                            if capped else f"no walk reached the safety cap of {MAX_STEPS} steps"))
+    return CaseVerdict(run, total, bias, var, tail, tuple(checks), walk)
+
+
+MAX_STEPS = 1 << 20     # walks.cl's safety cap
+
+
+def walk_stats(run: CaseRun) -> dict | None:
+    """Walk lengths from the per-chunk words after the moments: Σ steps, max, capped, Σ steps²."""
+    if run.extra is None:
+        return None
+    e = run.extra
+    n = run.trials
+    mean = float(e[:, 0].sum() / n)
+    sd = float(np.sqrt(max(e[:, 3].sum() / n - mean * mean, 0.0)))
+    steps = float(e[:, 0].sum())
+    return {"mean_walk_length": mean, "walk_length_sd": sd, "max_walk_length": int(e[:, 1].max()),
+            "capped": int(e[:, 2].sum()), "expected_walk_length": run.truth.mean_steps,
+            "seconds_per_walk": run.seconds / n, "steps_per_second": steps / run.seconds if run.seconds else None}
 
 
 def decide(verdicts: list[CaseVerdict], alpha: float) -> list[CaseVerdict]:
-    """Holm over every p-valued check of the run."""
+    """Holm over every p-valued check of the run. The `solution` check of a case that
+    expects to be biased passes when the bias is found."""
     slots = [(i, j) for i, v in enumerate(verdicts) for j, c in enumerate(v.checks) if c.outcome == "pending"]
     rejected, adjusted = holm([verdicts[i].checks[j].p_value for i, j in slots], alpha)
     new = [list(v.checks) for v in verdicts]
     for (i, j), rej, adj in zip(slots, rejected, adjusted):
         c = new[i][j]
-        new[i][j] = replace(c, outcome="fail" if rej else "pass", adjusted_p=adj,
-                            reason=c.reason + (f"; rejected at family-wise α = {alpha:g} (Holm p = {adj:.3g})"
-                                               if rej else ""))
+        note = f"; rejected at family-wise α = {alpha:g} (Holm p = {adj:.3g})" if rej else ""
+        outcome = "fail" if rej else "pass"
+        if c.name == "solution" and verdicts[i].run.case.expect == "biased":
+            outcome = "pass" if rej else "fail"
+            note = ("; biased, as the case expects: detected" + note) if rej else \
+                "; the case expects a detectable bias, but none was found"
+        new[i][j] = replace(c, outcome=outcome, adjusted_p=adj, reason=c.reason + note)
     return [replace(v, checks=tuple(cs)) for v, cs in zip(verdicts, new)]
 
 

@@ -26,6 +26,20 @@ static inline acc_t acc_init(void) {
 }
 
 /* Non-finite values are counted, never summed. */
+/* Lanes where `take` is false add nothing (walks finish in different lanes at different times). */
+static inline void acc_add_where(acc_t *a, REALV value, double shift, longv take) {
+  doublev v = CONVERT(doublev, value);
+  longv fin = CONVERT(longv, TRUTH(isfinite(v)));
+  longv ok = fin & take;
+  doublev d = select((doublev)(0.0), v - shift, ok);
+  doublev d2 = d * d;
+  doublev one = select((doublev)(0.0), (doublev)(1.0), ok);
+  a->n += one; a->bad += select((doublev)(0.0), (doublev)(1.0), take & ~fin);
+  a->s1 += d; a->s2 += d2; a->s3 += d2 * d; a->s4 += d2 * d2;
+  a->lo = fmin(a->lo, select((doublev)(INFINITY), d, ok));
+  a->hi = fmax(a->hi, select((doublev)(-INFINITY), d, ok));
+}
+
 static inline void acc_add(acc_t *a, REALV value, double shift) {
   doublev v = CONVERT(doublev, value);
   longv ok = CONVERT(longv, isfinite(v));

@@ -47,6 +47,14 @@
 #define MASKV intv
 #endif
 
+/* Comparisons give -1 in each true lane of a vector but 1 for scalars; TRUTH makes both -1,
+ * so masks combine with & and ~ the same way at every width. */
+#if LANES == 1
+#define TRUTH(c) (-(c))
+#else
+#define TRUTH(c) (c)
+#endif
+
 #define PHILOX_M0 0xD2511F53u
 #define PHILOX_M1 0xCD9E8D57u
 #define PHILOX_W0 0x9E3779B9u
