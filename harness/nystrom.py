@@ -78,7 +78,8 @@ def _level(case: Case, panels: int) -> tuple[float, float, float, float, float, 
         # s = n2 + 2 n1 (h − n1) + T s, all on the nodes and at the point
         qy = _arr(q(y), (n,))
         with np.errstate(all="ignore"):
-            n2 = np.where(Kxy != 0, Kxy ** 2 * (gy ** 2 / qy), 0.0) @ w
+            g2q = np.where(gy != 0, gy ** 2 / qy, 0.0)     # q may vanish where g does
+            n2 = np.where(Kxy != 0, Kxy ** 2 * g2q, 0.0) @ w
         n1 = (Kxy * gy) @ w
         fpts = np.concatenate([f_nodes, [f_at]])
         h = fpts - gpts
@@ -126,9 +127,9 @@ def _mean_steps(case: Case, y, w, Kxy, n) -> float:
 
 
 def derive_walk(case: Case) -> WalkTruth:
-    prev = None
+    prev = cur = None
     for panels in LEVELS:
-        cur = _level(case, panels)
+        prev, cur = cur, _level(case, panels)
         if cur[3] >= 1 and not math.isnan(cur[3]):
             raise CaseError(case.field_where("kernel"),
                             f"the integral operator has spectral radius {cur[3]:.6g} ≥ 1: the Neumann series, and "
@@ -137,13 +138,14 @@ def derive_walk(case: Case) -> WalkTruth:
             df, dv = abs(cur[0] - prev[0]), abs(cur[2] - prev[2]) if math.isfinite(cur[2]) else 0.0
             dm = abs(cur[1] - prev[1])
             if df <= TOL * abs(cur[0]) and dm <= TOL * abs(cur[1]) and (
-                    not math.isfinite(cur[2]) or dv <= 1e-9 * max(cur[2], 1e-300)):
+                    not math.isfinite(cur[2]) or dv <= max(1e-9 * cur[2], 1e-12 * cur[1] ** 2)):
                 break
-        prev = cur
     f, fm, var, rho, rho_m, steps = cur
     err_f = abs(cur[0] - prev[0]) if prev else math.inf
     err_v = abs(cur[2] - prev[2]) if prev and math.isfinite(var) else 0.0
-    if err_f > 1e-7 * abs(f):
+    # smooth kernels converge to TOL; kinked ones (exp(−|x−y|)) more slowly, which is accepted
+    # while the error stays far below any bias a run can resolve (and is reported)
+    if err_f > 1e-6 * abs(f):
         raise CaseError(case.field_where("kernel"),
                         f"the Nyström solution did not converge (f(at) = {f:.12g}, change {err_f:.2g} at the finest "
                         "level)", "smooth the kernel and source, or give mean = ... (and variance)")

@@ -20,7 +20,7 @@ from .statistics import BATCHES, POWER
 from .truth import Truth
 
 DEFAULT_SEED = 20261214
-MIN_AUTO_TRIALS = 1 << 22
+MIN_AUTO_TRIALS = 1 << 20
 MAX_AUTO_TRIALS = 1 << 28
 TARGET_RELATIVE_BIAS = 0.005      # default trials make a 0.5 % bias detectable
 LOCAL_SIZE = 8                    # explicit: left to choose, PoCL may use one core

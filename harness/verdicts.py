@@ -52,7 +52,8 @@ def examine(run: CaseRun) -> CaseVerdict:
     total = chunks.total()
     batches = chunks.batches(BATCHES)
     truth = run.truth
-    res = RESOLUTION[run.case.precision] * abs(truth.mean)
+    # biases below the arithmetic's resolution or the truth's own error are not tested
+    res = max(RESOLUTION[run.case.precision] * abs(truth.mean), 2 * truth.mean_error)
     expected = truth.estimator_mean if truth.estimator_mean is not None else truth.mean
     bias = bias_test(batches, expected, res)
     tail = tail_diagnostic(chunks, total)
