@@ -24,6 +24,8 @@ WORKLOADS = {
     "importance sampling": "importance-linear-smooth",
     "MIS balance, 2 techniques": "mis-balance",
     "roulette, P = 0.5": "roulette-half",
+    "roulette walk, constant kernel 0.9": "walk-const-0.9-roulette",
+    "next-event walk, separable kernel": "walk-separable-next-event",
 }
 
 
@@ -54,11 +56,47 @@ def numpy_trials(case: Case, rng: np.random.Generator, n: int) -> np.ndarray:
     raise ValueError(f"no NumPy reference for {e}")
 
 
+def numpy_walks(case: Case, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """n walks of the case's method in float64 NumPy, vectorised over the walks still alive:
+    (estimates, steps)."""
+    g = case.walk_source.to_numpy("x")
+    K = case.walk_kernel.to_numpy("x", "y")
+    p = case.sampling_pdf.to_numpy("x", "y")
+    s = case.sampling_sample.to_numpy("x", "u")
+    P = case.walk_survival.to_numpy("x") if case.walk_survival is not None else None
+    x = np.full(n, case.at)
+    W = np.ones(n)
+    est = np.broadcast_to(g(x), (n,)).astype(np.float64).copy()
+    steps = np.zeros(n, dtype=np.int64)
+    live = np.arange(n)
+    while live.size:
+        xl = x[live]
+        u = rng.random((3, live.size))
+        if case.method == "next_event":
+            z = case.nee_sample.to_numpy("u")(u[2])
+            est[live] += K(xl, z) * g(z) / case.nee_pdf.to_numpy("x")(z)
+        if case.method == "truncated":
+            Pl = np.ones_like(xl)
+            go = steps[live] < case.depth
+        else:
+            Pl = np.broadcast_to(P(xl), xl.shape)
+            go = u[0] < Pl
+        live, xl, Pl, u1 = live[go], xl[go], Pl[go], u[1][go]
+        y = s(xl, u1)
+        if case.method in ("roulette", "truncated"):
+            W[live] *= K(xl, y) / (Pl * p(xl, y))
+        if case.method != "next_event":
+            est[live] += W[live] * g(y)
+        x[live] = y
+        steps[live] += 1
+    return est, steps
+
+
 def time_numpy(case: Case, seconds: float, chunk: int = 1 << 18) -> float:
     rng = np.random.default_rng(1)
     done, t0 = 0, time.perf_counter()
     while True:
-        x = numpy_trials(case, rng, chunk)
+        x = numpy_walks(case, rng, chunk)[0] if case.estimator == "walk" else numpy_trials(case, rng, chunk)
         # the same statistics our kernels accumulate: four moments, extremes, finiteness
         ok = np.isfinite(x)
         d = x[ok] - 0.5
@@ -79,7 +117,7 @@ def time_kernel(device: Device, p, trials: int) -> float:
 
 def main(quick: bool = False, json_path: Path | None = None) -> int:
     device = Device()
-    prepared = {p.case.id: p for p in prepare(["integrals"])}
+    prepared = {p.case.id: p for p in prepare(["integrals", "walks"])}
     rows = []
     print(f"device: {device.info['device']}, PoCL {device.info['pocl']}; "
           f"{'quick smoke run' if quick else 'full run'}; best of 2 for the kernels")

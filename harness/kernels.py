@@ -24,6 +24,7 @@ CACHE_DIR = Path(os.environ.get("MC_HARNESS_CACHE", Path.home() / ".cache" / "mc
 os.environ.setdefault("POCL_CACHE_DIR", str(CACHE_DIR / "pocl"))
 
 CHUNK = 4096                     # trials per work-item (moments.h)
+MAX_STEPS = 1 << 20              # walks' safety cap (walks.cl): hitting it is counted and fails the case
 LANES = {"float": 16, "double": 8}
 
 _EST = {"uniform": 1, "stratified": 2, "importance": 3, "mis": 4, "control_variate": 5, "roulette": 6,
@@ -149,7 +150,7 @@ def _walk_spec(case: Case) -> KernelSpec:
     source = "#include \"rng.h\"\n#include \"moments.h\"\n" + "\n".join(fns) + "\n#include \"walks.cl\"\n"
     d = {"LANES": str(LANES[prec]), "REAL_IS_DOUBLE": "1" if prec == "double" else "0", "CHUNK": str(CHUNK),
          "METHOD": str(_METHOD[case.method]), "DEPTH": str(case.depth), "AT": _lit(case.at, "double"),
-         "DEFECT": str(_WALK_DEFECT[case.defect])}
+         "DEFECT": str(_WALK_DEFECT[case.defect]), "MAX_STEPS": f"{MAX_STEPS}u"}
     return KernelSpec(source, tuple(d.items()), "vector", entry="run_walks", words=12)
 
 

@@ -82,14 +82,11 @@ def examine(run: CaseRun) -> CaseVerdict:
                             f"{expected - truth.mean:+.3g}"))
     walk = walk_stats(run)
     if walk is not None:
-        capped = int(walk["capped"])
+        capped, cap = int(walk["capped"]), dict(run.spec.defines)["MAX_STEPS"].rstrip("u")
         checks.append(Check("walk_cap", "fail" if capped else "pass", None,
-                            f"{capped} walks hit the safety cap of {MAX_STEPS} steps and were cut short"
-                            if capped else f"no walk reached the safety cap of {MAX_STEPS} steps"))
+                            f"{capped} walks hit the safety cap of {cap} steps and were cut short"
+                            if capped else f"no walk reached the safety cap of {cap} steps"))
     return CaseVerdict(run, total, bias, var, tail, tuple(checks), walk)
-
-
-MAX_STEPS = 1 << 20     # walks.cl's safety cap
 
 
 def walk_stats(run: CaseRun) -> dict | None:

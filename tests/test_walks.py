@@ -1,0 +1,146 @@
+"""Random walks: the Nyström truth against closed forms and simulation, the load-time
+checks, the safety cap, and the built-in suites end to end."""
+import json
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+from harness import kernels
+from harness.bench import numpy_walks
+from harness.cases import load
+from harness.errors import CaseError
+from harness.run import run_case
+from harness.truth import check_theory, derive
+from harness.verdicts import examine
+
+from test_cli import cli
+
+
+def walk(tmp_path, **fields):
+    base = {"id": "w", "estimator": "walk", "source": "1", "kernel": "0.5", "at": 0.3, "method": "collision",
+            "survival": 0.5, "sampling": {"pdf": "1", "sample": "u"}}
+    base.update(fields)
+    base = {k: v for k, v in base.items() if v is not None}
+    lines = ["[[case]]"]
+    for k, v in base.items():
+        if isinstance(v, dict):
+            v = "{ " + ", ".join(f'{a} = "{b}"' for a, b in v.items()) + " }"
+        elif isinstance(v, str):
+            v = f'"{v}"'
+        lines.append(f"{k} = {v}")
+    p = tmp_path / "w.toml"
+    p.write_text("\n".join(lines) + "\n")
+    return load(p).cases[0]
+
+
+@pytest.mark.parametrize("c", [0.3, 0.9, 0.99])
+def test_constant_kernel_closed_forms(tmp_path, c):
+    t = derive(walk(tmp_path, kernel=str(c), survival=c))
+    f = 1 / (1 - c)
+    assert t.mean == pytest.approx(f, rel=1e-12)
+    # collision walk: m = 2f − 1 + c m
+    assert t.variance == pytest.approx((2 * f - 1) / (1 - c) - f * f, rel=1e-10)
+    assert t.mean_steps == pytest.approx(c / (1 - c), rel=1e-10)
+    # weighted roulette with P: m = 2f − 1 + (c²/P) m
+    P = 0.995          # c²/P < 1: finite second moment
+    t = derive(walk(tmp_path, kernel=str(c), survival=P, method="roulette", sampling=None))
+    assert t.variance == pytest.approx((2 * f - 1) / (1 - c * c / P) - f * f, rel=1e-10)
+    t = derive(walk(tmp_path, kernel=str(c), survival=None, method="truncated", depth=4, sampling=None))
+    assert t.estimator_mean == pytest.approx(sum(c ** i for i in range(5)), rel=1e-12)
+
+
+def test_separable_kernel_closed_form(tmp_path):
+    # f = x + λ x a with a = ∫ y f = 1/3 + λ a/3
+    lam = 1.5
+    t = derive(walk(tmp_path, source="x", kernel=f"{lam}*x*y", at=0.6, method="roulette", survival=0.8,
+                    sampling={"pdf": "2*y", "sample": "sqrt(u)"}))
+    a = (1 / 3) / (1 - lam / 3)
+    assert t.mean == pytest.approx(0.6 + lam * 0.6 * a, rel=1e-12)
+
+
+@pytest.mark.parametrize("method", ["roulette", "next_event", "truncated"])
+def test_second_moments_against_simulation(tmp_path, method):
+    extra = {"roulette": dict(method="roulette", survival="0.5 + 0.4*x"),
+             "next_event": dict(method="next_event", survival="0.9*x",
+                                next_event={"pdf": "2*x", "sample": "sqrt(u)"}),
+             "truncated": dict(method="truncated", survival=None, depth=3)}[method]
+    c = walk(tmp_path, source="x", kernel="1.8*x*y", at=0.7, sampling={"pdf": "2*y", "sample": "sqrt(u)"}, **extra)
+    check_theory(c)
+    t = derive(c)
+    est, steps = numpy_walks(c, np.random.default_rng(3), 400_000)
+    mean = t.estimator_mean if t.estimator_mean is not None else t.mean
+    assert est.mean() == pytest.approx(mean, abs=5 * est.std() / math.sqrt(est.size))
+    assert est.var() == pytest.approx(t.variance, rel=0.03)
+    assert steps.mean() == pytest.approx(t.mean_steps, rel=0.02)
+
+
+def test_infinite_second_moment_is_reported(tmp_path):
+    t = derive(walk(tmp_path, method="roulette", survival=0.2, sampling=None))
+    assert t.mean == pytest.approx(2.0) and math.isinf(t.variance)
+
+
+@pytest.mark.parametrize("fields, words", [
+    (dict(kernel="1.2", method="roulette", survival=0.9, sampling=None), "spectral radius"),
+    (dict(survival=0.6), "needs the subcritical walk"),
+    (dict(survival="1.5*x"), "must lie in (0, 1]"),
+    (dict(sampling={"pdf": "2*y", "sample": "y"}), "field 'sampling"),
+    (dict(method="next_event", next_event={"pdf": "2*x", "sample": "u"}), "field 'next_event.sample'"),
+])
+def test_bad_walks_are_refused(tmp_path, fields, words):
+    with pytest.raises(CaseError) as e:
+        c = walk(tmp_path, **fields)
+        check_theory(c)
+        derive(c)
+    assert words in str(e.value), str(e.value)
+
+
+def test_safety_cap_is_counted_and_fails(tmp_path, device, monkeypatch):
+    monkeypatch.setattr(kernels, "MAX_STEPS", 8)
+    c = walk(tmp_path, kernel="0.9", survival=0.9)
+    v = examine(run_case(device, c, derive(c), 1 << 18, 1))
+    cap = next(k for k in v.checks if k.name == "walk_cap")
+    assert cap.outcome == "fail" and v.walk["capped"] > 0 and v.walk["max_walk_length"] <= 8
+
+
+def test_walk_estimates_do_not_depend_on_launch_split(tmp_path, device):
+    c = walk(tmp_path, source="x", kernel="1.8*x*y", at=0.7, survival="0.9*x",
+             sampling={"pdf": "2*y", "sample": "sqrt(u)"})
+    t = derive(c)
+    a = run_case(device, c, t, 1 << 18, 5, local_size=2, launch_chunks=6)
+    b = run_case(device, c, t, 1 << 18, 5, local_size=16, launch_chunks=64)
+    np.testing.assert_array_equal(a.chunks.m2, b.chunks.m2)
+    np.testing.assert_array_equal(a.extra, b.extra)
+
+
+@pytest.fixture(scope="module")
+def walks_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("walks")
+    r = cli("run", "walks", "--json", str(d / "w.json"))
+    return r, json.loads((d / "w.json").read_text())
+
+
+def test_walks_suite_passes(walks_run):
+    r, result = walks_run
+    assert r.returncode == 0, r.stdout + r.stderr
+    by_id = {c["id"]: c for c in result["cases"]}
+    assert {c["method"] for c in result["cases"]} == {"truncated", "roulette", "collision", "next_event"}
+    for c in result["cases"]:
+        assert c["verdict"] == "pass"
+        assert c["max_walk_length"] >= c["mean_walk_length"] and c["capped"] == 0
+        assert c["mean_walk_length"] == pytest.approx(c["expected_walk_length"], rel=0.02), c["id"]
+    # the truncated walk is reported as biased, as the theory says
+    trunc = {k["name"]: k for k in by_id["walk-const-truncated-3"]["checks"]}
+    assert trunc["solution"]["outcome"] == "pass" and "biased, as the case expects" in trunc["solution"]["reason"]
+    assert by_id["walk-roulette-survival-too-small"]["variance_outcome"] == "infinite"
+    # float and double agree within their errors
+    f, d = by_id["walk-near-critical-0.99"], by_id["walk-near-critical-0.99-double"]
+    assert abs(f["mean"] - d["mean"]) < 4 * math.hypot(f["std_error"], d["std_error"])
+
+
+def test_broken_walks_fail(tmp_path):
+    r = cli("run", "walks-broken", "--json", str(tmp_path / "b.json"))
+    assert r.returncode == 1
+    for c in json.loads((tmp_path / "b.json").read_text())["cases"]:
+        assert c["verdict"] == "fail", c["id"]
