@@ -41,7 +41,9 @@ def auto_trials(truth: Truth, alpha: float) -> int:
         return round_trials(1 << 24)
     z = stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(POWER)
     need = var * (z / (TARGET_RELATIVE_BIAS * abs(truth.mean))) ** 2
-    need = 1 << max(0, math.ceil(math.log2(max(need * 1.15, 1.0))))   # 1.15: t(63) vs normal
+    # 1.15: t(63) against normal quantiles; 1.4: the batch-means standard error is itself
+    # estimated (±9 % at 63 dof), and the promise should hold for the estimate too
+    need = 1 << max(0, math.ceil(math.log2(max(need * 1.15 * 1.4, 1.0))))
     return round_trials(min(MAX_AUTO_TRIALS, max(MIN_AUTO_TRIALS, need)))
 
 
