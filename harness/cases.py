@@ -35,7 +35,8 @@ DEFECTS = {
 _WALK_DEFECT_METHOD = {"no_survival_division": "roulette", "source_twice": "next_event",
                        "skips_last_vertex": "collision"}
 
-_COMMON = {"id", "estimator", "description", "precision", "mean", "variance", "trials", "defect", "expect"}
+_COMMON = {"id", "estimator", "description", "precision", "mean", "variance", "trials", "defect", "expect",
+           "agrees_with"}
 _FIELDS = {
     "uniform": {"integrand", "samples"},
     "stratified": {"integrand", "strata"},
@@ -90,7 +91,9 @@ class Case:
     precision: str = "float"
     trials: int | None = None
     defect: str = ""
-    expect: str = ""                # "biased": the estimator is known to be biased (truncated walks)
+    expect: str = ""                # "biased": known to be biased (truncated walks); "fail": known to fail
+                                    # (float where it breaks down): the case passes when the harness says so
+    agrees_with: str = ""           # id of a case in the same run whose mean must agree (float vs double)
     description: str = ""
     # random walks (estimator = "walk"): f(x) = g(x) + ∫ K(x,y) f(y) dy at x = at
     walk_source: Expr | None = None         # g, in x
@@ -257,9 +260,13 @@ def _case(t: dict[str, Any], label: str, index: int) -> Case:
     kw["defect"] = defect
 
     expect = t.get("expect", "")
-    if expect not in ("", "biased"):
-        raise CaseError(at("expect"), f"must be 'biased' if given, got {expect!r}")
+    if expect not in ("", "biased", "fail"):
+        raise CaseError(at("expect"), f"must be 'biased' or 'fail' if given, got {expect!r}")
     kw["expect"] = expect
+    other = t.get("agrees_with", "")
+    if not isinstance(other, str) or other == cid:
+        raise CaseError(at("agrees_with"), f"must be the id of another case, got {other!r}")
+    kw["agrees_with"] = other
     if est == "walk":
         return Case(**kw, **_walk_fields(t, at, expr, integer))
     if est != "kernel":

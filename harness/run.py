@@ -79,6 +79,11 @@ def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
     rec = np.empty((n_chunks, spec.words), dtype=np.float64)
     buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, launch_chunks * spec.words * 8)
     shift = np.float64(truth.mean if math.isfinite(truth.mean) else 0.0)
+    # an empty launch first: PoCL compiles the work-group function lazily, and that is build
+    # time, not trial time
+    kernel(device.queue, (local_size,), (local_size,), np.uint64(seed), np.uint32(case.key), np.uint64(0),
+           np.uint32(0), shift, buf)
+    device.queue.finish()
     t0 = time.perf_counter()
     for first in range(0, n_chunks, launch_chunks):
         count = min(launch_chunks, n_chunks - first)

@@ -14,7 +14,7 @@ from .cases import Case, resolve
 from .kernels import Device, spec_for
 from .run import DEFAULT_SEED, auto_trials, round_trials, run_case
 from .truth import Truth, check_theory, derive
-from .verdicts import decide, examine
+from .verdicts import add_agreement, decide, examine
 from . import results
 
 DEFAULT_ALPHA = 0.01
@@ -40,6 +40,11 @@ def prepare(targets: list[str]) -> list[Prepared]:
             seen[case.id] = case.where
             check_theory(case)
             out.append(Prepared(case, derive(case)))
+    for p in out:
+        if p.case.agrees_with and p.case.agrees_with not in seen:
+            from .errors import CaseError
+            raise CaseError(p.case.field_where("agrees_with"), f"no case {p.case.agrees_with!r} in this run",
+                            "run the case it names in the same command")
     return out
 
 
@@ -57,7 +62,7 @@ def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SE
         label = f"[{i + 1}/{len(prepared)}] {p.case.id}"
         cb = (lambda f, label=label: progress(f"{label} {100 * f:3.0f}%")) if progress else None
         verdicts.append(examine(run_case(device, p.case, p.truth, round_trials(n), seed, progress=cb)))
-    verdicts = decide(verdicts, alpha)
+    verdicts = decide(add_agreement(verdicts), alpha)
     return results.run_json(verdicts, seed=seed, alpha=alpha, device=device.info,
                             command=command or ["python", "-m", "harness", *sys.argv[1:]],
                             targets=targets, seconds=time.perf_counter() - t0)

@@ -37,11 +37,20 @@ class CaseVerdict:
     walk: dict | None = None
 
     @property
+    def failed(self) -> bool:
+        return any(c.outcome == "fail" for c in self.checks)
+
+    @property
     def verdict(self) -> str:
-        return "fail" if any(c.outcome == "fail" for c in self.checks) else "pass"
+        """A case that expects to fail passes when a check catches it, and fails when none does."""
+        if self.run.case.expect == "fail":
+            return "pass" if self.failed else "fail"
+        return "fail" if self.failed else "pass"
 
     @property
     def failed_reasons(self) -> list[str]:
+        if self.run.case.expect == "fail" and not self.failed:
+            return ["expected to fail (expect = \"fail\"), but every check passed"]
         return [f"{c.name}: {c.reason}" for c in self.checks if c.outcome == "fail"]
 
 
@@ -101,6 +110,28 @@ def walk_stats(run: CaseRun) -> dict | None:
     return {"mean_walk_length": mean, "walk_length_sd": sd, "max_walk_length": int(e[:, 1].max()),
             "capped": int(e[:, 2].sum()), "expected_walk_length": run.truth.mean_steps,
             "seconds_per_walk": run.seconds / n, "steps_per_second": steps / run.seconds if run.seconds else None}
+
+
+def add_agreement(verdicts: list[CaseVerdict]) -> list[CaseVerdict]:
+    """For each case with `agrees_with`: a two-sample test of its mean against the other
+    case's (float against double, say); each mean's error includes its bias resolution."""
+    by_id = {v.run.case.id: v for v in verdicts}
+    out = []
+    for v in verdicts:
+        other = v.run.case.agrees_with
+        if other:
+            a, b = v.bias, by_id[other].bias
+            se = math.hypot(a.std_error, b.std_error)
+            diff = abs(a.estimate - b.estimate)
+            excess = max(0.0, diff - a.resolution - b.resolution)
+            from scipy import stats
+            p = float(2 * stats.norm.sf(excess / se)) if se > 0 else (1.0 if excess == 0 else 0.0)
+            v = replace(v, checks=v.checks + (Check(
+                "agreement", "pending", p,
+                f"mean {a.estimate:.9g} ± {a.std_error:.2g} against {other}'s {b.estimate:.9g} ± {b.std_error:.2g} "
+                f"(z = {excess / se if se > 0 else 0:.2f}, p = {p:.3g})"),))
+        out.append(v)
+    return out
 
 
 def decide(verdicts: list[CaseVerdict], alpha: float) -> list[CaseVerdict]:
