@@ -17,6 +17,15 @@ if ! have_pocl && command -v apt-get >/dev/null; then
     || echo "setup: apt-get could not install PoCL; falling back to PyPI's pocl-binary-distribution" >&2
 fi
 
+if [ "${1:-}" = test ] && ! command -v chromium >/dev/null && command -v apt-get >/dev/null; then
+  # the report test opens a report in Debian's Chromium (Playwright drives it; its own
+  # browser download is never used)
+  echo "setup: installing Chromium from Debian for the report test" >&2
+  as_root env DEBIAN_FRONTEND=noninteractive apt-get update -qq || true
+  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null \
+    || echo "setup: apt-get could not install chromium; the browser test will be skipped" >&2
+fi
+
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   if ! "$PY" -m venv .venv 2>/dev/null; then

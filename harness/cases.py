@@ -22,21 +22,22 @@ WALK_METHODS = ("truncated", "roulette", "collision", "next_event")
 HEURISTICS = ("average", "maximum", "balance", "power")
 PRECISIONS = ("float", "double")
 # A planted bug per family, so tests can show the checks catch it (see kernels/integrals.cl).
+# "scaled" multiplies every trial by 1 + defect_size: a bias of known size, for power studies.
 DEFECTS = {
-    "uniform": ("shared_sample",),
-    "stratified": ("overlapping_strata",),
-    "importance": ("no_pdf_division",),
-    "mis": ("weights_above_one",),
-    "control_variate": ("independent_control",),
-    "roulette": ("no_survival_division",),
-    "kernel": (),
+    "uniform": ("shared_sample", "scaled"),
+    "stratified": ("overlapping_strata", "scaled"),
+    "importance": ("no_pdf_division", "scaled"),
+    "mis": ("weights_above_one", "scaled"),
+    "control_variate": ("independent_control", "scaled"),
+    "roulette": ("no_survival_division", "scaled"),
+    "kernel": ("scaled",),
     "walk": ("no_survival_division", "source_twice", "skips_last_vertex"),
 }
 _WALK_DEFECT_METHOD = {"no_survival_division": "roulette", "source_twice": "next_event",
                        "skips_last_vertex": "collision"}
 
-_COMMON = {"id", "estimator", "description", "precision", "mean", "variance", "trials", "defect", "expect",
-           "agrees_with"}
+_COMMON = {"id", "estimator", "description", "precision", "mean", "variance", "trials", "defect", "defect_size",
+           "expect", "agrees_with"}
 _FIELDS = {
     "uniform": {"integrand", "samples"},
     "stratified": {"integrand", "strata"},
@@ -91,6 +92,7 @@ class Case:
     precision: str = "float"
     trials: int | None = None
     defect: str = ""
+    defect_size: float = 0.0        # the relative bias of defect "scaled"
     expect: str = ""                # "biased": known to be biased (truncated walks); "fail": known to fail
                                     # (float where it breaks down): the case passes when the harness says so
     agrees_with: str = ""           # id of a case in the same run whose mean must agree (float vs double)
@@ -258,6 +260,10 @@ def _case(t: dict[str, Any], label: str, index: int) -> Case:
         raise CaseError(at("defect"), f"unknown defect {defect!r} for {est!r}",
                         f"defects of this family: {', '.join(DEFECTS[est]) or 'none'}")
     kw["defect"] = defect
+    size = number("defect_size", 0.0)
+    if ("defect_size" in t) != (defect == "scaled"):
+        raise CaseError(at("defect_size"), "goes with defect = \"scaled\", and only with it")
+    kw["defect_size"] = size
 
     expect = t.get("expect", "")
     if expect not in ("", "biased", "fail"):

@@ -58,6 +58,20 @@ def parser() -> argparse.ArgumentParser:
                    help=f"family-wise false-alarm rate of the run (default {DEFAULT_ALPHA})")
     r.add_argument("--json", type=Path, metavar="FILE", help="write the JSON result here")
     r.add_argument("--html", type=Path, metavar="FILE", help="write the HTML report here")
+    rp = sub.add_parser("report", help="render the HTML report of a saved JSON result")
+    rp.add_argument("result", type=Path, metavar="RESULT.json", help="a result written by run --json")
+    rp.add_argument("-o", "--output", type=Path, metavar="FILE", help="the HTML file (default: RESULT.html)")
+    cp = sub.add_parser("compare", help="what changed between two saved results (exit 1 if a case flipped to fail)")
+    cp.add_argument("before", type=Path, metavar="A.json")
+    cp.add_argument("after", type=Path, metavar="B.json")
+    ca = sub.add_parser("calibrate", help="false-alarm rates of every check over many seeds")
+    ca.add_argument("targets", nargs="+", metavar="SUITE", help="built-in suites or case files")
+    ca.add_argument("--seeds", type=_positive_int, default=50, help="seeds 1..K (default 50)")
+    ca.add_argument("--trials", type=_positive_int, help="trials per case (default: as in run)")
+    ca.add_argument("--alpha", type=_alpha, default=DEFAULT_ALPHA, help=f"nominal α (default {DEFAULT_ALPHA})")
+    ca.add_argument("--power", action="store_true",
+                    help="also measure detection rates of slightly biased estimators against trials")
+    ca.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
     sub.add_parser("list", help="list built-in suites and their cases")
     b = sub.add_parser("bench", help="throughput of the kernels against NumPy, in one run")
     b.add_argument("--quick", action="store_true", help="a short smoke run")
@@ -70,6 +84,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "run":
             return _run(args, argv)
+        if args.command == "report":
+            return _report(args)
+        if args.command == "compare":
+            return _compare(args)
+        if args.command == "calibrate":
+            return _calibrate(args)
         if args.command == "list":
             return _list()
         if args.command == "bench":
@@ -103,6 +123,40 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         results.write_atomic(args.html, render(result))
     print(summary_text(result))
     return 1 if result["summary"]["failed"] else 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    import json
+    from . import calibrate
+    from .results import write_atomic
+    progress = (lambda m: print(f"\r\033[K{m}", end="", file=sys.stderr, flush=True)) if sys.stderr.isatty() else None
+    cal = calibrate.calibrate(args.targets, args.seeds, trials=args.trials, alpha=args.alpha, progress=progress)
+    if progress:
+        print("\r\033[K", end="", file=sys.stderr)
+    print(calibrate.summary(cal))
+    if args.power:
+        cal["power"] = calibrate.power(alpha=args.alpha, progress=progress)
+        print(calibrate.power_summary(cal["power"]))
+    if args.json:
+        write_atomic(args.json, json.dumps(cal, indent=1) + "\n")
+    return 1 if cal["significant_excess"] else 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from reports.compare import load_result
+    from reports.render import render
+    from .results import write_atomic
+    out = args.output or args.result.with_suffix(".html")
+    write_atomic(out, render(load_result(args.result)))
+    print(out)
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from reports.compare import compare, load_result
+    c = compare(load_result(args.before), load_result(args.after), str(args.before), str(args.after))
+    print(c.text())
+    return c.exit_code
 
 
 def _list() -> int:

@@ -30,7 +30,7 @@ LANES = {"float": 16, "double": 8}
 _EST = {"uniform": 1, "stratified": 2, "importance": 3, "mis": 4, "control_variate": 5, "roulette": 6,
         "kernel": 7}
 _DEFECT = {"": 0, "shared_sample": 1, "overlapping_strata": 2, "no_pdf_division": 3,
-           "weights_above_one": 4, "independent_control": 5, "no_survival_division": 6}
+           "weights_above_one": 4, "independent_control": 5, "no_survival_division": 6, "scaled": 7}
 _HEURISTIC = {"average": 1, "maximum": 2, "balance": 3, "power": 4}
 _METHOD = {"truncated": 1, "roulette": 2, "collision": 3, "next_event": 4}
 _WALK_DEFECT = {"": 0, "no_survival_division": 1, "source_twice": 2, "skips_last_vertex": 3}
@@ -115,6 +115,8 @@ def spec_for(case: Case) -> KernelSpec:
         "DIMS": str(case.dims),
         "SAMPLES": str(case.samples),
     }
+    if case.defect == "scaled":
+        d["DEFECT_SCALE"] = _lit(case.defect_size, "double")
     if case.estimator == "stratified":
         d["STRATA"] = str(case.strata)
     if case.estimator == "mis":

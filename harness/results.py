@@ -71,7 +71,30 @@ def case_json(v: CaseVerdict, alpha: float, m: int) -> dict[str, Any]:
         "estimator_mean": _num(t.estimator_mean),
         **({"method": c.method, "at": c.at} if c.estimator == "walk" else {}),
         **({k: _num(x) for k, x in v.walk.items()} if v.walk else {}),
+        # for the report's plots (reports/ reads only this JSON)
+        "integrand": _integrand_text(c),
+        "efficiency": _num(_efficiency(v.variance.estimate, r.trials_per_second)),
+        "convergence": series.convergence(r.chunks, t.mean, r.trials // max(1, len(r.chunks))),
+        **({"mis": series.mis_transform(c)} if c.estimator == "mis" and c.dims == 1 else {}),
     }
+
+
+def _integrand_text(c: Any) -> str | None:
+    """What the case estimates, as text: the report groups the estimators of one integrand
+    (or of one integral equation, for walks) so they can be compared at equal time."""
+    if c.integrand is not None:
+        return c.integrand.text
+    g, k = getattr(c, "walk_source", None), getattr(c, "walk_kernel", None)
+    if g is not None and k is not None:
+        return f"f(x) = {g.text} + ∫ {k.text} f(y) dy at x = {c.at:g}"
+    return None
+
+
+def _efficiency(variance: float | None, trials_per_second: float) -> float | None:
+    """1/(σ²·t) with t the seconds per trial: the inverse of the time to reach unit variance."""
+    if variance is None or not math.isfinite(variance) or not math.isfinite(trials_per_second):
+        return None
+    return trials_per_second / variance if variance > 0 else math.inf
 
 
 def run_json(verdicts: list[CaseVerdict], *, seed: int, alpha: float, device: dict[str, str],

@@ -23,6 +23,7 @@
 #define DEFECT_WEIGHTS_ABOVE_ONE 4    /* mis: weights that sum to more than 1 */
 #define DEFECT_INDEPENDENT_CONTROL 5  /* control variate: g evaluated at another point */
 #define DEFECT_NO_SURVIVAL_DIVISION 6 /* roulette: f(x) instead of f(x)/P */
+#define DEFECT_SCALED 7               /* any: every trial times 1 + DEFECT_SCALE (a bias of known size) */
 
 #define H_AVERAGE 1
 #define H_MAXIMUM 2
@@ -231,7 +232,11 @@ __kernel void run_trials(ulong seed, uint case_key, ulong first_chunk, uint n_ch
   acc_t acc = acc_init();
   for (uint it = 0; it < CHUNK / LANES; ++it) {
     rng_t rng = rng_init(base + (ulong)it * LANES, case_key, seed);
+#if DEFECT == DEFECT_SCALED
+    acc_add(&acc, trial_estimate(&rng) * (REAL)(1.0 + DEFECT_SCALE), shift);
+#else
     acc_add(&acc, trial_estimate(&rng), shift);
+#endif
   }
   acc_store(&acc, out + g * MOMENT_WORDS);
 }

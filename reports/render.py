@@ -1,14 +1,21 @@
 """JSON result -> one self-contained HTML file (no network, no JavaScript needed).
 
-Reads only the JSON, so a saved result can be re-rendered later."""
+Reads only the JSON, so a saved result can be re-rendered later; identical JSON gives
+identical bytes."""
 from __future__ import annotations
 
+import math
+import re
+import shlex
 from pathlib import Path
 from typing import Any
 
 import jinja2
 
+from . import plots
+
 TEMPLATES = Path(__file__).parent / "templates"
+TARGET_RELATIVE_SE = 1e-3     # the accuracy table's "time to 0.1 % standard error"
 
 
 def _fmt(x: Any, digits: int = 6) -> str:
@@ -20,6 +27,8 @@ def _fmt(x: Any, digits: int = 6) -> str:
         return str(x)
     if isinstance(x, int):
         return f"{x:,}".replace(",", " ")
+    if math.isinf(x):
+        return "∞" if x > 0 else "−∞"
     return f"{x:.{digits}g}"
 
 
@@ -27,12 +36,80 @@ def _pct(x: Any) -> str:
     return "—" if x is None or isinstance(x, str) else f"{100 * x:.2g} %"
 
 
+def _seconds(x: Any) -> str:
+    """A duration a person reads at a glance: µs to days."""
+    if x is None or isinstance(x, str) or not math.isfinite(x):
+        return "—"
+    for unit, s in (("d", 86400), ("h", 3600), ("min", 60), ("s", 1), ("ms", 1e-3), ("µs", 1e-6)):
+        if x >= s:
+            return f"{x / s:.3g} {unit}"
+    return f"{x * 1e9:.3g} ns"
+
+
+def _slug(s: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_-]+", "-", s).strip("-") or "x"
+
+
+def _f(x: Any) -> float:
+    return plots._num(x)
+
+
+def _first_reason(c: dict[str, Any]) -> str:
+    return c["reasons"][0] if c.get("reasons") else ""
+
+
+def _group_rows(cases: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The accuracy-against-time table: cost per trial, efficiency and the time each
+    estimator needs for a standard error of 0.1 % of the truth."""
+    effs = [_f(c.get("efficiency")) for c in cases]
+    best = max((e for e in effs if math.isfinite(e) and e > 0), default=math.nan)
+    rows = []
+    for c, e in zip(cases, effs):
+        tps, var, truth = _f(c.get("trials_per_second")), _f(c.get("variance")), _f(c.get("expected_mean"))
+        target = (TARGET_RELATIVE_SE * abs(truth)) ** 2
+        need = var / (tps * target) if tps > 0 and math.isfinite(var) and target > 0 else math.nan
+        rows.append({"case": c, "efficiency": e, "relative": e / best if math.isfinite(e) and best > 0 else None,
+                     "seconds_per_trial": 1 / tps if tps > 0 else None, "seconds_to_target": need})
+    return sorted(rows, key=lambda r: -(r["efficiency"] if math.isfinite(r["efficiency"]) else -1.0))
+
+
+def _groups(cases: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Cases by integrand (JSON key `integrand`), in run order: groups of two or more get
+    plots; the rest share one table."""
+    by: dict[str, list[dict[str, Any]]] = {}
+    for c in cases:
+        by.setdefault(c.get("integrand") or f"(case {c['id']})", []).append(c)
+    multi, single = [], []
+    for n, (key, cs) in enumerate(by.items()):
+        if len(cs) >= 2:
+            name = f"g{n}-{_slug(key)[:24]}"
+            multi.append({"integrand": key, "cases": cs, "rows": _group_rows(cs), "id": name,
+                          "time_svg": plots.accuracy_time(cs, f"{name}-time", "Accuracy against time"),
+                          "eff_svg": plots.efficiency(cs, f"{name}-eff", "Efficiency (1/(σ²·t))")})
+        else:
+            single.extend(cs)
+    return multi, _group_rows(single) if single else []
+
+
 def render(result: dict[str, Any]) -> str:
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES), autoescape=True,
                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
     env.filters["g"] = _fmt
     env.filters["pct"] = _pct
-    cases = sorted(result["cases"], key=lambda c: c["verdict"] != "fail")
+    env.filters["secs"] = _seconds
+    env.filters["slug"] = _slug
+    env.filters["shell"] = shlex.join
+    run_order = result["cases"]
+    cases = sorted(run_order, key=lambda c: c["verdict"] != "fail")
+    failures = [{"case": c, "reason": _first_reason(c)} for c in cases if c["verdict"] == "fail"]
+    per_case = {c["id"]: {"convergence": plots.convergence(c, f"conv-{_slug(c['id'])}"),
+                          "mis": plots.mis(c, f"mis-{_slug(c['id'])}"),
+                          "walk": plots.walk_lengths(c, f"walk-{_slug(c['id'])}")} for c in run_order}
+    groups, singles = _groups(run_order)
+    pvalues = [k for c in run_order for k in c["checks"] if k.get("p_value") is not None]
     css = (TEMPLATES / "report.css").read_text(encoding="utf-8")
-    return env.get_template("report.html.j2").render(r=result, h=result["harness"], s=result["summary"],
-                                                     cases=cases, css=css)
+    return env.get_template("report.html.j2").render(
+        r=result, h=result["harness"], s=result["summary"], cases=cases, failures=failures,
+        plots=per_case, groups=groups, singles=singles,
+        calibration_svg=plots.calibration(run_order, "calibration"), pvalue_count=len(pvalues),
+        mis_cases=[c for c in run_order if per_case[c["id"]]["mis"]], css=css)

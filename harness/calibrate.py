@@ -1,0 +1,142 @@
+"""Trusting the verdicts: a suite under many seeds (false-alarm rates against the nominal α,
+p-values against uniform), and detection-rate curves of deliberately biased estimators
+against bias and trial count (power). Pure orchestration over session/run/verdicts."""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from typing import Any, Callable
+
+import numpy as np
+from scipy import stats
+
+from .kernels import Device, spec_for
+from .run import auto_trials, round_trials, run_case
+from .session import DEFAULT_ALPHA, Prepared, prepare
+from .statistics import holm
+from .verdicts import add_agreement, decide, examine
+
+# the bias family of the power study: a correct estimator whose every trial is scaled by (1 + b)
+POWER_BASE = "uniform-smooth"
+POWER_BIASES = (1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4)
+POWER_TRIALS = (1 << 18, 1 << 20, 1 << 22, 1 << 24, 1 << 26)
+
+
+def _clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    a = (1 - level) / 2
+    lo = stats.beta.ppf(a, k, n - k + 1) if k > 0 else 0.0
+    hi = stats.beta.ppf(1 - a, k + 1, n - k) if k < n else 1.0
+    return float(lo), float(hi)
+
+
+def _null_checks(p: Prepared) -> bool:
+    """Cases whose checks are all under the null (no planted or expected failure)."""
+    return not p.case.defect and p.case.expect != "fail"
+
+
+def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alpha: float = DEFAULT_ALPHA,
+              device: Device | None = None, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    prepared = [p for p in prepare(targets) if _null_checks(p)]
+    device = device or Device()
+    device.build_all([(spec_for(p.case), p.case.where) for p in prepared])
+    raw: dict[str, list[float]] = {}           # check name -> raw p-values over cases and seeds
+    family_alarms = 0
+    for s in range(seeds):
+        seed = 1 + s
+        if progress:
+            progress(f"seed {s + 1}/{seeds}")
+        verdicts = []
+        for p in prepared:
+            n = trials or p.case.trials or auto_trials(p.truth, alpha / max(1, 2 * len(prepared)))
+            verdicts.append(examine(run_case(device, p.case, p.truth, round_trials(n), seed)))
+        verdicts = decide(add_agreement(verdicts), alpha)
+        alarm = False
+        for v in verdicts:
+            for c in v.checks:
+                if c.p_value is None or (c.name == "solution" and v.run.case.expect == "biased"):
+                    continue
+                if v.run.truth.variance == 0 and c.name in ("bias", "solution"):
+                    continue                     # p = 1 by construction (bias below resolution)
+                raw.setdefault(c.name, []).append(c.p_value)
+                alarm |= c.outcome == "fail"
+        family_alarms += alarm
+    checks = []
+    for name, ps in sorted(raw.items()):
+        ps_a = np.array(ps)
+        k, n = int((ps_a < alpha).sum()), ps_a.size
+        checks.append({
+            "check": name, "tests": n, "false_alarms": k, "rate": k / n, "rate_interval_95": _clopper_pearson(k, n),
+            "excess_p_value": float(stats.binomtest(k, n, alpha, alternative="greater").pvalue),
+            "uniformity_ks_p_value": float(stats.kstest(ps_a, "uniform").pvalue),
+            "p_values": [round(float(x), 6) for x in ps_a],
+        })
+    fw_lo, fw_hi = _clopper_pearson(family_alarms, seeds)
+    excess = [c["excess_p_value"] for c in checks] + [
+        float(stats.binomtest(family_alarms, seeds, alpha, alternative="greater").pvalue)]
+    return {
+        "targets": targets, "seeds": seeds, "alpha": alpha, "trials": trials, "device": device.info,
+        "cases": [p.case.id for p in prepared],
+        "checks": checks,
+        "family_wise": {"runs": seeds, "runs_with_a_false_alarm": family_alarms, "rate": family_alarms / seeds,
+                        "rate_interval_95": [fw_lo, fw_hi]},
+        # significant excess of false alarms anywhere (Holm over the rates tested, at 1 %)
+        "significant_excess": any(holm(excess, 0.01)[0]),
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def power(seeds: int = 10, *, alpha: float = DEFAULT_ALPHA, device: Device | None = None,
+          biases: tuple[float, ...] = POWER_BIASES, trial_counts: tuple[int, ...] = POWER_TRIALS,
+          progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Detection rate of the bias check for estimators biased by a relative b, at each
+    trial count: how many trials a given bias needs. Each (b, trials, seed) is a run of its
+    own (Holm over that case's checks), as a user would run one case."""
+    device = device or Device()
+    base = next(p for p in prepare(["integrals"]) if p.case.id == POWER_BASE)
+    rows = []
+    for b in biases:
+        case = replace(base.case, id=f"{base.case.id}-biased-{b:g}", defect="scaled", defect_size=b)
+        for n in trial_counts:
+            hits = 0
+            if progress:
+                progress(f"bias {b:g}, {n} trials")
+            for s in range(seeds):
+                v = decide([examine(run_case(device, case, base.truth, n, 1000 + s))], alpha)[0]
+                hits += next(c for c in v.checks if c.name == "bias").outcome == "fail"
+            sigma = math.sqrt(base.truth.variance)
+            z = b * abs(base.truth.mean) / (sigma / math.sqrt(round_trials(n)))
+            crit = stats.norm.ppf(1 - alpha / 4)          # Holm's first step over 2 checks
+            theory = float(stats.norm.sf(crit - z) + stats.norm.cdf(-crit - z))
+            lo, hi = _clopper_pearson(hits, seeds)
+            rows.append({"relative_bias": b, "trials": round_trials(n), "detected": hits, "runs": seeds,
+                         "rate": hits / seeds, "rate_interval_95": [lo, hi], "theory": theory})
+    return {"base_case": POWER_BASE, "alpha": alpha, "seeds": seeds, "curves": rows}
+
+
+def summary(cal: dict[str, Any]) -> str:
+    lines = [f"calibration of {', '.join(cal['targets'])}: {cal['seeds']} seeds × {len(cal['cases'])} cases, "
+             f"nominal α = {cal['alpha']:g} per check"]
+    for c in cal["checks"]:
+        lo, hi = c["rate_interval_95"]
+        lines.append(f"  {c['check']:10s} {c['false_alarms']:4d} / {c['tests']:5d} raw p < α: rate {c['rate']:.4f} "
+                     f"[{lo:.4f}, {hi:.4f}], excess p = {c['excess_p_value']:.3g}, KS uniform p = "
+                     f"{c['uniformity_ks_p_value']:.3g}")
+    fw = cal["family_wise"]
+    lines.append(f"  family-wise (Holm): {fw['runs_with_a_false_alarm']} of {fw['runs']} runs had a false alarm, "
+                 f"rate {fw['rate']:.3f} [{fw['rate_interval_95'][0]:.3f}, {fw['rate_interval_95'][1]:.3f}]")
+    lines.append("  significant excess of false alarms" if cal["significant_excess"] else
+                 "  no significant excess of false alarms")
+    return "\n".join(lines)
+
+
+def power_summary(pw: dict[str, Any]) -> str:
+    lines = [f"power of the bias check ({pw['base_case']} scaled by 1 + b), {pw['seeds']} runs per point:"]
+    trials = sorted({r["trials"] for r in pw["curves"]})
+    lines.append("  b \\ trials " + " ".join(f"{t:>12d}" for t in trials))
+    for b in sorted({r["relative_bias"] for r in pw["curves"]}, reverse=True):
+        cells = {r["trials"]: r for r in pw["curves"] if r["relative_bias"] == b}
+        lines.append(f"  {b:<10g} " + " ".join(f"{cells[t]['rate']:5.2f} ({cells[t]['theory']:4.2f})" for t in trials))
+    lines.append("  (observed detection rate, with the normal-theory power in parentheses)")
+    return "\n".join(lines)

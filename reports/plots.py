@@ -1,0 +1,357 @@
+"""The report's plots: matplotlib figures -> inline SVG strings, byte-identical for identical
+input (fixed hash salt, no dates, no generator URL, no XML prologue, ids made unique per plot).
+
+Each function takes case dicts of the JSON result and returns SVG text, or None when the
+JSON lacks what the plot needs (an older result, say)."""
+from __future__ import annotations
+
+import io
+import math
+import re
+from typing import Any, Iterable
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_svg import FigureCanvasSVG
+from matplotlib.figure import Figure
+
+# Okabe–Ito: distinguishable with colour-blindness; markers and dashes differ too, so no
+# series is told apart by colour alone.
+COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#999999")
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+DASHES = ("-", "--", "-.", ":")
+PASS, FAIL = "#0a6b2b", "#a4161a"
+
+RC = {
+    "svg.hashsalt": "mc-harness",       # deterministic ids
+    "svg.fonttype": "none",             # real text: a third of the size, selectable and searchable
+    "font.family": "sans-serif",        # laid out with DejaVu's metrics; narrower fallbacks still fit
+    "font.sans-serif": ["DejaVu Sans", "Bitstream Vera Sans", "Verdana", "Arial", "Helvetica"],
+    "font.size": 8.5,
+    "axes.titlesize": 9.5,
+    "axes.titleweight": "bold",
+    "axes.labelsize": 8.5,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "axes.grid": True,
+    "axes.grid.which": "major",
+    "grid.color": "#e4e4e4",
+    "grid.linewidth": 0.6,
+    "legend.frameon": False,
+    "legend.fontsize": 7.5,
+    "xtick.labelsize": 7.5,
+    "ytick.labelsize": 7.5,
+    "lines.linewidth": 1.4,
+    "lines.markersize": 4.5,
+    "path.simplify": True,
+}
+
+_ID = re.compile(r'\bid="([^"]+)"')
+_REF = re.compile(r'(\bid="|"#|url\(#)([^")]+)')
+_COORD = re.compile(r"(-?\d+\.\d{2})\d+")
+_ATTR = re.compile(r'\b(d|x|y|x1|x2|y1|y2|width|height)="([^"]*)"')
+
+
+def _keep(m: re.Match) -> str:
+    return m.group(1)
+
+
+def _num(x: Any) -> float:
+    """A JSON number (or "inf", or null) as a float (nan for null)."""
+    if x is None:
+        return math.nan
+    if isinstance(x, str):
+        return math.inf if x == "inf" else -math.inf if x == "-inf" else math.nan
+    return float(x)
+
+
+def _arr(xs: Iterable[Any]) -> np.ndarray:
+    return np.array([_num(x) for x in xs], dtype=np.float64)
+
+
+def _figure(w: float, h: float, margins: dict[str, float] | None = None) -> Figure:
+    """Constrained layout, or fixed margins (twice as fast) where nothing sits outside the axes."""
+    fig = Figure(figsize=(w, h), layout=None if margins else "constrained")
+    if margins:
+        fig.subplots_adjust(**margins)
+    FigureCanvasSVG(fig)
+    return fig
+
+
+def _svg(fig: Figure, name: str) -> str:
+    buf = io.StringIO()
+    with matplotlib.rc_context(RC):
+        fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None, "Format": None, "Type": None})
+    s = buf.getvalue()
+    s = s[s.index("<svg"):]                                   # drop the XML prologue and DOCTYPE
+    s = re.sub(r"\s*<metadata>.*?</metadata>", "", s, flags=re.S)
+    s = re.sub(r'\s+xmlns(:\w+)?="[^"]*"', "", s)             # HTML needs no namespaces for inline SVG
+    # hundredths of a point are plenty, and halve the size
+    s = _ATTR.sub(lambda m: f'{m.group(1)}="{_COORD.sub(_keep, m.group(2))}"', s)
+    # ids are content hashes, so two plots may share one: prefix them per plot
+    prefix = re.sub(r"[^A-Za-z0-9_-]", "_", name)
+    ids = set(_ID.findall(s))
+    s = _REF.sub(lambda m: f"{m.group(1)}{prefix}-{m.group(2)}" if m.group(2) in ids else m.group(0), s)
+    return s.replace("<svg ", '<svg role="img" aria-hidden="true" focusable="false" ', 1)
+
+
+_SUP = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _power_label(v: float, _pos: Any = None) -> str:
+    """10⁻⁴ as plain text: mathtext would be slower and not real text in the SVG."""
+    if v <= 0 or not math.isfinite(v):
+        return ""
+    k = round(math.log10(v))
+    if abs(v / 10.0 ** k - 1) < 1e-6:
+        return {0: "1", 1: "10"}.get(k, f"10{str(k).translate(_SUP)}")
+    return f"{v:g}"
+
+
+def _log_axes(ax: Any, x: bool = True, y: bool = True) -> None:
+    """Log scales with plain-text labels; minor ticks only where a scale spans under a
+    decade and a half (they cost a tick object each, and most plots span several)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
+    for on, axis, scale, lim in ((x, ax.xaxis, ax.set_xscale, ax.get_xlim), (y, ax.yaxis, ax.set_yscale, ax.get_ylim)):
+        if not on:
+            continue
+        scale("log")
+        lo, hi = sorted(lim())
+        if hi / lo < 30:
+            axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+            axis.set_major_formatter(FuncFormatter(lambda v, _p: f"{v:.3g}"))
+        else:
+            axis.set_major_locator(LogLocator(numticks=8))
+            axis.set_major_formatter(FuncFormatter(_power_label))
+        axis.set_minor_locator(NullLocator())
+        axis.set_minor_formatter(NullFormatter())
+
+
+def _style(i: int) -> dict[str, Any]:
+    return {"color": COLOURS[i % len(COLOURS)], "marker": MARKERS[i % len(MARKERS)],
+            "linestyle": DASHES[(i // len(COLOURS) + i) % len(DASHES)]}
+
+
+def _fmt_slope(s: Any) -> str:
+    return "—" if s is None else f"{_num(s):.2f}".replace("-", "−")
+
+
+# ---------------------------------------------------------------- per case
+
+def convergence(c: dict[str, Any], name: str) -> str | None:
+    """Error against trials, log–log: the running estimate's standard error and actual error,
+    the empirical RMSE of estimates from N trials, and the theory's σ/√N."""
+    cv = c.get("convergence")
+    if not cv or not cv.get("prefix", {}).get("trials"):
+        return None
+    with matplotlib.rc_context(RC):
+        fig = _figure(5.0, 3.8, {"left": 0.13, "right": 0.98, "bottom": 0.34, "top": 0.93})
+        ax = fig.add_subplot()
+        pn, se, err = _arr(cv["prefix"]["trials"]), _arr(cv["prefix"]["std_error"]), _arr(cv["prefix"]["abs_error"])
+        bn, rmse = _arr(cv["blocks"]["trials"]), _arr(cv["blocks"]["rmse"])
+        lo = float(np.nanmin(np.concatenate([pn, bn]))) if bn.size else float(pn.min())
+        hi = float(pn.max())
+        grid = np.geomspace(lo, hi, 50)
+        var = _num(c.get("expected_variance"))
+        if math.isfinite(var) and var > 0:
+            ax.plot(grid, np.sqrt(var / grid), color="#000000", linestyle="--", linewidth=1.0,
+                    label="theory σ/√N (slope −½)", zorder=4)
+        else:
+            anchor = se[np.isfinite(se) & (se > 0)]
+            if anchor.size:
+                ax.plot(grid, anchor[0] * np.sqrt(pn[np.isfinite(se) & (se > 0)][0] / grid), color="#000000",
+                        linestyle="--", linewidth=1.0, label="slope −½ (no finite theory σ²)")
+        ok = np.isfinite(se) & (se > 0)
+        ax.plot(pn[ok], se[ok], color=COLOURS[1], linestyle="-", marker="", label="standard error, running mean")
+        ok = np.isfinite(rmse) & (rmse > 0)
+        if ok.any():
+            ax.plot(bn[ok], rmse[ok], color=COLOURS[0], marker="o", linestyle="-",
+                    label=f"RMSE of N-trial estimates, slope {_fmt_slope(cv.get('slope'))}")
+        ok = np.isfinite(err) & (err > 0)
+        ax.plot(pn[ok], err[ok], color="#777777", marker="x", linestyle="", label="|running mean − truth|")
+        _log_axes(ax)
+        ax.set_xlabel("trials N")
+        ax.set_ylabel("error")
+        ax.set_title("Convergence: error against trials")
+        fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncols=2, bbox_to_anchor=(0.5, 0.0))
+    return _svg(fig, name)
+
+
+def mis(c: dict[str, Any], name: str) -> str | None:
+    """For each heuristic, the weighted integrand g_i(t) of each technique over t."""
+    m = c.get("mis")
+    if not m or not m.get("heuristics"):
+        return None
+    t = _arr(m["t"])
+    hs = m["heuristics"]
+    cols = len(hs) if len(hs) <= 4 else 3
+    rows = math.ceil(len(hs) / cols)
+    allv = np.concatenate([_arr(row) for h in hs for row in h["terms"]])
+    allv = allv[np.isfinite(allv)]
+    top = float(np.max(allv)) if allv.size else 1.0
+    q = float(np.quantile(allv, 0.98)) if allv.size else 1.0
+    clipped = top > 3 * q > 0        # a singular term would flatten every other curve
+    ymax = 1.25 * q if clipped else 1.08 * top
+    ymin = min(0.0, float(np.min(allv)) * 1.08) if allv.size else 0.0
+    with matplotlib.rc_context(RC):
+        w, h = 2.55 * cols + 0.4, 2.0 * rows + 1.15
+        fig = _figure(w, h, {"left": 0.62 / w, "right": 1 - 0.1 / w, "top": 1 - 0.5 / h, "bottom": 0.95 / h,
+                             "wspace": 0.12, "hspace": 0.38})
+        axes = fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False)
+        for k, h in enumerate(hs):
+            ax = axes[k // cols][k % cols]
+            for i, (row, tech) in enumerate(zip(h["terms"], m["techniques"])):
+                st = _style(i)
+                ax.plot(t, _arr(row), color=st["color"], linestyle=st["linestyle"],
+                        label=f"{i + 1}: p = {tech['pdf']}, n = {tech['samples']}")
+            title = h["label"] + (" (this case)" if h["this_case"] else "")
+            ax.set_title(title, color=COLOURS[0] if h["this_case"] else "#1b1b1b")
+            ax.set_ylim(ymin, ymax)
+            ax.set_xlim(0, 1)
+            if k % cols == 0:
+                ax.set_ylabel("w·f/p at x = P⁻¹(t)")
+            if k // cols == rows - 1 or k + cols >= len(hs):
+                ax.set_xlabel("t")
+                ax.tick_params(labelbottom=True)
+        for k in range(len(hs), rows * cols):
+            axes[k // cols][k % cols].set_axis_off()
+        handles, labels = axes[0][0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncols=min(3, len(labels)), title="technique",
+                   bbox_to_anchor=(0.5, 0.0))
+        fig.suptitle("MIS: weighted integrand of each technique over t, by heuristic"
+                     + (" (tall peaks clipped)" if clipped else ""), fontsize=9.5, fontweight="bold")
+    return _svg(fig, name)
+
+
+def walk_lengths(c: dict[str, Any], name: str) -> str | None:
+    """Histogram of walk lengths, when the case JSON carries one (walk_length_histogram)."""
+    h = c.get("walk_length_histogram")
+    if not h or not h.get("counts"):
+        return None
+    edges, counts = _arr(h["edges"]), _arr(h["counts"])
+    with matplotlib.rc_context(RC):
+        fig = _figure(5.0, 2.8)
+        ax = fig.add_subplot()
+        ax.stairs(counts, edges, fill=True, color=COLOURS[0], alpha=0.8)
+        ax.set_yscale("log")
+        ax.set_xlabel("walk length (steps)")
+        ax.set_ylabel("walks")
+        ax.set_title("Distribution of walk lengths")
+    return _svg(fig, name)
+
+
+# ---------------------------------------------------------------- per integrand
+
+def rmse_at_time(c: dict[str, Any], seconds: np.ndarray) -> np.ndarray:
+    """Expected error of an estimate that runs `seconds`: sqrt(bias² + σ²/(t·trials per s)),
+    with the bias known by design (truncated walks) or zero."""
+    var, tps = _num(c.get("variance")), _num(c.get("trials_per_second"))
+    bias = _num(c.get("estimator_mean")) - _num(c.get("expected_mean"))
+    bias = bias if math.isfinite(bias) else 0.0
+    if not (math.isfinite(var) and var >= 0 and math.isfinite(tps) and tps > 0):
+        return np.full_like(seconds, np.nan)
+    return np.sqrt(bias * bias + var / (seconds * tps))
+
+
+def accuracy_time(cases: list[dict[str, Any]], name: str, title: str) -> str | None:
+    """Error against wall-clock seconds, every estimator of one integrand on common axes."""
+    usable = [c for c in cases if math.isfinite(_num(c.get("trials_per_second"))) and _num(c.get("trials_per_second")) > 0]
+    # least efficient first: the legend then reads top to bottom like the lines
+    usable.sort(key=lambda c: (_num(c.get("efficiency")) if math.isfinite(_num(c.get("efficiency"))) else math.inf, c["id"]))
+    if len(usable) < 2:
+        return None
+    t_lo = min(4096 / _num(c["trials_per_second"]) for c in usable)
+    t_hi = max(_num(c["seconds"]) for c in usable) * 4
+    grid = np.geomspace(t_lo, t_hi, 60)
+    with matplotlib.rc_context(RC):
+        fig = _figure(8.6, 4.2)
+        ax = fig.add_subplot()
+        for i, c in enumerate(usable):
+            st = _style(i)
+            y = rmse_at_time(c, grid)
+            label = c["id"] + ("" if c["verdict"] == "pass" else " (✘ failed)")
+            if np.isfinite(y).any() and np.any(y > 0):
+                ax.plot(grid, y, color=st["color"], linestyle=st["linestyle"], label=label)
+                label = None
+            cv = c.get("convergence") or {}
+            bn, rmse = _arr(cv.get("blocks", {}).get("trials", [])), _arr(cv.get("blocks", {}).get("rmse", []))
+            ok = np.isfinite(rmse) & (rmse > 0)
+            if ok.any():
+                ax.plot(bn[ok] / _num(c["trials_per_second"]), rmse[ok], color=st["color"], marker=st["marker"],
+                        linestyle="", markersize=3.5, label=label)
+        _log_axes(ax)
+        ax.set_xlabel("wall-clock seconds")
+        ax.set_ylabel("error (RMSE)")
+        ax.set_title(title)
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), title="least efficient first")
+    return _svg(fig, name)
+
+
+def efficiency(cases: list[dict[str, Any]], name: str, title: str) -> str | None:
+    """Horizontal bars of 1/(σ²·t), best on top, log scale."""
+    rows = [(c["id"], _num(c.get("efficiency")), c["verdict"]) for c in cases]
+    rows = [r for r in rows if math.isfinite(r[1]) and r[1] > 0]
+    if len(rows) < 2:
+        return None
+    rows.sort(key=lambda r: -r[1])
+    with matplotlib.rc_context(RC):
+        fig = _figure(6.4, 0.3 * len(rows) + 0.9)
+        ax = fig.add_subplot()
+        y = np.arange(len(rows))
+        vals = np.array([r[1] for r in rows])
+        ax.barh(y, vals, color=[COLOURS[0] if r[2] == "pass" else FAIL for r in rows], height=0.62)
+        ax.set_yticks(y, [r[0] + ("" if r[2] == "pass" else " ✘") for r in rows])
+        ax.invert_yaxis()
+        ax.grid(axis="y", visible=False)
+        best = vals[0]
+        for yi, v in zip(y, vals):
+            ax.text(v, yi, f"  {v:.3g}" + ("" if v == best else f"  (×{v / best:.2g})"), va="center", fontsize=7)
+        ax.set_xlim(vals.min() / 3, best * 30)
+        _log_axes(ax, y=False)
+        ax.set_xlabel("efficiency 1/(σ²·t)  [per second; higher is better]")
+        ax.set_title(title)
+    return _svg(fig, name)
+
+
+# ---------------------------------------------------------------- whole run
+
+def calibration(cases: list[dict[str, Any]], name: str) -> str | None:
+    """Raw p-values of the run: histogram, and a QQ plot against uniform on −log10 scales
+    with a pointwise 95 % band. Checks rejected after Holm are marked."""
+    from scipy.special import betaincinv    # far lighter to import than scipy.stats
+    pts = [(_num(k["p_value"]), k["outcome"] == "fail") for c in cases for k in c["checks"]
+           if k.get("p_value") is not None and math.isfinite(_num(k["p_value"]))]
+    if len(pts) < 2:
+        return None
+    pts.sort()
+    p = np.array([x for x, _ in pts])
+    rej = np.array([r for _, r in pts])
+    m = p.size
+    i = np.arange(1, m + 1)
+    expected = (i - 0.5) / m
+    floor = 1e-300
+    with matplotlib.rc_context(RC):
+        fig = _figure(7.2, 3.0)
+        a, b = fig.subplots(1, 2, width_ratios=[1, 1.15])
+        bins = np.linspace(0, 1, 11)
+        a.hist(p, bins=bins, color=COLOURS[0], edgecolor="white")
+        a.axhline(m / 10, color="#000000", linestyle="--", linewidth=1.0, label="expected if calibrated")
+        a.set_xlim(0, 1)
+        a.set_xlabel("raw p-value")
+        a.set_ylabel("checks")
+        a.set_title(f"p-value histogram ({m} checks)")
+        a.legend(loc="upper right")
+        lo = betaincinv(i, m - i + 1, 0.025)     # the i-th of m uniform order statistics is Beta(i, m − i + 1)
+        hi = betaincinv(i, m - i + 1, 0.975)
+        ex = -np.log10(expected)
+        b.fill_between(ex, -np.log10(hi), -np.log10(lo), color="#dddddd", label="95 % band if uniform")
+        b.plot([0, ex.max()], [0, ex.max()], color="#000000", linestyle="--", linewidth=1.0, label="uniform")
+        obs = -np.log10(np.maximum(p, floor))
+        b.plot(ex[~rej], obs[~rej], linestyle="", marker="o", color=COLOURS[0], markersize=3.5, label="check passed")
+        if rej.any():
+            b.plot(ex[rej], obs[rej], linestyle="", marker="X", color=FAIL, markersize=5, label="✘ rejected (Holm)")
+        b.set_xlabel("expected −log₁₀ p (uniform)")
+        b.set_ylabel("observed −log₁₀ p")
+        b.set_title("QQ plot against uniform")
+        b.legend(loc="upper left")
+    return _svg(fig, name)

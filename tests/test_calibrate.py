@@ -1,0 +1,37 @@
+"""The evidence that verdicts mean what they say: false alarms at the nominal rate under
+the null, and detection of biases and broken twins at the rates power theory predicts."""
+import numpy as np
+import pytest
+
+from harness.calibrate import calibrate, power
+from harness.run import run_case
+from harness.session import prepare
+from harness.verdicts import decide, examine
+
+
+def test_calibration_of_the_integrals_suite(device):
+    cal = calibrate(["integrals"], seeds=6, trials=1 << 18, device=device)
+    assert not cal["significant_excess"], cal["checks"]
+    names = {c["check"] for c in cal["checks"]}
+    assert {"bias", "variance"} <= names
+    bias = next(c for c in cal["checks"] if c["check"] == "bias")
+    assert bias["tests"] >= 6 * 22 and len(bias["p_values"]) == bias["tests"]
+    lo, hi = bias["rate_interval_95"]
+    assert lo <= cal["alpha"] <= hi or bias["false_alarms"] == 0
+
+
+def test_power_curve_is_monotone_and_matches_theory(device):
+    pw = power(seeds=6, device=device, biases=(1e-1, 3e-3, 1e-4), trial_counts=(1 << 18, 1 << 22))
+    rate = {(r["relative_bias"], r["trials"]): r for r in pw["curves"]}
+    assert rate[(1e-1, 1 << 18)]["rate"] == 1.0
+    assert rate[(1e-4, 1 << 18)]["rate"] <= 1 / 6
+    assert rate[(3e-3, 1 << 22)]["rate"] >= rate[(3e-3, 1 << 18)]["rate"]
+    for r in pw["curves"]:
+        assert r["rate_interval_95"][0] - 0.05 <= r["theory"] <= r["rate_interval_95"][1] + 0.05, r
+
+
+def test_broken_twins_are_caught_under_every_seed(device):
+    cases = prepare(["integrals-broken", "walks-broken"])
+    for seed in (1, 2, 3):
+        verdicts = decide([examine(run_case(device, p.case, p.truth, 1 << 21, seed)) for p in cases], 0.01)
+        assert all(v.verdict == "fail" for v in verdicts), [v.run.case.id for v in verdicts if v.verdict != "fail"]
