@@ -70,6 +70,13 @@ def _lit(v: float, precision: str) -> str:
     return r + ("f" if precision == "float" else "")
 
 
+def _inliner(out: list[str], precision: str):
+    """fn(name, args, expr) appends an inline OpenCL function returning expr."""
+    def fn(name: str, args: str, expr) -> None:
+        out.append(f"static inline REALV {name}({args}) {{ return {expr.to_c(precision)}; }}")
+    return fn
+
+
 def spec_for(case: Case) -> KernelSpec:
     """Specialise integrals.cl (or walks.cl) to one case."""
     if case.estimator == "walk":
@@ -80,10 +87,7 @@ def spec_for(case: Case) -> KernelSpec:
     if case.estimator == "kernel" or (case.estimator == "stratified" and case.dims == 2):
         path, lanes = "scalar", 1
     fns: list[str] = []
-
-    def fn(name: str, args: str, expr) -> None:
-        fns.append(f"static inline REALV {name}({args}) {{ return {expr.to_c(prec)}; }}")
-
+    fn = _inliner(fns, prec)
     if case.integrand is not None:
         fn("integrand", "REALV x, REALV y" if case.dims == 2 else "REALV x", case.integrand)
     if case.estimator == "importance":
@@ -136,10 +140,7 @@ def spec_for(case: Case) -> KernelSpec:
 def _walk_spec(case: Case) -> KernelSpec:
     prec = case.precision
     fns: list[str] = []
-
-    def fn(name: str, args: str, expr) -> None:
-        fns.append(f"static inline REALV {name}({args}) {{ return {expr.to_c(prec)}; }}")
-
+    fn = _inliner(fns, prec)
     fn("source", "REALV x", case.walk_source)
     fn("kern", "REALV x, REALV y", case.walk_kernel)
     if case.walk_survival is not None:
@@ -153,7 +154,7 @@ def _walk_spec(case: Case) -> KernelSpec:
     d = {"LANES": str(LANES[prec]), "REAL_IS_DOUBLE": "1" if prec == "double" else "0", "CHUNK": str(CHUNK),
          "METHOD": str(_METHOD[case.method]), "DEPTH": str(case.depth), "AT": _lit(case.at, "double"),
          "DEFECT": str(_WALK_DEFECT[case.defect]), "MAX_STEPS": f"{MAX_STEPS}u"}
-    return KernelSpec(source, tuple(d.items()), "vector", entry="run_walks", words=12)
+    return KernelSpec(source, tuple(d.items()), "vector", entry="run_walks", words=28)
 
 
 class Device:

@@ -70,7 +70,7 @@ def case_json(v: CaseVerdict, alpha: float, m: int) -> dict[str, Any]:
         "expect": c.expect or None,
         "estimator_mean": _num(t.estimator_mean),
         **({"method": c.method, "at": c.at} if c.estimator == "walk" else {}),
-        **({k: _num(x) for k, x in v.walk.items()} if v.walk else {}),
+        **({k: x if isinstance(x, dict) else _num(x) for k, x in v.walk.items()} if v.walk else {}),
         # for the report's plots (reports/ reads only this JSON)
         "integrand": _integrand_text(c),
         "efficiency": _num(_efficiency(v.variance.estimate, r.trials_per_second)),

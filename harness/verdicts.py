@@ -107,7 +107,14 @@ def walk_stats(run: CaseRun) -> dict | None:
     mean = float(e[:, 0].sum() / n)
     sd = float(np.sqrt(max(e[:, 3].sum() / n - mean * mean, 0.0)))
     steps = float(e[:, 0].sum())
-    return {"mean_walk_length": mean, "walk_length_sd": sd, "max_walk_length": int(e[:, 1].max()),
+    first = e[:, 4:20].ravel()
+    first = first[first >= 0]                 # one walk per lane per chunk: a sample of the lengths
+    top = max(1, int(first.max()) if first.size else 1)
+    edges = [0] + [2 ** i for i in range(int(math.log2(top)) + 2)]
+    counts, _ = np.histogram(first, bins=edges)
+    return {"walk_length_histogram": {"edges": edges, "counts": [int(c) for c in counts],
+                                      "sampled_walks": int(first.size)},
+            "mean_walk_length": mean, "walk_length_sd": sd, "max_walk_length": int(e[:, 1].max()),
             "capped": int(e[:, 2].sum()), "expected_walk_length": run.truth.mean_steps,
             "seconds_per_walk": run.seconds / n, "steps_per_second": steps / run.seconds if run.seconds else None}
 

@@ -32,7 +32,9 @@
 #ifndef DEFECT
 #define DEFECT WDEFECT_NONE
 #endif
-#define WALK_WORDS 12                   /* moments (8), then Σ steps, max steps, capped walks, Σ steps² */
+#define WALK_WORDS 28                   /* moments (8), then Σ steps, max steps, capped walks, Σ steps²,
+                                           then the length of each lane's first walk (16 words): a sample
+                                           of the walk-length distribution at no cost to the walks */
 
 #if LANES == 1
 #define ANY(m) (m)
@@ -52,6 +54,7 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
   doublev capped = (doublev)(0.0);
 
   uintv k = (uintv)(0);                  /* walks done by each lane */
+  uintv first_len = (uintv)(0);
   uintv step = (uintv)(0);
   const REALV at = (REALV)((REAL)(AT));
   REALV x = at, W = (REALV)(1), est = source(at);
@@ -119,6 +122,7 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
     steps_sq += select((doublev)(0.0), len * len, endl);
     steps_max = fmax(steps_max, select((doublev)(0.0), len, endl));
     capped += select((doublev)(0.0), (doublev)(1.0), endl & CONVERT(longv, active & go & cap));
+    first_len = select(first_len, step, CONVERT(intv, ended) & CONVERT(intv, TRUTH(k == 0u)));
     /* lanes whose walk ended start their next one */
     k = k + CONVERT(uintv, -ended);
     x = ended ? at : x;
@@ -130,4 +134,11 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
   __global double *o = out + gid * WALK_WORDS;
   acc_store(&acc, o);
   o[8] = HSUM(steps_sum); o[9] = HMAX(steps_max); o[10] = HSUM(capped); o[11] = HSUM(steps_sq);
+  uint lens[16];
+#if LANES == 1
+  lens[0] = first_len;
+#else
+  MCH_PASTE(vstore, LANES)(first_len, 0, lens);
+#endif
+  for (int l = 0; l < 16; ++l) o[12 + l] = l < LANES ? (double)lens[l] : -1.0;
 }
