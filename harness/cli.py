@@ -72,6 +72,7 @@ def parser() -> argparse.ArgumentParser:
     ca.add_argument("--power", action="store_true",
                     help="also measure detection rates of slightly biased estimators against trials")
     ca.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
+    ca.add_argument("--html", type=Path, metavar="FILE", help="write the calibration report (and power curves) here")
     sub.add_parser("list", help="list built-in suites and their cases")
     b = sub.add_parser("bench", help="throughput of the kernels against NumPy, in one run")
     b.add_argument("--quick", action="store_true", help="a short smoke run")
@@ -139,6 +140,9 @@ def _calibrate(args: argparse.Namespace) -> int:
         print(calibrate.power_summary(cal["power"]))
     if args.json:
         write_atomic(args.json, json.dumps(cal, indent=1) + "\n")
+    if args.html:
+        from reports.calibration import render_calibration
+        write_atomic(args.html, render_calibration(cal))
     return 1 if cal["significant_excess"] else 0
 
 

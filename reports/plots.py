@@ -355,3 +355,44 @@ def calibration(cases: list[dict[str, Any]], name: str) -> str | None:
         b.set_title("QQ plot against uniform")
         b.legend(loc="upper left")
     return _svg(fig, name)
+
+
+# ---------------------------------------------------------------- calibration runs
+
+def power_curves(pw: dict[str, Any], name: str) -> str | None:
+    """Detection rate of the bias check against trials, one line per relative bias, with the
+    normal-theory power dashed: how many trials a given bias needs."""
+    rows = pw.get("curves") or []
+    if not rows:
+        return None
+    biases = sorted({r["relative_bias"] for r in rows}, reverse=True)
+    with matplotlib.rc_context(RC):
+        fig = _figure(6.0, 3.4)
+        ax = fig.add_subplot()
+        for i, b in enumerate(biases):
+            rs = sorted((r for r in rows if r["relative_bias"] == b), key=lambda r: r["trials"])
+            n = _arr(r["trials"] for r in rs)
+            ax.plot(n, _arr(r["rate"] for r in rs), marker=MARKERS[i % len(MARKERS)], color=COLOURS[i % len(COLOURS)],
+                    label=f"b = {b:g}")
+            ax.plot(n, _arr(r["theory"] for r in rs), linestyle="--", color=COLOURS[i % len(COLOURS)], linewidth=0.9)
+        ax.set_xscale("log", base=2)
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_xlabel("trials")
+        ax.set_ylabel("detection rate")
+        ax.set_title("Power of the bias check (dashed: normal theory)")
+        ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), title="relative bias")
+    return _svg(fig, name)
+
+
+def pvalue_histogram(p_values: list[float], name: str, title: str) -> str | None:
+    if not p_values:
+        return None
+    with matplotlib.rc_context(RC):
+        fig = _figure(4.2, 2.6)
+        ax = fig.add_subplot()
+        ax.hist(np.asarray(p_values, dtype=float), bins=20, range=(0, 1), color=COLOURS[0], alpha=0.85)
+        ax.axhline(len(p_values) / 20, color="#444", linestyle="--", linewidth=0.9)
+        ax.set_xlabel("raw p-value")
+        ax.set_ylabel("checks")
+        ax.set_title(title)
+    return _svg(fig, name)

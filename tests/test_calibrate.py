@@ -10,7 +10,11 @@ from harness.verdicts import decide, examine
 
 
 def test_calibration_of_the_integrals_suite(device):
+    from reports.calibration import render_calibration
     cal = calibrate(["integrals"], seeds=6, trials=1 << 18, device=device)
+    cal["power"] = power(seeds=2, device=device, biases=(1e-1, 1e-4), trial_counts=(1 << 18,))
+    html = render_calibration(cal)
+    assert "False alarms" in html and "Power of the bias check" in html and "<script" not in html
     assert not cal["significant_excess"], cal["checks"]
     names = {c["check"] for c in cal["checks"]}
     assert {"bias", "variance"} <= names
