@@ -80,6 +80,7 @@ class TailDiagnostic:
     xi_se: float
     k: int
     vov: float
+    xi_half: float = math.nan   # the same tail's estimate from its k/2 largest exceedances
 
     def confidence_interval(self, level: float = 0.99) -> tuple[float, float]:
         h = stats.norm.ppf(0.5 + level / 2) * self.xi_se
@@ -91,10 +92,17 @@ class TailDiagnostic:
         return (self.xi - stats.norm.ppf(0.999) * self.xi_se > 0.25) or self.vov > VOV_LIMIT
 
     def p_infinite(self) -> float:
-        """p-value of H0 'ξ ≥ 1/2' (variance infinite): small when the tail is clearly lighter."""
-        if self.xi_se <= 0:
+        """p-value of H0 'ξ ≥ 1/2' (variance infinite): small when the tail is clearly lighter.
+
+        Hill's ξ/√k is exact for a Pareto tail; on a tail that is not yet Pareto at these
+        exceedances, or on lattice values (a walk's weights are powers of one ratio), the
+        estimate moves with k. That movement, between k and k/2, is added to the error so
+        that a boundary case is not rejected on the estimator's own instability."""
+        drift = abs(self.xi - self.xi_half) if math.isfinite(self.xi_half) else 0.0
+        se = math.hypot(self.xi_se, drift)
+        if se <= 0:
             return 0.0 if self.xi < 0.5 else 1.0
-        return float(stats.norm.cdf((self.xi - 0.5) / self.xi_se))
+        return float(stats.norm.cdf((self.xi - 0.5) / se))
 
     def summary(self) -> str:
         return f"tail index ξ̂ = {self.xi:.3f} ± {self.xi_se:.3f} (k = {self.k}), VOV = {self.vov:.2g}"
@@ -115,12 +123,14 @@ def tail_diagnostic(chunks: Moments, total: Moments) -> TailDiagnostic:
     """Largest chunk extremes stand in for the largest order statistics of all trials
     (exact when no chunk holds two of the top k, which is the typical case)."""
     mean = float(total.mean[0])
-    up = hill(chunks.hi - mean)
-    down = hill(mean - chunks.lo)
-    xi, se, k = max(up, down, key=lambda h: h[0])
+    tails = [chunks.hi - mean, mean - chunks.lo]
+    fits = [hill(t) for t in tails]
+    heavy = int(fits[1][0] > fits[0][0])
+    xi, se, k = fits[heavy]
+    xi_half = hill(tails[heavy], max(8, k // 2))[0] if k >= 16 else math.nan
     m2, m4, n = float(total.m2[0]), float(total.m4[0]), float(total.n[0])
     vov = m4 / (m2 * m2) - 1.0 / n if m2 > 0 else 0.0
-    return TailDiagnostic(xi, se, k, vov)
+    return TailDiagnostic(xi, se, k, vov, xi_half)
 
 
 @dataclass(frozen=True)
