@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from .cases import Case, resolve
+from .errors import CaseError
 from .kernels import Device, spec_for
 from .run import DEFAULT_SEED, auto_trials, round_trials, run_case
 from .truth import Truth, check_theory, derive
@@ -34,7 +35,6 @@ def prepare(targets: list[str]) -> list[Prepared]:
     for target in targets:
         for case in resolve(target).cases:
             if case.id in seen:
-                from .errors import CaseError
                 raise CaseError(case.field_where("id"), f"id {case.id!r} also appears in {seen[case.id]}",
                                 "case ids must be unique within a run (they key the random streams)")
             seen[case.id] = case.where
@@ -42,7 +42,6 @@ def prepare(targets: list[str]) -> list[Prepared]:
             out.append(Prepared(case, derive(case)))
     for p in out:
         if p.case.agrees_with and p.case.agrees_with not in seen:
-            from .errors import CaseError
             raise CaseError(p.case.field_where("agrees_with"), f"no case {p.case.agrees_with!r} in this run",
                             "run the case it names in the same command")
     return out

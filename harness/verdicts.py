@@ -3,9 +3,10 @@ procedure holding the family-wise false-alarm rate of the whole run at α."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field, replace
 
 import numpy as np
-from dataclasses import dataclass, field, replace
+from scipy import stats
 
 from .moments import Moments
 from .run import CaseRun
@@ -131,7 +132,6 @@ def add_agreement(verdicts: list[CaseVerdict]) -> list[CaseVerdict]:
             se = math.hypot(a.std_error, b.std_error)
             diff = abs(a.estimate - b.estimate)
             excess = max(0.0, diff - a.resolution - b.resolution)
-            from scipy import stats
             p = float(2 * stats.norm.sf(excess / se)) if se > 0 else (1.0 if excess == 0 else 0.0)
             v = replace(v, checks=v.checks + (Check(
                 "agreement", "pending", p,
@@ -166,7 +166,3 @@ def detectable_bias(v: CaseVerdict, alpha: float, family_size: int) -> float:
 
 def family_size(verdicts: list[CaseVerdict]) -> int:
     return sum(1 for v in verdicts for c in v.checks if c.p_value is not None)
-
-
-def finite_or_none(x: float | None) -> float | None:
-    return x if x is not None and math.isfinite(x) else None
