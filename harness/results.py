@@ -26,6 +26,15 @@ def _num(x: float | None) -> float | str | None:
     return x
 
 
+def read_number(x: Any) -> float:
+    """The inverse of _num for readers of the JSON: "inf"/"-inf" to infinities, null to nan."""
+    if x is None:
+        return math.nan
+    if isinstance(x, str):
+        return math.inf if x == "inf" else -math.inf if x == "-inf" else math.nan
+    return float(x)
+
+
 def case_json(v: CaseVerdict, alpha: float, m: int) -> dict[str, Any]:
     r, c, t = v.run, v.run.case, v.run.truth
     lo, hi = v.variance.confidence_interval(0.99)

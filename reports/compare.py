@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.errors import HarnessError
+from harness.results import read_number as _f
 
 SPEED_THRESHOLD = 0.10    # timings of one run wander by a few per cent; report larger moves
 
@@ -31,14 +32,6 @@ def load_result(path: Path) -> dict[str, Any]:
         if not isinstance(c, dict) or "id" not in c or "verdict" not in c:
             raise ResultError(f"{path}: case #{i + 1} has no 'id' or 'verdict'")
     return data
-
-
-def _f(x: Any) -> float:
-    if x is None:
-        return math.nan
-    if isinstance(x, str):
-        return math.inf if x == "inf" else -math.inf if x == "-inf" else math.nan
-    return float(x)
 
 
 @dataclass(frozen=True)

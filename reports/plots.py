@@ -15,6 +15,8 @@ import numpy as np
 from matplotlib.backends.backend_svg import FigureCanvasSVG
 from matplotlib.figure import Figure
 
+from harness.results import read_number
+
 # Okabe–Ito: distinguishable with colour-blindness; markers and dashes differ too, so no
 # series is told apart by colour alone.
 COLOURS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000", "#999999")
@@ -56,13 +58,7 @@ def _keep(m: re.Match) -> str:
     return m.group(1)
 
 
-def _num(x: Any) -> float:
-    """A JSON number (or "inf", or null) as a float (nan for null)."""
-    if x is None:
-        return math.nan
-    if isinstance(x, str):
-        return math.inf if x == "inf" else -math.inf if x == "-inf" else math.nan
-    return float(x)
+_num = read_number      # a JSON number (or "inf", or null) as a float (nan for null)
 
 
 def _arr(xs: Iterable[Any]) -> np.ndarray:
