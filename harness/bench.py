@@ -116,22 +116,31 @@ def time_kernel(device: Device, p, trials: int) -> float:
 
 
 def main(quick: bool = False, json_path: Path | None = None) -> int:
+    from . import cref
     device = Device()
     prepared = {p.case.id: p for p in prepare(["integrals", "walks"])}
     rows = []
     print(f"device: {device.info['device']}, PoCL {device.info['pocl']}; "
-          f"{'quick smoke run' if quick else 'full run'}; best of 2 for the kernels")
-    print(f"{'workload':30s} {'NumPy (trials/s)':>18s} {'mc-harness (trials/s)':>22s} {'ratio':>8s}")
+          f"{'quick smoke run' if quick else 'full run'}; best of 2 for the kernels and C")
+    print(f"{'workload':36s} {'NumPy':>10s} {'C (ceiling)':>12s} {'mc-harness':>11s} {'vs NumPy':>9s} {'vs C':>6s}")
     for name, cid in WORKLOADS.items():
         p = prepared[cid]
         np_rate = time_numpy(p.case, 0.2 if quick else 1.5)
-        ours = time_kernel(device, p, (1 << 21) if quick else (1 << 25) // max(1, p.case.draws_per_trial // 4))
-        ratio = ours / np_rate
-        print(f"{name:30s} {np_rate / 1e6:16.1f} M {ours / 1e6:20.1f} M {ratio:7.1f}×")
+        trials = (1 << 21) if quick else (1 << 25) // max(1, p.case.draws_per_trial // 4)
+        ours = time_kernel(device, p, trials)
+        c = cref.run(p.case, trials, 2, p.truth.mean)
+        c_rate = c[0] if c else None
+        vs_c = ours / c_rate if c_rate else None
+        print(f"{name:36s} {np_rate / 1e6:8.1f} M {(f'{c_rate / 1e6:10.1f} M') if c_rate else '         —':>12s} "
+              f"{ours / 1e6:9.1f} M {ours / np_rate:8.1f}× {(f'{vs_c:5.2f}×') if vs_c else '    —':>6s}")
         rows.append({"workload": name, "case": cid, "implementation": "numpy", "throughput": np_rate,
-                     "ratio_vs_numpy": 1.0, "ratio_vs_c": None})
+                     "ratio_vs_numpy": 1.0, "ratio_vs_c": np_rate / c_rate if c_rate else None})
+        if c_rate:
+            rows.append({"workload": name, "case": cid, "implementation": "c", "throughput": c_rate,
+                         "ratio_vs_numpy": c_rate / np_rate, "ratio_vs_c": 1.0, "flags": " ".join(cref.CFLAGS),
+                         "mean": c[1]})
         rows.append({"workload": name, "case": cid, "implementation": "mc-harness", "throughput": ours,
-                     "ratio_vs_numpy": ratio, "ratio_vs_c": None, "lanes": spec_for(p.case).lanes,
+                     "ratio_vs_numpy": ours / np_rate, "ratio_vs_c": vs_c, "lanes": spec_for(p.case).lanes,
                      "precision": p.case.precision})
     if json_path:
         write_atomic(json_path, json.dumps({"device": device.info, "quick": quick, "results": rows}, indent=1) + "\n")
