@@ -7,8 +7,14 @@ def test_bench_quick_writes_ratios(tmp_path):
     """A smoke run: numbers are written and positive; speed itself is not asserted."""
     assert main(quick=True, json_path=tmp_path / "b.json") == 0
     rows = json.loads((tmp_path / "b.json").read_text())["results"]
-    assert {r["implementation"] for r in rows} == {"numpy", "mc-harness"}
+    from harness import cref
+    expected = {"numpy", "mc-harness"} | ({"c"} if cref.compiler() else set())
+    assert {r["implementation"] for r in rows} == expected
     assert all(r["throughput"] > 0 and r["ratio_vs_numpy"] > 0 for r in rows)
+    if cref.compiler():
+        # the C ceiling is measured for the uniform workloads, and our ratio against it reported
+        ours = [r for r in rows if r["implementation"] == "mc-harness" and r["ratio_vs_c"] is not None]
+        assert len(ours) >= 2 and all(r["ratio_vs_c"] > 0 for r in ours)
 
 
 def test_c_reference_draws_the_same_stream(device):
