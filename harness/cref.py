@@ -24,6 +24,7 @@ _SOURCE = r"""
 #include <stdlib.h>
 typedef float REAL;
 typedef float REALV;
+#ifndef NO_MVEC
 /* glibc's vector maths (libmvec), as its own headers declare it under -ffast-math */
 #pragma omp declare simd notinbranch
 float sinf(float);
@@ -33,6 +34,7 @@ float cosf(float);
 float expf(float);
 #pragma omp declare simd notinbranch
 float logf(float);
+#endif
 #define sin sinf
 #define cos cosf
 #define exp expf
@@ -105,13 +107,11 @@ def run(case: Case, trials: int, seed: int, shift: float, workdir: Path | None =
     with tempfile.TemporaryDirectory(dir=workdir) as d:
         src, exe = Path(d) / "ref.c", Path(d) / "ref"
         src.write_text(_SOURCE.replace("EXPR", case.integrand.to_c("float")))
-        build = subprocess.run([cc, *CFLAGS, f"-DSAMPLES={case.samples}", str(src), "-o", str(exe), "-lm", "-lmvec"],
-                               capture_output=True, text=True)
-        if build.returncode != 0:
-            build = subprocess.run([cc, *CFLAGS, f"-DSAMPLES={case.samples}", str(src), "-o", str(exe), "-lm"],
-                                   capture_output=True, text=True)
-            if build.returncode != 0:
-                return None
+        base = [cc, *CFLAGS, f"-DSAMPLES={case.samples}", str(src), "-o", str(exe)]
+        # with glibc's vector maths where it links, else scalar maths
+        if subprocess.run([*base, "-lm", "-lmvec"], capture_output=True).returncode != 0 and \
+                subprocess.run([*base, "-DNO_MVEC", "-lm"], capture_output=True).returncode != 0:
+            return None
         chunks = max(1, trials // 4096)
         best, mean = 0.0, float("nan")
         for rep in range(2):
