@@ -114,8 +114,8 @@ def run(case: Case, trials: int, seed: int, shift: float, workdir: Path | None =
             return None
         chunks = max(1, trials // 4096)
         best, mean = 0.0, float("nan")
-        for rep in range(2):
-            out = subprocess.run([str(exe), str(chunks), str(seed + rep), str(case.key), repr(shift)],
+        for _ in range(2):            # best of two, on the same stream
+            out = subprocess.run([str(exe), str(chunks), str(seed), str(case.key), repr(shift)],
                                  capture_output=True, text=True, timeout=600)
             if out.returncode != 0:
                 return None
