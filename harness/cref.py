@@ -13,6 +13,7 @@ import tempfile
 from pathlib import Path
 
 from .cases import Case
+from .expr import C_ALIASES
 
 CFLAGS = ["-O3", "-march=native", "-fopenmp", "-fno-math-errno"]
 
@@ -71,13 +72,14 @@ int main(int argc, char **argv) {
     double a1 = 0, a2 = 0, a3 = 0, a4 = 0;
 #pragma omp simd reduction(+:a1,a2,a3,a4)
     for (int i = 0; i < 4096; ++i) {
-      uint64_t t = c * 4096 + (uint64_t)i;
+      /* rng.h's queues: trial c·4096 + q + 16·it draws words it·SAMPLES... of stream c·4096 + q */
+      uint64_t s = c * 4096 + (uint64_t)(i % 16);
+      uint32_t first = (uint32_t)(i / 16) * SAMPLES;
       float acc = 0.0f;
-      for (int j = 0; j < SAMPLES; j += 4) {
+      for (uint32_t d = first; d < first + SAMPLES; ++d) {
         uint32_t w[4];
-        philox4(t, (uint32_t)(j / 4), ckey, (uint32_t)seed, (uint32_t)(seed >> 32), w);
-        for (int q = 0; q < 4 && j + q < SAMPLES; ++q)
-          acc += integrand((float)((w[q] >> 8) | 1u) * 0x1p-24f);
+        philox4(s, d / 4, ckey, (uint32_t)seed, (uint32_t)(seed >> 32), w);
+        acc += integrand((float)((w[d % 4] >> 8) | 1u) * 0x1p-24f);
       }
       double d = (double)(acc / (float)SAMPLES) - shift, d2 = d * d;
       a1 += d; a2 += d2; a3 += d2 * d; a4 += d2 * d2;
@@ -106,7 +108,7 @@ def run(case: Case, trials: int, seed: int, shift: float, workdir: Path | None =
         return None
     with tempfile.TemporaryDirectory(dir=workdir) as d:
         src, exe = Path(d) / "ref.c", Path(d) / "ref"
-        src.write_text(_SOURCE.replace("EXPR", case.integrand.to_c("float")))
+        src.write_text(_SOURCE.replace("EXPR", case.integrand.to_c("float")).replace("#define tan tanf\n", "#define tan tanf\n" + C_ALIASES))
         base = [cc, *CFLAGS, f"-DSAMPLES={case.samples}", str(src), "-o", str(exe)]
         # with glibc's vector maths where it links, else scalar maths
         if subprocess.run([*base, "-lm", "-lmvec"], capture_output=True).returncode != 0 and \

@@ -27,7 +27,11 @@ _ARITY: dict[str, tuple[int, int | None]] = {
     "min": (2, None),
     "max": (2, None),
 }
-_C_FUNCS = {"abs": "fabs", "pow": "pow", "min": "fmin", "max": "fmax"}
+# mch_*: kernels/mathf.h, accurate and several times faster than PoCL's float builtins
+_C_FUNCS = {"abs": "fabs", "pow": "mch_pow", "min": "fmin", "max": "fmax", "sin": "mch_sin", "cos": "mch_cos",
+            "tan": "mch_tan"}
+# for plain C compilers of to_c's text (tests, the C reference): the mch_* names as the libm ones
+C_ALIASES = "".join(f"#define {c} {name}\n" for name, c in _C_FUNCS.items() if c.startswith("mch_"))
 # fmin/fmax (not minimum/maximum) so NaN handling matches C's fmin/fmax in the kernel.
 _NP_FUNCS: dict[str, Callable[..., Any]] = {
     "exp": np.exp, "log": np.log, "sqrt": np.sqrt, "sin": np.sin, "cos": np.cos,
@@ -381,7 +385,7 @@ def _c(node: Node, precision: str) -> str:
             n = b.value if isinstance(b, Num) else None
             if n is not None and n.is_integer() and abs(n) <= 8 and len(base) <= _MAX_REPEAT_LEN:
                 return _int_power(base, int(n), precision)
-            return f"pow({base}, {arg(b)})"
+            return f"mch_pow({base}, {arg(b)})"
         case Binary(op=op, left=a, right=b):
             return f"({_c(a, precision)} {op} {_c(b, precision)})"
         case Call(name=name, args=args):

@@ -63,6 +63,9 @@ class KernelSpec:
                 *(f"-D{k}={v}" for k, v in self.defines)]
 
 
+_PRELUDE = "#include \"rng.h\"\n#include \"moments.h\"\n#include \"mathf.h\"\n"
+
+
 def _lit(v: float, precision: str) -> str:
     r = repr(float(v))
     if "e" not in r and "." not in r and "inf" not in r:
@@ -109,7 +112,7 @@ def spec_for(case: Case) -> KernelSpec:
     if case.estimator == "kernel":
         # #line makes compiler messages point into the user's own source text
         fns.append(f'static inline REAL estimate(rng_t *rng) {{\n#line 1 "{case.id}.source"\n{case.source}\n}}')
-    source = "#include \"rng.h\"\n#include \"moments.h\"\n" + "\n".join(fns) + "\n#include \"integrals.cl\"\n"
+    source = _PRELUDE + "\n".join(fns) + "\n#include \"integrals.cl\"\n"
     d: dict[str, str] = {
         "LANES": str(lanes),
         "REAL_IS_DOUBLE": "1" if prec == "double" else "0",
@@ -137,6 +140,12 @@ def spec_for(case: Case) -> KernelSpec:
     return KernelSpec(source, tuple(d.items()), path)
 
 
+def _walk_moves_matter(case: Case) -> bool:
+    """Whether where a walk goes can change what it scores or how long it lives."""
+    exprs = (case.walk_source, case.walk_kernel, case.walk_survival, case.sampling_pdf)
+    return any(e is not None and e.variables for e in exprs)
+
+
 def _walk_spec(case: Case) -> KernelSpec:
     prec = case.precision
     fns: list[str] = []
@@ -150,10 +159,11 @@ def _walk_spec(case: Case) -> KernelSpec:
     if case.nee_pdf is not None:
         fn("nee_pdf", "REALV x", case.nee_pdf)
         fn("nee_sample", "REALV u", case.nee_sample)
-    source = "#include \"rng.h\"\n#include \"moments.h\"\n" + "\n".join(fns) + "\n#include \"walks.cl\"\n"
+    source = _PRELUDE + "\n".join(fns) + "\n#include \"walks.cl\"\n"
     d = {"LANES": str(LANES[prec]), "REAL_IS_DOUBLE": "1" if prec == "double" else "0", "CHUNK": str(CHUNK),
          "METHOD": str(_METHOD[case.method]), "DEPTH": str(case.depth), "AT": _lit(case.at, "double"),
-         "DEFECT": str(_WALK_DEFECT[case.defect]), "MAX_STEPS": f"{MAX_STEPS}u"}
+         "DEFECT": str(_WALK_DEFECT[case.defect]), "MAX_STEPS": f"{MAX_STEPS}u",
+         "NEEDS_DIRECTION": "1" if _walk_moves_matter(case) else "0"}
     return KernelSpec(source, tuple(d.items()), "vector", entry="run_walks", words=28)
 
 

@@ -230,13 +230,16 @@ __kernel void run_trials(ulong seed, uint case_key, ulong first_chunk, uint n_ch
   if (g >= n_chunks) return;
   ulong base = (first_chunk + g) * (ulong)CHUNK;
   acc_t acc = acc_init();
-  for (uint it = 0; it < CHUNK / LANES; ++it) {
-    rng_t rng = rng_init(base + (ulong)it * LANES, case_key, seed);
+  for (uint group = 0; group < QUEUES / LANES; ++group) {
+    /* the lanes' queues: trials base + q + QUEUES·i, drawn in order from stream base + q */
+    rng_t rng = rng_init(base + group * LANES, case_key, seed);
+    for (uint it = 0; it < CHUNK / QUEUES; ++it) {
 #if DEFECT == DEFECT_SCALED
-    acc_add(&acc, trial_estimate(&rng) * (REAL)(1.0 + DEFECT_SCALE), shift);
+      acc_add(&acc, trial_estimate(&rng) * (REAL)(1.0 + DEFECT_SCALE), shift);
 #else
-    acc_add(&acc, trial_estimate(&rng), shift);
+      acc_add(&acc, trial_estimate(&rng), shift);
 #endif
+    }
   }
   acc_store(&acc, out + g * MOMENT_WORDS);
 }

@@ -1,12 +1,17 @@
 /* rng.h: Philox4x32-10 (Salmon et al., SC'11) and conversions to uniforms in (0,1).
  *
- * Every random number is a pure function of (seed, case, trial, draw):
- *   word d of trial t is word d % 4 of Philox4x32-10 at
- *   counter = (t_lo, t_hi, d / 4, case_key), key = (seed_lo, seed_hi).
- * So results do not depend on work-group size, launch size or lane count.
+ * Every random number is a pure function of (seed, case, stream, draw):
+ *   word d of stream s is word d % 4 of Philox4x32-10 at
+ *   counter = (s_lo, s_hi, d / 4, case_key), key = (seed_lo, seed_hi).
+ * A chunk of CHUNK trials is QUEUES queues: queue q of the chunk starting at trial b holds
+ * trials b + q, b + q + QUEUES, ... and draws them, one after another, from stream b + q.
+ * Every Philox word is used (a trial drawing one word costs a quarter block), and a lane's
+ * buffer refills at the same draw in every lane. The numbers of a trial depend on neither
+ * work-group size, launch size nor lane count: a work-item of LANES lanes runs the QUEUES
+ * queues in QUEUES / LANES groups.
  *
  * Knobs (-D), defaults here:
- *   LANES      trials computed together per work-item as OpenCL vectors (1, 4, 8, 16)
+ *   LANES      queues computed together per work-item as OpenCL vectors (1, 4, 8, 16)
  *   REAL_IS_DOUBLE  0: REAL = float, 24-bit uniforms; 1: REAL = double, 53-bit uniforms
  */
 #ifndef MCH_RNG_H
@@ -31,6 +36,7 @@
 #define VEC(T) MCH_PASTE(T, LANES)
 #endif
 #define CONVERT(T, x) MCH_PASTE(convert_, T)(x)
+#define QUEUES 16
 
 #define uintv VEC(uint)
 #define ulongv VEC(ulong)
@@ -53,6 +59,17 @@
 #define TRUTH(c) (-(c))
 #else
 #define TRUTH(c) (c)
+#endif
+
+/* any() of a mask by halving ORs: PoCL's own any() costs more than a whole sin here */
+#define MCH_OR2(v) ((v).s0 | (v).s1)
+#define MCH_OR4(v) MCH_OR2((v).lo | (v).hi)
+#define MCH_OR8(v) MCH_OR4((v).lo | (v).hi)
+#define MCH_OR16(v) MCH_OR8((v).lo | (v).hi)
+#if LANES == 1
+#define MCH_ANY(m) ((m) != 0)
+#else
+#define MCH_ANY(m) (MCH_PASTE(MCH_OR, LANES)(m) != 0)
 #endif
 
 #define PHILOX_M0 0xD2511F53u
@@ -105,10 +122,8 @@ static inline doublev u01_doublev(uintv a, uintv b) {
 #endif
 #endif
 
-/* One stream per trial; lane l of a work-item's vector is trial first + l. Draws are
- * taken in the same order in every lane, so the buffer index is one scalar for all lanes.
- * (Trial-major counters use the full 16-wide Philox; a block of four words per trial
- * is wasted only on trials that draw fewer than four words.) */
+/* Lane l of a work-item's vector draws stream first + l. Draws are taken in the same order
+ * in every lane, so the buffer index is one scalar for all lanes. */
 #if LANES == 1
 #define LANE_IOTA ((ulong)0)
 #elif LANES == 4
@@ -122,16 +137,16 @@ static inline doublev u01_doublev(uintv a, uintv b) {
 #endif
 
 typedef struct {
-  uintv t0, t1;   /* trial index, low and high words */
-  uint block;     /* next Philox block of this trial */
+  uintv t0, t1;   /* stream index, low and high words */
+  uint block;     /* next Philox block of this stream */
   uint case_key, k0, k1;
   philox4x32_10v_block buf;
   uint used;      /* words of buf already consumed (4 = empty) */
 } rng_t;
 
-static inline rng_t rng_init(ulong first_trial, uint case_key, ulong seed) {
+static inline rng_t rng_init(ulong first_stream, uint case_key, ulong seed) {
   rng_t r;
-  ulongv t = (ulongv)(first_trial) + LANE_IOTA;
+  ulongv t = (ulongv)(first_stream) + LANE_IOTA;
   r.t0 = CONVERT(uintv, t);
   r.t1 = CONVERT(uintv, t >> 32);
   r.block = 0; r.case_key = case_key;

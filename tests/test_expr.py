@@ -6,7 +6,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from harness.expr import MAX_DEPTH, ExprError, Expr, parse
+from harness.expr import C_ALIASES, MAX_DEPTH, ExprError, Expr, parse
 
 XY = ("x", "y")
 
@@ -275,11 +275,11 @@ def test_float_range() -> None:
         ("x**-1", "double", "(1.0/x)"),
         ("x**0", "float", "1.0f"),
         ("x**1", "float", "x"),
-        ("x**9", "double", "pow(x, ((REALV)(9.0)))"),
-        ("x**2.5", "float", "pow(x, ((REALV)(2.5f)))"),
-        ("2**x", "float", "pow(((REALV)(2.0f)), x)"),
+        ("x**9", "double", "mch_pow(x, ((REALV)(9.0)))"),
+        ("x**2.5", "float", "mch_pow(x, ((REALV)(2.5f)))"),
+        ("2**x", "float", "mch_pow(((REALV)(2.0f)), x)"),
         ("(x+1)**2", "float", "((x + 1.0f)*(x + 1.0f))"),
-        ("pow(x, y)", "double", "pow(x, y)"),
+        ("pow(x, y)", "double", "mch_pow(x, y)"),
         ("-2*x", "float", "((-2.0f) * x)"),
         ("0.1*x", "float", "(0.1f * x)"),
         ("1e-30*x", "double", "(1e-30 * x)"),
@@ -347,6 +347,7 @@ def run_c(precision: str, tmp_path) -> np.ndarray:
         "#include <math.h>",
         "#include <tgmath.h>",  # float arguments use the float functions, as in OpenCL
         "#include <stdio.h>",
+        C_ALIASES,
     ]
     for k, (text, _) in enumerate(TABLE):
         code = parse(text, XY).to_c(precision)

@@ -1,0 +1,84 @@
+"""kernels/mathf.h against double precision: the error in ulps of the float result, over
+ranges wide enough to reach the fallback, on the vector and the scalar path; special values
+as the builtins give them. native_sin is measured by the same code and must fail the bound
+far beyond 2^16, so the measurement can see a bad function."""
+import numpy as np
+import pytest
+
+from harness.kernels import KERNEL_DIR
+
+N = 1 << 20
+
+
+def build(device, lanes):
+    import pyopencl as cl
+    src = (KERNEL_DIR / "mathf_test.cl").read_text()
+    return cl.Program(device.context, src).build([f"-I{KERNEL_DIR}", f"-DLANES={lanes}", "-DREAL_IS_DOUBLE=0"])
+
+
+def evaluate(device, prg, lanes, name, x, y=None):
+    import pyopencl as cl
+    x = np.ascontiguousarray(x, np.float32)
+    y = np.zeros_like(x) if y is None else np.ascontiguousarray(y, np.float32)
+    mf = cl.mem_flags
+    bx = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=x)
+    by = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=y)
+    out = np.empty_like(x)
+    bo = cl.Buffer(device.context, mf.WRITE_ONLY, out.nbytes)
+    cl.Kernel(prg, "f_" + name)(device.queue, (x.size // lanes,), None, bx, by, bo)
+    cl.enqueue_copy(device.queue, out, bo)
+    return out
+
+
+def ulps(got, exact):
+    """|got - exact| in units of the float spacing at exact."""
+    spacing = np.spacing(np.abs(exact.astype(np.float32))).astype(np.float64)
+    return float(np.max(np.abs(got.astype(np.float64) - exact) / spacing))
+
+
+def trig_points(rng, hi):
+    x = rng.uniform(-hi, hi, N).astype(np.float32)
+    k = rng.integers(-int(hi / 1.6), int(hi / 1.6) + 1, N // 4)
+    x[: N // 4] = (k * (np.pi / 2)).astype(np.float32)       # where the reduction loses most
+    return x
+
+
+# measured: sin and cos 1.5-2.2 ulp (PoCL's builtins the same), tan 3.5-3.9 (builtin 3.3-3.9)
+BOUND = {"sin": 2.5, "cos": 2.5, "tan": 4.5}
+
+
+@pytest.mark.parametrize("lanes", [16, 1])
+@pytest.mark.parametrize("fn", ["sin", "cos", "tan"])
+@pytest.mark.parametrize("hi", [4.0, 100.0, 65536.0, 1e7])
+def test_trig_within_bound(device, lanes, fn, hi):
+    prg = build(device, lanes)
+    x = trig_points(np.random.default_rng(int(hi)), hi)
+    exact = getattr(np, fn)(x.astype(np.float64))
+    assert ulps(evaluate(device, prg, lanes, "mch_" + fn, x), exact) <= BOUND[fn]
+
+
+def test_the_measurement_catches_a_sloppy_sin(device):
+    prg = build(device, 16)
+    x = trig_points(np.random.default_rng(0), 1e7)
+    assert ulps(evaluate(device, prg, 16, "native_sin", x), np.sin(x.astype(np.float64))) > 100
+
+
+@pytest.mark.parametrize("lanes", [16, 1])
+def test_pow_within_half_an_ulp(device, lanes):
+    prg = build(device, lanes)
+    rng = np.random.default_rng(3)
+    for (xl, xh), (yl, yh) in [((1e-3, 10), (-3, 3)), ((1e-30, 1e30), (-1, 1)), ((0, 2), (0.5, 2.5))]:
+        x = rng.uniform(xl, xh, N).astype(np.float32)
+        y = rng.uniform(yl, yh, N).astype(np.float32)
+        exact = np.power(x.astype(np.float64), y.astype(np.float64))
+        assert ulps(evaluate(device, prg, lanes, "mch_pow", x, y), exact) <= 0.51
+
+
+def test_special_values_as_the_builtins(device):
+    prg = build(device, 16)
+    x = np.tile(np.array([0, -1, 1e-45, 7e4, np.inf, -np.inf, np.nan, 3e38], np.float32), 2)
+    for fn in ("sin", "cos", "tan"):
+        np.testing.assert_array_equal(evaluate(device, prg, 16, "mch_" + fn, x), evaluate(device, prg, 16, fn, x))
+    bx = np.tile(np.array([0, 0, -2, -2, 2, np.inf, 0, 1], np.float32), 2)
+    by = np.tile(np.array([2, -1, 2, 0.5, np.inf, -1, 0, np.nan], np.float32), 2)
+    np.testing.assert_array_equal(evaluate(device, prg, 16, "mch_pow", bx, by), evaluate(device, prg, 16, "pow", bx, by))
