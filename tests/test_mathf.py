@@ -74,11 +74,18 @@ def test_pow_within_half_an_ulp(device, lanes):
         assert ulps(evaluate(device, prg, lanes, "mch_pow", x, y), exact) <= 0.51
 
 
-def test_special_values_as_the_builtins(device):
+def test_special_values(device):
+    """Zeros, a denormal, the fallback range, infinities and NaN, as C99 defines them.
+    (PoCL's own tan(1e-45) returns 0.0078 here; ours returns 1e-45.)"""
     prg = build(device, 16)
     x = np.tile(np.array([0, -1, 1e-45, 7e4, np.inf, -np.inf, np.nan, 3e38], np.float32), 2)
-    for fn in ("sin", "cos", "tan"):
-        np.testing.assert_array_equal(evaluate(device, prg, 16, "mch_" + fn, x), evaluate(device, prg, 16, fn, x))
-    bx = np.tile(np.array([0, 0, -2, -2, 2, np.inf, 0, 1], np.float32), 2)
-    by = np.tile(np.array([2, -1, 2, 0.5, np.inf, -1, 0, np.nan], np.float32), 2)
-    np.testing.assert_array_equal(evaluate(device, prg, 16, "mch_pow", bx, by), evaluate(device, prg, 16, "pow", bx, by))
+    with np.errstate(invalid="ignore"):
+        for fn in ("sin", "cos", "tan"):
+            got, exact = evaluate(device, prg, 16, "mch_" + fn, x), getattr(np, fn)(x.astype(np.float64))
+            np.testing.assert_array_equal(np.isnan(got), np.isnan(exact), err_msg=fn)
+            ok = ~np.isnan(exact)
+            assert ulps(got[ok], exact[ok]) <= BOUND[fn], fn
+        bx = np.tile(np.array([0, 0, -2, -2, 2, np.inf, 0, 1], np.float32), 2)
+        by = np.tile(np.array([2, -1, 2, 0.5, np.inf, -1, 0, np.nan], np.float32), 2)
+        np.testing.assert_array_equal(evaluate(device, prg, 16, "mch_pow", bx, by),
+                                      np.power(bx.astype(np.float64), by.astype(np.float64)).astype(np.float32))
