@@ -5,13 +5,16 @@ Absolute numbers on a shared machine are noise; the ratio is the result."""
 from __future__ import annotations
 
 import json
+import math
+import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from .cases import Case
-from .kernels import Device, spec_for
+from .kernels import Device
 from .results import write_atomic
 from .run import run_case
 from .session import prepare
@@ -27,6 +30,7 @@ WORKLOADS = {
     "roulette walk, constant kernel 0.9": "walk-const-0.9-roulette",
     "next-event walk, separable kernel": "walk-separable-next-event",
 }
+
 
 
 def numpy_trials(case: Case, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -115,14 +119,31 @@ def time_kernel(device: Device, p, trials: int) -> float:
     return best
 
 
-def main(quick: bool = False, json_path: Path | None = None) -> int:
+_MATH_CALLS = ("mch_sin(", "mch_cos(", "mch_tan(", "mch_exp(", "mch_log(", "mch_sqrt(")
+
+
+def native_cost(device: Device, p, trials: int, accurate_rate: float) -> dict | None:
+    """math = "native" on the same trials: its speed, and what it moves the mean by (the same
+    uniforms, so the whole shift is the maths), in standard errors at these trials."""
+    spec, _ = device.program(p.case)
+    if p.case.precision != "float" or not any(c in spec.source for c in _MATH_CALLS):
+        return None
+    native = replace(p.case, math="native")
+    acc = run_case(device, p.case, p.truth, trials, 2).chunks.total()
+    rate = time_kernel(device, replace(p, case=native), trials)
+    nat = run_case(device, native, p.truth, trials, 2).chunks.total()
+    mean, shift = float(acc.mean[0]), float(nat.mean[0] - acc.mean[0])
+    se = math.sqrt(float(acc.variance[0]) / trials)
+    return {"throughput": rate, "speedup": rate / accurate_rate, "mean_shift": shift,
+            "relative_shift": shift / abs(mean) if mean else None, "shift_in_se": shift / se if se else None,
+            "trials": trials}
+
+
+def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
     from . import cref
-    device = Device()
-    prepared = {p.case.id: p for p in prepare(["integrals", "walks"])}
     rows = []
-    print(f"device: {device.info['device']}, PoCL {device.info['pocl']}; "
-          f"{'quick smoke run' if quick else 'full run'}; best of 2 for the kernels and C")
-    print(f"{'workload':36s} {'NumPy':>10s} {'C (ceiling)':>12s} {'mc-harness':>11s} {'vs NumPy':>9s} {'vs C':>6s}")
+    print(f"{'workload':36s} {'NumPy':>10s} {'C (ceiling)':>12s} {'mc-harness':>11s} {'vs NumPy':>9s} {'vs C':>6s}"
+          f"  {'native math':>12s}")
     for name, cid in WORKLOADS.items():
         p = prepared[cid]
         np_rate = time_numpy(p.case, 0.2 if quick else 1.5)
@@ -131,17 +152,126 @@ def main(quick: bool = False, json_path: Path | None = None) -> int:
         c = cref.run(p.case, trials, 2, p.truth.mean)
         c_rate = c[0] if c else None
         vs_c = ours / c_rate if c_rate else None
+        nat = native_cost(device, p, trials, ours)
         print(f"{name:36s} {np_rate / 1e6:8.1f} M {(f'{c_rate / 1e6:10.1f} M') if c_rate else '         —':>12s} "
-              f"{ours / 1e6:9.1f} M {ours / np_rate:8.1f}× {(f'{vs_c:5.2f}×') if vs_c else '    —':>6s}")
+              f"{ours / 1e6:9.1f} M {ours / np_rate:8.1f}× {(f'{vs_c:5.2f}×') if vs_c else '    —':>6s}"
+              + (f"  {nat['speedup']:4.2f}× ({nat['shift_in_se']:+.2f} s.e.)" if nat else ""))
         rows.append({"workload": name, "case": cid, "implementation": "numpy", "throughput": np_rate,
                      "ratio_vs_numpy": 1.0, "ratio_vs_c": np_rate / c_rate if c_rate else None})
         if c_rate:
             rows.append({"workload": name, "case": cid, "implementation": "c", "throughput": c_rate,
                          "ratio_vs_numpy": c_rate / np_rate, "ratio_vs_c": 1.0, "flags": " ".join(cref.CFLAGS),
                          "mean": c[1]})
+        spec, _ = device.program(p.case)
         rows.append({"workload": name, "case": cid, "implementation": "mc-harness", "throughput": ours,
-                     "ratio_vs_numpy": ours / np_rate, "ratio_vs_c": vs_c, "lanes": spec_for(p.case).lanes,
-                     "precision": p.case.precision})
+                     "ratio_vs_numpy": ours / np_rate, "ratio_vs_c": vs_c, "lanes": spec.lanes,
+                     "kernel_path": spec.path, "precision": p.case.precision, "native_math": nat})
+    return rows
+
+
+def constant_walk(case: Case, k: float) -> Case:
+    """The case's walk on the constant kernel k with survival k: k / (1 - k) steps on average."""
+    from .expr import parse
+    return replace(case, id=f"{case.id}-K{k:g}", walk_kernel=parse(repr(k), ("x", "y")),
+                   walk_survival=parse(repr(k), ("x",)), mean=None, variance=None)
+
+
+def scaling(device: Device, prepared: dict, suite: list, quick: bool) -> dict:
+    """How cost grows: with trials (it must be linear), samples per trial, walk length
+    (near-critical kernels), and the number of cases in a suite (builds amortised)."""
+    from .truth import derive
+    out: dict = {}
+    p = prepared["uniform-smooth"]
+    run_case(device, p.case, p.truth, 1 << 18, 1)
+    sizes = [1 << k for k in ((18, 20, 22) if quick else (20, 22, 24, 26))]
+    rows = []
+    for n in sizes:
+        r = run_case(device, p.case, p.truth, n, 3)
+        rows.append({"trials": n, "seconds": r.seconds, "throughput": n / r.seconds})
+    slope = float(np.polyfit(np.log([r["trials"] for r in rows]), np.log([r["seconds"] for r in rows]), 1)[0])
+    out["trials"] = {"case": p.case.id, "rows": rows, "exponent": slope}
+    print(f"cost against trials ({p.case.id}): time ∝ trials^{slope:.3f}; "
+          + ", ".join(f"2^{int(math.log2(r['trials']))}: {r['throughput'] / 1e6:.0f} M/s" for r in rows))
+
+    rows = []
+    for n in ((1, 4, 16) if quick else (1, 2, 4, 8, 16, 64)):
+        c = replace(p.case, samples=n)
+        rate = time_kernel(device, replace(p, case=c), (1 << 21 if quick else 1 << 24) // n)
+        rows.append({"samples": n, "throughput": rate, "samples_per_second": rate * n})
+    out["samples"] = {"case": p.case.id, "rows": rows}
+    print("samples per trial: " + ", ".join(f"N={r['samples']}: {r['samples_per_second'] / 1e6:.0f} M samples/s"
+                                            for r in rows))
+
+    w = prepared["walk-const-0.9-roulette"]
+    rows = []
+    for lam in ((0.5, 0.9, 0.99) if quick else (0.5, 0.9, 0.99, 0.999)):
+        c = constant_walk(w.case, lam)
+        t = derive(c)
+        steps = t.mean_steps
+        n = max(1 << 16, int((1 << 21 if quick else 1 << 24) / (1 + steps)))
+        run_case(device, c, t, 1 << 16, 1)
+        r = run_case(device, c, t, n, 2)
+        rows.append({"kernel": lam, "mean_steps": steps, "walks_per_second": r.trials_per_second,
+                     "steps_per_second": r.trials_per_second * steps})
+    out["walk_length"] = {"case": w.case.id, "rows": rows}
+    print("walk length: " + ", ".join(f"K={r['kernel']:g} ({r['mean_steps']:.0f} steps): "
+                                      f"{r['walks_per_second'] / 1e6:.2f} M walks/s, "
+                                      f"{r['steps_per_second'] / 1e6:.0f} M steps/s" for r in rows))
+
+    cases = suite
+    rows = []
+    for k in sorted({1, 4, 8, len(cases)} if not quick else {1, 4}):
+        fresh = Device()                     # builds from PoCL's disk cache, not this process's memo
+        t0 = time.perf_counter()
+        fresh.build_all([q.case for q in cases[:k]])
+        t_build = time.perf_counter() - t0
+        for q in cases[:k]:
+            run_case(fresh, q.case, q.truth, 1 << 20, 1)
+        total = time.perf_counter() - t0
+        rows.append({"cases": k, "build_seconds": t_build, "total_seconds": total, "seconds_per_case": total / k})
+    out["cases"] = {"trials_per_case": 1 << 20, "rows": rows}
+    print("cases in a suite (2^20 trials each, warm caches): " + ", ".join(
+        f"{r['cases']}: {r['total_seconds']:.2f} s ({r['build_seconds']:.2f} s builds)" for r in rows))
+    return out
+
+
+def suite_times() -> dict:
+    """`run integrals` end to end in a fresh process, from empty caches and then warm."""
+    import subprocess
+    import sys
+    import tempfile
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        env = {**os.environ, "MC_HARNESS_CACHE": d}
+        env.pop("POCL_CACHE_DIR", None)
+        for label in ("cold", "warm"):
+            t0 = time.perf_counter()
+            r = subprocess.run([sys.executable, "-m", "harness", "run", "integrals", "--json", str(Path(d) / "r.json")],
+                               env=env, capture_output=True, text=True)
+            out[label] = {"seconds": time.perf_counter() - t0, "exit_code": r.returncode}
+    print(f"`run integrals`: {out['cold']['seconds']:.1f} s from cold caches, {out['warm']['seconds']:.1f} s warm "
+          f"(exit codes {out['cold']['exit_code']}, {out['warm']['exit_code']})")
+    return out
+
+
+def main(quick: bool = False, json_path: Path | None = None, html_path: Path | None = None) -> int:
+    from . import mathcost
+    device = Device()
+    suite = prepare(["integrals"])
+    prepared = {p.case.id: p for p in suite + prepare(["walks"])}
+    print(f"device: {device.info['device']}, PoCL {device.info['pocl']}; "
+          f"{'quick smoke run' if quick else 'full run'}; best of 2 for the kernels and C")
+    result = {"device": device.info, "quick": quick, "results": workloads(device, prepared, quick)}
+    result["math"] = mathcost.table(device, n=1 << 16 if quick else mathcost.N_POINTS)
+    print("float maths, max error in ulps (accurate / PoCL builtin / native_): " + "; ".join(
+        f"{r['function']} {r['range']}: {r['accurate']:.1f}/{r['builtin']:.1f}/{r['native']:.3g}"
+        for r in result["math"] if r["function"] in ("sin", "tan") and "≤" in r["range"]))
+    result["scaling"] = scaling(device, prepared, suite, quick)
+    if not quick:
+        result["suite"] = suite_times()
     if json_path:
-        write_atomic(json_path, json.dumps({"device": device.info, "quick": quick, "results": rows}, indent=1) + "\n")
+        write_atomic(json_path, json.dumps(result, indent=1) + "\n")
+    if html_path:
+        from reports.bench import render_bench
+        write_atomic(html_path, render_bench(result))
     return 0

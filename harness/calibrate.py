@@ -11,7 +11,7 @@ from typing import Any, Callable
 import numpy as np
 from scipy import stats
 
-from .kernels import Device, spec_for
+from .kernels import Device
 from .run import auto_trials, round_trials, run_case
 from .session import DEFAULT_ALPHA, Prepared, prepare
 from .statistics import holm
@@ -40,7 +40,7 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
     t0 = time.perf_counter()
     prepared = [p for p in prepare(targets) if _null_checks(p)]
     device = device or Device()
-    device.build_all([(spec_for(p.case), p.case.where) for p in prepared])
+    device.build_all([p.case for p in prepared])
     raw: dict[str, list[float]] = {}           # check name -> raw p-values over cases and seeds
     family_alarms = 0
     for s in range(seeds):

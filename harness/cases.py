@@ -36,7 +36,7 @@ DEFECTS = {
 _WALK_DEFECT_METHOD = {"no_survival_division": "roulette", "source_twice": "next_event",
                        "skips_last_vertex": "collision"}
 
-_COMMON = {"id", "estimator", "description", "precision", "mean", "variance", "trials", "defect", "defect_size",
+_COMMON = {"id", "estimator", "description", "precision", "math", "mean", "variance", "trials", "defect", "defect_size",
            "expect", "agrees_with"}
 _FIELDS = {
     "uniform": {"integrand", "samples"},
@@ -90,6 +90,7 @@ class Case:
     mean: float | None = None
     variance: float | None = None
     precision: str = "float"
+    math: str = "accurate"          # "native": the device's native_ functions (float only; faster, less accurate)
     trials: int | None = None
     defect: str = ""
     defect_size: float = 0.0        # the relative bias of defect "scaled"
@@ -248,6 +249,12 @@ def _case(t: dict[str, Any], label: str, index: int) -> Case:
     if precision not in PRECISIONS:
         raise CaseError(at("precision"), f"must be 'float' or 'double', got {precision!r}")
     kw["precision"] = precision
+    math = t.get("math", "accurate")
+    if math not in ("accurate", "native"):
+        raise CaseError(at("math"), f"must be 'accurate' or 'native', got {math!r}")
+    if math == "native" and precision != "float":
+        raise CaseError(at("math"), "'native' functions exist only in float; drop math or set precision = 'float'")
+    kw["math"] = math
     kw["mean"] = number("mean")
     variance = number("variance")
     if variance is not None and not variance >= 0:

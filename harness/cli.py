@@ -77,6 +77,7 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="throughput of the kernels against NumPy, in one run")
     b.add_argument("--quick", action="store_true", help="a short smoke run")
     b.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
+    b.add_argument("--html", type=Path, metavar="FILE", help="write the benchmark report here")
     return p
 
 
@@ -95,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             return _list()
         if args.command == "bench":
             from .bench import main as bench_main
-            return bench_main(quick=args.quick, json_path=args.json)
+            return bench_main(quick=args.quick, json_path=args.json, html_path=args.html)
     except HarnessError as e:
         print(f"mc-harness: {e}", file=sys.stderr)
         return e.exit_code

@@ -29,7 +29,7 @@ _ARITY: dict[str, tuple[int, int | None]] = {
 }
 # mch_*: kernels/mathf.h, accurate and several times faster than PoCL's float builtins
 _C_FUNCS = {"abs": "fabs", "pow": "mch_pow", "min": "fmin", "max": "fmax", "sin": "mch_sin", "cos": "mch_cos",
-            "tan": "mch_tan"}
+            "tan": "mch_tan", "exp": "mch_exp", "log": "mch_log", "sqrt": "mch_sqrt"}
 # for plain C compilers of to_c's text (tests, the C reference): the mch_* names as the libm ones
 C_ALIASES = "".join(f"#define {c} {name}\n" for name, c in _C_FUNCS.items() if c.startswith("mch_"))
 # fmin/fmax (not minimum/maximum) so NaN handling matches C's fmin/fmax in the kernel.

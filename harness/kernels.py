@@ -11,6 +11,7 @@ import os
 import re
 import threading
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -52,6 +53,7 @@ class KernelSpec:
     path: str                      # "vector" (LANES lanes per work-item) or "scalar"
     entry: str = "run_trials"      # the kernel function
     words: int = 8                 # doubles each work-item writes
+    fallback: "KernelSpec | None" = None   # built instead if this one does not compile
 
     @property
     def lanes(self) -> int:
@@ -85,10 +87,17 @@ def spec_for(case: Case) -> KernelSpec:
     if case.estimator == "walk":
         return _walk_spec(case)
     prec = case.precision
-    path = "vector"
-    lanes = LANES[prec]
-    if case.estimator == "kernel" or (case.estimator == "stratified" and case.dims == 2):
-        path, lanes = "scalar", 1
+    if case.estimator == "stratified" and case.dims == 2:
+        return _trial_spec(case, 1)     # N-rooks shuffles a permutation per trial
+    if case.estimator == "kernel":
+        # the user's code with REAL as the lane vector compiles where it has no branch on random
+        # values; where it does not, the same code runs one lane at a time, on the same streams
+        return _trial_spec(case, LANES[prec], fallback=_trial_spec(case, 1))
+    return _trial_spec(case, LANES[prec])
+
+
+def _trial_spec(case: Case, lanes: int, fallback: KernelSpec | None = None) -> KernelSpec:
+    prec = case.precision
     fns: list[str] = []
     fn = _inliner(fns, prec)
     if case.integrand is not None:
@@ -111,7 +120,9 @@ def spec_for(case: Case) -> KernelSpec:
         fns.append(f"static inline void tech_pdfs(REALV x, REALV *q) {{ {fills} }}")
     if case.estimator == "kernel":
         # #line makes compiler messages point into the user's own source text
-        fns.append(f'static inline REAL estimate(rng_t *rng) {{\n#line 1 "{case.id}.source"\n{case.source}\n}}')
+        real = "float" if prec == "float" else "double"
+        fns.append(f"#undef REAL\n#define REAL REALV\nstatic inline REALV estimate(rng_t *rng) {{\n"
+                   f'#line 1 "{case.id}.source"\n{case.source}\n}}\n#undef REAL\n#define REAL {real}')
     source = _PRELUDE + "\n".join(fns) + "\n#include \"integrals.cl\"\n"
     d: dict[str, str] = {
         "LANES": str(lanes),
@@ -121,6 +132,7 @@ def spec_for(case: Case) -> KernelSpec:
         "DEFECT": str(_DEFECT[case.defect]),
         "DIMS": str(case.dims),
         "SAMPLES": str(case.samples),
+        "MATH_NATIVE": "1" if case.math == "native" else "0",
     }
     if case.defect == "scaled":
         d["DEFECT_SCALE"] = _lit(case.defect_size, "double")
@@ -137,7 +149,7 @@ def spec_for(case: Case) -> KernelSpec:
         from .truth import integrate01  # J derived when the case does not give it
         J = case.control_integral if case.control_integral is not None else integrate01(case.control.to_numpy())[0]
         d["CONTROL_INTEGRAL"] = _lit(J, "double")
-    return KernelSpec(source, tuple(d.items()), path)
+    return KernelSpec(source, tuple(d.items()), "vector" if lanes > 1 else "scalar", fallback=fallback)
 
 
 def _walk_moves_matter(case: Case) -> bool:
@@ -163,8 +175,26 @@ def _walk_spec(case: Case) -> KernelSpec:
     d = {"LANES": str(LANES[prec]), "REAL_IS_DOUBLE": "1" if prec == "double" else "0", "CHUNK": str(CHUNK),
          "METHOD": str(_METHOD[case.method]), "DEPTH": str(case.depth), "AT": _lit(case.at, "double"),
          "DEFECT": str(_WALK_DEFECT[case.defect]), "MAX_STEPS": f"{MAX_STEPS}u",
-         "NEEDS_DIRECTION": "1" if _walk_moves_matter(case) else "0"}
+         "NEEDS_DIRECTION": "1" if _walk_moves_matter(case) else "0",
+         "MATH_NATIVE": "1" if case.math == "native" else "0"}
     return KernelSpec(source, tuple(d.items()), "vector", entry="run_walks", words=28)
+
+
+@contextmanager
+def _quiet_stderr(quiet: bool):
+    """PoCL's compiler prints its error count to fd 2; an attempt that may fail by design
+    (its log is in the exception anyway) should not alarm the user."""
+    if not quiet:
+        yield
+        return
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 class Device:
@@ -193,6 +223,7 @@ class Device:
         self.context = cl.Context([self.device])
         self.queue = cl.CommandQueue(self.context)
         self._programs: dict[tuple[str, tuple[str, ...]], object] = {}
+        self._failed: set[tuple[str, tuple[str, ...]]] = set()     # specs with a fallback that did not build
         self._lock = threading.Lock()
         if not self.device.double_fp_config:
             raise DeviceError(f"device {self.device.name!r} has no double precision, which accumulation needs")
@@ -223,9 +254,26 @@ class Device:
             self._programs[key] = prg
         return prg
 
-    def build_all(self, jobs: list[tuple[KernelSpec, str]], workers: int = 2) -> None:
+    def program(self, case: Case) -> tuple[KernelSpec, object]:
+        """The spec that runs the case and its program: spec_for's, or its fallback where
+        that does not compile (a user kernel that branches on random values)."""
+        spec = spec_for(case)
+        while True:
+            key = (spec.source, tuple(spec.options()))
+            if spec.fallback is None or key not in self._failed:
+                try:
+                    with _quiet_stderr(spec.fallback is not None):
+                        return spec, self.build(spec, case.where)
+                except BuildError:
+                    if spec.fallback is None:
+                        raise
+                    with self._lock:
+                        self._failed.add(key)
+            spec = spec.fallback
+
+    def build_all(self, cases: list[Case], workers: int = 2) -> None:
         """Warm the memo in parallel (PoCL compiles release the GIL)."""
-        todo = {(s.source, tuple(s.options())): (s, lbl) for s, lbl in jobs}
+        todo = {(s.source, tuple(s.options())): c for c in cases for s in [spec_for(c)]}
         with ThreadPoolExecutor(max_workers=workers) as ex:
-            for f in [ex.submit(self.build, s, lbl) for s, lbl in todo.values()]:
+            for f in [ex.submit(self.program, c) for c in todo.values()]:
                 f.result()

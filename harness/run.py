@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from .cases import Case
-from .kernels import CHUNK, Device, KernelSpec, spec_for
+from .kernels import CHUNK, Device, KernelSpec
 from .moments import WORDS, Moments
 from .statistics import BATCHES, POWER
 from .truth import Truth
@@ -64,10 +64,13 @@ class CaseRun:
 
 def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
              local_size: int = LOCAL_SIZE, launch_chunks: int | None = None,
-             progress: Callable[[float], None] | None = None) -> CaseRun:
+             progress: Callable[[float], None] | None = None, spec: KernelSpec | None = None) -> CaseRun:
+    """Trials [0, trials) of the case; `spec` overrides the kernel the device would choose."""
     cl = device.cl
-    spec = spec_for(case)
-    prg = device.build(spec, case.where)
+    if spec is None:
+        spec, prg = device.program(case)
+    else:
+        prg = device.build(spec, case.where)
     kernel = cl.Kernel(prg, spec.entry)
     trials = round_trials(trials)
     n_chunks = trials // CHUNK

@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 from .cases import Case, resolve
 from .errors import CaseError
-from .kernels import Device, spec_for
+from .kernels import Device
 from .run import DEFAULT_SEED, auto_trials, round_trials, run_case
 from .truth import Truth, check_theory, derive
 from .verdicts import add_agreement, decide, examine
@@ -54,7 +54,7 @@ def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SE
     prepared = prepare(targets)
     device = device or Device()
     # builds of all cases first, two at a time (the machine has two cores)
-    device.build_all([(spec_for(p.case), p.case.where) for p in prepared])
+    device.build_all([p.case for p in prepared])
     verdicts = []
     for i, p in enumerate(prepared):
         n = trials or p.case.trials or auto_trials(p.truth, alpha / max(1, 2 * len(prepared)))

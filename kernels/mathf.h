@@ -8,17 +8,37 @@
  *     polynomials on [-pi/4, pi/4]; lanes with |x| > MCH_TRIG_MAX (or inf, NaN) take the
  *     builtin, behind a branch that costs nothing when no lane needs it.
  *   pow: exp(y log x) in double, rounded once to float; lanes with x <= 0 or a NaN take the builtin.
+ * exp, log and sqrt are PoCL's (fast enough); all go by mch_ names so that MATH_NATIVE = 1 (a
+ * case's math = "native") swaps in native_ versions, whose error the benchmark measures.
  * In double precision these are the builtins.
  */
 #ifndef MCH_MATHF_H
 #define MCH_MATHF_H
+
+#ifndef MATH_NATIVE
+#define MATH_NATIVE 0
+#endif
 
 #if REAL_IS_DOUBLE
 #define mch_sin sin
 #define mch_cos cos
 #define mch_tan tan
 #define mch_pow pow
+#define mch_exp exp
+#define mch_log log
+#define mch_sqrt sqrt
+#elif MATH_NATIVE
+#define mch_sin native_sin
+#define mch_cos native_cos
+#define mch_tan native_tan
+#define mch_pow pow         /* native_powr differs for x < 0 */
+#define mch_exp native_exp
+#define mch_log native_log
+#define mch_sqrt native_sqrt
 #else
+#define mch_exp exp
+#define mch_log log
+#define mch_sqrt sqrt
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 
 #ifndef MCH_TRIG_MAX

@@ -287,7 +287,7 @@ def test_float_range() -> None:
         ("abs(x)", "float", "fabs(x)"),
         ("min(x, -1, y)", "float", "fmin(fmin(x, ((REALV)((-1.0f)))), y)"),
         ("max(x, y)", "double", "fmax(x, y)"),
-        ("exp(x)+log(x)*sqrt(x)", "double", "(exp(x) + (log(x) * sqrt(x)))"),
+        ("exp(x)+log(x)*sqrt(x)", "double", "(mch_exp(x) + (mch_log(x) * mch_sqrt(x)))"),
         ("2", "float", "2.0f"),
         ("-0.5", "double", "(-0.5)"),
     ],

@@ -5,42 +5,8 @@ far beyond 2^16, so the measurement can see a bad function."""
 import numpy as np
 import pytest
 
-from harness.kernels import KERNEL_DIR
-
-N = 1 << 20
-
-
-def build(device, lanes):
-    import pyopencl as cl
-    src = (KERNEL_DIR / "mathf_test.cl").read_text()
-    return cl.Program(device.context, src).build([f"-I{KERNEL_DIR}", f"-DLANES={lanes}", "-DREAL_IS_DOUBLE=0"])
-
-
-def evaluate(device, prg, lanes, name, x, y=None):
-    import pyopencl as cl
-    x = np.ascontiguousarray(x, np.float32)
-    y = np.zeros_like(x) if y is None else np.ascontiguousarray(y, np.float32)
-    mf = cl.mem_flags
-    bx = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=x)
-    by = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=y)
-    out = np.empty_like(x)
-    bo = cl.Buffer(device.context, mf.WRITE_ONLY, out.nbytes)
-    cl.Kernel(prg, "f_" + name)(device.queue, (x.size // lanes,), None, bx, by, bo)
-    cl.enqueue_copy(device.queue, out, bo)
-    return out
-
-
-def ulps(got, exact):
-    """|got - exact| in units of the float spacing at exact."""
-    spacing = np.spacing(np.abs(exact.astype(np.float32))).astype(np.float64)
-    return float(np.max(np.abs(got.astype(np.float64) - exact) / spacing))
-
-
-def trig_points(rng, hi):
-    x = rng.uniform(-hi, hi, N).astype(np.float32)
-    k = rng.integers(-int(hi / 1.6), int(hi / 1.6) + 1, N // 4)
-    x[: N // 4] = (k * (np.pi / 2)).astype(np.float32)       # where the reduction loses most
-    return x
+from harness.mathcost import N_POINTS as N
+from harness.mathcost import evaluate, program as build, trig_points, ulps
 
 
 # measured: sin and cos 1.5-2.2 ulp (PoCL's builtins the same), tan 3.5-3.9 (builtin 3.3-3.9)
