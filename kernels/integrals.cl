@@ -241,5 +241,5 @@ __kernel void run_trials(ulong seed, uint case_key, ulong first_chunk, uint n_ch
 #endif
     }
   }
-  acc_store(&acc, out + g * MOMENT_WORDS);
+  acc_store(&acc, shift, out + g * MOMENT_WORDS);
 }

@@ -50,8 +50,8 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
   const ulong base = (first_chunk + gid) * (ulong)CHUNK;
   const uint per_lane = CHUNK / QUEUES;
   acc_t acc = acc_init();
-  doublev steps_sum = (doublev)(0.0), steps_sq = (doublev)(0.0), steps_max = (doublev)(0.0);
-  doublev capped = (doublev)(0.0);
+  uintv steps_sum = (uintv)(0), steps_max = (uintv)(0), capped = (uintv)(0);   /* < 256 · 2^20 per lane */
+  ulongv steps_sq = (ulongv)(0);
   uint lens[QUEUES];                     /* the first walk of each queue */
   const REALV at = (REALV)((REAL)(AT));
 
@@ -117,14 +117,14 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
       step = step + CONVERT(uintv, -moving);       /* masks are -1 where true */
 
       MASKV ended = active & ~moving;
-      longv endl = CONVERT(longv, ended);
-      acc_add_where(&acc, est, shift, endl);
-      doublev len = CONVERT(doublev, step);
-      steps_sum += select((doublev)(0.0), len, endl);
-      steps_sq += select((doublev)(0.0), len * len, endl);
-      steps_max = fmax(steps_max, select((doublev)(0.0), len, endl));
-      capped += select((doublev)(0.0), (doublev)(1.0), endl & CONVERT(longv, active & go & cap));
-      first_len = select(first_len, step, CONVERT(intv, ended) & CONVERT(intv, TRUTH(k == 0u)));
+      acc_add_where(&acc, est, shift, ended);
+      intv endi = CONVERT(intv, ended);
+      uintv len = select((uintv)(0), step, endi);
+      steps_sum += len;
+      steps_sq += CONVERT(ulongv, len) * CONVERT(ulongv, len);
+      steps_max = max(steps_max, len);
+      capped -= CONVERT(uintv, endi & CONVERT(intv, go & cap));
+      first_len = select(first_len, step, endi & CONVERT(intv, TRUTH(k == 0u)));
       /* lanes whose walk ended start their next one */
       k = k + CONVERT(uintv, -ended);
       x = ended ? at : x;
@@ -140,7 +140,8 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
 #endif
   }
   __global double *o = out + gid * WALK_WORDS;
-  acc_store(&acc, o);
-  o[8] = HSUM(steps_sum); o[9] = HMAX(steps_max); o[10] = HSUM(capped); o[11] = HSUM(steps_sq);
+  acc_store(&acc, shift, o);
+  o[8] = (double)HSUM(CONVERT(ulongv, steps_sum)); o[9] = (double)HMAXU(steps_max);
+  o[10] = (double)HSUM(capped); o[11] = (double)HSUM(steps_sq);
   for (int q = 0; q < QUEUES; ++q) o[12 + q] = (double)lens[q];
 }
