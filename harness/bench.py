@@ -133,7 +133,7 @@ def native_cost(device: Device, p, trials: int, accurate_rate: float) -> dict | 
     rate = time_kernel(device, replace(p, case=native), trials)
     nat = run_case(device, native, p.truth, trials, 2).chunks.total()
     mean, shift = float(acc.mean[0]), float(nat.mean[0] - acc.mean[0])
-    se = math.sqrt(float(acc.variance[0]) / trials)
+    se = math.sqrt(acc.variance / trials)
     return {"throughput": rate, "speedup": rate / accurate_rate, "mean_shift": shift,
             "relative_shift": shift / abs(mean) if mean else None, "shift_in_se": shift / se if se else None,
             "trials": trials}
@@ -183,15 +183,18 @@ def scaling(device: Device, prepared: dict, suite: list, quick: bool) -> dict:
     out: dict = {}
     p = prepared["uniform-smooth"]
     run_case(device, p.case, p.truth, 1 << 18, 1)
-    sizes = [1 << k for k in ((18, 20, 22) if quick else (20, 22, 24, 26))]
+    sizes = [1 << k for k in ((20, 21, 22) if quick else (20, 22, 24, 26))]
     rows = []
     for n in sizes:
         r = run_case(device, p.case, p.truth, n, 3)
         rows.append({"trials": n, "seconds": r.seconds, "throughput": n / r.seconds})
-    slope = float(np.polyfit(np.log([r["trials"] for r in rows]), np.log([r["seconds"] for r in rows]), 1)[0])
-    out["trials"] = {"case": p.case.id, "rows": rows, "exponent": slope}
-    print(f"cost against trials ({p.case.id}): time ∝ trials^{slope:.3f}; "
-          + ", ".join(f"2^{int(math.log2(r['trials']))}: {r['throughput'] / 1e6:.0f} M/s" for r in rows))
+    n_, t_ = np.array([r["trials"] for r in rows], float), np.array([r["seconds"] for r in rows])
+    overhead, per_trial = np.linalg.lstsq(np.stack([np.ones_like(n_), n_], 1), t_, rcond=None)[0]
+    slope = float(np.log(t_[-1] / t_[-2]) / np.log(n_[-1] / n_[-2]))
+    out["trials"] = {"case": p.case.id, "rows": rows, "exponent": slope, "overhead_seconds": float(overhead),
+                     "marginal_throughput": float(1 / per_trial) if per_trial > 0 else None}
+    print(f"cost against trials ({p.case.id}): t = {overhead * 1e3:.2f} ms + trials / "
+          f"{1 / per_trial / 1e6:.0f} M/s; between the two largest sizes t ∝ trials^{slope:.3f}")
 
     rows = []
     for n in ((1, 4, 16) if quick else (1, 2, 4, 8, 16, 64)):
@@ -208,7 +211,7 @@ def scaling(device: Device, prepared: dict, suite: list, quick: bool) -> dict:
         c = constant_walk(w.case, lam)
         t = derive(c)
         steps = t.mean_steps
-        n = max(1 << 16, int((1 << 21 if quick else 1 << 24) / (1 + steps)))
+        n = max(1 << 18, int((1 << 22 if quick else 1 << 26) / (1 + steps)))
         run_case(device, c, t, 1 << 16, 1)
         r = run_case(device, c, t, n, 2)
         rows.append({"kernel": lam, "mean_steps": steps, "walks_per_second": r.trials_per_second,

@@ -392,3 +392,50 @@ def pvalue_histogram(p_values: list[float], name: str, title: str) -> str | None
         ax.set_ylabel("checks")
         ax.set_title(title)
     return _svg(fig, name)
+
+
+# ---------------------------------------------------------------- benchmark
+
+def throughput_bars(rows: list[dict[str, Any]], name: str) -> str | None:
+    """Throughput per workload and implementation on a log axis: how far ahead of NumPy, how
+    close to C."""
+    if not rows:
+        return None
+    workloads = list(dict.fromkeys(r["workload"] for r in rows))
+    impls = [i for i in ("numpy", "c", "mc-harness") if any(r["implementation"] == i for r in rows)]
+    label = {"numpy": "NumPy", "c": "plain C (ceiling)", "mc-harness": "mc-harness"}
+    with matplotlib.rc_context(RC):
+        fig = _figure(6.4, 0.42 * len(workloads) + 0.9)
+        ax = fig.add_subplot()
+        h = 0.8 / len(impls)
+        for j, impl in enumerate(impls):
+            rate = {r["workload"]: r["throughput"] for r in rows if r["implementation"] == impl}
+            ys = [i + (j - (len(impls) - 1) / 2) * h for i in range(len(workloads))]
+            ax.barh(ys, [rate.get(w, np.nan) for w in workloads], height=h, color=COLOURS[j], label=label[impl])
+        ax.set_yticks(range(len(workloads)), workloads)
+        ax.invert_yaxis()
+        ax.set_xscale("log")
+        _log_axes(ax, x=True, y=False)
+        ax.set_xlabel("trials (walks) per second")
+        ax.set_title("Throughput, measured in one run")
+        ax.legend(loc="lower right")
+    return _svg(fig, name)
+
+
+def cost_against_trials(sc: dict[str, Any], name: str) -> str | None:
+    rows = sc.get("rows") or []
+    if len(rows) < 2:
+        return None
+    n, t = _arr(r["trials"] for r in rows), _arr(r["seconds"] for r in rows)
+    with matplotlib.rc_context(RC):
+        fig = _figure(4.2, 2.8)
+        ax = fig.add_subplot()
+        ax.plot(n, t, marker="o", color=COLOURS[0], label="measured")
+        ax.plot(n, read_number(sc["overhead_seconds"]) + n / read_number(sc["marginal_throughput"]),
+                linestyle="--", color="#444", linewidth=0.9, label="fixed cost + linear")
+        _log_axes(ax)
+        ax.set_xlabel("trials")
+        ax.set_ylabel("seconds")
+        ax.set_title(f"Cost against trials (top slope {sc['exponent']:.2f})")
+        ax.legend(loc="upper left")
+    return _svg(fig, name)
