@@ -16,7 +16,7 @@ import numpy as np
 from .cases import Case
 from .kernels import CHUNK, Device, KernelSpec
 from .moments import WORDS, Moments
-from .statistics import BATCHES, POWER
+from .statistics import BATCHES, POWER, norm_ppf
 from .truth import Truth
 
 DEFAULT_SEED = 20261214
@@ -35,11 +35,10 @@ def round_trials(trials: int) -> int:
 def auto_trials(truth: Truth, alpha: float) -> int:
     """Enough trials that a bias of TARGET_RELATIVE_BIAS of the mean is detected with
     probability POWER at level alpha (normal approximation), within fixed bounds."""
-    from scipy import stats
     var = truth.variance
     if var is None or not math.isfinite(var) or truth.mean == 0:
         return round_trials(1 << 24)
-    z = stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(POWER)
+    z = norm_ppf(1 - alpha / 2) + norm_ppf(POWER)
     need = var * (z / (TARGET_RELATIVE_BIAS * abs(truth.mean))) ** 2
     # 1.15: t(63) against normal quantiles; 1.4: the batch-means standard error is itself
     # estimated (±9 % at 63 dof), and the promise should hold for the estimate too

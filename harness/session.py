@@ -7,14 +7,15 @@ from __future__ import annotations
 
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable
 
 from .cases import Case, resolve
 from .errors import CaseError
-from .kernels import Device
+from .kernels import CACHE_DIR, Device
 from .run import DEFAULT_SEED, auto_trials, round_trials, run_case
-from .truth import Truth, check_theory, derive
+from .truth import Truth, check_theory, derive_cached
 from .verdicts import add_agreement, decide, examine
 from . import results
 
@@ -27,10 +28,10 @@ class Prepared:
     truth: Truth
 
 
-def prepare(targets: list[str]) -> list[Prepared]:
-    """Load every target and derive every truth before touching the device, so bad input
+def load(targets: list[str]) -> list[Case]:
+    """Load every target and check every case's theory before anything slow, so bad input
     fails fast with exit code 2."""
-    out: list[Prepared] = []
+    out: list[Case] = []
     seen: dict[str, str] = {}
     for target in targets:
         for case in resolve(target).cases:
@@ -39,22 +40,30 @@ def prepare(targets: list[str]) -> list[Prepared]:
                                 "case ids must be unique within a run (they key the random streams)")
             seen[case.id] = case.where
             check_theory(case)
-            out.append(Prepared(case, derive(case)))
-    for p in out:
-        if p.case.agrees_with and p.case.agrees_with not in seen:
-            raise CaseError(p.case.field_where("agrees_with"), f"no case {p.case.agrees_with!r} in this run",
+            out.append(case)
+    for c in out:
+        if c.agrees_with and c.agrees_with not in seen:
+            raise CaseError(c.field_where("agrees_with"), f"no case {c.agrees_with!r} in this run",
                             "run the case it names in the same command")
     return out
+
+
+def prepare(targets: list[str], cached: bool = True) -> list[Prepared]:
+    """Cases with their truths (cached across runs under the harness cache directory)."""
+    return [Prepared(c, derive_cached(c, CACHE_DIR if cached else None)) for c in load(targets)]
 
 
 def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SEED, alpha: float = DEFAULT_ALPHA,
         device: Device | None = None, progress: Callable[[str], None] | None = None,
         command: list[str] | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
-    prepared = prepare(targets)
+    cases = load(targets)
     device = device or Device()
-    # builds of all cases first, two at a time (the machine has two cores)
-    device.build_all([p.case for p in prepared])
+    # builds (PoCL threads, two at a time: two cores) while the truths are derived
+    with ThreadPoolExecutor(max_workers=1) as ex:
+        builds = ex.submit(device.build_all, cases)
+        prepared = [Prepared(c, derive_cached(c, CACHE_DIR)) for c in cases]
+        builds.result()
     verdicts = []
     for i, p in enumerate(prepared):
         n = trials or p.case.trials or auto_trials(p.truth, alpha / max(1, 2 * len(prepared)))

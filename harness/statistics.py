@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from .moments import Moments
 
@@ -18,6 +18,28 @@ BATCHES = 64          # batch means for the bias test: robust to heavy tails, t 
 POWER = 0.8           # detectable bias: the bias found with this probability
 TAIL_K = 64           # exceedances used by the Hill estimator
 VOV_LIMIT = 0.1       # MCNP's limit on the relative variance of the variance
+
+
+# Distribution functions from scipy.special: scipy.stats takes seconds to import (it builds
+# every distribution's docstring), longer than the built-in suite's trials.
+def t_ppf(q: float, dof: float) -> float:
+    return float(special.stdtrit(dof, q))
+
+
+def t_sf(x: float, dof: float) -> float:
+    return float(special.stdtr(dof, -x))
+
+
+def norm_ppf(q: float) -> float:
+    return float(special.ndtri(q))
+
+
+def norm_cdf(x: float) -> float:
+    return float(special.ndtr(x))
+
+
+def norm_sf(x: float) -> float:
+    return float(special.ndtr(-x))
 
 
 @dataclass(frozen=True)
@@ -36,12 +58,12 @@ class BiasTest:
             0.0 if self.estimate == self.expected else math.copysign(math.inf, self.estimate - self.expected))
 
     def confidence_interval(self, level: float = 0.99) -> tuple[float, float]:
-        h = stats.t.ppf(0.5 + level / 2, self.dof) * self.std_error
+        h = t_ppf(0.5 + level / 2, self.dof) * self.std_error
         return self.estimate - h, self.estimate + h
 
     def detectable_bias(self, alpha: float, power: float = POWER) -> float:
         """Smallest |bias| a two-sided test at level alpha detects with the given power."""
-        return float((stats.t.ppf(1 - alpha / 2, self.dof) + stats.t.ppf(power, self.dof)) * self.std_error)
+        return float((t_ppf(1 - alpha / 2, self.dof) + t_ppf(power, self.dof)) * self.std_error)
 
     def summary(self) -> str:
         res = f", biases below {self.resolution:.2g} untested" if self.resolution > 0 else ""
@@ -65,7 +87,7 @@ def bias_test(batches: Moments, expected: float, resolution: float = 0.0) -> Bia
     dof = B - 1
     excess = max(0.0, abs(mean - expected) - resolution)
     if se > 0:
-        p = float(2 * stats.t.sf(excess / se, dof))
+        p = float(2 * t_sf(excess / se, dof))
     else:
         p = 1.0 if excess == 0 else 0.0
     return BiasTest(mean, expected, se, dof, p, resolution)
@@ -83,13 +105,13 @@ class TailDiagnostic:
     xi_half: float = math.nan   # the same tail's estimate from its k/2 largest exceedances
 
     def confidence_interval(self, level: float = 0.99) -> tuple[float, float]:
-        h = stats.norm.ppf(0.5 + level / 2) * self.xi_se
+        h = norm_ppf(0.5 + level / 2) * self.xi_se
         return self.xi - h, self.xi + h
 
     @property
     def fourth_moment_unreliable(self) -> bool:
         """ξ significantly above 1/4 (at 0.1 %), or the variance itself too noisy to use."""
-        return (self.xi - stats.norm.ppf(0.999) * self.xi_se > 0.25) or self.vov > VOV_LIMIT
+        return (self.xi - norm_ppf(0.999) * self.xi_se > 0.25) or self.vov > VOV_LIMIT
 
     def p_infinite(self) -> float:
         """p-value of H0 'ξ ≥ 1/2' (variance infinite): small when the tail is clearly lighter.
@@ -102,7 +124,7 @@ class TailDiagnostic:
         se = math.hypot(self.xi_se, drift)
         if se <= 0:
             return 0.0 if self.xi < 0.5 else 1.0
-        return float(stats.norm.cdf((self.xi - 0.5) / se))
+        return float(norm_cdf((self.xi - 0.5) / se))
 
     def summary(self) -> str:
         return f"tail index ξ̂ = {self.xi:.3f} ± {self.xi_se:.3f} (k = {self.k}), VOV = {self.vov:.2g}"
@@ -150,7 +172,7 @@ class VarianceTest:
     def confidence_interval(self, level: float = 0.99) -> tuple[float, float]:
         if not math.isfinite(self.log_se) or self.estimate <= 0:
             return (self.estimate, math.inf) if self.estimate > 0 else (0.0, math.inf)
-        h = stats.norm.ppf(0.5 + level / 2) * self.log_se
+        h = norm_ppf(0.5 + level / 2) * self.log_se
         return self.estimate * math.exp(-h), self.estimate * math.exp(h)
 
     @property
@@ -190,7 +212,7 @@ def variance_test(total: Moments, expected: float | None, tail: TailDiagnostic,
         z = math.inf
     else:
         z = (math.log(s2) - math.log(expected)) / log_se
-    p = float(2 * stats.norm.sf(abs(z)))
+    p = float(2 * norm_sf(abs(z)))
     return VarianceTest(s2, expected, log_se, p, "test",
                         f"variance {s2:.6g} vs {expected:.6g} (ratio {s2 / expected:.4f}, z = {z:+.2f}, p = {p:.3g})")
 

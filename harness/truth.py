@@ -12,9 +12,11 @@ so that a good estimator's small variance is not lost to cancellation.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -417,3 +419,55 @@ def _check_walk(case: Case) -> None:
     if case.method == "next_event":
         _check_density(case, "next_event.pdf", "next_event.sample", case.nee_pdf.to_numpy("x"),
                        case.nee_sample.to_numpy("u"), g)
+
+
+# ---------------------------------------------------------------- cache
+# Derivations are deterministic functions of the case's mathematics and of this code, and take
+# most of a cold run (quadrature with scalar callbacks); warm runs read them back.
+_TRUTH_CODE = ("truth.py", "nystrom.py", "expr.py", "cases.py")
+_NOT_MATHS = {"id", "where", "description", "trials", "expect", "agrees_with", "math"}
+
+
+def _canonical(v):
+    from .expr import Expr
+    if isinstance(v, Expr):
+        return {"expr": v.text, "names": sorted(v.variables)}
+    if dataclasses.is_dataclass(v):
+        return {f.name: _canonical(getattr(v, f.name)) for f in dataclasses.fields(v)}
+    if isinstance(v, (tuple, list)):
+        return [_canonical(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return repr(v)
+    return v
+
+
+def truth_key(case: Case) -> str:
+    import hashlib
+    import json
+    here = Path(__file__).parent
+    h = hashlib.sha256()
+    for name in _TRUTH_CODE:
+        h.update((here / name).read_bytes())
+    maths = {k: v for k, v in _canonical(case).items() if k not in _NOT_MATHS}
+    h.update(json.dumps(maths, sort_keys=True).encode())
+    return h.hexdigest()[:32]
+
+
+def derive_cached(case: Case, cache_dir: Path | None) -> Truth:
+    """derive(case), from cache_dir/truth when this code derived it before."""
+    import json
+    if cache_dir is None:
+        return derive(case)
+    path = cache_dir / "truth" / f"{truth_key(case)}.json"
+    try:
+        return Truth(**json.loads(path.read_text()))
+    except (OSError, ValueError, TypeError):
+        pass
+    t = derive(case)
+    try:
+        from .results import write_atomic
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, json.dumps(dataclasses.asdict(t)))
+    except OSError:
+        pass                                  # a read-only cache only costs time
+    return t

@@ -6,11 +6,11 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy import stats
 
 from .moments import Moments
 from .run import CaseRun
-from .statistics import BATCHES, BiasTest, TailDiagnostic, VarianceTest, bias_test, holm, tail_diagnostic, variance_test
+from .statistics import (BATCHES, BiasTest, TailDiagnostic, VarianceTest, bias_test, holm, norm_sf, tail_diagnostic,
+                         variance_test)
 
 # What the arithmetic of each precision cannot resolve, relative to the mean: a bias this
 # small is rounding (of f/p in float, say), and a zero-variance estimator's variance
@@ -132,7 +132,7 @@ def add_agreement(verdicts: list[CaseVerdict]) -> list[CaseVerdict]:
             se = math.hypot(a.std_error, b.std_error)
             diff = abs(a.estimate - b.estimate)
             excess = max(0.0, diff - a.resolution - b.resolution)
-            p = float(2 * stats.norm.sf(excess / se)) if se > 0 else (1.0 if excess == 0 else 0.0)
+            p = 2 * norm_sf(excess / se) if se > 0 else (1.0 if excess == 0 else 0.0)
             v = replace(v, checks=v.checks + (Check(
                 "agreement", "pending", p,
                 f"mean {a.estimate:.9g} ± {a.std_error:.2g} against {other}'s {b.estimate:.9g} ± {b.std_error:.2g} "

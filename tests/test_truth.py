@@ -116,3 +116,19 @@ def test_wrong_control_integral(tmp_path):
     c = case(tmp_path, '[[case]]\nid="a"\nestimator="control_variate"\nintegrand="x"\ncontrol="x"\ncontrol_integral=0.4\n')
     with pytest.raises(CaseError, match="control_integral"):
         check_theory(c)
+
+
+def test_truth_cache_is_keyed_by_the_maths(tmp_path):
+    from harness.truth import derive_cached, truth_key
+    a = case(tmp_path, '[[case]]\nid="a"\nestimator="uniform"\nintegrand="exp(-x)*sin(3*x)"\n')
+    b = case(tmp_path, '[[case]]\nid="b"\nestimator="uniform"\nintegrand="exp(-x)*sin(3*x)"\ndescription="z"\n')
+    c = case(tmp_path, '[[case]]\nid="a"\nestimator="uniform"\nintegrand="exp(-x)*sin(3.0001*x)"\n')
+    assert truth_key(a) == truth_key(b) != truth_key(c)
+    cache = tmp_path / "cache"
+    first = derive_cached(a, cache)
+    assert first == derive(a)
+    (path,) = (cache / "truth").glob("*.json")
+    assert derive_cached(b, cache) == first                  # read back, not re-derived
+    path.write_text("{not json")                             # a corrupt entry is derived again
+    assert derive_cached(a, cache) == first
+    assert derive_cached(c, cache).mean != first.mean
