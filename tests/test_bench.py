@@ -1,6 +1,8 @@
 import json
 
-from harness.bench import main
+import pytest
+
+from harness.bench import WORKLOADS, main
 
 
 def test_bench_quick_writes_ratios(tmp_path):
@@ -12,22 +14,50 @@ def test_bench_quick_writes_ratios(tmp_path):
     assert {r["implementation"] for r in rows} == expected
     assert all(r["throughput"] > 0 and r["ratio_vs_numpy"] > 0 for r in rows)
     if cref.compiler():
-        # the C ceiling is measured for the uniform workloads, and our ratio against it reported
-        ours = [r for r in rows if r["implementation"] == "mc-harness" and r["ratio_vs_c"] is not None]
-        assert len(ours) >= 2 and all(r["ratio_vs_c"] > 0 for r in ours)
+        # the C ceiling is measured for every workload, and our ratio against it reported
+        ours = [r for r in rows if r["implementation"] == "mc-harness"]
+        assert len(ours) == len(WORKLOADS) and all(r["ratio_vs_c"] is not None and r["ratio_vs_c"] > 0 for r in ours)
 
 
-def test_c_reference_draws_the_same_stream(device):
+@pytest.fixture(scope="module")
+def bench_cases():
+    from harness.session import prepare
+    return {p.case.id: p for p in prepare(["integrals", "walks"])}
+
+
+@pytest.mark.parametrize("workload", list(WORKLOADS))
+def test_c_reference_draws_the_same_stream(device, bench_cases, workload):
     """The C ceiling is the same estimator on the same Philox stream: its mean over the same
-    trials equals the kernel's to float rounding."""
-    import pytest
+    trials equals the kernel's to float rounding of the maths (libmvec against mathf.h). A walk's
+    uniforms decide the same walks in both, so their lengths agree exactly."""
     from harness import cref
     from harness.run import run_case
-    from harness.session import prepare
     if cref.compiler() is None:
         pytest.skip("no C compiler on this machine")
-    p = next(p for p in prepare(["integrals"]) if p.case.id == "secondary-smooth-16")
-    got = cref.run(p.case, 1 << 20, 2, p.truth.mean)
+    p = bench_cases[WORKLOADS[workload]]
+    assert cref.supported(p.case)
+    trials = 1 << 20
+    got = cref.measure(p.case, trials, 2, p.truth.mean, reps=1)
     assert got is not None, "the C reference failed to build or run"
-    ours = float(run_case(device, p.case, p.truth, 1 << 20, 2).chunks.total().mean[0])
-    assert abs(got[1] - ours) < 1e-6 * abs(ours)
+    run = run_case(device, p.case, p.truth, trials, 2)
+    ours = float(run.chunks.total().mean[0])
+    assert got["n"] == trials and got["bad"] == 0
+    assert abs(got["mean"] - ours) < 1e-6 * abs(ours)
+    if p.case.estimator == "walk":
+        assert got["steps"] == run.extra[:, 0].sum()
+        assert got["max_steps"] == run.extra[:, 1].max()
+
+
+@pytest.mark.parametrize("flags", [("-mno-avx512f",), ("-DNO_MVEC",)], ids=["no-avx512", "scalar-libm"])
+@pytest.mark.parametrize("cid", ["mis-balance", "walk-separable-next-event"])
+def test_c_reference_portable_paths(bench_cases, cid, flags):
+    """The C frame's portable paths (Philox and appends in plain C, scalar libm) draw the same stream."""
+    from harness import cref
+    if cref.compiler() is None:
+        pytest.skip("no C compiler on this machine")
+    p = bench_cases[cid]
+    fast = cref.measure(p.case, 1 << 18, 3, p.truth.mean, reps=1)
+    portable = cref.measure(p.case, 1 << 18, 3, p.truth.mean, reps=1, extra=flags)
+    assert fast is not None and portable is not None
+    assert abs(portable["mean"] - fast["mean"]) < 1e-6 * abs(fast["mean"])
+    assert portable["steps"] == fast["steps"]
