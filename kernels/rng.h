@@ -95,7 +95,42 @@
 
 PHILOX_DEFINE(philox4x32_10, uint, ulong)
 #if LANES > 1
-PHILOX_DEFINE(philox4x32_10v, uintv, ulongv)
+/* The vector version splits each word vector into its even and odd lanes, each held in the low
+ * halves of 64-bit lanes (the high halves are ignored). One 32x32->64 multiply (vpmuludq) of a
+ * half then yields both the high word (a shift) and the low word (in place), and XORs need no
+ * cleaning: a round is about a dozen instructions instead of thirty. */
+#if LANES == 4
+#define PHILOX_PAIRS 2
+#elif LANES == 8
+#define PHILOX_PAIRS 4
+#else
+#define PHILOX_PAIRS 8
+#endif
+#define ulongp MCH_PASTE(ulong, PHILOX_PAIRS)
+#define AS_ULONGP(x) MCH_PASTE(as_ulong, PHILOX_PAIRS)(x)
+#define AS_UINTV(x) MCH_PASTE(as_uint, LANES)(x)
+#define PHILOX_LOW 0xFFFFFFFFul
+
+typedef struct { uintv v[4]; } philox4x32_10v_block;
+static inline philox4x32_10v_block philox4x32_10v(uintv c0, uintv c1, uintv c2, uintv c3, uint k0, uint k1) {
+  ulongp e0 = AS_ULONGP(c0), e1 = AS_ULONGP(c1), e2 = AS_ULONGP(c2), e3 = AS_ULONGP(c3);
+  ulongp o0 = e0 >> 32, o1 = e1 >> 32, o2 = e2 >> 32, o3 = e3 >> 32;
+#pragma unroll
+  for (int r = 0; r < 10; ++r) {
+    ulongp pe0 = (e0 & PHILOX_LOW) * (ulong)PHILOX_M0, po0 = (o0 & PHILOX_LOW) * (ulong)PHILOX_M0;
+    ulongp pe2 = (e2 & PHILOX_LOW) * (ulong)PHILOX_M1, po2 = (o2 & PHILOX_LOW) * (ulong)PHILOX_M1;
+    e0 = (pe2 >> 32) ^ e1 ^ (ulong)k0; o0 = (po2 >> 32) ^ o1 ^ (ulong)k0;
+    e2 = (pe0 >> 32) ^ e3 ^ (ulong)k1; o2 = (po0 >> 32) ^ o3 ^ (ulong)k1;
+    e1 = pe2; o1 = po2; e3 = pe0; o3 = po0;
+    k0 += PHILOX_W0; k1 += PHILOX_W1;
+  }
+  philox4x32_10v_block b;
+  b.v[0] = AS_UINTV((e0 & PHILOX_LOW) | (o0 << 32));
+  b.v[1] = AS_UINTV((e1 & PHILOX_LOW) | (o1 << 32));
+  b.v[2] = AS_UINTV((e2 & PHILOX_LOW) | (o2 << 32));
+  b.v[3] = AS_UINTV((e3 & PHILOX_LOW) | (o3 << 32));
+  return b;
+}
 #else
 #define philox4x32_10v philox4x32_10
 #define philox4x32_10v_block philox4x32_10_block
