@@ -41,14 +41,23 @@
 #define mch_sqrt sqrt
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 
+#if LANES == 1
+#define MCH_LANES_SUFFIX
+#else
+#define MCH_LANES_SUFFIX LANES
+#endif
+
 #ifndef MCH_TRIG_MAX
 #define MCH_TRIG_MAX 65536.0f
 #endif
 
 /* x = q pi/2 + r with |r| <= pi/4 (plus rounding); the three parts of pi/2 sum to it within 2^-75 */
 static inline REALV mch_reduce(REALV x, intv *q) {
-  REALV k = rint(x * 0x1.45f306p-1f);
-  *q = CONVERT(intv, k);
+  /* round to nearest by the 1.5·2^23 trick (exact for |x·2/pi| < 2^22, which MCH_TRIG_MAX keeps);
+     PoCL's rint costs a third of the whole function */
+  REALV big = x * 0x1.45f306p-1f + 0x1.8p23f;
+  REALV k = big - 0x1.8p23f;
+  *q = MCH_PASTE(as_int, MCH_LANES_SUFFIX)(big);
   REALV r = fma(k, -0x1.921fb6p+0f, x);
   r = fma(k, 0x1.777a5cp-25f, r);
   return fma(k, 0x1.ee59dap-50f, r);
