@@ -111,12 +111,11 @@ def time_numpy(case: Case, seconds: float, chunk: int = 1 << 18) -> float:
             return done / el
 
 
-def time_kernel(device: Device, p, trials: int) -> float:
+def time_kernel(device: Device, p, trials: int) -> tuple[float, float]:
+    """Best of two: (trials per second, trials per CPU second)."""
     run_case(device, p.case, p.truth, 1 << 18, 1)          # build and warm up outside the timing
-    best = 0.0
-    for rep in range(2):
-        best = max(best, run_case(device, p.case, p.truth, trials, 2 + rep).trials_per_second)
-    return best
+    runs = [run_case(device, p.case, p.truth, trials, 2 + rep) for rep in range(2)]
+    return max(r.trials_per_second for r in runs), max(r.trials_per_cpu_second for r in runs)
 
 
 _MATH_CALLS = ("mch_sin(", "mch_cos(", "mch_tan(", "mch_exp(", "mch_log(", "mch_sqrt(")
@@ -130,7 +129,7 @@ def native_cost(device: Device, p, trials: int, accurate_rate: float) -> dict | 
         return None
     native = replace(p.case, math="native")
     acc = run_case(device, p.case, p.truth, trials, 2).chunks.total()
-    rate = time_kernel(device, replace(p, case=native), trials)
+    rate = time_kernel(device, replace(p, case=native), trials)[0]
     nat = run_case(device, native, p.truth, trials, 2).chunks.total()
     mean, shift = float(acc.mean[0]), float(nat.mean[0] - acc.mean[0])
     se = math.sqrt(acc.variance / trials)
@@ -143,27 +142,30 @@ def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
     from . import cref
     rows = []
     print(f"{'workload':36s} {'NumPy':>10s} {'C (ceiling)':>12s} {'mc-harness':>11s} {'vs NumPy':>9s} {'vs C':>6s}"
-          f"  {'native math':>12s}")
+          f" {'per CPU-s':>9s}  {'native math':>12s}")
     for name, cid in WORKLOADS.items():
         p = prepared[cid]
         np_rate = time_numpy(p.case, 0.2 if quick else 1.5)
         trials = (1 << 21) if quick else (1 << 25) // max(1, p.case.draws_per_trial // 4)
-        ours = time_kernel(device, p, trials)
+        ours, ours_cpu = time_kernel(device, p, trials)
         c = cref.run(p.case, trials, 2, p.truth.mean)
-        c_rate = c[0] if c else None
+        c_rate, c_cpu = (c[0], c[2]) if c else (None, None)
         vs_c = ours / c_rate if c_rate else None
+        vs_c_cpu = ours_cpu / c_cpu if c_cpu else None
         nat = native_cost(device, p, trials, ours)
         print(f"{name:36s} {np_rate / 1e6:8.1f} M {(f'{c_rate / 1e6:10.1f} M') if c_rate else '         —':>12s} "
               f"{ours / 1e6:9.1f} M {ours / np_rate:8.1f}× {(f'{vs_c:5.2f}×') if vs_c else '    —':>6s}"
+              f" {(f'{vs_c_cpu:5.2f}×') if vs_c_cpu else '    —':>9s}"
               + (f"  {nat['speedup']:4.2f}× ({nat['shift_in_se']:+.2f} s.e.)" if nat else ""))
         rows.append({"workload": name, "case": cid, "implementation": "numpy", "throughput": np_rate,
                      "ratio_vs_numpy": 1.0, "ratio_vs_c": np_rate / c_rate if c_rate else None})
         if c_rate:
             rows.append({"workload": name, "case": cid, "implementation": "c", "throughput": c_rate,
-                         "ratio_vs_numpy": c_rate / np_rate, "ratio_vs_c": 1.0, "flags": " ".join(cref.CFLAGS),
-                         "mean": c[1]})
+                         "throughput_per_cpu_second": c_cpu, "ratio_vs_numpy": c_rate / np_rate, "ratio_vs_c": 1.0,
+                         "flags": " ".join(cref.CFLAGS), "mean": c[1]})
         spec, _ = device.program(p.case)
         rows.append({"workload": name, "case": cid, "implementation": "mc-harness", "throughput": ours,
+                     "throughput_per_cpu_second": ours_cpu, "ratio_vs_c_per_cpu_second": vs_c_cpu,
                      "ratio_vs_numpy": ours / np_rate, "ratio_vs_c": vs_c, "lanes": spec.lanes,
                      "kernel_path": spec.path, "precision": p.case.precision, "native_math": nat})
     return rows
@@ -199,7 +201,7 @@ def scaling(device: Device, prepared: dict, suite: list, quick: bool) -> dict:
     rows = []
     for n in ((1, 4, 16) if quick else (1, 2, 4, 8, 16, 64)):
         c = replace(p.case, samples=n)
-        rate = time_kernel(device, replace(p, case=c), (1 << 21 if quick else 1 << 24) // n)
+        rate = time_kernel(device, replace(p, case=c), (1 << 21 if quick else 1 << 24) // n)[0]
         rows.append({"samples": n, "throughput": rate, "samples_per_second": rate * n})
     out["samples"] = {"case": p.case.id, "rows": rows}
     print("samples per trial: " + ", ".join(f"N={r['samples']}: {r['samples_per_second'] / 1e6:.0f} M samples/s"

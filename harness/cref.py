@@ -501,8 +501,8 @@ def measure(case: Case, trials: int, seed: int, shift: float, reps: int = 2,
         return {"rate": v[0], "mean": v[1], **dict(zip(names, v[2:]))}
 
 
-def run(case: Case, trials: int, seed: int, shift: float, workdir: Path | None = None) -> tuple[float, float] | None:
-    """(trials per second, mean) of the C reference, or None where it cannot be built.
-    Short runs repeat more (a 2^21-trial run lasts milliseconds), all within one process."""
+def run(case: Case, trials: int, seed: int, shift: float, workdir: Path | None = None) -> tuple[float, float, float] | None:
+    """(trials per second, mean, trials per CPU second) of the C reference, or None where it
+    cannot be built. Short runs repeat more (a 2^21-trial run lasts milliseconds), all within one process."""
     m = measure(case, trials, seed, shift, reps=max(2, min(16, (1 << 24) // max(1, trials))), workdir=workdir)
-    return (m["rate"], m["mean"]) if m else None
+    return (m["rate"], m["mean"], m["rate_cpu"]) if m else None

@@ -7,6 +7,7 @@ same whatever the work-group size or the number of chunks per launch.
 from __future__ import annotations
 
 import math
+import resource
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -54,11 +55,17 @@ class CaseRun:
     trials: int
     chunks: Moments
     seconds: float          # device time of the trials, builds excluded
+    cpu_seconds: float = math.nan   # CPU time of this process (PoCL's threads) over the same span:
+                                    # on a shared VM, stolen time inflates `seconds` but not this
     extra: np.ndarray | None = None   # per-chunk words beyond the moments (walk lengths)
 
     @property
     def trials_per_second(self) -> float:
         return self.trials / self.seconds if self.seconds > 0 else math.inf
+
+    @property
+    def trials_per_cpu_second(self) -> float:
+        return self.trials / self.cpu_seconds if self.cpu_seconds > 0 else math.inf
 
 
 def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
@@ -86,7 +93,7 @@ def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
     kernel(device.queue, (local_size,), (local_size,), np.uint64(seed), np.uint32(case.key), np.uint64(0),
            np.uint32(0), shift, buf)
     device.queue.finish()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu()
     for first in range(0, n_chunks, launch_chunks):
         count = min(launch_chunks, n_chunks - first)
         global_size = math.ceil(count / local_size) * local_size
@@ -95,6 +102,11 @@ def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
         cl.enqueue_copy(device.queue, rec[first:first + count], buf, is_blocking=True)
         if progress:
             progress((first + count) / n_chunks)
-    seconds = time.perf_counter() - t0
-    return CaseRun(case, truth, spec, trials, Moments.from_chunks(rec[:, :WORDS], float(shift)), seconds,
+    seconds, cpu = time.perf_counter() - t0, _cpu() - c0
+    return CaseRun(case, truth, spec, trials, Moments.from_chunks(rec[:, :WORDS], float(shift)), seconds, cpu,
                    rec[:, WORDS:] if spec.words > WORDS else None)
+
+
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
