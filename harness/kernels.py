@@ -180,21 +180,33 @@ def _walk_spec(case: Case) -> KernelSpec:
     return KernelSpec(source, tuple(d.items()), "vector", entry="run_walks", words=28)
 
 
+_QUIET_LOCK = threading.Lock()
+_quiet = {"depth": 0, "saved": -1}
+
+
 @contextmanager
 def _quiet_stderr(quiet: bool):
     """PoCL's compiler prints its error count to fd 2; an attempt that may fail by design
-    (its log is in the exception anyway) should not alarm the user."""
+    (its log is in the exception anyway) should not alarm the user. fd 2 is the process's, so
+    overlapping attempts (build_all's threads) share one redirection, counted."""
     if not quiet:
         yield
         return
-    saved = os.dup(2)
+    with _QUIET_LOCK:
+        if _quiet["depth"] == 0:
+            _quiet["saved"] = os.dup(2)
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, 2)
+            os.close(null)
+        _quiet["depth"] += 1
     try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
-            yield
+        yield
     finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+        with _QUIET_LOCK:
+            _quiet["depth"] -= 1
+            if _quiet["depth"] == 0:
+                os.dup2(_quiet["saved"], 2)
+                os.close(_quiet["saved"])
 
 
 class Device:
