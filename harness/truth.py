@@ -14,13 +14,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
-from scipy import integrate
 
 from .cases import Case
 from .errors import CaseError
@@ -50,11 +48,51 @@ class Divergent(Exception):
     pass
 
 
-def _quad(fn: Fn, a: float, b: float, epsabs: float = 0.0) -> tuple[float, float]:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        v, e = integrate.quad(lambda x: float(fn(np.float64(x))), a, b, epsabs=epsabs, epsrel=1e-13, limit=2000)
-    return v, e
+_G_HI = np.polynomial.legendre.leggauss(21)
+_G_LO = np.polynomial.legendre.leggauss(10)
+_G_LO2 = np.polynomial.legendre.leggauss(7)
+_NODES = np.concatenate([_G_HI[0], _G_LO[0], _G_LO2[0]])
+_QUAD_LIMIT = 2000
+
+
+def _gl_pair(fn: Fn, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """21-point Gauss-Legendre on each interval, and as its error the larger difference from the
+    10- and 7-point rules (with one, a kink can make both rules agree by chance, wrongly)."""
+    half, mid = (hi - lo) / 2, (hi + lo) / 2
+    x = mid[:, None] + half[:, None] * _NODES[None, :]
+    with np.errstate(all="ignore"):
+        fx = np.broadcast_to(np.asarray(fn(x.ravel()), dtype=np.float64), (x.size,)).reshape(x.shape)
+        k = half * (fx[:, :21] @ _G_HI[1])
+        e = np.maximum(np.abs(k - half * (fx[:, 21:31] @ _G_LO[1])), np.abs(k - half * (fx[:, 31:] @ _G_LO2[1])))
+    return k, np.where(np.isfinite(e), e, np.inf)
+
+
+def _quad(fn: Fn, a: float, b: float, epsabs: float = 0.0, epsrel: float = 1e-13) -> tuple[float, float]:
+    """∫_a^b fn by global adaptive bisection with every interval to split evaluated in one
+    vectorised call (scalar callbacks were most of a cold run). Intervals whose error exceeds
+    an equal share of the tolerance are halved until the summed error is within it, or until
+    _QUAD_LIMIT intervals, when the remaining error is returned (so divergence shows)."""
+    lo, hi = np.array([a], float), np.array([b], float)
+    k, e = _gl_pair(fn, lo, hi)
+    while True:
+        finite = np.isfinite(k)
+        total = float(np.sum(k))
+        tol = max(epsabs, epsrel * abs(float(np.sum(k[finite]))))
+        err = float(np.sum(e))
+        if err <= tol or lo.size >= _QUAD_LIMIT:
+            return total, err
+        split = e > tol / lo.size
+        if not np.any(split):               # rounding: every share met, the sum not quite
+            return total, err
+        split &= (hi - lo) > 1e-300 + 4 * np.spacing(np.abs(hi))
+        if not np.any(split):
+            return total, err
+        mid = (lo[split] + hi[split]) / 2
+        nlo, nhi = np.concatenate([lo[split], mid]), np.concatenate([mid, hi[split]])
+        nk, ne = _gl_pair(fn, nlo, nhi)
+        keep = ~split
+        lo, hi = np.concatenate([lo[keep], nlo]), np.concatenate([hi[keep], nhi])
+        k, e = np.concatenate([k[keep], nk]), np.concatenate([e[keep], ne])
 
 
 def integrate01(fn: Fn, edges: np.ndarray | None = None, floor: float = 0.0) -> tuple[float, float]:
@@ -161,8 +199,11 @@ def _check_density(case: Case, pdf_name: str, sample_name: str, p: Fn, s: Fn, f:
                         "sample must be the inverse CDF of the pdf, mapping (0,1) into [0,1]")
     if np.any(np.diff(xs) < 0):
         raise CaseError(case.field_where(sample_name), "is not increasing in u, so it is not an inverse CDF")
+    # the CDF at every x by pieces between the panel edges (kinks at dyadic points sit on edges)
+    edges = np.union1d(np.linspace(0.0, 1.0, _PANELS + 1), xs)
+    pieces = np.cumsum([0.0] + [_quad(p, float(a), float(b))[0] for a, b in zip(edges[:-1], edges[1:])])
     for u, x in zip(us, xs):
-        cdf, _ = _quad(p, 0.0, float(x))
+        cdf = float(pieces[np.searchsorted(edges, x)])
         if abs(cdf - u) > 1e-6:
             raise CaseError(case.field_where(sample_name),
                             f"does not invert the pdf's CDF: sample({u:g}) = {x:.9g} but CDF({x:.9g}) = {cdf:.9g}",
