@@ -195,8 +195,9 @@ def scaling(device: Device, prepared: dict, suite: list, quick: bool) -> dict:
     slope = float(np.log(t_[-1] / t_[-2]) / np.log(n_[-1] / n_[-2]))
     out["trials"] = {"case": p.case.id, "rows": rows, "exponent": slope, "overhead_seconds": float(overhead),
                      "marginal_throughput": float(1 / per_trial) if per_trial > 0 else None}
-    print(f"cost against trials ({p.case.id}): t = {overhead * 1e3:.2f} ms + trials / "
-          f"{1 / per_trial / 1e6:.0f} M/s; between the two largest sizes t ∝ trials^{slope:.3f}")
+    rate = f"{1 / per_trial / 1e6:.0f} M/s" if per_trial > 0 else "(noise: no positive slope)"
+    print(f"cost against trials ({p.case.id}): t = {overhead * 1e3:.2f} ms + trials / {rate}; "
+          f"between the two largest sizes t ∝ trials^{slope:.3f}")
 
     rows = []
     for n in ((1, 4, 16) if quick else (1, 2, 4, 8, 16, 64)):
