@@ -45,7 +45,7 @@ def test_special_values(device):
     (PoCL's own tan(1e-45) returns 0.0078 here; ours returns 1e-45.)"""
     prg = build(device, 16)
     x = np.tile(np.array([0, -1, 1e-45, 7e4, np.inf, -np.inf, np.nan, 3e38], np.float32), 2)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):
         for fn in ("sin", "cos", "tan"):
             got, exact = evaluate(device, prg, 16, "mch_" + fn, x), getattr(np, fn)(x.astype(np.float64))
             np.testing.assert_array_equal(np.isnan(got), np.isnan(exact), err_msg=fn)
