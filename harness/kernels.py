@@ -50,7 +50,6 @@ class KernelSpec:
     """Everything that decides a program's binary: generated source and -D knobs."""
     source: str
     defines: tuple[tuple[str, str], ...]
-    path: str                      # "vector" (LANES lanes per work-item) or "scalar"
     entry: str = "run_trials"      # the kernel function
     words: int = 8                 # doubles each work-item writes
     fallback: "KernelSpec | None" = None   # built instead if this one does not compile
@@ -58,6 +57,11 @@ class KernelSpec:
     @property
     def lanes(self) -> int:
         return int(dict(self.defines)["LANES"])
+
+    @property
+    def path(self) -> str:
+        """"vector" (LANES lanes per work-item) or "scalar", as reports name it."""
+        return "vector" if self.lanes > 1 else "scalar"
 
     def options(self) -> list[str]:
         # The headers' hash makes any edit of kernels/ a different build for every cache.
@@ -149,7 +153,7 @@ def _trial_spec(case: Case, lanes: int, fallback: KernelSpec | None = None) -> K
         from .truth import integrate01  # J derived when the case does not give it
         J = case.control_integral if case.control_integral is not None else integrate01(case.control.to_numpy())[0]
         d["CONTROL_INTEGRAL"] = _lit(J, "double")
-    return KernelSpec(source, tuple(d.items()), "vector" if lanes > 1 else "scalar", fallback=fallback)
+    return KernelSpec(source, tuple(d.items()), fallback=fallback)
 
 
 def _walk_moves_matter(case: Case) -> bool:
@@ -177,7 +181,7 @@ def _walk_spec(case: Case) -> KernelSpec:
          "DEFECT": str(_WALK_DEFECT[case.defect]), "MAX_STEPS": f"{MAX_STEPS}u",
          "NEEDS_DIRECTION": "1" if _walk_moves_matter(case) else "0",
          "MATH_NATIVE": "1" if case.math == "native" else "0"}
-    return KernelSpec(source, tuple(d.items()), "vector", entry="run_walks", words=28)
+    return KernelSpec(source, tuple(d.items()), entry="run_walks", words=28)
 
 
 _QUIET_LOCK = threading.Lock()

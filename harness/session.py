@@ -48,9 +48,13 @@ def load(targets: list[str]) -> list[Case]:
     return out
 
 
-def prepare(targets: list[str], cached: bool = True) -> list[Prepared]:
+def with_truths(cases: list[Case]) -> list[Prepared]:
     """Cases with their truths (cached across runs under the harness cache directory)."""
-    return [Prepared(c, derive_cached(c, CACHE_DIR if cached else None)) for c in load(targets)]
+    return [Prepared(c, derive_cached(c, CACHE_DIR)) for c in cases]
+
+
+def prepare(targets: list[str]) -> list[Prepared]:
+    return with_truths(load(targets))
 
 
 def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SEED, alpha: float = DEFAULT_ALPHA,
@@ -62,7 +66,7 @@ def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SE
     # builds (PoCL threads, two at a time: two cores) while the truths are derived
     with ThreadPoolExecutor(max_workers=1) as ex:
         builds = ex.submit(device.build_all, cases)
-        prepared = [Prepared(c, derive_cached(c, CACHE_DIR)) for c in cases]
+        prepared = with_truths(cases)
         builds.result()
     verdicts = []
     for i, p in enumerate(prepared):

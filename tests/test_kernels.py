@@ -30,7 +30,7 @@ def test_vector_and_scalar_paths_draw_the_same_trials(device, prepared, cid):
     p = by_id(prepared, cid)
     vector = spec_for(p.case)
     scalar = vector.fallback or vector.__class__(vector.source, tuple((k, "1" if k == "LANES" else v)
-                                                                      for k, v in vector.defines), "scalar")
+                                                                      for k, v in vector.defines))
     runs = [run_case(device, p.case, p.truth, 1 << 18, 5, spec=s).chunks.total() for s in (vector, scalar)]
     np.testing.assert_allclose(runs[0].mean, runs[1].mean, rtol=1e-8)
     np.testing.assert_allclose(runs[0].m2, runs[1].m2, rtol=1e-6)
