@@ -78,22 +78,18 @@
 #define PHILOX_W1 0xBB67AE85u
 
 /* mul_hi() is slow in PoCL (built from 16-bit products); a 64-bit product is not. */
-#define PHILOX_DEFINE(NAME, U, UL)                                                     \
-  typedef struct { U v[4]; } NAME##_block;                                             \
-  static inline NAME##_block NAME(U c0, U c1, U c2, U c3, uint k0, uint k1) {          \
-    for (int r = 0; r < 10; ++r) {                                                     \
-      UL p0 = CONVERT(UL, c0) * (ulong)PHILOX_M0;                                      \
-      UL p1 = CONVERT(UL, c2) * (ulong)PHILOX_M1;                                      \
-      U hi0 = CONVERT(U, p0 >> 32), lo0 = CONVERT(U, p0);                              \
-      U hi1 = CONVERT(U, p1 >> 32), lo1 = CONVERT(U, p1);                              \
-      c0 = hi1 ^ c1 ^ k0; c1 = lo1; c2 = hi0 ^ c3 ^ k1; c3 = lo0;                      \
-      k0 += PHILOX_W0; k1 += PHILOX_W1;                                                \
-    }                                                                                  \
-    NAME##_block b; b.v[0] = c0; b.v[1] = c1; b.v[2] = c2; b.v[3] = c3;                \
-    return b;                                                                          \
+typedef struct { uint v[4]; } philox4x32_10_block;
+static inline philox4x32_10_block philox4x32_10(uint c0, uint c1, uint c2, uint c3, uint k0, uint k1) {
+  for (int r = 0; r < 10; ++r) {
+    ulong p0 = (ulong)c0 * PHILOX_M0, p1 = (ulong)c2 * PHILOX_M1;
+    c0 = (uint)(p1 >> 32) ^ c1 ^ k0; c1 = (uint)p1;
+    c2 = (uint)(p0 >> 32) ^ c3 ^ k1; c3 = (uint)p0;
+    k0 += PHILOX_W0; k1 += PHILOX_W1;
   }
+  philox4x32_10_block b; b.v[0] = c0; b.v[1] = c1; b.v[2] = c2; b.v[3] = c3;
+  return b;
+}
 
-PHILOX_DEFINE(philox4x32_10, uint, ulong)
 #if LANES > 1
 /* The vector version splits each word vector into its even and odd lanes, each held in the low
  * halves of 64-bit lanes (the high halves are ignored). One 32x32->64 multiply (vpmuludq) of a
