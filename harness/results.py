@@ -121,6 +121,10 @@ def run_json(verdicts: list[CaseVerdict], *, seed: int, alpha: float, device: di
     }
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 def write_atomic(path: Path, text: str) -> None:
     """Write to a temporary file beside the target and rename it into place: a reader,
     or an interrupted run, never sees a half-written file."""
@@ -132,6 +136,7 @@ def write_atomic(path: Path, text: str) -> None:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_UMASK)       # mkstemp's 0600 would hide a report from its readers
         os.replace(tmp, path)
     except BaseException:
         try:
