@@ -162,6 +162,19 @@ def _walk_moves_matter(case: Case) -> bool:
     return any(e is not None and e.variables for e in exprs)
 
 
+LONG_WALK = 24     # expected steps from which a step accumulates only when some lane's walk ended
+
+
+def _rough_walk_length(case: Case) -> float:
+    """Steps per walk, roughly (survival averaged over [0,1]): a speed hint, never a result."""
+    if case.method == "truncated":
+        return float(case.depth)
+    import numpy as np
+    with np.errstate(all="ignore"):
+        P = float(np.mean(np.broadcast_to(case.walk_survival.to_numpy("x")(np.linspace(0, 1, 65)), (65,))))
+    return P / (1 - P) if P < 1 else float("inf")
+
+
 def _walk_spec(case: Case) -> KernelSpec:
     prec = case.precision
     fns: list[str] = []
@@ -180,6 +193,7 @@ def _walk_spec(case: Case) -> KernelSpec:
          "METHOD": str(_METHOD[case.method]), "DEPTH": str(case.depth), "AT": _lit(case.at, "double"),
          "DEFECT": str(_WALK_DEFECT[case.defect]), "MAX_STEPS": f"{MAX_STEPS}u",
          "NEEDS_DIRECTION": "1" if _walk_moves_matter(case) else "0",
+         "ACC_WHEN_ENDED": "1" if _rough_walk_length(case) >= LONG_WALK else "0",
          "MATH_NATIVE": "1" if case.math == "native" else "0"}
     return KernelSpec(source, tuple(d.items()), entry="run_walks", words=28)
 

@@ -39,6 +39,11 @@
 #ifndef NEEDS_DIRECTION
 #define NEEDS_DIRECTION 1
 #endif
+#ifndef ACC_WHEN_ENDED
+#define ACC_WHEN_ENDED 0                /* 1: skip the accumulators on steps where no lane's walk ended.
+                                           Same numbers (they would add zeros); faster for long walks
+                                           (+30 % at 100 steps), slower for short ones (-10 % at 10) */
+#endif
 #define WALK_WORDS 28                   /* moments (8), then Σ steps, max steps, capped walks, Σ steps²,
                                            then the length of each lane's first walk (16 words): a sample
                                            of the walk-length distribution at no cost to the walks */
@@ -117,13 +122,18 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
       step = step + CONVERT(uintv, -moving);       /* masks are -1 where true */
 
       MASKV ended = active & ~moving;
-      acc_add_where(&acc, est, shift, ended);
       intv endi = CONVERT(intv, ended);
-      uintv len = select((uintv)(0), step, endi);
-      steps_sum += len;
-      steps_sq += CONVERT(ulongv, len) * CONVERT(ulongv, len);
-      steps_max = max(steps_max, len);
-      capped -= CONVERT(uintv, endi & CONVERT(intv, go & cap));
+#if ACC_WHEN_ENDED
+      if (MCH_ANY(ended))
+#endif
+      {
+        acc_add_where(&acc, est, shift, ended);
+        uintv len = select((uintv)(0), step, endi);
+        steps_sum += len;
+        steps_sq += CONVERT(ulongv, len) * CONVERT(ulongv, len);
+        steps_max = max(steps_max, len);
+        capped -= CONVERT(uintv, endi & CONVERT(intv, go & cap));
+      }
       first_len = select(first_len, step, endi & CONVERT(intv, TRUTH(k == 0u)));
       /* lanes whose walk ended start their next one */
       k = k + CONVERT(uintv, -ended);

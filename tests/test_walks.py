@@ -3,6 +3,7 @@ checks, the safety cap, and the built-in suites end to end."""
 import json
 import math
 import textwrap
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -111,6 +112,21 @@ def test_walk_estimates_do_not_depend_on_launch_split(tmp_path, device):
     a = run_case(device, c, t, 1 << 18, 5, local_size=2, launch_chunks=6)
     b = run_case(device, c, t, 1 << 18, 5, local_size=16, launch_chunks=64)
     np.testing.assert_array_equal(a.chunks.m2, b.chunks.m2)
+    np.testing.assert_array_equal(a.extra, b.extra)
+
+
+@pytest.mark.parametrize("kernel", ["0.9", "0.99"])
+def test_skipping_accumulators_between_ends_changes_no_number(tmp_path, device, kernel):
+    """ACC_WHEN_ENDED is a speed knob: with and without it, every chunk's words are identical."""
+    from harness.kernels import spec_for
+    c = walk(tmp_path, kernel=kernel, survival=float(kernel), method="roulette", sampling=None)
+    t = derive(c)
+    spec = spec_for(c)
+    flip = {"0": "1", "1": "0"}
+    other = replace(spec, defines=tuple((k, flip[v] if k == "ACC_WHEN_ENDED" else v) for k, v in spec.defines))
+    a, b = (run_case(device, c, t, 1 << 17, 3, spec=s) for s in (spec, other))
+    for f in ("n", "mean", "m2", "m3", "m4", "lo", "hi", "non_finite"):
+        np.testing.assert_array_equal(getattr(a.chunks, f), getattr(b.chunks, f))
     np.testing.assert_array_equal(a.extra, b.extra)
 
 
