@@ -413,6 +413,7 @@ def throughput_bars(rows: list[dict[str, Any]], name: str) -> str | None:
             ys = [i + (j - (len(impls) - 1) / 2) * h for i in range(len(workloads))]
             ax.barh(ys, [rate.get(w, np.nan) for w in workloads], height=h, color=COLOURS[j], label=label[impl])
         ax.set_yticks(range(len(workloads)), workloads)
+        ax.set_axisbelow(True)
         ax.invert_yaxis()
         ax.set_xscale("log")
         _log_axes(ax, x=True, y=False)
