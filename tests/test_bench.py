@@ -6,9 +6,14 @@ from harness.bench import WORKLOADS, main
 
 
 def test_bench_quick_writes_ratios(tmp_path):
-    """A smoke run: numbers are written and positive; speed itself is not asserted."""
-    assert main(quick=True, json_path=tmp_path / "b.json") == 0
-    rows = json.loads((tmp_path / "b.json").read_text())["results"]
+    """A smoke run: numbers are written and positive, and the page shows them; speed itself
+    is not asserted."""
+    assert main(quick=True, json_path=tmp_path / "b.json", html_path=tmp_path / "b.html") == 0
+    bench = json.loads((tmp_path / "b.json").read_text())
+    rows = bench["results"]
+    page = (tmp_path / "b.html").read_text()
+    assert all(name in page for name in WORKLOADS) and "<svg" in page and "http" not in page.replace("http://www.w3.org", "")
+    assert {"trials", "samples", "walk_length", "cases"} <= set(bench["scaling"]) and bench["math"]
     from harness import cref
     expected = {"numpy", "mc-harness"} | ({"c"} if cref.compiler() else set())
     assert {r["implementation"] for r in rows} == expected
