@@ -433,34 +433,15 @@ def supported(case: Case) -> bool:
     return case.estimator in _INTEGRALS or (case.estimator == "walk" and case.method in _METHODS)
 
 
-def _fn(name: str, args: str, expr) -> str:
-    return f"static inline REAL {name}({args}) {{ return {expr.to_c('float')}; }}\n"
-
-
 def source(case: Case) -> str:
     """The C program for a supported case: frame, the case's functions, its estimator body."""
-    from .kernels import MAX_STEPS, _lit, _walk_moves_matter
-    fns, knobs = [], {}
+    from .kernels import MAX_STEPS, _lit, _walk_moves_matter, case_functions, inline_function
+    fns = [inline_function(*f, "float") + "\n" for f in case_functions(case)]
     if case.estimator == "walk":
-        fns.append(_fn("source", "REAL x", case.walk_source))
-        fns.append(_fn("kern", "REAL x, REAL y", case.walk_kernel))
-        if case.walk_survival is not None:
-            fns.append(_fn("survival", "REAL x", case.walk_survival))
-        fns.append(_fn("sampling_pdf", "REAL x, REAL y", case.sampling_pdf))
-        fns.append(_fn("sampling_sample", "REAL x, REAL u", case.sampling_sample))
-        if case.nee_pdf is not None:
-            fns.append(_fn("nee_pdf", "REAL x", case.nee_pdf))
-            fns.append(_fn("nee_sample", "REAL u", case.nee_sample))
         knobs = {"METHOD": _METHODS[case.method], "DEPTH": case.depth, "AT": _lit(case.at, "double"),
                  "MAX_STEPS": f"{MAX_STEPS}u", "NEEDS_DIRECTION": int(_walk_moves_matter(case))}
         body = _WALKS
     else:
-        fns.append(_fn("integrand", "REAL x", case.integrand))
-        if case.estimator == "importance":
-            fns += [_fn("pdf", "REAL x", case.pdf), _fn("sample", "REAL u", case.sample)]
-        if case.estimator == "mis":
-            for i, t in enumerate(case.techniques):
-                fns += [_fn(f"pdf_{i}", "REAL x", t.pdf), _fn(f"sample_{i}", "REAL u", t.sample)]
         knobs = {"SAMPLES": case.samples, "STRATA": case.strata, "SURVIVAL": _lit(case.survival, "double")}
         body = _TRIAL.replace("BODY", _mis_body(case) if case.estimator == "mis" else _BODIES[case.estimator])
     defines = "".join(f"#define {k} {v}\n" for k, v in knobs.items())

@@ -79,11 +79,33 @@ def _lit(v: float, precision: str) -> str:
     return r + ("f" if precision == "float" else "")
 
 
-def _inliner(out: list[str], precision: str):
-    """fn(name, args, expr) appends an inline OpenCL function returning expr."""
-    def fn(name: str, args: str, expr) -> None:
-        out.append(f"static inline REALV {name}({args}) {{ return {expr.to_c(precision)}; }}")
-    return fn
+def case_functions(case: Case) -> list[tuple[str, str, object]]:
+    """(name, arguments, expression) of every function the case's estimator calls: one list
+    for the kernels and the C reference, which both define them with inline_function."""
+    if case.estimator == "walk":
+        out = [("source", "REALV x", case.walk_source), ("kern", "REALV x, REALV y", case.walk_kernel)]
+        if case.walk_survival is not None:
+            out.append(("survival", "REALV x", case.walk_survival))
+        out += [("sampling_pdf", "REALV x, REALV y", case.sampling_pdf),
+                ("sampling_sample", "REALV x, REALV u", case.sampling_sample)]
+        if case.nee_pdf is not None:
+            out += [("nee_pdf", "REALV x", case.nee_pdf), ("nee_sample", "REALV u", case.nee_sample)]
+        return out
+    out = []
+    if case.integrand is not None:
+        out.append(("integrand", "REALV x, REALV y" if case.dims == 2 else "REALV x", case.integrand))
+    if case.estimator == "importance":
+        out += [("pdf", "REALV x", case.pdf), ("sample", "REALV u", case.sample)]
+    if case.estimator == "control_variate":
+        out.append(("control", "REALV x", case.control))
+    if case.estimator == "mis":
+        for i, t in enumerate(case.techniques):
+            out += [(f"pdf_{i}", "REALV x", t.pdf), (f"sample_{i}", "REALV u", t.sample)]
+    return out
+
+
+def inline_function(name: str, args: str, expr, precision: str) -> str:
+    return f"static inline REALV {name}({args}) {{ return {expr.to_c(precision)}; }}"
 
 
 def spec_for(case: Case) -> KernelSpec:
@@ -102,19 +124,8 @@ def spec_for(case: Case) -> KernelSpec:
 
 def _trial_spec(case: Case, lanes: int, fallback: KernelSpec | None = None) -> KernelSpec:
     prec = case.precision
-    fns: list[str] = []
-    fn = _inliner(fns, prec)
-    if case.integrand is not None:
-        fn("integrand", "REALV x, REALV y" if case.dims == 2 else "REALV x", case.integrand)
-    if case.estimator == "importance":
-        fn("pdf", "REALV x", case.pdf)
-        fn("sample", "REALV u", case.sample)
-    if case.estimator == "control_variate":
-        fn("control", "REALV x", case.control)
+    fns = [inline_function(*f, prec) for f in case_functions(case)]
     if case.estimator == "mis":
-        for i, t in enumerate(case.techniques):
-            fn(f"pdf_{i}", "REALV x", t.pdf)
-            fn(f"sample_{i}", "REALV u", t.sample)
         n = len(case.techniques)
         cases_n = " ".join(f"case {i}: return {t.samples};" for i, t in enumerate(case.techniques))
         cases_s = " ".join(f"case {i}: return sample_{i}(u);" for i in range(n))
@@ -177,17 +188,7 @@ def _rough_walk_length(case: Case) -> float:
 
 def _walk_spec(case: Case) -> KernelSpec:
     prec = case.precision
-    fns: list[str] = []
-    fn = _inliner(fns, prec)
-    fn("source", "REALV x", case.walk_source)
-    fn("kern", "REALV x, REALV y", case.walk_kernel)
-    if case.walk_survival is not None:
-        fn("survival", "REALV x", case.walk_survival)
-    fn("sampling_pdf", "REALV x, REALV y", case.sampling_pdf)
-    fn("sampling_sample", "REALV x, REALV u", case.sampling_sample)
-    if case.nee_pdf is not None:
-        fn("nee_pdf", "REALV x", case.nee_pdf)
-        fn("nee_sample", "REALV u", case.nee_sample)
+    fns = [inline_function(*f, prec) for f in case_functions(case)]
     source = _PRELUDE + "\n".join(fns) + "\n#include \"walks.cl\"\n"
     d = {"LANES": str(LANES[prec]), "REAL_IS_DOUBLE": "1" if prec == "double" else "0", "CHUNK": str(CHUNK),
          "METHOD": str(_METHOD[case.method]), "DEPTH": str(case.depth), "AT": _lit(case.at, "double"),
