@@ -16,7 +16,7 @@ import numpy as np
 from .cases import Case
 from .kernels import Device
 from .results import write_atomic
-from .run import run_case
+from .run import CaseRun, run_case
 from .session import prepare
 
 # workload name -> case of the integrals suite
@@ -111,26 +111,24 @@ def time_numpy(case: Case, seconds: float, chunk: int = 1 << 18) -> float:
             return done / el
 
 
-def time_kernel(device: Device, p, trials: int) -> tuple[float, float]:
-    """Best of two: (trials per second, trials per CPU second)."""
+def time_kernel(device: Device, p, trials: int) -> tuple[float, float, CaseRun]:
+    """Best of two: (trials per second, trials per CPU second, the run of seed 2)."""
     run_case(device, p.case, p.truth, 1 << 18, 1)          # build and warm up outside the timing
     runs = [run_case(device, p.case, p.truth, trials, 2 + rep) for rep in range(2)]
-    return max(r.trials_per_second for r in runs), max(r.trials_per_cpu_second for r in runs)
+    return max(r.trials_per_second for r in runs), max(r.trials_per_cpu_second for r in runs), runs[0]
 
 
 _MATH_CALLS = ("mch_sin(", "mch_cos(", "mch_tan(", "mch_exp(", "mch_log(", "mch_sqrt(")
 
 
-def native_cost(device: Device, p, trials: int, accurate_rate: float) -> dict | None:
+def native_cost(device: Device, p, accurate: CaseRun, accurate_rate: float) -> dict | None:
     """math = "native" on the same trials: its speed, and what it moves the mean by (the same
     uniforms, so the whole shift is the maths), in standard errors at these trials."""
-    spec, _ = device.program(p.case)
-    if p.case.precision != "float" or not any(c in spec.source for c in _MATH_CALLS):
+    if p.case.precision != "float" or not any(c in accurate.spec.source for c in _MATH_CALLS):
         return None
-    native = replace(p.case, math="native")
-    acc = run_case(device, p.case, p.truth, trials, 2).chunks.total()
-    rate = time_kernel(device, replace(p, case=native), trials)[0]
-    nat = run_case(device, native, p.truth, trials, 2).chunks.total()
+    trials = accurate.trials
+    rate, _, native = time_kernel(device, replace(p, case=replace(p.case, math="native")), trials)
+    acc, nat = accurate.chunks.total(), native.chunks.total()
     mean, shift = float(acc.mean[0]), float(nat.mean[0] - acc.mean[0])
     se = math.sqrt(acc.variance / trials)
     return {"throughput": rate, "speedup": rate / accurate_rate, "mean_shift": shift,
@@ -147,12 +145,12 @@ def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
         p = prepared[cid]
         np_rate = time_numpy(p.case, 0.2 if quick else 1.5)
         trials = (1 << 21) if quick else (1 << 25) // max(1, p.case.draws_per_trial // 4)
-        ours, ours_cpu = time_kernel(device, p, trials)
+        ours, ours_cpu, first = time_kernel(device, p, trials)
         c = cref.run(p.case, trials, 2, p.truth.mean)
         c_rate, c_cpu = (c[0], c[2]) if c else (None, None)
         vs_c = ours / c_rate if c_rate else None
         vs_c_cpu = ours_cpu / c_cpu if c_cpu else None
-        nat = native_cost(device, p, trials, ours)
+        nat = native_cost(device, p, first, ours)
         print(f"{name:36s} {np_rate / 1e6:8.1f} M {(f'{c_rate / 1e6:10.1f} M') if c_rate else '         —':>12s} "
               f"{ours / 1e6:9.1f} M {ours / np_rate:8.1f}× {(f'{vs_c:5.2f}×') if vs_c else '    —':>6s}"
               f" {(f'{vs_c_cpu:5.2f}×') if vs_c_cpu else '    —':>9s}"
@@ -163,7 +161,7 @@ def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
             rows.append({"workload": name, "case": cid, "implementation": "c", "throughput": c_rate,
                          "throughput_per_cpu_second": c_cpu, "ratio_vs_numpy": c_rate / np_rate, "ratio_vs_c": 1.0,
                          "flags": " ".join(cref.CFLAGS), "mean": c[1]})
-        spec, _ = device.program(p.case)
+        spec = first.spec
         rows.append({"workload": name, "case": cid, "implementation": "mc-harness", "throughput": ours,
                      "throughput_per_cpu_second": ours_cpu, "ratio_vs_c_per_cpu_second": vs_c_cpu,
                      "ratio_vs_numpy": ours / np_rate, "ratio_vs_c": vs_c, "lanes": spec.lanes,

@@ -56,7 +56,7 @@ def table(device, n: int = N_POINTS, lanes: int = 16) -> list[dict]:
     rows = []
 
     def row(fn, rng_text, x, y, exact, names):
-        got = {k: ulps(evaluate(device, prg, lanes, nm, x, y), exact) if nm else None for k, nm in names.items()}
+        got = {k: ulps(evaluate(device, prg, lanes, nm, x, y), exact) for k, nm in names.items()}
         rows.append({"function": fn, "range": rng_text, **got})
 
     for fn in ("sin", "cos", "tan"):
