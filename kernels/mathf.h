@@ -41,12 +41,6 @@
 #define mch_sqrt sqrt
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 
-#if LANES == 1
-#define MCH_LANES_SUFFIX
-#else
-#define MCH_LANES_SUFFIX LANES
-#endif
-
 #ifndef MCH_TRIG_MAX
 #define MCH_TRIG_MAX 65536.0f
 #endif
@@ -57,7 +51,7 @@ static inline REALV mch_reduce(REALV x, intv *q) {
      PoCL's rint costs a third of the whole function */
   REALV big = x * 0x1.45f306p-1f + 0x1.8p23f;
   REALV k = big - 0x1.8p23f;
-  *q = MCH_PASTE(as_int, MCH_LANES_SUFFIX)(big);
+  *q = MCH_PASTE(as_, intv)(big);
   REALV r = fma(k, -0x1.921fb6p+0f, x);
   r = fma(k, 0x1.777a5cp-25f, r);
   return fma(k, 0x1.ee59dap-50f, r);
