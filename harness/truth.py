@@ -61,7 +61,7 @@ def _gl_pair(fn: Fn, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.nda
     half, mid = (hi - lo) / 2, (hi + lo) / 2
     x = mid[:, None] + half[:, None] * _NODES[None, :]
     with np.errstate(all="ignore"):
-        fx = np.broadcast_to(np.asarray(fn(x.ravel()), dtype=np.float64), (x.size,)).reshape(x.shape)
+        fx = _grid_eval(fn, x.ravel()).reshape(x.shape)
         k = half * (fx[:, :21] @ _G_HI[1])
         e = np.maximum(np.abs(k - half * (fx[:, 21:31] @ _G_LO[1])), np.abs(k - half * (fx[:, 31:] @ _G_LO2[1])))
     return k, np.where(np.isfinite(e), e, np.inf)
@@ -81,10 +81,8 @@ def _quad(fn: Fn, a: float, b: float, epsabs: float = 0.0, epsrel: float = 1e-13
         err = float(np.sum(e))
         if err <= tol or lo.size >= _QUAD_LIMIT:
             return total, err
-        split = e > tol / lo.size
-        if not np.any(split):               # rounding: every share met, the sum not quite
-            return total, err
-        split &= (hi - lo) > 1e-300 + 4 * np.spacing(np.abs(hi))
+        # every share met but not the sum (rounding), or nothing left wide enough to halve
+        split = (e > tol / lo.size) & ((hi - lo) > 1e-300 + 4 * np.spacing(np.abs(hi)))
         if not np.any(split):
             return total, err
         mid = (lo[split] + hi[split]) / 2
