@@ -233,13 +233,15 @@ __kernel void run_trials(ulong seed, uint case_key, ulong first_chunk, uint n_ch
   for (uint group = 0; group < QUEUES / LANES; ++group) {
     /* the lanes' queues: trials base + q + QUEUES·i, drawn in order from stream base + q */
     rng_t rng = rng_init(base + group * LANES, case_key, seed);
+    REAL vals[CHUNK / QUEUES * LANES];     /* the group's trials, added after them (acc_add_all) */
     for (uint it = 0; it < CHUNK / QUEUES; ++it) {
 #if DEFECT == DEFECT_SCALED
-      acc_add(&acc, trial_estimate(&rng) * (REAL)(1.0 + DEFECT_SCALE), shift);
+      VSTORER(trial_estimate(&rng) * (REAL)(1.0 + DEFECT_SCALE), it, vals);
 #else
-      acc_add(&acc, trial_estimate(&rng), shift);
+      VSTORER(trial_estimate(&rng), it, vals);
 #endif
     }
+    acc_add_all(&acc, vals, CHUNK / QUEUES, shift);
   }
   acc_store(&acc, shift, out + g * MOMENT_WORDS);
 }

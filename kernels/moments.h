@@ -48,6 +48,68 @@ static inline void acc_add(acc_t *a, REALV value, double shift) {
 }
 
 #if LANES == 1
+#define VLOADR(i, p) ((p)[i])
+#define VSTORER(v, i, p) ((p)[i] = (v))
+#else
+#define VLOADR(i, p) MCH_PASTE(vload, LANES)(i, p)
+#define VSTORER(v, i, p) MCH_PASTE(vstore, LANES)(v, i, p)
+#endif
+
+/* n vectors of values at v[0 .. n·LANES), each lane's in order: the same sums as n acc_add calls.
+ * Values held back and added after the trials leave the trial loop short (the out-of-order core
+ * overlaps more trials: 10-16 % on one-sample estimators), and when all are finite (the rule)
+ * the power sums need no masks. */
+static inline void acc_add_all(acc_t *a, const REAL *v, uint n, double shift) {
+  MASKV fin = (MASKV)(-1);
+  REALV lo = a->lo, hi = a->hi;
+  for (uint i = 0; i < n; ++i) {
+    REALV x = VLOADR(i, v);
+    fin &= TRUTH(isfinite(x));
+    lo = fmin(lo, x); hi = fmax(hi, x);
+  }
+  if (MCH_ANY(~fin)) {
+    for (uint i = 0; i < n; ++i) acc_add(a, VLOADR(i, v), shift);
+    return;
+  }
+  doublev s1 = a->s1, s2 = a->s2, s3 = a->s3, s4 = a->s4;
+  for (uint i = 0; i < n; ++i) {
+    doublev d = CONVERT(doublev, VLOADR(i, v)) - shift, d2 = d * d;
+    s1 += d; s2 += d2; s3 += d2 * d; s4 += d2 * d2;
+  }
+  a->s1 = s1; a->s2 = s2; a->s3 = s3; a->s4 = s4;
+  a->n += n; a->lo = lo; a->hi = hi;
+}
+
+/* MCH_COMPRESS: append_where(buf, n, v, m) appends the lanes of v where m is true to buf[n ..]
+ * in lane order (buf has LANES spare words at its end) and returns the new n. One vcompressps
+ * where the target has AVX-512 (PoCL compiles for the host CPU), as the C reference does; no
+ * portable form is as cheap, so without it walks accumulate as they go. -DMCH_COMPRESS=0 forces
+ * that path (tests compare the two). */
+#ifndef MCH_COMPRESS
+#if defined(__AVX512F__) && defined(__AVX512DQ__) && LANES == (REAL_IS_DOUBLE ? 8 : 16)
+#define MCH_COMPRESS 1
+#else
+#define MCH_COMPRESS 0
+#endif
+#endif
+#if MCH_COMPRESS && !(defined(__AVX512F__) && defined(__AVX512DQ__) && LANES == (REAL_IS_DOUBLE ? 8 : 16))
+#error "MCH_COMPRESS=1 needs AVX-512 (F and DQ) and a full 512-bit lane vector"
+#endif
+#if MCH_COMPRESS && REAL_IS_DOUBLE
+static inline uint append_where(REAL *buf, uint n, REALV v, MASKV m) {
+  uchar k = (uchar)__builtin_ia32_cvtq2mask512(m);
+  VSTORER(__builtin_ia32_compressdf512_mask(v, (REALV)(0), k), 0, buf + n);
+  return n + popcount((uint)k);
+}
+#elif MCH_COMPRESS
+static inline uint append_where(REAL *buf, uint n, REALV v, MASKV m) {
+  ushort k = (ushort)__builtin_ia32_cvtd2mask512(m);
+  VSTORER(__builtin_ia32_compresssf512_mask(v, (REALV)(0), k), 0, buf + n);
+  return n + popcount((uint)k);
+}
+#endif
+
+#if LANES == 1
 #define HSUM(v) (v)
 #define HMIN(v) (v)
 #define HMAX(v) (v)

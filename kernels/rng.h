@@ -93,8 +93,10 @@ static inline philox4x32_10_block philox4x32_10(uint c0, uint c1, uint c2, uint 
 #if LANES > 1
 /* The vector version splits each word vector into its even and odd lanes, each held in the low
  * halves of 64-bit lanes (the high halves are ignored). One 32x32->64 multiply (vpmuludq) of a
- * half then yields both the high word (a shift) and the low word (in place), and XORs need no
- * cleaning: a round is about a dozen instructions instead of thirty. */
+ * half then yields both the low word (in place) and the high word (a swap of halves), and XORs
+ * need no cleaning: a round is about a dozen instructions instead of thirty. The swap is a
+ * shuffle (vpshufd, port 5), not a shift (port 0, where the multiplies queue): 10 % on a walk.
+ * clang's __builtin_shufflevector, because OpenCL's shuffle() is lowered lane by lane. */
 #if LANES == 4
 #define PHILOX_PAIRS 2
 #elif LANES == 8
@@ -108,6 +110,20 @@ static inline philox4x32_10_block philox4x32_10(uint c0, uint c1, uint c2, uint 
 #define PHILOX_LOW 0xFFFFFFFFul
 
 typedef struct { uintv v[4]; } philox4x32_10v_block;
+/* SWAP_HALVES: the 32-bit halves of each 64-bit lane swapped; LOW_WORDS: the low words of
+ * even and odd lanes interleaved back into one word vector */
+#if PHILOX_PAIRS == 2
+#define SWAP_HALVES(x) AS_ULONGP(__builtin_shufflevector(AS_UINTV(x), AS_UINTV(x), 1, 0, 3, 2))
+#define LOW_WORDS(e, o) __builtin_shufflevector(AS_UINTV(e), AS_UINTV(o), 0, 4, 2, 6)
+#elif PHILOX_PAIRS == 4
+#define SWAP_HALVES(x) AS_ULONGP(__builtin_shufflevector(AS_UINTV(x), AS_UINTV(x), 1, 0, 3, 2, 5, 4, 7, 6))
+#define LOW_WORDS(e, o) __builtin_shufflevector(AS_UINTV(e), AS_UINTV(o), 0, 8, 2, 10, 4, 12, 6, 14)
+#else
+#define SWAP_HALVES(x) AS_ULONGP(__builtin_shufflevector(AS_UINTV(x), AS_UINTV(x), 1, 0, 3, 2, 5, 4, 7, 6, \
+                                                         9, 8, 11, 10, 13, 12, 15, 14))
+#define LOW_WORDS(e, o) __builtin_shufflevector(AS_UINTV(e), AS_UINTV(o), 0, 16, 2, 18, 4, 20, 6, 22, \
+                                                8, 24, 10, 26, 12, 28, 14, 30)
+#endif
 static inline philox4x32_10v_block philox4x32_10v(uintv c0, uintv c1, uintv c2, uintv c3, uint k0, uint k1) {
   ulongp e0 = AS_ULONGP(c0), e1 = AS_ULONGP(c1), e2 = AS_ULONGP(c2), e3 = AS_ULONGP(c3);
   ulongp o0 = e0 >> 32, o1 = e1 >> 32, o2 = e2 >> 32, o3 = e3 >> 32;
@@ -115,16 +131,14 @@ static inline philox4x32_10v_block philox4x32_10v(uintv c0, uintv c1, uintv c2, 
   for (int r = 0; r < 10; ++r) {
     ulongp pe0 = (e0 & PHILOX_LOW) * (ulong)PHILOX_M0, po0 = (o0 & PHILOX_LOW) * (ulong)PHILOX_M0;
     ulongp pe2 = (e2 & PHILOX_LOW) * (ulong)PHILOX_M1, po2 = (o2 & PHILOX_LOW) * (ulong)PHILOX_M1;
-    e0 = (pe2 >> 32) ^ e1 ^ (ulong)k0; o0 = (po2 >> 32) ^ o1 ^ (ulong)k0;
-    e2 = (pe0 >> 32) ^ e3 ^ (ulong)k1; o2 = (po0 >> 32) ^ o3 ^ (ulong)k1;
+    e0 = SWAP_HALVES(pe2) ^ e1 ^ (ulong)k0; o0 = SWAP_HALVES(po2) ^ o1 ^ (ulong)k0;
+    e2 = SWAP_HALVES(pe0) ^ e3 ^ (ulong)k1; o2 = SWAP_HALVES(po0) ^ o3 ^ (ulong)k1;
     e1 = pe2; o1 = po2; e3 = pe0; o3 = po0;
     k0 += PHILOX_W0; k1 += PHILOX_W1;
   }
   philox4x32_10v_block b;
-  b.v[0] = AS_UINTV((e0 & PHILOX_LOW) | (o0 << 32));
-  b.v[1] = AS_UINTV((e1 & PHILOX_LOW) | (o1 << 32));
-  b.v[2] = AS_UINTV((e2 & PHILOX_LOW) | (o2 << 32));
-  b.v[3] = AS_UINTV((e3 & PHILOX_LOW) | (o3 << 32));
+  b.v[0] = LOW_WORDS(e0, o0); b.v[1] = LOW_WORDS(e1, o1);
+  b.v[2] = LOW_WORDS(e2, o2); b.v[3] = LOW_WORDS(e3, o3);
   return b;
 }
 #else

@@ -40,13 +40,20 @@
 #define NEEDS_DIRECTION 1
 #endif
 #ifndef ACC_WHEN_ENDED
-#define ACC_WHEN_ENDED 0                /* 1: skip the accumulators on steps where no lane's walk ended.
+#define ACC_WHEN_ENDED 0                /* without MCH_COMPRESS (moments.h), 1: skip the accumulators on
+                                           steps where no lane's walk ended.
                                            Same numbers (they would add zeros); faster for long walks
                                            (+30 % at 100 steps), slower for short ones (-10 % at 10) */
 #endif
 #define WALK_WORDS 28                   /* moments (8), then Σ steps, max steps, capped walks, Σ steps²,
                                            then the length of each lane's first walk (16 words): a sample
                                            of the walk-length distribution at no cost to the walks */
+
+static inline void walk_lengths_add(uintv *sum, ulongv *sq, uintv *mx, uintv len) {
+  *sum += len;
+  *sq += CONVERT(ulongv, len) * CONVERT(ulongv, len);
+  *mx = max(*mx, len);
+}
 
 __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chunks, double shift,
                         __global double *out) {
@@ -57,6 +64,12 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
   acc_t acc = acc_init();
   uintv steps_sum = (uintv)(0), steps_max = (uintv)(0), capped = (uintv)(0);   /* < 256 · 2^20 per lane */
   ulongv steps_sq = (ulongv)(0);
+#if MCH_COMPRESS
+  /* each ended walk's estimate and length, in the order they end, for moments after all walks:
+   * a step pays two compresses instead of the accumulators (+20 % on short walks) */
+  REAL vals[CHUNK + LANES], lengths[CHUNK + LANES];
+  uint n_ended = 0;
+#endif
   uint lens[QUEUES];                     /* the first walk of each queue */
   const REALV at = (REALV)((REAL)(AT));
 
@@ -123,17 +136,19 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
 
       MASKV ended = active & ~moving;
       intv endi = CONVERT(intv, ended);
+#if MCH_COMPRESS
+      append_where(lengths, n_ended, CONVERT(REALV, step), ended);   /* exact: steps <= MAX_STEPS < 2^24 */
+      n_ended = append_where(vals, n_ended, est, ended);
+#else
 #if ACC_WHEN_ENDED
       if (MCH_ANY(ended))
 #endif
       {
         acc_add_where(&acc, est, shift, ended);
-        uintv len = select((uintv)(0), step, endi);
-        steps_sum += len;
-        steps_sq += CONVERT(ulongv, len) * CONVERT(ulongv, len);
-        steps_max = max(steps_max, len);
-        capped -= CONVERT(uintv, endi & CONVERT(intv, go & cap));
+        walk_lengths_add(&steps_sum, &steps_sq, &steps_max, select((uintv)(0), step, endi));
       }
+#endif
+      capped -= CONVERT(uintv, endi & CONVERT(intv, go & cap));
       first_len = select(first_len, step, endi & CONVERT(intv, TRUTH(k == 0u)));
       /* lanes whose walk ended start their next one */
       k = k + CONVERT(uintv, -ended);
@@ -149,6 +164,11 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
     MCH_PASTE(vstore, LANES)(first_len, group, lens);
 #endif
   }
+#if MCH_COMPRESS
+  acc_add_all(&acc, vals, CHUNK / LANES, shift);
+  for (uint i = 0; i < CHUNK / LANES; ++i)
+    walk_lengths_add(&steps_sum, &steps_sq, &steps_max, CONVERT(uintv, VLOADR(i, lengths)));
+#endif
   __global double *o = out + gid * WALK_WORDS;
   acc_store(&acc, shift, o);
   o[8] = (double)HSUM(CONVERT(ulongv, steps_sum)); o[9] = (double)HMAXU(steps_max);

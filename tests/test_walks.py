@@ -11,7 +11,7 @@ import pytest
 from harness import kernels
 from harness.bench import numpy_walks
 from harness.cases import load
-from harness.errors import CaseError
+from harness.errors import BuildError, CaseError
 from harness.run import run_case
 from harness.truth import check_theory, derive
 from harness.verdicts import examine
@@ -115,18 +115,45 @@ def test_walk_estimates_do_not_depend_on_launch_split(tmp_path, device):
     np.testing.assert_array_equal(a.extra, b.extra)
 
 
+def _with(spec, **defines):
+    d = dict(spec.defines)
+    d.update({k: str(v) for k, v in defines.items()})
+    return replace(spec, defines=tuple(d.items()))
+
+
 @pytest.mark.parametrize("kernel", ["0.9", "0.99"])
 def test_skipping_accumulators_between_ends_changes_no_number(tmp_path, device, kernel):
-    """ACC_WHEN_ENDED is a speed knob: with and without it, every chunk's words are identical."""
+    """ACC_WHEN_ENDED is a speed knob of the accumulate-as-you-go path: with and without it,
+    every chunk's words are identical."""
     from harness.kernels import spec_for
     c = walk(tmp_path, kernel=kernel, survival=float(kernel), method="roulette", sampling=None)
     t = derive(c)
     spec = spec_for(c)
-    flip = {"0": "1", "1": "0"}
-    other = replace(spec, defines=tuple((k, flip[v] if k == "ACC_WHEN_ENDED" else v) for k, v in spec.defines))
-    a, b = (run_case(device, c, t, 1 << 17, 3, spec=s) for s in (spec, other))
+    a, b = (run_case(device, c, t, 1 << 17, 3, spec=_with(spec, MCH_COMPRESS=0, ACC_WHEN_ENDED=w)) for w in (0, 1))
     for f in ("n", "mean", "m2", "m3", "m4", "lo", "hi", "non_finite"):
         np.testing.assert_array_equal(getattr(a.chunks, f), getattr(b.chunks, f))
+    np.testing.assert_array_equal(a.extra, b.extra)
+
+
+@pytest.mark.parametrize("method,precision", [("roulette", "float"), ("next_event", "float"), ("roulette", "double")])
+def test_compressed_and_accumulated_walks_agree(tmp_path, device, method, precision):
+    """Holding ended walks back (MCH_COMPRESS, on AVX-512) changes only the order of the sums:
+    lengths, counts and extremes are identical, moments agree to rounding."""
+    from harness.kernels import spec_for
+    c = walk(tmp_path, source="x", kernel="1.8*x*y", at=0.7, survival="0.9*x", method=method,
+             sampling={"pdf": "2*y", "sample": "sqrt(u)"}, precision=precision,
+             **({"next_event": {"pdf": "2*x", "sample": "sqrt(u)"}} if method == "next_event" else {}))
+    t = derive(c)
+    spec = spec_for(c)
+    try:
+        device.build(_with(spec, MCH_COMPRESS=1), c.where)
+    except BuildError:
+        pytest.skip("this CPU has no AVX-512: walks have only the accumulate-as-you-go path")
+    a, b = (run_case(device, c, t, 1 << 17, 3, spec=_with(spec, MCH_COMPRESS=m)) for m in (0, 1))
+    for f in ("n", "lo", "hi", "non_finite"):
+        np.testing.assert_array_equal(getattr(a.chunks, f), getattr(b.chunks, f))
+    for f in ("mean", "m2", "m3", "m4"):
+        np.testing.assert_allclose(getattr(a.chunks, f), getattr(b.chunks, f), rtol=1e-12, atol=1e-15)
     np.testing.assert_array_equal(a.extra, b.extra)
 
 
