@@ -118,6 +118,26 @@ def time_kernel(device: Device, p, trials: int) -> tuple[float, float, CaseRun]:
     return max(r.trials_per_second for r in runs), max(r.trials_per_cpu_second for r in runs), runs[0]
 
 
+ROUNDS = {False: 3, True: 2}     # full, quick: rounds of the kernel and the C program, alternating
+
+
+def time_against_c(device: Device, p, trials: int, rounds: int):
+    """The kernel and its C ceiling in alternating rounds, best of each, so that a slow spell of
+    the shared machine hits both: (ours per second, ours per CPU second, the run of seed 2,
+    C per second, C per CPU second, C's mean), C's three None where there is no C program."""
+    from . import cref
+    run_case(device, p.case, p.truth, 1 << 18, 1)          # build and warm up outside the timing
+    runs, refs = [], []
+    with cref.Reference(p.case) as ref:
+        for r in range(rounds):
+            runs.append(run_case(device, p.case, p.truth, trials, 2 + r))
+            m = ref.measure(trials, 2, p.truth.mean, reps=cref.reps_for(trials))
+            if m:
+                refs.append(m)
+    c = (max(m["rate"] for m in refs), max(m["rate_cpu"] for m in refs), refs[0]["mean"]) if refs else (None,) * 3
+    return (max(r.trials_per_second for r in runs), max(r.trials_per_cpu_second for r in runs), runs[0], *c)
+
+
 _MATH_CALLS = ("mch_sin(", "mch_cos(", "mch_tan(", "mch_exp(", "mch_log(", "mch_sqrt(")
 
 
@@ -145,9 +165,7 @@ def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
         p = prepared[cid]
         np_rate = time_numpy(p.case, 0.2 if quick else 1.5)
         trials = (1 << 21) if quick else (1 << 25) // max(1, p.case.draws_per_trial // 4)
-        ours, ours_cpu, first = time_kernel(device, p, trials)
-        c = cref.run(p.case, trials, 2, p.truth.mean)
-        c_rate, c_cpu = (c[0], c[2]) if c else (None, None)
+        ours, ours_cpu, first, c_rate, c_cpu, c_mean = time_against_c(device, p, trials, ROUNDS[quick])
         vs_c = ours / c_rate if c_rate else None
         vs_c_cpu = ours_cpu / c_cpu if c_cpu else None
         nat = native_cost(device, p, first, ours)
@@ -160,7 +178,7 @@ def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
         if c_rate:
             rows.append({"workload": name, "case": cid, "implementation": "c", "throughput": c_rate,
                          "throughput_per_cpu_second": c_cpu, "ratio_vs_numpy": c_rate / np_rate, "ratio_vs_c": 1.0,
-                         "flags": " ".join(cref.CFLAGS), "mean": c[1]})
+                         "flags": " ".join(cref.CFLAGS), "mean": c_mean})
         spec = first.spec
         rows.append({"workload": name, "case": cid, "implementation": "mc-harness", "throughput": ours,
                      "throughput_per_cpu_second": ours_cpu, "ratio_vs_c_per_cpu_second": vs_c_cpu,
@@ -264,7 +282,7 @@ def main(quick: bool = False, json_path: Path | None = None, html_path: Path | N
     suite = prepare(["integrals"])
     prepared = {p.case.id: p for p in suite + prepare(["walks"])}
     print(f"device: {device.info['device']}, PoCL {device.info['pocl']}; "
-          f"{'quick smoke run' if quick else 'full run'}; best of 2 for the kernels and C")
+          f"{'quick smoke run' if quick else 'full run'}; kernel and C alternate, best of {ROUNDS[quick]} rounds each")
     result = {"device": device.info, "quick": quick, "results": workloads(device, prepared, quick)}
     result["math"] = mathcost.table(device, n=1 << 16 if quick else mathcost.N_POINTS)
     print("float maths, max error in ulps (accurate / PoCL builtin / native_): " + "; ".join(

@@ -464,16 +464,23 @@ def build(case: Case, exe: Path, extra: tuple[str, ...] = ()) -> bool:
         subprocess.run([*base, "-DNO_MVEC", "-lm"], capture_output=True).returncode == 0
 
 
-def measure(case: Case, trials: int, seed: int, shift: float, reps: int = 2,
-            workdir: Path | None = None, extra: tuple[str, ...] = ()) -> dict | None:
-    """Rate (best of reps, trials per second), mean and the summed chunk records, or None.
+class Reference:
+    """A case's C program, compiled once (`ok` is False where it cannot be) and timed as often
+    as asked, so a benchmark can interleave it with the kernel it is the ceiling for.
     extra: more compiler flags (tests build the portable paths with -mno-avx512f, -DNO_MVEC)."""
-    with tempfile.TemporaryDirectory(dir=workdir) as d:
-        exe = Path(d) / "ref"
-        if not build(case, exe, extra):
+
+    def __init__(self, case: Case, workdir: Path | None = None, extra: tuple[str, ...] = ()):
+        self.case = case
+        self._dir = tempfile.TemporaryDirectory(dir=workdir)
+        self.exe = Path(self._dir.name) / "ref"
+        self.ok = build(case, self.exe, extra)
+
+    def measure(self, trials: int, seed: int, shift: float, reps: int = 2) -> dict | None:
+        """Rate (best of reps, trials per second), mean and the summed chunk records, or None."""
+        if not self.ok:
             return None
         chunks = max(1, trials // 4096)
-        out = subprocess.run([str(exe), str(chunks), str(seed), str(case.key), repr(float(shift)), str(reps)],
+        out = subprocess.run([str(self.exe), str(chunks), str(seed), str(self.case.key), repr(float(shift)), str(reps)],
                              capture_output=True, text=True, timeout=600)
         if out.returncode != 0:
             return None
@@ -481,9 +488,23 @@ def measure(case: Case, trials: int, seed: int, shift: float, reps: int = 2,
         names = ("rate_cpu", "n", "s1", "s2", "s3", "s4", "min", "max", "bad", "steps", "steps_sq", "max_steps", "capped")
         return {"rate": v[0], "mean": v[1], **dict(zip(names, v[2:]))}
 
+    def close(self) -> None:
+        self._dir.cleanup()
 
-def run(case: Case, trials: int, seed: int, shift: float, workdir: Path | None = None) -> tuple[float, float, float] | None:
-    """(trials per second, mean, trials per CPU second) of the C reference, or None where it
-    cannot be built. Short runs repeat more (a 2^21-trial run lasts milliseconds), all within one process."""
-    m = measure(case, trials, seed, shift, reps=max(2, min(16, (1 << 24) // max(1, trials))), workdir=workdir)
-    return (m["rate"], m["mean"], m["rate_cpu"]) if m else None
+    def __enter__(self) -> "Reference":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def measure(case: Case, trials: int, seed: int, shift: float, reps: int = 2,
+            workdir: Path | None = None, extra: tuple[str, ...] = ()) -> dict | None:
+    """Reference(case).measure once: compile, run, clean up."""
+    with Reference(case, workdir, extra) as ref:
+        return ref.measure(trials, seed, shift, reps)
+
+
+def reps_for(trials: int) -> int:
+    """Short runs repeat more (a 2^21-trial run lasts milliseconds), all within one process."""
+    return max(2, min(16, (1 << 24) // max(1, trials)))
