@@ -13,6 +13,8 @@
  * Knobs (-D), defaults here:
  *   LANES      queues computed together per work-item as OpenCL vectors (1, 4, 8, 16)
  *   REAL_IS_DOUBLE  0: REAL = float, 24-bit uniforms; 1: REAL = double, 53-bit uniforms
+ *   RNG_BLOCKS Philox blocks computed per refill (1, 2, 4, ...): the same words whatever it is;
+ *              several blocks are independent chains for the out-of-order core (4: 3-11 %)
  */
 #ifndef MCH_RNG_H
 #define MCH_RNG_H
@@ -22,6 +24,9 @@
 #endif
 #ifndef REAL_IS_DOUBLE
 #define REAL_IS_DOUBLE 0
+#endif
+#ifndef RNG_BLOCKS
+#define RNG_BLOCKS 4
 #endif
 
 #if REAL_IS_DOUBLE
@@ -185,8 +190,8 @@ typedef struct {
   uintv t0, t1;   /* stream index, low and high words */
   uint block;     /* next Philox block of this stream */
   uint case_key, k0, k1;
-  philox4x32_10v_block buf;
-  uint used;      /* words of buf already consumed (4 = empty) */
+  uintv buf[4 * RNG_BLOCKS];   /* indexed by a scalar: one load, where selects from registers were a chain */
+  uint used;      /* words of buf already consumed (4 · RNG_BLOCKS = empty) */
 } rng_t;
 
 static inline rng_t rng_init(ulong first_stream, uint case_key, ulong seed) {
@@ -196,17 +201,19 @@ static inline rng_t rng_init(ulong first_stream, uint case_key, ulong seed) {
   r.t1 = CONVERT(uintv, t >> 32);
   r.block = 0; r.case_key = case_key;
   r.k0 = (uint)seed; r.k1 = (uint)(seed >> 32);
-  r.used = 4;
+  r.used = 4 * RNG_BLOCKS;
   return r;
 }
 
 static inline uintv next_u32(rng_t *r) {
-  if (r->used == 4) {
-    r->buf = philox4x32_10v(r->t0, r->t1, (uintv)(r->block), (uintv)(r->case_key), r->k0, r->k1);
-    r->block += 1; r->used = 0;
+  if (r->used == 4 * RNG_BLOCKS) {
+    for (uint b = 0; b < RNG_BLOCKS; ++b) {
+      philox4x32_10v_block p = philox4x32_10v(r->t0, r->t1, (uintv)(r->block + b), (uintv)(r->case_key), r->k0, r->k1);
+      for (int w = 0; w < 4; ++w) r->buf[4 * b + w] = p.v[w];
+    }
+    r->block += RNG_BLOCKS; r->used = 0;
   }
-  uint i = r->used++;
-  return i == 0 ? r->buf.v[0] : i == 1 ? r->buf.v[1] : i == 2 ? r->buf.v[2] : r->buf.v[3];
+  return r->buf[r->used++];
 }
 
 /* A REAL uniform in (0,1): one word in float, two in double. */

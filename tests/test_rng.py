@@ -18,10 +18,11 @@ def kat_rows():
     return ctr, key, out
 
 
-def build(device, lanes):
+def build(device, lanes, blocks=4):
     import pyopencl as cl
     src = (KERNEL_DIR / "kat.cl").read_text()
-    return cl.Program(device.context, src).build([f"-I{KERNEL_DIR}", f"-DLANES={lanes}", "-DREAL_IS_DOUBLE=1"])
+    return cl.Program(device.context, src).build([f"-I{KERNEL_DIR}", f"-DLANES={lanes}", "-DREAL_IS_DOUBLE=1",
+                                                  f"-DRNG_BLOCKS={blocks}"])
 
 
 @pytest.mark.parametrize("lanes", [1, 4, 8, 16])
@@ -38,13 +39,14 @@ def test_known_answers(device, lanes):
 
 
 def test_streams_do_not_depend_on_lanes(device):
-    """Word d of trial t is the same number whatever the vector width that drew it."""
+    """Word d of trial t is the same number whatever the vector width that drew it, and however
+    many blocks a refill computes (37 draws cross refills of 1, 2 and 4 blocks)."""
     import pyopencl.array as ca
     q = device.queue
-    n, draws, ref = 64, 9, None
-    for lanes in (1, 4, 8, 16):
+    n, draws, ref = 64, 37, None
+    for lanes, blocks in ((1, 1), (4, 2), (8, 4), (16, 1), (16, 2), (16, 4)):
         out = ca.zeros(q, n * draws, np.uint32)
-        build(device, lanes).stream_words(q, (n // lanes,), (1,), np.uint64(12345), np.uint32(7),
+        build(device, lanes, blocks).stream_words(q, (n // lanes,), (1,), np.uint64(12345), np.uint32(7),
                                           np.uint64(4096), np.uint32(draws), out.data)
         got = out.get()
         if ref is None:
