@@ -118,7 +118,7 @@ def time_kernel(device: Device, p, trials: int) -> tuple[float, float, CaseRun]:
     return max(r.trials_per_second for r in runs), max(r.trials_per_cpu_second for r in runs), runs[0]
 
 
-ROUNDS = {False: 3, True: 2}     # full, quick: rounds of the kernel and the C program, alternating
+ROUNDS = {False: 5, True: 2}     # full, quick: rounds of the kernel and the C program, alternating
 
 
 def time_against_c(device: Device, p, trials: int, rounds: int):
@@ -201,13 +201,15 @@ def scaling(device: Device, prepared: dict, suite: list, quick: bool) -> dict:
     out: dict = {}
     p = prepared["uniform-smooth"]
     run_case(device, p.case, p.truth, 1 << 18, 1)
-    sizes = [1 << k for k in ((20, 21, 22) if quick else (20, 22, 24, 26))]
+    sizes = [1 << k for k in ((20, 21, 22) if quick else (20, 22, 24, 26, 28))]
     rows = []
     for n in sizes:
-        r = run_case(device, p.case, p.truth, n, 3)
-        rows.append({"trials": n, "seconds": r.seconds, "throughput": n / r.seconds})
+        t = min(run_case(device, p.case, p.truth, n, 3).seconds for _ in range(2))   # best of 2: steal is noise
+        rows.append({"trials": n, "seconds": t, "throughput": n / t})
     n_, t_ = np.array([r["trials"] for r in rows], float), np.array([r["seconds"] for r in rows])
-    overhead, per_trial = np.linalg.lstsq(np.stack([np.ones_like(n_), n_], 1), t_, rcond=None)[0]
+    # relative residuals: timing noise grows with the time, and the small sizes carry the overhead
+    overhead, per_trial = np.linalg.lstsq(np.stack([np.ones_like(n_), n_], 1) / t_[:, None], np.ones_like(t_),
+                                          rcond=None)[0]
     slope = float(np.log(t_[-1] / t_[-2]) / np.log(n_[-1] / n_[-2]))
     out["trials"] = {"case": p.case.id, "rows": rows, "exponent": slope, "overhead_seconds": float(overhead),
                      "marginal_throughput": float(1 / per_trial) if per_trial > 0 else None}

@@ -19,11 +19,17 @@ def _rate(x: Any) -> str:
     return f"{x:.3g} /s"
 
 
+def _ratio(x: Any) -> str:
+    """Ratios to two decimals, so 1.00× and 0.95× read as measured, not rounded to 1×."""
+    return "—" if x is None else f"{x:.2f}×"
+
+
 def render_bench(b: dict[str, Any]) -> str:
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES), autoescape=True,
                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
     env.filters["g"] = _fmt
     env.filters["rate"] = _rate
+    env.filters["ratio"] = _ratio
     table: dict[str, dict[str, Any]] = {}
     for r in b["results"]:
         table.setdefault(r["workload"], {})[r["implementation"]] = r

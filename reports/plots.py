@@ -419,7 +419,7 @@ def throughput_bars(rows: list[dict[str, Any]], name: str) -> str | None:
         _log_axes(ax, x=True, y=False)
         ax.set_xlabel("trials (walks) per second")
         ax.set_title("Throughput, measured in one run")
-        ax.legend(loc="lower right")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=len(impls))   # below: bars reach both sides
     return _svg(fig, name)
 
 
