@@ -111,10 +111,10 @@ def time_numpy(case: Case, seconds: float, chunk: int = 1 << 18) -> float:
             return done / el
 
 
-def time_kernel(device: Device, p, trials: int) -> tuple[float, float, CaseRun]:
-    """Best of two: (trials per second, trials per CPU second, the run of seed 2)."""
+def time_kernel(device: Device, p, trials: int, rounds: int = 2) -> tuple[float, float, CaseRun]:
+    """Best of `rounds`: (trials per second, trials per CPU second, the run of seed 2)."""
     run_case(device, p.case, p.truth, 1 << 18, 1)          # build and warm up outside the timing
-    runs = [run_case(device, p.case, p.truth, trials, 2 + rep) for rep in range(2)]
+    runs = [run_case(device, p.case, p.truth, trials, 2 + rep) for rep in range(rounds)]
     return max(r.trials_per_second for r in runs), max(r.trials_per_cpu_second for r in runs), runs[0]
 
 
@@ -141,13 +141,14 @@ def time_against_c(device: Device, p, trials: int, rounds: int):
 _MATH_CALLS = ("mch_sin(", "mch_cos(", "mch_tan(", "mch_exp(", "mch_log(", "mch_sqrt(")
 
 
-def native_cost(device: Device, p, accurate: CaseRun, accurate_rate: float) -> dict | None:
+def native_cost(device: Device, p, accurate: CaseRun, accurate_rate: float, rounds: int) -> dict | None:
     """math = "native" on the same trials: its speed, and what it moves the mean by (the same
     uniforms, so the whole shift is the maths), in standard errors at these trials."""
     if p.case.precision != "float" or not any(c in accurate.spec.source for c in _MATH_CALLS):
         return None
     trials = accurate.trials
-    rate, _, native = time_kernel(device, replace(p, case=replace(p.case, math="native")), trials)
+    # as many rounds as the accurate rate had: a best of more tries is a higher best
+    rate, _, native = time_kernel(device, replace(p, case=replace(p.case, math="native")), trials, rounds)
     acc, nat = accurate.chunks.total(), native.chunks.total()
     mean, shift = float(acc.mean[0]), float(nat.mean[0] - acc.mean[0])
     se = math.sqrt(acc.variance / trials)
@@ -168,7 +169,7 @@ def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
         ours, ours_cpu, first, c_rate, c_cpu, c_mean = time_against_c(device, p, trials, ROUNDS[quick])
         vs_c = ours / c_rate if c_rate else None
         vs_c_cpu = ours_cpu / c_cpu if c_cpu else None
-        nat = native_cost(device, p, first, ours)
+        nat = native_cost(device, p, first, ours, ROUNDS[quick])
         print(f"{name:36s} {np_rate / 1e6:8.1f} M {(f'{c_rate / 1e6:10.1f} M') if c_rate else '         —':>12s} "
               f"{ours / 1e6:9.1f} M {ours / np_rate:8.1f}× {(f'{vs_c:5.2f}×') if vs_c else '    —':>6s}"
               f" {(f'{vs_c_cpu:5.2f}×') if vs_c_cpu else '    —':>9s}"
