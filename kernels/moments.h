@@ -85,14 +85,15 @@ static inline void acc_add_all(acc_t *a, const REAL *v, uint n, double shift) {
  * where the target has AVX-512 (PoCL compiles for the host CPU), as the C reference does; no
  * portable form is as cheap, so without it walks accumulate as they go. -DMCH_COMPRESS=0 forces
  * that path (tests compare the two). */
-#ifndef MCH_COMPRESS
 #if defined(__AVX512F__) && defined(__AVX512DQ__) && LANES == (REAL_IS_DOUBLE ? 8 : 16)
-#define MCH_COMPRESS 1
+#define MCH_CAN_COMPRESS 1
 #else
-#define MCH_COMPRESS 0
+#define MCH_CAN_COMPRESS 0
 #endif
+#ifndef MCH_COMPRESS
+#define MCH_COMPRESS MCH_CAN_COMPRESS
 #endif
-#if MCH_COMPRESS && !(defined(__AVX512F__) && defined(__AVX512DQ__) && LANES == (REAL_IS_DOUBLE ? 8 : 16))
+#if MCH_COMPRESS && !MCH_CAN_COMPRESS
 #error "MCH_COMPRESS=1 needs AVX-512 (F and DQ) and a full 512-bit lane vector"
 #endif
 #if MCH_COMPRESS && REAL_IS_DOUBLE
