@@ -55,6 +55,18 @@ class CaseVerdict:
         return [f"{c.name}: {c.reason}" for c in self.checks if c.outcome == "fail"]
 
 
+# With an infinite variance no central limit holds: the batch means are skewed, their spread is
+# underestimated in the runs that missed the rare large values, and the t-test alarms too often
+# when the mean comes out low (measured: 3.8 % at a nominal 1 % on walk-roulette-survival-too-small,
+# tail index 1.76, every alarm on the low side). The p-value is still reported; the reader is told.
+_HEAVY_TAIL_CAVEAT = ("; the variance is infinite, so this t-test is approximate: it rejects a low mean "
+                      "more often than its level says")
+
+
+def _infinite(v: float | None) -> bool:
+    return v is not None and math.isinf(v)
+
+
 def examine(run: CaseRun) -> CaseVerdict:
     """The checks of one case, before multiple-testing control (outcomes of p-valued
     checks are decided by `decide`)."""
@@ -73,7 +85,7 @@ def examine(run: CaseRun) -> CaseVerdict:
     checks = [
         Check("finite", "fail" if bad else "pass", None,
               f"{bad} of {run.trials} trials were not finite (NaN or Inf)" if bad else "every trial value finite"),
-        Check("bias", "pending", bias.p_value, bias.summary()),
+        Check("bias", "pending", bias.p_value, bias.summary() + _HEAVY_TAIL_CAVEAT * _infinite(truth.variance)),
     ]
     if var.p_value is not None:
         checks.append(Check("variance", "pending", var.p_value, var.reason))

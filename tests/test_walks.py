@@ -177,6 +177,10 @@ def test_walks_suite_passes(walks_run):
     trunc = {k["name"]: k for k in by_id["walk-const-truncated-3"]["checks"]}
     assert trunc["solution"]["outcome"] == "pass" and "biased, as the case expects" in trunc["solution"]["reason"]
     assert by_id["walk-roulette-survival-too-small"]["variance_outcome"] == "infinite"
+    # ... and its bias check says that its t-test is only approximate; a finite-variance case's does not
+    bias = {k["name"]: k for k in by_id["walk-roulette-survival-too-small"]["checks"]}["bias"]
+    assert "the variance is infinite, so this t-test is approximate" in bias["reason"]
+    assert "approximate" not in {k["name"]: k for k in by_id["walk-const-collision"]["checks"]}["bias"]["reason"]
     # float and double agree within their errors
     f, d = by_id["walk-near-critical-0.99"], by_id["walk-near-critical-0.99-double"]
     assert abs(f["mean"] - d["mean"]) < 4 * math.hypot(f["std_error"], d["std_error"])
