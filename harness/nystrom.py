@@ -126,6 +126,35 @@ def _mean_steps(case: Case, y, w, Kxy, n) -> float:
     return float(Ppts[n] + M[n] @ L)
 
 
+def tail_exponent(case: Case, panels: int = 16) -> float | None:
+    """κ with P(X > x) ~ x^-κ for a roulette walk's estimate X (Kesten–Goldie: the weights
+    multiply, K/(P p) per step): the s where the operator with kernel K^s (P p)^(1-s) has
+    spectral radius 1. At s = 1 it is T (radius < 1), at s = 2 the second-moment operator, and
+    log radius is convex in s, so when the variance is infinite κ is the one root in (1, 2];
+    bisection returns its lower end. None when the variance is finite, and for walks whose
+    weights are all 1 (collision, next-event) or that stop at a fixed depth."""
+    if case.method != "roulette":
+        return None
+    _, K, p, P, _ = _fns(case)
+    y, w = _grid(panels)
+    n = y.size
+    Kxy = _arr(K(y[:, None], y[None, :]), (n, n))
+    Pp = _arr(P(y), (n,))[:, None] * _arr(p(y[:, None], y[None, :]), (n, n))
+
+    def radius(s: float) -> float:
+        with np.errstate(all="ignore"):
+            M = np.where(Kxy != 0, np.abs(Kxy) ** s * Pp ** (1 - s), 0.0) * w
+        return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+    if radius(2.0) < 1:
+        return None
+    lo, hi = 1.0, 2.0
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if radius(mid) < 1 else (lo, mid)
+    return lo
+
+
 def derive_walk(case: Case) -> WalkTruth:
     prev = cur = None
     for panels in LEVELS:

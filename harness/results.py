@@ -64,6 +64,7 @@ def case_json(v: CaseVerdict, alpha: float, m: int) -> dict[str, Any]:
         "variance_outcome": v.variance.outcome,
         "skewness": _num(v.total.skewness),
         "kurtosis": _num(v.total.kurtosis),
+        "expected_tail_exponent": _num(t.tail_exponent),
         "tail_index": _num(v.tail.xi),
         "tail_index_se": _num(v.tail.xi_se),
         "vov": _num(v.tail.vov),

@@ -18,6 +18,10 @@ BATCHES = 64          # batch means for the bias test: robust to heavy tails, t 
 POWER = 0.8           # detectable bias: the bias found with this probability
 TAIL_K = 64           # exceedances used by the Hill estimator
 VOV_LIMIT = 0.1       # MCNP's limit on the relative variance of the variance
+STABLE_DRAWS = 40_000       # simulated t statistics per stable law: two-sided p-values down to 5e-5
+STABLE_ALPHA_MIN = 1.1      # the heaviest tail the infinite-variance bias test allows for (α = 1: no mean),
+                            # and what it assumes where the theory gives no tail index
+STABLE_ALPHA_STEP = 0.05    # α rounded down to this grid (conservative), one simulation per grid point
 
 
 # Distribution functions from scipy.special: scipy.stats takes seconds to import (it builds
@@ -51,6 +55,8 @@ class BiasTest:
     dof: int
     p_value: float
     resolution: float = 0.0
+    stable_alpha: float | None = None   # set when the variance is infinite: the p-value allows for
+                                        # batch means as skewed as an α-stable law with α ≥ this
 
     @property
     def t(self) -> float:
@@ -67,15 +73,27 @@ class BiasTest:
 
     def summary(self) -> str:
         res = f", biases below {self.resolution:.2g} untested" if self.resolution > 0 else ""
+        law = (f"; infinite variance: p against a stable law with α ≥ {self.stable_alpha:.2f} on the short side"
+               if self.stable_alpha is not None else "")
         return (f"mean {self.estimate:.9g} ± {self.std_error:.3g} vs {self.expected:.9g} "
-                f"(t = {self.t:+.2f}, p = {self.p_value:.3g}{res})")
+                f"(t = {self.t:+.2f}, p = {self.p_value:.3g}{res}{law})")
 
 
-def bias_test(batches: Moments, expected: float, resolution: float = 0.0) -> BiasTest:
+def bias_test(batches: Moments, expected: float, resolution: float = 0.0,
+              stable_alpha: float | None = None, heavy_side: int = 1) -> BiasTest:
     """Batches are independent, near-normal means of many trials; unequal sizes weighted.
 
     `resolution`: a bias this small is below what the arithmetic can represent (float
-    rounding of a zero-variance estimator, say) and is not tested: H0 is |bias| ≤ resolution."""
+    rounding of a zero-variance estimator, say) and is not tested: H0 is |bias| ≤ resolution.
+    `stable_alpha`: given when the trials' variance is infinite, the tail index α (1 < α ≤ 2)
+    of their heavy tail, on side `heavy_side` (+1 upper, -1 lower). No central limit holds
+    then: batch means follow a skewed α-stable law, and a run that missed the rare large values
+    has both its mean and its spread too small, so Student's t alarms too often on that side
+    (3.8 % at a nominal 1 % on a walk with α = 1.76). The t statistic is then referred, on that
+    side, to its law under stable batch means (`stable_t`, α rounded down), and on the other
+    side to Student's t (α = 2), whose tail is the larger there. α must come from the theory:
+    a tail estimated from the same run is lightest exactly in the runs that missed the large
+    values, and undoes the correction (measured)."""
     n = batches.n
     N = n.sum()
     mean = float((n * batches.mean).sum() / N)
@@ -86,11 +104,49 @@ def bias_test(batches: Moments, expected: float, resolution: float = 0.0) -> Bia
     se = math.sqrt(var_mean)
     dof = B - 1
     excess = max(0.0, abs(mean - expected) - resolution)
-    if se > 0:
+    alpha = None
+    if stable_alpha is not None and stable_alpha < 2:     # at α = 2 batch means are normal: Student
+        alpha = math.floor(max(STABLE_ALPHA_MIN, stable_alpha) / STABLE_ALPHA_STEP + 1e-9) * STABLE_ALPHA_STEP
+    if se <= 0:
+        p = 1.0 if excess == 0 else 0.0
+    elif alpha is None:
         p = float(2 * t_sf(excess / se, dof))
     else:
-        p = 1.0 if excess == 0 else 0.0
-    return BiasTest(mean, expected, se, dof, p, resolution)
+        t = math.copysign(excess / se, mean - expected) * heavy_side   # > 0: towards the heavy tail
+        if t > 0:
+            p = float(2 * t_sf(t, dof))
+        else:
+            law = stable_t(alpha, B)
+            p = 2 * (np.searchsorted(law, t, side="right") + 1) / (law.size + 1)
+        p = min(1.0, float(p))
+    return BiasTest(mean, expected, se, dof, p, resolution, alpha)
+
+
+def stable_draws(alpha: float, size: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+    """Totally skewed (β = 1) α-stable variates, Chambers–Mallows–Stuck, in the S1
+    parametrisation: for 1 < α < 2 their mean is 0, the location."""
+    v = rng.uniform(-math.pi / 2, math.pi / 2, size)
+    w = rng.exponential(1.0, size)
+    tb = math.tan(math.pi * alpha / 2)
+    b = math.atan(tb) / alpha
+    scale = (1 + tb * tb) ** (1 / (2 * alpha))
+    return (scale * np.sin(alpha * (v + b)) / np.cos(v) ** (1 / alpha)
+            * (np.cos(v - alpha * (v + b)) / w) ** ((1 - alpha) / alpha))
+
+
+_STABLE_T: dict[tuple[float, int], np.ndarray] = {}
+
+
+def stable_t(alpha: float, batches: int) -> np.ndarray:
+    """The batch-means t statistic when batch means are iid β = 1 α-stable about the true mean,
+    sorted, STABLE_DRAWS of them (fixed seed, memoised). Scale-free, so it depends on α and the
+    number of batches alone; its lower tail is the heavy one."""
+    key = (round(alpha, 6), batches)
+    if key not in _STABLE_T:
+        rng = np.random.default_rng([20261216, int(alpha * 1e6), batches])
+        z = stable_draws(alpha, (STABLE_DRAWS, batches), rng)
+        _STABLE_T[key] = np.sort(math.sqrt(batches) * z.mean(axis=1) / z.std(axis=1, ddof=1))
+    return _STABLE_T[key]
 
 
 @dataclass(frozen=True)
@@ -103,6 +159,7 @@ class TailDiagnostic:
     k: int
     vov: float
     xi_half: float = math.nan   # the same tail's estimate from its k/2 largest exceedances
+    side: int = 1               # which tail that is: +1 the upper, -1 the lower
 
     def confidence_interval(self, level: float = 0.99) -> tuple[float, float]:
         h = norm_ppf(0.5 + level / 2) * self.xi_se
@@ -113,6 +170,10 @@ class TailDiagnostic:
         """ξ significantly above 1/4 (at 0.1 %), or the variance itself too noisy to use."""
         return (self.xi - norm_ppf(0.999) * self.xi_se > 0.25) or self.vov > VOV_LIMIT
 
+    def _se_with_drift(self) -> float:
+        drift = abs(self.xi - self.xi_half) if math.isfinite(self.xi_half) else 0.0
+        return math.hypot(self.xi_se, drift)
+
     def p_infinite(self) -> float:
         """p-value of H0 'ξ ≥ 1/2' (variance infinite): small when the tail is clearly lighter.
 
@@ -120,8 +181,7 @@ class TailDiagnostic:
         exceedances, or on lattice values (a walk's weights are powers of one ratio), the
         estimate moves with k. That movement, between k and k/2, is added to the error so
         that a boundary case is not rejected on the estimator's own instability."""
-        drift = abs(self.xi - self.xi_half) if math.isfinite(self.xi_half) else 0.0
-        se = math.hypot(self.xi_se, drift)
+        se = self._se_with_drift()
         if se <= 0:
             return 0.0 if self.xi < 0.5 else 1.0
         return float(norm_cdf((self.xi - 0.5) / se))
@@ -152,7 +212,7 @@ def tail_diagnostic(chunks: Moments, total: Moments) -> TailDiagnostic:
     xi_half = hill(tails[heavy], max(8, k // 2))[0] if k >= 16 else math.nan
     m2, m4, n = float(total.m2[0]), float(total.m4[0]), float(total.n[0])
     vov = m4 / (m2 * m2) - 1.0 / n if m2 > 0 else 0.0
-    return TailDiagnostic(xi, se, k, vov, xi_half)
+    return TailDiagnostic(xi, se, k, vov, xi_half, -1 if heavy else 1)
 
 
 @dataclass(frozen=True)

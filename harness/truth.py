@@ -42,6 +42,7 @@ class Truth:
     variance_error: float = 0.0
     estimator_mean: float | None = None   # E[trial] when the estimator is biased by design (truncated walks)
     mean_steps: float | None = None       # walks: expected steps per walk
+    tail_exponent: float | None = None    # infinite variance: α with P(|trial| > x) ~ x^-α (ξ = 1/α), where derived
 
 
 class Divergent(Exception):
@@ -247,7 +248,7 @@ def derive(case: Case) -> Truth:
     if case.estimator == "kernel":
         return Truth(case.mean, case.variance, "case", "case" if case.variance is not None else "unknown")
     if case.estimator == "walk":
-        from .nystrom import derive_walk
+        from .nystrom import derive_walk, tail_exponent
         w = derive_walk(case)
         return Truth(
             mean=case.mean if case.mean is not None else w.solution,
@@ -256,7 +257,8 @@ def derive(case: Case) -> Truth:
             variance_source="case" if case.variance is not None else "derived",
             mean_error=w.solution_error, variance_error=w.variance_error,
             estimator_mean=w.estimator_mean if w.estimator_mean != w.solution else None,
-            mean_steps=w.mean_steps)
+            mean_steps=w.mean_steps,
+            tail_exponent=tail_exponent(case) if case.variance is None and math.isinf(w.variance) else None)
     try:
         if case.dims == 2:
             mean, var, me, ve = _derive_2d(case)
@@ -281,7 +283,29 @@ def derive(case: Case) -> Truth:
         variance_source="case" if case.variance is not None else "derived",
         mean_error=0.0 if case.mean is not None else me,
         variance_error=0.0 if case.variance is not None else ve,
+        tail_exponent=_tail_exponent_1d(case) if case.variance is None and var is not None and math.isinf(var) else None,
     )
+
+
+def _tail_exponent_1d(case: Case) -> float | None:
+    """α with P(|g(U)| > x) ~ x^-α for a trial g(U) of uniform U, from g's power law at the ends
+    of [0, 1] (g ~ u^-a there gives α = 1/a): uniform and importance estimators, one sample.
+    None where that does not explain the infinite variance (an interior singularity, or a
+    trial the theory does not write as one function of u)."""
+    if case.dims != 1 or case.samples != 1 or case.estimator not in ("uniform", "importance"):
+        return None
+    f = case.integrand.to_numpy("x")
+    g = f if case.estimator == "uniform" else _ratio(f, case.pdf.to_numpy(), case.sample.to_numpy())
+    d = np.array([1e-9, 1e-12])
+    alphas = []
+    with np.errstate(all="ignore"):
+        for u in (d, 1 - d):
+            v = np.abs(_grid_eval(g, u))
+            if np.all(np.isfinite(v)) and np.all(v > 0) and v[1] > v[0]:
+                a = math.log(v[1] / v[0]) / math.log(1e3)          # g ~ δ^-a as δ → 0
+                if a > 0.45:                   # a < 1/2: this end alone keeps the variance finite
+                    alphas.append(min(2.0, 1 / a))
+    return min(alphas) if alphas else None
 
 
 ZERO_VARIANCE = 1e-24   # relative to mean²: below this a variance is rounding, i.e. zero

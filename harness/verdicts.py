@@ -9,8 +9,8 @@ import numpy as np
 
 from .moments import Moments
 from .run import CaseRun
-from .statistics import (BATCHES, BiasTest, TailDiagnostic, VarianceTest, bias_test, holm, norm_sf, tail_diagnostic,
-                         variance_test)
+from .statistics import (BATCHES, STABLE_ALPHA_MIN, BiasTest, TailDiagnostic, VarianceTest, bias_test, holm, norm_sf,
+                         tail_diagnostic, variance_test)
 
 # What the arithmetic of each precision cannot resolve, relative to the mean: a bias this
 # small is rounding (of f/p in float, say), and a zero-variance estimator's variance
@@ -55,14 +55,6 @@ class CaseVerdict:
         return [f"{c.name}: {c.reason}" for c in self.checks if c.outcome == "fail"]
 
 
-# With an infinite variance no central limit holds: the batch means are skewed, their spread is
-# underestimated in the runs that missed the rare large values, and the t-test alarms too often
-# when the mean comes out low (measured: 3.8 % at a nominal 1 % on walk-roulette-survival-too-small,
-# tail index 1.76, every alarm on the low side). The p-value is still reported; the reader is told.
-_HEAVY_TAIL_CAVEAT = ("; the variance is infinite, so this t-test is approximate: it rejects a low mean "
-                      "more often than its level says")
-
-
 def _infinite(v: float | None) -> bool:
     return v is not None and math.isinf(v)
 
@@ -77,15 +69,19 @@ def examine(run: CaseRun) -> CaseVerdict:
     # biases below the arithmetic's resolution or the truth's own error are not tested
     res = max(RESOLUTION[run.case.precision] * abs(truth.mean), 2 * truth.mean_error)
     expected = truth.estimator_mean if truth.estimator_mean is not None else truth.mean
-    bias = bias_test(batches, expected, res)
     tail = tail_diagnostic(chunks, total)
+    # no central limit with an infinite variance: bias_test then allows for stable batch means,
+    # with the theory's tail index, or the heaviest tail it allows where the theory gives none
+    heavy = {"stable_alpha": truth.tail_exponent or STABLE_ALPHA_MIN, "heavy_side": tail.side} \
+        if _infinite(truth.variance) else {}
+    bias = bias_test(batches, expected, res, **heavy)
     tol = max(res * res, 1e-300)
     var = variance_test(total, truth.variance, tail, tol)
     bad = int(total.non_finite[0])
     checks = [
         Check("finite", "fail" if bad else "pass", None,
               f"{bad} of {run.trials} trials were not finite (NaN or Inf)" if bad else "every trial value finite"),
-        Check("bias", "pending", bias.p_value, bias.summary() + _HEAVY_TAIL_CAVEAT * _infinite(truth.variance)),
+        Check("bias", "pending", bias.p_value, bias.summary()),
     ]
     if var.p_value is not None:
         checks.append(Check("variance", "pending", var.p_value, var.reason))
@@ -98,7 +94,7 @@ def examine(run: CaseRun) -> CaseVerdict:
     if truth.estimator_mean is not None:
         # biased by design (a truncated walk): its mean is checked against its own expectation
         # above, and here against the solution, where the bias should show
-        sol = bias_test(batches, truth.mean, res)
+        sol = bias_test(batches, truth.mean, res, **heavy)
         checks.append(Check("solution", "pending", sol.p_value,
                             f"against the solution f = {truth.mean:.9g}: {sol.summary()}; theory's bias "
                             f"{expected - truth.mean:+.3g}"))

@@ -140,11 +140,14 @@ def convergence(c: dict[str, Any], name: str) -> str | None:
     cv = c.get("convergence")
     if not cv or not cv.get("prefix", {}).get("trials"):
         return None
+    pn, se, err = _arr(cv["prefix"]["trials"]), _arr(cv["prefix"]["std_error"]), _arr(cv["prefix"]["abs_error"])
+    bn, rmse = _arr(cv["blocks"]["trials"]), _arr(cv["blocks"]["rmse"])
+    if not any((np.isfinite(a) & (a > 0)).any() for a in (se, err, rmse)):
+        return None       # every error exactly zero (a zero-variance estimator): nothing for log axes;
+                          # the convergence table beside it says so in numbers
     with matplotlib.rc_context(RC):
         fig = _figure(5.0, 3.8, {"left": 0.13, "right": 0.98, "bottom": 0.34, "top": 0.93})
         ax = fig.add_subplot()
-        pn, se, err = _arr(cv["prefix"]["trials"]), _arr(cv["prefix"]["std_error"]), _arr(cv["prefix"]["abs_error"])
-        bn, rmse = _arr(cv["blocks"]["trials"]), _arr(cv["blocks"]["rmse"])
         lo = float(np.nanmin(np.concatenate([pn, bn]))) if bn.size else float(pn.min())
         hi = float(pn.max())
         grid = np.geomspace(lo, hi, 50)

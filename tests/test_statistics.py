@@ -7,7 +7,8 @@ import pytest
 from scipy import stats
 
 from harness.moments import Moments
-from harness.statistics import BATCHES, bias_test, holm, tail_diagnostic, variance_test
+from harness.statistics import (BATCHES, STABLE_DRAWS, bias_test, holm, stable_draws, stable_t, t_sf,
+                                tail_diagnostic, variance_test)
 
 from test_moments import chunk_records
 
@@ -100,3 +101,52 @@ def test_holm_matches_hand_computation():
     rejected, adj = holm([0.01, 0.04, 0.03, 0.005], 0.05)
     np.testing.assert_allclose(adj, [0.03, 0.06, 0.06, 0.02])
     assert rejected == [True, False, False, True]
+
+
+def pareto_trials(rng, alpha):
+    """Pareto trials with tail index alpha (infinite variance for alpha < 2) and their mean."""
+    return (lambda n: rng.random(n) ** (-1 / alpha)), alpha / (alpha - 1)
+
+
+def test_infinite_variance_bias_test_holds_its_level_where_student_does_not():
+    """Pareto trials, α = 1.5: Student's t on the batch means alarms ~10 % of the time at 1 %
+    (runs that miss the large values have their mean and spread both too small); referred to
+    stable batch means it stays near the level."""
+    rng = np.random.default_rng(5)
+    draw, mean = pareto_trials(rng, 1.5)
+    batches = [simulate(draw, chunks=BATCHES * 4, chunk=1024).batches(BATCHES) for _ in range(400)]
+    student = np.array([bias_test(b, mean).p_value for b in batches])
+    stable = np.array([bias_test(b, mean, stable_alpha=1.5, heavy_side=1).p_value for b in batches])
+    assert np.mean(student < 0.01) > 0.05
+    assert np.mean(stable < 0.01) <= 0.025 and np.mean(stable < 0.05) <= 0.075
+
+
+@pytest.mark.parametrize("off", [-0.05, 0.15])
+def test_infinite_variance_bias_test_still_finds_a_bias(off):
+    """The broken twin: the same trials against a wrong mean. Trials running 5 % high are found;
+    running low takes more, 15 % here: a run 5 % short is what missing the rare large values
+    looks like, and the test does not alarm on it (p ≈ 0.09 at these trials)."""
+    rng = np.random.default_rng(6)
+    draw, mean = pareto_trials(rng, 1.5)
+    b = simulate(draw, chunks=BATCHES * 16, chunk=1024).batches(BATCHES)
+    assert bias_test(b, mean * (1 + off), stable_alpha=1.5, heavy_side=1).p_value < 1e-3
+
+
+def test_stable_draws_match_scipy_and_the_t_law_tails_order_with_alpha():
+    """Chambers–Mallows–Stuck against scipy's levy_stable (S1, β = 1); and the t statistic's
+    law under stable batch means: its short (lower) side heavier the smaller α, its other side
+    never heavier than Student's, which bias_test therefore uses there."""
+    rng = np.random.default_rng(7)
+    q = [0.05, 0.25, 0.5, 0.75, 0.95]
+    for a in (1.3, 1.75):
+        ours = np.quantile(stable_draws(a, (200_000,), rng), q)
+        ref = np.quantile(stats.levy_stable.rvs(a, 1.0, size=200_000, random_state=rng), q)
+        np.testing.assert_allclose(ours, ref, rtol=0.03, atol=0.02)
+    alphas = (1.1, 1.3, 1.5, 1.75, 1.95)
+    laws = [stable_t(a, BATCHES) for a in alphas]
+    assert all(law.size == STABLE_DRAWS for law in laws)
+    lows = [np.quantile(law, 0.01) for law in laws]
+    assert lows == sorted(lows)
+    for law in laws:
+        for x in (1.0, 2.0, 3.0):
+            assert np.mean(law >= x) <= t_sf(x, BATCHES - 1)

@@ -41,6 +41,18 @@ def test_importance_zero_variance_and_infinite_variance(tmp_path):
     assert t.mean == pytest.approx(1.0) and t.variance == 0.0
     t = derive(case(tmp_path, '[[case]]\nid="b"\nestimator="uniform"\nintegrand="1/sqrt(x)"\n'))
     assert t.mean == pytest.approx(2.0, rel=1e-12) and math.isinf(t.variance)
+    assert t.tail_exponent == pytest.approx(2.0)          # P(x^-1/2 > v) = v^-2: the boundary case
+
+
+@pytest.mark.parametrize("body,alpha", [
+    ('estimator="uniform"\nintegrand="x**-0.7 + 1"', 1 / 0.7),                 # P(f > v) ~ v^(-1/0.7)
+    ('estimator="uniform"\nintegrand="3*x**-0.55 - x"', 1 / 0.55),
+    # f / p = 2x^-0.8 / (2x) at x = √u: u^-0.9 ⇒ α = 1/0.9
+    ('estimator="importance"\nintegrand="x**-0.8"\npdf="2*x"\nsample="sqrt(u)"', 1 / 0.9),
+])
+def test_tail_exponent_of_infinite_variance_integrals(tmp_path, body, alpha):
+    t = derive(case(tmp_path, f'[[case]]\nid="c"\n{body}\n'))
+    assert math.isinf(t.variance) and t.tail_exponent == pytest.approx(alpha, rel=1e-3)
 
 
 def test_roulette_and_control_variate(tmp_path):

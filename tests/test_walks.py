@@ -52,6 +52,27 @@ def test_constant_kernel_closed_forms(tmp_path, c):
     assert t.estimator_mean == pytest.approx(sum(c ** i for i in range(5)), rel=1e-12)
 
 
+def test_tail_exponent_of_an_infinite_variance_walk(tmp_path):
+    """Weights K/P = 0.5/0.2 = 2.5 per step, survival 0.2: P(X > 2.5^k) ~ 0.2^k, so the tail
+    index solves 0.2 · 2.5^s = 1 (Kesten): s = ln 5 / ln 2.5. A finite-variance walk has none."""
+    t = derive(walk(tmp_path, kernel="0.5", survival=0.2, method="roulette", sampling=None))
+    assert math.isinf(t.variance) and t.tail_exponent == pytest.approx(math.log(5) / math.log(2.5), rel=1e-6)
+    assert derive(walk(tmp_path, kernel="0.5", survival=0.5, method="roulette", sampling=None)).tail_exponent is None
+
+
+def test_infinite_variance_walk_bias_check_holds_its_level_and_finds_a_bias(tmp_path, device):
+    """The built-in infinite-variance walk over 200 seeds: Student's t alarmed on 9 % of them at
+    5 % (400 seeds, all on the low side); referred to stable batch means with the theory's tail
+    index it stays near the level. Its broken twin, claiming a mean 10 % too high, is caught."""
+    c = walk(tmp_path, kernel="0.5", survival=0.2, method="roulette", sampling=None)
+    t = derive(c)
+    p = [examine(run_case(device, c, t, 1 << 20, s)).bias.p_value for s in range(1, 201)]
+    assert np.mean(np.array(p) < 0.05) <= 0.08
+    wrong = replace(t, mean=t.mean * 1.1)
+    v = examine(run_case(device, c, wrong, 1 << 22, 1))
+    assert v.bias.stable_alpha == pytest.approx(1.75) and v.bias.p_value < 1e-3
+
+
 def test_separable_kernel_closed_form(tmp_path):
     # f = x + λ x a with a = ∫ y f = 1/3 + λ a/3
     lam = 1.5
@@ -160,7 +181,9 @@ def test_compressed_and_accumulated_walks_agree(tmp_path, device, method, precis
 @pytest.fixture(scope="module")
 def walks_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("walks")
-    r = cli("run", "walks", "--json", str(d / "w.json"))
+    # with the report too: its zero-variance walk once crashed the convergence plot's log axes
+    r = cli("run", "walks", "--json", str(d / "w.json"), "--html", str(d / "w.html"))
+    assert (d / "w.html").stat().st_size > 0, r.stderr
     return r, json.loads((d / "w.json").read_text())
 
 
@@ -177,10 +200,10 @@ def test_walks_suite_passes(walks_run):
     trunc = {k["name"]: k for k in by_id["walk-const-truncated-3"]["checks"]}
     assert trunc["solution"]["outcome"] == "pass" and "biased, as the case expects" in trunc["solution"]["reason"]
     assert by_id["walk-roulette-survival-too-small"]["variance_outcome"] == "infinite"
-    # ... and its bias check says that its t-test is only approximate; a finite-variance case's does not
+    # ... and its bias check is referred to stable batch means with the theory's tail index
     bias = {k["name"]: k for k in by_id["walk-roulette-survival-too-small"]["checks"]}["bias"]
-    assert "the variance is infinite, so this t-test is approximate" in bias["reason"]
-    assert "approximate" not in {k["name"]: k for k in by_id["walk-const-collision"]["checks"]}["bias"]["reason"]
+    assert "infinite variance: p against a stable law with α ≥ 1.75" in bias["reason"]
+    assert "stable" not in {k["name"]: k for k in by_id["walk-const-collision"]["checks"]}["bias"]["reason"]
     # float and double agree within their errors
     f, d = by_id["walk-near-critical-0.99"], by_id["walk-near-critical-0.99-double"]
     assert abs(f["mean"] - d["mean"]) < 4 * math.hypot(f["std_error"], d["std_error"])
