@@ -143,7 +143,7 @@ def stable_t(alpha: float, batches: int) -> np.ndarray:
     number of batches alone; its lower tail is the heavy one."""
     key = (round(alpha, 6), batches)
     if key not in _STABLE_T:
-        rng = np.random.default_rng([20261216, int(alpha * 1e6), batches])
+        rng = np.random.default_rng([20261216, round(alpha * 1e6), batches])
         z = stable_draws(alpha, (STABLE_DRAWS, batches), rng)
         _STABLE_T[key] = np.sort(math.sqrt(batches) * z.mean(axis=1) / z.std(axis=1, ddof=1))
     return _STABLE_T[key]
@@ -170,10 +170,6 @@ class TailDiagnostic:
         """ξ significantly above 1/4 (at 0.1 %), or the variance itself too noisy to use."""
         return (self.xi - norm_ppf(0.999) * self.xi_se > 0.25) or self.vov > VOV_LIMIT
 
-    def _se_with_drift(self) -> float:
-        drift = abs(self.xi - self.xi_half) if math.isfinite(self.xi_half) else 0.0
-        return math.hypot(self.xi_se, drift)
-
     def p_infinite(self) -> float:
         """p-value of H0 'ξ ≥ 1/2' (variance infinite): small when the tail is clearly lighter.
 
@@ -181,7 +177,8 @@ class TailDiagnostic:
         exceedances, or on lattice values (a walk's weights are powers of one ratio), the
         estimate moves with k. That movement, between k and k/2, is added to the error so
         that a boundary case is not rejected on the estimator's own instability."""
-        se = self._se_with_drift()
+        drift = abs(self.xi - self.xi_half) if math.isfinite(self.xi_half) else 0.0
+        se = math.hypot(self.xi_se, drift)
         if se <= 0:
             return 0.0 if self.xi < 0.5 else 1.0
         return float(norm_cdf((self.xi - 0.5) / se))
