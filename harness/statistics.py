@@ -68,8 +68,14 @@ class BiasTest:
         return self.estimate - h, self.estimate + h
 
     def detectable_bias(self, alpha: float, power: float = POWER) -> float:
-        """Smallest |bias| a two-sided test at level alpha detects with the given power."""
-        return float((t_ppf(1 - alpha / 2, self.dof) + t_ppf(power, self.dof)) * self.std_error)
+        """Smallest |bias| a two-sided test at level alpha detects with the given power. With an
+        infinite variance, the larger of the two sides': on the short side, the stable law's
+        quantiles, Q(power) − Q(alpha/2) standard errors (Student's t_{1−α/2} + t_power)."""
+        student = float((t_ppf(1 - alpha / 2, self.dof) + t_ppf(power, self.dof)) * self.std_error)
+        if self.stable_alpha is None:
+            return student
+        law = stable_t(self.stable_alpha, self.dof + 1)
+        return max(student, float((np.quantile(law, power) - np.quantile(law, alpha / 2)) * self.std_error))
 
     def summary(self) -> str:
         res = f", biases below {self.resolution:.2g} untested" if self.resolution > 0 else ""

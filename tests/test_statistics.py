@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 from harness.moments import Moments
-from harness.statistics import (BATCHES, STABLE_DRAWS, bias_test, holm, stable_draws, stable_t, t_sf,
+from harness.statistics import (BATCHES, STABLE_DRAWS, BiasTest, bias_test, holm, stable_draws, stable_t, t_sf,
                                 tail_diagnostic, variance_test)
 
 from test_moments import chunk_records
@@ -150,3 +150,12 @@ def test_stable_draws_match_scipy_and_the_t_law_tails_order_with_alpha():
     for law in laws:
         for x in (1.0, 2.0, 3.0):
             assert np.mean(law >= x) <= t_sf(x, BATCHES - 1)
+
+
+def test_detectable_bias_is_larger_on_the_short_side_of_an_infinite_variance():
+    """A run can miss the large values, so a low mean must be further off to be found: the
+    reported detectable bias is the short side's, and never below Student's."""
+    student = BiasTest(2.0, 2.0, 0.005, BATCHES - 1, 0.5)
+    for a, at_least in ((1.75, 1.15), (1.3, 2.0)):
+        stable = BiasTest(2.0, 2.0, 0.005, BATCHES - 1, 0.5, 0.0, a)
+        assert stable.detectable_bias(2e-4) > at_least * student.detectable_bias(2e-4)
