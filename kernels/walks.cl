@@ -66,7 +66,7 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
   ulongv steps_sq = (ulongv)(0);
 #if MCH_COMPRESS
   /* each ended walk's estimate and length, in the order they end, for moments after all walks:
-   * a step pays two compresses instead of the accumulators (+20 % on short walks) */
+   * a step pays two compresses instead of the accumulators: +22 % (next-event) to +43 % (K = 0.9) */
   REAL vals[CHUNK + LANES], lengths[CHUNK + LANES];
   uint n_ended = 0;
 #endif
