@@ -108,15 +108,20 @@ def pareto_trials(rng, alpha):
     return (lambda n: rng.random(n) ** (-1 / alpha)), alpha / (alpha - 1)
 
 
-def test_infinite_variance_bias_test_holds_its_level_where_student_does_not():
-    """Pareto trials, α = 1.5: Student's t on the batch means alarms ~10 % of the time at 1 %
-    (runs that miss the large values have their mean and spread both too small); referred to
-    stable batch means it stays near the level."""
+@pytest.mark.parametrize("sign", [1, -1])
+def test_infinite_variance_bias_test_holds_its_level_where_student_does_not(sign):
+    """Pareto trials, α = 1.5, heavy above (and mirrored, heavy below): Student's t on the batch
+    means alarms ~10 % of the time at 1 % (runs that miss the large values have their mean and
+    spread both too small); referred to stable batch means, on the side the tail diagnostic
+    finds, it stays near the level."""
     rng = np.random.default_rng(5)
     draw, mean = pareto_trials(rng, 1.5)
-    batches = [simulate(draw, chunks=BATCHES * 4, chunk=1024).batches(BATCHES) for _ in range(400)]
-    student = np.array([bias_test(b, mean).p_value for b in batches])
-    stable = np.array([bias_test(b, mean, stable_alpha=1.5, heavy_side=1).p_value for b in batches])
+    runs = [simulate(lambda n: sign * draw(n), chunks=BATCHES * 4, chunk=1024) for _ in range(400)]
+    sides = {tail_diagnostic(m, m.total()).side for m in runs}
+    assert sides == {sign}
+    batches = [m.batches(BATCHES) for m in runs]
+    student = np.array([bias_test(b, sign * mean).p_value for b in batches])
+    stable = np.array([bias_test(b, sign * mean, stable_alpha=1.5, heavy_side=sign).p_value for b in batches])
     assert np.mean(student < 0.01) > 0.05
     assert np.mean(stable < 0.01) <= 0.025 and np.mean(stable < 0.05) <= 0.075
 
