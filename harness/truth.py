@@ -288,23 +288,33 @@ def derive(case: Case) -> Truth:
 
 
 def _tail_exponent_1d(case: Case) -> float | None:
-    """α with P(|g(U)| > x) ~ x^-α for a trial g(U) of uniform U, from g's power law at the ends
-    of [0, 1] (g ~ u^-a there gives α = 1/a): uniform and importance estimators, one sample.
-    None where that does not explain the infinite variance (an interior singularity, or a
-    trial the theory does not write as one function of u)."""
-    if case.dims != 1 or case.samples != 1 or case.estimator not in ("uniform", "importance"):
+    """α with P(|trial| > x) ~ x^-α, from the power laws at the ends of [0, 1] of the functions
+    of one uniform whose sums or averages make a trial (g ~ u^-a there gives α = 1/a; averaging
+    iid samples keeps α). None where that does not explain the infinite variance: an interior
+    singularity, or a 2-D integrand."""
+    if case.dims != 1:
         return None
     f = case.integrand.to_numpy("x")
-    g = f if case.estimator == "uniform" else _ratio(f, case.pdf.to_numpy(), case.sample.to_numpy())
+    est = case.estimator
+    if est == "importance":
+        terms = [_ratio(f, case.pdf.to_numpy(), case.sample.to_numpy())]
+    elif est == "mis":
+        terms = _mis_terms(case, f)
+    elif est == "control_variate":
+        g = case.control.to_numpy()
+        terms = [lambda x: f(x) - g(x)]
+    else:                       # uniform, stratified (strata are pieces of f), roulette (f / P)
+        terms = [f]
     d = np.array([1e-9, 1e-12])
     alphas = []
     with np.errstate(all="ignore"):
-        for u in (d, 1 - d):
-            v = np.abs(_grid_eval(g, u))
-            if np.all(np.isfinite(v)) and np.all(v > 0) and v[1] > v[0]:
-                a = math.log(v[1] / v[0]) / math.log(1e3)          # g ~ δ^-a as δ → 0
-                if a > 0.45:                   # a < 1/2: this end alone keeps the variance finite
-                    alphas.append(min(2.0, 1 / a))
+        for g in terms:
+            for u in (d, 1 - d):
+                v = np.abs(_grid_eval(g, u))
+                if np.all(np.isfinite(v)) and np.all(v > 0) and v[1] > v[0]:
+                    a = math.log(v[1] / v[0]) / math.log(1e3)      # g ~ δ^-a as δ → 0
+                    if a > 0.45:               # a < 1/2: this end alone keeps the variance finite
+                        alphas.append(min(2.0, 1 / a))
     return min(alphas) if alphas else None
 
 
@@ -348,14 +358,7 @@ def _derive_1d(case: Case) -> tuple[float, float, float, float]:
     if est == "mis":
         # σ² = Σ_i (1/n_i) Var_u[w_i f / p_i (P_i⁻¹(u))] (Veach's multi-sample model, THEORY §4)
         var = err = 0.0
-        for i, t in enumerate(case.techniques):
-            s, p = t.sample.to_numpy(), t.pdf.to_numpy()
-
-            def term(u: np.ndarray, s=s, p=p, i=i) -> np.ndarray:
-                x = _grid_eval(s, np.atleast_1d(u))
-                with np.errstate(all="ignore"):
-                    v = mis_weights(case, x)[i] * f(x) / _grid_eval(p, x)
-                return np.where(np.isfinite(v), v, 0.0).reshape(np.shape(u))
+        for t, term in zip(case.techniques, _mis_terms(case, f)):
             mi, _ = integrate01(term)
             vi, vei = _variance(term, mi)
             var += vi / t.samples
@@ -375,6 +378,21 @@ def _derive_1d(case: Case) -> tuple[float, float, float, float]:
         var = P * v + (1 - P) * mean * mean
         return mean, var / n, me, (P * ve + 2 * (1 - P) * abs(mean) * me) / n
     raise AssertionError(est)
+
+
+def _mis_terms(case: Case, f: Fn) -> list[Fn]:
+    """Technique i's contribution w_i f / p_i at x = P_i⁻¹(u), as a function of its uniform u."""
+    terms = []
+    for i, t in enumerate(case.techniques):
+        s, p = t.sample.to_numpy(), t.pdf.to_numpy()
+
+        def term(u: np.ndarray, s=s, p=p, i=i) -> np.ndarray:
+            x = _grid_eval(s, np.atleast_1d(u))
+            with np.errstate(all="ignore"):
+                v = mis_weights(case, x)[i] * f(x) / _grid_eval(p, x)
+            return np.where(np.isfinite(v), v, 0.0).reshape(np.shape(u))
+        terms.append(term)
+    return terms
 
 
 def _ratio(f: Fn, p: Fn, s: Fn) -> Fn:

@@ -49,6 +49,11 @@ def test_importance_zero_variance_and_infinite_variance(tmp_path):
     ('estimator="uniform"\nintegrand="3*x**-0.55 - x"', 1 / 0.55),
     # f / p = 2x^-0.8 / (2x) at x = √u: u^-0.9 ⇒ α = 1/0.9
     ('estimator="importance"\nintegrand="x**-0.8"\npdf="2*x"\nsample="sqrt(u)"', 1 / 0.9),
+    ('estimator="uniform"\nintegrand="x**-0.7"\nsamples=4', 1 / 0.7),         # averages keep α
+    ('estimator="roulette"\nintegrand="x**-0.7"\nsurvival=0.5', 1 / 0.7),
+    # technique 1 (uniform) carries x^-0.7 / (1 + 2x); technique 2's term is u^-0.35: finite
+    ('estimator="mis"\nintegrand="x**-0.7"\nheuristic="balance"\ntechniques=[{pdf="1", sample="u", samples=1}, '
+     '{pdf="2*x", sample="sqrt(u)", samples=1}]', 1 / 0.7),
 ])
 def test_tail_exponent_of_infinite_variance_integrals(tmp_path, body, alpha):
     t = derive(case(tmp_path, f'[[case]]\nid="c"\n{body}\n'))
