@@ -117,18 +117,41 @@ def _endpoint_check(fn: Fn, a: float, b: float) -> tuple[float, float]:
         prev, incs = None, []
         for k in range(2, 17, 2):
             d = (hi - lo) * 10.0 ** (-k)
+            # doubles crowd 1 a million times less densely than 0: past this, hi − d and the
+            # nodes next to it round onto hi itself, and a finite singularity looks infinite
+            if d < 4096 * np.spacing(abs(toward)):
+                break
             v, e = _quad(fn, lo + d, hi) if toward == lo else _quad(fn, lo, hi - d)
             if not math.isfinite(v):
                 raise Divergent
             if prev is not None:
-                incs.append(abs(v - prev))
+                incs.append(v - prev)
             prev = v
-        # convergent: increments fall geometrically; divergent (e.g. ∫dx/x): they do not
-        if len(incs) >= 3 and incs[-1] > 0.3 * incs[-2] and incs[-1] > 1e-9 * abs(prev):
+        # convergent: increments fall geometrically (∫_0^δ x^-a ∝ δ^(1−a): by 100^(a−1) per
+        # step); divergent (∫dx/x and worse): they do not fall. 0.9 tells x^-0.98 from x^-1.
+        a_inc = [abs(i) for i in incs]
+        if len(incs) >= 3 and a_inc[-1] > 0.9 * a_inc[-2] and a_inc[-1] > 1e-9 * abs(prev):
             raise Divergent
-        total += prev
-        err += incs[-1] if incs else e
+        tail, tail_err = _geometric_tail(incs)
+        total += prev + tail
+        err += tail_err if incs else e
     return total, err
+
+
+def _geometric_tail(incs: list[float]) -> tuple[float, float]:
+    """What the integral still gains from the last δ to the end, when the increments per
+    factor 100 in δ fall by a steady ratio r (a power-law singularity: ∫_0^δ x^-a ∝ δ^(1−a)):
+    incs[-1] r / (1 − r), with 4× the drift of r as its error (measured: 2× the actual on
+    ∫(1−x)^-0.5, where rounding near 1 makes the drift). Where it is not steady, nothing
+    is added and the last increment is the error. This is what lets a singularity at 1 be
+    integrated: doubles stop 2e-16 short of it, where ∫(1−x)^-0.5 still lacks 3e-8."""
+    if len(incs) < 3 or incs[-2] == 0 or incs[-3] == 0:
+        return 0.0, abs(incs[-1]) if incs else 0.0
+    r, r_prev = incs[-1] / incs[-2], incs[-2] / incs[-3]
+    if not (0 < r < 0.9 and 0 < r_prev < 0.9) or abs(r - r_prev) > 0.1 * r:
+        return 0.0, abs(incs[-1])
+    tail = incs[-1] * r / (1 - r)
+    return tail, abs(tail) * max(4 * abs(r - r_prev) / r, 1e-6)
 
 
 def _grid_eval(fn: Fn, x: np.ndarray) -> np.ndarray:
@@ -266,16 +289,16 @@ def derive(case: Case) -> Truth:
             mean, var, me, ve = _derive_1d(case)
     except Divergent:
         raise CaseError(case.field_where("integrand"), "its integral over [0,1] is not finite",
-                        "the harness estimates finite integrals only") from None
+                        "the harness estimates finite integrals only" + _upper_singularity_hint(case)) from None
     if me > RTOL * max(abs(mean), 1e-300) and case.mean is None:
         raise CaseError(case.field_where("integrand"),
                         f"the true mean could not be derived to 1e-10 (quadrature error {me:.2g} on {mean:.12g})",
-                        "give mean = ... (and variance) in the case")
+                        "give mean = ... (and variance) in the case" + _upper_singularity_hint(case))
     if var is not None and math.isfinite(var) and ve > max(RTOL * var, ZERO_VARIANCE * mean * mean) \
             and case.variance is None:
         raise CaseError(case.field_where("integrand"),
                         f"the analytic variance could not be derived accurately (error {ve:.2g} on {var:.12g})",
-                        "give variance = ... in the case")
+                        "give variance = ... in the case" + _upper_singularity_hint(case))
     return Truth(
         mean=case.mean if case.mean is not None else mean,
         variance=case.variance if case.variance is not None else var,
@@ -285,6 +308,19 @@ def derive(case: Case) -> Truth:
         variance_error=0.0 if case.variance is not None else ve,
         tail_exponent=_tail_exponent_1d(case) if case.variance is None and var is not None and math.isinf(var) else None,
     )
+
+
+def _upper_singularity_hint(case: Case) -> str:
+    """Doubles stop 1e-16 short of x = 1 (against 1e-308 at 0), so a singularity there is
+    integrated far less well than the same one at 0: say so where the integrand blows up at 1."""
+    if case.dims != 1:
+        return ""
+    with np.errstate(all="ignore"):
+        v = np.abs(_grid_eval(case.integrand.to_numpy("x"), np.array([0.5, 1 - 1e-12])))
+    if np.isfinite(v[0]) and (not np.isfinite(v[1]) or v[1] > 1e3 * max(v[0], 1e-300)):
+        return ("; or move the singularity at x = 1 to x = 0 (write the integrand in 1 − x), where "
+                "double precision resolves it")
+    return ""
 
 
 def _tail_exponent_1d(case: Case) -> float | None:
