@@ -196,7 +196,10 @@ def _walk_spec(case: Case) -> KernelSpec:
          "NEEDS_DIRECTION": "1" if _walk_moves_matter(case) else "0",
          "ACC_WHEN_ENDED": "1" if _rough_walk_length(case) >= LONG_WALK else "0",
          "MATH_NATIVE": "1" if case.math == "native" else "0"}
-    return KernelSpec(source, tuple(d.items()), entry="run_walks", words=28)
+    # the compress path (moments.h) uses clang's x86 builtins; a compiler that refuses them
+    # still runs the walks, accumulating as they go
+    accumulate = KernelSpec(source, tuple({**d, "MCH_COMPRESS": "0"}.items()), entry="run_walks", words=28)
+    return KernelSpec(source, tuple(d.items()), entry="run_walks", words=28, fallback=accumulate)
 
 
 _QUIET_LOCK = threading.Lock()
