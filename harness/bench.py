@@ -279,6 +279,28 @@ def suite_times() -> dict:
     return out
 
 
+def host_info() -> dict:
+    """The machine, as far as it says: CPU model and vector extensions (a VM may hide the model),
+    logical CPUs, and the C compiler the ceiling was built with."""
+    import platform
+    import subprocess
+    from . import cref
+    info: dict[str, str] = {}
+    try:                                   # Linux; elsewhere only what platform knows
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            info.setdefault(key.strip(), value.strip())
+    except OSError:
+        pass
+    model = info.get("model name") or platform.processor() or platform.machine()
+    flags = set(info.get("flags", info.get("Features", "")).split())
+    cc = cref.compiler()
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.splitlines()[:1] if cc else []
+    return {"cpu": model, "logical_cpus": os.cpu_count(), "machine": platform.machine(),
+            "vector_extensions": [f for f in ("avx2", "avx512f", "avx512dq", "amx_tile", "sve", "asimd") if f in flags],
+            "c_compiler": version[0] if version else None}
+
+
 def main(quick: bool = False, json_path: Path | None = None, html_path: Path | None = None) -> int:
     from . import mathcost
     device = Device()
@@ -286,7 +308,10 @@ def main(quick: bool = False, json_path: Path | None = None, html_path: Path | N
     prepared = {p.case.id: p for p in suite + prepare(["walks"])}
     print(f"device: {device.info['device']}, PoCL {device.info['pocl']}; "
           f"{'quick smoke run' if quick else 'full run'}; kernel and C alternate, best of {ROUNDS[quick]} rounds each")
-    result = {"device": device.info, "quick": quick, "results": workloads(device, prepared, quick)}
+    host = host_info()
+    print(f"host: {host['cpu']}, {host['logical_cpus']} logical CPUs, {' '.join(host['vector_extensions']) or 'no'} "
+          f"vector extensions of note; C compiler: {host['c_compiler'] or 'none'}")
+    result = {"device": device.info, "host": host, "quick": quick, "results": workloads(device, prepared, quick)}
     result["math"] = mathcost.table(device, n=1 << 16 if quick else mathcost.N_POINTS)
     print("float maths, max error in ulps (accurate / PoCL builtin / native_): " + "; ".join(
         f"{r['function']} {r['range']}: {r['accurate']:.1f}/{r['builtin']:.1f}/{r['native']:.3g}"

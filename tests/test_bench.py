@@ -14,6 +14,8 @@ def test_bench_quick_writes_ratios(tmp_path):
     page = (tmp_path / "b.html").read_text()
     assert all(name in page for name in WORKLOADS) and "<svg" in page and "http" not in page.replace("http://www.w3.org", "")
     assert {"trials", "samples", "walk_length", "cases"} <= set(bench["scaling"]) and bench["math"]
+    # the machine is named, on the page too
+    assert bench["host"]["logical_cpus"] >= 1 and bench["host"]["cpu"] and f"Host: {bench['host']['cpu']}" in page
     from harness import cref
     expected = {"numpy", "mc-harness"} | ({"c"} if cref.compiler() else set())
     assert {r["implementation"] for r in rows} == expected
