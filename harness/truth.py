@@ -324,10 +324,10 @@ def _upper_singularity_hint(case: Case) -> str:
 
 
 def _tail_exponent_1d(case: Case) -> float | None:
-    """α with P(|trial| > x) ~ x^-α, from the power laws at the ends of [0, 1] of the functions
-    of one uniform whose sums or averages make a trial (g ~ u^-a there gives α = 1/a; averaging
-    iid samples keeps α). None where that does not explain the infinite variance: an interior
-    singularity, or a 2-D integrand."""
+    """α with P(|trial| > x) ~ x^-α, from the power laws, at the ends of [0, 1] and at the
+    quadrature's panel edges, of the functions of one uniform whose sums or averages make a
+    trial (g ~ |u − u0|^-a there gives α = 1/a; averaging iid samples keeps α). None where that
+    does not explain the infinite variance: a singularity elsewhere, or a 2-D integrand."""
     if case.dims != 1:
         return None
     f = case.integrand.to_numpy("x")
@@ -342,14 +342,18 @@ def _tail_exponent_1d(case: Case) -> float | None:
     else:                       # uniform, stratified (strata are pieces of f), roulette (f / P)
         terms = [f]
     d = np.array([1e-9, 1e-12])
+    # where a singularity can sit: the ends, and the panel edges (dyadic, as integrate01's),
+    # approached from either side
+    edges = np.linspace(0.0, 1.0, _PANELS + 1)
+    approaches = [d, 1 - d] + [x0 + sgn * d for x0 in edges[1:-1] for sgn in (-1, 1)]
     alphas = []
     with np.errstate(all="ignore"):
         for g in terms:
-            for u in (d, 1 - d):
+            for u in approaches:
                 v = np.abs(_grid_eval(g, u))
                 if np.all(np.isfinite(v)) and np.all(v > 0) and v[1] > v[0]:
                     a = math.log(v[1] / v[0]) / math.log(1e3)      # g ~ δ^-a as δ → 0
-                    if a > 0.45:               # a < 1/2: this end alone keeps the variance finite
+                    if a > 0.45:               # a < 1/2: this point alone keeps the variance finite
                         alphas.append(min(2.0, 1 / a))
     return min(alphas) if alphas else None
 

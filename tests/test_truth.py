@@ -151,13 +151,15 @@ def test_truth_cache_is_keyed_by_the_maths(tmp_path):
     assert derive_cached(c, cache).mean != first.mean
 
 
-@pytest.mark.parametrize("integrand,mean", [("(1-x)**-0.5", 2.0), ("(1-x)**-0.6", 2.5),
-                                            ("1/sqrt(abs(x-0.5))", 2 * math.sqrt(2))])
-def test_singularities_short_of_where_doubles_reach(tmp_path, integrand, mean):
+@pytest.mark.parametrize("integrand,mean,alpha", [("(1-x)**-0.5", 2.0, 2.0), ("(1-x)**-0.6", 2.5, 1 / 0.6),
+                                                  ("1/sqrt(abs(x-0.5))", 2 * math.sqrt(2), 2.0)])
+def test_singularities_short_of_where_doubles_reach(tmp_path, integrand, mean, alpha):
     """Doubles stop 1e-16 short of 1 (and of 0.5), where ∫(1−x)^-0.5 still lacks 3e-8: the
-    steady fall of the increments is extrapolated. These were refused as 'not finite'."""
+    steady fall of the increments is extrapolated. These were refused as 'not finite'. Their
+    tail exponents come from the power law at the end or the panel edge."""
     t = derive(case(tmp_path, f'[[case]]\nid="s"\nestimator="uniform"\nintegrand="{integrand}"\n'))
     assert t.mean == pytest.approx(mean, rel=1e-10) and math.isinf(t.variance)
+    assert t.tail_exponent == pytest.approx(alpha, rel=1e-3)       # |x − x0|^-a: α = min(2, 1/a)
 
 
 def test_a_singularity_at_one_it_cannot_resolve_is_refused_with_the_way_out(tmp_path):
