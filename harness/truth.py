@@ -110,7 +110,8 @@ def integrate01(fn: Fn, edges: np.ndarray | None = None, floor: float = 0.0) -> 
 
 def _endpoint_check(fn: Fn, a: float, b: float) -> tuple[float, float]:
     """quad did not converge: tell an integrable endpoint singularity from a divergent one
-    by integrating up to δ from each end and watching the increments as δ shrinks."""
+    by integrating up to δ from each end and watching the increments as δ shrinks by 100s;
+    what a steady geometric fall still owes beyond the last δ is added (_geometric_tail)."""
     mid = 0.5 * (a + b)
     total, err = 0.0, 0.0
     for lo, hi, toward in ((a, mid, a), (mid, b, b)):
