@@ -184,7 +184,8 @@ def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
         rows.append({"workload": name, "case": cid, "implementation": "mc-harness", "throughput": ours,
                      "throughput_per_cpu_second": ours_cpu, "ratio_vs_c_per_cpu_second": vs_c_cpu,
                      "ratio_vs_numpy": ours / np_rate, "ratio_vs_c": vs_c, "lanes": spec.lanes,
-                     "kernel_path": spec.path, "precision": p.case.precision, "native_math": nat})
+                     "kernel_path": spec.path, "precision": p.case.precision, "native_math": nat,
+                     **({"walk_moments": device.walk_moments(spec)} if p.case.estimator == "walk" else {})})
     return rows
 
 

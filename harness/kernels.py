@@ -270,6 +270,23 @@ class Device:
                 "driver_version": self.device.driver_version, "compute_units": str(self.device.max_compute_units),
                 "pocl": m.group(1) if m else None}
 
+    @cached_property
+    def targets_avx512(self) -> bool:
+        """Whether PoCL compiles for AVX-512 (F and DQ): what moments.h's compress path needs."""
+        src = "#if !defined(__AVX512F__) || !defined(__AVX512DQ__)\n#error no\n#endif\n__kernel void k(void) {}\n"
+        try:
+            with _quiet_stderr(True):
+                self.cl.Program(self.context, src).build()
+            return True
+        except self.cl.RuntimeError:
+            return False
+
+    def walk_moments(self, spec: KernelSpec) -> str:
+        """How a walk kernel takes its moments: "compressed" (ended walks appended, moments at
+        the end) or "accumulated" (on every step)."""
+        compress = dict(spec.defines).get("MCH_COMPRESS")
+        return "compressed" if compress != "0" and self.targets_avx512 else "accumulated"
+
     def build(self, spec: KernelSpec, label: str):
         """The program for spec, built once per context (PoCL also caches binaries on disk)."""
         key = (spec.source, tuple(spec.options()))

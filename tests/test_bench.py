@@ -24,6 +24,9 @@ def test_bench_quick_writes_ratios(tmp_path):
         # the C ceiling is measured for every workload, and our ratio against it reported
         ours = [r for r in rows if r["implementation"] == "mc-harness"]
         assert len(ours) == len(WORKLOADS) and all(r["ratio_vs_c"] is not None and r["ratio_vs_c"] > 0 for r in ours)
+    # walks say how they took their moments
+    ours = [r for r in rows if r["implementation"] == "mc-harness"]
+    assert all(r.get("walk_moments") in ("compressed", "accumulated") for r in ours if r["case"].startswith("walk"))
 
 
 @pytest.fixture(scope="module")

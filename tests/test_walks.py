@@ -156,24 +156,16 @@ def test_skipping_accumulators_between_ends_changes_no_number(tmp_path, device, 
     np.testing.assert_array_equal(a.extra, b.extra)
 
 
-def _target_has_avx512(device) -> bool:
-    """What the compiler PoCL uses targets: a kernel that only builds with AVX-512 F and DQ."""
-    src = "#if !defined(__AVX512F__) || !defined(__AVX512DQ__)\n#error no\n#endif\n__kernel void k(void) {}\n"
-    try:
-        device.cl.Program(device.context, src).build()
-        return True
-    except device.cl.RuntimeError:
-        return False
-
-
 def test_walks_take_the_compress_path_where_the_target_has_avx512(tmp_path, device):
     """The accumulate path is only a fallback: on an AVX-512 target the walk kernel must build
     with compress (a build failure there would otherwise hide behind the fallback)."""
     c = walk(tmp_path, kernel="0.5", survival=0.5, method="roulette", sampling=None)
     spec, _ = device.program(c)
     assert spec.fallback is not None and dict(spec.fallback.defines)["MCH_COMPRESS"] == "0"
-    if _target_has_avx512(device):
+    if device.targets_avx512:
         assert "MCH_COMPRESS" not in dict(spec.defines)      # the first choice built
+    assert device.walk_moments(spec) == ("compressed" if device.targets_avx512 else "accumulated")
+    assert device.walk_moments(spec.fallback) == "accumulated"
 
 
 @pytest.mark.parametrize("method,precision", [("roulette", "float"), ("next_event", "float"), ("roulette", "double")])
@@ -186,7 +178,7 @@ def test_compressed_and_accumulated_walks_agree(tmp_path, device, method, precis
              **({"next_event": {"pdf": "2*x", "sample": "sqrt(u)"}} if method == "next_event" else {}))
     t = derive(c)
     spec = spec_for(c)
-    if not _target_has_avx512(device):
+    if not device.targets_avx512:
         pytest.skip("PoCL's target has no AVX-512: walks have only the accumulate-as-you-go path")
     a, b = (run_case(device, c, t, 1 << 17, 3, spec=_with(spec, MCH_COMPRESS=m)) for m in (0, 1))
     for f in ("n", "lo", "hi", "non_finite"):
