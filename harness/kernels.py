@@ -12,7 +12,7 @@ import re
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -196,10 +196,10 @@ def _walk_spec(case: Case) -> KernelSpec:
          "NEEDS_DIRECTION": "1" if _walk_moves_matter(case) else "0",
          "ACC_WHEN_ENDED": "1" if _rough_walk_length(case) >= LONG_WALK else "0",
          "MATH_NATIVE": "1" if case.math == "native" else "0"}
+    spec = KernelSpec(source, tuple(d.items()), entry="run_walks", words=28)
     # the compress path (moments.h) uses clang's x86 builtins; a compiler that refuses them
     # still runs the walks, accumulating as they go
-    accumulate = KernelSpec(source, tuple({**d, "MCH_COMPRESS": "0"}.items()), entry="run_walks", words=28)
-    return KernelSpec(source, tuple(d.items()), entry="run_walks", words=28, fallback=accumulate)
+    return replace(spec, fallback=replace(spec, defines=spec.defines + (("MCH_COMPRESS", "0"),)))
 
 
 _QUIET_LOCK = threading.Lock()
@@ -258,6 +258,7 @@ class Device:
         self.queue = cl.CommandQueue(self.context)
         self._programs: dict[tuple[str, tuple[str, ...]], object] = {}
         self._failed: set[tuple[str, tuple[str, ...]]] = set()     # specs with a fallback that did not build
+        self._compresses: dict[tuple, bool] = {}
         self._lock = threading.Lock()
         if not self.device.double_fp_config:
             raise DeviceError(f"device {self.device.name!r} has no double precision, which accumulation needs")
@@ -270,22 +271,27 @@ class Device:
                 "driver_version": self.device.driver_version, "compute_units": str(self.device.max_compute_units),
                 "pocl": m.group(1) if m else None}
 
-    @cached_property
-    def targets_avx512(self) -> bool:
-        """Whether PoCL compiles for AVX-512 (F and DQ): what moments.h's compress path needs."""
-        src = "#if !defined(__AVX512F__) || !defined(__AVX512DQ__)\n#error no\n#endif\n__kernel void k(void) {}\n"
-        try:
-            with _quiet_stderr(True):
-                self.cl.Program(self.context, src).build()
-            return True
-        except self.cl.RuntimeError:
-            return False
+    def compresses(self, spec: KernelSpec) -> bool:
+        """Whether spec's kernel takes moments.h's compress path, as this device's compiler
+        decides it (MCH_CAN_COMPRESS: AVX-512 F and DQ, full-width lanes)."""
+        d = dict(spec.defines)
+        key = (d["LANES"], d.get("REAL_IS_DOUBLE", "0"), d.get("MCH_COMPRESS"))
+        if key not in self._compresses:
+            src = '#include "rng.h"\n#include "moments.h"\n#if !MCH_COMPRESS\n#error no\n#endif\n__kernel void k(void) {}\n'
+            opts = [f"-I{KERNEL_DIR}", f"-DLANES={key[0]}", f"-DREAL_IS_DOUBLE={key[1]}"] + \
+                ([f"-DMCH_COMPRESS={key[2]}"] if key[2] is not None else [])
+            try:
+                with _quiet_stderr(True):
+                    self.cl.Program(self.context, src).build(options=opts)
+                self._compresses[key] = True
+            except self.cl.RuntimeError:
+                self._compresses[key] = False
+        return self._compresses[key]
 
     def walk_moments(self, spec: KernelSpec) -> str:
         """How a walk kernel takes its moments: "compressed" (ended walks appended, moments at
         the end) or "accumulated" (on every step)."""
-        compress = dict(spec.defines).get("MCH_COMPRESS")
-        return "compressed" if compress != "0" and self.targets_avx512 else "accumulated"
+        return "compressed" if self.compresses(spec) else "accumulated"
 
     def build(self, spec: KernelSpec, label: str):
         """The program for spec, built once per context (PoCL also caches binaries on disk)."""
