@@ -111,11 +111,15 @@ def time_numpy(case: Case, seconds: float, chunk: int = 1 << 18) -> float:
             return done / el
 
 
+def _best(runs: list[CaseRun]) -> tuple[float, float, CaseRun]:
+    """(best trials per second, best trials per CPU second, the first run)."""
+    return max(r.trials_per_second for r in runs), max(r.trials_per_cpu_second for r in runs), runs[0]
+
+
 def time_kernel(device: Device, p, trials: int, rounds: int = 2) -> tuple[float, float, CaseRun]:
     """Best of `rounds`: (trials per second, trials per CPU second, the run of seed 2)."""
     run_case(device, p.case, p.truth, 1 << 18, 1)          # build and warm up outside the timing
-    runs = [run_case(device, p.case, p.truth, trials, 2 + rep) for rep in range(rounds)]
-    return max(r.trials_per_second for r in runs), max(r.trials_per_cpu_second for r in runs), runs[0]
+    return _best([run_case(device, p.case, p.truth, trials, 2 + rep) for rep in range(rounds)])
 
 
 ROUNDS = {False: 5, True: 2}     # full, quick: rounds of the kernel and the C program, alternating
@@ -135,7 +139,7 @@ def time_against_c(device: Device, p, trials: int, rounds: int):
             if m:
                 refs.append(m)
     c = (max(m["rate"] for m in refs), max(m["rate_cpu"] for m in refs), refs[0]["mean"]) if refs else (None,) * 3
-    return (max(r.trials_per_second for r in runs), max(r.trials_per_cpu_second for r in runs), runs[0], *c)
+    return (*_best(runs), *c)
 
 
 _MATH_CALLS = ("mch_sin(", "mch_cos(", "mch_tan(", "mch_exp(", "mch_log(", "mch_sqrt(")

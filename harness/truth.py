@@ -331,17 +331,7 @@ def _tail_exponent_1d(case: Case) -> float | None:
     does not explain the infinite variance: a singularity elsewhere, or a 2-D integrand."""
     if case.dims != 1:
         return None
-    f = case.integrand.to_numpy("x")
-    est = case.estimator
-    if est == "importance":
-        terms = [_ratio(f, case.pdf.to_numpy(), case.sample.to_numpy())]
-    elif est == "mis":
-        terms = _mis_terms(case, f)
-    elif est == "control_variate":
-        g = case.control.to_numpy()
-        terms = [lambda x: f(x) - g(x)]
-    else:                       # uniform, stratified (strata are pieces of f), roulette (f / P)
-        terms = [f]
+    terms = _trial_terms(case, case.integrand.to_numpy("x"))
     d = np.array([1e-9, 1e-12])
     # where a singularity can sit: the ends, and the panel edges (dyadic, as integrate01's),
     # approached from either side
@@ -393,24 +383,22 @@ def _derive_1d(case: Case) -> tuple[float, float, float, float]:
         return mean, var / N, me, err / N
     if est == "importance":
         # in u-space: the trial is f(P⁻¹(u))/p(P⁻¹(u)), u uniform
-        g = _ratio(f, case.pdf.to_numpy(), case.sample.to_numpy())
-        var, ve = _variance(g, mean)
+        var, ve = _variance(_trial_terms(case, f)[0], mean)
         return mean, var / n, me, ve / n
     if est == "mis":
         # σ² = Σ_i (1/n_i) Var_u[w_i f / p_i (P_i⁻¹(u))] (Veach's multi-sample model, THEORY §4)
         var = err = 0.0
-        for t, term in zip(case.techniques, _mis_terms(case, f)):
+        for t, term in zip(case.techniques, _trial_terms(case, f)):
             mi, _ = integrate01(term)
             vi, vei = _variance(term, mi)
             var += vi / t.samples
             err += vei / t.samples
         return mean, var, me, err
     if est == "control_variate":
-        g = case.control.to_numpy()
         J = case.control_integral
         if J is None:
-            J, _ = integrate01(g)
-        var, ve = _variance(lambda x: f(x) - g(x), mean - J)
+            J, _ = integrate01(case.control.to_numpy())
+        var, ve = _variance(_trial_terms(case, f)[0], mean - J)
         return mean, var / n, me, ve / n
     if est == "roulette":
         # X = f(ξ/P)/P if ξ < P else 0: Var = P ∫ (f/P − I)² dx + (1 − P) I²
@@ -419,6 +407,21 @@ def _derive_1d(case: Case) -> tuple[float, float, float, float]:
         var = P * v + (1 - P) * mean * mean
         return mean, var / n, me, (P * ve + 2 * (1 - P) * abs(mean) * me) / n
     raise AssertionError(est)
+
+
+def _trial_terms(case: Case, f: Fn) -> list[Fn]:
+    """The functions of one uniform whose sums or averages make a 1-D trial, up to constants:
+    f (uniform; stratified, in pieces; roulette, over P), f/p at x = P⁻¹(u) (importance), f − g
+    (control variate, before J is added), each technique's term (MIS)."""
+    est = case.estimator
+    if est == "importance":
+        return [_ratio(f, case.pdf.to_numpy(), case.sample.to_numpy())]
+    if est == "mis":
+        return _mis_terms(case, f)
+    if est == "control_variate":
+        g = case.control.to_numpy()
+        return [lambda x: f(x) - g(x)]
+    return [f]
 
 
 def _mis_terms(case: Case, f: Fn) -> list[Fn]:
