@@ -1,0 +1,491 @@
+"""Scenes: TOML files, small and Mitsuba-like, -> validated, immutable Scene objects.
+
+Conventions are Mitsuba 3's, so that a scene means the same in both: BSDFs and area
+emitters are one-sided (emission and reflection on the normal's side only, unless the
+BSDF says two_sided = true; dielectrics have two sides by nature), RGB is linear, a
+shape without a BSDF is diffuse with reflectance 0.5, `to_world` lists compose left to
+right like T().translate().rotate().scale(), and the film's column grows along
+cross(target - origin, up) while its row grows against up.
+
+Every message names the file, the shape (or camera, emitter) and field, and the fix.
+"""
+from __future__ import annotations
+
+import difflib
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import CaseError
+
+SCENES_DIR = Path(__file__).parent / "scenes"
+
+SHAPES = ("rectangle", "disk", "cube", "sphere", "triangles")
+BSDFS = ("diffuse", "mirror", "dielectric")
+METHODS = ("path", "path_nee")
+MIS = ("none", "balance", "power")
+MAX_PIXELS = 4096
+
+_SCENE_KEYS = {"camera", "shape", "emitter", "description"}
+_CAMERA_KEYS = {"origin", "target", "up", "fov", "width", "height"}
+_SHAPE_KEYS = {"type", "to_world", "flip_normals", "bsdf", "emitter", "center", "radius", "vertices", "indices", "id"}
+_BSDF_KEYS = {"diffuse": {"type", "reflectance", "two_sided"},
+              "mirror": {"type", "reflectance"},
+              "dielectric": {"type", "ior", "ext_ior"}}
+_POINT_KEYS = {"type", "position", "intensity"}
+
+
+@dataclass(frozen=True)
+class Bsdf:
+    type: str                                   # diffuse | mirror | dielectric
+    reflectance: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    two_sided: bool = False
+    ior: float = 1.5                            # dielectric: interior index
+    ext_ior: float = 1.0                        # and exterior
+
+    @property
+    def black(self) -> bool:
+        return self.type != "dielectric" and max(self.reflectance) == 0.0
+
+    @property
+    def delta(self) -> bool:
+        return self.type in ("mirror", "dielectric")
+
+
+@dataclass(frozen=True)
+class Shape:
+    type: str
+    where: str                                  # "file.toml: shape #2 (rectangle)"
+    to_world: tuple[tuple[float, ...], ...]     # 4x4, row-major, applied to points
+    bsdf: Bsdf
+    radiance: tuple[float, float, float] | None = None   # area emitter, on the normal's side
+    flip_normals: bool = False
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)   # sphere, before to_world
+    radius: float = 1.0
+    vertices: tuple[tuple[float, float, float], ...] = ()  # triangles
+    indices: tuple[tuple[int, int, int], ...] = ()
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.array(self.to_world, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class PointLight:
+    where: str
+    position: tuple[float, float, float]
+    intensity: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Camera:
+    origin: tuple[float, float, float]
+    target: tuple[float, float, float]
+    up: tuple[float, float, float]
+    fov: float                                  # degrees, across the smaller image axis
+    width: int
+    height: int
+
+    def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(right, up, forward) unit vectors: the film's column grows along right, its row
+        against up."""
+        f = np.subtract(self.target, self.origin, dtype=np.float64)
+        f /= np.linalg.norm(f)
+        r = np.cross(f, self.up)
+        r /= np.linalg.norm(r)
+        return r, np.cross(r, f), f
+
+    def half_extent(self) -> tuple[float, float]:
+        """Half width and half height of the film at unit distance."""
+        t = math.tan(math.radians(self.fov) / 2)
+        s = min(self.width, self.height)
+        return t * self.width / s, t * self.height / s
+
+    def rays(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unit directions through film positions x in [0, width), y in [0, height) (pixels)."""
+        r, u, f = self.frame()
+        hx, hy = self.half_extent()
+        cx = (2 * np.asarray(x) / self.width - 1) * hx
+        cy = (1 - 2 * np.asarray(y) / self.height) * hy
+        d = cx[..., None] * r + cy[..., None] * u + f
+        return np.broadcast_to(np.asarray(self.origin, float), d.shape), d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    path: Path | None
+    camera: Camera
+    shapes: tuple[Shape, ...]
+    point_lights: tuple[PointLight, ...] = ()
+    description: str = ""
+    text_hash: str = ""                         # of the file's bytes: keys truths and caches
+    where: str = ""
+
+    @property
+    def area_lights(self) -> tuple[Shape, ...]:
+        return tuple(s for s in self.shapes if s.radiance is not None)
+
+    def features(self) -> tuple[str, ...]:
+        """What the kernel must simulate for this scene, and nothing else."""
+        f = set()
+        for s in self.shapes:
+            f.add({"rectangle": "rectangle", "cube": "rectangle", "disk": "disk", "sphere": "sphere",
+                   "triangles": "triangle"}[s.type])
+            f.add(s.bsdf.type)
+            if s.bsdf.two_sided:
+                f.add("two_sided")
+            if s.radiance is not None:
+                f.add("sphere_light" if s.type == "sphere" else "area_light")
+        if self.point_lights:
+            f.add("point_light")
+        return tuple(sorted(f))
+
+    def methods(self) -> tuple[str, ...]:
+        """The methods whose estimate is not identically zero where light is: `path` finds
+        emitters only by hitting them, so it cannot see point lights."""
+        return METHODS if self.area_lights else ("path_nee",)
+
+    def check_method(self, method: str, where: str) -> None:
+        if method not in METHODS:
+            hint = difflib.get_close_matches(str(method), METHODS, n=1)
+            raise CaseError(where, f"unknown method {method!r}",
+                            f"did you mean {hint[0]!r}?" if hint else f"use one of {', '.join(METHODS)}")
+        if method not in self.methods():
+            raise CaseError(where, f"method {method!r} cannot see the lights of scene {self.name!r} (only point "
+                            "lights: BSDF sampling never hits them, so it estimates zero)",
+                            "use method = \"path_nee\", or give the scene an area emitter")
+
+
+def builtin_scenes() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(SCENES_DIR.glob("*.toml"))}
+
+
+def resolve_scene(target: str | Path, where: str = "") -> Scene:
+    """A built-in scene name or a scene file path (relative paths from `base`)."""
+    scenes = builtin_scenes()
+    if str(target) in scenes:
+        return load_scene(scenes[str(target)], name=str(target))
+    path = Path(target)
+    if not path.exists():
+        hint = difflib.get_close_matches(str(target), scenes, n=1)
+        raise CaseError(where or str(target), f"no such scene or scene file {str(target)!r}",
+                        f"did you mean the built-in scene '{hint[0]}'?" if hint else
+                        f"built-in scenes: {', '.join(scenes)}")
+    return load_scene(path)
+
+
+def load_scene(path: Path, name: str | None = None) -> Scene:
+    label = path.name if path.parent == SCENES_DIR else str(path)
+    try:
+        raw = path.read_bytes()
+        data = tomllib.loads(raw.decode("utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise CaseError(label, f"not valid TOML ({e})", "fix the syntax at the line named") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise CaseError(label, f"cannot be read ({e})") from None
+    return parse_scene(data, label, name or path.stem, path, hashlib.sha256(raw).hexdigest()[:24])
+
+
+def parse_scene(data: dict[str, Any], label: str, name: str, path: Path | None = None,
+                text_hash: str = "") -> Scene:
+    _unknown(data, _SCENE_KEYS, label, "a scene holds [camera], [[shape]] and [[emitter]] tables and 'description'")
+    if "camera" not in data or not isinstance(data["camera"], dict):
+        raise CaseError(label, "no [camera] table", "add [camera] with origin, target, up, fov")
+    camera = _camera(data["camera"], f"{label}: camera")
+    shapes_raw = data.get("shape", [])
+    if not isinstance(shapes_raw, list):
+        raise CaseError(label, "'shape' must be a list of tables", "write each shape as [[shape]]")
+    shapes = tuple(_shape(t, label, i) for i, t in enumerate(shapes_raw))
+    lights_raw = data.get("emitter", [])
+    if not isinstance(lights_raw, list):
+        raise CaseError(label, "'emitter' must be a list of tables", "write each emitter as [[emitter]]")
+    lights = tuple(_point(t, f"{label}: emitter #{i + 1}") for i, t in enumerate(lights_raw))
+    if not lights and not any(s.radiance is not None for s in shapes):
+        raise CaseError(label, "the scene has no emitter: every pixel would be black",
+                        "add emitter = { type = \"area\", radiance = [...] } to a shape, or an [[emitter]] point light")
+    if not any(max(s.radiance) > 0 for s in shapes if s.radiance is not None) and \
+            not any(max(p.intensity) > 0 for p in lights):
+        raise CaseError(label, "every emitter has zero radiance or intensity: every pixel would be black",
+                        "give some emitter a positive radiance")
+    return Scene(name, path, camera, shapes, lights, str(data.get("description", "")), text_hash, label)
+
+
+def _unknown(t: dict, allowed: set[str], where: str, fix: str) -> None:
+    for key in t:
+        if key not in allowed:
+            hint = difflib.get_close_matches(key, sorted(allowed), n=1)
+            raise CaseError(f"{where}, field '{key}'" if ":" in where else f"{where}: field '{key}'",
+                            "unknown field", f"did you mean {hint[0]!r}?" if hint else fix)
+
+
+def _vec3(v: Any, where: str, what: str = "a list of 3 numbers") -> tuple[float, float, float]:
+    if not isinstance(v, list) or len(v) != 3 or not all(_is_num(x) for x in v):
+        raise CaseError(where, f"must be {what}, got {v!r}", "write it as [x, y, z]")
+    out = tuple(float(x) for x in v)
+    if not all(math.isfinite(x) for x in out):
+        raise CaseError(where, f"must be finite, got {v!r}")
+    return out  # type: ignore[return-value]
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _rgb(v: Any, where: str) -> tuple[float, float, float]:
+    if _is_num(v):
+        v = [v, v, v]
+    return _vec3(v, where, "an RGB triple [r, g, b] or one number")
+
+
+def _camera(t: dict, where: str) -> Camera:
+    _unknown(t, _CAMERA_KEYS, where, f"camera fields: {', '.join(sorted(_CAMERA_KEYS))}")
+    for k in ("origin", "target", "up", "fov"):
+        if k not in t:
+            raise CaseError(f"{where}, field '{k}'", "required but missing", f"add {k} = ...")
+    origin = _vec3(t["origin"], f"{where}, field 'origin'")
+    target = _vec3(t["target"], f"{where}, field 'target'")
+    up = _vec3(t["up"], f"{where}, field 'up'")
+    f = np.subtract(target, origin)
+    if np.linalg.norm(f) == 0:
+        raise CaseError(f"{where}, field 'target'", "equals the origin: the camera looks nowhere",
+                        "put the target in front of the camera")
+    if np.linalg.norm(up) == 0 or np.linalg.norm(np.cross(f / np.linalg.norm(f), np.asarray(up) / np.linalg.norm(up))) < 1e-6:
+        raise CaseError(f"{where}, field 'up'", f"{list(up)} is parallel to the view direction {list(f)}",
+                        "choose an up vector across the view, e.g. [0, 1, 0] for a camera looking along z")
+    fov = t["fov"]
+    if not _is_num(fov) or not 0 < fov < 180:
+        raise CaseError(f"{where}, field 'fov'", f"must be a number of degrees in (0, 180), got {fov!r}")
+    size = []
+    for k in ("width", "height"):
+        v = t.get(k, 256)
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_PIXELS:
+            raise CaseError(f"{where}, field '{k}'", f"must be a whole number of pixels in [1, {MAX_PIXELS}], got {v!r}")
+        size.append(v)
+    return Camera(origin, target, up, float(fov), size[0], size[1])
+
+
+def _rotation(axis: np.ndarray, degrees: float) -> np.ndarray:
+    a = axis / np.linalg.norm(axis)
+    th = math.radians(degrees)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    R = np.eye(4)
+    R[:3, :3] = np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
+    return R
+
+
+def to_world_matrix(v: Any, where: str) -> np.ndarray:
+    """A 4x4 row-major matrix, or a list of {translate}, {rotate = {axis, angle}}, {scale}
+    composed left to right (Mitsuba's T().translate().rotate().scale(): the last acts first)."""
+    if isinstance(v, list) and len(v) == 4 and all(isinstance(r, list) for r in v):
+        if not all(len(r) == 4 and all(_is_num(x) for x in r) for r in v):
+            raise CaseError(where, "a matrix must be 4 rows of 4 numbers", "write [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]")
+        M = np.array(v, dtype=np.float64)
+    elif isinstance(v, list) and all(isinstance(s, dict) for s in v):
+        M = np.eye(4)
+        for i, step in enumerate(v):
+            w = f"{where}[{i}]"
+            if len(step) != 1 or next(iter(step)) not in ("translate", "rotate", "scale"):
+                raise CaseError(w, f"must be one of {{translate = [...]}}, {{rotate = {{axis, angle}}}}, "
+                                f"{{scale = ...}}, got {step!r}")
+            kind, arg = next(iter(step.items()))
+            S = np.eye(4)
+            if kind == "translate":
+                S[:3, 3] = _vec3(arg, f"{w}.translate")
+            elif kind == "scale":
+                S[:3, :3] = np.diag(_rgb(arg, f"{w}.scale"))
+            else:
+                if not isinstance(arg, dict) or set(arg) != {"axis", "angle"} or not _is_num(arg["angle"]):
+                    raise CaseError(f"{w}.rotate", f"must be {{ axis = [x, y, z], angle = degrees }}, got {arg!r}")
+                axis = np.array(_vec3(arg["axis"], f"{w}.rotate.axis"))
+                if np.linalg.norm(axis) == 0:
+                    raise CaseError(f"{w}.rotate.axis", "is the zero vector", "give the axis a direction")
+                S = _rotation(axis, float(arg["angle"]))
+            M = M @ S
+    else:
+        raise CaseError(where, f"must be a 4x4 matrix or a list of transforms, got {v!r}",
+                        "e.g. to_world = [{ translate = [0, 1, 0] }, { scale = 0.5 }]")
+    if not np.all(np.isfinite(M)) or not np.allclose(M[3], [0, 0, 0, 1]):
+        raise CaseError(where, f"last row must be [0, 0, 0, 1] (an affine map), got {M[3].tolist()}")
+    if abs(np.linalg.det(M[:3, :3])) < 1e-12:
+        raise CaseError(where, "is singular (its 3x3 part has determinant 0): it flattens the shape",
+                        "use a transform with non-zero scale along every axis")
+    return M
+
+
+def _bsdf(v: Any, where: str) -> Bsdf:
+    if v is None:
+        return Bsdf("diffuse")
+    if not isinstance(v, dict) or "type" not in v:
+        raise CaseError(where, f"must be a table with a type, got {v!r}", 'e.g. bsdf = { type = "diffuse", reflectance = 0.5 }')
+    kind = v["type"]
+    if kind not in BSDFS:
+        hint = difflib.get_close_matches(str(kind), BSDFS, n=1)
+        raise CaseError(f"{where}.type", f"unknown BSDF {kind!r}",
+                        f"did you mean {hint[0]!r}?" if hint else f"use one of {', '.join(BSDFS)}")
+    _unknown(v, _BSDF_KEYS[kind], where, f"fields of a {kind} BSDF: {', '.join(sorted(_BSDF_KEYS[kind]))}")
+    if kind == "dielectric":
+        iors = []
+        for k, d in (("ior", 1.5), ("ext_ior", 1.0)):
+            x = v.get(k, d)
+            if not _is_num(x) or not 1.0 <= x <= 4.0:
+                raise CaseError(f"{where}.{k}", f"must be a refractive index in [1, 4], got {x!r}")
+            iors.append(float(x))
+        if iors[0] == iors[1]:
+            raise CaseError(f"{where}.ior", "equals ext_ior: the interface would be invisible", "use a different ior")
+        return Bsdf("dielectric", (1.0, 1.0, 1.0), False, iors[0], iors[1])
+    refl = _rgb(v.get("reflectance", 0.5 if kind == "diffuse" else 1.0), f"{where}.reflectance")
+    if not all(0.0 <= x <= 1.0 for x in refl):
+        raise CaseError(f"{where}.reflectance", f"must be in [0, 1] per channel, got {list(refl)}",
+                        "a reflectance above 1 creates energy; scale it down")
+    two = v.get("two_sided", False)
+    if not isinstance(two, bool):
+        raise CaseError(f"{where}.two_sided", f"must be true or false, got {two!r}")
+    return Bsdf(kind, refl, two)
+
+
+def _shape(t: Any, label: str, i: int) -> Shape:
+    if not isinstance(t, dict):
+        raise CaseError(f"{label}: shape #{i + 1}", "is not a table", "write it as [[shape]]")
+    kind = t.get("type")
+    where = f"{label}: shape #{i + 1}" + (f" ({kind})" if isinstance(kind, str) else "")
+    if kind not in SHAPES:
+        hint = difflib.get_close_matches(str(kind), SHAPES, n=1)
+        raise CaseError(f"{where}, field 'type'", f"unknown shape type {kind!r}",
+                        f"did you mean {hint[0]!r}?" if hint else f"use one of {', '.join(SHAPES)}")
+    allowed = _SHAPE_KEYS - ({"center", "radius"} if kind != "sphere" else set()) \
+        - ({"vertices", "indices"} if kind != "triangles" else set())
+    _unknown(t, allowed, where, f"fields of a {kind}: {', '.join(sorted(allowed))}")
+    M = to_world_matrix(t["to_world"], f"{where}, field 'to_world'") if "to_world" in t else np.eye(4)
+    flip = t.get("flip_normals", False)
+    if not isinstance(flip, bool):
+        raise CaseError(f"{where}, field 'flip_normals'", f"must be true or false, got {flip!r}")
+    bsdf = _bsdf(t.get("bsdf"), f"{where}, field 'bsdf'")
+    radiance = None
+    if "emitter" in t:
+        e = t["emitter"]
+        if not isinstance(e, dict) or e.get("type") != "area":
+            raise CaseError(f"{where}, field 'emitter'", f"must be {{ type = \"area\", radiance = [...] }}, got {e!r}",
+                            "point lights are [[emitter]] tables of their own")
+        _unknown(e, {"type", "radiance"}, f"{where}, field 'emitter'", "an area emitter has type and radiance")
+        if "radiance" not in e:
+            raise CaseError(f"{where}, field 'emitter.radiance'", "required but missing", "add radiance = [r, g, b]")
+        radiance = _rgb(e["radiance"], f"{where}, field 'emitter.radiance'")
+        if min(radiance) < 0:
+            raise CaseError(f"{where}, field 'emitter.radiance'", f"must be >= 0 per channel, got {list(radiance)}",
+                            "radiance is emitted power per area and solid angle: it cannot be negative")
+    kw: dict[str, Any] = {}
+    if kind == "sphere":
+        kw["center"] = _vec3(t.get("center", [0, 0, 0]), f"{where}, field 'center'")
+        r = t.get("radius", 1.0)
+        if not _is_num(r) or not r > 0:
+            raise CaseError(f"{where}, field 'radius'", f"must be a positive number, got {r!r}")
+        kw["radius"] = float(r)
+        A = M[:3, :3]
+        G = A @ A.T
+        if not np.allclose(G, G[0, 0] * np.eye(3), rtol=1e-9, atol=1e-12):
+            raise CaseError(f"{where}, field 'to_world'", "scales a sphere unevenly (an ellipsoid)",
+                            "use a uniform scale, rotations and translations only")
+    if kind == "triangles":
+        verts, idx = t.get("vertices"), t.get("indices")
+        if not isinstance(verts, list) or not verts:
+            raise CaseError(f"{where}, field 'vertices'", "required: a non-empty list of [x, y, z]")
+        vs = tuple(_vec3(v, f"{where}, field 'vertices[{j}]'") for j, v in enumerate(verts))
+        if not isinstance(idx, list) or not idx:
+            raise CaseError(f"{where}, field 'indices'", "required: a non-empty list of [i, j, k]")
+        ids = []
+        for j, tri in enumerate(idx):
+            if not isinstance(tri, list) or len(tri) != 3 or not all(isinstance(k, int) and not isinstance(k, bool)
+                                                                     and 0 <= k < len(vs) for k in tri):
+                raise CaseError(f"{where}, field 'indices[{j}]'", f"must be 3 vertex indices in [0, {len(vs) - 1}], got {tri!r}")
+            a, b, c = (np.array(vs[k]) for k in tri)
+            if np.linalg.norm(np.cross(b - a, c - a)) == 0:
+                raise CaseError(f"{where}, field 'indices[{j}]'", f"triangle {tri} is degenerate (zero area)",
+                                "remove it or fix its vertices")
+            ids.append(tuple(tri))
+        kw["vertices"], kw["indices"] = vs, tuple(ids)
+    return Shape(kind, where, tuple(tuple(float(x) for x in r) for r in M), bsdf, radiance, flip, **kw)
+
+
+def _point(t: Any, where: str) -> PointLight:
+    if not isinstance(t, dict):
+        raise CaseError(where, "is not a table", "write it as [[emitter]]")
+    if t.get("type") != "point":
+        raise CaseError(f"{where}, field 'type'", f"unknown emitter type {t.get('type')!r}",
+                        "[[emitter]] tables are point lights (type = \"point\"); area emitters belong to shapes")
+    _unknown(t, _POINT_KEYS, where, "a point light has type, position and intensity")
+    for k in ("position", "intensity"):
+        if k not in t:
+            raise CaseError(f"{where}, field '{k}'", "required but missing", f"add {k} = [...]")
+    inten = _rgb(t["intensity"], f"{where}, field 'intensity'")
+    if min(inten) < 0:
+        raise CaseError(f"{where}, field 'intensity'", f"must be >= 0 per channel, got {list(inten)}")
+    return PointLight(where, _vec3(t["position"], f"{where}, field 'position'"), inten)
+
+
+# --- geometry the kernel and the quadrature share -------------------------------------------
+
+@dataclass(frozen=True)
+class Primitive:
+    """A planar patch o + u·e1 + v·e2 (kind "rectangle": u, v in [-1, 1]; "disk": u² + v² <= 1;
+    "triangle": u, v >= 0, u + v <= 1) or a sphere (o = centre, radius), with its unit normal
+    on the side that reflects and emits (sign: +1 outward for spheres, -1 flipped)."""
+    kind: str
+    shape: int
+    o: np.ndarray
+    e1: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    e2: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    n: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    radius: float = 0.0
+    sign: float = 1.0
+
+    @property
+    def area(self) -> float:
+        if self.kind == "sphere":
+            return 4 * math.pi * self.radius ** 2
+        c = float(np.linalg.norm(np.cross(self.e1, self.e2)))
+        return {"rectangle": 4 * c, "disk": math.pi * c, "triangle": 0.5 * c}[self.kind]
+
+
+_CUBE_FACES = [  # (centre, e1, e2) with e1 x e2 outward
+    ((1, 0, 0), (0, 1, 0), (0, 0, 1)), ((-1, 0, 0), (0, 0, 1), (0, 1, 0)),
+    ((0, 1, 0), (0, 0, 1), (1, 0, 0)), ((0, -1, 0), (1, 0, 0), (0, 0, 1)),
+    ((0, 0, 1), (1, 0, 0), (0, 1, 0)), ((0, 0, -1), (0, 1, 0), (1, 0, 0)),
+]
+
+
+def primitives(scene: Scene) -> list[Primitive]:
+    out: list[Primitive] = []
+    for i, s in enumerate(scene.shapes):
+        M = s.matrix
+        A, t = M[:3, :3], M[:3, 3]
+
+        def planar(kind: str, o, e1, e2) -> Primitive:
+            o_w = A @ np.asarray(o, float) + t
+            a, b = A @ np.asarray(e1, float), A @ np.asarray(e2, float)
+            # as Mitsuba: rectangle and disk normals transform by the inverse transpose, a mesh's
+            # face normal is the cross product of its transformed edges (they differ for a mirroring
+            # to_world)
+            n = np.linalg.inv(A).T @ np.cross(e1, e2) if kind in ("rectangle", "disk") and s.type != "cube" \
+                else np.cross(a, b)
+            n = n / np.linalg.norm(n) * (-1 if s.flip_normals else 1)
+            return Primitive(kind, i, o_w, a, b, n)
+
+        if s.type in ("rectangle", "disk"):
+            out.append(planar(s.type, (0, 0, 0), (1, 0, 0), (0, 1, 0)))
+        elif s.type == "cube":
+            out += [planar("rectangle", c, a, b) for c, a, b in _CUBE_FACES]
+        elif s.type == "triangles":
+            V = [np.asarray(v) for v in s.vertices]
+            for a, b, c in s.indices:
+                out.append(planar("triangle", V[a], V[b] - V[a], V[c] - V[a]))
+        else:
+            scale = abs(np.linalg.det(A)) ** (1 / 3)
+            out.append(Primitive("sphere", i, A @ np.asarray(s.center) + t, radius=s.radius * scale,
+                                 sign=-1.0 if s.flip_normals else 1.0))
+    return out
