@@ -184,7 +184,7 @@ def load(path: Path, name: str | None = None) -> Suite:
             raise CaseError(f"{label}: case #{i + 1}", "is not a table", "write it as [[case]]")
         if default_trials is not None and "trials" not in table:
             table = {**table, "trials": default_trials}
-        case = _case(table, label, i)
+        case = _case(table, label, i, path.parent)
         if case.id in seen:
             raise CaseError(case.field_where("id"), f"duplicate id {case.id!r}", "give every case its own id")
         seen.add(case.id)
@@ -192,7 +192,7 @@ def load(path: Path, name: str | None = None) -> Suite:
     return Suite(name or path.stem, path, tuple(cases), str(data.get("description", "")))
 
 
-def _case(t: dict[str, Any], label: str, index: int) -> Case:
+def _case(t: dict[str, Any], label: str, index: int, base: Path | None = None) -> Case:
     cid = t.get("id")
     if not isinstance(cid, str) or not cid.strip():
         raise CaseError(f"{label}: case #{index + 1}, field 'id'", f"missing or not a string: {cid!r}",
@@ -203,10 +203,13 @@ def _case(t: dict[str, Any], label: str, index: int) -> Case:
         return f"{where}, field '{name}'"
 
     est = t.get("estimator")
+    if est == "transport":
+        from .transport.cases import transport_case
+        return transport_case(t, where, base)
     if est not in ESTIMATORS:
-        hint = difflib.get_close_matches(str(est), ESTIMATORS, n=1)
+        hint = difflib.get_close_matches(str(est), ESTIMATORS + ("transport",), n=1)
         raise CaseError(at("estimator"), f"unknown estimator {est!r}",
-                        f"did you mean {hint[0]!r}?" if hint else f"use one of {', '.join(ESTIMATORS)}")
+                        f"did you mean {hint[0]!r}?" if hint else f"use one of {', '.join(ESTIMATORS)}, transport")
     allowed = _COMMON | _FIELDS[est]
     for key in t:
         if key not in allowed:

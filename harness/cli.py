@@ -74,6 +74,19 @@ def parser() -> argparse.ArgumentParser:
     ca.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
     ca.add_argument("--html", type=Path, metavar="FILE", help="write the calibration report (and power curves) here")
     sub.add_parser("list", help="list built-in suites and their cases")
+    sub.add_parser("scenes", help="list built-in scenes, their features and the methods that can see them")
+    rd = sub.add_parser("render", help="render a scene to EXR (means and their variances), PNG and JSON")
+    rd.add_argument("scene", metavar="SCENE", help="a built-in scene name or a scene file (.toml)")
+    rd.add_argument("--method", choices=("path", "path_nee"), default="path_nee")
+    rd.add_argument("--mis", choices=("none", "balance", "power"), default="power",
+                    help="how path_nee weighs BSDF and light sampling (default power)")
+    rd.add_argument("--spp", type=_positive_int, default=64, help="samples per pixel (default 64)")
+    rd.add_argument("--seed", type=_seed, default=DEFAULT_SEED, help=f"RNG seed (default {DEFAULT_SEED})")
+    rd.add_argument("--max-depth", type=int, default=-1, help="longest path in segments (default -1: unbounded)")
+    rd.add_argument("--generic", action="store_true", help="the kernel with every feature on (for comparison)")
+    rd.add_argument("--exr", type=Path, metavar="FILE", help="write R, G, B and variance.R/G/B here")
+    rd.add_argument("--png", type=Path, metavar="FILE", help="write a tone-mapped sRGB PNG here")
+    rd.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
     b = sub.add_parser("bench", help="throughput of the kernels against NumPy, in one run")
     b.add_argument("--quick", action="store_true", help="a short smoke run")
     b.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
@@ -94,6 +107,10 @@ def main(argv: list[str] | None = None) -> int:
             return _calibrate(args)
         if args.command == "list":
             return _list()
+        if args.command == "scenes":
+            return _scenes()
+        if args.command == "render":
+            return _render(args)
         if args.command == "bench":
             from .bench import main as bench_main
             return bench_main(quick=args.quick, json_path=args.json, html_path=args.html)
@@ -171,4 +188,23 @@ def _list() -> int:
         print(f"{name}: {suite.description}")
         for c in suite.cases:
             print(f"  {c.id:32s} {c.estimator:16s} {c.description}")
+    return 0
+
+
+def _scenes() -> int:
+    from .transport.scene import builtin_scenes, load_scene
+    for name, path in builtin_scenes().items():
+        sc = load_scene(path, name=name)
+        print(f"{name}: {sc.camera.width}x{sc.camera.height}, features {', '.join(sc.features())}; "
+              f"methods {', '.join(sc.methods())}\n  {sc.description}")
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    from .transport.render import render
+    out = render(args.scene, method=args.method, mis=args.mis, spp=args.spp, seed=args.seed,
+                 max_depth=args.max_depth, exr=args.exr, png=args.png, json_path=args.json, generic=args.generic)
+    print(f"{out['scene']}: {out['width']}x{out['height']} at {out['spp']} spp, {out['method']}"
+          f" ({out['mis']}), {out['seconds']:.2f} s, {out['paths_per_second'] / 1e6:.2f} M paths/s; mean "
+          + " ".join(f"{x:.6g}" for x in out["image_mean"]))
     return 0

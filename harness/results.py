@@ -107,10 +107,13 @@ def _efficiency(variance: float | None, trials_per_second: float) -> float | Non
     return trials_per_second / variance if variance > 0 else math.inf
 
 
-def run_json(verdicts: list[CaseVerdict], *, seed: int, alpha: float, device: dict[str, str],
+def run_json(verdicts: list, *, seed: int, alpha: float, device: dict[str, str],
              command: list[str], targets: list[str], seconds: float) -> dict[str, Any]:
+    from .transport.results import case_json as transport_json
+    from .transport.verdicts import TransportVerdict
     m = family_size(verdicts)
-    cases = [case_json(v, alpha, m) for v in verdicts]
+    cases = [transport_json(v, alpha, m) if isinstance(v, TransportVerdict) else case_json(v, alpha, m)
+             for v in verdicts]
     return {
         "schema": SCHEMA,
         "harness": {"version": __version__, "seed": seed, "alpha": alpha, "family_size": m,

@@ -39,7 +39,8 @@ def load(targets: list[str]) -> list[Case]:
                 raise CaseError(case.field_where("id"), f"id {case.id!r} also appears in {seen[case.id]}",
                                 "case ids must be unique within a run (they key the random streams)")
             seen[case.id] = case.where
-            check_theory(case)
+            if not is_transport(case):
+                check_theory(case)
             out.append(case)
     for c in out:
         if c.agrees_with and c.agrees_with not in seen:
@@ -48,9 +49,52 @@ def load(targets: list[str]) -> list[Case]:
     return out
 
 
+def is_transport(case) -> bool:
+    return case.estimator == "transport"
+
+
 def with_truths(cases: list[Case]) -> list[Prepared]:
-    """Cases with their truths (cached across runs under the harness cache directory)."""
-    return [Prepared(c, derive_cached(c, CACHE_DIR)) for c in cases]
+    """Cases with their truths (cached across runs under the harness cache directory); a
+    transport case's is its per-pixel image truth, or None where it is checked by agreement."""
+    out = []
+    for c in cases:
+        if is_transport(c):
+            from .transport.run import image_truth
+            out.append(Prepared(c, image_truth(c.scene)))
+        else:
+            out.append(Prepared(c, derive_cached(c, CACHE_DIR)))
+    checked = {c.agrees_with for c in cases if c.agrees_with} | {c.id for c in cases if c.agrees_with}
+    for p in out:
+        if is_transport(p.case) and p.truth is None and p.case.id not in checked:
+            raise CaseError(p.case.where, f"scene {p.case.scene.name!r} has no truth the harness can derive, and "
+                            "no case agrees with this one: nothing would check it",
+                            "add agrees_with = \"<another case of the same scene>\" (a different method, say)")
+    return out
+
+
+def examine_case(device: Device, p: Prepared, n: int, seed: int, progress=None):
+    """Run and examine one prepared case of any family."""
+    if is_transport(p.case):
+        from .transport.run import run_transport_case
+        from .transport.verdicts import examine_transport
+        return examine_transport(run_transport_case(device, p.case, seed, progress=progress, truth=p.truth))
+    return examine(run_case(device, p.case, p.truth, round_trials(n), seed, progress=progress))
+
+
+def build_all(device: Device, cases: list) -> None:
+    """Every program the cases need, built in parallel (PoCL compiles release the GIL)."""
+    from .transport.kernel import kernel_spec
+    device.build_all([c for c in cases if not is_transport(c)])
+    specs = {kernel_spec(c.scene, c.spec): c.where for c in cases if is_transport(c)}
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        for f in [ex.submit(device.build, s, w) for s, w in specs.items()]:
+            f.result()
+
+
+def decide_all(verdicts: list, alpha: float) -> list:
+    """Agreement checks of every family, then Holm over every p-valued check of the run."""
+    from .transport.verdicts import add_transport_agreement
+    return decide(add_transport_agreement(add_agreement(verdicts)), alpha)
 
 
 def prepare(targets: list[str]) -> list[Prepared]:
@@ -65,16 +109,17 @@ def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SE
     device = device or Device()
     # builds (PoCL threads, two at a time: two cores) while the truths are derived
     with ThreadPoolExecutor(max_workers=1) as ex:
-        builds = ex.submit(device.build_all, cases)
+        builds = ex.submit(build_all, device, cases)
         prepared = with_truths(cases)
         builds.result()
     verdicts = []
     for i, p in enumerate(prepared):
-        n = trials or p.case.trials or auto_trials(p.truth, alpha / max(1, 2 * len(prepared)))
+        n = 0 if is_transport(p.case) else \
+            trials or p.case.trials or auto_trials(p.truth, alpha / max(1, 2 * len(prepared)))
         label = f"[{i + 1}/{len(prepared)}] {p.case.id}"
         cb = (lambda f, label=label: progress(f"{label} {100 * f:3.0f}%")) if progress else None
-        verdicts.append(examine(run_case(device, p.case, p.truth, round_trials(n), seed, progress=cb)))
-    verdicts = decide(add_agreement(verdicts), alpha)
+        verdicts.append(examine_case(device, p, n, seed, cb))
+    verdicts = decide_all(verdicts, alpha)
     return results.run_json(verdicts, seed=seed, alpha=alpha, device=device.info,
                             command=command or ["python", "-m", "harness", *sys.argv[1:]],
                             targets=targets, seconds=time.perf_counter() - t0)

@@ -27,15 +27,9 @@ class Check:
     adjusted_p: float | None = None   # Holm-adjusted over the run
 
 
-@dataclass(frozen=True)
-class CaseVerdict:
-    run: CaseRun
-    total: Moments
-    bias: BiasTest
-    variance: VarianceTest
-    tail: TailDiagnostic
-    checks: tuple[Check, ...] = field(default_factory=tuple)
-    walk: dict | None = None
+class VerdictMixin:
+    """A case's verdict from its checks (`self.checks`, `self.run.case.expect`): shared by
+    every family's verdict."""
 
     @property
     def failed(self) -> bool:
@@ -53,6 +47,17 @@ class CaseVerdict:
         if self.run.case.expect == "fail" and not self.failed:
             return ["expected to fail (expect = \"fail\"), but every check passed"]
         return [f"{c.name}: {c.reason}" for c in self.checks if c.outcome == "fail"]
+
+
+@dataclass(frozen=True)
+class CaseVerdict(VerdictMixin):
+    run: CaseRun
+    total: Moments
+    bias: BiasTest
+    variance: VarianceTest
+    tail: TailDiagnostic
+    checks: tuple[Check, ...] = field(default_factory=tuple)
+    walk: dict | None = None
 
 
 def _infinite(v: float | None) -> bool:
@@ -134,7 +139,7 @@ def add_agreement(verdicts: list[CaseVerdict]) -> list[CaseVerdict]:
     by_id = {v.run.case.id: v for v in verdicts}
     out = []
     for v in verdicts:
-        other = v.run.case.agrees_with
+        other = v.run.case.agrees_with if isinstance(v, CaseVerdict) else ""
         if other:
             a, b = v.bias, by_id[other].bias
             se = math.hypot(a.std_error, b.std_error)

@@ -83,23 +83,62 @@
 /* light record: prim index (-1: point light), position (3), intensity (3) */
 #define LIGHT_WORDS 8
 
+/* Planar primitives come first (indices 0 .. N_PLANAR - 1) and are also stored field by field,
+ * padded to N_PLANAR_PAD (a multiple of VW) with patches that are never hit: one ray is tested
+ * against VW of them at once (AVX-512: 16), which is where a path spends its time. */
+#define F_OX 0
+#define F_NX 3
+#define F_A1 6
+#define F_A2 9
+#define F_KIND 12
+#define PLANAR_FIELDS 13
+
 #if SCENE_IN_BUFFER
 #define SCENE_PARAM , __global const float *scene
 #define SCENE_ARG , scene
 #define N_PRIMS_ ((int)scene[0])
 #define N_LIGHTS_ ((int)scene[1])
-#define PRIM(i, w) scene[2 + (i) * PRIM_WORDS + (w)]
-#define LIGHT(i, w) scene[2 + N_PRIMS_ * PRIM_WORDS + (i) * LIGHT_WORDS + (w)]
+#define N_PLANAR_PAD_ ((int)scene[2])
+#define N_PLANAR_ ((int)scene[3])
+#define PRIM(i, w) scene[4 + (i) * PRIM_WORDS + (w)]
+#define LIGHT(i, w) scene[4 + N_PRIMS_ * PRIM_WORDS + (i) * LIGHT_WORDS + (w)]
+#define PLANAR_F(f) (scene + 4 + N_PRIMS_ * PRIM_WORDS + N_LIGHTS_ * LIGHT_WORDS + (f) * N_PLANAR_PAD_)
 #else
 #define SCENE_PARAM
 #define SCENE_ARG
 #define N_PRIMS_ N_PRIMS
 #define N_LIGHTS_ N_LIGHTS
+#define N_PLANAR_PAD_ N_PLANAR_PAD
+#define N_PLANAR_ N_PLANAR
 #define PRIM(i, w) PRIMS[(i) * PRIM_WORDS + (w)]
 #define LIGHT(i, w) LIGHTS[(i) * LIGHT_WORDS + (w)]
+#define PLANAR_F(f) (PLANAR + (f) * N_PLANAR_PAD)
 #endif
 #define PRIM3(i, w) ((float3)(PRIM(i, w), PRIM(i, (w) + 1), PRIM(i, (w) + 2)))
 #define LIGHT3(i, w) ((float3)(LIGHT(i, w), LIGHT(i, (w) + 1), LIGHT(i, (w) + 2)))
+
+#ifndef VW
+#define VW 16
+#endif
+#ifndef PRIM_SIMD
+#define PRIM_SIMD 1
+#endif
+#define floatw MCH_PASTE(float, VW)
+#define intw MCH_PASTE(int, VW)
+#define VLOADW(p) MCH_PASTE(vload, VW)(0, p)
+#if VW == 4
+#define IOTA_W ((int4)(0, 1, 2, 3))
+#elif VW == 8
+#define IOTA_W ((int8)(0, 1, 2, 3, 4, 5, 6, 7))
+#else
+#define IOTA_W ((int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15))
+#endif
+#define HW2(op, v) op((v).s0, (v).s1)
+#define HW4(op, v) HW2(op, op((v).lo, (v).hi))
+#define HW8(op, v) HW4(op, op((v).lo, (v).hi))
+#define HW16(op, v) HW8(op, op((v).lo, (v).hi))
+#define HREDUCE(op, v) MCH_PASTE(HW, VW)(op, v)
+#define HOR(a, b) ((a) | (b))
 
 #define INV_PI 0.31830988618379067f
 #define PI_F 3.14159265358979323f
@@ -110,53 +149,112 @@ static inline float rnd(rng_t *r) { return next_uniform(r); }
 
 typedef struct { float t; int prim; } hit_t;
 
+/* t of the ray against VW planar primitives from j, +inf where missed (or j + lane == skip) */
+static inline floatw planar_t(int j, float3 o, float3 d, float tmax, int skip SCENE_PARAM) {
+  floatw nx = VLOADW(PLANAR_F(F_NX) + j), ny = VLOADW(PLANAR_F(F_NX + 1) + j), nz = VLOADW(PLANAR_F(F_NX + 2) + j);
+  floatw wx = VLOADW(PLANAR_F(F_OX) + j) - o.x, wy = VLOADW(PLANAR_F(F_OX + 1) + j) - o.y,
+         wz = VLOADW(PLANAR_F(F_OX + 2) + j) - o.z;
+  floatw t = (wx * nx + wy * ny + wz * nz) / (d.x * nx + d.y * ny + d.z * nz);
+  floatw qx = t * d.x - wx, qy = t * d.y - wy, qz = t * d.z - wz;     /* hit point - patch origin */
+  floatw u = qx * VLOADW(PLANAR_F(F_A1) + j) + qy * VLOADW(PLANAR_F(F_A1 + 1) + j) + qz * VLOADW(PLANAR_F(F_A1 + 2) + j);
+  floatw v = qx * VLOADW(PLANAR_F(F_A2) + j) + qy * VLOADW(PLANAR_F(F_A2 + 1) + j) + qz * VLOADW(PLANAR_F(F_A2 + 2) + j);
+  floatw kind = VLOADW(PLANAR_F(F_KIND) + j);
+  intw in = (intw)(0);
+#if HAS_RECTANGLE
+  in |= (kind == (floatw)(K_RECTANGLE)) & (fabs(u) <= 1.0f) & (fabs(v) <= 1.0f);
+#endif
+#if HAS_DISK
+  in |= (kind == (floatw)(K_DISK)) & (u * u + v * v <= 1.0f);
+#endif
+#if HAS_TRIANGLE
+  in |= (kind == (floatw)(K_TRIANGLE)) & (u >= 0.0f) & (v >= 0.0f) & (u + v <= 1.0f);
+#endif
+  in &= (t > 0.0f) & (t < tmax) & (IOTA_W + j != skip);
+  return select((floatw)(INFINITY), t, in);
+}
+
+/* the same test one primitive at a time, from the record (PRIM_SIMD = 0: few planar patches) */
+static inline float planar_t1(int i, float3 o, float3 d SCENE_PARAM) {
+  float3 n = PRIM3(i, W_N);
+  float t = dot(PRIM3(i, W_O) - o, n) / dot(d, n);
+  float3 q = o + t * d - PRIM3(i, W_O);
+  float u = dot(q, PRIM3(i, W_A1)), v = dot(q, PRIM3(i, W_A2));
+  int kind = (int)PRIM(i, W_KIND);
+  bool in = false;
+#if HAS_RECTANGLE
+  in |= kind == K_RECTANGLE && fabs(u) <= 1.0f && fabs(v) <= 1.0f;
+#endif
+#if HAS_DISK
+  in |= kind == K_DISK && u * u + v * v <= 1.0f;
+#endif
+#if HAS_TRIANGLE
+  in |= kind == K_TRIANGLE && u >= 0.0f && v >= 0.0f && u + v <= 1.0f;
+#endif
+  return in && t > 0.0f ? t : INFINITY;
+}
+
+#if HAS_SPHERE
+static inline float sphere_t(int i, float3 o, float3 d SCENE_PARAM) {
+  float3 oc = o - PRIM3(i, W_O);
+  float r = PRIM(i, W_RADIUS);
+  float b = dot(oc, d), c = dot(oc, oc) - r * r;
+  float disc = b * b - c;
+  if (!(disc > 0.0f)) return INFINITY;
+  float s = sqrt(disc);
+  float t = -b - s;
+  return t > 0.0f ? t : (-b + s > 0.0f ? -b + s : INFINITY);
+}
+#endif
+
 /* the nearest hit in (0, tmax) on any primitive but `skip`, prim = -1 if none */
 static inline hit_t intersect(float3 o, float3 d, float tmax, int skip SCENE_PARAM) {
   hit_t h; h.t = tmax; h.prim = -1;
-  for (int i = 0; i < N_PRIMS_; ++i) {
-    if (i == skip) continue;
-    int kind = (int)PRIM(i, W_KIND);
-#if HAS_SPHERE
-    if (kind == K_SPHERE) {
-      float3 oc = o - PRIM3(i, W_O);
-      float r = PRIM(i, W_RADIUS);
-      float b = dot(oc, d), c = dot(oc, oc) - r * r;
-      float disc = b * b - c;
-      if (disc > 0.0f) {
-        float s = sqrt(disc);
-        float t = -b - s;
-        if (t <= 0.0f) t = -b + s;
-        if (t > 0.0f && t < h.t) { h.t = t; h.prim = i; }
-      }
-      continue;
-    }
-#endif
-    float3 n = PRIM3(i, W_N);
-    float dn = dot(d, n);
-    if (dn == 0.0f) continue;
-    float t = dot(PRIM3(i, W_O) - o, n) / dn;
-    if (!(t > 0.0f && t < h.t)) continue;
-    float3 q = o + t * d - PRIM3(i, W_O);
-    float u = dot(q, PRIM3(i, W_A1)), v = dot(q, PRIM3(i, W_A2));
-    bool in = false;
-#if HAS_RECTANGLE
-    if (kind == K_RECTANGLE) in = fabs(u) <= 1.0f && fabs(v) <= 1.0f;
-#endif
-#if HAS_DISK
-    if (kind == K_DISK) in = u * u + v * v <= 1.0f;
-#endif
-#if HAS_TRIANGLE
-    if (kind == K_TRIANGLE) in = u >= 0.0f && v >= 0.0f && u + v <= 1.0f;
-#endif
-    if (in) { h.t = t; h.prim = i; }
+  floatw best = (floatw)(INFINITY);
+  intw which = (intw)(-1);
+#if PRIM_SIMD
+  for (int j = 0; j < N_PLANAR_PAD_; j += VW) {
+    floatw t = planar_t(j, o, d, tmax, skip SCENE_ARG);
+    which = select(which, IOTA_W + j, t < best);
+    best = fmin(best, t);
   }
+  if (N_PLANAR_PAD_ > 0) {
+    float m = HREDUCE(fmin, best);
+    if (m < h.t) { h.t = m; h.prim = HREDUCE(min, select((intw)(INT_MAX), which, best == (floatw)(m))); }
+  }
+#else
+  for (int i = 0; i < N_PLANAR_; ++i) {
+    float t = i == skip ? INFINITY : planar_t1(i, o, d SCENE_ARG);
+    if (t < h.t) { h.t = t; h.prim = i; }
+  }
+#endif
+#if HAS_SPHERE
+  for (int i = N_PLANAR_; i < N_PRIMS_; ++i) {
+    if (i == skip) continue;
+    float t = sphere_t(i, o, d SCENE_ARG);
+    if (t < h.t) { h.t = t; h.prim = i; }
+  }
+#endif
   return h;
 }
 
 /* whether anything but the light primitive `light` lies between o and o + dist·d: a light
  * cannot shadow its own sampled point (planes, and spheres seen from inside or by their cap) */
 static inline bool occluded(float3 o, float3 d, float dist, int light SCENE_PARAM) {
-  return intersect(o, d, dist * (1.0f - SHADOW_EPS), light SCENE_ARG).prim >= 0;
+  float tmax = dist * (1.0f - SHADOW_EPS);
+#if PRIM_SIMD
+  for (int j = 0; j < N_PLANAR_PAD_; j += VW) {
+    floatw t = planar_t(j, o, d, tmax, light SCENE_ARG);
+    if (HREDUCE(HOR, t < (floatw)(INFINITY))) return true;
+  }
+#else
+  for (int i = 0; i < N_PLANAR_; ++i)
+    if (i != light && planar_t1(i, o, d SCENE_ARG) < tmax) return true;
+#endif
+#if HAS_SPHERE
+  for (int i = N_PLANAR_; i < N_PRIMS_; ++i)
+    if (i != light && sphere_t(i, o, d SCENE_ARG) < tmax) return true;
+#endif
+  return false;
 }
 
 /* the oriented normal at p on primitive i: the side that reflects and emits */
@@ -199,7 +297,8 @@ static inline float sphere_cone_cos(int i, float3 p SCENE_PARAM) {
   float3 w = PRIM3(i, W_O) - p;
   float r = PRIM(i, W_RADIUS);
   float d2 = dot(w, w);
-  return d2 > r * r ? sqrt(fmax(0.0f, 1.0f - r * r / d2)) : -2.0f;   /* -2: p inside */
+  /* -2: p inside, or on the sphere itself (a point of the furnace's wall): sampled by area */
+  return d2 > r * r * (1.0f + 1e-4f) ? sqrt(fmax(0.0f, 1.0f - r * r / d2)) : -2.0f;
 }
 #endif
 

@@ -99,17 +99,22 @@ def render(result: dict[str, Any]) -> str:
     env.filters["secs"] = _seconds
     env.filters["slug"] = _slug
     env.filters["shell"] = shlex.join
-    run_order = result["cases"]
+    every = result["cases"]
+    failures = [{"case": c, "reason": _first_reason(c)}
+                for c in sorted(every, key=lambda c: c["verdict"] != "fail") if c["verdict"] == "fail"]
+    transport = [c for c in every if c.get("family") == "transport"]
+    run_order = [c for c in every if c.get("family") != "transport"]
     cases = sorted(run_order, key=lambda c: c["verdict"] != "fail")
-    failures = [{"case": c, "reason": _first_reason(c)} for c in cases if c["verdict"] == "fail"]
+    tgroups, tsingles = _groups(transport)
     per_case = {c["id"]: {"convergence": plots.convergence(c, f"conv-{_slug(c['id'])}"),
                           "mis": plots.mis(c, f"mis-{_slug(c['id'])}"),
                           "walk": plots.walk_lengths(c, f"walk-{_slug(c['id'])}")} for c in run_order}
     groups, singles = _groups(run_order)
-    pvalues = [k for c in run_order for k in c["checks"] if k.get("p_value") is not None]
+    pvalues = [k for c in every for k in c["checks"] if k.get("p_value") is not None]
     css = (TEMPLATES / "report.css").read_text(encoding="utf-8")
     return env.get_template("report.html.j2").render(
         r=result, h=result["harness"], s=result["summary"], cases=cases, failures=failures,
         plots=per_case, groups=groups, singles=singles,
-        calibration_svg=plots.calibration(run_order, "calibration"), pvalue_count=len(pvalues),
+        calibration_svg=plots.calibration(every, "calibration"), pvalue_count=len(pvalues),
+        transport=sorted(transport, key=lambda c: c["verdict"] != "fail"), tgroups=tgroups, tsingles=tsingles,
         mis_cases=[c for c in run_order if per_case[c["id"]]["mis"]], css=css)

@@ -1,0 +1,116 @@
+"""Images in and out: EXR through OpenImageIO (means in R, G, B and their squared standard
+errors in variance.R, variance.G, variance.B), tone-mapped sRGB PNG for people, and PNG
+data URIs so a report stays one file. Files are written beside the target and renamed into
+place, so an interrupted run never leaves half an image."""
+from __future__ import annotations
+
+import base64
+import io
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import HarnessError
+
+EXR_CHANNELS = ("R", "G", "B", "variance.R", "variance.G", "variance.B")
+
+
+def _oiio():
+    try:
+        import OpenImageIO as oiio
+    except ImportError:
+        raise HarnessError("writing EXR needs OpenImageIO: pip install OpenImageIO (./setup.sh installs it)") from None
+    return oiio
+
+
+def _atomic(path: Path, write) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def write_exr(path: Path, mean: np.ndarray, sem2: np.ndarray, attributes: dict) -> None:
+    """mean, sem2: (H, W, 3). Attributes: ints stay ints, everything else becomes a string."""
+    oiio = _oiio()
+    H, W = mean.shape[:2]
+    pixels = np.concatenate([mean, sem2], axis=-1).astype(np.float32)
+    spec = oiio.ImageSpec(W, H, 6, oiio.FLOAT)
+    spec.channelnames = EXR_CHANNELS
+    spec.attribute("compression", "zip")
+    for k, v in attributes.items():
+        spec.attribute(k, int(v) if isinstance(v, (int, np.integer)) and not isinstance(v, bool) else str(v))
+
+    def write(tmp: str) -> None:
+        out = oiio.ImageOutput.create(tmp)
+        if out is None or not out.open(tmp, spec):
+            raise HarnessError(f"{path}: cannot write EXR ({oiio.geterror()})")
+        ok = out.write_image(pixels)
+        out.close()
+        if not ok:
+            raise HarnessError(f"{path}: cannot write EXR ({out.geterror()})")
+    _atomic(path, write)
+
+
+def read_exr(path: Path) -> tuple[np.ndarray, dict]:
+    """(pixels (H, W, channels), {channel names, attributes})."""
+    oiio = _oiio()
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise HarnessError(f"{path}: cannot read the image ({oiio.geterror()})")
+    spec = inp.spec()
+    px = inp.read_image(oiio.FLOAT)
+    inp.close()
+    attrs = {a.name: a.value for a in spec.extra_attribs}
+    return np.asarray(px), {"channels": tuple(spec.channelnames), **attrs}
+
+
+def srgb(linear: np.ndarray, exposure: float | None = None) -> np.ndarray:
+    """8-bit sRGB: scaled so the 99.5th percentile is white (or by 2^exposure), clipped."""
+    x = np.nan_to_num(np.asarray(linear, dtype=np.float64), nan=0.0, posinf=0.0)
+    scale = 2.0 ** exposure if exposure is not None else 1.0 / max(float(np.quantile(x, 0.995)), 1e-12)
+    x = np.clip(x * scale, 0, 1)
+    x = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return np.round(x * 255).astype(np.uint8)
+
+
+def png_bytes(rgb8: np.ndarray, scale: int = 1) -> bytes:
+    """PNG of an 8-bit (H, W, 3) image, each pixel repeated scale×scale (crisp small images)."""
+    from matplotlib import image
+    if scale > 1:
+        rgb8 = np.repeat(np.repeat(rgb8, scale, axis=0), scale, axis=1)
+    buf = io.BytesIO()
+    image.imsave(buf, rgb8, format="png", pil_kwargs={"optimize": True})
+    return buf.getvalue()
+
+
+def write_png(path: Path, linear: np.ndarray) -> None:
+    data = png_bytes(srgb(linear))
+    _atomic(path, lambda tmp: Path(tmp).write_bytes(data))
+
+
+def data_uri(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+
+
+def z_map(z: np.ndarray, side: int) -> np.ndarray:
+    """Blocks' z (by, bx, 3) -> an 8-bit image: the channel with the largest |z| per block,
+    blue for negative, red for positive, white at 0, saturated at |z| = 5."""
+    idx = np.argmax(np.abs(z), axis=-1)
+    zz = np.take_along_axis(z, idx[..., None], axis=-1)[..., 0]
+    t = np.clip(np.abs(zz) / 5.0, 0, 1)[..., None]
+    hot, cold, white = np.array([178, 24, 43]), np.array([33, 102, 172]), np.array([247, 247, 247])
+    rgb = np.where(zz[..., None] >= 0, white + t * (hot - white), white + t * (cold - white))
+    rgb = np.repeat(np.repeat(rgb, side, axis=0), side, axis=1)
+    return rgb.astype(np.uint8)

@@ -1,0 +1,171 @@
+"""Statistics on images (no OpenCL): per-pixel means and their squared standard errors,
+blocks of pixels sized so that block means are near-normal, z tests of blocks against a
+truth and Welch tests against another render, with Holm over blocks and channels.
+
+A block's mean is the average of its pixels' means; its variance, the sum of their squared
+standard errors over B². With N samples in a block, the block mean's skewness is the
+samples' γ/√N, so the block side is the smallest power of two with |γ|/√N <= SKEW_TARGET
+and at least MIN_BLOCK_SAMPLES samples (so its variance estimate is itself accurate).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..statistics import POWER, holm, norm_ppf
+from scipy import special
+
+SKEW_TARGET = 0.1          # skewness of a block mean: the normal approximation's error is ~γ/6 in p
+MIN_BLOCK_SAMPLES = 4096   # samples per block: the block variance to ±2 %
+CHANNELS = ("R", "G", "B")
+
+
+@dataclass(frozen=True)
+class ImageMoments:
+    """Per pixel and channel: the mean of the samples, its squared standard error, and the
+    samples' skewness (NaN where undefined)."""
+    mean: np.ndarray        # (H, W, 3)
+    sem2: np.ndarray        # (H, W, 3): the variance of the mean, not of one sample
+    skewness: np.ndarray    # (H, W, 3)
+    n: np.ndarray           # (H, W) samples
+
+    @classmethod
+    def from_sums(cls, s1: np.ndarray, s2: np.ndarray, s3: np.ndarray, n: np.ndarray) -> "ImageMoments":
+        nn = np.maximum(n, 1)[..., None].astype(np.float64)
+        mean = s1 / nn
+        m2 = np.maximum(s2 / nn - mean * mean, 0.0)
+        m3 = s3 / nn - 3 * mean * s2 / nn + 2 * mean ** 3
+        var = m2 * nn / np.maximum(nn - 1, 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            skew = np.where(m2 > 0, m3 / m2 ** 1.5, np.nan)
+        return cls(mean, var / nn, skew, n)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.mean.shape[:2]
+
+
+def block_side(m: ImageMoments) -> int:
+    """The smallest power-of-two block side whose block means are near-normal (module doc);
+    the skewness is a high quantile over pixels, so most blocks are better than the target."""
+    spp = float(np.median(m.n))
+    sk = np.abs(m.skewness[np.isfinite(m.skewness)])
+    gamma = float(np.quantile(sk, 0.9)) if sk.size else 0.0
+    need = max(MIN_BLOCK_SAMPLES, (gamma / SKEW_TARGET) ** 2)
+    side, top = 1, max(m.shape)
+    while side * side * spp < need and side < top:
+        side *= 2
+    return side
+
+
+def block_sums(a: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sums of a (H, W, ...) over side×side blocks (partial blocks at the right and bottom
+    edges), and the pixel count of each block."""
+    H, W = a.shape[:2]
+    by, bx = math.ceil(H / side), math.ceil(W / side)
+    pad = np.zeros((by * side, bx * side) + a.shape[2:])
+    pad[:H, :W] = a
+    s = pad.reshape(by, side, bx, side, *a.shape[2:]).sum(axis=(1, 3))
+    cnt = np.zeros((by * side, bx * side))
+    cnt[:H, :W] = 1
+    return s, cnt.reshape(by, side, bx, side).sum(axis=(1, 3))
+
+
+def _two_sided(excess: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = np.where(var > 0, excess / np.sqrt(var), np.where(excess == 0, 0.0, np.sign(excess) * np.inf))
+    return z, 2 * special.ndtr(-np.abs(z))
+
+
+@dataclass(frozen=True)
+class ImageTest:
+    """Blocks of one image tested against a truth or a second render."""
+    against: str                 # "truth" or the other case's id
+    side: int                    # block side in pixels
+    z: np.ndarray                # (by, bx, 3) signed
+    p: np.ndarray                # (by, bx, 3) raw two-sided
+    adjusted: np.ndarray         # Holm over blocks and channels
+    block_se: np.ndarray         # (by, bx, 3) standard error of each block mean
+    block_reference: np.ndarray  # (by, bx, 3) the truth's (or other render's) block mean
+    image_z: np.ndarray          # (3,) the whole image's mean, per channel
+    image_p: np.ndarray
+
+    @property
+    def blocks(self) -> int:
+        return int(self.p[..., 0].size)
+
+    @property
+    def p_value(self) -> float:
+        """Holm's smallest adjusted p over blocks and channels: the p-value of 'no block differs'."""
+        return float(self.adjusted.min()) if self.adjusted.size else 1.0
+
+    @property
+    def image_p_value(self) -> float:
+        return float(min(1.0, 3 * self.image_p.min()))
+
+    def rejected_fraction(self, alpha: float) -> float:
+        return float((self.adjusted.min(axis=-1) <= alpha).mean())
+
+    def detectable_bias(self, alpha: float, power: float = POWER) -> tuple[float, float]:
+        """The bias per pixel, uniform over one block, that the block test finds with the given
+        power at family-wise alpha (Bonferroni over blocks and channels): median over blocks,
+        absolute and relative to the reference's block mean."""
+        q = norm_ppf(1 - alpha / (2 * self.p.size)) + norm_ppf(power)
+        d = q * self.block_se
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rel = d / np.abs(self.block_reference)
+        rel = rel[np.isfinite(rel)]
+        return float(np.median(d)), float(np.median(rel)) if rel.size else math.nan
+
+    def summary(self) -> str:
+        worst = np.unravel_index(int(np.argmin(self.p)), self.p.shape)
+        return (f"{self.blocks} blocks of {self.side}×{self.side} px against {self.against}: worst block "
+                f"(row {worst[0]}, col {worst[1]}, {CHANNELS[worst[2]]}) z = {self.z[worst]:+.2f}, "
+                f"Holm p = {self.p_value:.3g}; whole image z = "
+                + "/".join(f"{x:+.2f}" for x in self.image_z))
+
+
+def _finish(against: str, side: int, diff: np.ndarray, var: np.ndarray, ref: np.ndarray,
+            tol: np.ndarray, img: tuple[np.ndarray, np.ndarray, np.ndarray]) -> ImageTest:
+    excess = np.sign(diff) * np.maximum(0.0, np.abs(diff) - tol)
+    z, p = _two_sided(excess, var)
+    _, adj = holm(p.ravel().tolist(), 0.05)
+    d, v, t = img
+    iz, ip = _two_sided(np.sign(d) * np.maximum(0.0, np.abs(d) - t), v)
+    return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(var), ref, iz, ip)
+
+
+def test_against_truth(m: ImageMoments, truth: np.ndarray, truth_error: np.ndarray, resolution: float,
+                       side: int | None = None) -> ImageTest:
+    """Block means against the truth's block means. Differences below the truth's own error
+    plus `resolution` (relative: float arithmetic) are not tested."""
+    side = side or block_side(m)
+    s, cnt = block_sums(m.mean - truth, side)
+    v, _ = block_sums(m.sem2, side)
+    tb, _ = block_sums(truth, side)
+    eb, _ = block_sums(truth_error, side)
+    c = cnt[..., None]
+    tol = eb / c + resolution * np.abs(tb / c)
+    P = m.mean[..., 0].size
+    img = ((m.mean - truth).sum(axis=(0, 1)) / P, m.sem2.sum(axis=(0, 1)) / P ** 2,
+           truth_error.sum(axis=(0, 1)) / P + resolution * np.abs(truth.sum(axis=(0, 1)) / P))
+    return _finish("truth", side, s / c, v / c ** 2, tb / c, tol, img)
+
+
+def test_against_render(a: ImageMoments, b: ImageMoments, other: str, resolution: float,
+                        side: int | None = None) -> ImageTest:
+    """Welch's test of block means of two independent renders of the same scene (the
+    block variance has thousands of degrees of freedom, so its z is normal)."""
+    if a.shape != b.shape:
+        raise ValueError(f"images of different sizes: {a.shape} and {b.shape}")
+    side = side or max(block_side(a), block_side(b))
+    s, cnt = block_sums(a.mean - b.mean, side)
+    v, _ = block_sums(a.sem2 + b.sem2, side)
+    rb, _ = block_sums(b.mean, side)
+    c = cnt[..., None]
+    P = a.mean[..., 0].size
+    img = ((a.mean - b.mean).sum(axis=(0, 1)) / P, (a.sem2 + b.sem2).sum(axis=(0, 1)) / P ** 2,
+           resolution * np.abs(b.mean.sum(axis=(0, 1)) / P))
+    return _finish(other, side, s / c, v / c ** 2, rb / c, resolution * np.abs(rb / c), img)

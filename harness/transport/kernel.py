@@ -1,0 +1,198 @@
+"""A scene as OpenCL: its primitives, lights and camera compiled in as constants, and the
+features it has as -D knobs of kernels/transport.cl, so a kernel simulates only what its
+scene calls for. `generic=True` builds the kernel a renderer would ship instead: every
+feature on, the scene read from a buffer (the benchmark's baseline, and a test's twin)."""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..kernels import KernelSpec
+from .scene import Scene, primitives
+
+FEATURES = ("rectangle", "disk", "triangle", "sphere", "diffuse", "mirror", "dielectric", "two_sided",
+            "area_light", "sphere_light", "point_light")
+METHOD_CODE = {"path": 1, "path_nee": 2}
+MIS_CODE = {"none": 0, "balance": 1, "power": 2}
+DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_division": 3, "lossy_mirror": 4,
+           "pixel_offset": 5}
+PIXEL_WORDS = 12
+PRIM_WORDS = 32
+PLANAR_FIELDS = 13
+SIMD_FROM = 1                    # planar patches from which they are tested VW at a time
+LIGHT_WORDS = 8
+_KIND = {"rectangle": 0, "disk": 1, "triangle": 2, "sphere": 3}
+_BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2}
+
+
+def ordered_primitives(scene: Scene):
+    """Planar primitives first: the kernel tests them VW at a time, then the spheres one by one."""
+    prims = primitives(scene)
+    return [p for p in prims if p.kind != "sphere"] + [p for p in prims if p.kind == "sphere"]
+
+
+def vector_width(n_planar: int, generic: bool) -> int:
+    return 16 if generic else next((w for w in (4, 8, 16) if w >= n_planar), 16)
+
+
+def scene_arrays(scene: Scene, generic: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """(primitive records, light records, planar fields (PLANAR_FIELDS, padded count), planar
+    count) in transport.cl's layout."""
+    prims, lights = [], []
+    order = ordered_primitives(scene)
+    for p in order:
+        s = scene.shapes[p.shape]
+        rec = np.zeros(PRIM_WORDS)
+        rec[0:3] = p.o
+        if p.kind == "sphere":
+            rec[18], rec[19] = p.radius, p.sign
+        else:
+            N = np.cross(p.e1, p.e2)
+            nn = N @ N
+            rec[3:6], rec[6:9] = p.e1, p.e2
+            rec[9:12], rec[12:15] = np.cross(p.e2, N) / nn, np.cross(N, p.e1) / nn   # dual basis in the plane
+            rec[15:18] = p.n
+        rec[20], rec[21] = _KIND[p.kind], _BSDF[s.bsdf.type]
+        rec[22:25] = s.bsdf.reflectance
+        rec[25] = s.bsdf.ior / s.bsdf.ext_ior
+        rec[26] = 1.0 if s.bsdf.two_sided else 0.0
+        rec[30] = -1
+        if s.radiance is not None:
+            rec[27:30] = s.radiance
+            rec[30] = len(lights)
+            lights.append([len(prims), 0, 0, 0, 0, 0, 0, 0])
+        rec[31] = 1.0 / p.area
+        prims.append(rec)
+    for pl in scene.point_lights:
+        lights.append([-1, *pl.position, *pl.intensity, 0])
+    P = np.array(prims)
+    n_planar = sum(p.kind != "sphere" for p in order)
+    w = vector_width(n_planar, generic)
+    pad = -(-n_planar // w) * w if n_planar else 0
+    planar = np.zeros((PLANAR_FIELDS, pad))
+    planar[12] = -1                                   # padding: a kind that is never hit
+    for j in range(n_planar):
+        planar[0:3, j], planar[3:6, j] = P[j, 0:3], P[j, 15:18]
+        planar[6:9, j], planar[9:12, j], planar[12, j] = P[j, 9:12], P[j, 12:15], P[j, 20]
+    return (P.astype(np.float32), np.array(lights, dtype=np.float32).reshape(-1, LIGHT_WORDS),
+            planar.astype(np.float32), n_planar)
+
+
+def _float(x: float) -> str:
+    r = f"{float(x):.9g}"
+    return r + ("f" if "." in r or "e" in r else ".0f")
+
+
+def _floats(a: np.ndarray) -> str:
+    return ", ".join(_float(x) for x in a.ravel())
+
+
+def _f3(v) -> str:
+    return f"((float3)({_floats(np.asarray(v, dtype=np.float32))}))"
+
+
+@dataclass(frozen=True)
+class TransportSpec:
+    """What decides a transport kernel: the scene, the method and its options."""
+    method: str = "path_nee"
+    mis: str = "power"
+    max_depth: int = -1
+    defect: str = ""
+    generic: bool = False
+    prim_simd: int | None = None     # test planar patches VW at a time (None: by their number)
+
+
+def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
+    cam = scene.camera
+    right, up, fwd = cam.frame()
+    hx, hy = cam.half_extent()
+    prims, lights, planar, n_planar = scene_arrays(scene, t.generic)
+    feats = set(FEATURES) if t.generic else set(scene.features())
+    lines = ['#include "rng.h"',
+             f"#define WIDTH {cam.width}u", f"#define HEIGHT {cam.height}u",
+             f"#define CAM_ORIGIN {_f3(cam.origin)}", f"#define CAM_RIGHT {_f3(right)}",
+             f"#define CAM_UP {_f3(up)}", f"#define CAM_FORWARD {_f3(fwd)}",
+             f"#define CAM_HX {_float(hx)}", f"#define CAM_HY {_float(hy)}"]
+    if not t.generic:
+        lines += [f"#define N_PRIMS {len(prims)}", f"#define N_LIGHTS {len(lights)}",
+                  f"#define N_PLANAR {n_planar}", f"#define N_PLANAR_PAD {planar.shape[1]}",
+                  f"__constant float PRIMS[{prims.size}] = {{{_floats(prims)}}};",
+                  f"__constant float LIGHTS[{max(1, lights.size)}] = {{{_floats(lights) or '0.0f'}}};",
+                  f"__constant float PLANAR[{max(1, planar.size)}] = {{{_floats(planar) or '0.0f'}}};"]
+    lines.append('#include "transport.cl"')
+    d = {"LANES": "1", "REAL_IS_DOUBLE": "0", "RNG_BLOCKS": "1", "VW": str(vector_width(n_planar, t.generic)),
+         "PRIM_SIMD": str(int(t.prim_simd if t.prim_simd is not None else n_planar >= SIMD_FROM)),
+         "METHOD": str(METHOD_CODE[t.method]), "MIS": str(MIS_CODE[t.mis]), "MAX_DEPTH": str(t.max_depth),
+         "DEFECT": str(DEFECTS[t.defect]), "SCENE_IN_BUFFER": "1" if t.generic else "0",
+         **{f"HAS_{f.upper()}": "1" if f in feats else "0" for f in FEATURES}}
+    return KernelSpec("\n".join(lines) + "\n", tuple(d.items()), entry="render", words=PIXEL_WORDS)
+
+
+def scene_buffer(scene: Scene) -> np.ndarray:
+    """The generic kernel's scene argument: counts, then the records."""
+    prims, lights, planar, n_planar = scene_arrays(scene, generic=True)
+    return np.concatenate([[len(prims), len(lights), planar.shape[1], n_planar], prims.ravel(), lights.ravel(),
+                           planar.ravel()]).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class RenderSums:
+    """Per-pixel sums of one render: s1, s2, s3 (H, W, 3) over each pixel's finite samples."""
+    s1: np.ndarray
+    s2: np.ndarray
+    s3: np.ndarray
+    n: np.ndarray           # (H, W): finite samples per pixel
+    non_finite: int
+    capped: int
+    segments: int
+    spp: int
+    seconds: float          # rendering, builds excluded
+    features: tuple[str, ...]
+
+    @property
+    def paths_per_second(self) -> float:
+        return self.n.size * self.spp / self.seconds if self.seconds > 0 else math.inf
+
+
+LOCAL_SIZE = 8
+PATHS_PER_LAUNCH = 1 << 19      # launches of ~0.1 s: progress, and no watchdog-length kernels
+
+
+def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int,
+                label: str = "", progress=None) -> RenderSums:
+    """Render `spp` samples per pixel. Each work-item sums its own pixel's samples in order,
+    so the result does not depend on work-group size or how pixels are split into launches."""
+    cl = device.cl
+    spec = kernel_spec(scene, t)
+    prg = device.build(spec, label or scene.where)
+    kernel = cl.Kernel(prg, "render")
+    W, H = scene.camera.width, scene.camera.height
+    n_pix = W * H
+    per_launch = max(LOCAL_SIZE, (PATHS_PER_LAUNCH // max(1, spp)) // LOCAL_SIZE * LOCAL_SIZE)
+    per_launch = min(per_launch, math.ceil(n_pix / LOCAL_SIZE) * LOCAL_SIZE)
+    out = np.empty((n_pix, PIXEL_WORDS), dtype=np.float64)
+    buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, per_launch * PIXEL_WORDS * 8)
+    extra = []
+    if t.generic:
+        sb = scene_buffer(scene)
+        extra = [cl.Buffer(device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=sb)]
+    args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(first), np.uint32(count),
+                                 np.uint32(spp), buf, *extra)
+    kernel(device.queue, (LOCAL_SIZE,), (LOCAL_SIZE,), *args(0, 0))     # PoCL compiles lazily: not render time
+    device.queue.finish()
+    t0 = time.perf_counter()
+    for first in range(0, n_pix, per_launch):
+        count = min(per_launch, n_pix - first)
+        kernel(device.queue, (math.ceil(count / LOCAL_SIZE) * LOCAL_SIZE,), (LOCAL_SIZE,), *args(first, count))
+        cl.enqueue_copy(device.queue, out[first:first + count], buf, is_blocking=True)
+        if progress:
+            progress((first + count) / n_pix)
+    seconds = time.perf_counter() - t0
+    img = out.reshape(H, W, PIXEL_WORDS)
+    bad = img[..., 9]
+    return RenderSums(img[..., 0:3].copy(), img[..., 3:6].copy(), img[..., 6:9].copy(), spp - bad,
+                      int(bad.sum()), int(img[..., 10].sum()), int(img[..., 11].sum()), spp, seconds,
+                      tuple(FEATURES) if t.generic else scene.features())

@@ -1,0 +1,80 @@
+"""A transport case in the run's JSON: numbers, and its images as PNG data URIs (the
+report reads only the JSON, and stays one file)."""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .imageio import data_uri, png_bytes, srgb, z_map
+from .verdicts import TransportVerdict
+
+IMAGE_PIXELS = 256       # small renders are shown enlarged to about this size
+
+
+def _num(x: float | None) -> float | str | None:
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else ("inf" if x > 0 else "-inf" if x < 0 else None)
+
+
+def _scale(shape: tuple[int, int]) -> int:
+    return max(1, IMAGE_PIXELS // max(shape))
+
+
+def pixel_variance(v: TransportVerdict) -> float:
+    """The variance of one sample, averaged over pixels and channels: σ² of the image."""
+    m = v.run.moments
+    return float(np.mean(m.sem2 * m.n[..., None]))
+
+
+def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
+    r, c = v.run, v.run.case
+    s, mo = r.sums, r.moments
+    scale = _scale(mo.shape)
+    # one exposure for render and truth, so they can be compared by eye
+    ref = r.truth.mean if r.truth is not None else mo.mean
+    exposure = math.log2(1.0 / max(float(np.quantile(np.nan_to_num(ref), 0.995)), 1e-12))
+    images = {"render": data_uri(png_bytes(srgb(mo.mean, exposure), scale))}
+    if r.truth is not None:
+        images["truth"] = data_uri(png_bytes(srgb(r.truth.mean, exposure), scale))
+    tests = []
+    for t in v.tests:
+        d_abs, d_rel = t.detectable_bias(alpha / max(1, m))
+        tests.append({"against": t.against, "block_side": t.side, "blocks": t.blocks,
+                      "p_value": _num(t.p_value), "image_p_value": _num(t.image_p_value),
+                      "image_z": [_num(x) for x in t.image_z],
+                      "rejected_fraction": t.rejected_fraction(alpha),
+                      "detectable_bias": _num(d_abs), "detectable_relative_bias": _num(d_rel),
+                      "max_abs_z": _num(float(np.max(np.abs(t.z)))),
+                      "z_map": data_uri(png_bytes(z_map(t.z, t.side), scale))})
+    var = pixel_variance(v)
+    rmse = float(np.sqrt(np.mean((mo.mean - r.truth.mean) ** 2))) if r.truth is not None else None
+    sec_per_spp = s.seconds / s.spp if s.spp else math.nan
+    return {
+        "id": c.id, "estimator": "transport", "family": "transport", "description": c.description,
+        "defect": c.defect or None, "expect": c.expect or None, "precision": c.precision,
+        "verdict": v.verdict, "reasons": v.failed_reasons,
+        "checks": [{"name": k.name, "outcome": k.outcome, "p_value": _num(k.p_value),
+                    "adjusted_p_value": _num(k.adjusted_p), "reason": k.reason} for k in v.checks],
+        "scene": c.scene.name, "scene_description": c.scene.description,
+        "method": c.method, "mis": c.spec.mis, "max_depth": c.max_depth, "kernel": c.kernel,
+        "features": list(s.features), "width": mo.shape[1], "height": mo.shape[0], "spp": s.spp,
+        "paths": r.trials, "seconds": s.seconds, "paths_per_second": _num(s.paths_per_second),
+        "segments_per_path": s.segments / max(1, r.trials), "non_finite": s.non_finite, "capped": s.capped,
+        "image_mean": [_num(x) for x in mo.mean.mean(axis=(0, 1))],
+        "truth_mean": [_num(x) for x in r.truth.mean.mean(axis=(0, 1))] if r.truth is not None else None,
+        "truth_source": r.truth.source if r.truth is not None else None,
+        "truth_formula": r.truth.formula if r.truth is not None else None,
+        "agrees_with": c.agrees_with or None,
+        # accuracy against time: RMSE over pixels after t seconds is sqrt(σ² · (s per spp) / t)
+        # as a 'trial' of the report's accuracy-against-time plots: one sample in every pixel
+        "integrand": f"scene {c.scene.name}", "variance": _num(var),
+        "trials_per_second": _num(1.0 / sec_per_spp if sec_per_spp > 0 else math.inf),
+        "expected_mean": _num(float(np.mean(ref))),
+        "efficiency": _num(1.0 / (var * sec_per_spp) if var > 0 and sec_per_spp > 0 else math.inf),
+        **({"convergence": {"blocks": {"trials": [s.spp], "rmse": [_num(rmse)]}}} if rmse is not None else {}),
+        "tests": tests, "images": images,
+    }

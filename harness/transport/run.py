@@ -1,0 +1,79 @@
+"""Rendering a transport case on the device, and its truth (cached across runs)."""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..kernels import CACHE_DIR
+from .cases import TransportCase
+from .images import ImageMoments
+from .kernel import RenderSums, render_sums
+from .scene import Scene
+
+
+@dataclass(frozen=True)
+class TransportRun:
+    case: TransportCase
+    sums: RenderSums
+    moments: ImageMoments
+    truth: "object | None"          # truth.ImageTruth, or None: checked by agreement only
+
+    @property
+    def seconds(self) -> float:
+        return self.sums.seconds
+
+    @property
+    def trials(self) -> int:
+        return int(self.sums.n.size * self.sums.spp)
+
+
+def image_truth(scene: Scene, cache_dir: Path | None = CACHE_DIR):
+    """The scene's per-pixel truth (transport/truth.py), from cache_dir when this code and
+    this scene file derived it before."""
+    from . import truth as T
+    code = Path(T.__file__).read_bytes() + Path(__file__).with_name("scene.py").read_bytes()
+    key = hashlib.sha256(code + json.dumps(_canonical(scene), sort_keys=True).encode()).hexdigest()[:32]
+    path = cache_dir / "truth" / f"image-{key}.npz" if cache_dir is not None else None
+    if path is not None and path.exists():
+        try:
+            z = np.load(path, allow_pickle=False)
+            if not bool(z["none"]):
+                return T.ImageTruth(z["mean"], z["error"], str(z["source"]), str(z["formula"]))
+            return None
+        except (OSError, ValueError, KeyError):
+            pass
+    t = T.derive_image_truth(scene)
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{id(t)}.tmp.npz")
+            if t is None:
+                np.savez(tmp, none=True)
+            else:
+                np.savez(tmp, none=False, mean=t.mean, error=t.error, source=t.source, formula=t.formula)
+            tmp.replace(path)
+        except OSError:
+            pass
+    return t
+
+
+def _canonical(v):
+    if dataclasses.is_dataclass(v):
+        return {f.name: _canonical(getattr(v, f.name)) for f in dataclasses.fields(v)
+                if f.name not in ("where", "path", "description", "text_hash", "name")}
+    if isinstance(v, (tuple, list)):
+        return [_canonical(x) for x in v]
+    return v
+
+
+def run_transport_case(device, case: TransportCase, seed: int, spp: int | None = None, progress=None,
+                       truth: object = False) -> TransportRun:
+    """Render the case; `truth` False derives it (cached), otherwise it is the truth to use."""
+    sums = render_sums(device, case.scene, case.spec, spp or case.spp, seed, case.key, case.where, progress)
+    m = ImageMoments.from_sums(sums.s1, sums.s2, sums.s3, sums.n)
+    return TransportRun(case, sums, m, image_truth(case.scene) if truth is False else truth)

@@ -1,0 +1,53 @@
+"""A transport case's checks: finite samples, no path cut at the safety depth, and its blocks
+against the truth (z) or against another render of the same scene (Welch). Each block test
+enters the run's Holm procedure as one p-value, Holm's smallest over its blocks and channels,
+so the family-wise rate holds over blocks, channels and cases together."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from ..verdicts import RESOLUTION, Check, VerdictMixin
+from .images import ImageTest, test_against_render, test_against_truth
+from .run import TransportRun
+
+
+@dataclass(frozen=True)
+class TransportVerdict(VerdictMixin):
+    run: TransportRun
+    checks: tuple[Check, ...] = field(default_factory=tuple)
+    tests: tuple[ImageTest, ...] = ()
+
+
+def examine_transport(run: TransportRun) -> TransportVerdict:
+    s = run.sums
+    checks = [
+        Check("finite", "fail" if s.non_finite else "pass", None,
+              f"{s.non_finite} of {run.trials} samples were not finite (NaN or Inf)" if s.non_finite
+              else "every sample finite"),
+        Check("path_cap", "fail" if s.capped else "pass", None,
+              f"{s.capped} paths reached the safety depth and were cut" if s.capped
+              else "no path reached the safety depth"),
+    ]
+    tests: list[ImageTest] = []
+    if run.truth is not None:
+        t = test_against_truth(run.moments, run.truth.mean, run.truth.error, RESOLUTION["float"] * 8)
+        tests.append(t)
+        checks.append(Check("blocks", "pending", t.p_value, t.summary()))
+        checks.append(Check("image", "pending", t.image_p_value,
+                            "whole-image mean against the truth: z = " + "/".join(f"{x:+.2f}" for x in t.image_z)
+                            + f", p = {t.image_p_value:.3g} (Bonferroni over channels)"))
+    return TransportVerdict(run, tuple(checks), tuple(tests))
+
+
+def add_transport_agreement(verdicts: list) -> list:
+    """Welch's block test of each transport case with `agrees_with` against the other render."""
+    by_id = {v.run.case.id: v for v in verdicts if isinstance(v, TransportVerdict)}
+    out = []
+    for v in verdicts:
+        other = v.run.case.agrees_with if isinstance(v, TransportVerdict) else ""
+        if other:
+            t = test_against_render(v.run.moments, by_id[other].run.moments, other, RESOLUTION["float"] * 8)
+            v = replace(v, tests=v.tests + (t,),
+                        checks=v.checks + (Check("agreement", "pending", t.p_value, t.summary()),))
+        out.append(v)
+    return out
