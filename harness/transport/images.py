@@ -137,7 +137,7 @@ def _finish(against: str, side: int, diff: np.ndarray, var: np.ndarray, ref: np.
     return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(var), ref, iz, ip)
 
 
-def test_against_truth(m: ImageMoments, truth: np.ndarray, truth_error: np.ndarray, resolution: float,
+def compare_to_truth(m: ImageMoments, truth: np.ndarray, truth_error: np.ndarray, resolution: float,
                        side: int | None = None) -> ImageTest:
     """Block means against the truth's block means. Differences below the truth's own error
     plus `resolution` (relative: float arithmetic) are not tested."""
@@ -154,7 +154,7 @@ def test_against_truth(m: ImageMoments, truth: np.ndarray, truth_error: np.ndarr
     return _finish("truth", side, s / c, v / c ** 2, tb / c, tol, img)
 
 
-def test_against_render(a: ImageMoments, b: ImageMoments, other: str, resolution: float,
+def compare_renders(a: ImageMoments, b: ImageMoments, other: str, resolution: float,
                         side: int | None = None) -> ImageTest:
     """Welch's test of block means of two independent renders of the same scene (the
     block variance has thousands of degrees of freedom, so its z is normal)."""

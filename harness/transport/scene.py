@@ -279,73 +279,82 @@ def _rotation(axis: np.ndarray, degrees: float) -> np.ndarray:
     return R
 
 
-def to_world_matrix(v: Any, where: str) -> np.ndarray:
+def to_world_matrix(v: Any, where: str, name: str = "to_world") -> np.ndarray:
     """A 4x4 row-major matrix, or a list of {translate}, {rotate = {axis, angle}}, {scale}
-    composed left to right (Mitsuba's T().translate().rotate().scale(): the last acts first)."""
+    composed left to right (Mitsuba's T().translate().rotate().scale(): the last acts first).
+    Messages name `where`, field `name` (and its steps, name[i].kind)."""
+    def at(sub: str = "") -> str:
+        return f"{where}, field '{name}{sub}'"
     if isinstance(v, list) and len(v) == 4 and all(isinstance(r, list) for r in v):
         if not all(len(r) == 4 and all(_is_num(x) for x in r) for r in v):
-            raise CaseError(where, "a matrix must be 4 rows of 4 numbers", "write [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]")
+            raise CaseError(at(), "a matrix must be 4 rows of 4 numbers", "write [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]")
         M = np.array(v, dtype=np.float64)
     elif isinstance(v, list) and all(isinstance(s, dict) for s in v):
         M = np.eye(4)
         for i, step in enumerate(v):
-            w = f"{where}[{i}]"
+            w = f"[{i}]"
             if len(step) != 1 or next(iter(step)) not in ("translate", "rotate", "scale"):
-                raise CaseError(w, f"must be one of {{translate = [...]}}, {{rotate = {{axis, angle}}}}, "
+                raise CaseError(at(w), f"must be one of {{translate = [...]}}, {{rotate = {{axis, angle}}}}, "
                                 f"{{scale = ...}}, got {step!r}")
             kind, arg = next(iter(step.items()))
             S = np.eye(4)
             if kind == "translate":
-                S[:3, 3] = _vec3(arg, f"{w}.translate")
+                S[:3, 3] = _vec3(arg, at(f"{w}.translate"))
             elif kind == "scale":
-                S[:3, :3] = np.diag(_rgb(arg, f"{w}.scale"))
+                S[:3, :3] = np.diag(_rgb(arg, at(f"{w}.scale")))
             else:
                 if not isinstance(arg, dict) or set(arg) != {"axis", "angle"} or not _is_num(arg["angle"]):
-                    raise CaseError(f"{w}.rotate", f"must be {{ axis = [x, y, z], angle = degrees }}, got {arg!r}")
-                axis = np.array(_vec3(arg["axis"], f"{w}.rotate.axis"))
+                    raise CaseError(at(f"{w}.rotate"), f"must be {{ axis = [x, y, z], angle = degrees }}, got {arg!r}")
+                axis = np.array(_vec3(arg["axis"], at(f"{w}.rotate.axis")))
                 if np.linalg.norm(axis) == 0:
-                    raise CaseError(f"{w}.rotate.axis", "is the zero vector", "give the axis a direction")
+                    raise CaseError(at(f"{w}.rotate.axis"), "is the zero vector", "give the axis a direction")
                 S = _rotation(axis, float(arg["angle"]))
             M = M @ S
     else:
-        raise CaseError(where, f"must be a 4x4 matrix or a list of transforms, got {v!r}",
+        raise CaseError(at(), f"must be a 4x4 matrix or a list of transforms, got {v!r}",
                         "e.g. to_world = [{ translate = [0, 1, 0] }, { scale = 0.5 }]")
     if not np.all(np.isfinite(M)) or not np.allclose(M[3], [0, 0, 0, 1]):
-        raise CaseError(where, f"last row must be [0, 0, 0, 1] (an affine map), got {M[3].tolist()}")
+        raise CaseError(at(), f"last row must be [0, 0, 0, 1] (an affine map), got {M[3].tolist()}")
     if abs(np.linalg.det(M[:3, :3])) < 1e-12:
-        raise CaseError(where, "is singular (its 3x3 part has determinant 0): it flattens the shape",
+        raise CaseError(at(), "is singular (its 3x3 part has determinant 0): it flattens the shape",
                         "use a transform with non-zero scale along every axis")
     return M
 
 
-def _bsdf(v: Any, where: str) -> Bsdf:
+def _bsdf(v: Any, shape: str) -> Bsdf:
+    """shape: the shape's where; messages name fields 'bsdf.<key>'."""
+    def at(key: str = "") -> str:
+        return f"{shape}, field 'bsdf{'.' + key if key else ''}'"
     if v is None:
         return Bsdf("diffuse")
     if not isinstance(v, dict) or "type" not in v:
-        raise CaseError(where, f"must be a table with a type, got {v!r}", 'e.g. bsdf = { type = "diffuse", reflectance = 0.5 }')
+        raise CaseError(at(), f"must be a table with a type, got {v!r}", 'e.g. bsdf = { type = "diffuse", reflectance = 0.5 }')
     kind = v["type"]
     if kind not in BSDFS:
         hint = difflib.get_close_matches(str(kind), BSDFS, n=1)
-        raise CaseError(f"{where}.type", f"unknown BSDF {kind!r}",
+        raise CaseError(at("type"), f"unknown BSDF {kind!r}",
                         f"did you mean {hint[0]!r}?" if hint else f"use one of {', '.join(BSDFS)}")
-    _unknown(v, _BSDF_KEYS[kind], where, f"fields of a {kind} BSDF: {', '.join(sorted(_BSDF_KEYS[kind]))}")
+    for key in v:
+        if key not in _BSDF_KEYS[kind]:
+            raise CaseError(at(key), f"not a field of a {kind} BSDF",
+                            f"fields of a {kind} BSDF: {', '.join(sorted(_BSDF_KEYS[kind]))}")
     if kind == "dielectric":
         iors = []
         for k, d in (("ior", 1.5), ("ext_ior", 1.0)):
             x = v.get(k, d)
             if not _is_num(x) or not 1.0 <= x <= 4.0:
-                raise CaseError(f"{where}.{k}", f"must be a refractive index in [1, 4], got {x!r}")
+                raise CaseError(at(k), f"must be a refractive index in [1, 4], got {x!r}")
             iors.append(float(x))
         if iors[0] == iors[1]:
-            raise CaseError(f"{where}.ior", "equals ext_ior: the interface would be invisible", "use a different ior")
+            raise CaseError(at("ior"), "equals ext_ior: the interface would be invisible", "use a different ior")
         return Bsdf("dielectric", (1.0, 1.0, 1.0), False, iors[0], iors[1])
-    refl = _rgb(v.get("reflectance", 0.5 if kind == "diffuse" else 1.0), f"{where}.reflectance")
+    refl = _rgb(v.get("reflectance", 0.5 if kind == "diffuse" else 1.0), at("reflectance"))
     if not all(0.0 <= x <= 1.0 for x in refl):
-        raise CaseError(f"{where}.reflectance", f"must be in [0, 1] per channel, got {list(refl)}",
+        raise CaseError(at("reflectance"), f"must be in [0, 1] per channel, got {list(refl)}",
                         "a reflectance above 1 creates energy; scale it down")
     two = v.get("two_sided", False)
     if not isinstance(two, bool):
-        raise CaseError(f"{where}.two_sided", f"must be true or false, got {two!r}")
+        raise CaseError(at("two_sided"), f"must be true or false, got {two!r}")
     return Bsdf(kind, refl, two)
 
 
@@ -361,11 +370,11 @@ def _shape(t: Any, label: str, i: int) -> Shape:
     allowed = _SHAPE_KEYS - ({"center", "radius"} if kind != "sphere" else set()) \
         - ({"vertices", "indices"} if kind != "triangles" else set())
     _unknown(t, allowed, where, f"fields of a {kind}: {', '.join(sorted(allowed))}")
-    M = to_world_matrix(t["to_world"], f"{where}, field 'to_world'") if "to_world" in t else np.eye(4)
+    M = to_world_matrix(t["to_world"], where) if "to_world" in t else np.eye(4)
     flip = t.get("flip_normals", False)
     if not isinstance(flip, bool):
         raise CaseError(f"{where}, field 'flip_normals'", f"must be true or false, got {flip!r}")
-    bsdf = _bsdf(t.get("bsdf"), f"{where}, field 'bsdf'")
+    bsdf = _bsdf(t.get("bsdf"), where)
     radiance = None
     if "emitter" in t:
         e = t["emitter"]

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from ..verdicts import RESOLUTION, Check, VerdictMixin
-from .images import ImageTest, test_against_render, test_against_truth
+from .images import ImageTest, compare_renders, compare_to_truth
 from .run import TransportRun
 
 
@@ -30,7 +30,7 @@ def examine_transport(run: TransportRun) -> TransportVerdict:
     ]
     tests: list[ImageTest] = []
     if run.truth is not None:
-        t = test_against_truth(run.moments, run.truth.mean, run.truth.error, RESOLUTION["float"] * 8)
+        t = compare_to_truth(run.moments, run.truth.mean, run.truth.error, RESOLUTION["float"] * 8)
         tests.append(t)
         checks.append(Check("blocks", "pending", t.p_value, t.summary()))
         checks.append(Check("image", "pending", t.image_p_value,
@@ -46,7 +46,7 @@ def add_transport_agreement(verdicts: list) -> list:
     for v in verdicts:
         other = v.run.case.agrees_with if isinstance(v, TransportVerdict) else ""
         if other:
-            t = test_against_render(v.run.moments, by_id[other].run.moments, other, RESOLUTION["float"] * 8)
+            t = compare_renders(v.run.moments, by_id[other].run.moments, other, RESOLUTION["float"] * 8)
             v = replace(v, tests=v.tests + (t,),
                         checks=v.checks + (Check("agreement", "pending", t.p_value, t.summary()),))
         out.append(v)

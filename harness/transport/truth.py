@@ -1,0 +1,459 @@
+"""Per-pixel truths of transport images: closed forms where a scene has one, and a
+deterministic pixel quadrature for one-bounce scenes in which nothing occludes the light.
+
+Recognised, in this order (anything else gets None: it is checked by agreement between
+methods):
+
+1. Uniform enclosure. The camera inside a closed sphere or cube whose normals face inward,
+   which emits Le and reflects with a diffuse or mirror reflectance ρ, holding nothing but
+   closed dielectrics (spheres, cubes) that the camera is outside of. The field L = Le + ρL
+   is uniform and isotropic; a lossless dielectric leaves such a field unchanged (every
+   path that enters a closed interface leaves it again, so Mitsuba's η² factors cancel, and
+   R + T = 1 at each crossing). Every pixel is Le/(1 − ρ).
+2. Point in sphere. A point light of intensity I at the centre of a diffuse sphere of
+   radius R (normals inward), the camera inside. The direct irradiance of the wall is I/R².
+   Inside a sphere the form factor from any element to any element dA is dA/(4πR²)
+   (cos θ = cos θ' = d/(2R), so cos θ cos θ'/(πd²) = 1/(4πR²)): each element receives
+   the same share of everything the wall reflects, so the radiosity stays uniform,
+   B = ρ(I/R² + B), and every pixel is B/π = ρI/(πR²(1 − ρ)).
+3. One bounce without occlusion. Exactly one emitter (one black convex emitting shape, or
+   one point light); every other shape a diffuse planar receiver, all coplanar with one
+   oriented normal. Receivers cannot see each other and the emitter reflects nothing, so
+   the radiance is Le on the emitter's front, ρ/π·E(p) on a receiver's reflecting side
+   with E the exact irradiance, and 0 elsewhere; nothing can block light from the emitter
+   to a receiver point (the segment lies above the receivers' plane, the emitter is convex
+   or planar). Each pixel is the average of that over its square, by `pixel_quadrature`.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .scene import Primitive, Scene, Shape, primitives
+
+
+@dataclass(frozen=True)
+class ImageTruth:
+    mean: np.ndarray        # (H, W, 3) per-pixel truth
+    error: np.ndarray       # (H, W, 3) bound/estimate of its absolute error
+    source: str             # "closed form" or "quadrature"
+    formula: str            # one line a person reads
+
+
+def derive_image_truth(scene: Scene) -> ImageTruth | None:
+    for recognise in (_uniform_enclosure, _point_in_sphere, _one_bounce):
+        truth = recognise(scene)
+        if truth is not None:
+            return truth
+    return None
+
+
+def _fmt(v) -> str:
+    return "[" + ", ".join(f"{x:.6g}" for x in np.atleast_1d(v)) + "]"
+
+
+def _constant(scene: Scene, value: np.ndarray, formula: str) -> ImageTruth:
+    shape = (scene.camera.height, scene.camera.width, 3)
+    return ImageTruth(np.broadcast_to(value, shape).copy(), np.zeros(shape), "closed form", formula)
+
+
+def _geometric_series(Le: np.ndarray, rho: np.ndarray, where: str) -> np.ndarray:
+    if np.any((rho >= 1) & (Le > 0)):
+        raise ValueError(f"{where}: reflectance 1 in a channel that emits: the radiance is infinite "
+                         "(Le/(1 − ρ) diverges); lower the reflectance below 1")
+    return np.where(Le > 0, Le / np.where(rho < 1, 1 - rho, 1), 0.0)
+
+
+# --- ray casting -----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Hit:
+    t: np.ndarray       # (N,) distance along the unit direction, inf where the ray escapes
+    prim: np.ndarray    # (N,) index into primitives(scene), -1 where the ray escapes
+    p: np.ndarray       # (N, 3) hit point
+    n: np.ndarray       # (N, 3) the primitive's oriented normal (its reflecting, emitting side)
+
+
+def intersect(prim: Primitive, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Distance to the nearest intersection ahead of each ray (o, d: (N, 3)), inf for none."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if prim.kind == "sphere":
+            oc = o - prim.o
+            b = np.einsum("ij,ij->i", oc, d)
+            disc = b * b - (np.einsum("ij,ij->i", oc, oc) - prim.radius ** 2)
+            root = np.sqrt(np.maximum(disc, 0))
+            t = np.where(-b - root > 0, -b - root, -b + root)
+            return np.where((disc >= 0) & (t > 0), t, np.inf)
+        g = np.cross(prim.e1, prim.e2)
+        t = ((prim.o - o) @ g) / (d @ g)
+        x = o + t[:, None] * d - prim.o
+        u, v = x @ np.cross(prim.e2, g) / (g @ g), x @ np.cross(g, prim.e1) / (g @ g)
+        inside = {"rectangle": (np.abs(u) <= 1) & (np.abs(v) <= 1), "disk": u * u + v * v <= 1,
+                  "triangle": (u >= 0) & (v >= 0) & (u + v <= 1)}[prim.kind]
+        return np.where(inside & (t > 0), t, np.inf)
+
+
+def cast(prims: list[Primitive], o: np.ndarray, d: np.ndarray) -> Hit:
+    """Nearest hit of each ray (o, d: (N, 3), d unit) among the primitives."""
+    t = np.full(len(d), np.inf)
+    which = np.full(len(d), -1)
+    for i, prim in enumerate(prims):
+        ti = intersect(prim, o, d)
+        nearer = ti < t
+        t[nearer], which[nearer] = ti[nearer], i
+    p = o + np.where(np.isfinite(t), t, 0)[:, None] * d
+    n = np.zeros_like(p)
+    for i, prim in enumerate(prims):
+        at = which == i
+        n[at] = prim.sign * (p[at] - prim.o) / prim.radius if prim.kind == "sphere" else prim.n
+    return Hit(t, which, p, n)
+
+
+# --- 1 and 2: closed forms -------------------------------------------------------------------
+
+def _cube_corners(shape: Shape) -> np.ndarray:
+    M = shape.matrix
+    return np.array(list(itertools.product((-1.0, 1.0), repeat=3))) @ M[:3, :3].T + M[:3, 3]
+
+
+def _body(shape: Shape, prims: list[Primitive]) -> tuple[np.ndarray, float]:
+    """A closed convex shape as points and a radius: the shape is their convex hull, dilated."""
+    return (prims[0].o[None], prims[0].radius) if shape.type == "sphere" else (_cube_corners(shape), 0.0)
+
+
+def _reach(wall: Shape, wall_prims: list[Primitive], points: np.ndarray, radius: float) -> float:
+    """How far the balls (points, radius) reach out of the closed convex wall; < 0 strictly inside."""
+    if wall.type == "sphere":
+        c, R = wall_prims[0].o, wall_prims[0].radius
+        return float(np.max(np.linalg.norm(points - c, axis=1)) + radius - R)
+    centre = wall.matrix[:3, 3]
+    out = np.array([p.n * np.sign(p.n @ (p.o - centre)) for p in wall_prims])
+    return float(np.max(points @ out.T - np.einsum("ij,ij->i", out, [p.o for p in wall_prims])) + radius)
+
+
+def _faces_inward(wall: Shape, wall_prims: list[Primitive]) -> bool:
+    if wall.type == "sphere":
+        return wall_prims[0].sign < 0
+    centre = wall.matrix[:3, 3]
+    return all(p.n @ (centre - p.o) > 0 for p in wall_prims)
+
+
+def _uniform_enclosure(scene: Scene) -> ImageTruth | None:
+    if scene.point_lights or len(scene.area_lights) != 1:
+        return None
+    prims = primitives(scene)
+    owned = [[p for p in prims if p.shape == i] for i in range(len(scene.shapes))]
+    k = next(i for i, s in enumerate(scene.shapes) if s.radiance is not None)
+    wall, eye = scene.shapes[k], np.array([scene.camera.origin])
+    if wall.type not in ("sphere", "cube") or wall.bsdf.type not in ("diffuse", "mirror") \
+            or not _faces_inward(wall, owned[k]) or _reach(wall, owned[k], eye, 0.0) >= 0:
+        return None
+    for i, s in enumerate(scene.shapes):
+        if i == k:
+            continue
+        # open dielectrics (sheets, meshes) are refused: a path may cross them once, and then
+        # the η² factor of the crossing does not cancel
+        if s.bsdf.type != "dielectric" or s.type not in ("sphere", "cube"):
+            return None
+        if _reach(wall, owned[k], *_body(s, owned[i])) >= 0 or _reach(s, owned[i], eye, 0.0) <= 0:
+            return None
+    Le, rho = np.array(wall.radiance), np.array(wall.bsdf.reflectance)
+    L = _geometric_series(Le, rho, wall.where)
+    return _constant(scene, L, f"Le/(1 − ρ) = {_fmt(Le)}/(1 − {_fmt(rho)}) = {_fmt(L)}")
+
+
+def _point_in_sphere(scene: Scene) -> ImageTruth | None:
+    if len(scene.shapes) != 1 or len(scene.point_lights) != 1 or scene.area_lights:
+        return None
+    wall, (prim,), light = scene.shapes[0], primitives(scene), scene.point_lights[0]
+    if wall.type != "sphere" or wall.bsdf.type != "diffuse" or prim.sign > 0:
+        return None
+    R = prim.radius
+    if np.linalg.norm(np.subtract(light.position, prim.o)) > 1e-9 * R \
+            or np.linalg.norm(np.subtract(scene.camera.origin, prim.o)) >= R:
+        return None
+    I, rho = np.array(light.intensity), np.array(wall.bsdf.reflectance)
+    L = _geometric_series(rho * I / (math.pi * R * R), rho, wall.where)
+    return _constant(scene, L, f"ρI/(πR²(1 − ρ)) = {_fmt(rho)}·{_fmt(I)}/(π·{R:.6g}²·(1 − {_fmt(rho)})) = {_fmt(L)}")
+
+
+# --- 3: one bounce ---------------------------------------------------------------------------
+
+def clip_polygon(V: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The boundary of each convex polygon V (N, k, dim) clipped to where the signed distance s
+    (N, k, linear along edges) is >= 0, as k + 1 segments from A to B (N, k + 1, dim); segments
+    of clipped-away edges have zero length, the last one closes the polygon along the cut."""
+    Vn, sn = np.roll(V, -1, axis=1), np.roll(s, -1, axis=1)
+    inside, inside_next = s >= 0, sn >= 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(inside != inside_next, s / (s - sn), 0.0)
+    X = V + w[..., None] * (Vn - V)
+    A = np.where(inside[..., None], V, X)
+    B = np.where(inside_next[..., None], Vn, X)
+    leaves = (inside & ~inside_next)[..., None]
+    enters = (~inside & inside_next)[..., None]
+    out, back = (X * leaves).sum(1), (X * enters).sum(1)   # a convex polygon leaves and enters once
+    return np.concatenate([A, out[:, None]], 1), np.concatenate([B, back[:, None]], 1)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
+
+
+def polygon_irradiance(p: np.ndarray, n: np.ndarray, vertices: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Irradiance at points p (N, 3) with unit normals n (N, 3) from a convex planar polygon
+    (vertices (k, 3) in order) of unit radiance emitting on its `normal` side, by Lambert's
+    formula E = ½ Σ θ_i n·ĝ_i over the polygon's edges seen from p, after clipping it to the
+    half-space above p's tangent plane."""
+    V = vertices[None] - p[:, None]
+    A, B = clip_polygon(V, np.einsum("nkd,nd->nk", V, n))
+    a, b = _unit(A), _unit(B)
+    c = np.cross(a, b)
+    sin = np.linalg.norm(c, axis=-1)
+    theta = np.arctan2(sin, np.einsum("nkd,nkd->nk", a, b))
+    term = theta * np.einsum("nkd,nd->nk", c, n) / np.where(sin > 0, sin, 1)
+    facing = (p - vertices[0]) @ normal > 0
+    return np.where(facing, 0.5 * np.abs(term.sum(1)), 0.0)
+
+
+def sphere_irradiance(p: np.ndarray, n: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    """Irradiance from a sphere of unit radiance wholly above (or wholly below) each tangent plane."""
+    w = centre - p
+    d2 = np.einsum("ij,ij->i", w, w)
+    return math.pi * radius ** 2 * np.maximum(np.einsum("ij,ij->i", w, n), 0) / d2 ** 1.5
+
+
+def point_irradiance(p: np.ndarray, n: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """Irradiance from a point light of unit intensity."""
+    w = position - p
+    d2 = np.einsum("ij,ij->i", w, w)
+    return np.maximum(np.einsum("ij,ij->i", w, n), 0) / d2 ** 1.5
+
+
+def _polygon(prim: Primitive) -> np.ndarray:
+    if prim.kind == "triangle":
+        return np.array([prim.o, prim.o + prim.e1, prim.o + prim.e2])
+    return np.array([prim.o + a * prim.e1 + b * prim.e2 for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+
+
+Shader = Callable[..., "np.ndarray | tuple[np.ndarray, np.ndarray]"]
+
+
+def one_bounce_radiance(scene: Scene) -> Shader | None:
+    """The radiance along camera rays of a one-bounce scene (recogniser 3), or None.
+
+    Returns shade(x, y, values=True) over film positions (pixels) -> (key, rgb): key the shape
+    index where the ray sees a part that can be non-zero (the emitter's front, a receiver's
+    reflecting side), -1 elsewhere; the radiance is smooth wherever the key is constant."""
+    shapes = scene.shapes
+    if len(scene.area_lights) + len(scene.point_lights) != 1:
+        return None
+    prims = primitives(scene)
+    receivers = [p for p in prims if shapes[p.shape].radiance is None]
+    if any(s.radiance is None and (s.bsdf.type != "diffuse" or s.type not in ("rectangle", "disk", "triangles"))
+           for s in shapes):
+        return None
+    scale = max([1.0] + [float(np.abs(p.o).max() + np.linalg.norm(p.e1) + np.linalg.norm(p.e2) + p.radius)
+                         for p in prims])
+    if receivers:
+        n0, o0 = receivers[0].n, receivers[0].o
+        if any(np.abs(p.n - n0).max() > 1e-9 or abs(n0 @ (p.o - o0)) > 1e-9 * scale for p in receivers):
+            return None
+
+    emitter = -1
+    if scene.point_lights:
+        light = scene.point_lights[0]
+        Le, position = np.array(light.intensity), np.array(light.position)
+        irradiance = lambda p, n: point_irradiance(p, n, position)  # noqa: E731
+    else:
+        emitter = next(i for i, s in enumerate(shapes) if s.radiance is not None)
+        s, own = shapes[emitter], [p for p in prims if p.shape == emitter]
+        Le = np.array(s.radiance)
+        if not s.bsdf.black or s.type == "disk":
+            return None
+        if s.type == "sphere":
+            c, r = own[0].o, own[0].radius
+            # a sphere across the horizon is partly hidden: no closed form here
+            if own[0].sign < 0 or (receivers and abs(n0 @ (c - o0)) < r):
+                return None
+            irradiance = lambda p, n: sphere_irradiance(p, n, c, r)  # noqa: E731
+        else:
+            # a planar emitter cannot shadow itself; a cube's faces facing p are the ones it sees
+            if s.type == "triangles" and any(np.abs(p.n - own[0].n).max() > 1e-9 or
+                                             abs(own[0].n @ (p.o - own[0].o)) > 1e-9 * scale for p in own):
+                return None
+            if s.type == "cube" and _faces_inward(s, own):
+                return None
+            polygons = [(_polygon(p), p.n) for p in own]
+            irradiance = lambda p, n: sum(polygon_irradiance(p, n, V, m) for V, m in polygons)  # noqa: E731
+
+    owner = np.array([p.shape for p in prims] + [-1])
+    receives = np.array([s.radiance is None for s in shapes] + [False])
+    two_sided = np.array([s.bsdf.two_sided for s in shapes] + [False])
+    albedo = np.array([s.bsdf.reflectance for s in shapes] + [(0.0, 0.0, 0.0)]) / math.pi
+
+    def shade(x, y, values=True):
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        o, d = scene.camera.rays(x.ravel(), y.ravel())
+        hit = cast(prims, np.ascontiguousarray(o), d)
+        shape = owner[hit.prim]
+        front = np.einsum("ij,ij->i", d, hit.n) < 0
+        glows = (shape == emitter) & (emitter >= 0) & front
+        reflects = receives[shape] & (front | two_sided[shape])
+        key = np.where(glows | reflects, shape, -1).reshape(x.shape)
+        if not values:
+            return key
+        L = np.zeros((len(d), 3))
+        L[glows] = Le if emitter >= 0 else 0.0
+        n = np.where(front[:, None], hit.n, -hit.n)[reflects]
+        L[reflects] = albedo[shape[reflects]] * irradiance(hit.p[reflects], n)[:, None] * Le
+        return key, L.reshape(x.shape + (3,))
+
+    return shade
+
+
+def _one_bounce(scene: Scene) -> ImageTruth | None:
+    shade = one_bounce_radiance(scene)
+    if shade is None:
+        return None
+    mean, error = pixel_quadrature(shade, scene.camera.width, scene.camera.height)
+    rel = float(np.max(error / np.maximum(np.abs(mean), 1e-300), initial=0, where=mean > 0))
+    if scene.point_lights:
+        what = "E = I cos θ/d² (point light)"
+    elif scene.area_lights[0].type == "sphere":
+        what = "E = πLe r² cos θ/d² (sphere light)"
+    else:
+        what = "E by Lambert's polygon formula, clipped to the horizon"
+    return ImageTruth(mean, error, "quadrature",
+                      f"Le on the emitter, ρ/π·E(p) on the receivers, {what}; adaptive pixel quadrature, "
+                      f"relative error ≤ {rel:.1e}")
+
+
+# --- the pixel quadrature --------------------------------------------------------------------
+
+_CORNERS = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
+_g2 = np.array([0.5 - 0.5 / math.sqrt(3), 0.5 + 0.5 / math.sqrt(3)])
+_g3 = np.array([0.5 - 0.5 * math.sqrt(0.6), 0.5, 0.5 + 0.5 * math.sqrt(0.6)])
+_W2 = np.full(4, 0.25)
+_W3 = np.outer([5, 8, 5], [5, 8, 5]).ravel() / 324
+_NODES = np.concatenate([_CORNERS, np.array(list(itertools.product(_g2, _g2))),
+                         np.array(list(itertools.product(_g3, _g3)))])   # 4 corners, 2x2 and 3x3 Gauss
+_NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
+
+
+def pixel_quadrature(shade: Shader, width: int, height: int, start_depth: int = 1, line_depth: int = 6,
+                     max_depth: int = 10, rtol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel averages (H, W, 3) of a piecewise smooth radiance, and estimates of their error.
+
+    Each pixel starts as 4^start_depth cells. A cell whose 17 samples (corners, 2x2 and 3x3
+    Gauss points) all see the same key is smooth: it takes the 3x3 rule, with the difference
+    from the 2x2 rule as its error, and is split while that exceeds rtol. Cells that see more
+    than one key, and (below line_depth) their neighbours, since a silhouette can dip into a
+    cell between its samples, are split down to line_depth. There a cell cut by one boundary is
+    split along the chord between the boundary's crossings of its sides (found by bisection),
+    and the boundary's bulge off the chord, measured at the chord's middle, is added as a
+    parabolic segment, its size the error. Cells cut otherwise (where boundaries meet) split on
+    to max_depth, where they take the 3x3 rule with their area times the jump as the error."""
+    s = 2 ** start_depth
+    iy, ix = np.divmod(np.arange(width * height * s * s), width * s)
+    total, error = np.zeros((height * width, 3)), np.zeros((height * width, 3))
+    depth = start_depth
+    while len(ix):
+        h = 0.5 ** depth
+        pixel = (iy >> depth) * width + (ix >> depth)
+        keys, vals = shade((ix[:, None] + _NODES[:, 0]) * h, (iy[:, None] + _NODES[:, 1]) * h)
+        q3 = h * h * np.einsum("k,nkc->nc", _W3, vals[:, 8:])
+        gap = np.abs(q3 - h * h * np.einsum("k,nkc->nc", _W2, vals[:, 4:8]))
+        mixed = ~(keys == keys[:, :1]).all(1)
+        suspect = mixed | (_next_to(ix, iy, mixed, width << depth) if depth < line_depth else False)
+        smooth = ~suspect & ((gap <= rtol * np.abs(q3)).all(1) | (depth >= max_depth))
+        np.add.at(total, pixel[smooth], q3[smooth])
+        np.add.at(error, pixel[smooth], gap[smooth])
+        refine = ~smooth
+        if depth >= line_depth:
+            cut = mixed & _one_boundary(keys)
+            q, e = _split_along_chord(shade, ix[cut], iy[cut], h, keys[cut])
+            np.add.at(total, pixel[cut], q)
+            np.add.at(error, pixel[cut], e)
+            stuck = mixed & ~cut & (depth >= max_depth)
+            np.add.at(total, pixel[stuck], q3[stuck])
+            np.add.at(error, pixel[stuck], h * h * (vals[stuck].max(1) - vals[stuck].min(1)))
+            refine &= ~cut & ~stuck
+        ix = (2 * ix[refine, None] + [0, 1, 0, 1]).ravel()
+        iy = (2 * iy[refine, None] + [0, 0, 1, 1]).ravel()
+        depth += 1
+    return total.reshape(height, width, 3), error.reshape(height, width, 3)
+
+
+def _next_to(ix: np.ndarray, iy: np.ndarray, flag: np.ndarray, stride: int) -> np.ndarray:
+    ids = iy * stride + ix
+    flagged = ids[flag]
+    return np.isin(ids[:, None] + np.array([dy * stride + dx for dx, dy in _NEIGHBOURS]), flagged).any(1)
+
+
+def _one_boundary(keys: np.ndarray) -> np.ndarray:
+    """Cells whose corners form two runs of two keys, and whose other samples see only those."""
+    c = keys[:, :4]
+    in_a = c == c[:, :1]
+    b = c[np.arange(len(c)), np.argmax(~in_a, 1)]
+    two_runs = (in_a != np.roll(in_a, -1, 1)).sum(1) == 2
+    return two_runs & ((keys == c[:, :1]) | (keys == b[:, None])).all(1)
+
+
+def _boundary(shade: Shader, P0: np.ndarray, P1: np.ndarray, key0: np.ndarray, steps: int = 32) -> np.ndarray:
+    """Points on segments P0 -> P1 (N, 2) where the key changes from key0, by bisection."""
+    lo, hi = np.zeros(len(P0)), np.ones(len(P0))
+    for _ in range(steps):
+        mid = (lo + hi) / 2
+        X = P0 + mid[:, None] * (P1 - P0)
+        same = shade(X[:, 0], X[:, 1], values=False) == key0
+        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+    return P0 + ((lo + hi) / 2)[:, None] * (P1 - P0)
+
+
+def _area_centroid(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    cross = A[..., 0] * B[..., 1] - A[..., 1] * B[..., 0]
+    area = cross.sum(1) / 2
+    moment = ((A + B) * cross[..., None]).sum(1) / 6
+    return np.abs(area), moment / np.where(area != 0, area, np.inf)[:, None]
+
+
+def _split_along_chord(shade: Shader, ix, iy, h, keys) -> tuple[np.ndarray, np.ndarray]:
+    n = len(ix)
+    rows = np.arange(n)
+    origin = np.stack([ix, iy], 1) * h
+    square = np.broadcast_to(_CORNERS * h, (n, 4, 2))
+    a = keys[:, 0]
+    in_a = keys[:, :4] == a[:, None]
+    leave = np.argmax(in_a & ~np.roll(in_a, -1, 1), 1)          # the side from an a corner to a b one
+    enter = np.argmax(~in_a & np.roll(in_a, -1, 1), 1)
+    twice = np.concatenate([origin, origin])
+    start = twice + np.concatenate([square[rows, leave], square[rows, (enter + 1) % 4]])
+    end = twice + np.concatenate([square[rows, (leave + 1) % 4], square[rows, enter]])
+    PQ = _boundary(shade, start, end, np.concatenate([a, a])) - twice
+    P, Q = PQ[:n], PQ[n:]
+    v = Q - P
+    side = v[:, None, 0] * (square[..., 1] - P[:, None, 1]) - v[:, None, 1] * (square[..., 0] - P[:, None, 0])
+    sigma = np.where((np.where(in_a, side, -side)).sum(1) >= 0, 1.0, -1.0)
+    area_a, centre_a = _area_centroid(*clip_polygon(square, sigma[:, None] * side))
+    area_b, centre_b = _area_centroid(*clip_polygon(square, -sigma[:, None] * side))
+    X = origin[:, None] + np.stack([centre_a, centre_b], 1)
+    _, f = shade(X[..., 0], X[..., 1])
+    jump = f[:, 0] - f[:, 1]
+    # the boundary's offset from the chord at its middle, along the normal toward b
+    length = np.linalg.norm(v, axis=1)
+    u = -sigma[:, None] * np.stack([-v[:, 1], v[:, 0]], 1) / np.where(length > 0, length, 1)[:, None]
+    M = origin + (P + Q) / 2
+    reach = (length / 2)[:, None] * u
+    ends = shade(*np.concatenate([M - reach, M + reach]).T, values=False)
+    bracketed = (ends[:n] == a) & (ends[n:] != a) & (length > 0)
+    offset = np.einsum("ij,ij->i", _boundary(shade, M - reach, M + reach, a) - M, u)
+    bulge = np.where(bracketed, 2 / 3 * offset * length, 0.0)[:, None] * jump
+    q = area_a[:, None] * f[:, 0] + area_b[:, None] * f[:, 1] + bulge
+    e = np.abs(bulge) + np.where(bracketed, 0.0, h * h)[:, None] * np.abs(jump)
+    return q, e

@@ -1,0 +1,70 @@
+"""Statistics on images, without OpenCL: block tests hold their level under the null (p-values
+uniform), find a bias of the size they promise, and size blocks by the samples' skewness."""
+import numpy as np
+from scipy import stats
+
+from harness.transport.images import (ImageMoments, block_side, block_sums, compare_renders,
+                                      compare_to_truth)
+
+
+def synthetic(rng, truth, spp, bias=0.0, skewed=False):
+    """Per-pixel sums of spp samples per pixel with the given mean per pixel."""
+    H, W, _ = truth.shape
+    if skewed:      # exponential samples: skewness 2
+        x = rng.exponential(1.0, size=(H, W, 3, spp)) * (truth + bias)[..., None]
+    else:
+        x = rng.normal((truth + bias)[..., None], 0.5, size=(H, W, 3, spp))
+    return ImageMoments.from_sums(x.sum(-1), (x ** 2).sum(-1), (x ** 3).sum(-1), np.full((H, W), spp))
+
+
+def test_block_sums_cover_partial_blocks():
+    a = np.arange(30.0).reshape(5, 6, 1)
+    s, cnt = block_sums(a, 4)
+    assert s.shape == (2, 2, 1) and cnt.tolist() == [[16, 8], [4, 2]] and s.sum() == a.sum()
+
+
+def test_block_side_grows_with_skewness():
+    rng = np.random.default_rng(1)
+    truth = np.ones((16, 16, 3))
+    normal, skewed = synthetic(rng, truth, 64), synthetic(rng, truth, 64, skewed=True)
+    assert block_side(normal) == 8            # 4096 samples per block at least
+    assert block_side(skewed) >= block_side(normal)
+
+
+def test_null_p_values_are_uniform_and_bias_is_found():
+    rng = np.random.default_rng(7)
+    truth = rng.uniform(0.5, 2.0, size=(16, 16, 3))
+    ps, image_ps = [], []
+    for _ in range(200):
+        t = compare_to_truth(synthetic(rng, truth, 32, skewed=True), truth, np.zeros_like(truth), 0.0, side=4)
+        ps.extend(t.p.ravel())
+        image_ps.extend(t.image_p)
+    assert stats.kstest(ps, "uniform").pvalue > 1e-3
+    assert stats.kstest(image_ps, "uniform").pvalue > 1e-3
+    t = compare_to_truth(synthetic(rng, truth, 32), truth, np.zeros_like(truth), 0.0, side=4)
+    d_abs, _ = t.detectable_bias(0.01)
+    caught = [compare_to_truth(synthetic(rng, truth, 32, bias=d_abs), truth, np.zeros_like(truth), 0.0,
+                                 side=4).p_value < 0.01 for _ in range(40)]
+    assert 0.6 <= np.mean(caught) <= 1.0      # 80 % power promised (a uniform bias: more blocks see it)
+
+
+def test_welch_two_renders_null_and_difference():
+    rng = np.random.default_rng(3)
+    truth = rng.uniform(0.5, 2.0, size=(16, 16, 3))
+    ps = [compare_renders(synthetic(rng, truth, 16), synthetic(rng, truth, 16), "b", 0.0, side=4).p_value
+          for _ in range(100)]
+    assert 0.002 <= np.mean(np.array(ps) < 0.05) <= 0.12      # Holm's min over 48 p-values: level 5 %
+    shifted = truth.copy()
+    shifted[:4, :4] *= 1.1
+    t = compare_renders(synthetic(rng, truth, 64), synthetic(rng, shifted, 64), "b", 0.0, side=4)
+    assert t.p_value < 1e-3 and t.adjusted[0, 0].min() < 1e-3 and t.adjusted[3, 3].min() > 0.01
+
+
+def test_truth_error_and_resolution_are_not_tested():
+    rng = np.random.default_rng(5)
+    truth = np.ones((8, 8, 3))
+    m = synthetic(rng, truth, 4096, bias=0.01)
+    assert compare_to_truth(m, truth, np.zeros_like(truth), 0.0).image_p_value < 1e-6
+    tolerant = compare_to_truth(m, truth, np.full_like(truth, 0.02), 0.0)
+    assert tolerant.image_p_value == 1.0 and tolerant.p_value == 1.0
+    assert compare_to_truth(m, truth, np.zeros_like(truth), 0.02).image_p_value == 1.0

@@ -1,0 +1,102 @@
+"""Scene files: the built-in scenes load, transforms compose as Mitsuba's do, and every kind of
+bad scene gets exit code 2 and one line naming the file, the shape or field, and the fix."""
+import math
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from harness.errors import EXIT_BAD_INPUT, CaseError
+from harness.transport.scene import builtin_scenes, load_scene, primitives, to_world_matrix
+
+GOOD = """
+[camera]
+origin = [0, 0, 3.9]
+target = [0, 0, 0]
+up = [0, 1, 0]
+fov = 39.3077
+width = 8
+height = 8
+
+[[shape]]
+type = "rectangle"
+bsdf = { type = "diffuse", reflectance = [0.8, 0.8, 0.8] }
+emitter = { type = "area", radiance = [1, 1, 1] }
+"""
+
+
+def load_text(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text))
+    return load_scene(p)
+
+
+def test_builtin_scenes_load_with_features():
+    scenes = builtin_scenes()
+    assert {"furnace", "point-in-sphere", "sphere-over-plane", "cornell-box", "mirror", "glass"} <= set(scenes)
+    for name, path in scenes.items():
+        s = load_scene(path)
+        assert s.features() and s.methods(), name
+    assert load_scene(scenes["point-in-sphere"]).methods() == ("path_nee",)
+
+
+def test_transform_list_composes_like_mitsuba():
+    # T().translate(t).rotate(axis z, 90).scale(2): the scale acts first, then the rotation
+    M = to_world_matrix([{"translate": [1, 2, 3]}, {"rotate": {"axis": [0, 0, 1], "angle": 90}}, {"scale": 2}], "here")
+    p = M @ np.array([1.0, 0, 0, 1])
+    assert np.allclose(p[:3], [1, 4, 3])
+
+
+def test_primitives_of_a_cube_face_outward():
+    s = load_scene(builtin_scenes()["cornell-box"])
+    for p in primitives(s):
+        assert math.isclose(np.linalg.norm(p.n), 1.0, rel_tol=1e-12)
+    cube = next(i for i, sh in enumerate(s.shapes) if sh.type == "cube")
+    faces = [p for p in primitives(s) if p.shape == cube]
+    centre = np.mean([p.o for p in faces], axis=0)
+    assert len(faces) == 6 and all(np.dot(p.o - centre, p.n) > 0 for p in faces)
+
+
+@pytest.mark.parametrize("edit, where, words", [
+    (lambda t: t.replace('type = "rectangle"', 'type = "rectangel"'), "shape #1", "did you mean 'rectangle'"),
+    (lambda t: t.replace("flip", "x") + "\n", None, None),
+    (lambda t: t.replace("width = 8", "width = 8\nzoom = 2"), "camera, field 'zoom'", "unknown field"),
+    (lambda t: t.replace("[0.8, 0.8, 0.8]", "[1.2, 0.8, 0.8]"), "reflectance", "must be in [0, 1]"),
+    (lambda t: t.replace("radiance = [1, 1, 1]", "radiance = [1, -1, 1]"), "emitter.radiance", ">= 0"),
+    (lambda t: t.replace("up = [0, 1, 0]", "up = [0, 0, 2]"), "camera, field 'up'", "parallel"),
+    (lambda t: t.replace('emitter = { type = "area", radiance = [1, 1, 1] }', ""), "s.toml", "no emitter"),
+    (lambda t: t.replace('type = "rectangle"', 'type = "rectangle"\nto_world = [{ scale = [1, 0, 1] }]'),
+     "to_world", "singular"),
+    (lambda t: t.replace('type = "rectangle"', 'type = "sphere"\nto_world = [{ scale = [1, 2, 1] }]'),
+     "to_world", "unevenly"),
+    (lambda t: t.replace("fov = 39.3077", "fov = 180"), "camera, field 'fov'", "(0, 180)"),
+])
+def test_bad_scenes_are_refused_with_where_and_fix(tmp_path, edit, where, words):
+    text = edit(textwrap.dedent(GOOD))
+    if where is None:
+        load_text(tmp_path, text)          # an edit that leaves the scene valid stays valid
+        return
+    with pytest.raises(CaseError) as e:
+        load_text(tmp_path, text)
+    msg = str(e.value)
+    assert msg.startswith(str(tmp_path / "s.toml")) and where in msg and words in msg, msg
+
+
+def test_method_that_cannot_see_point_lights_is_refused(tmp_path):
+    s = load_scene(builtin_scenes()["point-in-sphere"])
+    with pytest.raises(CaseError, match="cannot see the lights"):
+        s.check_method("path", "here")
+
+
+def test_bad_scene_on_the_command_line_exits_2_with_one_line(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text(GOOD.replace("[0.8, 0.8, 0.8]", "[2, 0.8, 0.8]"))
+    r = subprocess.run([sys.executable, "-m", "harness", "render", str(p)], capture_output=True, text=True)
+    assert r.returncode == EXIT_BAD_INPUT and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "bad.toml: shape #1 (rectangle), field 'bsdf.reflectance'" in r.stderr
+    cases = tmp_path / "cases.toml"
+    cases.write_text('[[case]]\nid = "a"\nestimator = "transport"\nscene = "point-in-sphere"\nmethod = "path"\n')
+    r = subprocess.run([sys.executable, "-m", "harness", "run", str(cases)], capture_output=True, text=True)
+    assert r.returncode == EXIT_BAD_INPUT and "cannot see the lights" in r.stderr, r.stderr
