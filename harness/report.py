@@ -10,6 +10,15 @@ def summary_text(result: dict[str, Any]) -> str:
              f"{h['device']}  PoCL {h['pocl']}"]
     for c in sorted(result["cases"], key=lambda c: c["verdict"] != "fail"):
         mark = "✔ pass" if c["verdict"] == "pass" else "✘ FAIL"
+        if c.get("family") == "transport":
+            lines.append(f"{mark}  {c['id']:30s} {c['method']:9s} {c['scene']:18s} mean "
+                         + "/".join(_g(x, 5) for x in c["image_mean"])
+                         + (" (truth " + "/".join(_g(x, 5) for x in c["truth_mean"]) + ")" if c["truth_mean"] else "")
+                         + "".join(f", vs {t['against']}: {t['blocks']} blocks, worst |z| {_g(t['max_abs_z'], 3)}, "
+                                   f"detects {_pct(t['detectable_relative_bias'])} bias" for t in c["tests"])
+                         + f", {_g(c['paths_per_second'] / 1e6, 3)} M paths/s")
+            lines += [f"          {r}" for r in c["reasons"]]
+            continue
         det = c["detectable_relative_bias"]
         lines.append(f"{mark}  {c['id']:30s} {c['estimator']:16s} mean {_g(c['mean'])} ± {_g(c['std_error'], 2)} "
                      f"(truth {_g(c['expected_mean'])}), var {_g(c['variance'], 4)} (theory {_g(c['expected_variance'], 4)}), "

@@ -419,8 +419,7 @@ static inline float3 trace(rng_t *rng, uint px, uint py, uint *segments, uint *c
   float3 o = CAM_ORIGIN, d = camera_ray(px, py, a, b);
   float3 L = (float3)(0.0f), beta = (float3)(1.0f);
   bool specular = true;              /* the last vertex was the camera or a delta BSDF */
-  float bsdf_pdf = 0.0f;             /* solid-angle pdf of the last diffuse sample */
-  float3 prev = o;
+  float3 prev = o, prev_n = (float3)(0.0f);   /* the last vertex and its shading normal */
   float eta2 = 1.0f;                 /* Mitsuba's RR uses throughput · η² */
   for (int depth = 0;; ) {
     hit_t h = intersect(o, d, INFINITY, -1 SCENE_ARG);
@@ -438,7 +437,12 @@ static inline float3 trace(rng_t *rng, uint px, uint py, uint *segments, uint *c
 #else
       if (specular) L += beta * Le;
 #if MIS != MIS_NONE
-      else L += beta * Le * mis_weight(bsdf_pdf, light_pdf(i, prev, p, n SCENE_ARG));
+      else {
+        /* both pdfs of the segment prev -> p as next_event computes them, from the surface
+         * points (not the offset ray origin), so that the two strategies' weights sum to 1 */
+        float3 w = normalize(p - prev);
+        L += beta * Le * mis_weight(fmax(dot(w, prev_n), 0.0f) * INV_PI, light_pdf(i, prev, p, n SCENE_ARG));
+      }
 #endif
 #endif
     }
@@ -501,7 +505,7 @@ static inline float3 trace(rng_t *rng, uint px, uint py, uint *segments, uint *c
 #endif
         float u1 = rnd(rng), u2 = rnd(rng), c;
         d = sample_cosine_hemisphere(n, u1, u2, &c);
-        bsdf_pdf = c * INV_PI;
+        prev_n = n;
         beta *= refl;
         specular = false;
       }

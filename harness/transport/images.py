@@ -110,14 +110,13 @@ class ImageTest:
 
     def detectable_bias(self, alpha: float, power: float = POWER) -> tuple[float, float]:
         """The bias per pixel, uniform over one block, that the block test finds with the given
-        power at family-wise alpha (Bonferroni over blocks and channels): median over blocks,
-        absolute and relative to the reference's block mean."""
+        power at family-wise alpha (Bonferroni over blocks and channels): the median over blocks,
+        absolute and relative to the reference image's mean (dark blocks would make a
+        block-by-block ratio meaningless)."""
         q = norm_ppf(1 - alpha / (2 * self.p.size)) + norm_ppf(power)
-        d = q * self.block_se
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rel = d / np.abs(self.block_reference)
-        rel = rel[np.isfinite(rel)]
-        return float(np.median(d)), float(np.median(rel)) if rel.size else math.nan
+        d = float(np.median(q * self.block_se))
+        ref = float(np.mean(np.abs(self.block_reference)))
+        return d, d / ref if ref > 0 else math.nan
 
     def summary(self) -> str:
         worst = np.unravel_index(int(np.argmin(self.p)), self.p.shape)
