@@ -13,7 +13,7 @@ from scipy import stats
 
 from .kernels import Device
 from .run import auto_trials, round_trials, run_case
-from .session import DEFAULT_ALPHA, Prepared, prepare
+from .session import DEFAULT_ALPHA, Prepared, build_all, decide_all, examine_case, is_transport, prepare
 from .statistics import holm
 from .verdicts import add_agreement, decide, examine
 
@@ -30,6 +30,15 @@ def _clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]
     return float(lo), float(hi)
 
 
+def _block_rates(ps: np.ndarray, alpha: float) -> dict[str, Any]:
+    """Raw per-block, per-channel p-values of transport cases against their truths (blocks of
+    one image are independent, so these test the normal approximation of block means)."""
+    k, n = int((ps < alpha).sum()), ps.size
+    return {"tests": n, "false_alarms": k, "rate": k / n, "rate_interval_95": _clopper_pearson(k, n),
+            "rate_at_5_percent": float((ps < 0.05).mean()),
+            "uniformity_ks_p_value": float(stats.kstest(ps, "uniform").pvalue)}
+
+
 def _null_checks(p: Prepared) -> bool:
     """Cases whose checks are all under the null (no planted or expected failure)."""
     return not p.case.defect and p.case.expect != "fail"
@@ -40,24 +49,29 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
     t0 = time.perf_counter()
     prepared = [p for p in prepare(targets) if _null_checks(p)]
     device = device or Device()
-    device.build_all([p.case for p in prepared])
+    build_all(device, [p.case for p in prepared])
     raw: dict[str, list[float]] = {}           # check name -> raw p-values over cases and seeds
     family_alarms = 0
+    blocks: list[float] = []                   # transport: every block's raw p-value against its truth
     for s in range(seeds):
         seed = 1 + s
         if progress:
             progress(f"seed {s + 1}/{seeds}")
         verdicts = []
         for p in prepared:
-            n = trials or p.case.trials or auto_trials(p.truth, alpha / max(1, 2 * len(prepared)))
-            verdicts.append(examine(run_case(device, p.case, p.truth, round_trials(n), seed)))
-        verdicts = decide(add_agreement(verdicts), alpha)
+            n = 0 if is_transport(p.case) else \
+                trials or p.case.trials or auto_trials(p.truth, alpha / max(1, 2 * len(prepared)))
+            verdicts.append(examine_case(device, p, n, seed))
+        verdicts = decide_all(verdicts, alpha)
         alarm = False
         for v in verdicts:
+            for t in getattr(v, "tests", ()):
+                if t.against == "truth":        # raw block p-values: is each block's z normal?
+                    blocks.extend(t.p[t.block_se > 0].tolist())   # (black blocks equal their truth exactly)
             for c in v.checks:
                 if c.p_value is None or (c.name == "solution" and v.run.case.expect == "biased"):
                     continue
-                if v.run.truth.variance == 0 and c.name in ("bias", "solution"):
+                if not is_transport(v.run.case) and v.run.truth.variance == 0 and c.name in ("bias", "solution"):
                     continue                     # p = 1 by construction (bias below resolution)
                 raw.setdefault(c.name, []).append(c.p_value)
                 alarm |= c.outcome == "fail"
@@ -81,6 +95,7 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
         "checks": checks,
         "family_wise": {"runs": seeds, "runs_with_a_false_alarm": family_alarms, "rate": family_alarms / seeds,
                         "rate_interval_95": [fw_lo, fw_hi]},
+        **({"transport_blocks": _block_rates(np.array(blocks), alpha)} if blocks else {}),
         # significant excess of false alarms anywhere (Holm over the rates tested, at 1 %)
         "significant_excess": any(holm(excess, 0.01)[0]),
         "seconds": time.perf_counter() - t0,
@@ -123,6 +138,12 @@ def summary(cal: dict[str, Any]) -> str:
         lines.append(f"  {c['check']:10s} {c['false_alarms']:4d} / {c['tests']:5d} raw p < α: rate {c['rate']:.4f} "
                      f"[{lo:.4f}, {hi:.4f}], excess p = {c['excess_p_value']:.3g}, KS uniform p = "
                      f"{c['uniformity_ks_p_value']:.3g}")
+    if "transport_blocks" in cal:
+        b = cal["transport_blocks"]
+        lo, hi = b["rate_interval_95"]
+        lines.append(f"  blocks (raw, each block and channel against its truth) {b['false_alarms']} / {b['tests']}: "
+                     f"rate {b['rate']:.4f} [{lo:.4f}, {hi:.4f}], at 5 %: {b['rate_at_5_percent']:.4f}, KS uniform p = "
+                     f"{b['uniformity_ks_p_value']:.3g}")
     fw = cal["family_wise"]
     lines.append(f"  family-wise (Holm): {fw['runs_with_a_false_alarm']} of {fw['runs']} runs had a false alarm, "
                  f"rate {fw['rate']:.3f} [{fw['rate_interval_95'][0]:.3f}, {fw['rate_interval_95'][1]:.3f}]")

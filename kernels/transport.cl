@@ -142,15 +142,17 @@
 
 #define INV_PI 0.31830988618379067f
 #define PI_F 3.14159265358979323f
-#define SHADOW_EPS 1e-4f
+#define SHADOW_EPS 1e-5f      /* a shadow ray ignores occluders in the last 1e-5 of its length */
 
 static inline float maxc(float3 v) { return fmax(v.x, fmax(v.y, v.z)); }
 static inline float rnd(rng_t *r) { return next_uniform(r); }
 
 typedef struct { float t; int prim; } hit_t;
 
-/* t of the ray against VW planar primitives from j, +inf where missed (or j + lane == skip) */
-static inline floatw planar_t(int j, float3 o, float3 d, float tmax, int skip SCENE_PARAM) {
+/* t of the ray against VW planar primitives from j, +inf where missed, or where j + lane is
+ * `skip` or `self` (the patch the ray leaves: a plane cannot be hit again, so rays leave from
+ * the surface point itself, with no offset to bias the geometry) */
+static inline floatw planar_t(int j, float3 o, float3 d, float tmax, int skip, int self SCENE_PARAM) {
   floatw nx = VLOADW(PLANAR_F(F_NX) + j), ny = VLOADW(PLANAR_F(F_NX + 1) + j), nz = VLOADW(PLANAR_F(F_NX + 2) + j);
   floatw wx = VLOADW(PLANAR_F(F_OX) + j) - o.x, wy = VLOADW(PLANAR_F(F_OX + 1) + j) - o.y,
          wz = VLOADW(PLANAR_F(F_OX + 2) + j) - o.z;
@@ -169,7 +171,7 @@ static inline floatw planar_t(int j, float3 o, float3 d, float tmax, int skip SC
 #if HAS_TRIANGLE
   in |= (kind == (floatw)(K_TRIANGLE)) & (u >= 0.0f) & (v >= 0.0f) & (u + v <= 1.0f);
 #endif
-  in &= (t > 0.0f) & (t < tmax) & (IOTA_W + j != skip);
+  in &= (t > 0.0f) & (t < tmax) & (IOTA_W + j != skip) & (IOTA_W + j != self);
   return select((floatw)(INFINITY), t, in);
 }
 
@@ -206,14 +208,27 @@ static inline float sphere_t(int i, float3 o, float3 d SCENE_PARAM) {
 }
 #endif
 
-/* the nearest hit in (0, tmax) on any primitive but `skip`, prim = -1 if none */
-static inline hit_t intersect(float3 o, float3 d, float tmax, int skip SCENE_PARAM) {
+#if HAS_SPHERE
+/* a ray leaving a point of sphere i: inward it crosses the chord, outward it never returns */
+static inline float sphere_chord(int i, float3 o, float3 d SCENE_PARAM) {
+  float t = -2.0f * dot(o - PRIM3(i, W_O), d);
+  return t > 0.0f ? t : INFINITY;
+}
+
+static inline float sphere_hit(int i, float3 o, float3 d, int self SCENE_PARAM) {
+  return i == self ? sphere_chord(i, o, d SCENE_ARG) : sphere_t(i, o, d SCENE_ARG);
+}
+#endif
+
+/* the nearest hit in (0, tmax) on any primitive but `skip`, for a ray leaving primitive
+ * `self` (-1: the camera); prim = -1 if none */
+static inline hit_t intersect(float3 o, float3 d, float tmax, int skip, int self SCENE_PARAM) {
   hit_t h; h.t = tmax; h.prim = -1;
   floatw best = (floatw)(INFINITY);
   intw which = (intw)(-1);
 #if PRIM_SIMD
   for (int j = 0; j < N_PLANAR_PAD_; j += VW) {
-    floatw t = planar_t(j, o, d, tmax, skip SCENE_ARG);
+    floatw t = planar_t(j, o, d, tmax, skip, self SCENE_ARG);
     which = select(which, IOTA_W + j, t < best);
     best = fmin(best, t);
   }
@@ -223,14 +238,14 @@ static inline hit_t intersect(float3 o, float3 d, float tmax, int skip SCENE_PAR
   }
 #else
   for (int i = 0; i < N_PLANAR_; ++i) {
-    float t = i == skip ? INFINITY : planar_t1(i, o, d SCENE_ARG);
+    float t = i == skip || i == self ? INFINITY : planar_t1(i, o, d SCENE_ARG);
     if (t < h.t) { h.t = t; h.prim = i; }
   }
 #endif
 #if HAS_SPHERE
   for (int i = N_PLANAR_; i < N_PRIMS_; ++i) {
     if (i == skip) continue;
-    float t = sphere_t(i, o, d SCENE_ARG);
+    float t = sphere_hit(i, o, d, self SCENE_ARG);
     if (t < h.t) { h.t = t; h.prim = i; }
   }
 #endif
@@ -239,20 +254,20 @@ static inline hit_t intersect(float3 o, float3 d, float tmax, int skip SCENE_PAR
 
 /* whether anything but the light primitive `light` lies between o and o + dist·d: a light
  * cannot shadow its own sampled point (planes, and spheres seen from inside or by their cap) */
-static inline bool occluded(float3 o, float3 d, float dist, int light SCENE_PARAM) {
+static inline bool occluded(float3 o, float3 d, float dist, int light, int self SCENE_PARAM) {
   float tmax = dist * (1.0f - SHADOW_EPS);
 #if PRIM_SIMD
   for (int j = 0; j < N_PLANAR_PAD_; j += VW) {
-    floatw t = planar_t(j, o, d, tmax, light SCENE_ARG);
+    floatw t = planar_t(j, o, d, tmax, light, self SCENE_ARG);
     if (HREDUCE(HOR, t < (floatw)(INFINITY))) return true;
   }
 #else
   for (int i = 0; i < N_PLANAR_; ++i)
-    if (i != light && planar_t1(i, o, d SCENE_ARG) < tmax) return true;
+    if (i != light && i != self && planar_t1(i, o, d SCENE_ARG) < tmax) return true;
 #endif
 #if HAS_SPHERE
   for (int i = N_PLANAR_; i < N_PRIMS_; ++i)
-    if (i != light && sphere_t(i, o, d SCENE_ARG) < tmax) return true;
+    if (i != light && sphere_hit(i, o, d, self SCENE_ARG) < tmax) return true;
 #endif
   return false;
 }
@@ -263,12 +278,6 @@ static inline float3 normal_at(int i, float3 p SCENE_PARAM) {
   if ((int)PRIM(i, W_KIND) == K_SPHERE) return PRIM(i, W_SIGN) * normalize(p - PRIM3(i, W_O));
 #endif
   return PRIM3(i, W_N);
-}
-
-/* a point leaving p along d, off the surface of normal n */
-static inline float3 offset(float3 p, float3 n, float3 d) {
-  float s = SHADOW_EPS * fmax(1.0f, maxc(fabs(p)));
-  return p + (dot(d, n) > 0.0f ? s : -s) * n;
 }
 
 static inline float3 sample_cosine_hemisphere(float3 n, float u1, float u2, float *cos_t) {
@@ -319,7 +328,7 @@ static inline float light_pdf(int i, float3 p, float3 y, float3 ny SCENE_PARAM) 
 
 /* next-event estimation at p (normal n, diffuse reflectance refl): the light's contribution
  * over the selection, with its MIS weight against cosine sampling */
-static inline float3 next_event(rng_t *rng, float3 p, float3 n, float3 refl SCENE_PARAM) {
+static inline float3 next_event(rng_t *rng, float3 p, float3 n, float3 refl, int self SCENE_PARAM) {
   float ul = rnd(rng), u1 = rnd(rng), u2 = rnd(rng);
   int l = min((int)(ul * (float)N_LIGHTS_), N_LIGHTS_ - 1);
   int i = (int)LIGHT(l, 0);
@@ -330,7 +339,7 @@ static inline float3 next_event(rng_t *rng, float3 p, float3 n, float3 refl SCEN
     float d2 = dot(w, w), dist = sqrt(d2);
     w /= dist;
     float c = dot(w, n);
-    if (c <= 0.0f || occluded(offset(p, n, w), w, dist, -1 SCENE_ARG)) return (float3)(0.0f);
+    if (c <= 0.0f || occluded(p, w, dist, -1, self SCENE_ARG)) return (float3)(0.0f);
     return f * LIGHT3(l, 4) * (c / d2 * (float)N_LIGHTS_);
   }
 #endif
@@ -393,7 +402,7 @@ static inline float3 next_event(rng_t *rng, float3 p, float3 n, float3 refl SCEN
   float c = dot(w, n);
   /* emitters are one-sided: light leaves on the normal's side */
   if (c <= 0.0f || dot(ny, w) >= 0.0f || !(pdf > 0.0f) || !isfinite(pdf)) return (float3)(0.0f);
-  if (occluded(offset(p, n, w), w, dist, i SCENE_ARG)) return (float3)(0.0f);
+  if (occluded(p, w, dist, i, self SCENE_ARG)) return (float3)(0.0f);
   pdf /= (float)N_LIGHTS_;
 #if MIS == MIS_NONE
   float wt = 1.0f;
@@ -420,9 +429,10 @@ static inline float3 trace(rng_t *rng, uint px, uint py, uint *segments, uint *c
   float3 L = (float3)(0.0f), beta = (float3)(1.0f);
   bool specular = true;              /* the last vertex was the camera or a delta BSDF */
   float3 prev = o, prev_n = (float3)(0.0f);   /* the last vertex and its shading normal */
+  int self = -1;                                /* the primitive the ray leaves */
   float eta2 = 1.0f;                 /* Mitsuba's RR uses throughput · η² */
   for (int depth = 0;; ) {
-    hit_t h = intersect(o, d, INFINITY, -1 SCENE_ARG);
+    hit_t h = intersect(o, d, INFINITY, -1, self SCENE_ARG);
     if (h.prim < 0) break;
     ++*segments;
     int i = h.prim;
@@ -439,7 +449,7 @@ static inline float3 trace(rng_t *rng, uint px, uint py, uint *segments, uint *c
 #if MIS != MIS_NONE
       else {
         /* both pdfs of the segment prev -> p as next_event computes them, from the surface
-         * points (not the offset ray origin), so that the two strategies' weights sum to 1 */
+         * points, so that the two strategies' weights sum to 1 */
         float3 w = normalize(p - prev);
         L += beta * Le * mis_weight(fmax(dot(w, prev_n), 0.0f) * INV_PI, light_pdf(i, prev, p, n SCENE_ARG));
       }
@@ -476,8 +486,7 @@ static inline float3 trace(rng_t *rng, uint px, uint py, uint *segments, uint *c
         eta2 /= e * e;
       }
       specular = true;
-      prev = p;
-      o = offset(p, nf, d);
+      prev = p; o = p; self = i;
     } else
 #endif
     {
@@ -501,7 +510,7 @@ static inline float3 trace(rng_t *rng, uint px, uint py, uint *segments, uint *c
       {
         if (maxc(refl) <= 0.0f) break;
 #if METHOD == METHOD_PATH_NEE
-        if (MAX_DEPTH < 0 || depth + 1 <= MAX_DEPTH) L += beta * next_event(rng, p, n, refl SCENE_ARG);
+        if (MAX_DEPTH < 0 || depth + 1 <= MAX_DEPTH) L += beta * next_event(rng, p, n, refl, i SCENE_ARG);
 #endif
         float u1 = rnd(rng), u2 = rnd(rng), c;
         d = sample_cosine_hemisphere(n, u1, u2, &c);
@@ -509,8 +518,7 @@ static inline float3 trace(rng_t *rng, uint px, uint py, uint *segments, uint *c
         beta *= refl;
         specular = false;
       }
-      prev = p;
-      o = offset(p, n, d);
+      prev = p; o = p; self = i;
     }
     if (depth >= RR_DEPTH) {
       float q = fmin(maxc(beta) * eta2, 0.95f);

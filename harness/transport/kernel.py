@@ -162,7 +162,8 @@ PATHS_PER_LAUNCH = 1 << 19      # launches of ~0.1 s: progress, and no watchdog-
 
 
 def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int,
-                label: str = "", progress=None) -> RenderSums:
+                label: str = "", progress=None, local_size: int = LOCAL_SIZE,
+                paths_per_launch: int = PATHS_PER_LAUNCH) -> RenderSums:
     """Render `spp` samples per pixel. Each work-item sums its own pixel's samples in order,
     so the result does not depend on work-group size or how pixels are split into launches."""
     cl = device.cl
@@ -171,8 +172,8 @@ def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
     kernel = cl.Kernel(prg, "render")
     W, H = scene.camera.width, scene.camera.height
     n_pix = W * H
-    per_launch = max(LOCAL_SIZE, (PATHS_PER_LAUNCH // max(1, spp)) // LOCAL_SIZE * LOCAL_SIZE)
-    per_launch = min(per_launch, math.ceil(n_pix / LOCAL_SIZE) * LOCAL_SIZE)
+    per_launch = max(local_size, (paths_per_launch // max(1, spp)) // local_size * local_size)
+    per_launch = min(per_launch, math.ceil(n_pix / local_size) * local_size)
     out = np.empty((n_pix, PIXEL_WORDS), dtype=np.float64)
     buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, per_launch * PIXEL_WORDS * 8)
     extra = []
@@ -181,12 +182,12 @@ def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
         extra = [cl.Buffer(device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=sb)]
     args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(first), np.uint32(count),
                                  np.uint32(spp), buf, *extra)
-    kernel(device.queue, (LOCAL_SIZE,), (LOCAL_SIZE,), *args(0, 0))     # PoCL compiles lazily: not render time
+    kernel(device.queue, (local_size,), (local_size,), *args(0, 0))     # PoCL compiles lazily: not render time
     device.queue.finish()
     t0 = time.perf_counter()
     for first in range(0, n_pix, per_launch):
         count = min(per_launch, n_pix - first)
-        kernel(device.queue, (math.ceil(count / LOCAL_SIZE) * LOCAL_SIZE,), (LOCAL_SIZE,), *args(first, count))
+        kernel(device.queue, (math.ceil(count / local_size) * local_size,), (local_size,), *args(first, count))
         cl.enqueue_copy(device.queue, out[first:first + count], buf, is_blocking=True)
         if progress:
             progress((first + count) / n_pix)

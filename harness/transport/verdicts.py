@@ -30,7 +30,7 @@ def examine_transport(run: TransportRun) -> TransportVerdict:
     ]
     tests: list[ImageTest] = []
     if run.truth is not None:
-        t = compare_to_truth(run.moments, run.truth.mean, run.truth.error, RESOLUTION["float"] * 8)
+        t = compare_to_truth(run.moments, run.truth.mean, run.truth.error, RESOLUTION["float"])
         tests.append(t)
         checks.append(Check("blocks", "pending", t.p_value, t.summary()))
         checks.append(Check("image", "pending", t.image_p_value,
@@ -46,7 +46,7 @@ def add_transport_agreement(verdicts: list) -> list:
     for v in verdicts:
         other = v.run.case.agrees_with if isinstance(v, TransportVerdict) else ""
         if other:
-            t = compare_renders(v.run.moments, by_id[other].run.moments, other, RESOLUTION["float"] * 8)
+            t = compare_renders(v.run.moments, by_id[other].run.moments, other, RESOLUTION["float"])
             v = replace(v, tests=v.tests + (t,),
                         checks=v.checks + (Check("agreement", "pending", t.p_value, t.summary()),))
         out.append(v)
