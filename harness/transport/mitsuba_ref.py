@@ -1,0 +1,157 @@
+"""Reference renders of our scenes by Mitsuba 3, an independent implementation of the same
+model (scene.py follows Mitsuba's conventions). Mitsuba is optional: it is imported only
+inside these functions."""
+from __future__ import annotations
+
+import functools
+import glob
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from .scene import Bsdf, Scene, Shape
+
+LLVM_VARIANT = "llvm_ad_rgb"
+
+
+def _mitsuba(variant: str | None = None):
+    try:
+        import mitsuba as mi
+    except ImportError as e:
+        raise ImportError("Mitsuba 3 is needed for reference renders: pip install mitsuba "
+                          "(or pip install 'mc-harness[mitsuba]')") from e
+    if variant is not None:
+        if variant.startswith("llvm"):
+            _set_libllvm_path()
+        mi.set_variant(variant)
+    elif mi.variant() is None:
+        mi.set_variant("scalar_rgb")
+    return mi
+
+
+def _rgb(v) -> dict:
+    return {"type": "rgb", "value": [float(x) for x in v]}
+
+
+def _bsdf(b: Bsdf) -> dict:
+    if b.type == "diffuse":
+        d = {"type": "diffuse", "reflectance": _rgb(b.reflectance)}
+        return {"type": "twosided", "bsdf": d} if b.two_sided else d
+    if b.type == "mirror":
+        # material "none" is an ideal mirror of reflectance 1, scaled by specular_reflectance
+        return {"type": "conductor", "material": "none", "specular_reflectance": _rgb(b.reflectance)}
+    if b.type == "dielectric":
+        return {"type": "dielectric", "int_ior": b.ior, "ext_ior": b.ext_ior}
+    raise ValueError(f"no Mitsuba counterpart for BSDF {b.type!r}")
+
+
+def _mesh(mi, s: Shape, name: str, props: dict):
+    """Triangles as a mi.Mesh with to_world and flip_normals baked in: a mesh's face normal is
+    the cross product of its world-space edges, as in scene.primitives."""
+    M = s.matrix
+    V = np.asarray(s.vertices, float) @ M[:3, :3].T + M[:3, 3]
+    F = np.asarray(s.indices, np.uint32)
+    if s.flip_normals:
+        F = F[:, ::-1]
+    p = mi.Properties()
+    for k, v in props.items():
+        p[k] = mi.load_dict(v)
+    mesh = mi.Mesh(name, len(V), len(F), props=p)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = V.astype(np.float32).ravel()
+    params["faces"] = F.ravel()
+    params.update()
+    return mesh
+
+
+def to_mitsuba(scene: Scene, spp: int, seed: int = 0, max_depth: int = -1, integrator: str = "path",
+               rfilter: str = "box") -> dict:
+    """Our Scene as a Mitsuba scene dict, for the current Mitsuba variant (scalar_rgb if unset).
+    rfilter = "gaussian" is Mitsuba's default film filter, for tests that must see a mismatch."""
+    mi = _mitsuba()
+    T = mi.ScalarTransform4f
+    c = scene.camera
+    d: dict = {
+        "type": "scene",
+        "integrator": {"type": integrator, "max_depth": max_depth},
+        "sensor": {
+            "type": "perspective", "fov": c.fov, "fov_axis": "smaller",
+            "to_world": T().look_at(origin=list(c.origin), target=list(c.target), up=list(c.up)),
+            "sampler": {"type": "independent", "sample_count": spp, "seed": seed},
+            "film": {"type": "hdrfilm", "width": c.width, "height": c.height, "pixel_format": "rgb",
+                     "rfilter": {"type": rfilter}},
+        },
+    }
+    for i, s in enumerate(scene.shapes):
+        props = {"bsdf": _bsdf(s.bsdf)}
+        if s.radiance is not None:
+            props["emitter"] = {"type": "area", "radiance": _rgb(s.radiance)}
+        name = f"shape{i}"
+        if s.type == "triangles":
+            d[name] = _mesh(mi, s, name, props)
+            continue
+        shape = {"type": s.type, "to_world": T(s.to_world), "flip_normals": s.flip_normals, **props}
+        if s.type == "sphere":
+            shape |= {"center": list(s.center), "radius": s.radius}
+        d[name] = shape
+    for i, p in enumerate(scene.point_lights):
+        d[f"point{i}"] = {"type": "point", "position": list(p.position), "intensity": _rgb(p.intensity)}
+    return d
+
+
+def _load(scene: Scene, spp: int, max_depth: int, variant: str, rfilter: str):
+    mi = _mitsuba(variant)
+    # the sampler's own seed is mixed with mi.render's: leave it 0, so that render(scene, seed=s)
+    # draws the same samples as mi.render(an equal Mitsuba scene, seed=s)
+    return mi, mi.load_dict(to_mitsuba(scene, spp, 0, max_depth, rfilter=rfilter))
+
+
+def render(scene: Scene, spp: int, seed: int = 0, max_depth: int = -1, variant: str = "scalar_rgb",
+           rfilter: str = "box") -> np.ndarray:
+    """Linear RGB radiance, (height, width, 3) float64."""
+    mi, ms = _load(scene, spp, max_depth, variant, rfilter)
+    return np.array(mi.render(ms, spp=spp, seed=seed), dtype=np.float64)
+
+
+def reference(scene: Scene, spp: int, renders: int, seed0: int = 0, max_depth: int = -1,
+              variant: str = "scalar_rgb", rfilter: str = "box") -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel mean of `renders` independent renders (seeds seed0, seed0 + 1, ...) and the
+    squared standard error of that mean, both (height, width, 3)."""
+    if renders < 2:
+        raise ValueError(f"renders must be >= 2 to estimate a standard error, got {renders}")
+    mi, ms = _load(scene, spp, max_depth, variant, rfilter)
+    imgs = np.stack([np.array(mi.render(ms, spp=spp, seed=seed0 + k), dtype=np.float64)
+                     for k in range(renders)])
+    return imgs.mean(axis=0), imgs.var(axis=0, ddof=1) / renders
+
+
+def _find_libllvm() -> str | None:
+    # a recursive glob of /usr/lib can loop for minutes through symlinks: look where Debian puts it
+    for d in ("/usr/lib/x86_64-linux-gnu", "/usr/lib/aarch64-linux-gnu", "/usr/lib/llvm-19/lib", "/usr/lib"):
+        for pattern in ("libLLVM-19.so*", "libLLVM.so.19*"):
+            if found := sorted(glob.glob(os.path.join(d, pattern))):
+                return found[0]
+    return None
+
+
+def _set_libllvm_path() -> None:
+    # Dr.Jit reads it when the LLVM backend starts, so setting it after `import mitsuba` is enough
+    if "DRJIT_LIBLLVM_PATH" not in os.environ and (lib := _find_libllvm()):
+        os.environ["DRJIT_LIBLLVM_PATH"] = lib
+
+
+@functools.cache
+def llvm_variant_available() -> bool:
+    """Whether Mitsuba's LLVM variant runs here. Dr.Jit needs a libLLVM it can dlopen; Debian's
+    libllvm19 is not on its search path, so DRJIT_LIBLLVM_PATH points at it. The trial runs in a
+    subprocess because a bad libLLVM can crash the process rather than raise."""
+    _set_libllvm_path()
+    code = (f"import mitsuba as mi; mi.set_variant({LLVM_VARIANT!r}); "
+            "s = mi.load_dict(mi.cornell_box()); mi.render(s, spp=1)")
+    try:
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=300)
+    except subprocess.TimeoutExpired:
+        return False
+    return r.returncode == 0
