@@ -322,6 +322,8 @@ def main(quick: bool = False, json_path: Path | None = None, html_path: Path | N
         f"{r['function']} {r['range']}: {r['accurate']:.1f}/{r['builtin']:.1f}/{r['native']:.3g}"
         for r in result["math"] if r["function"] in ("sin", "tan") and "≤" in r["range"]))
     result["scaling"] = scaling(device, prepared, suite, quick)
+    from .transport.bench import transport_bench
+    result["transport"] = transport_bench(device, quick)
     if not quick:
         result["suite"] = suite_times()
     if json_path:

@@ -287,7 +287,7 @@ static inline float3 sample_cosine_hemisphere(float3 n, float u1, float u2, floa
   float3 b = cross(n, t);
   float z = sqrt(fmax(0.0f, 1.0f - u1));
   *cos_t = z;
-  return normalize(r * cos(phi) * t + r * sin(phi) * b + z * n);
+  return normalize(r * mch_cos(phi) * t + r * mch_sin(phi) * b + z * n);
 }
 
 static inline float mis_weight(float a, float b) {
@@ -354,7 +354,7 @@ static inline float3 next_event(rng_t *rng, float3 p, float3 n, float3 refl, int
     float ct = 1.0f - u1 * (1.0f - cone), st = sqrt(fmax(0.0f, 1.0f - ct * ct)), phi = 2.0f * PI_F * u2;
     float3 t = normalize(fabs(axis.x) > 0.5f ? (float3)(axis.y, -axis.x, 0.0f) : (float3)(0.0f, axis.z, -axis.y));
     float3 b = cross(axis, t);
-    w = normalize(st * cos(phi) * t + st * sin(phi) * b + ct * axis);
+    w = normalize(st * mch_cos(phi) * t + st * mch_sin(phi) * b + ct * axis);
     float3 oc = p - PRIM3(i, W_O);
     float r = PRIM(i, W_RADIUS);
     float bb = dot(oc, w), cc = dot(oc, oc) - r * r;
@@ -368,7 +368,7 @@ static inline float3 next_event(rng_t *rng, float3 p, float3 n, float3 refl, int
 #if HAS_SPHERE_LIGHT
     if (kind == K_SPHERE) {
       float z = 1.0f - 2.0f * u1, s = sqrt(fmax(0.0f, 1.0f - z * z)), phi = 2.0f * PI_F * u2;
-      y = PRIM3(i, W_O) + PRIM(i, W_RADIUS) * (float3)(s * cos(phi), s * sin(phi), z);
+      y = PRIM3(i, W_O) + PRIM(i, W_RADIUS) * (float3)(s * mch_cos(phi), s * mch_sin(phi), z);
     } else
 #endif
     {
@@ -379,7 +379,7 @@ static inline float3 next_event(rng_t *rng, float3 p, float3 n, float3 refl, int
         if (a == 0.0f && b == 0.0f) { r = 0.0f; phi = 0.0f; }
         else if (fabs(a) > fabs(b)) { r = a; phi = (PI_F / 4.0f) * (b / a); }
         else { r = b; phi = PI_F / 2.0f - (PI_F / 4.0f) * (a / b); }
-        a = r * cos(phi); b = r * sin(phi);
+        a = r * mch_cos(phi); b = r * mch_sin(phi);
       }
 #endif
 #if HAS_TRIANGLE

@@ -16,13 +16,18 @@ methods):
    (cos θ = cos θ' = d/(2R), so cos θ cos θ'/(πd²) = 1/(4πR²)): each element receives
    the same share of everything the wall reflects, so the radiosity stays uniform,
    B = ρ(I/R² + B), and every pixel is B/π = ρI/(πR²(1 − ρ)).
-3. One bounce without occlusion. Exactly one emitter (one black convex emitting shape, or
-   one point light); every other shape a diffuse planar receiver, all coplanar with one
-   oriented normal. Receivers cannot see each other and the emitter reflects nothing, so
-   the radiance is Le on the emitter's front, ρ/π·E(p) on a receiver's reflecting side
-   with E the exact irradiance, and 0 elsewhere; nothing can block light from the emitter
-   to a receiver point (the segment lies above the receivers' plane, the emitter is convex
-   or planar). Each pixel is the average of that over its square, by `pixel_quadrature`.
+3. One bounce without occlusion. Exactly one emitter: a point light, or one black emitting
+   shape that is a sphere (normals outward, wholly on one side of the receivers' plane), a
+   rectangle or a planar triangle mesh; every other shape a diffuse planar receiver
+   (rectangle, disk, triangles), all coplanar with one oriented normal. Receivers cannot
+   see each other and the emitter reflects nothing, so the radiance is Le on the emitter's
+   front, ρ/π·E(p) on a receiver's reflecting side with E the exact irradiance (sphere:
+   πLe r² cos θ/d²; point: I cos θ/d²; polygon: Lambert's formula, clipped to the horizon),
+   and 0 elsewhere. Nothing can block light from the emitter to a receiver point: the
+   segment between them lies above the receivers' plane, and a convex or planar emitter
+   does not shadow itself. Each pixel is the average over its square, by `pixel_quadrature`.
+   Refused: disk lights (no closed form here), spheres across the horizon (partly hidden),
+   cube lights (correct in principle, but each face's plane puts a kink line in the image).
 """
 from __future__ import annotations
 
@@ -178,7 +183,8 @@ def _point_in_sphere(scene: Scene) -> ImageTruth | None:
         return None
     I, rho = np.array(light.intensity), np.array(wall.bsdf.reflectance)
     L = _geometric_series(rho * I / (math.pi * R * R), rho, wall.where)
-    return _constant(scene, L, f"ρI/(πR²(1 − ρ)) = {_fmt(rho)}·{_fmt(I)}/(π·{R:.6g}²·(1 − {_fmt(rho)})) = {_fmt(L)}")
+    return _constant(scene, L, f"ρI/(πR²(1 − ρ)) = {_fmt(rho)}·{_fmt(I)}/(π·{R:.6g}²·(1 − {_fmt(rho)})) "
+                               f"= {_fmt(L)}")
 
 
 # --- 3: one bounce ---------------------------------------------------------------------------
@@ -205,20 +211,24 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
 
 
+def _lambert(A: np.ndarray, B: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """½ |Σ θ_i n·ĝ_i| over the segments A -> B (N, m, 3) of polygons above the points' tangent
+    planes, given relative to the points (normals n (N, 3))."""
+    a, b = _unit(A), _unit(B)
+    c = np.cross(a, b)
+    sin = np.linalg.norm(c, axis=-1)
+    theta = np.arctan2(sin, np.einsum("nkd,nkd->nk", a, b))
+    return 0.5 * np.abs((theta * np.einsum("nkd,nd->nk", c, n) / np.where(sin > 0, sin, 1)).sum(1))
+
+
 def polygon_irradiance(p: np.ndarray, n: np.ndarray, vertices: np.ndarray, normal: np.ndarray) -> np.ndarray:
     """Irradiance at points p (N, 3) with unit normals n (N, 3) from a convex planar polygon
     (vertices (k, 3) in order) of unit radiance emitting on its `normal` side, by Lambert's
     formula E = ½ Σ θ_i n·ĝ_i over the polygon's edges seen from p, after clipping it to the
     half-space above p's tangent plane."""
     V = vertices[None] - p[:, None]
-    A, B = clip_polygon(V, np.einsum("nkd,nd->nk", V, n))
-    a, b = _unit(A), _unit(B)
-    c = np.cross(a, b)
-    sin = np.linalg.norm(c, axis=-1)
-    theta = np.arctan2(sin, np.einsum("nkd,nkd->nk", a, b))
-    term = theta * np.einsum("nkd,nd->nk", c, n) / np.where(sin > 0, sin, 1)
     facing = (p - vertices[0]) @ normal > 0
-    return np.where(facing, 0.5 * np.abs(term.sum(1)), 0.0)
+    return np.where(facing, _lambert(*clip_polygon(V, np.einsum("nkd,nd->nk", V, n)), n), 0.0)
 
 
 def sphere_irradiance(p: np.ndarray, n: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
@@ -247,9 +257,10 @@ Shader = Callable[..., "np.ndarray | tuple[np.ndarray, np.ndarray]"]
 def one_bounce_radiance(scene: Scene) -> Shader | None:
     """The radiance along camera rays of a one-bounce scene (recogniser 3), or None.
 
-    Returns shade(x, y, values=True) over film positions (pixels) -> (key, rgb): key the shape
-    index where the ray sees a part that can be non-zero (the emitter's front, a receiver's
-    reflecting side), -1 elsewhere; the radiance is smooth wherever the key is constant."""
+    Returns shade(x, y, values=True) over film positions (pixels) -> (key, rgb) (key alone if not
+    values): key -1 where the radiance is 0 (nothing, a back side), else the index of the shape
+    seen (the emitter's front, a receiver's reflecting side), for receivers also by the side of
+    a planar emitter's plane p is on; the radiance is smooth wherever the key is constant."""
     shapes = scene.shapes
     if len(scene.area_lights) + len(scene.point_lights) != 1:
         return None
@@ -266,6 +277,7 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
             return None
 
     emitter = -1
+    sides = lambda p: 0  # noqa: E731
     if scene.point_lights:
         light = scene.point_lights[0]
         Le, position = np.array(light.intensity), np.array(light.position)
@@ -274,7 +286,7 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
         emitter = next(i for i, s in enumerate(shapes) if s.radiance is not None)
         s, own = shapes[emitter], [p for p in prims if p.shape == emitter]
         Le = np.array(s.radiance)
-        if not s.bsdf.black or s.type == "disk":
+        if not s.bsdf.black or s.type not in ("sphere", "rectangle", "triangles"):
             return None
         if s.type == "sphere":
             c, r = own[0].o, own[0].radius
@@ -283,14 +295,22 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
                 return None
             irradiance = lambda p, n: sphere_irradiance(p, n, c, r)  # noqa: E731
         else:
-            # a planar emitter cannot shadow itself; a cube's faces facing p are the ones it sees
-            if s.type == "triangles" and any(np.abs(p.n - own[0].n).max() > 1e-9 or
-                                             abs(own[0].n @ (p.o - own[0].o)) > 1e-9 * scale for p in own):
+            # a planar emitter cannot shadow itself
+            m, V0 = own[0].n, own[0].o
+            if any(np.abs(p.n - m).max() > 1e-9 or abs(m @ (p.o - V0)) > 1e-9 * scale for p in own):
                 return None
-            if s.type == "cube" and _faces_inward(s, own):
-                return None
-            polygons = [(_polygon(p), p.n) for p in own]
-            irradiance = lambda p, n: sum(polygon_irradiance(p, n, V, m) for V, m in polygons)  # noqa: E731
+            # the receivers share one tangent plane, and the camera sees one side of it: clip once
+            up = n0 * np.sign(n0 @ (np.array(scene.camera.origin) - o0)) if receivers else np.zeros(3)
+            clipped = [clip_polygon((V - o0)[None], ((V - o0) @ up)[None]) for V in map(_polygon, own)]
+
+            def irradiance(p, n):
+                lit = (p - V0) @ m > 0
+                return np.where(lit, sum(_lambert(A + (o0 - p)[:, None], B + (o0 - p)[:, None], n)
+                                         for A, B in clipped), 0.0)
+
+            # E has a kink where the receivers cross the emitter's plane: which side of it p is
+            # on is part of the key, so the quadrature treats that line as a boundary
+            sides = lambda p: ((p - V0) @ m > 0).astype(int)  # noqa: E731
 
     owner = np.array([p.shape for p in prims] + [-1])
     receives = np.array([s.radiance is None for s in shapes] + [False])
@@ -305,11 +325,13 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
         front = np.einsum("ij,ij->i", d, hit.n) < 0
         glows = (shape == emitter) & (emitter >= 0) & front
         reflects = receives[shape] & (front | two_sided[shape])
-        key = np.where(glows | reflects, shape, -1).reshape(x.shape)
+        key = np.where(glows | reflects, shape, -1)
+        key[reflects] += (len(shapes) + 1) * sides(hit.p[reflects])
+        key = key.reshape(x.shape)
         if not values:
             return key
         L = np.zeros((len(d), 3))
-        L[glows] = Le if emitter >= 0 else 0.0
+        L[glows] = Le
         n = np.where(front[:, None], hit.n, -hit.n)[reflects]
         L[reflects] = albedo[shape[reflects]] * irradiance(hit.p[reflects], n)[:, None] * Le
         return key, L.reshape(x.shape + (3,))
@@ -347,7 +369,7 @@ _NEIGHBOURS = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
 
 
 def pixel_quadrature(shade: Shader, width: int, height: int, start_depth: int = 1, line_depth: int = 6,
-                     max_depth: int = 10, rtol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+                     max_depth: int = 12, rtol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """Per-pixel averages (H, W, 3) of a piecewise smooth radiance, and estimates of their error.
 
     Each pixel starts as 4^start_depth cells. A cell whose 17 samples (corners, 2x2 and 3x3
@@ -356,9 +378,12 @@ def pixel_quadrature(shade: Shader, width: int, height: int, start_depth: int = 
     than one key, and (below line_depth) their neighbours, since a silhouette can dip into a
     cell between its samples, are split down to line_depth. There a cell cut by one boundary is
     split along the chord between the boundary's crossings of its sides (found by bisection),
-    and the boundary's bulge off the chord, measured at the chord's middle, is added as a
-    parabolic segment, its size the error. Cells cut otherwise (where boundaries meet) split on
-    to max_depth, where they take the 3x3 rule with their area times the jump as the error."""
+    and the area between chord and boundary is added by Simpson's rule on offsets measured
+    (by bisection) at 1/4, 1/2, 3/4 of the chord, its error the difference from the rule on
+    the middle offset alone; where that exceeds rtol of the cell's area times its values (a
+    corner), and in cells cut otherwise (where boundaries meet), the cell splits on to
+    max_depth, where it takes what it has, or the 3x3 rule with its area times the jump as the
+    error."""
     s = 2 ** start_depth
     iy, ix = np.divmod(np.arange(width * height * s * s), width * s)
     total, error = np.zeros((height * width, 3)), np.zeros((height * width, 3))
@@ -376,14 +401,17 @@ def pixel_quadrature(shade: Shader, width: int, height: int, start_depth: int = 
         np.add.at(error, pixel[smooth], gap[smooth])
         refine = ~smooth
         if depth >= line_depth:
-            cut = mixed & _one_boundary(keys)
-            q, e = _split_along_chord(shade, ix[cut], iy[cut], h, keys[cut])
+            cut = np.flatnonzero(mixed & _one_boundary(keys))
+            q, e, ok = _split_along_chord(shade, ix[cut], iy[cut], h, keys[cut], vals[cut], rtol)
+            take = ok | (depth >= max_depth)
+            cut, q, e = cut[take], q[take], e[take]
             np.add.at(total, pixel[cut], q)
             np.add.at(error, pixel[cut], e)
-            stuck = mixed & ~cut & (depth >= max_depth)
+            stuck = mixed & (depth >= max_depth)
+            stuck[cut] = False
             np.add.at(total, pixel[stuck], q3[stuck])
             np.add.at(error, pixel[stuck], h * h * (vals[stuck].max(1) - vals[stuck].min(1)))
-            refine &= ~cut & ~stuck
+            refine[cut] = refine[stuck] = False
         ix = (2 * ix[refine, None] + [0, 1, 0, 1]).ravel()
         iy = (2 * iy[refine, None] + [0, 0, 1, 1]).ravel()
         depth += 1
@@ -423,7 +451,9 @@ def _area_centroid(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return np.abs(area), moment / np.where(area != 0, area, np.inf)[:, None]
 
 
-def _split_along_chord(shade: Shader, ix, iy, h, keys) -> tuple[np.ndarray, np.ndarray]:
+def _split_along_chord(shade: Shader, ix, iy, h, keys, vals, rtol):
+    """Integrals and errors of cells (ix, iy)·h cut by one boundary between key a (corner 0's)
+    and key b, and whether the boundary was gentle enough for them to stand."""
     n = len(ix)
     rows = np.arange(n)
     origin = np.stack([ix, iy], 1) * h
@@ -445,15 +475,28 @@ def _split_along_chord(shade: Shader, ix, iy, h, keys) -> tuple[np.ndarray, np.n
     X = origin[:, None] + np.stack([centre_a, centre_b], 1)
     _, f = shade(X[..., 0], X[..., 1])
     jump = f[:, 0] - f[:, 1]
-    # the boundary's offset from the chord at its middle, along the normal toward b
+    # the boundary's offsets from the chord at 1/4, 1/2, 3/4 of it, along the normal toward b:
+    # the area between them is Simpson's rule on 4 intervals, its error the difference from 2
     length = np.linalg.norm(v, axis=1)
     u = -sigma[:, None] * np.stack([-v[:, 1], v[:, 0]], 1) / np.where(length > 0, length, 1)[:, None]
-    M = origin + (P + Q) / 2
-    reach = (length / 2)[:, None] * u
+    M = np.concatenate([origin + P + t * v for t in (0.25, 0.5, 0.75)])
+    reach = np.tile((length / 2)[:, None] * u, (3, 1))
+    a3 = np.tile(a, 3)
     ends = shade(*np.concatenate([M - reach, M + reach]).T, values=False)
-    bracketed = (ends[:n] == a) & (ends[n:] != a) & (length > 0)
-    offset = np.einsum("ij,ij->i", _boundary(shade, M - reach, M + reach, a) - M, u)
-    bulge = np.where(bracketed, 2 / 3 * offset * length, 0.0)[:, None] * jump
+    bracketed = ((ends[:3 * n] == a3) & (ends[3 * n:] != a3)).reshape(3, n).all(0) & (length > 0)
+    offset = np.einsum("ij,ij->i", _boundary(shade, M - reach, M + reach, a3) - M, np.tile(u, (3, 1))).reshape(3, n)
+    fine = length / 12 * (4 * offset[0] + 2 * offset[1] + 4 * offset[2])
+    coarse = 2 / 3 * offset[1] * length
+    bulge = np.where(bracketed, fine, 0.0)[:, None] * jump
     q = area_a[:, None] * f[:, 0] + area_b[:, None] * f[:, 1] + bulge
-    e = np.abs(bulge) + np.where(bracketed, 0.0, h * h)[:, None] * np.abs(jump)
-    return q, e
+    # the jump is taken at the centroids, not along the boundary: its variation over the cell
+    # times the bulge bounds what that costs; each part's one-point rule is held to rtol
+    on_a = (keys == a[:, None])[..., None]
+    b_value = vals[rows, np.argmax(~in_a, 1)][:, None]
+    spread = np.ptp(np.where(on_a, vals, vals[:, :1]), 1) + np.ptp(np.where(on_a, b_value, vals), 1)
+    shape_error = np.abs(fine - coarse)[:, None] * np.abs(jump)
+    e = np.where(bracketed[:, None], shape_error, h * h * np.abs(jump)) \
+        + np.abs(np.where(bracketed, fine, 0.0))[:, None] * spread + rtol * np.abs(q)
+    # a boundary that is no gentle curve here (a silhouette's corner) is split further
+    ok = bracketed & (shape_error <= rtol * h * h * np.maximum(np.abs(f[:, 0]), np.abs(f[:, 1]))).all(1)
+    return q, e, ok

@@ -1,0 +1,94 @@
+"""Transport in the benchmark: each built-in scene with its specialised kernel against the
+generic one (every feature on, the scene from a buffer), and cornell-box against Mitsuba 3's
+path tracer on the same machine in the same run: camera paths per second, and the time each
+needs for equal RMSE. Rounds alternate between the contenders, each keeps its best."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .images import ImageMoments
+from .kernel import TransportSpec, render_sums
+from .scene import builtin_scenes, resolve_scene
+
+ROUNDS = {True: 1, False: 3}
+
+
+def _timed(device, scene, spec: TransportSpec, spp: int, seed: int) -> dict:
+    s = render_sums(device, scene, spec, spp, seed, 1)
+    m = ImageMoments.from_sums(s.s1, s.s2, s.s3, s.n)
+    var = float(np.mean(m.sem2 * m.n[..., None]))
+    return {"seconds": s.seconds, "paths_per_second": s.paths_per_second, "pixel_variance": var,
+            "seconds_per_spp": s.seconds / spp, "segments_per_path": s.segments / max(1, int(s.n.sum()))}
+
+
+def _best(runs: list[dict]) -> dict:
+    return max(runs, key=lambda r: r["paths_per_second"])
+
+
+def specialisation(device, quick: bool) -> list[dict]:
+    """Per built-in scene and method, the specialised kernel's speed over the generic one's."""
+    rows = []
+    for name in builtin_scenes():
+        scene = resolve_scene(name)
+        pixels = scene.camera.width * scene.camera.height
+        spp = max(2, (1 << (18 if quick else 21)) // pixels)
+        for method in scene.methods():
+            runs: dict[bool, list[dict]] = {False: [], True: []}
+            for r in range(ROUNDS[quick]):
+                for generic in (False, True):
+                    runs[generic].append(_timed(device, scene, TransportSpec(method, "power", generic=generic), spp, r))
+            s, g = _best(runs[False]), _best(runs[True])
+            rows.append({"scene": name, "method": method, "spp": spp, "features": list(scene.features()),
+                         "specialised": s["paths_per_second"], "generic": g["paths_per_second"],
+                         "ratio": s["paths_per_second"] / g["paths_per_second"]})
+            print(f"  {name:18s} {method:9s} specialised {s['paths_per_second'] / 1e6:6.2f} M paths/s, generic "
+                  f"{g['paths_per_second'] / 1e6:6.2f}: {rows[-1]['ratio']:.2f}×", flush=True)
+    return rows
+
+
+def against_mitsuba(device, quick: bool) -> dict:
+    """cornell-box at 256×256: our path and path_nee against Mitsuba's path integrator (box
+    filter, unbounded depth), scalar_rgb and llvm_ad_rgb where each runs. Time to equal RMSE is
+    σ²·(seconds per spp) for each, from per-pixel variances; bias is the agreement tests' job."""
+    from . import mitsuba_ref
+    scene = resolve_scene("cornell-box")
+    spp = 16 if quick else 64
+    ours: dict[str, list[dict]] = {"path": [], "path_nee": []}
+    theirs: dict[str, list[dict]] = {}
+    variants = ["scalar_rgb"] + ([mitsuba_ref.LLVM_VARIANT] if mitsuba_ref.llvm_variant_available() else [])
+    for r in range(ROUNDS[quick]):
+        for method in ours:
+            ours[method].append(_timed(device, scene, TransportSpec(method, "power"), spp, r))
+        for v in variants:
+            m = mitsuba_ref.throughput_in_subprocess("cornell-box", spp, v)
+            if m is not None:
+                theirs.setdefault(v, []).append(m)
+    out = {"scene": "cornell-box", "spp": spp, "ours": {k: _best(v) for k, v in ours.items()},
+           "mitsuba": {k: _best(v) for k, v in theirs.items()}, "variants_tried": variants, "ratios": []}
+    for method, o in out["ours"].items():
+        for v, m in out["mitsuba"].items():
+            t_o = o["pixel_variance"] * o["seconds_per_spp"]
+            t_m = m["pixel_variance"] * m["seconds_per_spp"]
+            out["ratios"].append({"ours": method, "mitsuba": v,
+                                  "paths_per_second": o["paths_per_second"] / m["paths_per_second"],
+                                  "time_to_equal_rmse": t_m / t_o if t_o > 0 else math.inf})
+            print(f"  cornell-box {method:9s} {o['paths_per_second'] / 1e6:5.2f} M paths/s against Mitsuba {v} "
+                  f"{m['paths_per_second'] / 1e6:5.2f}: {out['ratios'][-1]['paths_per_second']:.2f}× paths/s, "
+                  f"{out['ratios'][-1]['time_to_equal_rmse']:.2f}× faster to equal RMSE", flush=True)
+    return out
+
+
+def transport_bench(device, quick: bool) -> dict:
+    print("transport: specialised kernels against the generic one")
+    out = {"specialisation": specialisation(device, quick)}
+    try:
+        import mitsuba  # noqa: F401
+    except ImportError:
+        print("transport: Mitsuba 3 is not installed (pip install mitsuba): no comparison with it")
+        out["mitsuba"] = None
+        return out
+    print("transport: cornell-box against Mitsuba 3")
+    out["mitsuba"] = against_mitsuba(device, quick)
+    return out
