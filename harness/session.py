@@ -59,14 +59,15 @@ def with_truths(cases: list[Case]) -> list[Prepared]:
     out = []
     for c in cases:
         if is_transport(c):
-            from .transport.run import image_truth
-            out.append(Prepared(c, image_truth(c.scene)))
+            from .transport.run import case_truth
+            out.append(Prepared(c, case_truth(c)))
         else:
             out.append(Prepared(c, derive_cached(c, CACHE_DIR)))
     checked = {c.agrees_with for c in cases if c.agrees_with} | {c.id for c in cases if c.agrees_with}
     for p in out:
-        if is_transport(p.case) and p.truth is None and p.case.id not in checked:
-            raise CaseError(p.case.where, f"scene {p.case.scene.name!r} has no truth the harness can derive, and "
+        if is_transport(p.case) and p.truth.image is None and p.case.id not in checked:
+            raise CaseError(p.case.where, f"scene {p.case.scene.name!r} has no truth the harness can derive"
+                            + (f" at max_depth {p.case.max_depth}" if p.case.max_depth >= 0 else "") + ", and "
                             "no case agrees with this one: nothing would check it",
                             "add agrees_with = \"<another case of the same scene>\" (a different method, say)")
     return out

@@ -17,11 +17,18 @@ from .scene import Scene
 
 
 @dataclass(frozen=True)
+class TransportTruth:
+    image: "object | None"          # truth.ImageTruth of the estimator (truncated at max_depth), or None
+    solution: "object | None" = None   # the untruncated truth, where max_depth truncates
+
+
+@dataclass(frozen=True)
 class TransportRun:
     case: TransportCase
     sums: RenderSums
     moments: ImageMoments
     truth: "object | None"          # truth.ImageTruth, or None: checked by agreement only
+    solution: "object | None" = None   # the untruncated truth of a truncated render
 
     @property
     def seconds(self) -> float:
@@ -32,12 +39,18 @@ class TransportRun:
         return int(self.sums.n.size * self.sums.spp)
 
 
-def image_truth(scene: Scene, cache_dir: Path | None = CACHE_DIR):
-    """The scene's per-pixel truth (transport/truth.py), from cache_dir when this code and
-    this scene file derived it before."""
+def case_truth(case: TransportCase) -> TransportTruth:
+    if case.max_depth < 0:
+        return TransportTruth(image_truth(case.scene))
+    return TransportTruth(image_truth(case.scene, case.max_depth), image_truth(case.scene))
+
+
+def image_truth(scene: Scene, max_depth: int = -1, cache_dir: Path | None = CACHE_DIR):
+    """The scene's per-pixel truth (transport/truth.py) for paths of at most max_depth segments,
+    from cache_dir when this code and this scene file derived it before."""
     from . import truth as T
     code = Path(T.__file__).read_bytes() + Path(__file__).with_name("scene.py").read_bytes()
-    key = hashlib.sha256(code + json.dumps(_canonical(scene), sort_keys=True).encode()).hexdigest()[:32]
+    key = hashlib.sha256(code + json.dumps([_canonical(scene), max_depth], sort_keys=True).encode()).hexdigest()[:32]
     path = cache_dir / "truth" / f"image-{key}.npz" if cache_dir is not None else None
     if path is not None and path.exists():
         try:
@@ -47,7 +60,7 @@ def image_truth(scene: Scene, cache_dir: Path | None = CACHE_DIR):
             return None
         except (OSError, ValueError, KeyError):
             pass
-    t = T.derive_image_truth(scene)
+    t = T.derive_image_truth(scene, max_depth)
     if path is not None:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -72,8 +85,9 @@ def _canonical(v):
 
 
 def run_transport_case(device, case: TransportCase, seed: int, spp: int | None = None, progress=None,
-                       truth: object = False) -> TransportRun:
-    """Render the case; `truth` False derives it (cached), otherwise it is the truth to use."""
+                       truth: TransportTruth | None = None) -> TransportRun:
+    """Render the case; its truth derived (cached) unless given."""
     sums = render_sums(device, case.scene, case.spec, spp or case.spp, seed, case.key, case.where, progress)
     m = ImageMoments.from_sums(sums.s1, sums.s2, sums.s3, sums.n)
-    return TransportRun(case, sums, m, image_truth(case.scene) if truth is False else truth)
+    t = truth or case_truth(case)
+    return TransportRun(case, sums, m, t.image, t.solution)

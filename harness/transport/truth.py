@@ -49,9 +49,12 @@ class ImageTruth:
     formula: str            # one line a person reads
 
 
-def derive_image_truth(scene: Scene) -> ImageTruth | None:
+def derive_image_truth(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
+    """The per-pixel truth of paths of at most max_depth segments (-1: unbounded), or None.
+    Truncated, the enclosures' series stop: D segments carry Le Σ_{k<D} ρ^k (the point light,
+    one segment later); one bounce needs two segments, and D = 1 sees only emitters (None)."""
     for recognise in (_uniform_enclosure, _point_in_sphere, _one_bounce):
-        truth = recognise(scene)
+        truth = recognise(scene, max_depth)
         if truth is not None:
             return truth
     return None
@@ -66,7 +69,10 @@ def _constant(scene: Scene, value: np.ndarray, formula: str) -> ImageTruth:
     return ImageTruth(np.broadcast_to(value, shape).copy(), np.zeros(shape), "closed form", formula)
 
 
-def _geometric_series(Le: np.ndarray, rho: np.ndarray, where: str) -> np.ndarray:
+def _geometric_series(Le: np.ndarray, rho: np.ndarray, where: str, terms: int = -1) -> np.ndarray:
+    """Le Σ_{k<terms} ρ^k: Le/(1 − ρ) for terms = -1 (infinitely many)."""
+    if terms >= 0:
+        return Le * np.where(rho < 1, (1 - rho ** terms) / np.where(rho < 1, 1 - rho, 1), terms)
     if np.any((rho >= 1) & (Le > 0)):
         raise ValueError(f"{where}: reflectance 1 in a channel that emits: the radiance is infinite "
                          "(Le/(1 − ρ) diverges); lower the reflectance below 1")
@@ -147,7 +153,7 @@ def _faces_inward(wall: Shape, wall_prims: list[Primitive]) -> bool:
     return all(p.n @ (centre - p.o) > 0 for p in wall_prims)
 
 
-def _uniform_enclosure(scene: Scene) -> ImageTruth | None:
+def _uniform_enclosure(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
     if scene.point_lights or len(scene.area_lights) != 1:
         return None
     prims = primitives(scene)
@@ -166,12 +172,16 @@ def _uniform_enclosure(scene: Scene) -> ImageTruth | None:
             return None
         if _reach(wall, owned[k], *_body(s, owned[i])) >= 0 or _reach(s, owned[i], eye, 0.0) <= 0:
             return None
+        if max_depth >= 0:
+            return None             # segments through glass count towards the depth: no closed form
     Le, rho = np.array(wall.radiance), np.array(wall.bsdf.reflectance)
-    L = _geometric_series(Le, rho, wall.where)
+    L = _geometric_series(Le, rho, wall.where, max_depth)
+    if max_depth >= 0:
+        return _constant(scene, L, f"Le(1 − ρ^D)/(1 − ρ), D = {max_depth}: {_fmt(L)}")
     return _constant(scene, L, f"Le/(1 − ρ) = {_fmt(Le)}/(1 − {_fmt(rho)}) = {_fmt(L)}")
 
 
-def _point_in_sphere(scene: Scene) -> ImageTruth | None:
+def _point_in_sphere(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
     if len(scene.shapes) != 1 or len(scene.point_lights) != 1 or scene.area_lights:
         return None
     wall, (prim,), light = scene.shapes[0], primitives(scene), scene.point_lights[0]
@@ -182,7 +192,9 @@ def _point_in_sphere(scene: Scene) -> ImageTruth | None:
             or np.linalg.norm(np.subtract(scene.camera.origin, prim.o)) >= R:
         return None
     I, rho = np.array(light.intensity), np.array(wall.bsdf.reflectance)
-    L = _geometric_series(rho * I / (math.pi * R * R), rho, wall.where)
+    L = _geometric_series(rho * I / (math.pi * R * R), rho, wall.where, max(max_depth - 1, 0) if max_depth >= 0 else -1)
+    if max_depth >= 0:
+        return _constant(scene, L, f"ρI/(πR²)·(1 − ρ^(D−1))/(1 − ρ), D = {max_depth}: {_fmt(L)}")
     return _constant(scene, L, f"ρI/(πR²(1 − ρ)) = {_fmt(rho)}·{_fmt(I)}/(π·{R:.6g}²·(1 − {_fmt(rho)})) "
                                f"= {_fmt(L)}")
 
@@ -339,7 +351,9 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
     return shade
 
 
-def _one_bounce(scene: Scene) -> ImageTruth | None:
+def _one_bounce(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
+    if max_depth == 1:
+        return None
     shade = one_bounce_radiance(scene)
     if shade is None:
         return None

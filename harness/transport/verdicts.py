@@ -36,6 +36,17 @@ def examine_transport(run: TransportRun) -> TransportVerdict:
         checks.append(Check("image", "pending", t.image_p_value,
                             "whole-image mean against the truth: z = " + "/".join(f"{x:+.2f}" for x in t.image_z)
                             + f", p = {t.image_p_value:.3g} (Bonferroni over channels)"))
+    if run.solution is not None:
+        # truncated at max_depth: biased by design; against the untruncated truth the bias should
+        # show (`expect = "biased"` makes finding it the expected outcome, as for truncated walks)
+        sol = compare_to_truth(run.moments, run.solution.mean, run.solution.error, RESOLUTION["float"])
+        bias = run.truth.mean.mean(axis=(0, 1)) - run.solution.mean.mean(axis=(0, 1)) if run.truth is not None \
+            else None
+        checks.append(Check("solution", "pending", sol.image_p_value,
+                            "whole-image mean against the untruncated truth: z = "
+                            + "/".join(f"{x:+.2f}" for x in sol.image_z)
+                            + (f"; theory's truncation bias " + "/".join(f"{x:+.3g}" for x in bias) if bias is not None
+                               else "")))
     return TransportVerdict(run, tuple(checks), tuple(tests))
 
 
