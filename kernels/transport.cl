@@ -1,16 +1,23 @@
 /* transport.cl: camera-side light transport (THEORY.md section 9): path tracing with BSDF
  * sampling (METHOD_PATH) or with next-event estimation and MIS (METHOD_PATH_NEE), Russian
- * roulette after RR_DEPTH segments, one path per sample and one pixel per work-item.
+ * roulette from RR_DEPTH segments on.
  *
- * The harness prepends the scene (transport/kernel.py): PRIM_WORDS floats per primitive
- * (layout below), the light list, the camera, and HAS_* feature knobs; only the features
- * a scene has are compiled in. With SCENE_IN_BUFFER = 1 the scene is read from the `scene`
- * argument instead of compiled-in constants: the generic kernel the benchmark compares with.
+ * A work-item renders one pixel with LANES (16) paths at once, one per vector lane, each
+ * lane taking samples lane, lane + LANES, ... and starting its next sample as soon as its
+ * path ends, so lanes stay busy whatever the path lengths. Every ray is tested against one
+ * primitive at a time in all lanes: the scene's data is the same for every lane.
  *
- * Random numbers: rng.h with LANES = 1; the stream of (pixel, sample) is pixel · 2^32 +
- * sample, so every number is a function of (seed, case, pixel, sample, draw) alone. A
- * work-item sums its pixel's samples in sample order: the same bytes whatever the
- * work-group size or launch split. Units and conventions are Mitsuba 3's (scene.py).
+ * The harness prepends the scene (transport/kernel.py): PRIM_WORDS floats per primitive,
+ * LIGHT_WORDS per light, the camera, and HAS_* feature knobs; only the features a scene has
+ * are compiled in. With SCENE_IN_BUFFER = 1 the scene is read from the `scene` argument
+ * instead of compiled-in constants: the generic kernel the benchmark compares with.
+ *
+ * Random numbers: iteration k of the path of sample s in pixel p draws Philox blocks 2k and
+ * 2k + 1 of stream p · 2^32 + s (rng.h's counter layout): a function of (seed, case, pixel,
+ * sample, draw) alone. Words: 0, 1 the film position (k = 0), 2, 3 the BSDF sample, 4 light
+ * selection (or the dielectric's choice), 5, 6 the point on the light, 7 roulette. Each lane
+ * sums its samples in order and the lanes are summed in lane order: the same bytes whatever
+ * the work-group size or launch split. Units and conventions are Mitsuba 3's (scene.py).
  *
  * Knobs (-D), defaults here: METHOD, MIS, MAX_DEPTH (-1: unbounded), RR_DEPTH, DEFECT,
  * SAFETY_DEPTH, the HAS_* features, SCENE_IN_BUFFER.
@@ -62,7 +69,7 @@
 
 /* primitive record: o e1 e2 a1 a2 n (3 each; a1, a2 the dual basis of e1, e2 in the plane),
  * radius, sign (spheres: +1 normals out), kind, bsdf, reflectance (3), ior ratio (in/out),
- * two_sided, radiance (3), light index (-1: none), 1/area */
+ * two_sided, radiance (3), light index (-1: none), 1/area. Planar primitives come first. */
 #define PRIM_WORDS 32
 #define W_O 0
 #define W_E1 3
@@ -83,216 +90,182 @@
 /* light record: prim index (-1: point light), position (3), intensity (3) */
 #define LIGHT_WORDS 8
 
-/* Planar primitives come first (indices 0 .. N_PLANAR - 1) and are also stored field by field,
- * padded to N_PLANAR_PAD (a multiple of VW) with patches that are never hit: one ray is tested
- * against VW of them at once (AVX-512: 16), which is where a path spends its time. */
-#define F_OX 0
-#define F_NX 3
-#define F_A1 6
-#define F_A2 9
-#define F_KIND 12
-#define PLANAR_FIELDS 13
-
 #if SCENE_IN_BUFFER
 #define SCENE_PARAM , __global const float *scene
 #define SCENE_ARG , scene
 #define N_PRIMS_ ((int)scene[0])
 #define N_LIGHTS_ ((int)scene[1])
-#define N_PLANAR_PAD_ ((int)scene[2])
 #define N_PLANAR_ ((int)scene[3])
 #define PRIM(i, w) scene[4 + (i) * PRIM_WORDS + (w)]
 #define LIGHT(i, w) scene[4 + N_PRIMS_ * PRIM_WORDS + (i) * LIGHT_WORDS + (w)]
-#define PLANAR_F(f) (scene + 4 + N_PRIMS_ * PRIM_WORDS + N_LIGHTS_ * LIGHT_WORDS + (f) * N_PLANAR_PAD_)
 #else
 #define SCENE_PARAM
 #define SCENE_ARG
 #define N_PRIMS_ N_PRIMS
 #define N_LIGHTS_ N_LIGHTS
-#define N_PLANAR_PAD_ N_PLANAR_PAD
 #define N_PLANAR_ N_PLANAR
 #define PRIM(i, w) PRIMS[(i) * PRIM_WORDS + (w)]
 #define LIGHT(i, w) LIGHTS[(i) * LIGHT_WORDS + (w)]
-#define PLANAR_F(f) (PLANAR + (f) * N_PLANAR_PAD)
 #endif
-#define PRIM3(i, w) ((float3)(PRIM(i, w), PRIM(i, (w) + 1), PRIM(i, (w) + 2)))
-#define LIGHT3(i, w) ((float3)(LIGHT(i, w), LIGHT(i, (w) + 1), LIGHT(i, (w) + 2)))
-
-#ifndef VW
-#define VW 16
-#endif
-#ifndef PRIM_SIMD
-#define PRIM_SIMD 1
-#endif
-#define floatw MCH_PASTE(float, VW)
-#define intw MCH_PASTE(int, VW)
-#define VLOADW(p) MCH_PASTE(vload, VW)(0, p)
-#if VW == 4
-#define IOTA_W ((int4)(0, 1, 2, 3))
-#elif VW == 8
-#define IOTA_W ((int8)(0, 1, 2, 3, 4, 5, 6, 7))
-#else
-#define IOTA_W ((int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15))
-#endif
-#define HW2(op, v) op((v).s0, (v).s1)
-#define HW4(op, v) HW2(op, op((v).lo, (v).hi))
-#define HW8(op, v) HW4(op, op((v).lo, (v).hi))
-#define HW16(op, v) HW8(op, op((v).lo, (v).hi))
-#define HREDUCE(op, v) MCH_PASTE(HW, VW)(op, v)
-#define HOR(a, b) ((a) | (b))
 
 #define INV_PI 0.31830988618379067f
 #define PI_F 3.14159265358979323f
 #define SHADOW_EPS 1e-5f      /* a shadow ray ignores occluders in the last 1e-5 of its length */
 
-static inline float maxc(float3 v) { return fmax(v.x, fmax(v.y, v.z)); }
-static inline float rnd(rng_t *r) { return next_uniform(r); }
+/* ---- lanes of 3-vectors (structure of arrays) ---- */
+typedef REALV fv;
+typedef MASKV mv;
+typedef struct { fv x, y, z; } v3;
 
-typedef struct { float t; int prim; } hit_t;
-
-/* t of the ray against VW planar primitives from j, +inf where missed, or where j + lane is
- * `skip` or `self` (the patch the ray leaves: a plane cannot be hit again, so rays leave from
- * the surface point itself, with no offset to bias the geometry) */
-static inline floatw planar_t(int j, float3 o, float3 d, float tmax, int skip, int self SCENE_PARAM) {
-  floatw nx = VLOADW(PLANAR_F(F_NX) + j), ny = VLOADW(PLANAR_F(F_NX + 1) + j), nz = VLOADW(PLANAR_F(F_NX + 2) + j);
-  floatw wx = VLOADW(PLANAR_F(F_OX) + j) - o.x, wy = VLOADW(PLANAR_F(F_OX + 1) + j) - o.y,
-         wz = VLOADW(PLANAR_F(F_OX + 2) + j) - o.z;
-  floatw t = (wx * nx + wy * ny + wz * nz) / (d.x * nx + d.y * ny + d.z * nz);
-  floatw qx = t * d.x - wx, qy = t * d.y - wy, qz = t * d.z - wz;     /* hit point - patch origin */
-  floatw u = qx * VLOADW(PLANAR_F(F_A1) + j) + qy * VLOADW(PLANAR_F(F_A1 + 1) + j) + qz * VLOADW(PLANAR_F(F_A1 + 2) + j);
-  floatw v = qx * VLOADW(PLANAR_F(F_A2) + j) + qy * VLOADW(PLANAR_F(F_A2 + 1) + j) + qz * VLOADW(PLANAR_F(F_A2 + 2) + j);
-  floatw kind = VLOADW(PLANAR_F(F_KIND) + j);
-  intw in = (intw)(0);
-#if HAS_RECTANGLE
-  in |= (kind == (floatw)(K_RECTANGLE)) & (fabs(u) <= 1.0f) & (fabs(v) <= 1.0f);
-#endif
-#if HAS_DISK
-  in |= (kind == (floatw)(K_DISK)) & (u * u + v * v <= 1.0f);
-#endif
-#if HAS_TRIANGLE
-  in |= (kind == (floatw)(K_TRIANGLE)) & (u >= 0.0f) & (v >= 0.0f) & (u + v <= 1.0f);
-#endif
-  in &= (t > 0.0f) & (t < tmax) & (IOTA_W + j != skip) & (IOTA_W + j != self);
-  return select((floatw)(INFINITY), t, in);
+static inline v3 V3(fv x, fv y, fv z) { v3 r; r.x = x; r.y = y; r.z = z; return r; }
+static inline v3 splat3(float x, float y, float z) { return V3((fv)(x), (fv)(y), (fv)(z)); }
+static inline v3 add3(v3 a, v3 b) { return V3(a.x + b.x, a.y + b.y, a.z + b.z); }
+static inline v3 sub3(v3 a, v3 b) { return V3(a.x - b.x, a.y - b.y, a.z - b.z); }
+static inline v3 mul3(v3 a, v3 b) { return V3(a.x * b.x, a.y * b.y, a.z * b.z); }
+static inline v3 scale3(v3 a, fv s) { return V3(a.x * s, a.y * s, a.z * s); }
+static inline v3 madd3(v3 a, fv s, v3 b) { return V3(fma(a.x, s, b.x), fma(a.y, s, b.y), fma(a.z, s, b.z)); }
+static inline fv dot3(v3 a, v3 b) { return fma(a.x, b.x, fma(a.y, b.y, a.z * b.z)); }
+static inline v3 cross3(v3 a, v3 b) {
+  return V3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
 }
+static inline v3 normalize3(v3 a) { return scale3(a, rsqrt(dot3(a, a))); }
+static inline v3 neg3(v3 a) { return V3(-a.x, -a.y, -a.z); }
+static inline v3 sel3(v3 a, v3 b, mv m) { return V3(select(a.x, b.x, m), select(a.y, b.y, m), select(a.z, b.z, m)); }
+static inline fv maxc3(v3 a) { return fmax(a.x, fmax(a.y, a.z)); }
 
-/* the same test one primitive at a time, from the record (PRIM_SIMD = 0: few planar patches) */
-static inline float planar_t1(int i, float3 o, float3 d SCENE_PARAM) {
-  float3 n = PRIM3(i, W_N);
-  float t = dot(PRIM3(i, W_O) - o, n) / dot(d, n);
-  float3 q = o + t * d - PRIM3(i, W_O);
-  float u = dot(q, PRIM3(i, W_A1)), v = dot(q, PRIM3(i, W_A2));
+/* per-lane reads of primitive (or light) fields: one read where every lane wants the same
+ * record (a scene with one light, say), else a gather through a private array */
+#define UNIFORM(idx) (!MCH_ANY((idx) != (intv)((idx).s0)))
+#define GATHER(out, idx, expr_of_j) do { \
+    if (UNIFORM(idx)) { int j = max((idx).s0, 0); out = (fv)(expr_of_j); break; } \
+    float g_[LANES]; int i_[LANES]; MCH_PASTE(vstore, LANES)(idx, 0, i_); \
+    for (int l_ = 0; l_ < LANES; ++l_) { int j = max(i_[l_], 0); g_[l_] = (expr_of_j); } \
+    out = MCH_PASTE(vload, LANES)(0, g_); } while (0)
+#define GATHER3(out, idx, expr_w, w0) do { \
+    if (UNIFORM(idx)) { int j = max((idx).s0, 0); \
+      out = splat3(expr_w(j, (w0)), expr_w(j, (w0) + 1), expr_w(j, (w0) + 2)); break; } \
+    float gx_[LANES], gy_[LANES], gz_[LANES]; int i_[LANES]; MCH_PASTE(vstore, LANES)(idx, 0, i_); \
+    for (int l_ = 0; l_ < LANES; ++l_) { int j = max(i_[l_], 0); \
+      gx_[l_] = expr_w(j, (w0)); gy_[l_] = expr_w(j, (w0) + 1); gz_[l_] = expr_w(j, (w0) + 2); } \
+    out = V3(MCH_PASTE(vload, LANES)(0, gx_), MCH_PASTE(vload, LANES)(0, gy_), MCH_PASTE(vload, LANES)(0, gz_)); \
+  } while (0)
+
+#define ANY(m) MCH_ANY(m)
+
+/* ---- intersection: every lane against one primitive at a time ---- */
+
+static inline fv planar_t(int i, v3 o, v3 d SCENE_PARAM) {
+  float nx = PRIM(i, W_N), ny = PRIM(i, W_N + 1), nz = PRIM(i, W_N + 2);
+  fv wx = PRIM(i, W_O) - o.x, wy = PRIM(i, W_O + 1) - o.y, wz = PRIM(i, W_O + 2) - o.z;
+  fv t = (wx * nx + wy * ny + wz * nz) / (d.x * nx + d.y * ny + d.z * nz);
+  fv qx = t * d.x - wx, qy = t * d.y - wy, qz = t * d.z - wz;     /* hit point - patch origin */
+  fv u = qx * PRIM(i, W_A1) + qy * PRIM(i, W_A1 + 1) + qz * PRIM(i, W_A1 + 2);
+  fv v = qx * PRIM(i, W_A2) + qy * PRIM(i, W_A2 + 1) + qz * PRIM(i, W_A2 + 2);
   int kind = (int)PRIM(i, W_KIND);
-  bool in = false;
+  mv in = (mv)(0);
 #if HAS_RECTANGLE
-  in |= kind == K_RECTANGLE && fabs(u) <= 1.0f && fabs(v) <= 1.0f;
+  if (kind == K_RECTANGLE) in = (fabs(u) <= 1.0f) & (fabs(v) <= 1.0f);
 #endif
 #if HAS_DISK
-  in |= kind == K_DISK && u * u + v * v <= 1.0f;
+  if (kind == K_DISK) in = u * u + v * v <= 1.0f;
 #endif
 #if HAS_TRIANGLE
-  in |= kind == K_TRIANGLE && u >= 0.0f && v >= 0.0f && u + v <= 1.0f;
+  if (kind == K_TRIANGLE) in = (u >= 0.0f) & (v >= 0.0f) & (u + v <= 1.0f);
 #endif
-  return in && t > 0.0f ? t : INFINITY;
+  return select((fv)(INFINITY), t, in & (t > 0.0f));
 }
 
 #if HAS_SPHERE
-static inline float sphere_t(int i, float3 o, float3 d SCENE_PARAM) {
-  float3 oc = o - PRIM3(i, W_O);
+/* from outside or inside; from a point of the sphere itself (self), the chord */
+static inline fv sphere_t(int i, v3 o, v3 d, mv self SCENE_PARAM) {
+  v3 oc = sub3(o, splat3(PRIM(i, W_O), PRIM(i, W_O + 1), PRIM(i, W_O + 2)));
   float r = PRIM(i, W_RADIUS);
-  float b = dot(oc, d), c = dot(oc, oc) - r * r;
-  float disc = b * b - c;
-  if (!(disc > 0.0f)) return INFINITY;
-  float s = sqrt(disc);
-  float t = -b - s;
-  return t > 0.0f ? t : (-b + s > 0.0f ? -b + s : INFINITY);
+  fv b = dot3(oc, d), c = dot3(oc, oc) - r * r;
+  fv disc = b * b - c;
+  fv s = sqrt(fmax(disc, 0.0f));
+  fv t = select(-b + s, -b - s, -b - s > 0.0f);
+  t = select((fv)(INFINITY), t, (disc > 0.0f) & (t > 0.0f));
+  fv chord = -2.0f * b;
+  return select(t, select((fv)(INFINITY), chord, chord > 0.0f), self);
 }
 #endif
 
-#if HAS_SPHERE
-/* a ray leaving a point of sphere i: inward it crosses the chord, outward it never returns */
-static inline float sphere_chord(int i, float3 o, float3 d SCENE_PARAM) {
-  float t = -2.0f * dot(o - PRIM3(i, W_O), d);
-  return t > 0.0f ? t : INFINITY;
-}
-
-static inline float sphere_hit(int i, float3 o, float3 d, int self SCENE_PARAM) {
-  return i == self ? sphere_chord(i, o, d SCENE_ARG) : sphere_t(i, o, d SCENE_ARG);
-}
-#endif
-
-/* the nearest hit in (0, tmax) on any primitive but `skip`, for a ray leaving primitive
- * `self` (-1: the camera); prim = -1 if none */
-static inline hit_t intersect(float3 o, float3 d, float tmax, int skip, int self SCENE_PARAM) {
-  hit_t h; h.t = tmax; h.prim = -1;
-  floatw best = (floatw)(INFINITY);
-  intw which = (intw)(-1);
-#if PRIM_SIMD
-  for (int j = 0; j < N_PLANAR_PAD_; j += VW) {
-    floatw t = planar_t(j, o, d, tmax, skip, self SCENE_ARG);
-    which = select(which, IOTA_W + j, t < best);
-    best = fmin(best, t);
-  }
-  if (N_PLANAR_PAD_ > 0) {
-    float m = HREDUCE(fmin, best);
-    if (m < h.t) { h.t = m; h.prim = HREDUCE(min, select((intw)(INT_MAX), which, best == (floatw)(m))); }
-  }
-#else
+/* the nearest hit in (0, INFINITY) of rays leaving primitive `self` (-1: the camera); planes
+ * cannot hit themselves, so rays leave from the surface point itself, with no offset */
+static inline fv intersect(v3 o, v3 d, intv self, intv *prim SCENE_PARAM) {
+  fv best = (fv)(INFINITY);
+  intv which = (intv)(-1);
   for (int i = 0; i < N_PLANAR_; ++i) {
-    float t = i == skip || i == self ? INFINITY : planar_t1(i, o, d SCENE_ARG);
-    if (t < h.t) { h.t = t; h.prim = i; }
+    fv t = planar_t(i, o, d SCENE_ARG);
+    mv closer = (t < best) & (self != i);
+    best = select(best, t, closer);
+    which = select(which, (intv)(i), closer);
   }
-#endif
 #if HAS_SPHERE
   for (int i = N_PLANAR_; i < N_PRIMS_; ++i) {
-    if (i == skip) continue;
-    float t = sphere_hit(i, o, d, self SCENE_ARG);
-    if (t < h.t) { h.t = t; h.prim = i; }
+    fv t = sphere_t(i, o, d, self == i SCENE_ARG);
+    mv closer = t < best;
+    best = select(best, t, closer);
+    which = select(which, (intv)(i), closer);
   }
 #endif
-  return h;
+  *prim = which;
+  return best;
 }
 
-/* whether anything but the light primitive `light` lies between o and o + dist·d: a light
- * cannot shadow its own sampled point (planes, and spheres seen from inside or by their cap) */
-static inline bool occluded(float3 o, float3 d, float dist, int light, int self SCENE_PARAM) {
-  float tmax = dist * (1.0f - SHADOW_EPS);
-#if PRIM_SIMD
-  for (int j = 0; j < N_PLANAR_PAD_; j += VW) {
-    floatw t = planar_t(j, o, d, tmax, light, self SCENE_ARG);
-    if (HREDUCE(HOR, t < (floatw)(INFINITY))) return true;
+/* lanes where anything but the light primitive and `self` lies between o and o + dist·d */
+static inline mv occluded(v3 o, v3 d, fv dist, intv light, intv self, mv active SCENE_PARAM) {
+  fv tmax = dist * (1.0f - SHADOW_EPS);
+  mv hit = (mv)(0);
+  for (int i = 0; i < N_PLANAR_; ++i) {
+    hit |= (planar_t(i, o, d SCENE_ARG) < tmax) & (light != i) & (self != i);
+    if (!ANY(active & ~hit)) return hit;
   }
-#else
-  for (int i = 0; i < N_PLANAR_; ++i)
-    if (i != light && i != self && planar_t1(i, o, d SCENE_ARG) < tmax) return true;
-#endif
 #if HAS_SPHERE
   for (int i = N_PLANAR_; i < N_PRIMS_; ++i)
-    if (i != light && sphere_hit(i, o, d, self SCENE_ARG) < tmax) return true;
+    hit |= (sphere_t(i, o, d, self == i SCENE_ARG) < tmax) & (light != i);
 #endif
-  return false;
+  return hit;
 }
 
-/* the oriented normal at p on primitive i: the side that reflects and emits */
-static inline float3 normal_at(int i, float3 p SCENE_PARAM) {
+/* the oriented normal at p of each lane's primitive: the side that reflects and emits */
+static inline v3 normal_at(intv prim, v3 p SCENE_PARAM) {
+  v3 n;
+  GATHER3(n, prim, PRIM, W_N);
 #if HAS_SPHERE
-  if ((int)PRIM(i, W_KIND) == K_SPHERE) return PRIM(i, W_SIGN) * normalize(p - PRIM3(i, W_O));
+  fv sign, kind;
+  v3 c;
+  GATHER(kind, prim, PRIM(j, W_KIND));
+  mv sph = kind == (fv)(K_SPHERE);
+  if (ANY(sph)) {
+    GATHER(sign, prim, PRIM(j, W_SIGN));
+    GATHER3(c, prim, PRIM, W_O);
+    n = sel3(n, scale3(normalize3(sub3(p, c)), sign), sph);
+  }
 #endif
-  return PRIM3(i, W_N);
+  return n;
 }
 
-static inline float3 sample_cosine_hemisphere(float3 n, float u1, float u2, float *cos_t) {
-  float r = sqrt(u1), phi = 2.0f * PI_F * u2;
-  float3 t = fabs(n.x) > 0.5f ? (float3)(n.y, -n.x, 0.0f) : (float3)(0.0f, n.z, -n.y);
-  t = normalize(t);
-  float3 b = cross(n, t);
-  float z = sqrt(fmax(0.0f, 1.0f - u1));
+/* a frame around unit n: (t, b) */
+static inline void frame(v3 n, v3 *t, v3 *b) {
+  mv big = fabs(n.x) > 0.5f;
+  v3 a = sel3(V3((fv)(0.0f), n.z, -n.y), V3(n.y, -n.x, (fv)(0.0f)), big);
+  *t = normalize3(a);
+  *b = cross3(n, *t);
+}
+
+static inline v3 sample_cosine_hemisphere(v3 n, fv u1, fv u2, fv *cos_t) {
+  fv r = sqrt(u1), phi = 2.0f * PI_F * u2;
+  v3 t, b;
+  frame(n, &t, &b);
+  fv z = sqrt(fmax(0.0f, 1.0f - u1));
   *cos_t = z;
-  return normalize(r * mch_cos(phi) * t + r * mch_sin(phi) * b + z * n);
+  return normalize3(add3(add3(scale3(t, r * mch_cos(phi)), scale3(b, r * mch_sin(phi))), scale3(n, z)));
 }
 
-static inline float mis_weight(float a, float b) {
+static inline fv mis_weight(fv a, fv b) {
 #if DEFECT == TDEFECT_MIS_DOUBLE_COUNT
-  return 1.0f;
+  return (fv)(1.0f);
 #elif MIS == MIS_BALANCE
   return a / (a + b);
 #else
@@ -301,234 +274,156 @@ static inline float mis_weight(float a, float b) {
 }
 
 #if HAS_SPHERE_LIGHT
-/* sphere lights are sampled by the solid angle of their visible cap when p is outside */
-static inline float sphere_cone_cos(int i, float3 p SCENE_PARAM) {
-  float3 w = PRIM3(i, W_O) - p;
-  float r = PRIM(i, W_RADIUS);
-  float d2 = dot(w, w);
-  /* -2: p inside, or on the sphere itself (a point of the furnace's wall): sampled by area */
-  return d2 > r * r * (1.0f + 1e-4f) ? sqrt(fmax(0.0f, 1.0f - r * r / d2)) : -2.0f;
+/* sphere lights are sampled by the solid angle of their visible cap from outside: the cap's
+ * cosine, or -2 where p is inside or on the sphere (sampled by area) */
+static inline fv sphere_cone_cos(intv li, v3 p SCENE_PARAM) {
+  v3 c;
+  fv r;
+  GATHER3(c, li, PRIM, W_O);
+  GATHER(r, li, PRIM(j, W_RADIUS));
+  v3 w = sub3(c, p);
+  fv d2 = dot3(w, w);
+  return select((fv)(-2.0f), sqrt(fmax(0.0f, 1.0f - r * r / d2)), d2 > r * r * (1.0f + 1e-4f));
 }
 #endif
 
 /* the solid-angle pdf with which next-event estimation at p picks the point y on light
- * primitive i (times the light selection probability), for MIS on BSDF-sampled hits */
-static inline float light_pdf(int i, float3 p, float3 y, float3 ny SCENE_PARAM) {
+ * primitive li (times the light selection probability), for MIS on BSDF-sampled hits */
+static inline fv light_pdf(intv li, v3 p, v3 y, v3 ny SCENE_PARAM) {
+  v3 w = sub3(y, p);
+  fv d2 = dot3(w, w);
+  fv cl = fabs(dot3(ny, w)) * rsqrt(d2);
+  fv inv_area;
+  GATHER(inv_area, li, PRIM(j, W_INV_AREA));
+  fv pdf = inv_area * d2 / cl;
 #if HAS_SPHERE_LIGHT
-  if ((int)PRIM(i, W_KIND) == K_SPHERE) {
-    float c = sphere_cone_cos(i, p SCENE_ARG);
-    if (c > -1.5f) return 1.0f / (2.0f * PI_F * (1.0f - c) * (float)N_LIGHTS_);
-  }
+  fv c = sphere_cone_cos(li, p SCENE_ARG);
+  fv kind;
+  GATHER(kind, li, PRIM(j, W_KIND));
+  pdf = select(pdf, 1.0f / (2.0f * PI_F * (1.0f - c)), (kind == (fv)(K_SPHERE)) & (c > -1.5f));
 #endif
-  float3 w = y - p;
-  float d2 = dot(w, w);
-  float cl = fabs(dot(ny, w)) * rsqrt(d2);
-  return PRIM(i, W_INV_AREA) * d2 / (cl * (float)N_LIGHTS_);
+  return pdf / (float)N_LIGHTS_;
 }
 
-/* next-event estimation at p (normal n, diffuse reflectance refl): the light's contribution
- * over the selection, with its MIS weight against cosine sampling */
-static inline float3 next_event(rng_t *rng, float3 p, float3 n, float3 refl, int self SCENE_PARAM) {
-  float ul = rnd(rng), u1 = rnd(rng), u2 = rnd(rng);
-  int l = min((int)(ul * (float)N_LIGHTS_), N_LIGHTS_ - 1);
-  int i = (int)LIGHT(l, 0);
-  float3 f = refl * INV_PI;
-#if HAS_POINT_LIGHT
-  if (i < 0) {
-    float3 w = LIGHT3(l, 1) - p;
-    float d2 = dot(w, w), dist = sqrt(d2);
-    w /= dist;
-    float c = dot(w, n);
-    if (c <= 0.0f || occluded(p, w, dist, -1, self SCENE_ARG)) return (float3)(0.0f);
-    return f * LIGHT3(l, 4) * (c / d2 * (float)N_LIGHTS_);
-  }
-#endif
-  float3 y, w;
-  float dist, pdf;
-  int kind = (int)PRIM(i, W_KIND);
-#if HAS_SPHERE_LIGHT
-  float cone = kind == K_SPHERE ? sphere_cone_cos(i, p SCENE_ARG) : -2.0f;
-  if (cone > -1.5f) {
-    /* uniform in the cone of directions to the sphere */
-    float3 axis = normalize(PRIM3(i, W_O) - p);
-    float ct = 1.0f - u1 * (1.0f - cone), st = sqrt(fmax(0.0f, 1.0f - ct * ct)), phi = 2.0f * PI_F * u2;
-    float3 t = normalize(fabs(axis.x) > 0.5f ? (float3)(axis.y, -axis.x, 0.0f) : (float3)(0.0f, axis.z, -axis.y));
-    float3 b = cross(axis, t);
-    w = normalize(st * mch_cos(phi) * t + st * mch_sin(phi) * b + ct * axis);
-    float3 oc = p - PRIM3(i, W_O);
-    float r = PRIM(i, W_RADIUS);
-    float bb = dot(oc, w), cc = dot(oc, oc) - r * r;
-    dist = -bb - sqrt(fmax(0.0f, bb * bb - cc));
-    y = p + dist * w;
-    pdf = 1.0f / (2.0f * PI_F * (1.0f - cone));
-  } else
-#endif
+/* next-event estimation at p (normal n, diffuse reflectance refl) in lanes `on`: each lane's
+ * light contribution over the selection, with its MIS weight against cosine sampling */
+static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self, mv on SCENE_PARAM) {
+  intv l = min(CONVERT(intv, us * (float)N_LIGHTS_), (intv)(N_LIGHTS_ - 1));
+  fv lif;
+  GATHER(lif, l, LIGHT(j, 0));
+  intv li = CONVERT(intv, lif);
+  v3 f = scale3(refl, (fv)(INV_PI));
+  v3 y, ny, Le;
+  fv pdf;
+  mv delta = (mv)(0);
+  fv kind;
+  GATHER(kind, li, PRIM(j, W_KIND));
   {
-    /* uniform by area */
-#if HAS_SPHERE_LIGHT
-    if (kind == K_SPHERE) {
-      float z = 1.0f - 2.0f * u1, s = sqrt(fmax(0.0f, 1.0f - z * z)), phi = 2.0f * PI_F * u2;
-      y = PRIM3(i, W_O) + PRIM(i, W_RADIUS) * (float3)(s * mch_cos(phi), s * mch_sin(phi), z);
-    } else
-#endif
-    {
-      float a = 2.0f * u1 - 1.0f, b = 2.0f * u2 - 1.0f;
+    /* planar lights (and spheres from inside) by area */
+    fv a = 2.0f * u1 - 1.0f, b = 2.0f * u2 - 1.0f;
 #if HAS_DISK
-      if (kind == K_DISK) {       /* concentric map of the square onto the disk */
-        float r, phi;
-        if (a == 0.0f && b == 0.0f) { r = 0.0f; phi = 0.0f; }
-        else if (fabs(a) > fabs(b)) { r = a; phi = (PI_F / 4.0f) * (b / a); }
-        else { r = b; phi = PI_F / 2.0f - (PI_F / 4.0f) * (a / b); }
-        a = r * mch_cos(phi); b = r * mch_sin(phi);
-      }
+    mv disk = kind == (fv)(K_DISK);
+    if (ANY(disk)) {               /* concentric map of the square onto the disk */
+      mv wide = fabs(a) > fabs(b);
+      fv r = select(b, a, wide);
+      fv phi = select(PI_F / 2.0f - (PI_F / 4.0f) * (a / b), (PI_F / 4.0f) * (b / a), wide);
+      r = select(r, (fv)(0.0f), (a == 0.0f) & (b == 0.0f));
+      phi = select(phi, (fv)(0.0f), (a == 0.0f) & (b == 0.0f));
+      a = select(a, r * mch_cos(phi), disk);
+      b = select(b, r * mch_sin(phi), disk);
+    }
 #endif
 #if HAS_TRIANGLE
-      if (kind == K_TRIANGLE) { float s = sqrt(u1); a = 1.0f - s; b = u2 * s; }
+    mv tri = kind == (fv)(K_TRIANGLE);
+    fv s = sqrt(u1);
+    a = select(a, 1.0f - s, tri);
+    b = select(b, u2 * s, tri);
 #endif
-      y = PRIM3(i, W_O) + a * PRIM3(i, W_E1) + b * PRIM3(i, W_E2);
+    v3 o, e1, e2;
+    GATHER3(o, li, PRIM, W_O);
+    GATHER3(e1, li, PRIM, W_E1);
+    GATHER3(e2, li, PRIM, W_E2);
+    y = madd3(e2, b, madd3(e1, a, o));
+#if HAS_SPHERE_LIGHT
+    mv sph = kind == (fv)(K_SPHERE);
+    if (ANY(sph)) {
+      fv r;
+      GATHER(r, li, PRIM(j, W_RADIUS));
+      fv cone = sphere_cone_cos(li, p SCENE_ARG);
+      mv by_cone = sph & (cone > -1.5f);
+      /* by area: uniform on the sphere */
+      fv z = 1.0f - 2.0f * u1, st = sqrt(fmax(0.0f, 1.0f - z * z)), phi = 2.0f * PI_F * u2;
+      fv cphi = mch_cos(phi), sphi = mch_sin(phi);
+      y = sel3(y, madd3(V3(st * cphi, st * sphi, z), r, o), sph);
+      if (ANY(by_cone)) {
+        /* uniform in the cone of directions to the sphere, and the near intersection */
+        v3 axis = normalize3(sub3(o, p)), t, bb;
+        frame(axis, &t, &bb);
+        fv ct = 1.0f - u1 * (1.0f - cone), sn = sqrt(fmax(0.0f, 1.0f - ct * ct));
+        v3 w = normalize3(add3(add3(scale3(t, sn * cphi), scale3(bb, sn * sphi)), scale3(axis, ct)));
+        v3 oc = sub3(p, o);
+        fv b2 = dot3(oc, w), c2 = dot3(oc, oc) - r * r;
+        fv dist = -b2 - sqrt(fmax(0.0f, b2 * b2 - c2));
+        y = sel3(y, madd3(w, dist, p), by_cone);
+      }
     }
-    w = y - p;
-    float d2 = dot(w, w);
-    dist = sqrt(d2);
-    w /= dist;
-    float3 ny = normal_at(i, y SCENE_ARG);
-#if DEFECT == TDEFECT_NEE_NO_LIGHT_COSINE
-    pdf = PRIM(i, W_INV_AREA) * d2;
-#else
-    pdf = PRIM(i, W_INV_AREA) * d2 / fabs(dot(ny, w));
 #endif
+    ny = normal_at(li, y SCENE_ARG);
+    v3 w = sub3(y, p);
+    fv d2 = dot3(w, w);
+#if DEFECT == TDEFECT_NEE_NO_LIGHT_COSINE
+    fv cl = (fv)(1.0f);
+#else
+    fv cl = fabs(dot3(ny, w)) * rsqrt(d2);
+#endif
+    fv inv_area;
+    GATHER(inv_area, li, PRIM(j, W_INV_AREA));
+    pdf = inv_area * d2 / cl;
+#if HAS_SPHERE_LIGHT
+    if (ANY(sph)) {
+      fv cone = sphere_cone_cos(li, p SCENE_ARG);
+      pdf = select(pdf, 1.0f / (2.0f * PI_F * (1.0f - cone)), sph & (cone > -1.5f));
+    }
+#endif
+    GATHER3(Le, li, PRIM, W_LE);
   }
-  float3 ny = normal_at(i, y SCENE_ARG);
-  float c = dot(w, n);
+#if HAS_POINT_LIGHT
+  delta = li < 0;
+  if (ANY(delta)) {
+    v3 pos, I;
+    GATHER3(pos, l, LIGHT, 1);
+    GATHER3(I, l, LIGHT, 4);
+    y = sel3(y, pos, delta);
+    Le = sel3(Le, I, delta);
+  }
+#endif
+  v3 w = sub3(y, p);
+  fv d2 = dot3(w, w), dist = sqrt(d2);
+  w = scale3(w, 1.0f / dist);
+  fv c = dot3(w, n);
   /* emitters are one-sided: light leaves on the normal's side */
-  if (c <= 0.0f || dot(ny, w) >= 0.0f || !(pdf > 0.0f) || !isfinite(pdf)) return (float3)(0.0f);
-  if (occluded(p, w, dist, i, self SCENE_ARG)) return (float3)(0.0f);
+  mv ok = on & (c > 0.0f) & (delta | ((dot3(ny, w) < 0.0f) & (pdf > 0.0f) & isfinite(pdf)));
+  if (!ANY(ok)) return splat3(0.0f, 0.0f, 0.0f);
+  ok &= ~occluded(p, w, dist, li, self, ok SCENE_ARG);
   pdf /= (float)N_LIGHTS_;
 #if MIS == MIS_NONE
-  float wt = 1.0f;
+  fv wt = (fv)(1.0f);
 #else
-  float wt = mis_weight(pdf, c * INV_PI);
+  fv wt = mis_weight(pdf, c * INV_PI);
 #endif
-  return f * PRIM3(i, W_LE) * (c * wt / pdf);
+  fv g = select(c * wt / pdf, c / d2 * (float)N_LIGHTS_, delta);    /* a point light: I cos/d² */
+  return scale3(mul3(f, Le), select((fv)(0.0f), g, ok));
 }
 
-/* the film: a uniform position in pixel (px, py), a ray through it */
-static inline float3 camera_ray(uint px, uint py, float a, float b) {
+/* the film: a uniform position in pixel (px, py) per lane, rays through it */
+static inline v3 camera_ray(uint px, uint py, fv a, fv b) {
 #if DEFECT == TDEFECT_PIXEL_OFFSET
   px += 1;
 #endif
-  float x = (2.0f * ((float)px + a) / (float)WIDTH - 1.0f) * CAM_HX;
-  float y = (1.0f - 2.0f * ((float)py + b) / (float)HEIGHT) * CAM_HY;
-  return normalize(x * CAM_RIGHT + y * CAM_UP + CAM_FORWARD);
-}
-
-/* one path's radiance; *segments counts traced segments, *capped the safety cut */
-static inline float3 trace(rng_t *rng, uint px, uint py, uint *segments, uint *capped SCENE_PARAM) {
-  float a = rnd(rng), b = rnd(rng);
-  float3 o = CAM_ORIGIN, d = camera_ray(px, py, a, b);
-  float3 L = (float3)(0.0f), beta = (float3)(1.0f);
-  bool specular = true;              /* the last vertex was the camera or a delta BSDF */
-  float3 prev = o, prev_n = (float3)(0.0f);   /* the last vertex and its shading normal */
-  int self = -1;                                /* the primitive the ray leaves */
-  float eta2 = 1.0f;                 /* Mitsuba's RR uses throughput · η² */
-  for (int depth = 0;; ) {
-    hit_t h = intersect(o, d, INFINITY, -1, self SCENE_ARG);
-    if (h.prim < 0) break;
-    ++*segments;
-    int i = h.prim;
-    float3 p = o + h.t * d;
-    float3 n = normal_at(i, p SCENE_ARG);
-    float cos_o = -dot(d, n);
-#if HAS_AREA_LIGHT || HAS_SPHERE_LIGHT
-    if ((int)PRIM(i, W_LIGHT) >= 0 && cos_o > 0.0f) {
-      float3 Le = PRIM3(i, W_LE);
-#if METHOD == METHOD_PATH
-      L += beta * Le;
-#else
-      if (specular) L += beta * Le;
-#if MIS != MIS_NONE
-      else {
-        /* both pdfs of the segment prev -> p as next_event computes them, from the surface
-         * points, so that the two strategies' weights sum to 1 */
-        float3 w = normalize(p - prev);
-        L += beta * Le * mis_weight(fmax(dot(w, prev_n), 0.0f) * INV_PI, light_pdf(i, prev, p, n SCENE_ARG));
-      }
-#endif
-#endif
-    }
-#endif
-    ++depth;
-    if (MAX_DEPTH >= 0 && depth >= MAX_DEPTH) break;
-    if (depth >= SAFETY_DEPTH) { ++*capped; break; }
-    int bsdf = (int)PRIM(i, W_BSDF);
-    float3 refl = PRIM3(i, W_REFL);
-#if HAS_DIELECTRIC
-    if (bsdf == B_DIELECTRIC) {
-      /* Fresnel reflection or refraction, chosen by the Fresnel term: weight 1, and in
-       * radiance units (η_i/η_t)² on refraction, as Mitsuba's dielectric */
-      float eta = PRIM(i, W_ETA);                        /* η_inside / η_outside */
-      bool entering = cos_o > 0.0f;
-      float ci = fabs(cos_o);
-      float e = entering ? 1.0f / eta : eta;             /* η_i / η_t */
-      float s2 = e * e * (1.0f - ci * ci);
-      float F = 1.0f, ct = 0.0f;
-      if (s2 < 1.0f) {
-        ct = sqrt(1.0f - s2);
-        float rs = (e * ci - ct) / (e * ci + ct), rp = (ci - e * ct) / (ci + e * ct);
-        F = 0.5f * (rs * rs + rp * rp);
-      }
-      float3 nf = entering ? n : -n;                     /* on the side of wo */
-      if (rnd(rng) < F) {
-        d = d + 2.0f * ci * nf;
-      } else {
-        d = normalize(e * d + (e * ci - ct) * nf);
-        beta *= e * e;
-        eta2 /= e * e;
-      }
-      specular = true;
-      prev = p; o = p; self = i;
-    } else
-#endif
-    {
-      if (cos_o <= 0.0f) {
-#if HAS_TWO_SIDED
-        if (PRIM(i, W_TWO) != 0.0f) { n = -n; cos_o = -cos_o; } else
-#endif
-        break;                                             /* the black back of a one-sided BSDF */
-      }
-#if HAS_MIRROR
-      if (bsdf == B_MIRROR) {
-        d = d + 2.0f * cos_o * n;
-#if DEFECT == TDEFECT_LOSSY_MIRROR
-        beta *= refl * cos_o;
-#else
-        beta *= refl;
-#endif
-        specular = true;
-      } else
-#endif
-      {
-        if (maxc(refl) <= 0.0f) break;
-#if METHOD == METHOD_PATH_NEE
-        if (MAX_DEPTH < 0 || depth + 1 <= MAX_DEPTH) L += beta * next_event(rng, p, n, refl, i SCENE_ARG);
-#endif
-        float u1 = rnd(rng), u2 = rnd(rng), c;
-        d = sample_cosine_hemisphere(n, u1, u2, &c);
-        prev_n = n;
-        beta *= refl;
-        specular = false;
-      }
-      prev = p; o = p; self = i;
-    }
-    if (depth >= RR_DEPTH) {
-      float q = fmin(maxc(beta) * eta2, 0.95f);
-      if (!(rnd(rng) < q)) break;
-#if DEFECT != TDEFECT_RR_NO_DIVISION
-      beta /= q;
-#endif
-    }
-  }
-  return L;
+  fv x = (2.0f * ((float)px + a) / (float)WIDTH - 1.0f) * CAM_HX;
+  fv y = (1.0f - 2.0f * ((float)py + b) / (float)HEIGHT) * CAM_HY;
+  float3 r = CAM_RIGHT, u = CAM_UP, f = CAM_FORWARD;
+  return normalize3(V3(x * r.x + y * u.x + f.x, x * r.y + y * u.y + f.y, x * r.z + y * u.z + f.z));
 }
 
 /* output per pixel: Σ, Σ², Σ³ of each channel over its finite samples, then the counts of
@@ -539,20 +434,186 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
                      __global double *out SCENE_PARAM) {
   uint gid = get_global_id(0);
   if (gid >= n_pixels) return;
-  uint pixel = first_pixel + gid;
-  uint px = pixel % WIDTH, py = pixel / WIDTH;
-  double3 s1 = (double3)(0.0), s2 = (double3)(0.0), s3 = (double3)(0.0);
-  uint bad = 0, capped = 0, segments = 0;
-  for (uint s = 0; s < spp; ++s) {
-    rng_t rng = rng_init(((ulong)pixel << 32) | s, case_key, seed);
-    float3 L = trace(&rng, px, py, &segments, &capped SCENE_ARG);
-    if (!(isfinite(L.x) && isfinite(L.y) && isfinite(L.z))) { ++bad; continue; }
-    double3 x = convert_double3(L), x2 = x * x;
-    s1 += x; s2 += x2; s3 += x2 * x;
+  const uint pixel = first_pixel + gid;
+  const uint px = pixel % WIDTH, py = pixel / WIDTH;
+  const uint k0 = (uint)seed, k1 = (uint)(seed >> 32);
+  const float3 cam = CAM_ORIGIN;
+
+  doublev s1r = 0.0, s1g = 0.0, s1b = 0.0, s2r = 0.0, s2g = 0.0, s2b = 0.0, s3r = 0.0, s3g = 0.0, s3b = 0.0;
+  uintv bad = (uintv)(0), capped = (uintv)(0), segments = (uintv)(0);
+
+  uintv sample = CONVERT(uintv, LANE_IOTA);         /* lane l: samples l, l + LANES, ... */
+  mv active = CONVERT(MASKV, sample < spp);
+  uintv k = (uintv)(0);                             /* iteration of each lane's path */
+  v3 o = splat3(cam.x, cam.y, cam.z), d = o, beta = o, L = o, prev = o, prev_n = o;
+  intv self = (intv)(-1), depth = (intv)(0);
+  mv specular = (mv)(-1);
+  fv eta2 = (fv)(1.0f);
+
+  while (ANY(active)) {
+    philox4x32_10v_block A = philox4x32_10v(sample, (uintv)(pixel), 2u * k, (uintv)(case_key), k0, k1);
+    philox4x32_10v_block B = philox4x32_10v(sample, (uintv)(pixel), 2u * k + 1u, (uintv)(case_key), k0, k1);
+    mv fresh = CONVERT(MASKV, k == 0u);
+    if (ANY(fresh)) {
+      v3 dc = camera_ray(px, py, u01_floatv(A.v[0]), u01_floatv(A.v[1]));
+      o = sel3(o, splat3(cam.x, cam.y, cam.z), fresh);
+      d = sel3(d, dc, fresh);
+      beta = sel3(beta, splat3(1.0f, 1.0f, 1.0f), fresh);
+      L = sel3(L, splat3(0.0f, 0.0f, 0.0f), fresh);
+      prev = sel3(prev, o, fresh);
+      self = select(self, (intv)(-1), fresh);
+      depth = select(depth, (intv)(0), fresh);
+      specular |= fresh;
+      eta2 = select(eta2, (fv)(1.0f), fresh);
+    }
+    intv prim;
+    fv t = intersect(o, d, self, &prim SCENE_ARG);
+    mv hit = active & (prim >= 0);
+    segments -= CONVERT(uintv, hit);
+    v3 p = madd3(d, t, o);
+    v3 n = normal_at(prim, p SCENE_ARG);
+    fv cos_o = -dot3(d, n);
+    mv end = ~hit;
+#if HAS_AREA_LIGHT || HAS_SPHERE_LIGHT
+    {
+      fv lidx;
+      GATHER(lidx, prim, PRIM(j, W_LIGHT));
+      mv glow = hit & (lidx >= 0.0f) & (cos_o > 0.0f);
+      if (ANY(glow)) {
+        v3 Le;
+        GATHER3(Le, prim, PRIM, W_LE);
+#if METHOD == METHOD_PATH
+        fv wt = (fv)(1.0f);
+#elif MIS == MIS_NONE
+        fv wt = select((fv)(0.0f), (fv)(1.0f), specular);
+#else
+        /* both pdfs of the segment prev -> p as next_event computes them, from the surface
+         * points, so that the two strategies' weights sum to 1 */
+        v3 w = normalize3(sub3(p, prev));
+        fv wb = mis_weight(fmax(dot3(w, prev_n), 0.0f) * INV_PI, light_pdf(prim, prev, p, n SCENE_ARG));
+        fv wt = select(wb, (fv)(1.0f), specular);
+#endif
+        L = madd3(mul3(beta, Le), select((fv)(0.0f), wt, glow), L);
+      }
+    }
+#endif
+    depth += CONVERT(intv, hit) & 1;
+    if (MAX_DEPTH >= 0) end |= depth >= MAX_DEPTH;
+    mv cap = hit & ~end & (depth >= SAFETY_DEPTH);
+    capped -= CONVERT(uintv, cap);
+    end |= cap;
+    mv go = active & ~end;
+
+    fv bsdf, two;
+    v3 refl;
+    GATHER(bsdf, prim, PRIM(j, W_BSDF));
+    GATHER3(refl, prim, PRIM, W_REFL);
+    mv diel = (mv)(0);
+    v3 dn = d;                                       /* the next direction */
+#if HAS_DIELECTRIC
+    diel = go & (bsdf == (fv)(B_DIELECTRIC));
+    if (ANY(diel)) {
+      /* Fresnel reflection or refraction, chosen by the Fresnel term: weight 1, and in
+       * radiance units (η_i/η_t)² on refraction, as Mitsuba's dielectric */
+      fv eta;
+      GATHER(eta, prim, PRIM(j, W_ETA));             /* η_inside / η_outside */
+      mv entering = cos_o > 0.0f;
+      fv ci = fabs(cos_o);
+      fv e = select(eta, 1.0f / eta, entering);      /* η_i / η_t */
+      fv s2 = e * e * (1.0f - ci * ci);
+      fv ct = sqrt(fmax(0.0f, 1.0f - s2));
+      fv rs = (e * ci - ct) / (e * ci + ct), rp = (ci - e * ct) / (ci + e * ct);
+      fv F = select((fv)(1.0f), 0.5f * (rs * rs + rp * rp), s2 < 1.0f);
+      v3 nf = sel3(neg3(n), n, entering);            /* on the side of wo */
+      mv reflect = u01_floatv(B.v[0]) < F;
+      v3 dr = madd3(nf, 2.0f * ci, d);
+      v3 dt = normalize3(add3(scale3(d, e), scale3(nf, e * ci - ct)));
+      dn = sel3(dn, sel3(dt, dr, reflect), diel);
+      mv refract = diel & ~reflect;
+      beta = sel3(beta, scale3(beta, e * e), refract);
+      eta2 = select(eta2, eta2 / (e * e), refract);
+    }
+#endif
+    /* the black back of a one-sided BSDF ends the path; two-sided diffuse turns around */
+    mv back = go & ~diel & (cos_o <= 0.0f);
+#if HAS_TWO_SIDED
+    GATHER(two, prim, PRIM(j, W_TWO));
+    mv turn = back & (two != 0.0f);
+    n = sel3(n, neg3(n), turn);
+    cos_o = select(cos_o, -cos_o, turn);
+    back &= ~turn;
+#endif
+    end |= back;
+    go &= ~back;
+    mv diffuse = go & (bsdf == (fv)(B_DIFFUSE));
+#if HAS_MIRROR
+    mv mirror = go & (bsdf == (fv)(B_MIRROR));
+    if (ANY(mirror)) {
+      dn = sel3(dn, madd3(n, 2.0f * cos_o, d), mirror);
+#if DEFECT == TDEFECT_LOSSY_MIRROR
+      beta = sel3(beta, scale3(mul3(beta, refl), cos_o), mirror);
+#else
+      beta = sel3(beta, mul3(beta, refl), mirror);
+#endif
+    }
+#endif
+    mv black = diffuse & (maxc3(refl) <= 0.0f);
+    end |= black;
+    diffuse &= ~black;
+    if (ANY(diffuse)) {
+#if METHOD == METHOD_PATH_NEE
+      mv room = diffuse;
+      if (MAX_DEPTH >= 0) room &= depth + 1 <= MAX_DEPTH;
+      if (ANY(room)) {
+        v3 Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), p, n, refl, prim, room
+                           SCENE_ARG);
+        L = add3(L, sel3(splat3(0.0f, 0.0f, 0.0f), mul3(beta, Ld), room));
+      }
+#endif
+      fv c;
+      v3 dd = sample_cosine_hemisphere(n, u01_floatv(A.v[2]), u01_floatv(A.v[3]), &c);
+      dn = sel3(dn, dd, diffuse);
+      beta = sel3(beta, mul3(beta, refl), diffuse);
+      prev_n = sel3(prev_n, n, diffuse);
+    }
+    go &= ~end;
+    specular = select(specular, ~diffuse, go);
+    mv rr = go & (depth >= RR_DEPTH);
+    if (ANY(rr)) {
+      fv q = fmin(maxc3(beta) * eta2, 0.95f);
+      mv die = rr & ~(u01_floatv(B.v[3]) < q);
+#if DEFECT != TDEFECT_RR_NO_DIVISION
+      beta = sel3(beta, scale3(beta, 1.0f / q), rr & ~die);
+#endif
+      end |= die;
+      go &= ~die;
+    }
+    prev = sel3(prev, p, go);
+    o = sel3(o, p, go);
+    d = sel3(d, dn, go);
+    self = select(self, prim, go);
+    k += CONVERT(uintv, go) & 1u;
+
+    /* lanes whose path ended: score it, and start the lane's next sample */
+    mv done = active & ~go;
+    if (ANY(done)) {
+      mv fin = isfinite(L.x) & isfinite(L.y) & isfinite(L.z);
+      mv take = done & fin;
+      bad -= CONVERT(uintv, done & ~fin);
+      doublev r = CONVERT(doublev, select((fv)(0.0f), L.x, take)), g = CONVERT(doublev, select((fv)(0.0f), L.y, take)),
+              bl = CONVERT(doublev, select((fv)(0.0f), L.z, take));
+      s1r += r; s1g += g; s1b += bl;
+      doublev r2 = r * r, g2 = g * g, b2 = bl * bl;
+      s2r += r2; s2g += g2; s2b += b2;
+      s3r += r2 * r; s3g += g2 * g; s3b += b2 * bl;
+      sample = select(sample, sample + (uint)LANES, CONVERT(uintv, done));
+      k = select(k, (uintv)(0u), CONVERT(uintv, done));
+      active &= ~(done & CONVERT(MASKV, sample >= spp));
+    }
   }
-  __global double *o = out + (size_t)gid * PIXEL_WORDS;
-  o[0] = s1.x; o[1] = s1.y; o[2] = s1.z;
-  o[3] = s2.x; o[4] = s2.y; o[5] = s2.z;
-  o[6] = s3.x; o[7] = s3.y; o[8] = s3.z;
-  o[9] = (double)bad; o[10] = (double)capped; o[11] = (double)segments;
+  __global double *w = out + (size_t)gid * PIXEL_WORDS;
+  w[0] = HSUM(s1r); w[1] = HSUM(s1g); w[2] = HSUM(s1b);
+  w[3] = HSUM(s2r); w[4] = HSUM(s2g); w[5] = HSUM(s2b);
+  w[6] = HSUM(s3r); w[7] = HSUM(s3g); w[8] = HSUM(s3b);
+  w[9] = (double)HSUM(bad); w[10] = (double)HSUM(capped); w[11] = (double)HSUM(segments);
 }

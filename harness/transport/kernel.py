@@ -21,31 +21,20 @@ DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_divisi
            "pixel_offset": 5}
 PIXEL_WORDS = 12
 PRIM_WORDS = 32
-PLANAR_FIELDS = 13
-SIMD_FROM = 1                    # planar patches from which they are tested VW at a time
+LANES = 16                       # paths per work-item, one per vector lane
 LIGHT_WORDS = 8
 _KIND = {"rectangle": 0, "disk": 1, "triangle": 2, "sphere": 3}
 _BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2}
 
 
 def ordered_primitives(scene: Scene):
-    """Planar primitives first: the kernel tests them VW at a time, then the spheres one by one."""
+    """Planar primitives first, then the spheres: the kernel loops over each kind apart."""
     prims = primitives(scene)
     return [p for p in prims if p.kind != "sphere"] + [p for p in prims if p.kind == "sphere"]
 
 
-def vector_width(n_planar: int, generic: bool) -> int:
-    """Planar patches tested at once: a pass over w patches costs about w + 4 lanes' work (the
-    reduction and loop), ties to the wider vector. Measured on cornell-box's 18 patches: 3 × 8
-    beats 2 × 16 by 10-20 % and 5 × 4 by 15 %."""
-    if generic:
-        return 16
-    return min((16, 8, 4), key=lambda w: -(-max(n_planar, 1) // w) * (w + 4))
-
-
-def scene_arrays(scene: Scene, generic: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """(primitive records, light records, planar fields (PLANAR_FIELDS, padded count), planar
-    count) in transport.cl's layout."""
+def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
+    """(primitive records, light records, planar count) in transport.cl's layout."""
     prims, lights = [], []
     order = ordered_primitives(scene)
     for p in order:
@@ -73,17 +62,8 @@ def scene_arrays(scene: Scene, generic: bool = False) -> tuple[np.ndarray, np.nd
         prims.append(rec)
     for pl in scene.point_lights:
         lights.append([-1, *pl.position, *pl.intensity, 0])
-    P = np.array(prims)
-    n_planar = sum(p.kind != "sphere" for p in order)
-    w = vector_width(n_planar, generic)
-    pad = -(-n_planar // w) * w if n_planar else 0
-    planar = np.zeros((PLANAR_FIELDS, pad))
-    planar[12] = -1                                   # padding: a kind that is never hit
-    for j in range(n_planar):
-        planar[0:3, j], planar[3:6, j] = P[j, 0:3], P[j, 15:18]
-        planar[6:9, j], planar[9:12, j], planar[12, j] = P[j, 9:12], P[j, 12:15], P[j, 20]
-    return (P.astype(np.float32), np.array(lights, dtype=np.float32).reshape(-1, LIGHT_WORDS),
-            planar.astype(np.float32), n_planar)
+    return (np.array(prims, dtype=np.float32), np.array(lights, dtype=np.float32).reshape(-1, LIGHT_WORDS),
+            sum(p.kind != "sphere" for p in order))
 
 
 def _float(x: float) -> str:
@@ -107,29 +87,26 @@ class TransportSpec:
     max_depth: int = -1
     defect: str = ""
     generic: bool = False
-    prim_simd: int | None = None     # test planar patches VW at a time (None: by their number)
 
 
 def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
     cam = scene.camera
     right, up, fwd = cam.frame()
     hx, hy = cam.half_extent()
-    prims, lights, planar, n_planar = scene_arrays(scene, t.generic)
+    prims, lights, n_planar = scene_arrays(scene)
     feats = set(FEATURES) if t.generic else set(scene.features())
-    lines = ['#include "rng.h"', '#include "mathf.h"',
+    lines = ['#include "rng.h"', '#include "moments.h"', '#include "mathf.h"',
              f"#define WIDTH {cam.width}u", f"#define HEIGHT {cam.height}u",
              f"#define CAM_ORIGIN {_f3(cam.origin)}", f"#define CAM_RIGHT {_f3(right)}",
              f"#define CAM_UP {_f3(up)}", f"#define CAM_FORWARD {_f3(fwd)}",
              f"#define CAM_HX {_float(hx)}", f"#define CAM_HY {_float(hy)}"]
     if not t.generic:
         lines += [f"#define N_PRIMS {len(prims)}", f"#define N_LIGHTS {len(lights)}",
-                  f"#define N_PLANAR {n_planar}", f"#define N_PLANAR_PAD {planar.shape[1]}",
+                  f"#define N_PLANAR {n_planar}",
                   f"__constant float PRIMS[{prims.size}] = {{{_floats(prims)}}};",
-                  f"__constant float LIGHTS[{max(1, lights.size)}] = {{{_floats(lights) or '0.0f'}}};",
-                  f"__constant float PLANAR[{max(1, planar.size)}] = {{{_floats(planar) or '0.0f'}}};"]
+                  f"__constant float LIGHTS[{max(1, lights.size)}] = {{{_floats(lights) or '0.0f'}}};"]
     lines.append('#include "transport.cl"')
-    d = {"LANES": "1", "REAL_IS_DOUBLE": "0", "RNG_BLOCKS": "1", "VW": str(vector_width(n_planar, t.generic)),
-         "PRIM_SIMD": str(int(t.prim_simd if t.prim_simd is not None else n_planar >= SIMD_FROM)),
+    d = {"LANES": str(LANES), "REAL_IS_DOUBLE": "0",
          "METHOD": str(METHOD_CODE[t.method]), "MIS": str(MIS_CODE[t.mis]), "MAX_DEPTH": str(t.max_depth),
          "DEFECT": str(DEFECTS[t.defect]), "SCENE_IN_BUFFER": "1" if t.generic else "0",
          **{f"HAS_{f.upper()}": "1" if f in feats else "0" for f in FEATURES}}
@@ -138,9 +115,8 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
 
 def scene_buffer(scene: Scene) -> np.ndarray:
     """The generic kernel's scene argument: counts, then the records."""
-    prims, lights, planar, n_planar = scene_arrays(scene, generic=True)
-    return np.concatenate([[len(prims), len(lights), planar.shape[1], n_planar], prims.ravel(), lights.ravel(),
-                           planar.ravel()]).astype(np.float32)
+    prims, lights, n_planar = scene_arrays(scene)
+    return np.concatenate([[len(prims), len(lights), 0, n_planar], prims.ravel(), lights.ravel()]).astype(np.float32)
 
 
 @dataclass(frozen=True)
