@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Set up mc-harness on a fresh Debian machine, then optionally run something.
 #   ./setup.sh          install PoCL, create .venv, install the package
-#   ./setup.sh run      ... then run the default validation suite, writing results/integrals.html
+#   ./setup.sh run      ... then run the default validation suites, writing results/report.html
 #   ./setup.sh test     ... then run the tests
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -26,6 +26,13 @@ if [ "${1:-}" = test ] && ! command -v chromium >/dev/null && command -v apt-get
     || echo "setup: apt-get could not install chromium; the browser test will be skipped" >&2
 fi
 
+if [ "${1:-}" = test ] && command -v apt-get >/dev/null && ! ls /usr/lib/*/libLLVM-19.so* >/dev/null 2>&1; then
+  # Mitsuba 3's llvm_ad_rgb variant (the tests' second reference renderer) needs LLVM 19
+  echo "setup: installing libllvm19 from Debian for Mitsuba's LLVM variant" >&2
+  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19 >/dev/null \
+    || echo "setup: apt-get could not install libllvm19; Mitsuba's LLVM test will be skipped" >&2
+fi
+
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   if ! "$PY" -m venv .venv 2>/dev/null; then
@@ -40,8 +47,8 @@ if ! have_pocl; then
 fi
 
 case "${1:-}" in
-  run)  shift; exec .venv/bin/python -m harness run integrals --json results/integrals.json --html results/integrals.html "$@" ;;
+  run)  shift; exec .venv/bin/python -m harness run integrals walks transport --json results/report.json --html results/report.html "$@" ;;
   test) shift; exec .venv/bin/python -m pytest -q "$@" ;;
-  "")   echo "setup: done; try: .venv/bin/python -m harness run integrals --html results/integrals.html" >&2 ;;
+  "")   echo "setup: done; try: .venv/bin/python -m harness run integrals walks transport --html results/report.html" >&2 ;;
   *)    echo "setup: unknown command '$1' (use run or test)" >&2; exit 2 ;;
 esac

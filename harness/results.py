@@ -3,12 +3,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from . import __version__, series
+from .atomic import write_atomic  # noqa: F401  (results.write_atomic: the CLI's and tests' name)
 from .verdicts import CaseVerdict, detectable_bias, family_size
 
 SCHEMA = 1
@@ -123,31 +122,6 @@ def run_json(verdicts: list, *, seed: int, alpha: float, device: dict[str, str],
                     "failed": sum(c["verdict"] == "fail" for c in cases)},
         "cases": cases,
     }
-
-
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write to a temporary file beside the target and rename it into place: a reader,
-    or an interrupted run, never sees a half-written file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_UMASK)       # mkstemp's 0600 would hide a report from its readers
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 def dumps(result: dict[str, Any]) -> str:

@@ -590,7 +590,7 @@ def derive_cached(case: Case, cache_dir: Path | None) -> Truth:
         pass
     t = derive(case)
     try:
-        from .results import write_atomic
+        from .atomic import write_atomic
         path.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(path, json.dumps(dataclasses.asdict(t)))
     except OSError:

@@ -7,7 +7,7 @@ from typing import Any
 
 from ..errors import CaseError
 from ..kernels import Device
-from ..results import write_atomic
+from ..atomic import write_atomic
 from .cases import MAX_SPP, TransportCase
 from .images import ImageMoments
 from .imageio import write_exr, write_png
