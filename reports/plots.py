@@ -259,7 +259,8 @@ def accuracy_time(cases: list[dict[str, Any]], name: str, title: str) -> str | N
     usable.sort(key=lambda c: (_num(c.get("efficiency")) if math.isfinite(_num(c.get("efficiency"))) else math.inf, c["id"]))
     if len(usable) < 2:
         return None
-    t_lo = min(4096 / _num(c["trials_per_second"]) for c in usable)
+    # from one chunk of trials (4096), or one sample per pixel for renders
+    t_lo = min(c.get("plot_min_trials", 4096) / _num(c["trials_per_second"]) for c in usable)
     t_hi = max(_num(c["seconds"]) for c in usable) * 4
     grid = np.geomspace(t_lo, t_hi, 60)
     with matplotlib.rc_context(RC):
@@ -394,6 +395,25 @@ def pvalue_histogram(p_values: list[float], name: str, title: str) -> str | None
         ax.set_xlabel("raw p-value")
         ax.set_ylabel("checks")
         ax.set_title(title)
+    return _svg(fig, name)
+
+
+def pvalue_counts(counts: list[int], name: str, title: str) -> str | None:
+    """A histogram of p-values given as counts in equal bins of [0, 1] (transport blocks: too
+    many to keep each)."""
+    c = np.asarray(counts, dtype=float)
+    if not c.size or c.sum() == 0:
+        return None
+    edges = np.linspace(0, 1, c.size + 1)
+    with matplotlib.rc_context(RC):
+        fig = _figure(4.6, 2.6)
+        ax = fig.add_subplot()
+        ax.bar(edges[:-1], c, width=1 / c.size, align="edge", color=COLOURS[0], alpha=0.85)
+        ax.axhline(c.sum() / c.size, color="#444", linestyle="--", linewidth=0.9, label="expected if calibrated")
+        ax.set_xlabel("raw p-value of a block and channel")
+        ax.set_ylabel("blocks")
+        ax.set_title(title)
+        ax.legend(loc="upper right", fontsize=7)
     return _svg(fig, name)
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import jinja2
+import numpy as np
 
 from . import plots
 
@@ -91,6 +92,17 @@ def _groups(cases: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dic
     return multi, _group_rows(single) if single else []
 
 
+def _block_pvalues(transport: list[dict[str, Any]]) -> str | None:
+    """Raw block p-values of the correct transport cases tested against a truth: uniform if the
+    block means are as normal as their sizes promise."""
+    counts = [t["p_histogram"] for c in transport if not c.get("defect") and c.get("expect") != "fail"
+              for t in c.get("tests", []) if t.get("against") == "truth" and t.get("p_histogram")]
+    if not counts:
+        return None
+    return plots.pvalue_counts(np.sum(counts, axis=0).tolist(), "transport-blocks",
+                               "Blocks against their truths")
+
+
 def render(result: dict[str, Any]) -> str:
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES), autoescape=True,
                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
@@ -110,11 +122,14 @@ def render(result: dict[str, Any]) -> str:
                           "mis": plots.mis(c, f"mis-{_slug(c['id'])}"),
                           "walk": plots.walk_lengths(c, f"walk-{_slug(c['id'])}")} for c in run_order}
     groups, singles = _groups(run_order)
-    pvalues = [k for c in every for k in c["checks"] if k.get("p_value") is not None]
+    pvalues = [k for c in run_order for k in c["checks"] if k.get("p_value") is not None]
     css = (TEMPLATES / "report.css").read_text(encoding="utf-8")
     return env.get_template("report.html.j2").render(
         r=result, h=result["harness"], s=result["summary"], cases=cases, failures=failures,
         plots=per_case, groups=groups, singles=singles,
-        calibration_svg=plots.calibration(every, "calibration"), pvalue_count=len(pvalues),
+        calibration_svg=plots.calibration(run_order, "calibration"), pvalue_count=len(pvalues),
+        blocks_svg=_block_pvalues(transport),
         transport=sorted(transport, key=lambda c: c["verdict"] != "fail"), tgroups=tgroups, tsingles=tsingles,
+        references={r: [c["id"] for c in transport if c.get("agrees_with") == r]
+                    for r in {c.get("agrees_with") for c in transport} if r},
         mis_cases=[c for c in run_order if per_case[c["id"]]["mis"]], css=css)

@@ -49,6 +49,8 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
                       "rejected_fraction": t.rejected_fraction(alpha),
                       "detectable_bias": _num(d_abs), "detectable_relative_bias": _num(d_rel),
                       "max_abs_z": _num(float(np.max(np.abs(t.z)))),
+                      # raw block p-values in 20 bins (blocks with zero variance equal their reference)
+                      "p_histogram": np.histogram(t.p[t.block_se > 0], bins=20, range=(0, 1))[0].tolist(),
                       "z_map": data_uri(png_bytes(z_map(t.z, t.side), scale))})
     var = pixel_variance(v)
     rmse = float(np.sqrt(np.mean((mo.mean - r.truth.mean) ** 2))) if r.truth is not None else None
@@ -73,7 +75,7 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
         # as a 'trial' of the report's accuracy-against-time plots: one sample in every pixel
         "integrand": f"scene {c.scene.name}", "variance": _num(var),
         "trials_per_second": _num(1.0 / sec_per_spp if sec_per_spp > 0 else math.inf),
-        "expected_mean": _num(float(np.mean(ref))),
+        "expected_mean": _num(float(np.mean(ref))), "plot_min_trials": 1,
         "efficiency": _num(1.0 / (var * sec_per_spp) if var > 0 and sec_per_spp > 0 else math.inf),
         **({"convergence": {"blocks": {"trials": [s.spp], "rmse": [_num(rmse)]}}} if rmse is not None else {}),
         "tests": tests, "images": images,
