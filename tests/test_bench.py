@@ -27,6 +27,13 @@ def test_bench_quick_writes_ratios(tmp_path):
     # walks say how they took their moments
     ours = [r for r in rows if r["implementation"] == "mc-harness"]
     assert all(r.get("walk_moments") in ("compressed", "accumulated") for r in ours if r["case"].startswith("walk"))
+    # transport: every built-in scene, specialised against generic, and cornell-box against Mitsuba
+    from harness.transport.scene import builtin_scenes
+    tr = bench["transport"]
+    assert {r["scene"] for r in tr["specialisation"]} == set(builtin_scenes())
+    assert all(r["ratio"] > 0 for r in tr["specialisation"]) and "Light transport" in page
+    if tr["mitsuba"] is not None:
+        assert "scalar_rgb" in tr["mitsuba"]["mitsuba"] and all(r["time_to_equal_rmse"] > 0 for r in tr["mitsuba"]["ratios"])
 
 
 @pytest.fixture(scope="module")

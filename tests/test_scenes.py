@@ -100,3 +100,28 @@ def test_bad_scene_on_the_command_line_exits_2_with_one_line(tmp_path):
     cases.write_text('[[case]]\nid = "a"\nestimator = "transport"\nscene = "point-in-sphere"\nmethod = "path"\n')
     r = subprocess.run([sys.executable, "-m", "harness", "run", str(cases)], capture_output=True, text=True)
     assert r.returncode == EXIT_BAD_INPUT and "cannot see the lights" in r.stderr, r.stderr
+
+
+def test_scenes_command_lists_every_builtin_scene_with_features():
+    r = subprocess.run([sys.executable, "-m", "harness", "scenes"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    for name in builtin_scenes():
+        assert f"{name}: " in r.stdout
+    assert "point-in-sphere: 32x32, features diffuse, point_light, sphere; methods path_nee" in r.stdout
+
+
+def test_case_of_a_scene_without_truth_must_take_part_in_an_agreement(tmp_path):
+    cases = tmp_path / "cases.toml"
+    cases.write_text('[[case]]\nid = "lonely"\nestimator = "transport"\nscene = "glass"\nmethod = "path"\n')
+    r = subprocess.run([sys.executable, "-m", "harness", "run", str(cases)], capture_output=True, text=True)
+    assert r.returncode == EXIT_BAD_INPUT and "nothing would check it" in r.stderr and "agrees_with" in r.stderr
+
+
+def test_scene_path_in_a_case_file_is_relative_to_it(tmp_path):
+    (tmp_path / "s.toml").write_text(textwrap.dedent(GOOD))
+    cases = tmp_path / "cases.toml"
+    cases.write_text('[[case]]\nid = "a"\nestimator = "transport"\nscene = "s.toml"\nmethod = "path"\nspp = 4\n'
+                     '[[case]]\nid = "b"\nestimator = "transport"\nscene = "s.toml"\nmethod = "path_nee"\nspp = 4\n'
+                     'agrees_with = "a"\n')
+    from harness.session import load
+    assert [c.scene.name for c in load([str(cases)])] == ["s", "s"]
