@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import base64
 import io
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import replace_atomic
 from ..errors import HarnessError
 
 EXR_CHANNELS = ("R", "G", "B", "variance.R", "variance.G", "variance.B")
@@ -23,22 +22,6 @@ def _oiio():
     except ImportError:
         raise HarnessError("writing EXR needs OpenImageIO: pip install OpenImageIO (./setup.sh installs it)") from None
     return oiio
-
-
-def _atomic(path: Path, write) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 def write_exr(path: Path, mean: np.ndarray, sem2: np.ndarray, attributes: dict) -> None:
@@ -60,7 +43,7 @@ def write_exr(path: Path, mean: np.ndarray, sem2: np.ndarray, attributes: dict) 
         out.close()
         if not ok:
             raise HarnessError(f"{path}: cannot write EXR ({out.geterror()})")
-    _atomic(path, write)
+    replace_atomic(path, write)
 
 
 def read_exr(path: Path) -> tuple[np.ndarray, dict]:
@@ -97,7 +80,7 @@ def png_bytes(rgb8: np.ndarray, scale: int = 1) -> bytes:
 
 def write_png(path: Path, linear: np.ndarray) -> None:
     data = png_bytes(srgb(linear))
-    _atomic(path, lambda tmp: Path(tmp).write_bytes(data))
+    replace_atomic(path, lambda tmp: Path(tmp).write_bytes(data))
 
 
 def data_uri(png: bytes) -> str:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import replace_atomic
 from ..kernels import CACHE_DIR
 from .cases import TransportCase
 from .images import ImageMoments
@@ -62,16 +63,12 @@ def image_truth(scene: Scene, max_depth: int = -1, cache_dir: Path | None = CACH
             pass
     t = T.derive_image_truth(scene, max_depth)
     if path is not None:
+        fields = {"none": True} if t is None else \
+            {"none": False, "mean": t.mean, "error": t.error, "source": t.source, "formula": t.formula}
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{id(t)}.tmp.npz")
-            if t is None:
-                np.savez(tmp, none=True)
-            else:
-                np.savez(tmp, none=False, mean=t.mean, error=t.error, source=t.source, formula=t.formula)
-            tmp.replace(path)
+            replace_atomic(path, lambda tmp: np.savez(tmp, **fields))
         except OSError:
-            pass
+            pass                                  # a read-only cache only costs time
     return t
 
 
