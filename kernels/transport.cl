@@ -95,7 +95,7 @@
 #define SCENE_ARG , scene
 #define N_PRIMS_ ((int)scene[0])
 #define N_LIGHTS_ ((int)scene[1])
-#define N_PLANAR_ ((int)scene[3])
+#define N_PLANAR_ ((int)scene[2])
 #define PRIM(i, w) scene[4 + (i) * PRIM_WORDS + (w)]
 #define LIGHT(i, w) scene[4 + N_PRIMS_ * PRIM_WORDS + (i) * LIGHT_WORDS + (w)]
 #else

@@ -114,9 +114,10 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
 
 
 def scene_buffer(scene: Scene) -> np.ndarray:
-    """The generic kernel's scene argument: counts, then the records."""
+    """The generic kernel's scene argument: primitives, lights, planar primitives, a pad word,
+    then the records."""
     prims, lights, n_planar = scene_arrays(scene)
-    return np.concatenate([[len(prims), len(lights), 0, n_planar], prims.ravel(), lights.ravel()]).astype(np.float32)
+    return np.concatenate([[len(prims), len(lights), n_planar, 0], prims.ravel(), lights.ravel()]).astype(np.float32)
 
 
 @dataclass(frozen=True)
