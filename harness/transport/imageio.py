@@ -59,10 +59,21 @@ def read_exr(path: Path) -> tuple[np.ndarray, dict]:
     return np.asarray(px), {"channels": tuple(spec.channelnames), **attrs}
 
 
-def srgb(linear: np.ndarray, exposure: float | None = None) -> np.ndarray:
-    """8-bit sRGB: scaled so the 99.5th percentile is white (or by 2^exposure), clipped."""
+def auto_exposure(linear: np.ndarray) -> float:
+    """log2 of the scale that maps the image's key (the geometric mean luminance of its lit
+    pixels, Reinhard's) to middle grey 0.18: small bright emitters do not darken the rest."""
     x = np.nan_to_num(np.asarray(linear, dtype=np.float64), nan=0.0, posinf=0.0)
-    scale = 2.0 ** exposure if exposure is not None else 1.0 / max(float(np.quantile(x, 0.995)), 1e-12)
+    lum = x @ np.array([0.2126, 0.7152, 0.0722]) if x.ndim == 3 else x
+    lit = lum[lum > 0]
+    if not lit.size:
+        return 0.0
+    return float(np.log2(0.18 / np.exp(np.mean(np.log(lit)))))
+
+
+def srgb(linear: np.ndarray, exposure: float | None = None) -> np.ndarray:
+    """8-bit sRGB of linear values scaled by 2^exposure (auto_exposure by default), clipped."""
+    x = np.nan_to_num(np.asarray(linear, dtype=np.float64), nan=0.0, posinf=0.0)
+    scale = 2.0 ** (exposure if exposure is not None else auto_exposure(x))
     x = np.clip(x * scale, 0, 1)
     x = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
     return np.round(x * 255).astype(np.uint8)

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .imageio import data_uri, png_bytes, srgb, z_map
+from .imageio import auto_exposure, data_uri, png_bytes, srgb, z_map
 from .verdicts import TransportVerdict
 
 IMAGE_PIXELS = 256       # small renders are shown enlarged to about this size
@@ -36,7 +36,7 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
     scale = _scale(mo.shape)
     # one exposure for render and truth, so they can be compared by eye
     ref = r.truth.mean if r.truth is not None else mo.mean
-    exposure = math.log2(1.0 / max(float(np.quantile(np.nan_to_num(ref), 0.995)), 1e-12))
+    exposure = auto_exposure(ref)
     images = {"render": data_uri(png_bytes(srgb(mo.mean, exposure), scale))}
     if r.truth is not None:
         images["truth"] = data_uri(png_bytes(srgb(r.truth.mean, exposure), scale))
