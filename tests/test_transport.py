@@ -28,9 +28,10 @@ def test_transport_suite_passes(tmp_path):
     cases = result["cases"]
     scenes = {c["scene"] for c in cases}
     assert set(builtin_scenes()) <= scenes
+    references = {c["agrees_with"] for c in cases if c["agrees_with"]}
     for c in cases:
         assert c["verdict"] == "pass", c["reasons"]
-        assert c["tests"], f"{c['id']} has no statistical check"
+        assert c["tests"] or c["id"] in references, f"{c['id']} has no statistical check"
     html = (tmp_path / "t.html").read_text()
     assert 'id="transport"' in html and "data:image/png;base64," in html and "https://" not in html
 
@@ -40,7 +41,8 @@ def test_broken_twins_are_caught(tmp_path):
     assert r.returncode == 1, r.stdout + r.stderr
     cases = json.loads((tmp_path / "b.json").read_text())["cases"]
     assert {c["defect"] for c in cases} == {"nee_no_light_cosine", "mis_double_count", "rr_no_division",
-                                            "lossy_mirror", "pixel_offset"}
+                                            "lossy_mirror", "pixel_offset", None}
+    assert any(c["max_depth"] > 0 and c["expect"] is None for c in cases)     # a truncation not marked biased
     for c in cases:
         assert c["verdict"] == "fail", c["id"]
 
@@ -101,3 +103,19 @@ def test_render_writes_exr_png_json(tmp_path):
     ratio = np.var(px[..., :3], axis=(0, 1), ddof=1) / px[..., 3:].mean(axis=(0, 1))
     assert np.all((0.75 < ratio) & (ratio < 1.33)), ratio
     assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_block_tests_hold_their_level_over_seeds(tmp_path):
+    """Under the null, raw block p-values over seeds are uniform (the block means are as normal
+    as their sizes promise) and the family-wise rate stays at α."""
+    from harness.calibrate import calibrate
+    cases = tmp_path / "null.toml"
+    cases.write_text("".join(
+        f'[[case]]\nid = "{i}"\nestimator = "transport"\nscene = "{s}"\nmethod = "{m}"\nspp = 256\n'
+        for i, s, m in [("bp", "box-furnace", "path"), ("bn", "box-furnace", "path_nee"),
+                        ("sn", "sphere-over-plane", "path_nee")]))
+    cal = calibrate([str(cases)], 20, alpha=0.01)
+    b = cal["transport_blocks"]
+    assert b["tests"] > 10000 and 0.005 < b["rate"] < 0.016 and 0.04 < b["rate_at_5_percent"] < 0.06, b
+    assert b["uniformity_ks_p_value"] > 1e-3, b
+    assert cal["family_wise"]["runs_with_a_false_alarm"] <= 2 and not cal["significant_excess"]
