@@ -130,6 +130,7 @@ def render(result: dict[str, Any]) -> str:
         calibration_svg=plots.calibration(run_order, "calibration"), pvalue_count=len(pvalues),
         blocks_svg=_block_pvalues(transport),
         transport=sorted(transport, key=lambda c: c["verdict"] != "fail"), tgroups=tgroups, tsingles=tsingles,
+        renders={c["id"]: c["images"]["render"] for c in transport if c.get("images")},
         references={r: [c["id"] for c in transport if c.get("agrees_with") == r]
                     for r in {c.get("agrees_with") for c in transport} if r},
         mis_cases=[c for c in run_order if per_case[c["id"]]["mis"]], css=css)
