@@ -157,10 +157,11 @@ def llvm_variant_available() -> bool:
     return r.returncode == 0
 
 
-def throughput(scene_name: str, spp: int, variant: str, rounds: int = 2) -> dict:
+def throughput(scene_name: str, spp: int, variant: str, rounds: int = 2, image_path: str | None = None) -> dict:
     """Mitsuba's path tracer on a scene, as the benchmark times it: a warm-up render (the LLVM
     variant compiles its kernels then), then the best of `rounds` timed renders of `spp` samples;
-    and the variance of one sample per pixel, from the difference of two independent renders."""
+    and the variance of one sample per pixel, from the difference of two independent renders.
+    The first timed image is saved to image_path (.npy) if given."""
     import time
     from .scene import resolve_scene
     scene = resolve_scene(scene_name)
@@ -173,18 +174,21 @@ def throughput(scene_name: str, spp: int, variant: str, rounds: int = 2) -> dict
         best = min(best, time.perf_counter() - t0)
         imgs.append(img)
     var = float(np.mean((imgs[0] - imgs[1]) ** 2) / 2 * spp)
+    if image_path:
+        np.save(image_path, imgs[0])
     n = scene.camera.width * scene.camera.height
     return {"variant": variant, "spp": spp, "seconds": best, "paths_per_second": n * spp / best,
             "pixel_variance": var, "seconds_per_spp": best / spp}
 
 
-def throughput_in_subprocess(scene_name: str, spp: int, variant: str, timeout: float = 900) -> dict | None:
+def throughput_in_subprocess(scene_name: str, spp: int, variant: str, timeout: float = 900,
+                             image_path: str | None = None) -> dict | None:
     """throughput() in a fresh process: Mitsuba's LLVM and PoCL's are never loaded together,
     and a crash costs only that measurement. None if it did not run."""
     import json
     _set_libllvm_path()
     code = (f"import json; from harness.transport.mitsuba_ref import throughput; "
-            f"print(json.dumps(throughput({scene_name!r}, {spp}, {variant!r})))")
+            f"print(json.dumps(throughput({scene_name!r}, {spp}, {variant!r}, image_path={image_path!r})))")
     try:
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
