@@ -42,10 +42,19 @@ def load(targets: list[str]) -> list[Case]:
             if not is_transport(case):
                 check_theory(case)
             out.append(case)
+    by_id = {c.id: c for c in out}
     for c in out:
         if c.agrees_with and c.agrees_with not in seen:
             raise CaseError(c.field_where("agrees_with"), f"no case {c.agrees_with!r} in this run",
                             "run the case it names in the same command")
+        other = by_id.get(c.agrees_with)
+        if other is not None and is_transport(c) != is_transport(other):
+            raise CaseError(c.field_where("agrees_with"), f"{c.agrees_with!r} is not a case of the same family",
+                            "a render agrees with another render, an integral with another integral")
+        if other is not None and is_transport(c) and (
+                c.scene.text_hash != other.scene.text_hash or c.scene.camera != other.scene.camera):
+            raise CaseError(c.field_where("agrees_with"), f"{c.agrees_with!r} renders another scene "
+                            f"({other.scene.name!r}, not {c.scene.name!r})", "compare renders of one scene")
     return out
 
 

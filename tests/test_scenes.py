@@ -125,3 +125,12 @@ def test_scene_path_in_a_case_file_is_relative_to_it(tmp_path):
                      'agrees_with = "a"\n')
     from harness.session import load
     assert [c.scene.name for c in load([str(cases)])] == ["s", "s"]
+
+
+def test_agreement_across_scenes_is_refused(tmp_path):
+    cases = tmp_path / "cases.toml"
+    cases.write_text('[[case]]\nid = "a"\nestimator = "transport"\nscene = "mirror"\nmethod = "path"\n'
+                     '[[case]]\nid = "b"\nestimator = "transport"\nscene = "glass"\nmethod = "path"\n'
+                     'agrees_with = "a"\n')
+    r = subprocess.run([sys.executable, "-m", "harness", "run", str(cases)], capture_output=True, text=True)
+    assert r.returncode == EXIT_BAD_INPUT and "renders another scene" in r.stderr, r.stderr

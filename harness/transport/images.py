@@ -122,8 +122,7 @@ class ImageTest:
         worst = np.unravel_index(int(np.argmin(self.p)), self.p.shape)
         return (f"{self.blocks} blocks of {self.side}×{self.side} px against {self.against}: worst block "
                 f"(row {worst[0]}, col {worst[1]}, {CHANNELS[worst[2]]}) z = {self.z[worst]:+.2f}, "
-                f"Holm p = {self.p_value:.3g}; whole image z = "
-                + "/".join(f"{x:+.2f}" for x in self.image_z))
+                f"Holm p = {self.p_value:.3g}; whole image z = " + "/".join(f"{x:+.2f}" for x in self.image_z))
 
 
 def _finish(against: str, side: int, diff: np.ndarray, var: np.ndarray, ref: np.ndarray,

@@ -15,12 +15,14 @@ from .cases import TransportCase
 from .images import ImageMoments
 from .kernel import RenderSums, render_sums
 from .scene import Scene
+from .truth import ImageTruth
 
 
 @dataclass(frozen=True)
 class TransportTruth:
-    image: "object | None"          # truth.ImageTruth of the estimator (truncated at max_depth), or None
-    solution: "object | None" = None   # the untruncated truth, where max_depth truncates
+    image: ImageTruth | None        # the estimator's expectation (truncated at max_depth), or None:
+                                    # the case is checked by agreement only
+    solution: ImageTruth | None = None   # the untruncated truth, where max_depth truncates
 
 
 @dataclass(frozen=True)
@@ -28,8 +30,15 @@ class TransportRun:
     case: TransportCase
     sums: RenderSums
     moments: ImageMoments
-    truth: "object | None"          # truth.ImageTruth, or None: checked by agreement only
-    solution: "object | None" = None   # the untruncated truth of a truncated render
+    truths: TransportTruth
+
+    @property
+    def truth(self) -> ImageTruth | None:
+        return self.truths.image
+
+    @property
+    def solution(self) -> ImageTruth | None:
+        return self.truths.solution
 
     @property
     def seconds(self) -> float:
@@ -86,5 +95,4 @@ def run_transport_case(device, case: TransportCase, seed: int, spp: int | None =
     """Render the case; its truth derived (cached) unless given."""
     sums = render_sums(device, case.scene, case.spec, spp or case.spp, seed, case.key, case.where, progress)
     m = ImageMoments.from_sums(sums.s1, sums.s2, sums.s3, sums.n)
-    t = truth or case_truth(case)
-    return TransportRun(case, sums, m, t.image, t.solution)
+    return TransportRun(case, sums, m, truth or case_truth(case))

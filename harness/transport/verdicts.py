@@ -18,6 +18,10 @@ class TransportVerdict(VerdictMixin):
     tests: tuple[ImageTest, ...] = ()
 
 
+def _zs(z) -> str:
+    return "/".join(f"{x:+.2f}" for x in z)
+
+
 def examine_transport(run: TransportRun) -> TransportVerdict:
     s = run.sums
     checks = [
@@ -34,8 +38,8 @@ def examine_transport(run: TransportRun) -> TransportVerdict:
         tests.append(t)
         checks.append(Check("blocks", "pending", t.p_value, t.summary()))
         checks.append(Check("image", "pending", t.image_p_value,
-                            "whole-image mean against the truth: z = " + "/".join(f"{x:+.2f}" for x in t.image_z)
-                            + f", p = {t.image_p_value:.3g} (Bonferroni over channels)"))
+                            f"whole-image mean against the truth: z = {_zs(t.image_z)}, p = {t.image_p_value:.3g} "
+                            "(Bonferroni over channels)"))
     if run.solution is not None:
         # truncated at max_depth: biased by design; against the untruncated truth the bias should
         # show (`expect = "biased"` makes finding it the expected outcome, as for truncated walks)
@@ -43,9 +47,8 @@ def examine_transport(run: TransportRun) -> TransportVerdict:
         bias = run.truth.mean.mean(axis=(0, 1)) - run.solution.mean.mean(axis=(0, 1)) if run.truth is not None \
             else None
         checks.append(Check("solution", "pending", sol.image_p_value,
-                            "whole-image mean against the untruncated truth: z = "
-                            + "/".join(f"{x:+.2f}" for x in sol.image_z)
-                            + (f"; theory's truncation bias " + "/".join(f"{x:+.3g}" for x in bias) if bias is not None
+                            f"whole-image mean against the untruncated truth: z = {_zs(sol.image_z)}"
+                            + ("; theory's truncation bias " + "/".join(f"{x:+.3g}" for x in bias) if bias is not None
                                else "")))
     return TransportVerdict(run, tuple(checks), tuple(tests))
 
