@@ -61,7 +61,10 @@ def add_transport_agreement(verdicts: list) -> list:
         other = v.run.case.agrees_with if isinstance(v, TransportVerdict) else ""
         if other:
             t = compare_renders(v.run.moments, by_id[other].run.moments, other, RESOLUTION["float"])
-            v = replace(v, tests=v.tests + (t,),
-                        checks=v.checks + (Check("agreement", "pending", t.p_value, t.summary()),))
+            v = replace(v, tests=v.tests + (t,), checks=v.checks + (
+                Check("agreement", "pending", t.p_value, t.summary()),
+                Check("agreement_image", "pending", t.image_p_value,
+                      f"whole-image mean against {other}'s: z = {_zs(t.image_z)}, p = {t.image_p_value:.3g} "
+                      "(Bonferroni over channels)")))
         out.append(v)
     return out
