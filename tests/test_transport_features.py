@@ -1,0 +1,124 @@
+"""Kernel features the built-in scenes do not use, each checked against a derived truth or by
+agreement: triangle meshes, disks, two-sided BSDFs, point lights beside area lights."""
+import textwrap
+
+import numpy as np
+import pytest
+
+from harness.transport.images import ImageMoments, compare_renders, compare_to_truth
+from harness.transport.kernel import TransportSpec, render_sums
+from harness.transport.scene import load_scene
+from harness.transport.truth import derive_image_truth
+
+CAMERA = """
+[camera]
+origin = [0.3, -3, 2.5]
+target = [0, 0, 0]
+up = [0, 0, 1]
+fov = 45
+width = 24
+height = 24
+"""
+
+
+def scene(tmp_path, body, name="s"):
+    p = tmp_path / f"{name}.toml"
+    p.write_text(textwrap.dedent(CAMERA + body))
+    return load_scene(p)
+
+
+def moments(device, s, method, mis="power", spp=512, seed=1):
+    r = render_sums(device, s, TransportSpec(method, mis), spp, seed, 7)
+    assert r.non_finite == 0 and r.capped == 0
+    return ImageMoments.from_sums(r.s1, r.s2, r.s3, r.n)
+
+
+TRIANGLES = """
+[[shape]]
+type = "triangles"
+vertices = [[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]]
+indices = [[0, 1, 2], [0, 2, 3]]
+bsdf = { type = "diffuse", reflectance = [0.7, 0.6, 0.5], two_sided = true }
+
+[[shape]]
+type = "triangles"
+vertices = [[-0.5, -0.5, 1.5], [0.7, -0.3, 1.6], [0.1, 0.8, 1.4]]
+indices = [[0, 2, 1]]
+bsdf = { type = "diffuse", reflectance = 0 }
+emitter = { type = "area", radiance = [5, 4, 3] }
+"""
+
+DISK_POINT = """
+[[shape]]
+type = "disk"
+to_world = [{ scale = 2 }]
+bsdf = { type = "diffuse", reflectance = [0.5, 0.7, 0.3] }
+
+[[emitter]]
+type = "point"
+position = [0.4, -0.3, 1.2]
+intensity = [3, 3, 3]
+"""
+
+
+@pytest.mark.parametrize("body, methods", [(TRIANGLES, ("path", "path_nee")), (DISK_POINT, ("path_nee",))],
+                         ids=["triangle-emitter-over-two-sided-triangles", "point-light-over-disk"])
+def test_features_against_derived_truths(device, tmp_path, body, methods):
+    s = scene(tmp_path, body)
+    truth = derive_image_truth(s)
+    assert truth is not None and truth.source == "quadrature"
+    for m in methods:
+        t = compare_to_truth(moments(device, s, m), truth.mean, truth.error, 2.0 ** -22)
+        assert t.p_value > 1e-3 and t.image_p_value > 1e-3, (m, t.summary())
+
+
+def test_two_sided_is_seen_from_below(device, tmp_path):
+    # the same scene from under the floor: one-sided, the back is black; two-sided, it is lit
+    below = CAMERA.replace("origin = [0.3, -3, 2.5]", "origin = [0.3, -3, -2.5]")
+    one = TRIANGLES.replace(", two_sided = true", "")
+    def light_below(body):   # mirrored under the floor, wound the other way so it faces up at it
+        return body.replace("[[-0.5, -0.5, 1.5], [0.7, -0.3, 1.6], [0.1, 0.8, 1.4]]",
+                            "[[-0.5, -0.5, -1.5], [0.7, -0.3, -1.6], [0.1, 0.8, -1.4]]").replace(
+                            "indices = [[0, 2, 1]]", "indices = [[0, 1, 2]]")
+    p1, p2 = tmp_path / "one.toml", tmp_path / "two.toml"
+    p1.write_text(textwrap.dedent(below + light_below(one)))
+    p2.write_text(textwrap.dedent(below + light_below(TRIANGLES)))
+    black = moments(device, load_scene(p1), "path_nee", spp=64).mean
+    lit = moments(device, load_scene(p2), "path_nee", spp=64)
+    floor = black.sum(axis=-1) == 0
+    assert floor.mean() > 0.5                                  # most of the view is the black back
+    assert float(lit.mean[floor].mean()) > 0.01                # two-sided: the same pixels are lit
+    truth = derive_image_truth(load_scene(p2))
+    t = compare_to_truth(lit, truth.mean, truth.error, 2.0 ** -22)
+    assert t.p_value > 1e-3, t.summary()
+
+
+def test_disk_emitter_and_mixed_lights_agree_between_strategies(device, tmp_path):
+    s = scene(tmp_path, """
+    [[shape]]
+    type = "rectangle"
+    to_world = [{ scale = 2 }]
+    bsdf = { type = "diffuse", reflectance = [0.6, 0.6, 0.6] }
+
+    [[shape]]
+    type = "disk"
+    to_world = [{ translate = [0, 0, 1.5] }, { rotate = { axis = [1, 0, 0], angle = 180 } }, { scale = 0.5 }]
+    bsdf = { type = "diffuse", reflectance = 0 }
+    emitter = { type = "area", radiance = [4, 4, 4] }
+
+    [[shape]]
+    type = "sphere"
+    center = [0.8, 0.5, 0.4]
+    radius = 0.3
+    bsdf = { type = "diffuse", reflectance = [0.3, 0.5, 0.8] }
+
+    [[emitter]]
+    type = "point"
+    position = [-0.8, -0.5, 1.0]
+    intensity = [1, 2, 3]
+    """)
+    assert {"disk", "area_light", "point_light", "sphere"} <= set(s.features())
+    ref = moments(device, s, "path_nee", "none", spp=1024, seed=1)
+    for mis, seed in (("balance", 2), ("power", 3)):
+        t = compare_renders(moments(device, s, "path_nee", mis, spp=1024, seed=seed), ref, "none", 2.0 ** -22)
+        assert t.p_value > 1e-3 and t.image_p_value > 1e-3, (mis, t.summary())
