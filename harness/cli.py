@@ -125,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     from . import results, session
+    from .atomic import write_atomic
     from .report import summary_text
     progress = None
     if sys.stderr.isatty():
@@ -136,10 +137,10 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     if progress:
         print("\r\033[K", end="", file=sys.stderr)
     if args.json:
-        results.write_atomic(args.json, results.dumps(result))
+        write_atomic(args.json, results.dumps(result))
     if args.html:
         from reports.render import render
-        results.write_atomic(args.html, render(result))
+        write_atomic(args.html, render(result))
     print(summary_text(result))
     return 1 if result["summary"]["failed"] else 0
 
@@ -147,7 +148,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     import json
     from . import calibrate
-    from .results import write_atomic
+    from .atomic import write_atomic
     progress = (lambda m: print(f"\r\033[K{m}", end="", file=sys.stderr, flush=True)) if sys.stderr.isatty() else None
     cal = calibrate.calibrate(args.targets, args.seeds, trials=args.trials, alpha=args.alpha, progress=progress)
     if progress:
@@ -167,7 +168,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from reports.compare import load_result
     from reports.render import render
-    from .results import write_atomic
+    from .atomic import write_atomic
     out = args.output or args.result.with_suffix(".html")
     write_atomic(out, render(load_result(args.result)))
     print(out)

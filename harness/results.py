@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__, series
-from .atomic import write_atomic  # noqa: F401  (results.write_atomic: the CLI's and tests' name)
 from .verdicts import CaseVerdict, detectable_bias, family_size
 
 SCHEMA = 1

@@ -133,12 +133,12 @@ def test_list():
 def test_results_are_written_readable_as_the_umask_allows(tmp_path):
     """mkstemp creates 0600 files; a report must be readable like any file the user writes."""
     import importlib
-    import harness.results as results
+    import harness.atomic as atomic
     old = os.umask(0o022)
     try:
-        importlib.reload(results)                # the umask is read once, at import
-        results.write_atomic(tmp_path / "r.json", "{}\n")
+        importlib.reload(atomic)                 # the umask is read once, at import
+        atomic.write_atomic(tmp_path / "r.json", "{}\n")
     finally:
         os.umask(old)
-        importlib.reload(results)
+        importlib.reload(atomic)
     assert (tmp_path / "r.json").stat().st_mode & 0o777 == 0o644
