@@ -12,10 +12,10 @@ import numpy as np
 from scipy import stats
 
 from .kernels import Device
-from .run import auto_trials, round_trials, run_case
+from .run import round_trials, run_case
 from .session import DEFAULT_ALPHA, Prepared, build_all, decide_all, examine_case, is_transport, prepare
 from .statistics import holm
-from .verdicts import add_agreement, decide, examine
+from .verdicts import decide, examine
 
 # the bias family of the power study: a correct estimator whose every trial is scaled by (1 + b)
 POWER_BASE = "uniform-smooth"
@@ -59,9 +59,7 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
             progress(f"seed {s + 1}/{seeds}")
         verdicts = []
         for p in prepared:
-            n = 0 if is_transport(p.case) else \
-                trials or p.case.trials or auto_trials(p.truth, alpha / max(1, 2 * len(prepared)))
-            verdicts.append(examine_case(device, p, n, seed))
+            verdicts.append(examine_case(device, p, seed, trials, alpha / max(1, 2 * len(prepared))))
         verdicts = decide_all(verdicts, alpha)
         alarm = False
         for v in verdicts:

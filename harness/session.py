@@ -82,12 +82,15 @@ def with_truths(cases: list[Case]) -> list[Prepared]:
     return out
 
 
-def examine_case(device: Device, p: Prepared, n: int, seed: int, progress=None):
-    """Run and examine one prepared case of any family."""
+def examine_case(device: Device, p: Prepared, seed: int, trials: int | None, case_alpha: float, progress=None):
+    """Run and examine one prepared case of any family. An integral or walk runs `trials`, its
+    own, or enough for auto_trials at case_alpha (its share of the run's α); a render runs
+    its case's spp."""
     if is_transport(p.case):
         from .transport.run import run_transport_case
         from .transport.verdicts import examine_transport
         return examine_transport(run_transport_case(device, p.case, seed, progress=progress, truth=p.truth))
+    n = trials or p.case.trials or auto_trials(p.truth, case_alpha)
     return examine(run_case(device, p.case, p.truth, round_trials(n), seed, progress=progress))
 
 
@@ -124,11 +127,9 @@ def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SE
         builds.result()
     verdicts = []
     for i, p in enumerate(prepared):
-        n = 0 if is_transport(p.case) else \
-            trials or p.case.trials or auto_trials(p.truth, alpha / max(1, 2 * len(prepared)))
         label = f"[{i + 1}/{len(prepared)}] {p.case.id}"
         cb = (lambda f, label=label: progress(f"{label} {100 * f:3.0f}%")) if progress else None
-        verdicts.append(examine_case(device, p, n, seed, cb))
+        verdicts.append(examine_case(device, p, seed, trials, alpha / max(1, 2 * len(prepared)), cb))
     verdicts = decide_all(verdicts, alpha)
     return results.run_json(verdicts, seed=seed, alpha=alpha, device=device.info,
                             command=command or ["python", "-m", "harness", *sys.argv[1:]],
