@@ -18,8 +18,7 @@ ROUNDS = {True: 1, False: 3}
 def _timed(device, scene, spec: TransportSpec, spp: int, seed: int, reference: ImageMoments | None = None) -> dict:
     s = render_sums(device, scene, spec, spp, seed, 1)
     m = ImageMoments.from_sums(s.s1, s.s2, s.s3, s.n)
-    var = float(np.mean(m.sem2 * m.n[..., None]))
-    out = {"seconds": s.seconds, "paths_per_second": s.paths_per_second, "pixel_variance": var,
+    out = {"seconds": s.seconds, "paths_per_second": s.paths_per_second, "pixel_variance": m.sample_variance,
            "seconds_per_spp": s.seconds / spp, "segments_per_path": s.segments / max(1, int(s.n.sum()))}
     if reference is not None:
         out["mse"] = mse_against(m.mean, reference)

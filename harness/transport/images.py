@@ -46,6 +46,11 @@ class ImageMoments:
     def shape(self) -> tuple[int, int]:
         return self.mean.shape[:2]
 
+    @property
+    def sample_variance(self) -> float:
+        """The variance of one sample, averaged over pixels and channels: σ² of the image."""
+        return float(np.mean(self.sem2 * self.n[..., None]))
+
 
 def block_side(m: ImageMoments) -> int:
     """The smallest power-of-two block side whose block means are near-normal (module doc);
@@ -125,45 +130,40 @@ class ImageTest:
                 f"Holm p = {self.p_value:.3g}; whole image z = " + "/".join(f"{x:+.2f}" for x in self.image_z))
 
 
-def _finish(against: str, side: int, diff: np.ndarray, var: np.ndarray, ref: np.ndarray,
-            tol: np.ndarray, img: tuple[np.ndarray, np.ndarray, np.ndarray]) -> ImageTest:
-    excess = np.sign(diff) * np.maximum(0.0, np.abs(diff) - tol)
-    z, p = _two_sided(excess, var)
+def _compare(against: str, side: int, diff: np.ndarray, var: np.ndarray, ref: np.ndarray, error: np.ndarray,
+             resolution: float) -> ImageTest:
+    """Per-pixel differences `diff` with the variances of their means `var`, against a reference
+    `ref` known to within `error`: z of every side×side block and of the whole image.
+    Differences within the error plus `resolution` (relative to the reference) are not tested."""
+    cnt = block_sums(diff[..., :1], side)[1][..., None]
+
+    def block_mean(a: np.ndarray) -> np.ndarray:
+        return block_sums(a, side)[0] / cnt
+
+    def z_p(d: np.ndarray, v: np.ndarray, e: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return _two_sided(np.sign(d) * np.maximum(0.0, np.abs(d) - (e + resolution * np.abs(r))), v)
+
+    d, v, r = block_mean(diff), block_mean(var) / cnt, block_mean(ref)
+    z, p = z_p(d, v, block_mean(error), r)
     _, adj = holm(p.ravel().tolist(), 0.05)
-    d, v, t = img
-    iz, ip = _two_sided(np.sign(d) * np.maximum(0.0, np.abs(d) - t), v)
-    return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(var), ref, iz, ip)
+    P = diff[..., 0].size
+    iz, ip = z_p(diff.sum(axis=(0, 1)) / P, var.sum(axis=(0, 1)) / P ** 2, error.sum(axis=(0, 1)) / P,
+                 ref.sum(axis=(0, 1)) / P)
+    return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(v), r, iz, ip)
 
 
 def compare_to_truth(m: ImageMoments, truth: np.ndarray, truth_error: np.ndarray, resolution: float,
-                       side: int | None = None) -> ImageTest:
+                     side: int | None = None) -> ImageTest:
     """Block means against the truth's block means. Differences below the truth's own error
     plus `resolution` (relative: float arithmetic) are not tested."""
-    side = side or block_side(m)
-    s, cnt = block_sums(m.mean - truth, side)
-    v, _ = block_sums(m.sem2, side)
-    tb, _ = block_sums(truth, side)
-    eb, _ = block_sums(truth_error, side)
-    c = cnt[..., None]
-    tol = eb / c + resolution * np.abs(tb / c)
-    P = m.mean[..., 0].size
-    img = ((m.mean - truth).sum(axis=(0, 1)) / P, m.sem2.sum(axis=(0, 1)) / P ** 2,
-           truth_error.sum(axis=(0, 1)) / P + resolution * np.abs(truth.sum(axis=(0, 1)) / P))
-    return _finish("truth", side, s / c, v / c ** 2, tb / c, tol, img)
+    return _compare("truth", side or block_side(m), m.mean - truth, m.sem2, truth, truth_error, resolution)
 
 
 def compare_renders(a: ImageMoments, b: ImageMoments, other: str, resolution: float,
-                        side: int | None = None) -> ImageTest:
+                    side: int | None = None) -> ImageTest:
     """Welch's test of block means of two independent renders of the same scene (the
     block variance has thousands of degrees of freedom, so its z is normal)."""
     if a.shape != b.shape:
         raise ValueError(f"images of different sizes: {a.shape} and {b.shape}")
-    side = side or max(block_side(a), block_side(b))
-    s, cnt = block_sums(a.mean - b.mean, side)
-    v, _ = block_sums(a.sem2 + b.sem2, side)
-    rb, _ = block_sums(b.mean, side)
-    c = cnt[..., None]
-    P = a.mean[..., 0].size
-    img = ((a.mean - b.mean).sum(axis=(0, 1)) / P, (a.sem2 + b.sem2).sum(axis=(0, 1)) / P ** 2,
-           resolution * np.abs(b.mean.sum(axis=(0, 1)) / P))
-    return _finish(other, side, s / c, v / c ** 2, rb / c, resolution * np.abs(rb / c), img)
+    return _compare(other, side or max(block_side(a), block_side(b)), a.mean - b.mean, a.sem2 + b.sem2, b.mean,
+                    np.zeros_like(b.mean), resolution)

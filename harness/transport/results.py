@@ -24,12 +24,6 @@ def _scale(shape: tuple[int, int]) -> int:
     return max(1, IMAGE_PIXELS // max(shape))
 
 
-def pixel_variance(v: TransportVerdict) -> float:
-    """The variance of one sample, averaged over pixels and channels: σ² of the image."""
-    m = v.run.moments
-    return float(np.mean(m.sem2 * m.n[..., None]))
-
-
 def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
     r, c = v.run, v.run.case
     s, mo = r.sums, r.moments
@@ -52,7 +46,7 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
                       # raw block p-values in 20 bins (blocks with zero variance equal their reference)
                       "p_histogram": np.histogram(t.p[t.block_se > 0], bins=20, range=(0, 1))[0].tolist(),
                       "z_map": data_uri(png_bytes(z_map(t.z, t.side), scale))})
-    var = pixel_variance(v)
+    var = mo.sample_variance
     rmse = float(np.sqrt(np.mean((mo.mean - r.truth.mean) ** 2))) if r.truth is not None else None
     sec_per_spp = s.seconds / s.spp if s.spp else math.nan
     return {
