@@ -285,6 +285,9 @@ static inline fv sphere_cone_cos(intv li, v3 p SCENE_PARAM) {
   fv d2 = dot3(w, w);
   return select((fv)(-2.0f), sqrt(fmax(0.0f, 1.0f - r * r / d2)), d2 > r * r * (1.0f + 1e-4f));
 }
+
+/* uniform directions in a cone of half-angle cosine c */
+static inline fv cone_pdf(fv c) { return 1.0f / (2.0f * PI_F * (1.0f - c)); }
 #endif
 
 /* the solid-angle pdf with which next-event estimation at p picks the point y on light
@@ -300,7 +303,7 @@ static inline fv light_pdf(intv li, v3 p, v3 y, v3 ny SCENE_PARAM) {
   fv c = sphere_cone_cos(li, p SCENE_ARG);
   fv kind;
   GATHER(kind, li, PRIM(j, W_KIND));
-  pdf = select(pdf, 1.0f / (2.0f * PI_F * (1.0f - c)), (kind == (fv)(K_SPHERE)) & (c > -1.5f));
+  pdf = select(pdf, cone_pdf(c), (kind == (fv)(K_SPHERE)) & (c > -1.5f));
 #endif
   return pdf / (float)N_LIGHTS_;
 }
@@ -345,12 +348,13 @@ static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self,
     GATHER3(e2, li, PRIM, W_E2);
     y = madd3(e2, b, madd3(e1, a, o));
 #if HAS_SPHERE_LIGHT
-    mv sph = kind == (fv)(K_SPHERE);
+    mv sph = kind == (fv)(K_SPHERE), by_cone = (mv)(0);
+    fv cone = (fv)(-2.0f);
     if (ANY(sph)) {
       fv r;
       GATHER(r, li, PRIM(j, W_RADIUS));
-      fv cone = sphere_cone_cos(li, p SCENE_ARG);
-      mv by_cone = sph & (cone > -1.5f);
+      cone = sphere_cone_cos(li, p SCENE_ARG);
+      by_cone = sph & (cone > -1.5f);
       /* by area: uniform on the sphere */
       fv z = 1.0f - 2.0f * u1, st = sqrt(fmax(0.0f, 1.0f - z * z)), phi = 2.0f * PI_F * u2;
       fv cphi = mch_cos(phi), sphi = mch_sin(phi);
@@ -380,10 +384,7 @@ static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self,
     GATHER(inv_area, li, PRIM(j, W_INV_AREA));
     pdf = inv_area * d2 / cl;
 #if HAS_SPHERE_LIGHT
-    if (ANY(sph)) {
-      fv cone = sphere_cone_cos(li, p SCENE_ARG);
-      pdf = select(pdf, 1.0f / (2.0f * PI_F * (1.0f - cone)), sph & (cone > -1.5f));
-    }
+    pdf = select(pdf, cone_pdf(cone), by_cone);
 #endif
     GATHER3(Le, li, PRIM, W_LE);
   }
