@@ -33,7 +33,6 @@ class TransportCase:
     description: str = ""
     estimator: str = "transport"
     precision: str = "float"
-    trials: int | None = None
 
     @property
     def key(self) -> int:

@@ -1,4 +1,4 @@
-"""Images in and out: EXR through OpenImageIO (means in R, G, B and their squared standard
+"""Images out: EXR through OpenImageIO (means in R, G, B and their squared standard
 errors in variance.R, variance.G, variance.B), tone-mapped sRGB PNG for people, and PNG
 data URIs so a report stays one file. Files are written beside the target and renamed into
 place, so an interrupted run never leaves half an image."""
@@ -44,19 +44,6 @@ def write_exr(path: Path, mean: np.ndarray, sem2: np.ndarray, attributes: dict) 
         if not ok:
             raise HarnessError(f"{path}: cannot write EXR ({out.geterror()})")
     replace_atomic(path, write)
-
-
-def read_exr(path: Path) -> tuple[np.ndarray, dict]:
-    """(pixels (H, W, channels), {channel names, attributes})."""
-    oiio = _oiio()
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise HarnessError(f"{path}: cannot read the image ({oiio.geterror()})")
-    spec = inp.spec()
-    px = inp.read_image(oiio.FLOAT)
-    inp.close()
-    attrs = {a.name: a.value for a in spec.extra_attribs}
-    return np.asarray(px), {"channels": tuple(spec.channelnames), **attrs}
 
 
 def auto_exposure(linear: np.ndarray) -> float:
