@@ -89,12 +89,17 @@ class TransportSpec:
     generic: bool = False
 
 
+def compiled_features(scene: Scene, t: TransportSpec) -> tuple[str, ...]:
+    """The features the kernel for (scene, t) simulates: the scene's own, or all of them."""
+    return FEATURES if t.generic else scene.features()
+
+
 def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
     cam = scene.camera
     right, up, fwd = cam.frame()
     hx, hy = cam.half_extent()
     prims, lights, n_planar = scene_arrays(scene)
-    feats = set(FEATURES) if t.generic else set(scene.features())
+    feats = set(compiled_features(scene, t))
     lines = ['#include "rng.h"', '#include "moments.h"', '#include "mathf.h"',
              f"#define WIDTH {cam.width}u", f"#define HEIGHT {cam.height}u",
              f"#define CAM_ORIGIN {_f3(cam.origin)}", f"#define CAM_RIGHT {_f3(right)}",
@@ -146,8 +151,9 @@ PATHS_PER_LAUNCH = 1 << 19      # launches of ~0.1 s: progress, and no watchdog-
 def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int,
                 label: str = "", progress=None, local_size: int = LOCAL_SIZE,
                 paths_per_launch: int = PATHS_PER_LAUNCH) -> RenderSums:
-    """Render `spp` samples per pixel. Each work-item sums its own pixel's samples in order,
-    so the result does not depend on work-group size or how pixels are split into launches."""
+    """Render `spp` samples per pixel. A work-item renders one pixel, each lane summing its own
+    samples in order and the lanes summed in lane order, so the result does not depend on the
+    work-group size or on how pixels are split into launches."""
     cl = device.cl
     spec = kernel_spec(scene, t)
     prg = device.build(spec, label or scene.where)
@@ -178,4 +184,4 @@ def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
     bad = img[..., 9]
     return RenderSums(img[..., 0:3].copy(), img[..., 3:6].copy(), img[..., 6:9].copy(), spp - bad,
                       int(bad.sum()), int(img[..., 10].sum()), int(img[..., 11].sum()), spp, seconds,
-                      tuple(FEATURES) if t.generic else scene.features())
+                      compiled_features(scene, t))
