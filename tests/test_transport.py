@@ -119,3 +119,17 @@ def test_block_tests_hold_their_level_over_seeds(tmp_path):
     assert b["tests"] > 10000 and 0.005 < b["rate"] < 0.016 and 0.04 < b["rate_at_5_percent"] < 0.06, b
     assert b["uniformity_ks_p_value"] > 1e-3, b
     assert cal["family_wise"]["runs_with_a_false_alarm"] <= 2 and not cal["significant_excess"]
+
+
+def test_agreement_checks_catch_a_broken_render(tmp_path):
+    """The agreement checks' broken twin: on a scene with no truth, a render whose MIS weights
+    double count must disagree with a correct render of the same scene."""
+    cases = tmp_path / "agree.toml"
+    cases.write_text('[[case]]\nid = "ref"\nestimator = "transport"\nscene = "mirror"\nmethod = "path"\nspp = 2048\n'
+                     '[[case]]\nid = "twin"\nestimator = "transport"\nscene = "mirror"\nmethod = "path_nee"\n'
+                     'mis = "balance"\nspp = 512\ndefect = "mis_double_count"\nagrees_with = "ref"\n')
+    r = cli("run", str(cases), "--json", str(tmp_path / "a.json"))
+    assert r.returncode == 1, r.stdout + r.stderr
+    twin = next(c for c in json.loads((tmp_path / "a.json").read_text())["cases"] if c["id"] == "twin")
+    failed = {k["name"] for k in twin["checks"] if k["outcome"] == "fail"}
+    assert {"agreement", "agreement_image"} <= failed, twin["checks"]
