@@ -7,6 +7,7 @@
  * path ends, so lanes stay busy whatever the path lengths. Every ray is tested against one
  * primitive at a time in all lanes: the scene's data is the same for every lane.
  *
+ * The scene's geometry, sampling and camera are transport_scene.h's, shared with light.cl.
  * The harness prepends the scene (transport/kernel.py): PRIM_WORDS floats per primitive,
  * LIGHT_WORDS per light, the camera, and HAS_* feature knobs; only the features a scene has
  * are compiled in. With SCENE_IN_BUFFER = 1 the scene is read from the `scene` argument
@@ -59,209 +60,7 @@
 #define SCENE_IN_BUFFER 0
 #endif
 
-#define K_RECTANGLE 0
-#define K_DISK 1
-#define K_TRIANGLE 2
-#define K_SPHERE 3
-#define B_DIFFUSE 0
-#define B_MIRROR 1
-#define B_DIELECTRIC 2
-
-/* primitive record: o e1 e2 a1 a2 n (3 each; a1, a2 the dual basis of e1, e2 in the plane),
- * radius, sign (spheres: +1 normals out), kind, bsdf, reflectance (3), ior ratio (in/out),
- * two_sided, radiance (3), light index (-1: none), 1/area. Planar primitives come first. */
-#define PRIM_WORDS 32
-#define W_O 0
-#define W_E1 3
-#define W_E2 6
-#define W_A1 9
-#define W_A2 12
-#define W_N 15
-#define W_RADIUS 18
-#define W_SIGN 19
-#define W_KIND 20
-#define W_BSDF 21
-#define W_REFL 22
-#define W_ETA 25
-#define W_TWO 26
-#define W_LE 27
-#define W_LIGHT 30
-#define W_INV_AREA 31
-/* light record: prim index (-1: point light), position (3), intensity (3) */
-#define LIGHT_WORDS 8
-
-#if SCENE_IN_BUFFER
-#define SCENE_PARAM , __global const float *scene
-#define SCENE_ARG , scene
-#define N_PRIMS_ ((int)scene[0])
-#define N_LIGHTS_ ((int)scene[1])
-#define N_PLANAR_ ((int)scene[2])
-#define PRIM(i, w) scene[4 + (i) * PRIM_WORDS + (w)]
-#define LIGHT(i, w) scene[4 + N_PRIMS_ * PRIM_WORDS + (i) * LIGHT_WORDS + (w)]
-#else
-#define SCENE_PARAM
-#define SCENE_ARG
-#define N_PRIMS_ N_PRIMS
-#define N_LIGHTS_ N_LIGHTS
-#define N_PLANAR_ N_PLANAR
-#define PRIM(i, w) PRIMS[(i) * PRIM_WORDS + (w)]
-#define LIGHT(i, w) LIGHTS[(i) * LIGHT_WORDS + (w)]
-#endif
-
-#define INV_PI 0.31830988618379067f
-#define PI_F 3.14159265358979323f
-#define SHADOW_EPS 1e-5f      /* a shadow ray ignores occluders in the last 1e-5 of its length */
-
-/* ---- lanes of 3-vectors (structure of arrays) ---- */
-typedef REALV fv;
-typedef MASKV mv;
-typedef struct { fv x, y, z; } v3;
-
-static inline v3 V3(fv x, fv y, fv z) { v3 r; r.x = x; r.y = y; r.z = z; return r; }
-static inline v3 splat3(float x, float y, float z) { return V3((fv)(x), (fv)(y), (fv)(z)); }
-static inline v3 add3(v3 a, v3 b) { return V3(a.x + b.x, a.y + b.y, a.z + b.z); }
-static inline v3 sub3(v3 a, v3 b) { return V3(a.x - b.x, a.y - b.y, a.z - b.z); }
-static inline v3 mul3(v3 a, v3 b) { return V3(a.x * b.x, a.y * b.y, a.z * b.z); }
-static inline v3 scale3(v3 a, fv s) { return V3(a.x * s, a.y * s, a.z * s); }
-static inline v3 madd3(v3 a, fv s, v3 b) { return V3(fma(a.x, s, b.x), fma(a.y, s, b.y), fma(a.z, s, b.z)); }
-static inline fv dot3(v3 a, v3 b) { return fma(a.x, b.x, fma(a.y, b.y, a.z * b.z)); }
-static inline v3 cross3(v3 a, v3 b) {
-  return V3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
-}
-static inline v3 normalize3(v3 a) { return scale3(a, rsqrt(dot3(a, a))); }
-static inline v3 neg3(v3 a) { return V3(-a.x, -a.y, -a.z); }
-static inline v3 sel3(v3 a, v3 b, mv m) { return V3(select(a.x, b.x, m), select(a.y, b.y, m), select(a.z, b.z, m)); }
-static inline fv maxc3(v3 a) { return fmax(a.x, fmax(a.y, a.z)); }
-
-/* per-lane reads of primitive (or light) fields: one read where every lane wants the same
- * record (a scene with one light, say), else a gather through a private array */
-#define UNIFORM(idx) (!MCH_ANY((idx) != (intv)((idx).s0)))
-#define GATHER(out, idx, expr_of_j) do { \
-    if (UNIFORM(idx)) { int j = max((idx).s0, 0); out = (fv)(expr_of_j); break; } \
-    float g_[LANES]; int i_[LANES]; MCH_PASTE(vstore, LANES)(idx, 0, i_); \
-    for (int l_ = 0; l_ < LANES; ++l_) { int j = max(i_[l_], 0); g_[l_] = (expr_of_j); } \
-    out = MCH_PASTE(vload, LANES)(0, g_); } while (0)
-#define GATHER3(out, idx, expr_w, w0) do { \
-    if (UNIFORM(idx)) { int j = max((idx).s0, 0); \
-      out = splat3(expr_w(j, (w0)), expr_w(j, (w0) + 1), expr_w(j, (w0) + 2)); break; } \
-    float gx_[LANES], gy_[LANES], gz_[LANES]; int i_[LANES]; MCH_PASTE(vstore, LANES)(idx, 0, i_); \
-    for (int l_ = 0; l_ < LANES; ++l_) { int j = max(i_[l_], 0); \
-      gx_[l_] = expr_w(j, (w0)); gy_[l_] = expr_w(j, (w0) + 1); gz_[l_] = expr_w(j, (w0) + 2); } \
-    out = V3(MCH_PASTE(vload, LANES)(0, gx_), MCH_PASTE(vload, LANES)(0, gy_), MCH_PASTE(vload, LANES)(0, gz_)); \
-  } while (0)
-
-#define ANY(m) MCH_ANY(m)
-
-/* ---- intersection: every lane against one primitive at a time ---- */
-
-static inline fv planar_t(int i, v3 o, v3 d SCENE_PARAM) {
-  float nx = PRIM(i, W_N), ny = PRIM(i, W_N + 1), nz = PRIM(i, W_N + 2);
-  fv wx = PRIM(i, W_O) - o.x, wy = PRIM(i, W_O + 1) - o.y, wz = PRIM(i, W_O + 2) - o.z;
-  fv t = (wx * nx + wy * ny + wz * nz) / (d.x * nx + d.y * ny + d.z * nz);
-  fv qx = t * d.x - wx, qy = t * d.y - wy, qz = t * d.z - wz;     /* hit point - patch origin */
-  fv u = qx * PRIM(i, W_A1) + qy * PRIM(i, W_A1 + 1) + qz * PRIM(i, W_A1 + 2);
-  fv v = qx * PRIM(i, W_A2) + qy * PRIM(i, W_A2 + 1) + qz * PRIM(i, W_A2 + 2);
-  int kind = (int)PRIM(i, W_KIND);
-  mv in = (mv)(0);
-#if HAS_RECTANGLE
-  if (kind == K_RECTANGLE) in = (fabs(u) <= 1.0f) & (fabs(v) <= 1.0f);
-#endif
-#if HAS_DISK
-  if (kind == K_DISK) in = u * u + v * v <= 1.0f;
-#endif
-#if HAS_TRIANGLE
-  if (kind == K_TRIANGLE) in = (u >= 0.0f) & (v >= 0.0f) & (u + v <= 1.0f);
-#endif
-  return select((fv)(INFINITY), t, in & (t > 0.0f));
-}
-
-#if HAS_SPHERE
-/* from outside or inside; from a point of the sphere itself (self), the chord */
-static inline fv sphere_t(int i, v3 o, v3 d, mv self SCENE_PARAM) {
-  v3 oc = sub3(o, splat3(PRIM(i, W_O), PRIM(i, W_O + 1), PRIM(i, W_O + 2)));
-  float r = PRIM(i, W_RADIUS);
-  fv b = dot3(oc, d), c = dot3(oc, oc) - r * r;
-  fv disc = b * b - c;
-  fv s = sqrt(fmax(disc, 0.0f));
-  fv t = select(-b + s, -b - s, -b - s > 0.0f);
-  t = select((fv)(INFINITY), t, (disc > 0.0f) & (t > 0.0f));
-  fv chord = -2.0f * b;
-  return select(t, select((fv)(INFINITY), chord, chord > 0.0f), self);
-}
-#endif
-
-/* the nearest hit in (0, INFINITY) of rays leaving primitive `self` (-1: the camera); planes
- * cannot hit themselves, so rays leave from the surface point itself, with no offset */
-static inline fv intersect(v3 o, v3 d, intv self, intv *prim SCENE_PARAM) {
-  fv best = (fv)(INFINITY);
-  intv which = (intv)(-1);
-  for (int i = 0; i < N_PLANAR_; ++i) {
-    fv t = planar_t(i, o, d SCENE_ARG);
-    mv closer = (t < best) & (self != i);
-    best = select(best, t, closer);
-    which = select(which, (intv)(i), closer);
-  }
-#if HAS_SPHERE
-  for (int i = N_PLANAR_; i < N_PRIMS_; ++i) {
-    fv t = sphere_t(i, o, d, self == i SCENE_ARG);
-    mv closer = t < best;
-    best = select(best, t, closer);
-    which = select(which, (intv)(i), closer);
-  }
-#endif
-  *prim = which;
-  return best;
-}
-
-/* lanes where anything but the light primitive and `self` lies between o and o + dist·d */
-static inline mv occluded(v3 o, v3 d, fv dist, intv light, intv self, mv active SCENE_PARAM) {
-  fv tmax = dist * (1.0f - SHADOW_EPS);
-  mv hit = (mv)(0);
-  for (int i = 0; i < N_PLANAR_; ++i) {
-    hit |= (planar_t(i, o, d SCENE_ARG) < tmax) & (light != i) & (self != i);
-    if (!ANY(active & ~hit)) return hit;
-  }
-#if HAS_SPHERE
-  for (int i = N_PLANAR_; i < N_PRIMS_; ++i)
-    hit |= (sphere_t(i, o, d, self == i SCENE_ARG) < tmax) & (light != i);
-#endif
-  return hit;
-}
-
-/* the oriented normal at p of each lane's primitive: the side that reflects and emits */
-static inline v3 normal_at(intv prim, v3 p SCENE_PARAM) {
-  v3 n;
-  GATHER3(n, prim, PRIM, W_N);
-#if HAS_SPHERE
-  fv sign, kind;
-  v3 c;
-  GATHER(kind, prim, PRIM(j, W_KIND));
-  mv sph = kind == (fv)(K_SPHERE);
-  if (ANY(sph)) {
-    GATHER(sign, prim, PRIM(j, W_SIGN));
-    GATHER3(c, prim, PRIM, W_O);
-    n = sel3(n, scale3(normalize3(sub3(p, c)), sign), sph);
-  }
-#endif
-  return n;
-}
-
-/* a frame around unit n: (t, b) */
-static inline void frame(v3 n, v3 *t, v3 *b) {
-  mv big = fabs(n.x) > 0.5f;
-  v3 a = sel3(V3((fv)(0.0f), n.z, -n.y), V3(n.y, -n.x, (fv)(0.0f)), big);
-  *t = normalize3(a);
-  *b = cross3(n, *t);
-}
-
-static inline v3 sample_cosine_hemisphere(v3 n, fv u1, fv u2, fv *cos_t) {
-  fv r = sqrt(u1), phi = 2.0f * PI_F * u2;
-  v3 t, b;
-  frame(n, &t, &b);
-  fv z = sqrt(fmax(0.0f, 1.0f - u1));
-  *cos_t = z;
-  return normalize3(add3(add3(scale3(t, r * mch_cos(phi)), scale3(b, r * mch_sin(phi))), scale3(n, z)));
-}
+#include "transport_scene.h"
 
 static inline fv mis_weight(fv a, fv b) {
 #if DEFECT == TDEFECT_MIS_DOUBLE_COUNT
@@ -273,48 +72,10 @@ static inline fv mis_weight(fv a, fv b) {
 #endif
 }
 
-#if HAS_SPHERE_LIGHT
-/* sphere lights are sampled by the solid angle of their visible cap from outside: the cap's
- * cosine, or -2 where p is inside or on the sphere (sampled by area) */
-static inline fv sphere_cone_cos(intv li, v3 p SCENE_PARAM) {
-  v3 c;
-  fv r;
-  GATHER3(c, li, PRIM, W_O);
-  GATHER(r, li, PRIM(j, W_RADIUS));
-  v3 w = sub3(c, p);
-  fv d2 = dot3(w, w);
-  return select((fv)(-2.0f), sqrt(fmax(0.0f, 1.0f - r * r / d2)), d2 > r * r * (1.0f + 1e-4f));
-}
-
-/* uniform directions in a cone of half-angle cosine c */
-static inline fv cone_pdf(fv c) { return 1.0f / (2.0f * PI_F * (1.0f - c)); }
-#endif
-
-/* the solid-angle pdf with which next-event estimation at p picks the point y on light
- * primitive li (times the light selection probability), for MIS on BSDF-sampled hits */
-static inline fv light_pdf(intv li, v3 p, v3 y, v3 ny SCENE_PARAM) {
-  v3 w = sub3(y, p);
-  fv d2 = dot3(w, w);
-  fv cl = fabs(dot3(ny, w)) * rsqrt(d2);
-  fv inv_area;
-  GATHER(inv_area, li, PRIM(j, W_INV_AREA));
-  fv pdf = inv_area * d2 / cl;
-#if HAS_SPHERE_LIGHT
-  fv c = sphere_cone_cos(li, p SCENE_ARG);
-  fv kind;
-  GATHER(kind, li, PRIM(j, W_KIND));
-  pdf = select(pdf, cone_pdf(c), (kind == (fv)(K_SPHERE)) & (c > -1.5f));
-#endif
-  return pdf / (float)N_LIGHTS_;
-}
-
 /* next-event estimation at p (normal n, diffuse reflectance refl) in lanes `on`: each lane's
  * light contribution over the selection, with its MIS weight against cosine sampling */
 static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self, mv on SCENE_PARAM) {
-  intv l = min(CONVERT(intv, us * (float)N_LIGHTS_), (intv)(N_LIGHTS_ - 1));
-  fv lif;
-  GATHER(lif, l, LIGHT(j, 0));
-  intv li = CONVERT(intv, lif);
+  intv l, li = pick_light(us, &l SCENE_ARG);
   v3 f = scale3(refl, (fv)(INV_PI));
   v3 y, ny, Le;
   fv pdf;
@@ -323,44 +84,20 @@ static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self,
   GATHER(kind, li, PRIM(j, W_KIND));
   {
     /* planar lights (and spheres from inside) by area */
-    fv a = 2.0f * u1 - 1.0f, b = 2.0f * u2 - 1.0f;
-#if HAS_DISK
-    mv disk = kind == (fv)(K_DISK);
-    if (ANY(disk)) {               /* concentric map of the square onto the disk */
-      mv wide = fabs(a) > fabs(b);
-      fv r = select(b, a, wide);
-      fv phi = select(PI_F / 2.0f - (PI_F / 4.0f) * (a / b), (PI_F / 4.0f) * (b / a), wide);
-      r = select(r, (fv)(0.0f), (a == 0.0f) & (b == 0.0f));
-      phi = select(phi, (fv)(0.0f), (a == 0.0f) & (b == 0.0f));
-      a = select(a, r * mch_cos(phi), disk);
-      b = select(b, r * mch_sin(phi), disk);
-    }
-#endif
-#if HAS_TRIANGLE
-    mv tri = kind == (fv)(K_TRIANGLE);
-    fv s = sqrt(u1);
-    a = select(a, 1.0f - s, tri);
-    b = select(b, u2 * s, tri);
-#endif
-    v3 o, e1, e2;
-    GATHER3(o, li, PRIM, W_O);
-    GATHER3(e1, li, PRIM, W_E1);
-    GATHER3(e2, li, PRIM, W_E2);
-    y = madd3(e2, b, madd3(e1, a, o));
+    y = sample_light_area(li, kind, u1, u2 SCENE_ARG);
 #if HAS_SPHERE_LIGHT
-    mv sph = kind == (fv)(K_SPHERE), by_cone = (mv)(0);
+    mv by_cone = (mv)(0);
     fv cone = (fv)(-2.0f);
-    if (ANY(sph)) {
-      fv r;
-      GATHER(r, li, PRIM(j, W_RADIUS));
+    if (ANY(kind == (fv)(K_SPHERE))) {
       cone = sphere_cone_cos(li, p SCENE_ARG);
-      by_cone = sph & (cone > -1.5f);
-      /* by area: uniform on the sphere */
-      fv z = 1.0f - 2.0f * u1, st = sqrt(fmax(0.0f, 1.0f - z * z)), phi = 2.0f * PI_F * u2;
-      fv cphi = mch_cos(phi), sphi = mch_sin(phi);
-      y = sel3(y, madd3(V3(st * cphi, st * sphi, z), r, o), sph);
+      by_cone = (kind == (fv)(K_SPHERE)) & (cone > -1.5f);
       if (ANY(by_cone)) {
         /* uniform in the cone of directions to the sphere, and the near intersection */
+        v3 o;
+        fv r;
+        GATHER3(o, li, PRIM, W_O);
+        GATHER(r, li, PRIM(j, W_RADIUS));
+        fv phi = 2.0f * PI_F * u2, cphi = mch_cos(phi), sphi = mch_sin(phi);
         v3 axis = normalize3(sub3(o, p)), t, bb;
         frame(axis, &t, &bb);
         fv ct = 1.0f - u1 * (1.0f - cone), sn = sqrt(fmax(0.0f, 1.0f - ct * ct));
@@ -416,17 +153,6 @@ static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self,
   return scale3(mul3(f, Le), select((fv)(0.0f), g, ok));
 }
 
-/* the film: a uniform position in pixel (px, py) per lane, rays through it */
-static inline v3 camera_ray(uint px, uint py, fv a, fv b) {
-#if DEFECT == TDEFECT_PIXEL_OFFSET
-  px += 1;
-#endif
-  fv x = (2.0f * ((float)px + a) / (float)WIDTH - 1.0f) * CAM_HX;
-  fv y = (1.0f - 2.0f * ((float)py + b) / (float)HEIGHT) * CAM_HY;
-  float3 r = CAM_RIGHT, u = CAM_UP, f = CAM_FORWARD;
-  return normalize3(V3(x * r.x + y * u.x + f.x, x * r.y + y * u.y + f.y, x * r.z + y * u.z + f.z));
-}
-
 /* output per pixel: Σ, Σ², Σ³ of each channel over its finite samples, then the counts of
  * non-finite samples, of capped paths, and of segments traced */
 #define PIXEL_WORDS 12
@@ -456,7 +182,7 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
     philox4x32_10v_block B = philox4x32_10v(sample, (uintv)(pixel), 2u * k + 1u, (uintv)(case_key), k0, k1);
     mv fresh = CONVERT(MASKV, k == 0u);
     if (ANY(fresh)) {
-      v3 dc = camera_ray(px, py, u01_floatv(A.v[0]), u01_floatv(A.v[1]));
+      v3 dc = camera_ray(px + (DEFECT == TDEFECT_PIXEL_OFFSET), py, u01_floatv(A.v[0]), u01_floatv(A.v[1]));
       o = sel3(o, splat3(cam.x, cam.y, cam.z), fresh);
       d = sel3(d, dc, fresh);
       beta = sel3(beta, splat3(1.0f, 1.0f, 1.0f), fresh);
