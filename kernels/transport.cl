@@ -240,22 +240,11 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
 #if HAS_DIELECTRIC
     diel = go & (bsdf == (fv)(B_DIELECTRIC));
     if (ANY(diel)) {
-      /* Fresnel reflection or refraction, chosen by the Fresnel term: weight 1, and in
-       * radiance units (η_i/η_t)² on refraction, as Mitsuba's dielectric */
-      fv eta;
+      /* weight 1, and in radiance units (η_i/η_t)² on refraction, as Mitsuba's dielectric */
+      fv eta, e;
       GATHER(eta, prim, PRIM(j, W_ETA));             /* η_inside / η_outside */
-      mv entering = cos_o > 0.0f;
-      fv ci = fabs(cos_o);
-      fv e = select(eta, 1.0f / eta, entering);      /* η_i / η_t */
-      fv s2 = e * e * (1.0f - ci * ci);
-      fv ct = sqrt(fmax(0.0f, 1.0f - s2));
-      fv rs = (e * ci - ct) / (e * ci + ct), rp = (ci - e * ct) / (ci + e * ct);
-      fv F = select((fv)(1.0f), 0.5f * (rs * rs + rp * rp), s2 < 1.0f);
-      v3 nf = sel3(neg3(n), n, entering);            /* on the side of wo */
-      mv reflect = u01_floatv(B.v[0]) < F;
-      v3 dr = madd3(nf, 2.0f * ci, d);
-      v3 dt = normalize3(add3(scale3(d, e), scale3(nf, e * ci - ct)));
-      dn = sel3(dn, sel3(dt, dr, reflect), diel);
+      mv reflect;
+      dn = sel3(dn, sample_dielectric(d, n, cos_o, eta, u01_floatv(B.v[0]), &reflect, &e), diel);
       mv refract = diel & ~reflect;
       beta = sel3(beta, scale3(beta, e * e), refract);
       eta2 = select(eta2, eta2 / (e * e), refract);

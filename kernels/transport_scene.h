@@ -293,6 +293,26 @@ static inline intv pick_light(fv us, intv *l SCENE_PARAM) {
   return CONVERT(intv, lif);
 }
 
+#if HAS_DIELECTRIC
+/* the dielectric's Fresnel choice for direction d arriving at normal n (cos_o = -d·n; eta is
+ * η_inside / η_outside): the reflected direction where *reflect, else the refracted one, and
+ * *e = η_i / η_t. Weight 1 either way; radiance carries (η_i/η_t)² on refraction, importance not */
+static inline v3 sample_dielectric(v3 d, v3 n, fv cos_o, fv eta, fv u, mv *reflect, fv *e) {
+  mv entering = cos_o > 0.0f;
+  fv ci = fabs(cos_o);
+  *e = select(eta, 1.0f / eta, entering);
+  fv s2 = *e * *e * (1.0f - ci * ci);
+  fv ct = sqrt(fmax(0.0f, 1.0f - s2));
+  fv rs = (*e * ci - ct) / (*e * ci + ct), rp = (ci - *e * ct) / (ci + *e * ct);
+  fv F = select((fv)(1.0f), 0.5f * (rs * rs + rp * rp), s2 < 1.0f);
+  v3 nf = sel3(neg3(n), n, entering);            /* on the side of wo */
+  *reflect = u < F;
+  v3 dr = madd3(nf, 2.0f * ci, d);
+  v3 dt = normalize3(add3(scale3(d, *e), scale3(nf, *e * ci - ct)));
+  return sel3(dt, dr, *reflect);
+}
+#endif
+
 /* the film: a uniform position in pixel (px, py) per lane, rays through it */
 static inline v3 camera_ray(uint px, uint py, fv a, fv b) {
   fv x = (2.0f * ((float)px + a) / (float)WIDTH - 1.0f) * CAM_HX;
