@@ -141,7 +141,7 @@ def test_our_renders_agree_with_mitsuba_block_by_block(device, cornell_reference
     from harness.transport.kernel import TransportSpec, render_sums
     scene, mean, sem2 = cornell_reference
     s = render_sums(device, scene, TransportSpec(method, "power", max_depth), spp, 7, 1)
-    ours = ImageMoments.from_sums(s.s1, s.s2, s.s3, s.n)
+    ours = s.moments()
     theirs = ImageMoments(mean, sem2, np.full_like(mean, np.nan), np.full(mean.shape[:2], 8))
     t = compare_renders(ours, theirs, "mitsuba", 1e-6, side=block_side(ours))
     if agrees:

@@ -78,7 +78,7 @@ def test_specialised_and_generic_kernels_agree(device, name):
     spec = TransportSpec("path_nee", "balance")
     a = render_sums(device, s, spec, 64, 1, 3)
     b = render_sums(device, s, TransportSpec("path_nee", "balance", generic=True), 64, 2, 3)
-    t = compare_renders(ImageMoments.from_sums(a.s1, a.s2, a.s3, a.n), ImageMoments.from_sums(b.s1, b.s2, b.s3, b.n),
+    t = compare_renders(a.moments(), b.moments(),
                         "generic", 1e-6)
     assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
 

@@ -30,7 +30,7 @@ def scene(tmp_path, body, name="s"):
 def moments(device, s, method, mis="power", spp=512, seed=1):
     r = render_sums(device, s, TransportSpec(method, mis), spp, seed, 7)
     assert r.non_finite == 0 and r.capped == 0
-    return ImageMoments.from_sums(r.s1, r.s2, r.s3, r.n)
+    return r.moments()
 
 
 TRIANGLES = """

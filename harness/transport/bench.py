@@ -17,7 +17,7 @@ ROUNDS = {True: 1, False: 3}
 
 def _timed(device, scene, spec: TransportSpec, spp: int, seed: int, reference: ImageMoments | None = None) -> dict:
     s = render_sums(device, scene, spec, spp, seed, 1)
-    m = ImageMoments.from_sums(s.s1, s.s2, s.s3, s.n)
+    m = s.moments()
     out = {"seconds": s.seconds, "paths_per_second": s.paths_per_second, "pixel_variance": m.sample_variance,
            "seconds_per_spp": s.seconds / spp, "segments_per_path": s.segments / max(1, int(s.n.sum()))}
     if reference is not None:
@@ -68,7 +68,7 @@ def against_mitsuba(device, quick: bool) -> dict:
     spp, ref_spp = (16, 256) if quick else (64, 2048)
     # a high-spp reference (our path_nee; the agreement tests show it unbiased against Mitsuba's)
     r = render_sums(device, scene, TransportSpec("path_nee", "power"), ref_spp, 999, 2)
-    reference = ImageMoments.from_sums(r.s1, r.s2, r.s3, r.n)
+    reference = r.moments()
     ours: dict[str, list[dict]] = {"path": [], "path_nee": []}
     theirs: dict[str, list[dict]] = {}
     variants = ["scalar_rgb"] + ([mitsuba_ref.LLVM_VARIANT] if mitsuba_ref.llvm_variant_available() else [])

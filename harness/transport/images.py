@@ -3,7 +3,8 @@ blocks of pixels sized so that block means are near-normal, z tests of blocks ag
 truth and Welch tests against another render, with Holm over blocks and channels.
 
 A block's mean is the average of its pixels' means; its variance, the sum of their squared
-standard errors over B². With N samples in a block, the block mean's skewness is the
+standard errors over B² (B pixels), or, for a render that splats, the variance of the block's
+mean over independent batch images. With N samples in a block, the block mean's skewness is the
 samples' γ/√N, so the block side is the smallest power of two with |γ|/√N <= SKEW_TARGET
 and at least MIN_BLOCK_SAMPLES samples (so its variance estimate is itself accurate).
 """
@@ -30,9 +31,13 @@ class ImageMoments:
     sem2: np.ndarray        # (H, W, 3): the variance of the mean, not of one sample
     skewness: np.ndarray    # (H, W, 3)
     n: np.ndarray           # (H, W) samples
+    batches: np.ndarray | None = None   # (B, H, W, 3): independent batch images of a splatting render,
+                                        # whose pixels are correlated within a batch
 
     @classmethod
-    def from_sums(cls, s1: np.ndarray, s2: np.ndarray, s3: np.ndarray, n: np.ndarray) -> "ImageMoments":
+    def from_sums(cls, s1: np.ndarray, s2: np.ndarray, s3: np.ndarray, n: np.ndarray,
+                  batches: np.ndarray | None = None) -> "ImageMoments":
+        """From per-pixel sums of n samples (of a splatting render: its batch images' sums)."""
         nn = np.maximum(n, 1)[..., None].astype(np.float64)
         mean = s1 / nn
         m2 = np.maximum(s2 / nn - mean * mean, 0.0)
@@ -40,7 +45,26 @@ class ImageMoments:
         var = m2 * nn / np.maximum(nn - 1, 1)
         with np.errstate(invalid="ignore", divide="ignore"):
             skew = np.where(m2 > 0, m3 / m2 ** 1.5, np.nan)
-        return cls(mean, var / nn, skew, n)
+        return cls(mean, var / nn, skew, n, batches)
+
+    def block_variance(self, side: int) -> np.ndarray:
+        """The variance of each side×side block's mean: from the batches' block means where the
+        pixels of a batch are correlated (one light path splats into many), else the sum of the
+        pixels' squared standard errors over the block's pixel count squared."""
+        if self.batches is None:
+            s, cnt = block_sums(self.sem2, side)
+            return s / cnt[..., None] / cnt[..., None]
+        B = self.batches.shape[0]
+        cnt = block_sums(self.sem2[..., :1], side)[1][None, ..., None]
+        means = np.stack([block_sums(b, side)[0] for b in self.batches]) / cnt
+        return means.var(axis=0, ddof=1) / B
+
+    @property
+    def image_variance(self) -> np.ndarray:
+        """(3,): the variance of the whole image's mean, as block_variance."""
+        if self.batches is None:
+            return self.sem2.sum(axis=(0, 1)) / self.sem2[..., 0].size ** 2
+        return self.batches.mean(axis=(1, 2)).var(axis=0, ddof=1) / self.batches.shape[0]
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -130,11 +154,12 @@ class ImageTest:
                 f"Holm p = {self.p_value:.3g}; whole image z = " + "/".join(f"{x:+.2f}" for x in self.image_z))
 
 
-def _compare(against: str, side: int, diff: np.ndarray, var: np.ndarray, ref: np.ndarray, error: np.ndarray,
-             resolution: float) -> ImageTest:
-    """Per-pixel differences `diff` with the variances of their means `var`, against a reference
-    `ref` known to within `error`: z of every side×side block and of the whole image.
-    Differences within the error plus `resolution` (relative to the reference) are not tested."""
+def _compare(against: str, side: int, diff: np.ndarray, var: np.ndarray, image_var: np.ndarray, ref: np.ndarray,
+             error: np.ndarray, resolution: float) -> ImageTest:
+    """Per-pixel differences `diff` whose side×side block means have variances `var` (and the
+    whole image's mean `image_var`), against a reference `ref` known to within `error`: z of
+    every block and of the whole image. Differences within the error plus `resolution`
+    (relative to the reference) are not tested."""
     cnt = block_sums(diff[..., :1], side)[1][..., None]
 
     def block_mean(a: np.ndarray) -> np.ndarray:
@@ -143,20 +168,21 @@ def _compare(against: str, side: int, diff: np.ndarray, var: np.ndarray, ref: np
     def z_p(d: np.ndarray, v: np.ndarray, e: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return _two_sided(np.sign(d) * np.maximum(0.0, np.abs(d) - (e + resolution * np.abs(r))), v)
 
-    d, v, r = block_mean(diff), block_mean(var) / cnt, block_mean(ref)
-    z, p = z_p(d, v, block_mean(error), r)
+    d, r = block_mean(diff), block_mean(ref)
+    z, p = z_p(d, var, block_mean(error), r)
     _, adj = holm(p.ravel().tolist(), 0.05)
     P = diff[..., 0].size
-    iz, ip = z_p(diff.sum(axis=(0, 1)) / P, var.sum(axis=(0, 1)) / P ** 2, error.sum(axis=(0, 1)) / P,
-                 ref.sum(axis=(0, 1)) / P)
-    return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(v), r, iz, ip)
+    iz, ip = z_p(diff.sum(axis=(0, 1)) / P, image_var, error.sum(axis=(0, 1)) / P, ref.sum(axis=(0, 1)) / P)
+    return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(var), r, iz, ip)
 
 
 def compare_to_truth(m: ImageMoments, truth: np.ndarray, truth_error: np.ndarray, resolution: float,
                      side: int | None = None) -> ImageTest:
     """Block means against the truth's block means. Differences below the truth's own error
     plus `resolution` (relative: float arithmetic) are not tested."""
-    return _compare("truth", side or block_side(m), m.mean - truth, m.sem2, truth, truth_error, resolution)
+    side = side or block_side(m)
+    return _compare("truth", side, m.mean - truth, m.block_variance(side), m.image_variance, truth, truth_error,
+                    resolution)
 
 
 def compare_renders(a: ImageMoments, b: ImageMoments, other: str, resolution: float,
@@ -165,5 +191,6 @@ def compare_renders(a: ImageMoments, b: ImageMoments, other: str, resolution: fl
     block variance has thousands of degrees of freedom, so its z is normal)."""
     if a.shape != b.shape:
         raise ValueError(f"images of different sizes: {a.shape} and {b.shape}")
-    return _compare(other, side or max(block_side(a), block_side(b)), a.mean - b.mean, a.sem2 + b.sem2, b.mean,
-                    np.zeros_like(b.mean), resolution)
+    side = side or max(block_side(a), block_side(b))
+    return _compare(other, side, a.mean - b.mean, a.block_variance(side) + b.block_variance(side),
+                    a.image_variance + b.image_variance, b.mean, np.zeros_like(b.mean), resolution)

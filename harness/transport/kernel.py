@@ -11,14 +11,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..kernels import KernelSpec
+from .images import ImageMoments
 from .scene import Scene, primitives
 
 FEATURES = ("rectangle", "disk", "triangle", "sphere", "diffuse", "mirror", "dielectric", "two_sided",
             "area_light", "sphere_light", "point_light")
-METHOD_CODE = {"path": 1, "path_nee": 2}
+METHOD_CODE = {"path": 1, "path_nee": 2, "light": 3}
+SPLATTING = ("light",)           # methods whose paths add to any pixel (kernels/light.cl)
 MIS_CODE = {"none": 0, "balance": 1, "power": 2}
 DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_division": 3, "lossy_mirror": 4,
-           "pixel_offset": 5}
+           "pixel_offset": 5, "light_no_cos3": 6}
 PIXEL_WORDS = 12
 PRIM_WORDS = 32
 LANES = 16                       # paths per work-item, one per vector lane
@@ -110,12 +112,13 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
                   f"#define N_PLANAR {n_planar}",
                   f"__constant float PRIMS[{prims.size}] = {{{_floats(prims)}}};",
                   f"__constant float LIGHTS[{max(1, lights.size)}] = {{{_floats(lights) or '0.0f'}}};"]
-    lines.append('#include "transport.cl"')
+    lines.append('#include "light.cl"' if t.method in SPLATTING else '#include "transport.cl"')
     d = {"LANES": str(LANES), "REAL_IS_DOUBLE": "0",
          "METHOD": str(METHOD_CODE[t.method]), "MIS": str(MIS_CODE[t.mis]), "MAX_DEPTH": str(t.max_depth),
          "DEFECT": str(DEFECTS[t.defect]), "SCENE_IN_BUFFER": "1" if t.generic else "0",
          **{f"HAS_{f.upper()}": "1" if f in feats else "0" for f in FEATURES}}
-    return KernelSpec("\n".join(lines) + "\n", tuple(d.items()), entry="render", words=PIXEL_WORDS)
+    entry = "splat_paths" if t.method in SPLATTING else "render"
+    return KernelSpec("\n".join(lines) + "\n", tuple(d.items()), entry=entry, words=PIXEL_WORDS)
 
 
 def scene_buffer(scene: Scene) -> np.ndarray:
@@ -131,17 +134,22 @@ class RenderSums:
     s1: np.ndarray
     s2: np.ndarray
     s3: np.ndarray
-    n: np.ndarray           # (H, W): finite samples per pixel
+    n: np.ndarray           # (H, W): finite samples per pixel (a splatting render: its batches)
     non_finite: int
     capped: int
     segments: int
     spp: int
     seconds: float          # rendering, builds excluded
     features: tuple[str, ...]
+    paths: int              # traced: pixels × spp (a splatting render rounds up to whole batches)
+    batches: np.ndarray | None = None    # (B, H, W, 3): a splatting render's batch images
+
+    def moments(self) -> ImageMoments:
+        return ImageMoments.from_sums(self.s1, self.s2, self.s3, self.n, self.batches)
 
     @property
     def paths_per_second(self) -> float:
-        return self.n.size * self.spp / self.seconds if self.seconds > 0 else math.inf
+        return self.paths / self.seconds if self.seconds > 0 else math.inf
 
 
 LOCAL_SIZE = 8
@@ -154,6 +162,8 @@ def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
     """Render `spp` samples per pixel. A work-item renders one pixel, each lane summing its own
     samples in order and the lanes summed in lane order, so the result does not depend on the
     work-group size or on how pixels are split into launches."""
+    if t.method in SPLATTING:
+        return render_splats(device, scene, t, spp, seed, key, label, progress, local_size)
     cl = device.cl
     spec = kernel_spec(scene, t)
     prg = device.build(spec, label or scene.where)
@@ -184,4 +194,48 @@ def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
     bad = img[..., 9]
     return RenderSums(img[..., 0:3].copy(), img[..., 3:6].copy(), img[..., 6:9].copy(), spp - bad,
                       int(bad.sum()), int(img[..., 10].sum()), int(img[..., 11].sum()), spp, seconds,
-                      compiled_features(scene, t))
+                      compiled_features(scene, t), n_pix * spp)
+
+
+BATCHES = 64                    # independent images of a splatting render: per-pixel errors from 63 dof
+SPLAT_CHUNK = 2048              # paths per batch per launch: fixed, so the bytes never depend on launches
+
+
+def render_splats(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, label: str = "",
+                  progress=None, local_size: int = LOCAL_SIZE, batches: int = BATCHES) -> RenderSums:
+    """A render whose paths add to any pixel (light tracing): spp × pixels paths in `batches`
+    independent batch images. Work-item b alone adds to image b, in a fixed order, so the
+    result depends on neither the work-group size nor the launches; the host sums the batches
+    in order."""
+    cl = device.cl
+    prg = device.build(kernel_spec(scene, t), label or scene.where)
+    kernel = cl.Kernel(prg, "splat_paths")
+    W, H = scene.camera.width, scene.camera.height
+    per_batch = math.ceil(spp * W * H / batches)
+    mf = cl.mem_flags
+    images = np.zeros((batches, H, W, 3))
+    stats = np.zeros((batches, 3))
+    ibuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=images)
+    sbuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=stats)
+    extra = []
+    if t.generic:
+        extra = [cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=scene_buffer(scene))]
+    size = math.ceil(batches / local_size) * local_size
+    args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(batches), np.uint32(first),
+                                 np.uint32(count), ibuf, sbuf, *extra)
+    kernel(device.queue, (size,), (local_size,), *args(0, 0))            # compile outside the timing
+    device.queue.finish()
+    t0 = time.perf_counter()
+    for first in range(0, per_batch, SPLAT_CHUNK):
+        kernel(device.queue, (size,), (local_size,), *args(first, min(SPLAT_CHUNK, per_batch - first)))
+        device.queue.finish()
+        if progress:
+            progress(min(1.0, (first + SPLAT_CHUNK) / per_batch))
+    cl.enqueue_copy(device.queue, images, ibuf)
+    cl.enqueue_copy(device.queue, stats, sbuf, is_blocking=True)
+    seconds = time.perf_counter() - t0
+    images /= per_batch
+    return RenderSums(images.sum(axis=0), (images ** 2).sum(axis=0), (images ** 3).sum(axis=0),
+                      np.full((H, W), batches), int(stats[:, 0].sum()), int(stats[:, 1].sum()),
+                      int(stats[:, 2].sum()), spp, seconds, compiled_features(scene, t), per_batch * batches,
+                      images)

@@ -30,7 +30,7 @@ def render(scene_name: str, *, method: str, mis: str, spp: int, seed: int, max_d
                          kernel="generic" if generic else "specialised")
     device = device or Device()
     sums = render_sums(device, scene, case.spec, spp, seed, case.key, scene.where, progress)
-    m = ImageMoments.from_sums(sums.s1, sums.s2, sums.s3, sums.n)
+    m = sums.moments()
     out = {"scene": scene.name, "method": method, "mis": case.spec.mis, "spp": spp, "seed": seed,
            "max_depth": max_depth, "width": scene.camera.width, "height": scene.camera.height,
            "features": list(sums.features), "seconds": sums.seconds, "paths_per_second": sums.paths_per_second,

@@ -46,7 +46,7 @@ class TransportRun:
 
     @property
     def trials(self) -> int:
-        return int(self.sums.n.size * self.sums.spp)
+        return self.sums.paths
 
 
 def case_truth(case: TransportCase) -> TransportTruth:
@@ -94,5 +94,5 @@ def run_transport_case(device, case: TransportCase, seed: int, spp: int | None =
                        truth: TransportTruth | None = None) -> TransportRun:
     """Render the case; its truth derived (cached) unless given."""
     sums = render_sums(device, case.scene, case.spec, spp or case.spp, seed, case.key, case.where, progress)
-    m = ImageMoments.from_sums(sums.s1, sums.s2, sums.s3, sums.n)
+    m = sums.moments()
     return TransportRun(case, sums, m, truth or case_truth(case))

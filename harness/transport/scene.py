@@ -27,7 +27,7 @@ SCENES_DIR = Path(__file__).parent / "scenes"
 
 SHAPES = ("rectangle", "disk", "cube", "sphere", "triangles")
 BSDFS = ("diffuse", "mirror", "dielectric")
-METHODS = ("path", "path_nee")
+METHODS = ("path", "path_nee", "light")
 MIS = ("none", "balance", "power")
 MAX_PIXELS = 4096
 
@@ -149,7 +149,7 @@ class Scene:
     def methods(self) -> tuple[str, ...]:
         """The methods whose estimate is not identically zero where light is: `path` finds
         emitters only by hitting them, so it cannot see point lights."""
-        return METHODS if self.area_lights else ("path_nee",)
+        return METHODS if self.area_lights else tuple(m for m in METHODS if m != "path")
 
     def check_method(self, method: str, where: str) -> None:
         if method not in METHODS:
@@ -160,6 +160,15 @@ class Scene:
             raise CaseError(where, f"method {method!r} cannot see the lights of scene {self.name!r} (only point "
                             "lights: BSDF sampling never hits them, so it estimates zero)",
                             "use method = \"path_nee\", or give the scene an area emitter")
+        if method == "light":
+            from .truth import seen_by_camera      # truth imports scene: not at import time
+            delta = sorted({self.shapes[i].where.split(": ")[-1] for i in seen_by_camera(self)
+                            if self.shapes[i].bsdf.delta})
+            if delta:
+                raise CaseError(where, f"method 'light' cannot render scene {self.name!r}: the camera sees "
+                                f"the delta surface(s) {', '.join(delta)} directly, and light paths "
+                                "reach the camera only through non-delta vertices (Veach's t = 1)",
+                                "use method = \"path_nee\" (or move the camera)")
 
 
 def builtin_scenes() -> dict[str, Path]:

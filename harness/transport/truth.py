@@ -124,6 +124,20 @@ def cast(prims: list[Primitive], o: np.ndarray, d: np.ndarray) -> Hit:
     return Hit(t, which, p, n)
 
 
+def seen_by_camera(scene: Scene, per_side: int = 4) -> set[int]:
+    """Indices of the shapes the camera sees directly, by rays through a per_side² grid in
+    every pixel (a shape thinner than a grid step can be missed)."""
+    cam = scene.camera
+    g = (np.arange(per_side) + 0.5) / per_side
+    x = (np.arange(cam.width)[:, None] + g).ravel()
+    y = (np.arange(cam.height)[:, None] + g).ravel()
+    X, Y = np.meshgrid(x, y)
+    o, d = cam.rays(X.ravel(), Y.ravel())
+    prims = primitives(scene)
+    hit = cast(prims, np.ascontiguousarray(o), d)
+    return {prims[i].shape for i in np.unique(hit.prim) if i >= 0}
+
+
 # --- 1 and 2: closed forms -------------------------------------------------------------------
 
 def _cube_corners(shape: Shape) -> np.ndarray:

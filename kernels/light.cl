@@ -1,0 +1,237 @@
+/* light.cl: light tracing (THEORY.md section 9; Veach 1997, 10.2): paths start on the emitters
+ * and every vertex that can scatter towards the camera is connected to it (the t = 1
+ * strategies), including the emitter's own point (s = 1, t = 1: emitters the camera sees).
+ *
+ * A path leaves light l (picked uniformly) from a point uniform by area with a cosine-
+ * distributed direction on the emitting side (a point light: uniformly over the sphere), so
+ * its weight is Le·A·π·N_LIGHTS (I·4π·N_LIGHTS). A connection of vertex x to the pinhole at c
+ * adds β f(x) |cos θ_x| / (d² A_pix cos³ θ_c) to the pixel the segment crosses: the camera's
+ * importance 1/(A_pix cos⁴ θ_c) on a film at distance 1 (A_pix its pixel area) times the
+ * geometry term cos θ_x cos θ_c / d². Light paths carry importance: refraction has no
+ * (η_i/η_t)² factor. Delta vertices cannot be connected, so a scene whose camera sees a delta
+ * surface directly is refused on the host.
+ *
+ * Splatting stays reproducible: work-item b owns batch image b, which it alone adds to, its
+ * lanes in lane order. Batch b traces paths i = 0, 1, ... of its own, i in lane
+ * i mod LANES, in launches of fixed size, so the bytes are a function of the seed, the case
+ * and the batch count alone. The batches are independent images: the host takes each
+ * pixel's mean and standard error over them.
+ *
+ * Random numbers: iteration k of path i of batch b draws Philox blocks 2k and 2k + 1 of stream
+ * b · 2^32 + i. Words at k = 0: 0 light selection, 1, 2 the point on the light, 3, 4 the
+ * emitted direction; at every k: 5, 6 the BSDF sample (or 5 the dielectric's choice), 7
+ * roulette. (max_depth >= 1 always, so the s = 1 connection is always in.)
+ *
+ * Knobs (-D): MAX_DEPTH (-1: unbounded; segments, the camera connection included), RR_DEPTH,
+ * DEFECT, SAFETY_DEPTH, the HAS_* features, SCENE_IN_BUFFER.
+ */
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+
+#define LDEFECT_NONE 0
+#define LDEFECT_NO_COS3 6               /* the camera's importance without 1/cos³ θ_c */
+
+#ifndef MAX_DEPTH
+#define MAX_DEPTH -1
+#endif
+#ifndef RR_DEPTH
+#define RR_DEPTH 5
+#endif
+#ifndef DEFECT
+#define DEFECT LDEFECT_NONE
+#endif
+#ifndef SAFETY_DEPTH
+#define SAFETY_DEPTH 4096
+#endif
+#ifndef SCENE_IN_BUFFER
+#define SCENE_IN_BUFFER 0
+#endif
+
+#include "transport_scene.h"
+
+/* per batch, after its image: counts of non-finite contributions, capped paths, segments */
+#define STAT_WORDS 3
+
+/* the connection of lanes `on` at x (oriented normal n) to the camera: the pixel (-1: none) and
+ * the factor 1/(d² A_pix cos³ θ_c), x's cosine towards the camera in *cos_x */
+static inline intv camera_connection(v3 x, v3 n, intv self, mv on, fv *factor, fv *cos_x SCENE_PARAM) {
+  const float3 c = CAM_ORIGIN, r = CAM_RIGHT, u = CAM_UP, f = CAM_FORWARD;
+  v3 w = sub3(splat3(c.x, c.y, c.z), x);
+  fv d2 = dot3(w, w), dist = sqrt(d2);
+  w = scale3(w, 1.0f / dist);                       /* x -> camera */
+  fv ct = -(w.x * f.x + w.y * f.y + w.z * f.z);     /* cos θ_c */
+  fv sx = -(w.x * r.x + w.y * r.y + w.z * r.z) / ct, sy = -(w.x * u.x + w.y * u.y + w.z * u.z) / ct;
+  fv fx = (sx / CAM_HX + 1.0f) * (0.5f * (float)WIDTH), fy = (1.0f - sy / CAM_HY) * (0.5f * (float)HEIGHT);
+  *cos_x = dot3(w, n);
+  mv ok = on & (ct > 0.0f) & (*cos_x > 0.0f) & (fx >= 0.0f) & (fx < (float)WIDTH) & (fy >= 0.0f) &
+          (fy < (float)HEIGHT);
+  if (ANY(ok)) ok &= ~occluded(x, w, dist, (intv)(-1), self, ok SCENE_ARG);
+  const float a_pix = 4.0f * CAM_HX * CAM_HY / (float)(WIDTH * HEIGHT);
+#if DEFECT == LDEFECT_NO_COS3
+  *factor = 1.0f / (d2 * a_pix);
+#else
+  *factor = 1.0f / (d2 * a_pix * ct * ct * ct);
+#endif
+  intv px = min(CONVERT(intv, fx), (intv)(WIDTH - 1)), py = min(CONVERT(intv, fy), (intv)(HEIGHT - 1));
+  return select((intv)(-1), py * (int)WIDTH + px, ok);
+}
+
+/* add each lane's contribution to its pixel of this batch's image, lanes in order */
+static inline void splat(__global double *img, intv pixel, v3 c, uintv *bad) {
+  mv fin = isfinite(c.x) & isfinite(c.y) & isfinite(c.z);
+  *bad -= CONVERT(uintv, (pixel >= 0) & ~fin);
+  intv where = select((intv)(-1), pixel, fin);
+  if (!ANY(where >= 0)) return;
+  int p_[LANES];
+  float x_[LANES], y_[LANES], z_[LANES];
+  MCH_PASTE(vstore, LANES)(where, 0, p_);
+  MCH_PASTE(vstore, LANES)(c.x, 0, x_);
+  MCH_PASTE(vstore, LANES)(c.y, 0, y_);
+  MCH_PASTE(vstore, LANES)(c.z, 0, z_);
+  for (int l = 0; l < LANES; ++l)
+    if (p_[l] >= 0) {
+      __global double *q = img + 3 * (size_t)p_[l];
+      q[0] += (double)x_[l]; q[1] += (double)y_[l]; q[2] += (double)z_[l];
+    }
+}
+
+__kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first, uint count,
+                          __global double *images, __global double *stats SCENE_PARAM) {
+  const uint batch = get_global_id(0);
+  if (batch >= n_batches) return;
+  __global double *img = images + (size_t)batch * (3 * WIDTH * HEIGHT);
+  const uint k0 = (uint)seed, k1 = (uint)(seed >> 32), end = first + count;
+  uintv bad = (uintv)(0), capped = (uintv)(0), segments = (uintv)(0);
+
+  uintv path = (uintv)(first) + CONVERT(uintv, LANE_IOTA);
+  mv active = CONVERT(MASKV, path < end);
+  uintv k = (uintv)(0);
+  v3 o = splat3(0.0f, 0.0f, 0.0f), d = o, beta = o;
+  fv beta0 = (fv)(1.0f);                            /* roulette compares the weight with its start */
+  intv self = (intv)(-1), depth = (intv)(0);
+
+  while (ANY(active)) {
+    philox4x32_10v_block A = philox4x32_10v(path, (uintv)(batch), 2u * k, (uintv)(case_key), k0, k1);
+    philox4x32_10v_block B = philox4x32_10v(path, (uintv)(batch), 2u * k + 1u, (uintv)(case_key), k0, k1);
+    mv fresh = active & CONVERT(MASKV, k == 0u);
+    if (ANY(fresh)) {
+      /* the light, the point on it and the emitted direction */
+      intv l, li = pick_light(u01_floatv(A.v[0]), &l SCENE_ARG);
+      fv kind;
+      GATHER(kind, li, PRIM(j, W_KIND));
+      v3 y = sample_light_area(li, kind, u01_floatv(A.v[1]), u01_floatv(A.v[2]) SCENE_ARG);
+      v3 ny = normal_at(li, y SCENE_ARG), Le;
+      fv inv_area, cz;
+      GATHER(inv_area, li, PRIM(j, W_INV_AREA));
+      GATHER3(Le, li, PRIM, W_LE);
+      v3 w = sample_cosine_hemisphere(ny, u01_floatv(A.v[3]), u01_floatv(B.v[0]), &cz);
+      v3 b0 = scale3(Le, (float)N_LIGHTS_ * PI_F / inv_area);
+#if HAS_POINT_LIGHT
+      mv point = li < 0;
+      if (ANY(point)) {
+        v3 pos, I;
+        GATHER3(pos, l, LIGHT, 1);
+        GATHER3(I, l, LIGHT, 4);
+        fv z = 1.0f - 2.0f * u01_floatv(A.v[3]), st = sqrt(fmax(0.0f, 1.0f - z * z));
+        fv phi = 2.0f * PI_F * u01_floatv(B.v[0]);
+        y = sel3(y, pos, point);
+        w = sel3(w, V3(st * mch_cos(phi), st * mch_sin(phi), z), point);
+        b0 = sel3(b0, scale3(I, 4.0f * PI_F * (float)N_LIGHTS_), point);
+      }
+      mv surface = fresh & ~point;
+#else
+      mv surface = fresh;
+#endif
+      /* s = 1: the emitter's own point, seen by the camera (Le / p_A and the connection) */
+      {
+        fv g, cy;
+        intv pix = camera_connection(y, ny, li, surface, &g, &cy SCENE_ARG);
+        splat(img, pix, scale3(Le, (float)N_LIGHTS_ / inv_area * g * cy), &bad);
+      }
+      o = sel3(o, y, fresh);
+      d = sel3(d, w, fresh);
+      beta = sel3(beta, b0, fresh);
+      beta0 = select(beta0, maxc3(b0), fresh);
+      self = select(self, li, fresh);
+      depth = select(depth, (intv)(0), fresh);
+    }
+    intv prim;
+    fv t = intersect(o, d, self, &prim SCENE_ARG);
+    mv hit = active & (prim >= 0);
+    segments -= CONVERT(uintv, hit);
+    v3 p = madd3(d, t, o);
+    v3 n = normal_at(prim, p SCENE_ARG);
+    fv cos_o = -dot3(d, n);
+    depth += CONVERT(intv, hit) & 1;
+    mv go = hit;
+    if (MAX_DEPTH >= 0) go &= depth < MAX_DEPTH;     /* the camera connection adds a segment */
+    mv cap = go & (depth >= SAFETY_DEPTH);
+    capped -= CONVERT(uintv, cap);
+    go &= ~cap;
+
+    fv bsdf;
+    v3 refl;
+    GATHER(bsdf, prim, PRIM(j, W_BSDF));
+    GATHER3(refl, prim, PRIM, W_REFL);
+    mv diel = (mv)(0);
+    v3 dn = d;
+#if HAS_DIELECTRIC
+    diel = go & (bsdf == (fv)(B_DIELECTRIC));
+    if (ANY(diel)) {
+      fv eta, e;
+      GATHER(eta, prim, PRIM(j, W_ETA));
+      mv reflect;
+      dn = sel3(dn, sample_dielectric(d, n, cos_o, eta, u01_floatv(B.v[1]), &reflect, &e), diel);
+    }
+#endif
+    mv back = go & ~diel & (cos_o <= 0.0f);
+#if HAS_TWO_SIDED
+    fv two;
+    GATHER(two, prim, PRIM(j, W_TWO));
+    mv turn = back & (two != 0.0f);
+    n = sel3(n, neg3(n), turn);
+    back &= ~turn;
+#endif
+    go &= ~back;
+    mv diffuse = go & (bsdf == (fv)(B_DIFFUSE));
+#if HAS_MIRROR
+    mv mirror = go & (bsdf == (fv)(B_MIRROR));
+    if (ANY(mirror)) {
+      dn = sel3(dn, madd3(n, 2.0f * cos_o, d), mirror);
+      beta = sel3(beta, mul3(beta, refl), mirror);
+    }
+#endif
+    mv black = diffuse & (maxc3(refl) <= 0.0f);
+    go &= ~black;
+    diffuse &= ~black;
+    if (ANY(diffuse)) {
+      /* t = 1: connect to the camera */
+      fv g, cx;
+      intv pix = camera_connection(p, n, prim, diffuse, &g, &cx SCENE_ARG);
+      splat(img, pix, scale3(mul3(beta, refl), INV_PI * g * cx), &bad);
+      fv c;
+      v3 dd = sample_cosine_hemisphere(n, u01_floatv(B.v[1]), u01_floatv(B.v[2]), &c);
+      dn = sel3(dn, dd, diffuse);
+      beta = sel3(beta, mul3(beta, refl), diffuse);
+    }
+    mv rr = go & (depth >= RR_DEPTH);
+    if (ANY(rr)) {
+      fv q = fmin(maxc3(beta) / beta0, 0.95f);
+      mv die = rr & ~(u01_floatv(B.v[3]) < q);
+      beta = sel3(beta, scale3(beta, 1.0f / q), rr & ~die);
+      go &= ~die;
+    }
+    o = sel3(o, p, go);
+    d = sel3(d, dn, go);
+    self = select(self, prim, go);
+    k += CONVERT(uintv, go) & 1u;
+
+    mv done = active & ~go;
+    if (ANY(done)) {
+      path = select(path, path + (uint)LANES, CONVERT(uintv, done));
+      k = select(k, (uintv)(0u), CONVERT(uintv, done));
+      active &= ~(done & CONVERT(MASKV, path >= end));
+    }
+  }
+  __global double *s = stats + (size_t)batch * STAT_WORDS;
+  s[0] += (double)HSUM(bad); s[1] += (double)HSUM(capped); s[2] += (double)HSUM(segments);
+}
