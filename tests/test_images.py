@@ -68,3 +68,21 @@ def test_truth_error_and_resolution_are_not_tested():
     tolerant = compare_to_truth(m, truth, np.full_like(truth, 0.02), 0.0)
     assert tolerant.image_p_value == 1.0 and tolerant.p_value == 1.0
     assert compare_to_truth(m, truth, np.zeros_like(truth), 0.02).image_p_value == 1.0
+
+
+def test_batch_variances_keep_the_level_where_pixels_are_correlated():
+    """Splatting renders: one light path adds to many pixels, so pixels of a batch are
+    correlated. Block variances from the batches' block means keep the level; the per-pixel
+    sum (which assumes independent pixels) would reject far too often."""
+    rng = np.random.default_rng(4)
+    B, H, W = 64, 32, 32
+    hits, naive = 0, 0
+    for _ in range(40):
+        batches = rng.normal(0.0, 1.0, (B, H, W, 3)) + rng.normal(0.0, 0.5, (B, 1, 1, 3))   # shared per batch
+        m = ImageMoments.from_sums(batches.sum(0), (batches ** 2).sum(0), (batches ** 3).sum(0),
+                                   np.full((H, W), B), batches)
+        t = compare_to_truth(m, np.zeros((H, W, 3)), np.zeros((H, W, 3)), 0.0, side=8)
+        hits += int(t.image_p_value <= 0.01)
+        plain = ImageMoments(m.mean, m.sem2, m.skewness, m.n)
+        naive += int(compare_to_truth(plain, np.zeros((H, W, 3)), np.zeros((H, W, 3)), 0.0, side=8).image_p_value <= 0.01)
+    assert hits <= 3 and naive >= 30, (hits, naive)

@@ -41,7 +41,7 @@ def test_broken_twins_are_caught(tmp_path):
     assert r.returncode == 1, r.stdout + r.stderr
     cases = json.loads((tmp_path / "b.json").read_text())["cases"]
     assert {c["defect"] for c in cases} == {"nee_no_light_cosine", "mis_double_count", "rr_no_division",
-                                            "lossy_mirror", "pixel_offset", None}
+                                            "lossy_mirror", "pixel_offset", "light_no_cos3", None}
     assert any(c["max_depth"] > 0 and c["expect"] is None for c in cases)     # a truncation not marked biased
     for c in cases:
         assert c["verdict"] == "fail", c["id"]
@@ -61,6 +61,28 @@ def test_same_seed_same_bytes_whatever_the_split(device, furnace):
         assert np.array_equal(a.s1, x.s1) and np.array_equal(a.s2, x.s2) and a.segments == x.segments
     d = render_sums(device, furnace, t, 16, 6, 11)
     assert not np.array_equal(a.s1, d.s1)
+
+
+def test_light_tracing_same_bytes_whatever_the_work_group(device, furnace):
+    """Splatting is reproducible: each batch image has one writer, adding in a fixed order."""
+    t = TransportSpec("light", "none")
+    a = render_sums(device, furnace, t, 8, 5, 11, local_size=8)
+    for ls in (1, 16):
+        b = render_sums(device, furnace, t, 8, 5, 11, local_size=ls)
+        assert np.array_equal(a.batches, b.batches) and a.segments == b.segments
+    assert a.batches.shape == (64, 48, 48, 3) and a.paths == 8 * 48 * 48
+    assert not np.array_equal(a.s1, render_sums(device, furnace, t, 8, 6, 11).s1)
+
+
+def test_light_tracing_refuses_scenes_whose_camera_sees_a_delta_surface():
+    from harness.errors import CaseError
+    from harness.transport.cases import transport_case
+    for name in ("glass-furnace", "mirror-furnace", "glass"):
+        with pytest.raises(CaseError, match="method 'light' cannot render .*delta surface") as e:
+            transport_case({"id": "x", "estimator": "transport", "scene": name, "method": "light"}, "c.toml: x",
+                           None)
+        assert "field 'method'" in str(e.value) and "path_nee" in str(e.value)
+    transport_case({"id": "x", "estimator": "transport", "scene": "caustic", "method": "light"}, "c.toml: x", None)
 
 
 def test_specialised_kernel_compiles_only_the_scene_features():
