@@ -27,9 +27,6 @@
  */
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 
-#define LDEFECT_NONE 0
-#define LDEFECT_NO_COS3 6               /* the camera's importance without 1/cos³ θ_c */
-
 #ifndef MAX_DEPTH
 #define MAX_DEPTH -1
 #endif
@@ -37,7 +34,7 @@
 #define RR_DEPTH 5
 #endif
 #ifndef DEFECT
-#define DEFECT LDEFECT_NONE
+#define DEFECT 0
 #endif
 #ifndef SAFETY_DEPTH
 #define SAFETY_DEPTH 4096
@@ -50,49 +47,6 @@
 
 /* per batch, after its image: counts of non-finite contributions, capped paths, segments */
 #define STAT_WORDS 3
-
-/* the connection of lanes `on` at x (oriented normal n) to the camera: the pixel (-1: none) and
- * the factor 1/(d² A_pix cos³ θ_c), x's cosine towards the camera in *cos_x */
-static inline intv camera_connection(v3 x, v3 n, intv self, mv on, fv *factor, fv *cos_x SCENE_PARAM) {
-  const float3 c = CAM_ORIGIN, r = CAM_RIGHT, u = CAM_UP, f = CAM_FORWARD;
-  v3 w = sub3(splat3(c.x, c.y, c.z), x);
-  fv d2 = dot3(w, w), dist = sqrt(d2);
-  w = scale3(w, 1.0f / dist);                       /* x -> camera */
-  fv ct = -(w.x * f.x + w.y * f.y + w.z * f.z);     /* cos θ_c */
-  fv sx = -(w.x * r.x + w.y * r.y + w.z * r.z) / ct, sy = -(w.x * u.x + w.y * u.y + w.z * u.z) / ct;
-  fv fx = (sx / CAM_HX + 1.0f) * (0.5f * (float)WIDTH), fy = (1.0f - sy / CAM_HY) * (0.5f * (float)HEIGHT);
-  *cos_x = dot3(w, n);
-  mv ok = on & (ct > 0.0f) & (*cos_x > 0.0f) & (fx >= 0.0f) & (fx < (float)WIDTH) & (fy >= 0.0f) &
-          (fy < (float)HEIGHT);
-  if (ANY(ok)) ok &= ~occluded(x, w, dist, (intv)(-1), self, ok SCENE_ARG);
-  const float a_pix = 4.0f * CAM_HX * CAM_HY / (float)(WIDTH * HEIGHT);
-#if DEFECT == LDEFECT_NO_COS3
-  *factor = 1.0f / (d2 * a_pix);
-#else
-  *factor = 1.0f / (d2 * a_pix * ct * ct * ct);
-#endif
-  intv px = min(CONVERT(intv, fx), (intv)(WIDTH - 1)), py = min(CONVERT(intv, fy), (intv)(HEIGHT - 1));
-  return select((intv)(-1), py * (int)WIDTH + px, ok);
-}
-
-/* add each lane's contribution to its pixel of this batch's image, lanes in order */
-static inline void splat(__global double *img, intv pixel, v3 c, uintv *bad) {
-  mv fin = isfinite(c.x) & isfinite(c.y) & isfinite(c.z);
-  *bad -= CONVERT(uintv, (pixel >= 0) & ~fin);
-  intv where = select((intv)(-1), pixel, fin);
-  if (!ANY(where >= 0)) return;
-  int p_[LANES];
-  float x_[LANES], y_[LANES], z_[LANES];
-  MCH_PASTE(vstore, LANES)(where, 0, p_);
-  MCH_PASTE(vstore, LANES)(c.x, 0, x_);
-  MCH_PASTE(vstore, LANES)(c.y, 0, y_);
-  MCH_PASTE(vstore, LANES)(c.z, 0, z_);
-  for (int l = 0; l < LANES; ++l)
-    if (p_[l] >= 0) {
-      __global double *q = img + 3 * (size_t)p_[l];
-      q[0] += (double)x_[l]; q[1] += (double)y_[l]; q[2] += (double)z_[l];
-    }
-}
 
 __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first, uint count,
                           __global double *images, __global double *stats SCENE_PARAM) {
@@ -144,7 +98,8 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       /* s = 1: the emitter's own point, seen by the camera (Le / p_A and the connection) */
       {
         fv g, cy;
-        intv pix = camera_connection(y, ny, li, surface, &g, &cy SCENE_ARG);
+        fv pc;
+        intv pix = camera_connection(y, ny, li, surface, &g, &cy, &pc SCENE_ARG);
         splat(img, pix, scale3(Le, (float)N_LIGHTS_ / inv_area * g * cy), &bad);
       }
       o = sel3(o, y, fresh);
@@ -206,7 +161,8 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     if (ANY(diffuse)) {
       /* t = 1: connect to the camera */
       fv g, cx;
-      intv pix = camera_connection(p, n, prim, diffuse, &g, &cx SCENE_ARG);
+      fv pc;
+      intv pix = camera_connection(p, n, prim, diffuse, &g, &cx, &pc SCENE_ARG);
       splat(img, pix, scale3(mul3(beta, refl), INV_PI * g * cx), &bad);
       fv c;
       v3 dd = sample_cosine_hemisphere(n, u01_floatv(B.v[1]), u01_floatv(B.v[2]), &c);

@@ -31,13 +31,6 @@
 #define MIS_BALANCE 1
 #define MIS_POWER 2
 
-#define TDEFECT_NONE 0
-#define TDEFECT_NEE_NO_LIGHT_COSINE 1   /* the light sample's area-to-solid-angle pdf drops cos at the light */
-#define TDEFECT_MIS_DOUBLE_COUNT 2      /* both strategies weighted 1 */
-#define TDEFECT_RR_NO_DIVISION 3        /* roulette survivors not divided by the survival probability */
-#define TDEFECT_LOSSY_MIRROR 4          /* the mirror multiplies by cos θ as if it were diffuse */
-#define TDEFECT_PIXEL_OFFSET 5          /* the film is read one pixel to the right */
-
 #ifndef METHOD
 #define METHOD METHOD_PATH_NEE
 #endif
@@ -182,7 +175,8 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
     philox4x32_10v_block B = philox4x32_10v(sample, (uintv)(pixel), 2u * k + 1u, (uintv)(case_key), k0, k1);
     mv fresh = CONVERT(MASKV, k == 0u);
     if (ANY(fresh)) {
-      v3 dc = camera_ray(px + (DEFECT == TDEFECT_PIXEL_OFFSET), py, u01_floatv(A.v[0]), u01_floatv(A.v[1]));
+      v3 dc = camera_ray((float)(px + (DEFECT == TDEFECT_PIXEL_OFFSET)) + u01_floatv(A.v[0]),
+                         (float)py + u01_floatv(A.v[1]));
       o = sel3(o, splat3(cam.x, cam.y, cam.z), fresh);
       d = sel3(d, dc, fresh);
       beta = sel3(beta, splat3(1.0f, 1.0f, 1.0f), fresh);
