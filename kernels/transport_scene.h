@@ -1,4 +1,4 @@
-/* transport_scene.h: the scene as transport kernels see it (transport.cl, light.cl): primitive
+/* transport_scene.h: the scene as transport kernels see it (transport.cl, light.cl, bdpt.cl): primitive
  * and light records, intersection and visibility, normals, direction and light-point
  * sampling, and the pinhole camera's film. Every function works on LANES lanes at once
  * (structure of arrays); the scene is compiled-in constants or, with SCENE_IN_BUFFER, the
@@ -15,6 +15,8 @@
 #define TDEFECT_LOSSY_MIRROR 4          /* the mirror multiplies by cos θ as if it were diffuse */
 #define TDEFECT_PIXEL_OFFSET 5          /* the film is read one pixel to the right */
 #define TDEFECT_LIGHT_NO_COS3 6         /* the camera's importance without 1/cos³ θ_c */
+#define TDEFECT_BDPT_CAMERA_WEIGHTS_ONLY 7   /* MIS sums over the camera side's strategies only: weights do not sum to 1 */
+#define TDEFECT_BDPT_NO_VISIBILITY 8    /* connections without the shadow ray */
 
 #define K_RECTANGLE 0
 #define K_DISK 1

@@ -16,11 +16,11 @@ from .scene import Scene, primitives
 
 FEATURES = ("rectangle", "disk", "triangle", "sphere", "diffuse", "mirror", "dielectric", "two_sided",
             "area_light", "sphere_light", "point_light")
-METHOD_CODE = {"path": 1, "path_nee": 2, "light": 3}
-SPLATTING = ("light",)           # methods whose paths add to any pixel (kernels/light.cl)
+METHOD_CODE = {"path": 1, "path_nee": 2, "light": 3, "bdpt": 4}
+SPLATTING = {"light": "light.cl", "bdpt": "bdpt.cl"}     # methods whose paths add to any pixel
 MIS_CODE = {"none": 0, "balance": 1, "power": 2}
 DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_division": 3, "lossy_mirror": 4,
-           "pixel_offset": 5, "light_no_cos3": 6}
+           "pixel_offset": 5, "light_no_cos3": 6, "bdpt_camera_weights_only": 7, "bdpt_no_visibility": 8}
 PIXEL_WORDS = 12
 PRIM_WORDS = 32
 LANES = 16                       # paths per work-item, one per vector lane
@@ -89,6 +89,7 @@ class TransportSpec:
     max_depth: int = -1
     defect: str = ""
     generic: bool = False
+    strategies: tuple[tuple[int, int], ...] = ()     # bdpt: score only these (s, t); () for all
 
 
 def compiled_features(scene: Scene, t: TransportSpec) -> tuple[str, ...]:
@@ -112,7 +113,10 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
                   f"#define N_PLANAR {n_planar}",
                   f"__constant float PRIMS[{prims.size}] = {{{_floats(prims)}}};",
                   f"__constant float LIGHTS[{max(1, lights.size)}] = {{{_floats(lights) or '0.0f'}}};"]
-    lines.append('#include "light.cl"' if t.method in SPLATTING else '#include "transport.cl"')
+    if t.strategies:
+        on = " || ".join(f"((s) == {a} && (t) == {b})" for a, b in t.strategies)
+        lines.append(f"#define STRATEGY_ON(s, t) ({on})")
+    lines.append(f'#include "{SPLATTING.get(t.method, "transport.cl")}"')
     d = {"LANES": str(LANES), "REAL_IS_DOUBLE": "0",
          "METHOD": str(METHOD_CODE[t.method]), "MIS": str(MIS_CODE[t.mis]), "MAX_DEPTH": str(t.max_depth),
          "DEFECT": str(DEFECTS[t.defect]), "SCENE_IN_BUFFER": "1" if t.generic else "0",
@@ -141,7 +145,7 @@ class RenderSums:
     spp: int
     seconds: float          # rendering, builds excluded
     features: tuple[str, ...]
-    paths: int              # traced: pixels × spp (a splatting render rounds up to whole batches)
+    paths: int              # samples: pixels × spp (a splatting render rounds spp up to whole batches)
     batches: np.ndarray | None = None    # (B, H, W, 3): a splatting render's batch images
 
     def moments(self) -> ImageMoments:
@@ -203,15 +207,15 @@ SPLAT_CHUNK = 2048              # paths per batch per launch: fixed, so the byte
 
 def render_splats(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, label: str = "",
                   progress=None, local_size: int = LOCAL_SIZE, batches: int = BATCHES) -> RenderSums:
-    """A render whose paths add to any pixel (light tracing): spp × pixels paths in `batches`
-    independent batch images. Work-item b alone adds to image b, in a fixed order, so the
+    """A render whose paths add to any pixel (light tracing, BDPT): spp × pixels samples (spp
+    rounded up to whole batches) in `batches` independent batch images. Work-item b alone adds to image b, in a fixed order, so the
     result depends on neither the work-group size nor the launches; the host sums the batches
     in order."""
     cl = device.cl
     prg = device.build(kernel_spec(scene, t), label or scene.where)
     kernel = cl.Kernel(prg, "splat_paths")
     W, H = scene.camera.width, scene.camera.height
-    per_batch = math.ceil(spp * W * H / batches)
+    per_batch = W * H * math.ceil(spp / batches)     # every batch covers every pixel alike
     mf = cl.mem_flags
     images = np.zeros((batches, H, W, 3))
     stats = np.zeros((batches, 3))
