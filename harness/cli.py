@@ -77,12 +77,13 @@ def parser() -> argparse.ArgumentParser:
     sub.add_parser("scenes", help="list built-in scenes, their features and the methods that can see them")
     rd = sub.add_parser("render", help="render a scene to EXR (means and their variances), PNG and JSON")
     rd.add_argument("scene", metavar="SCENE", help="a built-in scene name or a scene file (.toml)")
-    rd.add_argument("--method", choices=("path", "path_nee"), default="path_nee")
+    rd.add_argument("--method", choices=("path", "path_nee", "light", "bdpt"), default="path_nee")
     rd.add_argument("--mis", choices=("none", "balance", "power"), default="power",
-                    help="how path_nee weighs BSDF and light sampling (default power)")
+                    help="how path_nee and bdpt weigh their strategies (default power)")
     rd.add_argument("--spp", type=_positive_int, default=64, help="samples per pixel (default 64)")
     rd.add_argument("--seed", type=_seed, default=DEFAULT_SEED, help=f"RNG seed (default {DEFAULT_SEED})")
-    rd.add_argument("--max-depth", type=int, default=-1, help="longest path in segments (default -1: unbounded)")
+    rd.add_argument("--max-depth", type=int, default=-1,
+                    help="longest path in segments (default -1: unbounded; bdpt needs 1 to 8)")
     rd.add_argument("--generic", action="store_true", help="the kernel with every feature on (for comparison)")
     rd.add_argument("--exr", type=Path, metavar="FILE", help="write R, G, B and variance.R/G/B here")
     rd.add_argument("--png", type=Path, metavar="FILE", help="write a tone-mapped sRGB PNG here")

@@ -40,11 +40,13 @@ def test_broken_twins_are_caught(tmp_path):
     r = cli("run", "transport-broken", "--json", str(tmp_path / "b.json"))
     assert r.returncode == 1, r.stdout + r.stderr
     cases = json.loads((tmp_path / "b.json").read_text())["cases"]
-    assert {c["defect"] for c in cases} == {"nee_no_light_cosine", "mis_double_count", "rr_no_division",
-                                            "lossy_mirror", "pixel_offset", "light_no_cos3", None}
-    assert any(c["max_depth"] > 0 and c["expect"] is None for c in cases)     # a truncation not marked biased
+    from harness.transport.kernel import DEFECTS
+    assert {c["defect"] for c in cases} == {d for d in DEFECTS if d} | {None}
+    assert any(c["max_depth"] > 0 and c["expect"] is None and c["defect"] is None and
+               not c["id"].startswith("reference-") for c in cases)     # a truncation not marked biased
     for c in cases:
-        assert c["verdict"] == "fail", c["id"]
+        # reference-* are correct renders a twin is compared with
+        assert c["verdict"] == ("pass" if c["id"].startswith("reference-") else "fail"), c["id"]
 
 
 @pytest.fixture(scope="module")

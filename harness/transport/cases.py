@@ -12,7 +12,8 @@ from .kernel import DEFECTS, TransportSpec
 from .scene import MIS, Scene, resolve_scene
 
 FIELDS = {"id", "estimator", "description", "scene", "method", "mis", "spp", "max_depth", "agrees_with", "defect",
-          "expect", "kernel"}
+          "expect", "kernel", "strategies"}
+BDPT_MAX_DEPTH = 8              # bdpt stores each lane's subpaths: its depth is bounded and compiled in
 DEFAULT_SPP = 256
 MAX_SPP = 1 << 20
 
@@ -31,6 +32,7 @@ class TransportCase:
     expect: str = ""
     kernel: str = "specialised"     # or "generic": every feature on, the scene from a buffer
     description: str = ""
+    strategies: tuple[tuple[int, int], ...] = ()    # bdpt: only these (s, t), weighted unless mis = "none"
     estimator: str = "transport"
     precision: str = "float"
 
@@ -40,8 +42,8 @@ class TransportCase:
 
     @property
     def spec(self) -> TransportSpec:
-        return TransportSpec(self.method, self.mis if self.method == "path_nee" else "none", self.max_depth,
-                             self.defect, self.kernel == "generic")
+        return TransportSpec(self.method, self.mis if self.method in COMBINING else "none", self.max_depth,
+                             self.defect, self.kernel == "generic", self.strategies)
 
     def field_where(self, name: str) -> str:
         return f"{self.where}, field '{name}'"
@@ -68,18 +70,12 @@ def transport_case(t: dict[str, Any], where: str, base: Path | None) -> Transpor
     scene = resolve_scene(str(path) if path.exists() else name, at("scene"))
     method = t["method"]
     scene.check_method(method, at("method"))
-    mis = t.get("mis", "power")
-    if mis not in MIS:
-        raise CaseError(at("mis"), f"unknown MIS heuristic {mis!r}", f"use one of {', '.join(MIS)}")
-    if "mis" in t and method != "path_nee":
-        raise CaseError(at("mis"), f"only method 'path_nee' combines strategies (method is {method!r})")
     spp = t.get("spp", DEFAULT_SPP)
     if isinstance(spp, bool) or not isinstance(spp, int) or not 2 <= spp <= MAX_SPP:
         raise CaseError(at("spp"), f"must be a whole number of samples per pixel in [2, {MAX_SPP}], got {spp!r}",
                         "per-pixel variances need at least two samples")
     depth = t.get("max_depth", -1)
-    if isinstance(depth, bool) or not isinstance(depth, int) or not (depth == -1 or 1 <= depth <= 4096):
-        raise CaseError(at("max_depth"), f"must be -1 (unbounded) or a depth in [1, 4096], got {depth!r}")
+    mis, strategies = check_options(method, t.get("mis"), depth, t.get("strategies"), at)
     defect = t.get("defect", "")
     if defect not in DEFECTS:
         raise CaseError(at("defect"), f"unknown defect {defect!r} for 'transport'",
@@ -94,4 +90,41 @@ def transport_case(t: dict[str, Any], where: str, base: Path | None) -> Transpor
     if not isinstance(other, str) or other == t["id"]:
         raise CaseError(at("agrees_with"), f"must be the id of another case, got {other!r}")
     return TransportCase(t["id"], where, scene, method, mis, spp, depth, other, defect, expect, kernel,
-                         str(t.get("description", "")))
+                         str(t.get("description", "")), strategies=strategies)
+
+
+COMBINING = ("path_nee", "bdpt")      # methods with MIS over strategies
+
+
+def check_options(method: str, mis: Any, depth: Any, strategies: Any, at) -> tuple[str, tuple[tuple[int, int], ...]]:
+    """The MIS heuristic and bdpt strategies of a method, checked (at(name) says where): for
+    case files and the render command alike."""
+    if isinstance(depth, bool) or not isinstance(depth, int) or not (depth == -1 or 1 <= depth <= 4096):
+        raise CaseError(at("max_depth"), f"must be -1 (unbounded) or a depth in [1, 4096], got {depth!r}")
+    if method == "bdpt" and not 1 <= depth <= BDPT_MAX_DEPTH:
+        raise CaseError(at("max_depth"), f"method 'bdpt' needs a max_depth in [1, {BDPT_MAX_DEPTH}] (its subpaths "
+                        f"are stored per lane), got {depth!r}", "add max_depth = 5, say")
+    if mis is not None and method not in COMBINING:
+        raise CaseError(at("mis"), f"only methods {' and '.join(map(repr, COMBINING))} combine strategies "
+                        f"(method is {method!r})")
+    mis = "power" if mis is None else mis
+    if mis not in MIS:
+        raise CaseError(at("mis"), f"unknown MIS heuristic {mis!r}", f"use one of {', '.join(MIS)}")
+    if strategies is None:
+        if method == "bdpt" and mis == "none":
+            raise CaseError(at("mis"), "bdpt without MIS weights counts every path once per strategy",
+                            "use 'balance' or 'power', or give strategies = [[s, t], ...] to score alone")
+        return mis, ()
+    if method != "bdpt":
+        raise CaseError(at("strategies"), f"only method 'bdpt' has strategies (method is {method!r})")
+    ok = isinstance(strategies, list) and strategies and all(
+        isinstance(x, list) and len(x) == 2 and all(isinstance(v, int) and not isinstance(v, bool) for v in x)
+        for x in strategies)
+    if not ok:
+        raise CaseError(at("strategies"), f"must be a list of [s, t] pairs of whole numbers, got {strategies!r}",
+                        "e.g. strategies = [[0, 3], [1, 2]]")
+    for s_, t_ in strategies:
+        if s_ < 0 or t_ < 1 or s_ + t_ < 2 or s_ + t_ - 1 > depth:
+            raise CaseError(at("strategies"), f"[{s_}, {t_}] is no strategy of paths up to max_depth {depth}",
+                            "s >= 0 light vertices, t >= 1 camera vertices, 1 <= s + t - 1 <= max_depth segments")
+    return mis, tuple(sorted({(a, b) for a, b in strategies}))

@@ -8,11 +8,10 @@ from typing import Any
 from ..errors import CaseError
 from ..kernels import Device
 from ..atomic import write_atomic
-from .cases import MAX_SPP, TransportCase
-from .images import ImageMoments
+from .cases import COMBINING, MAX_SPP, TransportCase, check_options
 from .imageio import write_exr, write_png
 from .kernel import render_sums
-from .scene import MIS, resolve_scene
+from .scene import resolve_scene
 
 
 def render(scene_name: str, *, method: str, mis: str, spp: int, seed: int, max_depth: int,
@@ -20,12 +19,10 @@ def render(scene_name: str, *, method: str, mis: str, spp: int, seed: int, max_d
            generic: bool = False, progress=None) -> dict[str, Any]:
     scene = resolve_scene(scene_name)
     scene.check_method(method, f"{scene.where}: --method")
-    if mis not in MIS:
-        raise CaseError("--mis", f"unknown heuristic {mis!r}", f"use one of {', '.join(MIS)}")
+    mis, _ = check_options(method, mis if method in COMBINING else None, max_depth, None,
+                           lambda name: "--" + name.replace("_", "-"))
     if not 1 <= spp <= MAX_SPP:
         raise CaseError("--spp", f"must be in [1, {MAX_SPP}], got {spp}")
-    if not (max_depth == -1 or max_depth >= 1):
-        raise CaseError("--max-depth", f"must be -1 (unbounded) or at least 1, got {max_depth}")
     case = TransportCase(f"render-{scene.name}", scene.where, scene, method, mis, spp, max_depth,
                          kernel="generic" if generic else "specialised")
     device = device or Device()

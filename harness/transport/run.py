@@ -50,9 +50,28 @@ class TransportRun:
 
 
 def case_truth(case: TransportCase) -> TransportTruth:
+    """The case's expectation and, where max_depth truncates it, the untruncated solution.
+    Strategies scored alone and unweighted estimate the paths of their lengths exactly:
+    Σ over (s, t) of T(s + t − 1) − T(s + t − 2), T(k) the truth truncated at k segments."""
+    scene = case.scene
+    if case.strategies:
+        if case.spec.mis != "none":
+            return TransportTruth(None)           # a weighted part of BDPT: no closed form
+        parts = [(image_truth(scene, s + t - 1), image_truth(scene, s + t - 2) if s + t > 2 else None)
+                 for s, t in case.strategies]
+        if any(a is None or (s + t > 2 and b is None) for (a, b), (s, t) in zip(parts, case.strategies)):
+            return TransportTruth(None)
+        mean = sum(a.mean - (b.mean if b is not None else 0.0) for a, b in parts)
+        error = sum(a.error + (b.error if b is not None else 0.0) for a, b in parts)
+        names = ", ".join(f"({s}, {t})" for s, t in case.strategies)
+        return TransportTruth(ImageTruth(mean, error, parts[0][0].source,
+                                         f"paths of strategies {names} alone: Σ T(s+t−1) − T(s+t−2)"))
     if case.max_depth < 0:
-        return TransportTruth(image_truth(case.scene))
-    return TransportTruth(image_truth(case.scene, case.max_depth), image_truth(case.scene))
+        return TransportTruth(image_truth(scene))
+    truncated, solution = image_truth(scene, case.max_depth), image_truth(scene)
+    if truncated is not None and solution is not None and np.array_equal(truncated.mean, solution.mean):
+        solution = None                           # no path longer than max_depth carries light
+    return TransportTruth(truncated, solution)
 
 
 def image_truth(scene: Scene, max_depth: int = -1, cache_dir: Path | None = CACHE_DIR):

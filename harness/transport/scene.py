@@ -27,7 +27,7 @@ SCENES_DIR = Path(__file__).parent / "scenes"
 
 SHAPES = ("rectangle", "disk", "cube", "sphere", "triangles")
 BSDFS = ("diffuse", "mirror", "dielectric")
-METHODS = ("path", "path_nee", "light")
+METHODS = ("path", "path_nee", "light", "bdpt")
 MIS = ("none", "balance", "power")
 MAX_PIXELS = 4096
 
