@@ -65,14 +65,15 @@ def test_same_seed_same_bytes_whatever_the_split(device, furnace):
     assert not np.array_equal(a.s1, d.s1)
 
 
-def test_light_tracing_same_bytes_whatever_the_work_group(device, furnace):
+@pytest.mark.parametrize("method", ["light", "bdpt"])
+def test_splatting_same_bytes_whatever_the_work_group(device, furnace, method):
     """Splatting is reproducible: each batch image has one writer, adding in a fixed order."""
-    t = TransportSpec("light", "none")
+    t = TransportSpec(method, "power" if method == "bdpt" else "none", 3 if method == "bdpt" else -1)
     a = render_sums(device, furnace, t, 8, 5, 11, local_size=8)
     for ls in (1, 16):
         b = render_sums(device, furnace, t, 8, 5, 11, local_size=ls)
         assert np.array_equal(a.batches, b.batches) and a.segments == b.segments
-    assert a.batches.shape == (64, 48, 48, 3) and a.paths == 8 * 48 * 48
+    assert a.batches.shape == (64, 48, 48, 3) and a.paths == 64 * 48 * 48      # spp rounds up to whole batches
     assert not np.array_equal(a.s1, render_sums(device, furnace, t, 8, 6, 11).s1)
 
 
