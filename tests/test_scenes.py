@@ -1,5 +1,6 @@
 """Scene files: the built-in scenes load, transforms compose as Mitsuba's do, and every kind of
 bad scene gets exit code 2 and one line naming the file, the shape or field, and the fix."""
+import re
 import math
 import subprocess
 import sys
@@ -39,7 +40,8 @@ def test_builtin_scenes_load_with_features():
     for name, path in scenes.items():
         s = load_scene(path)
         assert s.features() and s.methods(), name
-    assert load_scene(scenes["point-in-sphere"]).methods() == ("path_nee",)
+    assert load_scene(scenes["point-in-sphere"]).methods() == ("path_nee", "light", "bdpt")
+    assert load_scene(scenes["glass-furnace"]).methods() == ("path", "path_nee", "bdpt")
 
 
 def test_transform_list_composes_like_mitsuba():
@@ -134,3 +136,20 @@ def test_agreement_across_scenes_is_refused(tmp_path):
                      'agrees_with = "a"\n')
     r = subprocess.run([sys.executable, "-m", "harness", "run", str(cases)], capture_output=True, text=True)
     assert r.returncode == EXIT_BAD_INPUT and "renders another scene" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("fields, where, words", [
+    ({"method": "bdpt"}, "max_depth", "needs a max_depth in [1, 8]"),
+    ({"method": "bdpt", "max_depth": 9}, "max_depth", "needs a max_depth in [1, 8]"),
+    ({"method": "bdpt", "max_depth": 3, "mis": "none"}, "mis", "counts every path once per strategy"),
+    ({"method": "bdpt", "max_depth": 3, "strategies": [[2, 3]]}, "strategies", "no strategy of paths up to"),
+    ({"method": "bdpt", "max_depth": 3, "strategies": [[0, 0]]}, "strategies", "no strategy"),
+    ({"method": "bdpt", "max_depth": 3, "strategies": [1, 2]}, "strategies", "list of [s, t] pairs"),
+    ({"method": "path_nee", "strategies": [[1, 1]]}, "strategies", "only method 'bdpt' has strategies"),
+    ({"method": "light", "mis": "power"}, "mis", "combine strategies"),
+])
+def test_bad_transport_options_are_refused_with_the_field(fields, where, words):
+    from harness.transport.cases import transport_case
+    with pytest.raises(CaseError, match=re.escape(words)) as e:
+        transport_case({"id": "x", "estimator": "transport", "scene": "furnace", **fields}, "c.toml: case 'x'", None)
+    assert f"field '{where}'" in str(e.value)

@@ -147,28 +147,32 @@ class Scene:
         return tuple(sorted(f))
 
     def methods(self) -> tuple[str, ...]:
-        """The methods whose estimate is not identically zero where light is: `path` finds
-        emitters only by hitting them, so it cannot see point lights."""
-        return METHODS if self.area_lights else tuple(m for m in METHODS if m != "path")
+        """The methods whose estimate is not identically zero where light is, nor missing light
+        the camera gets: `path` finds emitters only by hitting them, so it cannot see point
+        lights; `light` reaches the camera only from non-delta vertices."""
+        return tuple(m for m in METHODS if not (m == "path" and not self.area_lights)
+                     and not (m == "light" and self.delta_seen()))
+
+    def delta_seen(self) -> tuple[str, ...]:
+        """The delta-BSDF shapes the camera sees directly (light tracing cannot render them)."""
+        from .truth import seen_by_camera      # truth imports scene: not at import time
+        return tuple(sorted({self.shapes[i].where.split(": ")[-1] for i in seen_by_camera(self)
+                             if self.shapes[i].bsdf.delta}))
 
     def check_method(self, method: str, where: str) -> None:
         if method not in METHODS:
             hint = difflib.get_close_matches(str(method), METHODS, n=1)
             raise CaseError(where, f"unknown method {method!r}",
                             f"did you mean {hint[0]!r}?" if hint else f"use one of {', '.join(METHODS)}")
-        if method not in self.methods():
+        if method == "path" and not self.area_lights:
             raise CaseError(where, f"method {method!r} cannot see the lights of scene {self.name!r} (only point "
                             "lights: BSDF sampling never hits them, so it estimates zero)",
                             "use method = \"path_nee\", or give the scene an area emitter")
-        if method == "light":
-            from .truth import seen_by_camera      # truth imports scene: not at import time
-            delta = sorted({self.shapes[i].where.split(": ")[-1] for i in seen_by_camera(self)
-                            if self.shapes[i].bsdf.delta})
-            if delta:
-                raise CaseError(where, f"method 'light' cannot render scene {self.name!r}: the camera sees "
-                                f"the delta surface(s) {', '.join(delta)} directly, and light paths "
-                                "reach the camera only through non-delta vertices (Veach's t = 1)",
-                                "use method = \"path_nee\" (or move the camera)")
+        if method == "light" and self.delta_seen():
+            raise CaseError(where, f"method 'light' cannot render scene {self.name!r}: the camera sees "
+                            f"the delta surface(s) {', '.join(self.delta_seen())} directly, and light paths "
+                            "reach the camera only through non-delta vertices (Veach's t = 1)",
+                            "use method = \"path_nee\" or \"bdpt\" (or move the camera)")
 
 
 def builtin_scenes() -> dict[str, Path]:

@@ -31,6 +31,7 @@ methods):
 """
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -124,7 +125,8 @@ def cast(prims: list[Primitive], o: np.ndarray, d: np.ndarray) -> Hit:
     return Hit(t, which, p, n)
 
 
-def seen_by_camera(scene: Scene, per_side: int = 4) -> set[int]:
+@functools.lru_cache(maxsize=64)
+def seen_by_camera(scene: Scene, per_side: int = 4) -> frozenset[int]:
     """Indices of the shapes the camera sees directly, by rays through a per_side² grid in
     every pixel (a shape thinner than a grid step can be missed)."""
     cam = scene.camera
@@ -135,7 +137,7 @@ def seen_by_camera(scene: Scene, per_side: int = 4) -> set[int]:
     o, d = cam.rays(X.ravel(), Y.ravel())
     prims = primitives(scene)
     hit = cast(prims, np.ascontiguousarray(o), d)
-    return {prims[i].shape for i in np.unique(hit.prim) if i >= 0}
+    return frozenset(prims[i].shape for i in np.unique(hit.prim) if i >= 0)
 
 
 # --- 1 and 2: closed forms -------------------------------------------------------------------
