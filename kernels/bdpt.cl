@@ -24,7 +24,10 @@
  * the light side at vertex k (k = 0: words 0 the light, 1, 2 the point on it, 3 the emitted
  * direction's first number; k >= 1 as the camera's).
  *
- * Knobs (-D): MAX_DEPTH, MIS, STRATEGY_ON, DEFECT, the HAS_* features, SCENE_IN_BUFFER.
+ * With STRATEGY_IMAGES each strategy's weighted contribution also goes to an image of its own
+ * (Veach's triangle of images: which strategy carries which light).
+ *
+ * Knobs (-D): MAX_DEPTH, MIS, STRATEGY_ON, STRATEGY_IMAGES, DEFECT, the HAS_* features, SCENE_IN_BUFFER.
  */
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 
@@ -43,6 +46,12 @@
 #ifndef STRATEGY_ON
 #define STRATEGY_ON(s, t) 1         /* the host writes the chosen set as a macro of (s, t) */
 #endif
+#ifndef STRATEGY_IMAGES
+#define STRATEGY_IMAGES 0           /* 1: also each strategy's weighted image, after the total */
+#endif
+/* strategy (s, t) of a path of k = s + t - 1 segments: its image's index, k by k, s by s */
+#define STRATEGY_INDEX(s, t) (((s) + (t) - 2) * ((s) + (t) + 1) / 2 + (s))
+#define SLOTS (1 + STRATEGY_IMAGES * (MAX_DEPTH * (MAX_DEPTH + 3) / 2))
 
 #include "transport_scene.h"
 
@@ -209,9 +218,9 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
                           __global double *images, __global double *stats SCENE_PARAM) {
   const uint batch = get_global_id(0);
   if (batch >= n_batches) return;
-  __global double *img = images + (size_t)batch * (3 * WIDTH * HEIGHT);
-  const uint k0 = (uint)seed, k1 = (uint)(seed >> 32);
   const uint n_pix = WIDTH * HEIGHT;
+  __global double *img = images + (size_t)batch * (SLOTS * 3 * n_pix);
+  const uint k0 = (uint)seed, k1 = (uint)(seed >> 32);
   const float3 cam = CAM_ORIGIN;
   uintv bad = (uintv)(0), segments = (uintv)(0);
   vertex z[NV], y[NV];
@@ -309,7 +318,12 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       fv zr1 = ia / (float)N_LIGHTS_;
       fv zr2 = t >= 3 ? to_area(diffuse_pdf(ev, z[t - 2].p), e.p, z[t - 2].p, z[t - 2].n) : (fv)(0.0f);
       fv wt = mis_weight(y, z, 0, t, zr1, zr2, (fv)(0.0f), (fv)(0.0f));
-      L = add3(L, sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(e.beta, Le_e), wt), on));
+      v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(e.beta, Le_e), wt), on);
+      L = add3(L, c);
+#if STRATEGY_IMAGES
+      splat(img + (size_t)(1 + STRATEGY_INDEX(0, t)) * 3 * n_pix, select((intv)(-1), pixel, on), scale3(c, (float)n_pix),
+            &bad);
+#endif
     }
 #endif
     /* s >= 1, t >= 2: connect light vertex y[s-1] and camera vertex z[t-1] */
@@ -338,8 +352,12 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         fv yr1 = pb * ca / d2;
         fv yr2 = s >= 2 ? to_area(diffuse_pdf(a, y[s - 2].p), a.p, y[s - 2].p, y[s - 2].n) : (fv)(0.0f);
         fv wt = mis_weight(y, z, s, t, zr1, zr2, yr1, yr2);
-        v3 c = scale3(mul3(mul3(a.beta, ra), mul3(rb, b.beta)), fa * fb * G * wt);
-        L = add3(L, sel3(splat3(0.0f, 0.0f, 0.0f), c, on));
+        v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(mul3(a.beta, ra), mul3(rb, b.beta)), fa * fb * G * wt), on);
+        L = add3(L, c);
+#if STRATEGY_IMAGES
+        splat(img + (size_t)(1 + STRATEGY_INDEX(s, t)) * 3 * n_pix, select((intv)(-1), pixel, on),
+              scale3(c, (float)n_pix), &bad);
+#endif
       }
     /* camera contributions: this sample's pixel; the host divides by the batch's samples, of
      * which each pixel has 1 / n_pix */
@@ -363,6 +381,9 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       fv yr2 = s >= 2 ? to_area(diffuse_pdf(a, y[s - 2].p), a.p, y[s - 2].p, y[s - 2].n) : (fv)(0.0f);
       fv wt = mis_weight(y, z, s, 1, (fv)(0.0f), (fv)(0.0f), yr1, yr2);
       splat(img, pix, scale3(mul3(a.beta, ra), fa * cx * g * wt), &bad);
+#if STRATEGY_IMAGES
+      splat(img + (size_t)(1 + STRATEGY_INDEX(s, 1)) * 3 * n_pix, pix, scale3(mul3(a.beta, ra), fa * cx * g * wt), &bad);
+#endif
     }
   }
   __global double *st = stats + (size_t)batch * STAT_WORDS;

@@ -158,3 +158,15 @@ def test_agreement_checks_catch_a_broken_render(tmp_path):
     twin = next(c for c in json.loads((tmp_path / "a.json").read_text())["cases"] if c["id"] == "twin")
     failed = {k["name"] for k in twin["checks"] if k["outcome"] == "fail"}
     assert {"agreement", "agreement_image"} <= failed, twin["checks"]
+
+
+def test_bdpt_strategy_images_partition_the_render(device):
+    """Each strategy's weighted image, as the report shows them, adds up to the render itself:
+    every contribution goes to exactly one strategy's picture."""
+    from harness.transport.kernel import _splat, strategies_of
+    s = resolve_scene("box-furnace")
+    t = TransportSpec("bdpt", "power", 3, strategy_images=True)
+    images, *_ = _splat(device, s, t, 8, 1, 2, "", None, 1, 1, 1 + len(strategies_of(3)))
+    assert len(strategies_of(3)) == 9 and images.shape[1] == 10
+    assert np.allclose(images[0, 0], images[0, 1:].sum(axis=0), rtol=1e-5, atol=1e-9)
+    assert all(images[0, i].mean() > 0 for i in range(1, 10))       # every strategy carries light here

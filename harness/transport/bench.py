@@ -18,7 +18,7 @@ ROUNDS = {True: 1, False: 3}
 def _timed(device, scene, spec: TransportSpec, spp: int, seed: int, reference: ImageMoments | None = None) -> dict:
     s = render_sums(device, scene, spec, spp, seed, 1)
     m = s.moments()
-    out = {"seconds": s.seconds, "paths_per_second": s.paths_per_second, "pixel_variance": m.sample_variance,
+    out = {"seconds": s.seconds, "paths_per_second": s.paths_per_second, "pixel_variance": s.variance_per_spp(m),
            "seconds_per_spp": s.seconds / spp, "segments_per_path": s.segments / max(1, int(s.n.sum()))}
     if reference is not None:
         out["mse"] = mse_against(m.mean, reference)

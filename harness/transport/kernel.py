@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -90,6 +90,7 @@ class TransportSpec:
     defect: str = ""
     generic: bool = False
     strategies: tuple[tuple[int, int], ...] = ()     # bdpt: score only these (s, t); () for all
+    strategy_images: bool = False                    # bdpt: each strategy's weighted image too
 
 
 def compiled_features(scene: Scene, t: TransportSpec) -> tuple[str, ...]:
@@ -120,6 +121,7 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
     d = {"LANES": str(LANES), "REAL_IS_DOUBLE": "0",
          "METHOD": str(METHOD_CODE[t.method]), "MIS": str(MIS_CODE[t.mis]), "MAX_DEPTH": str(t.max_depth),
          "DEFECT": str(DEFECTS[t.defect]), "SCENE_IN_BUFFER": "1" if t.generic else "0",
+         "STRATEGY_IMAGES": "1" if t.strategy_images else "0",
          **{f"HAS_{f.upper()}": "1" if f in feats else "0" for f in FEATURES}}
     entry = "splat_paths" if t.method in SPLATTING else "render"
     return KernelSpec("\n".join(lines) + "\n", tuple(d.items()), entry=entry, words=PIXEL_WORDS)
@@ -150,6 +152,16 @@ class RenderSums:
 
     def moments(self) -> ImageMoments:
         return ImageMoments.from_sums(self.s1, self.s2, self.s3, self.n, self.batches)
+
+    @property
+    def spp_done(self) -> float:
+        """Samples per pixel traced (a splatting render rounds spp up to whole batches)."""
+        return self.paths / self.n.size
+
+    def variance_per_spp(self, m: ImageMoments) -> float:
+        """σ² of one sample per pixel, averaged over pixels: a pixel mean's variance times its
+        samples (for a splatting render, the samples spread over the whole image)."""
+        return float(np.mean(m.sem2)) * self.spp_done
 
     @property
     def paths_per_second(self) -> float:
@@ -208,16 +220,46 @@ SPLAT_CHUNK = 2048              # paths per batch per launch: fixed, so the byte
 def render_splats(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, label: str = "",
                   progress=None, local_size: int = LOCAL_SIZE, batches: int = BATCHES) -> RenderSums:
     """A render whose paths add to any pixel (light tracing, BDPT): spp × pixels samples (spp
-    rounded up to whole batches) in `batches` independent batch images. Work-item b alone adds to image b, in a fixed order, so the
-    result depends on neither the work-group size nor the launches; the host sums the batches
-    in order."""
+    rounded up to whole batches) in `batches` independent batch images. Work-item b alone adds
+    to image b, in a fixed order, so the result depends on neither the work-group size nor the
+    launches; the host sums the batches in order."""
+    images, stats, seconds, per_batch = _splat(device, scene, t, spp, seed, key, label, progress, local_size,
+                                               batches, 1)
+    images = images[:, 0]
+    H, W = images.shape[1:3]
+    return RenderSums(images.sum(axis=0), (images ** 2).sum(axis=0), (images ** 3).sum(axis=0),
+                      np.full((H, W), batches), int(stats[:, 0].sum()), int(stats[:, 1].sum()),
+                      int(stats[:, 2].sum()), spp, seconds, compiled_features(scene, t), per_batch * batches,
+                      images)
+
+
+def strategies_of(max_depth: int) -> list[tuple[int, int]]:
+    """BDPT's strategies (s, t) of paths up to max_depth segments, in the kernel's image order."""
+    return [(s, k + 1 - s) for k in range(1, max_depth + 1) for s in range(k + 1)]
+
+
+def strategy_images(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int,
+                    label: str = "") -> dict[tuple[int, int], np.ndarray]:
+    """Each BDPT strategy's MIS-weighted image, (H, W, 3) per (s, t): what each carries, for the
+    report. One batch: these are pictures, not tested."""
+    strategies = strategies_of(t.max_depth)
+    images, _, _, per_batch = _splat(device, scene, replace(t, strategy_images=True), spp, seed, key, label, None,
+                                     1, 1, 1 + len(strategies))
+    return {st: images[0, 1 + i] for i, st in enumerate(strategies)}
+
+
+def _splat(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, label: str, progress,
+           local_size: int, batches: int, slots: int):
+    """Launch a splatting kernel over `batches` work-items, each adding to its own `slots`
+    images; returns the images (batches, slots, H, W, 3) divided by the samples of a batch,
+    the per-batch counts, the seconds, and the samples per batch."""
     cl = device.cl
     prg = device.build(kernel_spec(scene, t), label or scene.where)
     kernel = cl.Kernel(prg, "splat_paths")
     W, H = scene.camera.width, scene.camera.height
     per_batch = W * H * math.ceil(spp / batches)     # every batch covers every pixel alike
     mf = cl.mem_flags
-    images = np.zeros((batches, H, W, 3))
+    images = np.zeros((batches, slots, H, W, 3))
     stats = np.zeros((batches, 3))
     ibuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=images)
     sbuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=stats)
@@ -239,7 +281,4 @@ def render_splats(device, scene: Scene, t: TransportSpec, spp: int, seed: int, k
     cl.enqueue_copy(device.queue, stats, sbuf, is_blocking=True)
     seconds = time.perf_counter() - t0
     images /= per_batch
-    return RenderSums(images.sum(axis=0), (images ** 2).sum(axis=0), (images ** 3).sum(axis=0),
-                      np.full((H, W), batches), int(stats[:, 0].sum()), int(stats[:, 1].sum()),
-                      int(stats[:, 2].sum()), spp, seconds, compiled_features(scene, t), per_batch * batches,
-                      images)
+    return images, stats, seconds, per_batch

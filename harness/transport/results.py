@@ -46,9 +46,15 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
                       # raw block p-values in 20 bins (blocks with zero variance equal their reference)
                       "p_histogram": np.histogram(t.p[t.block_se > 0], bins=20, range=(0, 1))[0].tolist(),
                       "z_map": data_uri(png_bytes(z_map(t.z, t.side), scale))})
-    var = mo.sample_variance
+    var = s.variance_per_spp(mo)
     rmse = float(np.sqrt(np.mean((mo.mean - r.truth.mean) ** 2))) if r.truth is not None else None
-    sec_per_spp = s.seconds / s.spp if s.spp else math.nan
+    sec_per_spp = s.seconds / s.spp_done
+    strategies = []
+    if r.strategy_images:
+        total = sum(float(np.mean(im)) for im in r.strategy_images.values())
+        for (a, b), im in r.strategy_images.items():
+            strategies.append({"s": a, "t": b, "k": a + b - 1, "share": _num(float(np.mean(im)) / total if total else 0),
+                               "image": data_uri(png_bytes(srgb(im, exposure), scale))})
     return {
         "id": c.id, "estimator": "transport", "family": "transport", "description": c.description,
         "defect": c.defect or None, "expect": c.expect or None, "precision": c.precision,
@@ -72,5 +78,5 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
         "expected_mean": _num(float(np.mean(ref))), "plot_min_trials": 1,
         "efficiency": _num(1.0 / (var * sec_per_spp) if var > 0 and sec_per_spp > 0 else math.inf),
         **({"convergence": {"blocks": {"trials": [s.spp], "rmse": [_num(rmse)]}}} if rmse is not None else {}),
-        "tests": tests, "images": images,
+        "tests": tests, "images": images, "strategies": strategies,
     }

@@ -13,7 +13,7 @@ from ..atomic import replace_atomic
 from ..kernels import CACHE_DIR
 from .cases import TransportCase
 from .images import ImageMoments
-from .kernel import RenderSums, render_sums
+from .kernel import RenderSums, render_sums, strategy_images
 from .scene import Scene
 from .truth import ImageTruth
 
@@ -31,6 +31,7 @@ class TransportRun:
     sums: RenderSums
     moments: ImageMoments
     truths: TransportTruth
+    strategy_images: dict | None = None    # bdpt: each strategy's weighted image, (s, t) -> (H, W, 3)
 
     @property
     def truth(self) -> ImageTruth | None:
@@ -55,17 +56,23 @@ def case_truth(case: TransportCase) -> TransportTruth:
     Σ over (s, t) of T(s + t − 1) − T(s + t − 2), T(k) the truth truncated at k segments."""
     scene = case.scene
     if case.strategies:
+        lengths = [s + t - 1 for s, t in case.strategies]
         if case.spec.mis != "none":
-            return TransportTruth(None)           # a weighted part of BDPT: no closed form
-        parts = [(image_truth(scene, s + t - 1), image_truth(scene, s + t - 2) if s + t > 2 else None)
-                 for s, t in case.strategies]
-        if any(a is None or (s + t > 2 and b is None) for (a, b), (s, t) in zip(parts, case.strategies)):
+            # weighted: only whole rows have a closed form, since a path's weights sum to 1 over
+            # the k + 1 strategies of its length k
+            if any(sum(1 for x in lengths if x == k) != k + 1 for k in set(lengths)):
+                return TransportTruth(None)
+            lengths = sorted(set(lengths))
+        parts = [(image_truth(scene, k), image_truth(scene, k - 1) if k > 1 else None) for k in lengths]
+        if any(a is None or (k > 1 and b is None) for (a, b), k in zip(parts, lengths)):
             return TransportTruth(None)
         mean = sum(a.mean - (b.mean if b is not None else 0.0) for a, b in parts)
         error = sum(a.error + (b.error if b is not None else 0.0) for a, b in parts)
         names = ", ".join(f"({s}, {t})" for s, t in case.strategies)
+        how = "weighted, whole rows" if case.spec.mis != "none" else "alone"
         return TransportTruth(ImageTruth(mean, error, parts[0][0].source,
-                                         f"paths of strategies {names} alone: Σ T(s+t−1) − T(s+t−2)"))
+                                         f"paths of strategies {names} ({how}): Σ T(k) − T(k − 1) over their "
+                                         "lengths k = s + t − 1"))
     if case.max_depth < 0:
         return TransportTruth(image_truth(scene))
     truncated, solution = image_truth(scene, case.max_depth), image_truth(scene)
@@ -114,4 +121,13 @@ def run_transport_case(device, case: TransportCase, seed: int, spp: int | None =
     """Render the case; its truth derived (cached) unless given."""
     sums = render_sums(device, case.scene, case.spec, spp or case.spp, seed, case.key, case.where, progress)
     m = sums.moments()
-    return TransportRun(case, sums, m, truth or case_truth(case))
+    pictures = None
+    if case.method == "bdpt" and not case.strategies:
+        # one work-item renders these, so keep them to about a million samples
+        n_pix = case.scene.camera.width * case.scene.camera.height
+        pictures = strategy_images(device, case.scene, case.spec, max(1, min(case.spp, STRATEGY_SAMPLES // n_pix)),
+                                   seed, case.key ^ 0x5EED, case.where)
+    return TransportRun(case, sums, m, truth or case_truth(case), pictures)
+
+
+STRATEGY_SAMPLES = 1 << 20      # per bdpt case's strategy pictures
