@@ -33,7 +33,11 @@ def test_bench_quick_writes_ratios(tmp_path):
     assert {r["scene"] for r in tr["specialisation"]} == set(builtin_scenes())
     assert all(r["ratio"] > 0 for r in tr["specialisation"]) and "Light transport" in page
     if tr["mitsuba"] is not None:
-        assert "scalar_rgb" in tr["mitsuba"]["mitsuba"] and all(r["time_to_equal_rmse"] > 0 for r in tr["mitsuba"]["ratios"])
+        assert set(tr["mitsuba"]) == {"cornell-box", "caustic"}
+        for mb in tr["mitsuba"].values():
+            assert {(r["ours"], r["integrator"]) for r in mb["ratios"] if r["mitsuba"] == "scalar_rgb"} == \
+                {("path", "path"), ("path_nee", "path"), ("light", "ptracer"), ("bdpt", "path")}
+            assert all(r["time_to_equal_rmse"] > 0 for r in mb["ratios"])
 
 
 @pytest.fixture(scope="module")

@@ -148,3 +148,34 @@ def test_our_renders_agree_with_mitsuba_block_by_block(device, cornell_reference
         assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
     else:
         assert t.p_value < 1e-6, t.summary()
+
+
+@pytest.fixture(scope="module")
+def cornell_ptracer_reference():
+    """Mitsuba's light tracer (ptracer) on cornell-box, paths of at most 5 segments: 8
+    independent renders of 16 spp, box filter."""
+    scene = resolve_scene("cornell-box")
+    mean, sem2 = mitsuba_ref.reference(scene, spp=16, renders=8, seed0=200, max_depth=5, integrator="ptracer")
+    return scene, mean, sem2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method, spp, max_depth, agrees", [
+    ("light", 128, 5, True), ("bdpt", 64, 5, True),
+    ("light", 128, 3, False),         # 3 segments against Mitsuba's 5: the test must see the missing light
+], ids=["light", "bdpt", "light-max-depth-3-must-fail"])
+def test_light_tracing_and_bdpt_agree_with_mitsuba_ptracer(device, cornell_ptracer_reference, method, spp, max_depth,
+                                                           agrees):
+    """Mitsuba's ptracer as the independent reference for splatting renders: the camera's
+    importance, the film's pixel footprint and max_depth's count of segments all as Mitsuba's."""
+    from harness.transport.images import ImageMoments, block_side, compare_renders
+    from harness.transport.kernel import TransportSpec, render_sums
+    scene, mean, sem2 = cornell_ptracer_reference
+    s = render_sums(device, scene, TransportSpec(method, "power" if method == "bdpt" else "none", max_depth), spp, 7, 1)
+    ours = s.moments()
+    theirs = ImageMoments(mean, sem2, np.full_like(mean, np.nan), np.full(mean.shape[:2], 8))
+    t = compare_renders(ours, theirs, "mitsuba ptracer", 1e-6, side=block_side(ours))
+    if agrees:
+        assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
+    else:
+        assert t.p_value < 1e-6, t.summary()

@@ -1,7 +1,8 @@
 """Transport in the benchmark: each built-in scene with its specialised kernel against the
-generic one (every feature on, the scene from a buffer), and cornell-box against Mitsuba 3's
-path tracer on the same machine in the same run: camera paths per second, and the time each
-needs for equal RMSE. Rounds alternate between the contenders, each keeps its best."""
+generic one (every feature on, the scene from a buffer), and cornell-box and caustic by each of
+our methods against Mitsuba 3's integrator for it (path, ptracer) on the same machine in the
+same run: samples per second, and the time each needs for equal RMSE. Rounds alternate
+between the contenders, each keeps its best."""
 from __future__ import annotations
 
 import math
@@ -19,7 +20,7 @@ def _timed(device, scene, spec: TransportSpec, spp: int, seed: int, reference: I
     s = render_sums(device, scene, spec, spp, seed, 1)
     m = s.moments()
     out = {"seconds": s.seconds, "paths_per_second": s.paths_per_second, "pixel_variance": s.variance_per_spp(m),
-           "seconds_per_spp": s.seconds / spp, "segments_per_path": s.segments / max(1, int(s.n.sum()))}
+           "seconds_per_spp": s.seconds / s.spp_done, "segments_per_path": s.segments / max(1, s.paths)}
     if reference is not None:
         out["mse"] = mse_against(m.mean, reference)
     return out
@@ -44,9 +45,11 @@ def specialisation(device, quick: bool) -> list[dict]:
         spp = max(2, (1 << (18 if quick else 21)) // pixels)
         for method in scene.methods():
             runs: dict[bool, list[dict]] = {False: [], True: []}
+            depth = 5 if method == "bdpt" else -1
             for r in range(ROUNDS[quick]):
                 for generic in (False, True):
-                    runs[generic].append(_timed(device, scene, TransportSpec(method, "power", generic=generic), spp, r))
+                    runs[generic].append(_timed(device, scene, TransportSpec(method, "power", depth, generic=generic),
+                                                spp, r))
             s, g = _best(runs[False]), _best(runs[True])
             rows.append({"scene": name, "method": method, "spp": spp, "features": list(scene.features()),
                          "specialised": s["paths_per_second"], "generic": g["paths_per_second"],
@@ -56,52 +59,75 @@ def specialisation(device, quick: bool) -> list[dict]:
     return rows
 
 
-def against_mitsuba(device, quick: bool) -> dict:
-    """cornell-box at 256×256: our path and path_nee against Mitsuba's path integrator (box
-    filter, unbounded depth), scalar_rgb and llvm_ad_rgb where each runs. Time to equal RMSE two
-    ways: from per-pixel variances, σ²·(seconds per spp); and measured, MSE · seconds at equal
-    spp, the MSE against a high-spp reference less the reference's own noise."""
+# (our method, its max_depth, Mitsuba's integrator): Mitsuba 3 has no BDPT, so ours meets its path
+# tracer at the same depth
+PAIRS = [("path", -1, "path"), ("path_nee", -1, "path"), ("light", -1, "ptracer"), ("bdpt", 8, "path")]
+BENCH_SCENES = {"cornell-box": "path_nee", "caustic": "light"}     # scene: the method of its reference
+
+
+def against_mitsuba(device, quick: bool, scene_name: str = "cornell-box") -> dict:
+    """A scene rendered by each of our methods against Mitsuba 3's integrator for it (PAIRS),
+    scalar_rgb and llvm_ad_rgb where each runs: samples per second, and the time each needs for
+    equal RMSE two ways: from per-pixel variances, σ²·(seconds per spp); and measured, MSE ·
+    seconds at equal spp, the MSE against a high-spp reference (our most efficient unbounded
+    method there) less the reference's own noise. A depth-limited method's measured MSE would
+    include its truncation, so it has the first only."""
     import tempfile
     from pathlib import Path
     from . import mitsuba_ref
-    scene = resolve_scene("cornell-box")
+    scene = resolve_scene(scene_name)
     spp, ref_spp = (16, 256) if quick else (64, 2048)
-    # a high-spp reference (our path_nee; the agreement tests show it unbiased against Mitsuba's)
-    r = render_sums(device, scene, TransportSpec("path_nee", "power"), ref_spp, 999, 2)
+    ref_method = BENCH_SCENES[scene_name]
+    r = render_sums(device, scene, TransportSpec(ref_method, "power"), ref_spp, 999, 2)
     reference = r.moments()
-    ours: dict[str, list[dict]] = {"path": [], "path_nee": []}
-    theirs: dict[str, list[dict]] = {}
+    ours: dict[str, list[dict]] = {m: [] for m, _, _ in PAIRS}
+    theirs: dict[tuple[str, str, int], list[dict]] = {}
     variants = ["scalar_rgb"] + ([mitsuba_ref.LLVM_VARIANT] if mitsuba_ref.llvm_variant_available() else [])
+    wanted = sorted({(integ, depth) for _, depth, integ in PAIRS})
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(ROUNDS[quick]):
-            for method in ours:
-                ours[method].append(_timed(device, scene, TransportSpec(method, "power"), spp, k, reference))
+            for method, depth, _ in PAIRS:
+                ours[method].append(_timed(device, scene, TransportSpec(method, "power", depth), spp, k,
+                                           reference if depth < 0 else None))
             for v in variants:
-                path = str(Path(tmp) / f"{v}-{k}.npy")
-                m = mitsuba_ref.throughput_in_subprocess("cornell-box", spp, v, image_path=path)
-                if m is not None:
-                    m["mse"] = mse_against(np.load(path), reference)
-                    theirs.setdefault(v, []).append(m)
-    out = {"scene": "cornell-box", "spp": spp, "reference_spp": ref_spp,
+                for integ, depth in wanted:
+                    path = str(Path(tmp) / f"{v}-{integ}-{depth}-{k}.npy")
+                    m = mitsuba_ref.throughput_in_subprocess(scene_name, spp, v, image_path=path, integrator=integ,
+                                                             max_depth=depth)
+                    if m is not None:
+                        if depth < 0:
+                            m["mse"] = mse_against(np.load(path), reference)
+                        theirs.setdefault((v, integ, depth), []).append(m)
+    best_theirs = {key: _best(v) for key, v in theirs.items()}
+    out = {"scene": scene_name, "spp": spp, "reference_spp": ref_spp, "reference_method": ref_method,
            "ours": {k: _best(v) for k, v in ours.items()},
-           "mitsuba": {k: _best(v) for k, v in theirs.items()}, "variants_tried": variants, "ratios": []}
-    for method, o in out["ours"].items():
-        for v, m in out["mitsuba"].items():
+           "mitsuba": {f"{v} {integ}" + (f" max_depth {d}" if d >= 0 else ""): m for (v, integ, d), m in best_theirs.items()},
+           "variants_tried": variants, "ratios": []}
+    for method, depth, integ in PAIRS:
+        o = out["ours"][method]
+        for v in variants:
+            m = best_theirs.get((v, integ, depth))
+            if m is None:
+                continue
             t_o = o["pixel_variance"] * o["seconds_per_spp"]
             t_m = m["pixel_variance"] * m["seconds_per_spp"]
-            # measured: at equal spp the error falls as 1/√t, so equal RMSE costs MSE · seconds
-            e_o, e_m = o["mse"] * o["seconds"], m["mse"] * m["seconds"]
-            out["ratios"].append({"ours": method, "mitsuba": v,
-                                  "paths_per_second": o["paths_per_second"] / m["paths_per_second"],
-                                  "time_to_equal_rmse": t_m / t_o if t_o > 0 else math.inf,
-                                  "time_to_equal_rmse_measured": e_m / e_o if e_o > 0 else math.inf,
-                                  "rmse_ours": math.sqrt(max(o["mse"], 0.0)), "rmse_mitsuba": math.sqrt(max(m["mse"], 0.0))})
-            q = out["ratios"][-1]
-            print(f"  cornell-box {method:9s} {o['paths_per_second'] / 1e6:5.2f} M paths/s against Mitsuba {v} "
-                  f"{m['paths_per_second'] / 1e6:5.2f}: {q['paths_per_second']:.2f}× paths/s, "
-                  f"{q['time_to_equal_rmse']:.2f}× faster to equal RMSE (variances), "
-                  f"{q['time_to_equal_rmse_measured']:.2f}× (RMSE {q['rmse_ours']:.4g} against {q['rmse_mitsuba']:.4g} "
-                  f"at {spp} spp, against {ref_spp} spp)", flush=True)
+            q = {"ours": method, "max_depth": depth, "mitsuba": v, "integrator": integ,
+                 "paths_per_second": o["paths_per_second"] / m["paths_per_second"],
+                 "time_to_equal_rmse": t_m / t_o if t_o > 0 else math.inf,
+                 "efficiency_ours": 1 / t_o if t_o > 0 else math.inf}
+            if depth < 0:
+                # measured: at equal spp the error falls as 1/√t, so equal RMSE costs MSE · seconds
+                e_o, e_m = o["mse"] * o["seconds"], m["mse"] * m["seconds"]
+                q |= {"time_to_equal_rmse_measured": e_m / e_o if e_o > 0 else math.inf,
+                      "rmse_ours": math.sqrt(max(o["mse"], 0.0)), "rmse_mitsuba": math.sqrt(max(m["mse"], 0.0))}
+            out["ratios"].append(q)
+            print(f"  {scene_name} {method:8s}{'' if depth < 0 else f' (depth {depth})'} "
+                  f"{o['paths_per_second'] / 1e6:5.2f} M samples/s against Mitsuba {v} {integ} "
+                  f"{m['paths_per_second'] / 1e6:5.2f}: {q['paths_per_second']:.2f}× samples/s, "
+                  f"{q['time_to_equal_rmse']:.2f}× faster to equal RMSE (variances)"
+                  + (f", {q['time_to_equal_rmse_measured']:.2f}× (RMSE {q['rmse_ours']:.4g} against "
+                     f"{q['rmse_mitsuba']:.4g} at {spp} spp, against {ref_spp} spp of {ref_method})" if depth < 0 else ""),
+                  flush=True)
     return out
 
 
@@ -114,6 +140,8 @@ def transport_bench(device, quick: bool) -> dict:
         print("transport: Mitsuba 3 is not installed (pip install mitsuba): no comparison with it")
         out["mitsuba"] = None
         return out
-    print("transport: cornell-box against Mitsuba 3")
-    out["mitsuba"] = against_mitsuba(device, quick)
+    out["mitsuba"] = {}
+    for name in BENCH_SCENES:
+        print(f"transport: {name}, each method against Mitsuba 3's")
+        out["mitsuba"][name] = against_mitsuba(device, quick, name)
     return out

@@ -75,7 +75,8 @@ def to_mitsuba(scene: Scene, spp: int, seed: int = 0, max_depth: int = -1, integ
     c = scene.camera
     d: dict = {
         "type": "scene",
-        "integrator": {"type": integrator, "max_depth": max_depth},
+        "integrator": {"type": integrator, "max_depth": max_depth,
+                       **({"hide_emitters": False} if integrator == "ptracer" else {})},
         "sensor": {
             "type": "perspective", "fov": c.fov, "fov_axis": "smaller",
             "to_world": T().look_at(origin=list(c.origin), target=list(c.target), up=list(c.up)),
@@ -101,27 +102,27 @@ def to_mitsuba(scene: Scene, spp: int, seed: int = 0, max_depth: int = -1, integ
     return d
 
 
-def _load(scene: Scene, spp: int, max_depth: int, variant: str, rfilter: str):
+def _load(scene: Scene, spp: int, max_depth: int, variant: str, rfilter: str, integrator: str = "path"):
     mi = _mitsuba(variant)
     # the sampler's own seed is mixed with mi.render's: leave it 0, so that render(scene, seed=s)
     # draws the same samples as mi.render(an equal Mitsuba scene, seed=s)
-    return mi, mi.load_dict(to_mitsuba(scene, spp, 0, max_depth, rfilter=rfilter))
+    return mi, mi.load_dict(to_mitsuba(scene, spp, 0, max_depth, integrator, rfilter=rfilter))
 
 
 def render(scene: Scene, spp: int, seed: int = 0, max_depth: int = -1, variant: str = "scalar_rgb",
-           rfilter: str = "box") -> np.ndarray:
+           rfilter: str = "box", integrator: str = "path") -> np.ndarray:
     """Linear RGB radiance, (height, width, 3) float64."""
-    mi, ms = _load(scene, spp, max_depth, variant, rfilter)
+    mi, ms = _load(scene, spp, max_depth, variant, rfilter, integrator)
     return np.array(mi.render(ms, spp=spp, seed=seed), dtype=np.float64)
 
 
 def reference(scene: Scene, spp: int, renders: int, seed0: int = 0, max_depth: int = -1,
-              variant: str = "scalar_rgb", rfilter: str = "box") -> tuple[np.ndarray, np.ndarray]:
+              variant: str = "scalar_rgb", rfilter: str = "box", integrator: str = "path") -> tuple[np.ndarray, np.ndarray]:
     """Per-pixel mean of `renders` independent renders (seeds seed0, seed0 + 1, ...) and the
     squared standard error of that mean, both (height, width, 3)."""
     if renders < 2:
         raise ValueError(f"renders must be >= 2 to estimate a standard error, got {renders}")
-    mi, ms = _load(scene, spp, max_depth, variant, rfilter)
+    mi, ms = _load(scene, spp, max_depth, variant, rfilter, integrator)
     imgs = np.stack([np.array(mi.render(ms, spp=spp, seed=seed0 + k), dtype=np.float64)
                      for k in range(renders)])
     return imgs.mean(axis=0), imgs.var(axis=0, ddof=1) / renders
@@ -157,15 +158,16 @@ def llvm_variant_available() -> bool:
     return r.returncode == 0
 
 
-def throughput(scene_name: str, spp: int, variant: str, rounds: int = 2, image_path: str | None = None) -> dict:
-    """Mitsuba's path tracer on a scene, as the benchmark times it: a warm-up render (the LLVM
+def throughput(scene_name: str, spp: int, variant: str, rounds: int = 2, image_path: str | None = None,
+               integrator: str = "path", max_depth: int = -1) -> dict:
+    """A Mitsuba integrator (path, or ptracer: light tracing) on a scene, as the benchmark times it: a warm-up render (the LLVM
     variant compiles its kernels then), then the best of `rounds` timed renders of `spp` samples;
     and the variance of one sample per pixel, from the difference of two independent renders.
     The first timed image is saved to image_path (.npy) if given."""
     import time
     from .scene import resolve_scene
     scene = resolve_scene(scene_name)
-    mi, ms = _load(scene, spp, -1, variant, "box")
+    mi, ms = _load(scene, spp, max_depth, variant, "box", integrator)
     mi.render(ms, spp=spp, seed=1000)
     best, imgs = float("inf"), []
     for k in range(max(2, rounds)):
@@ -177,22 +179,30 @@ def throughput(scene_name: str, spp: int, variant: str, rounds: int = 2, image_p
     if image_path:
         np.save(image_path, imgs[0])
     n = scene.camera.width * scene.camera.height
-    return {"variant": variant, "spp": spp, "seconds": best, "paths_per_second": n * spp / best,
+    return {"variant": variant, "integrator": integrator, "max_depth": max_depth, "spp": spp, "seconds": best,
+            "paths_per_second": n * spp / best,
             "pixel_variance": var, "seconds_per_spp": best / spp}
 
 
 def throughput_in_subprocess(scene_name: str, spp: int, variant: str, timeout: float = 900,
-                             image_path: str | None = None) -> dict | None:
+                             image_path: str | None = None, integrator: str = "path",
+                             max_depth: int = -1) -> dict | None:
     """throughput() in a fresh process: Mitsuba's LLVM and PoCL's are never loaded together,
     and a crash costs only that measurement. None if it did not run."""
     import json
     _set_libllvm_path()
-    code = (f"import json; from harness.transport.mitsuba_ref import throughput; "
-            f"print(json.dumps(throughput({scene_name!r}, {spp}, {variant!r}, image_path={image_path!r})))")
+    code = (f"import json; from harness.transport.mitsuba_ref import MARK, throughput; "
+            f"print('\\n' + MARK + json.dumps(throughput({scene_name!r}, {spp}, {variant!r}, image_path={image_path!r}, "
+            f"integrator={integrator!r}, max_depth={max_depth})))")
     try:
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return None
     if r.returncode != 0:
         return None
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    # Mitsuba's progress bar shares stdout (with carriage returns, no newline): take our line
+    lines = [x for x in r.stdout.splitlines() if x.startswith(MARK)]
+    return json.loads(lines[-1][len(MARK):]) if lines else None
+
+
+MARK = "mc-harness-throughput: "
