@@ -16,9 +16,22 @@
  * Random numbers: iteration k of the path of sample s in pixel p draws Philox blocks 2k and
  * 2k + 1 of stream p · 2^32 + s (rng.h's counter layout): a function of (seed, case, pixel,
  * sample, draw) alone. Words: 0, 1 the film position (k = 0), 2, 3 the BSDF sample, 4 light
- * selection (or the dielectric's choice), 5, 6 the point on the light, 7 roulette. Each lane
+ * selection (or the dielectric's choice), 5, 6 the point on the light, 7 roulette. A lane in a
+ * medium also draws block 2^31 + k (below 2k for any k a path reaches, so scenes without media
+ * draw what they drew before): 0 the channel, 1 the free-flight distance, 2, 3 the phase
+ * direction; a medium vertex takes its light sample and roulette from words 4 to 7. Each lane
  * sums its samples in order and the lanes are summed in lane order: the same bytes whatever
  * the work-group size or launch split. Units and conventions are Mitsuba 3's (scene.py).
+ *
+ * Media (HAS_MEDIUM): each lane knows the medium its ray is in (-1: none), switching it where it
+ * crosses a null boundary or refracts, by the side of the normal. Distances are drawn from one
+ * channel's σt, the channel uniform, and weighted by the average of the three channels' pdfs
+ * (the balance heuristic over channels, one-sample MIS): homogeneous media have each channel's
+ * transmittance in closed form, the weights stay below 3·albedo, and there are no chains of null
+ * collisions to pay for, which the max-σt scheme would spend on the least dense channels.
+ * Null crossings do not count as depth; next-event rays multiply by the transmittance along
+ * them (through null boundaries, anything else occludes); MIS weighs phase against light
+ * sampling at medium vertices as BSDF against light sampling at surfaces.
  *
  * Knobs (-D), defaults here: METHOD, MIS, MAX_DEPTH (-1: unbounded), RR_DEPTH, DEFECT,
  * SAFETY_DEPTH, the HAS_* features, SCENE_IN_BUFFER.
@@ -37,6 +50,7 @@
 #define TDEFECT_RR_NO_DIVISION 3        /* roulette survivors not divided by the survival probability */
 #define TDEFECT_LOSSY_MIRROR 4          /* the mirror multiplies by cos θ as if it were diffuse */
 #define TDEFECT_PIXEL_OFFSET 5          /* the film is read one pixel to the right */
+#define TDEFECT_FREE_FLIGHT_PDF 6       /* distances drawn with σt, weighted as if drawn with 0.9·σt */
 
 #ifndef METHOD
 #define METHOD METHOD_PATH_NEE
@@ -62,6 +76,8 @@
 
 #include "transport_scene.h"
 
+#define MEDIUM_BLOCK 0x80000000u        /* the medium's Philox block, 2^31 + k */
+
 static inline fv mis_weight(fv a, fv b) {
 #if DEFECT == TDEFECT_MIS_DOUBLE_COUNT
   return (fv)(1.0f);
@@ -73,8 +89,10 @@ static inline fv mis_weight(fv a, fv b) {
 }
 
 /* next-event estimation at p (normal n, diffuse reflectance refl) in lanes `on`: each lane's
- * light contribution over the selection, with its MIS weight against cosine sampling */
-static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self, mv on SCENE_PARAM) {
+ * light contribution over the selection, with its MIS weight against cosine sampling; in lanes
+ * `vol` p is a medium vertex (ray direction wi, phase asymmetry hg), and med the lane's medium */
+static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self, mv on, mv vol, v3 wi, fv hg,
+                            intv med SCENE_PARAM) {
   intv l, li = pick_light(us, &l SCENE_ARG);
   v3 f = scale3(refl, (fv)(INV_PI));
   v3 y, ny, Le;
@@ -139,18 +157,38 @@ static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self,
   fv d2 = dot3(w, w), dist = sqrt(d2);
   w = scale3(w, 1.0f / dist);
   fv c = dot3(w, n);
+  mv facing = c > 0.0f;
+#if MIS != MIS_NONE
+  fv bpdf = c * INV_PI;
+#endif
+#if HAS_MEDIUM
+  /* at a medium vertex the phase function takes the place of f·cos, and is its own pdf */
+  if (ANY(vol)) {
+    fv ph = phase_eval(dot3(wi, w), hg);
+    c = select(c, ph, vol);
+    f = sel3(f, splat3(1.0f, 1.0f, 1.0f), vol);
+    facing |= vol;
+#if MIS != MIS_NONE
+    bpdf = select(bpdf, ph, vol);
+#endif
+  }
+#endif
   /* emitters are one-sided: light leaves on the normal's side */
-  mv ok = on & (c > 0.0f) & (delta | ((dot3(ny, w) < 0.0f) & (pdf > 0.0f) & isfinite(pdf)));
+  mv ok = on & facing & (delta | ((dot3(ny, w) < 0.0f) & (pdf > 0.0f) & isfinite(pdf)));
   if (!ANY(ok)) return splat3(0.0f, 0.0f, 0.0f);
   ok &= ~occluded(p, w, dist, li, self, ok SCENE_ARG);
   pdf /= (float)N_LIGHTS_;
 #if MIS == MIS_NONE
   fv wt = (fv)(1.0f);
 #else
-  fv wt = mis_weight(pdf, c * INV_PI);
+  fv wt = mis_weight(pdf, bpdf);
 #endif
   fv g = select(c * wt / pdf, c / d2 * (float)N_LIGHTS_, delta);    /* a point light: I cos/d² */
-  return scale3(mul3(f, Le), select((fv)(0.0f), g, ok));
+  v3 r = scale3(mul3(f, Le), select((fv)(0.0f), g, ok));
+#if HAS_MEDIUM
+  r = mul3(r, transmittance(p, w, dist, self, med, ok SCENE_ARG));
+#endif
+  return r;
 }
 
 /* output per pixel: Σ, Σ², Σ³ of each channel over its finite samples, then the counts of
@@ -176,6 +214,11 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
   intv self = (intv)(-1), depth = (intv)(0);
   mv specular = (mv)(-1);
   fv eta2 = (fv)(1.0f);
+#if HAS_MEDIUM
+  intv med = (intv)(CAM_MEDIUM);                    /* the medium each lane's ray is in */
+  mv prev_vol = (mv)(0);                            /* the last vertex scattered in a medium ... */
+  fv prev_pdf = (fv)(0.0f);                         /* ... and drew its direction with this pdf */
+#endif
 
   while (ANY(active)) {
     philox4x32_10v_block A = philox4x32_10v(sample, (uintv)(pixel), 2u * k, (uintv)(case_key), k0, k1);
@@ -192,11 +235,45 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       depth = select(depth, (intv)(0), fresh);
       specular |= fresh;
       eta2 = select(eta2, (fv)(1.0f), fresh);
+#if HAS_MEDIUM
+      med = select(med, (intv)(CAM_MEDIUM), fresh);
+      prev_vol &= ~fresh;
+#endif
     }
     intv prim;
     fv t = intersect(o, d, self, &prim SCENE_ARG);
     mv hit = active & (prim >= 0);
+#if HAS_MEDIUM
+    /* free flight: scatter at ts < t (lanes vol), or reach the surface (or escape) */
+    mv vol = (mv)(0);
+    philox4x32_10v_block C;
+    mv inside = active & (med >= 0);
+    if (ANY(inside)) {
+      C = philox4x32_10v(sample, (uintv)(pixel), MEDIUM_BLOCK | k, (uintv)(case_key), k0, k1);
+      v3 st = medium_sigma(med, M_SIGMA_T SCENE_ARG), ss = medium_sigma(med, M_SIGMA_S SCENE_ARG);
+      fv uc = 3.0f * u01_floatv(C.v[0]);
+      fv sc = select(select(st.x, st.y, uc >= 1.0f), st.z, uc >= 2.0f);
+      fv ts = -mch_log(u01_floatv(C.v[1])) / sc;      /* infinite where the channel's σt is 0 */
+      vol = inside & (ts < t);
+      t = select(t, ts, vol);
+#if DEFECT == TDEFECT_FREE_FLIGHT_PDF
+      v3 sp = scale3(st, 0.9f);
+#else
+      v3 sp = st;
+#endif
+      /* each channel's pdf of what happened: σt e^{-σt t} for a scattering, e^{-σt t} for
+       * passing; the weight is the transmittance, times σs at a scattering, over their average */
+      v3 tp = tr3(sp, t), tr = tr3(st, t);
+      v3 pc = sel3(tp, mul3(sp, tp), vol);
+      fv pdf = (pc.x + pc.y + pc.z) * (1.0f / 3.0f);
+      v3 wgt = sel3(tr, mul3(ss, tr), vol);
+      beta = sel3(beta, scale3(mul3(beta, wgt), select((fv)(0.0f), 1.0f / pdf, pdf > 0.0f)), inside);
+      hit &= ~vol;
+    }
+    segments -= CONVERT(uintv, hit | vol);
+#else
     segments -= CONVERT(uintv, hit);
+#endif
     v3 p = madd3(d, t, o);
     v3 n = normal_at(prim, p SCENE_ARG);
     fv cos_o = -dot3(d, n);
@@ -217,19 +294,42 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
         /* both pdfs of the segment prev -> p as next_event computes them, from the surface
          * points, so that the two strategies' weights sum to 1 */
         v3 w = normalize3(sub3(p, prev));
-        fv wb = mis_weight(fmax(dot3(w, prev_n), 0.0f) * INV_PI, light_pdf(prim, prev, p, n SCENE_ARG));
+        fv bpdf = fmax(dot3(w, prev_n), 0.0f) * INV_PI;
+#if HAS_MEDIUM
+        bpdf = select(bpdf, prev_pdf, prev_vol);
+#endif
+        fv wb = mis_weight(bpdf, light_pdf(prim, prev, p, n SCENE_ARG));
         fv wt = select(wb, (fv)(1.0f), specular);
 #endif
         L = madd3(mul3(beta, Le), select((fv)(0.0f), wt, glow), L);
       }
     }
 #endif
-    depth += CONVERT(intv, hit) & 1;
-    if (MAX_DEPTH >= 0) end |= depth >= MAX_DEPTH;
-    mv cap = hit & ~end & (depth >= SAFETY_DEPTH);
+#if HAS_MEDIUM
+    end &= ~vol;
+    mv pass = (mv)(0);                               /* through a null boundary: no vertex */
+#if HAS_NULL
+    {
+      fv b0;
+      GATHER(b0, prim, PRIM(j, W_BSDF));
+      pass = hit & (b0 == (fv)(B_NULL));
+    }
+#endif
+    mv real = (hit & ~pass) | vol;
+#else
+    mv real = hit;
+#endif
+    depth += CONVERT(intv, real) & 1;
+    if (MAX_DEPTH >= 0) end |= real & (depth >= MAX_DEPTH);
+    mv cap = real & ~end & (depth >= SAFETY_DEPTH);
     capped -= CONVERT(uintv, cap);
     end |= cap;
     mv go = active & ~end;
+#if HAS_MEDIUM
+    pass &= go;
+    vol &= go;
+    go &= ~(pass | vol);                             /* go: the lanes at surface vertices */
+#endif
 
     fv bsdf, two;
     v3 refl;
@@ -259,6 +359,9 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       mv refract = diel & ~reflect;
       beta = sel3(beta, scale3(beta, e * e), refract);
       eta2 = select(eta2, eta2 / (e * e), refract);
+#if HAS_MEDIUM
+      med = select(med, medium_beyond(prim, n, dn SCENE_ARG), refract);
+#endif
     }
 #endif
     /* the black back of a one-sided BSDF ends the path; two-sided diffuse turns around */
@@ -292,8 +395,13 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       mv room = diffuse;
       if (MAX_DEPTH >= 0) room &= depth + 1 <= MAX_DEPTH;
       if (ANY(room)) {
-        v3 Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), p, n, refl, prim, room
-                           SCENE_ARG);
+#if HAS_MEDIUM
+        intv lmed = med;
+#else
+        intv lmed = (intv)(-1);
+#endif
+        v3 Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), p, n, refl, prim, room,
+                           (mv)(0), d, (fv)(0.0f), lmed SCENE_ARG);
         L = add3(L, sel3(splat3(0.0f, 0.0f, 0.0f), mul3(beta, Ld), room));
       }
 #endif
@@ -303,8 +411,34 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       beta = sel3(beta, mul3(beta, refl), diffuse);
       prev_n = sel3(prev_n, n, diffuse);
     }
+#if HAS_MEDIUM
+    if (ANY(vol)) {
+      fv hg;
+      GATHER(hg, med, MED(j, M_G));
+#if METHOD == METHOD_PATH_NEE
+      mv room = vol;
+      if (MAX_DEPTH >= 0) room &= depth + 1 <= MAX_DEPTH;
+      if (ANY(room)) {
+        v3 Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), p, n, refl, (intv)(-1), room,
+                           room, d, hg, med SCENE_ARG);
+        L = add3(L, sel3(splat3(0.0f, 0.0f, 0.0f), mul3(beta, Ld), room));
+      }
+#endif
+      fv ppdf;
+      v3 dv = sample_phase(d, hg, u01_floatv(C.v[2]), u01_floatv(C.v[3]), &ppdf);
+      dn = sel3(dn, dv, vol);
+      prev_pdf = select(prev_pdf, ppdf, vol);
+    }
+    prev_vol = select(prev_vol, vol, go | vol);
+    go |= vol;
+    dn = sel3(dn, d, pass);
+    med = select(med, medium_beyond(prim, n, d SCENE_ARG), pass);
+#endif
     go &= ~end;
     specular = select(specular, ~diffuse, go);
+#if HAS_MEDIUM
+    specular &= ~vol;
+#endif
     mv rr = go & (depth >= RR_DEPTH);
     if (ANY(rr)) {
       fv q = fmin(maxc3(beta) * eta2, 0.95f);
@@ -316,9 +450,14 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       go &= ~die;
     }
     prev = sel3(prev, p, go);
+#if HAS_MEDIUM
+    self = select(self, select(prim, (intv)(-1), vol), go | pass);
+    go |= pass;
+#else
+    self = select(self, prim, go);
+#endif
     o = sel3(o, p, go);
     d = sel3(d, dn, go);
-    self = select(self, prim, go);
     k += CONVERT(uintv, go) & 1u;
 
     /* lanes whose path ended: score it, and start the lane's next sample */

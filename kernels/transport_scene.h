@@ -14,6 +14,7 @@
 #define B_DIFFUSE 0
 #define B_MIRROR 1
 #define B_DIELECTRIC 2
+#define B_NULL 3                /* an index-matched boundary of a medium: rays pass straight through */
 
 /* primitive record: o e1 e2 a1 a2 n (3 each; a1, a2 the dual basis of e1, e2 in the plane),
  * radius, sign (spheres: +1 normals out), kind, bsdf, reflectance (3), ior ratio (in/out),
@@ -37,6 +38,12 @@
 #define W_INV_AREA 31
 /* light record: prim index (-1: point light), position (3), intensity (3) */
 #define LIGHT_WORDS 8
+/* medium record (HAS_MEDIUM): σt (3), σs (3), g (Henyey–Greenstein; 0: isotropic), a pad; and per
+ * primitive the media against its normal (interior) and on its side (exterior), -1: none */
+#define MEDIUM_WORDS 8
+#define M_SIGMA_T 0
+#define M_SIGMA_S 3
+#define M_G 6
 
 #if SCENE_IN_BUFFER
 #define SCENE_PARAM , __global const float *scene
@@ -46,6 +53,8 @@
 #define N_PLANAR_ ((int)scene[2])
 #define PRIM(i, w) scene[4 + (i) * PRIM_WORDS + (w)]
 #define LIGHT(i, w) scene[4 + N_PRIMS_ * PRIM_WORDS + (i) * LIGHT_WORDS + (w)]
+#define PMED(i, w) scene[4 + N_PRIMS_ * PRIM_WORDS + N_LIGHTS_ * LIGHT_WORDS + (i) * 2 + (w)]
+#define MED(i, w) scene[4 + N_PRIMS_ * (PRIM_WORDS + 2) + N_LIGHTS_ * LIGHT_WORDS + (i) * MEDIUM_WORDS + (w)]
 #else
 #define SCENE_PARAM
 #define SCENE_ARG
@@ -54,6 +63,8 @@
 #define N_PLANAR_ N_PLANAR
 #define PRIM(i, w) PRIMS[(i) * PRIM_WORDS + (w)]
 #define LIGHT(i, w) LIGHTS[(i) * LIGHT_WORDS + (w)]
+#define PMED(i, w) PRIM_MEDIA[(i) * 2 + (w)]
+#define MED(i, w) MEDIA[(i) * MEDIUM_WORDS + (w)]
 #endif
 
 #define INV_PI 0.31830988618379067f
@@ -138,12 +149,16 @@ static inline fv sphere_t(int i, v3 o, v3 d, mv self SCENE_PARAM) {
 }
 #endif
 
-/* the nearest hit in (0, INFINITY) of rays leaving primitive `self` (-1: the camera); planes
- * cannot hit themselves, so rays leave from the surface point itself, with no offset */
-static inline fv intersect(v3 o, v3 d, intv self, intv *prim SCENE_PARAM) {
+/* the nearest hit in (0, INFINITY) of rays leaving primitive `self` (-1: the camera), among
+ * every primitive or (null_only) the null boundaries alone; planes cannot hit themselves, so
+ * rays leave from the surface point itself, with no offset */
+static inline fv nearest(v3 o, v3 d, intv self, intv *prim, int null_only SCENE_PARAM) {
   fv best = (fv)(INFINITY);
   intv which = (intv)(-1);
   for (int i = 0; i < N_PLANAR_; ++i) {
+#if HAS_NULL
+    if (null_only && PRIM(i, W_BSDF) != (float)B_NULL) continue;
+#endif
     fv t = planar_t(i, o, d SCENE_ARG);
     mv closer = (t < best) & (self != i);
     best = select(best, t, closer);
@@ -151,6 +166,9 @@ static inline fv intersect(v3 o, v3 d, intv self, intv *prim SCENE_PARAM) {
   }
 #if HAS_SPHERE
   for (int i = N_PLANAR_; i < N_PRIMS_; ++i) {
+#if HAS_NULL
+    if (null_only && PRIM(i, W_BSDF) != (float)B_NULL) continue;
+#endif
     fv t = sphere_t(i, o, d, self == i SCENE_ARG);
     mv closer = t < best;
     best = select(best, t, closer);
@@ -161,17 +179,29 @@ static inline fv intersect(v3 o, v3 d, intv self, intv *prim SCENE_PARAM) {
   return best;
 }
 
-/* lanes where anything but the light primitive and `self` lies between o and o + dist·d */
+static inline fv intersect(v3 o, v3 d, intv self, intv *prim SCENE_PARAM) {
+  return nearest(o, d, self, prim, 0 SCENE_ARG);
+}
+
+/* lanes where anything but the light primitive, `self` and null boundaries lies between o
+ * and o + dist·d */
 static inline mv occluded(v3 o, v3 d, fv dist, intv light, intv self, mv active SCENE_PARAM) {
   fv tmax = dist * (1.0f - SHADOW_EPS);
   mv hit = (mv)(0);
   for (int i = 0; i < N_PLANAR_; ++i) {
+#if HAS_NULL
+    if (PRIM(i, W_BSDF) == (float)B_NULL) continue;
+#endif
     hit |= (planar_t(i, o, d SCENE_ARG) < tmax) & (light != i) & (self != i);
     if (!ANY(active & ~hit)) return hit;
   }
 #if HAS_SPHERE
-  for (int i = N_PLANAR_; i < N_PRIMS_; ++i)
+  for (int i = N_PLANAR_; i < N_PRIMS_; ++i) {
+#if HAS_NULL
+    if (PRIM(i, W_BSDF) == (float)B_NULL) continue;
+#endif
     hit |= (sphere_t(i, o, d, self == i SCENE_ARG) < tmax) & (light != i);
+  }
 #endif
   return hit;
 }
@@ -194,6 +224,30 @@ static inline v3 normal_at(intv prim, v3 p SCENE_PARAM) {
   return n;
 }
 
+#if HAS_MEDIUM
+/* ---- homogeneous media ---- */
+
+/* field w (M_SIGMA_T, M_SIGMA_S) of each lane's medium, 0 where it is in none */
+static inline v3 medium_sigma(intv med, int w SCENE_PARAM) {
+  v3 s;
+  GATHER3(s, med, MED, w);
+  return sel3(s, splat3(0.0f, 0.0f, 0.0f), med < 0);
+}
+
+/* e^{-σ s} per channel; a channel with σ = 0 passes any length, infinite ones too */
+static inline fv tr1(fv sigma, fv s) { return mch_exp(-select(sigma * s, (fv)(0.0f), sigma == 0.0f)); }
+static inline v3 tr3(v3 sigma, fv s) { return V3(tr1(sigma.x, s), tr1(sigma.y, s), tr1(sigma.z, s)); }
+
+/* the medium a ray along d enters through primitive prim (normal n), as Mitsuba's
+ * target_medium: the exterior on the normal's side, else the interior */
+static inline intv medium_beyond(intv prim, v3 n, v3 d SCENE_PARAM) {
+  fv in, ex;
+  GATHER(in, prim, PMED(j, 0));
+  GATHER(ex, prim, PMED(j, 1));
+  return CONVERT(intv, select(in, ex, dot3(d, n) > 0.0f));
+}
+#endif
+
 /* a frame around unit n: (t, b) */
 static inline void frame(v3 n, v3 *t, v3 *b) {
   mv big = fabs(n.x) > 0.5f;
@@ -210,6 +264,56 @@ static inline v3 sample_cosine_hemisphere(v3 n, fv u1, fv u2, fv *cos_t) {
   *cos_t = z;
   return normalize3(add3(add3(scale3(t, r * mch_cos(phi)), scale3(b, r * mch_sin(phi))), scale3(n, z)));
 }
+
+#if HAS_MEDIUM
+/* the transmittance from o (on `self`, in medium med) to o + dist·d, through null boundaries:
+ * the caller's occluded() has found whatever else is in the way */
+static inline v3 transmittance(v3 o, v3 d, fv dist, intv self, intv med, mv on SCENE_PARAM) {
+  v3 T = splat3(1.0f, 1.0f, 1.0f);
+  fv t0 = (fv)(0.0f);
+#if HAS_NULL
+  for (int c = 0; c < 2 * N_PRIMS_ && ANY(on); ++c) {
+    intv prim;
+    v3 x = madd3(d, t0, o);
+    fv t = nearest(x, d, self, &prim, 1 SCENE_ARG);
+    mv cross = on & (prim >= 0) & (t0 + t < dist);
+    if (!ANY(cross)) break;
+    T = sel3(T, mul3(T, tr3(medium_sigma(med, M_SIGMA_T SCENE_ARG), t)), cross);
+    v3 n = normal_at(prim, madd3(d, t, x) SCENE_ARG);
+    med = select(med, medium_beyond(prim, n, d SCENE_ARG), cross);
+    self = select(self, prim, cross);
+    t0 = select(t0, t0 + t, cross);
+    on = cross;
+  }
+#endif
+  return mul3(T, tr3(medium_sigma(med, M_SIGMA_T SCENE_ARG), dist - t0));
+}
+
+/* the phase function at cos θ between the incoming and the outgoing direction, which is also
+ * the pdf of sample_phase: Henyey–Greenstein with Mitsuba's sign (g > 0 forward), 1/(4π) at g = 0 */
+static inline fv phase_eval(fv cos_t, fv g) {
+#if HAS_HG
+  fv den = 1.0f + g * g - 2.0f * g * cos_t;
+  return (1.0f - g * g) * (0.25f * INV_PI) / (den * sqrt(den));
+#else
+  return (fv)(0.25f * INV_PI);
+#endif
+}
+
+/* a direction around d drawn exactly from the phase function (HG by inverting its cdf in cos θ) */
+static inline v3 sample_phase(v3 d, fv g, fv u1, fv u2, fv *pdf) {
+  fv ct = 1.0f - 2.0f * u1;
+#if HAS_HG
+  fv sq = (1.0f - g * g) / (1.0f - g + 2.0f * g * u1);
+  ct = select(ct, clamp((1.0f + g * g - sq * sq) / (2.0f * g), -1.0f, 1.0f), g != 0.0f);
+#endif
+  fv st = sqrt(fmax(0.0f, 1.0f - ct * ct)), phi = 2.0f * PI_F * u2;
+  v3 t, b;
+  frame(d, &t, &b);
+  *pdf = phase_eval(ct, g);
+  return normalize3(add3(add3(scale3(t, st * mch_cos(phi)), scale3(b, st * mch_sin(phi))), scale3(d, ct)));
+}
+#endif
 
 #if HAS_SPHERE_LIGHT
 /* sphere lights are sampled by the solid angle of their visible cap from outside: the cap's

@@ -14,17 +14,18 @@ from ..kernels import KernelSpec
 from .scene import Scene, primitives
 
 FEATURES = ("rectangle", "disk", "triangle", "sphere", "diffuse", "mirror", "dielectric", "two_sided",
-            "area_light", "sphere_light", "point_light")
+            "area_light", "sphere_light", "point_light", "null", "medium", "hg")
 METHOD_CODE = {"path": 1, "path_nee": 2}
 MIS_CODE = {"none": 0, "balance": 1, "power": 2}
 DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_division": 3, "lossy_mirror": 4,
-           "pixel_offset": 5}
+           "pixel_offset": 5, "free_flight_pdf": 6}
 PIXEL_WORDS = 12
 PRIM_WORDS = 32
 LANES = 16                       # paths per work-item, one per vector lane
 LIGHT_WORDS = 8
+MEDIUM_WORDS = 8
 _KIND = {"rectangle": 0, "disk": 1, "triangle": 2, "sphere": 3}
-_BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2}
+_BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2, "null": 3}
 
 
 def ordered_primitives(scene: Scene):
@@ -66,6 +67,15 @@ def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
             sum(p.kind != "sphere" for p in order))
 
 
+def medium_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """(per primitive in kernel order its media (interior, exterior), medium records σt, σs, g):
+    -1 for no medium; one zero record where the scene has none, so that reads stay in bounds."""
+    sides = scene.boundary_media()
+    per_prim = np.array([sides[p.shape] for p in ordered_primitives(scene)], dtype=np.float32).reshape(-1, 2)
+    recs = [[*m.sigma_t, *m.sigma_s, m.g, 0.0] for m in scene.media] or [[0.0] * MEDIUM_WORDS]
+    return per_prim, np.array(recs, dtype=np.float32)
+
+
 def _float(x: float) -> str:
     r = f"{float(x):.9g}"
     return r + ("f" if "." in r or "e" in r else ".0f")
@@ -105,11 +115,17 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
              f"#define CAM_ORIGIN {_f3(cam.origin)}", f"#define CAM_RIGHT {_f3(right)}",
              f"#define CAM_UP {_f3(up)}", f"#define CAM_FORWARD {_f3(fwd)}",
              f"#define CAM_HX {_float(hx)}", f"#define CAM_HY {_float(hy)}"]
+    if "medium" in feats:
+        lines.append(f"#define CAM_MEDIUM {scene.medium_at(cam.origin)}")
     if not t.generic:
         lines += [f"#define N_PRIMS {len(prims)}", f"#define N_LIGHTS {len(lights)}",
                   f"#define N_PLANAR {n_planar}",
                   f"__constant float PRIMS[{prims.size}] = {{{_floats(prims)}}};",
                   f"__constant float LIGHTS[{max(1, lights.size)}] = {{{_floats(lights) or '0.0f'}}};"]
+        if "medium" in feats:
+            pm, media = medium_arrays(scene)
+            lines += [f"__constant float PRIM_MEDIA[{pm.size}] = {{{_floats(pm)}}};",
+                      f"__constant float MEDIA[{media.size}] = {{{_floats(media)}}};"]
     lines.append('#include "transport.cl"')
     d = {"LANES": str(LANES), "REAL_IS_DOUBLE": "0",
          "METHOD": str(METHOD_CODE[t.method]), "MIS": str(MIS_CODE[t.mis]), "MAX_DEPTH": str(t.max_depth),
@@ -120,9 +136,11 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
 
 def scene_buffer(scene: Scene) -> np.ndarray:
     """The generic kernel's scene argument: primitives, lights, planar primitives, a pad word,
-    then the records."""
+    then the records: primitives, lights, each primitive's media, media."""
     prims, lights, n_planar = scene_arrays(scene)
-    return np.concatenate([[len(prims), len(lights), n_planar, 0], prims.ravel(), lights.ravel()]).astype(np.float32)
+    pm, media = medium_arrays(scene)
+    return np.concatenate([[len(prims), len(lights), n_planar, 0], prims.ravel(), lights.ravel(), pm.ravel(),
+                           media.ravel()]).astype(np.float32)
 
 
 @dataclass(frozen=True)

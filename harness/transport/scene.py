@@ -7,6 +7,11 @@ shape without a BSDF is diffuse with reflectance 0.5, `to_world` lists compose l
 right like T().translate().rotate().scale(), and the film's column grows along
 cross(target - origin, up) while its row grows against up.
 
+Media follow Mitsuba's too: a homogeneous medium (sigma_a and sigma_s, or sigma_t and albedo,
+per RGB channel; phase "isotropic" or { hg = g } with g > 0 forward) is the interior of a
+closed shape (sphere or cube) whose BSDF is `null` (an index-matched boundary) or a dielectric,
+or a top-level [medium] fills the space outside them (the camera's medium, as a sensor's).
+
 Every message names the file, the shape (or camera, emitter) and field, and the fix.
 """
 from __future__ import annotations
@@ -26,23 +31,27 @@ from ..errors import CaseError
 SCENES_DIR = Path(__file__).parent / "scenes"
 
 SHAPES = ("rectangle", "disk", "cube", "sphere", "triangles")
-BSDFS = ("diffuse", "mirror", "dielectric")
+BSDFS = ("diffuse", "mirror", "dielectric", "null")
 METHODS = ("path", "path_nee")
 MIS = ("none", "balance", "power")
 MAX_PIXELS = 4096
 
-_SCENE_KEYS = {"camera", "shape", "emitter", "description"}
+_SCENE_KEYS = {"camera", "shape", "emitter", "description", "medium"}
 _CAMERA_KEYS = {"origin", "target", "up", "fov", "width", "height"}
-_SHAPE_KEYS = {"type", "to_world", "flip_normals", "bsdf", "emitter", "center", "radius", "vertices", "indices", "id"}
+_SHAPE_KEYS = {"type", "to_world", "flip_normals", "bsdf", "emitter", "center", "radius", "vertices", "indices", "id", "medium"}
 _BSDF_KEYS = {"diffuse": {"type", "reflectance", "two_sided"},
               "mirror": {"type", "reflectance"},
-              "dielectric": {"type", "ior", "ext_ior"}}
+              "dielectric": {"type", "ior", "ext_ior"},
+              "null": {"type"}}
+_MEDIUM_KEYS = {"sigma_a", "sigma_s", "sigma_t", "albedo", "phase"}
+PHASES = ("isotropic", "hg")
+MIN_HG = 1e-3                   # |g| below this: HG sampling loses precision; say "isotropic"
 _POINT_KEYS = {"type", "position", "intensity"}
 
 
 @dataclass(frozen=True)
 class Bsdf:
-    type: str                                   # diffuse | mirror | dielectric
+    type: str                                   # diffuse | mirror | dielectric | null
     reflectance: tuple[float, float, float] = (0.5, 0.5, 0.5)
     two_sided: bool = False
     ior: float = 1.5                            # dielectric: interior index
@@ -50,11 +59,33 @@ class Bsdf:
 
     @property
     def black(self) -> bool:
-        return self.type != "dielectric" and max(self.reflectance) == 0.0
+        return self.type not in ("dielectric", "null") and max(self.reflectance) == 0.0
+
+    @property
+    def transmits(self) -> bool:
+        return self.type in ("dielectric", "null")
 
     @property
     def delta(self) -> bool:
         return self.type in ("mirror", "dielectric")
+
+
+@dataclass(frozen=True)
+class Medium:
+    """Homogeneous, per RGB channel (1/length); g the Henyey–Greenstein asymmetry, 0 isotropic."""
+    sigma_a: tuple[float, float, float]
+    sigma_s: tuple[float, float, float]
+    g: float = 0.0
+    phase: str = "isotropic"                    # or "hg"
+
+    @property
+    def sigma_t(self) -> np.ndarray:
+        return np.add(self.sigma_a, self.sigma_s)
+
+    @property
+    def albedo(self) -> np.ndarray:
+        t = self.sigma_t
+        return np.divide(self.sigma_s, t, out=np.zeros(3), where=t > 0)
 
 
 @dataclass(frozen=True)
@@ -69,6 +100,7 @@ class Shape:
     radius: float = 1.0
     vertices: tuple[tuple[float, float, float], ...] = ()  # triangles
     indices: tuple[tuple[int, int, int], ...] = ()
+    medium: Medium | None = None                # interior (sphere, cube with a null or dielectric BSDF)
 
     @property
     def matrix(self) -> np.ndarray:
@@ -126,6 +158,39 @@ class Scene:
     description: str = ""
     text_hash: str = ""                         # of the file's bytes: keys truths and caches
     where: str = ""
+    medium: Medium | None = None                # fills the space outside the shapes' media
+
+    @property
+    def media(self) -> tuple[Medium, ...]:
+        """Every medium: the scene's first, then the shapes' in order (indices of medium_at)."""
+        return ((self.medium,) if self.medium else ()) + tuple(s.medium for s in self.shapes if s.medium)
+
+    def medium_at(self, point) -> int:
+        """The index into media of the medium at a point outside every surface, -1 for none:
+        inside a transmitting closed shape its interior (none for plain glass), else the scene's."""
+        k = len(self.media)
+        for s in reversed(self.shapes):
+            if s.medium:
+                k -= 1
+            if s.bsdf.transmits and s.type in ("sphere", "cube") and contains(s, point):
+                return k if s.medium else -1
+        return 0 if self.medium else -1
+
+    def boundary_media(self) -> list[tuple[int, int]]:
+        """Per shape, the media (interior, exterior) as Mitsuba puts them: interior against the
+        normal, exterior on its side; an opaque shape has the medium it sits in on both sides."""
+        out, k = [], 1 if self.medium else 0
+        outside = 0 if self.medium else -1
+        for s in self.shapes:
+            if s.medium:
+                out.append((k, outside))
+                k += 1
+            elif s.bsdf.type == "dielectric":
+                out.append((outside, -1) if s.flip_normals else (-1, outside))
+            else:
+                m = self.medium_at(_a_point(s))
+                out.append((m, m))
+        return out
 
     @property
     def area_lights(self) -> tuple[Shape, ...]:
@@ -144,6 +209,10 @@ class Scene:
                 f.add("sphere_light" if s.type == "sphere" else "area_light")
         if self.point_lights:
             f.add("point_light")
+        if self.media:
+            f.add("medium")
+        if any(m.phase == "hg" for m in self.media):
+            f.add("hg")
         return tuple(sorted(f))
 
     def methods(self) -> tuple[str, ...]:
@@ -206,6 +275,10 @@ def parse_scene(data: dict[str, Any], label: str, name: str, path: Path | None =
     if not isinstance(lights_raw, list):
         raise CaseError(label, "'emitter' must be a list of tables", "write each emitter as [[emitter]]")
     lights = tuple(_point(t, f"{label}: emitter #{i + 1}") for i, t in enumerate(lights_raw))
+    medium = None
+    if "medium" in data:
+        medium = _medium(data["medium"], f"{label}: [medium]")
+    _check_volumes(shapes, medium is not None)
     if not lights and not any(s.radiance is not None for s in shapes):
         raise CaseError(label, "the scene has no emitter: every pixel would be black",
                         "add emitter = { type = \"area\", radiance = [...] } to a shape, or an [[emitter]] point light")
@@ -213,7 +286,7 @@ def parse_scene(data: dict[str, Any], label: str, name: str, path: Path | None =
             not any(max(p.intensity) > 0 for p in lights):
         raise CaseError(label, "every emitter has zero radiance or intensity: every pixel would be black",
                         "give some emitter a positive radiance")
-    return Scene(name, path, camera, shapes, lights, str(data.get("description", "")), text_hash, label)
+    return Scene(name, path, camera, shapes, lights, str(data.get("description", "")), text_hash, label, medium)
 
 
 def _unknown(t: dict, allowed: set[str], where: str, fix: str) -> None:
@@ -348,6 +421,8 @@ def _bsdf(v: Any, shape: str) -> Bsdf:
         if iors[0] == iors[1]:
             raise CaseError(at("ior"), "equals ext_ior: the interface would be invisible", "use a different ior")
         return Bsdf("dielectric", (1.0, 1.0, 1.0), False, iors[0], iors[1])
+    if kind == "null":
+        return Bsdf("null", (1.0, 1.0, 1.0))
     refl = _rgb(v.get("reflectance", 0.5 if kind == "diffuse" else 1.0), at("reflectance"))
     if not all(0.0 <= x <= 1.0 for x in refl):
         raise CaseError(at("reflectance"), f"must be in [0, 1] per channel, got {list(refl)}",
@@ -389,6 +464,24 @@ def _shape(t: Any, label: str, i: int) -> Shape:
             raise CaseError(f"{where}, field 'emitter.radiance'", f"must be >= 0 per channel, got {list(radiance)}",
                             "radiance is emitted power per area and solid angle: it cannot be negative")
     kw: dict[str, Any] = {}
+    if "medium" in t:
+        at = f"{where}, field 'medium'"
+        if kind not in ("sphere", "cube"):
+            raise CaseError(at, f"a {kind} is open: it bounds no volume to fill",
+                            "put the medium in a sphere or cube, or fill the scene with a top-level [medium]")
+        if not bsdf.transmits:
+            raise CaseError(at, f"is never reached: light cannot enter a {bsdf.type} shape",
+                            'give the shape bsdf = { type = "null" } (an index-matched boundary) or a dielectric')
+        if flip:
+            raise CaseError(f"{where}, field 'flip_normals'", "would put the interior medium outside the shape "
+                            "(Mitsuba's interior is the side against the normal)", "remove flip_normals")
+        kw["medium"] = _medium(t["medium"], at)
+    elif bsdf.type == "null":
+        raise CaseError(f"{where}, field 'bsdf'", "a null BSDF is invisible: it only bounds a medium",
+                        "add medium = { sigma_a = [...], sigma_s = [...] }, or give the shape another BSDF")
+    if bsdf.type == "null" and radiance is not None:
+        raise CaseError(f"{where}, field 'emitter'", "a null boundary cannot emit",
+                        "put the emitter on a shape of its own")
     if kind == "sphere":
         kw["center"] = _vec3(t.get("center", [0, 0, 0]), f"{where}, field 'center'")
         r = t.get("radius", 1.0)
@@ -419,6 +512,95 @@ def _shape(t: Any, label: str, i: int) -> Shape:
             ids.append(tuple(tri))
         kw["vertices"], kw["indices"] = vs, tuple(ids)
     return Shape(kind, where, tuple(tuple(float(x) for x in r) for r in M), bsdf, radiance, flip, **kw)
+
+
+def _medium(v: Any, where: str) -> Medium:
+    """where: names the table ("...: [medium]" or "..., field 'medium'"); fields are where.key."""
+    def at(key: str) -> str:
+        return f"{where[:-1]}.{key}'" if where.endswith("'") else f"{where}, field '{key}'"
+    if not isinstance(v, dict):
+        raise CaseError(where, f"must be a table, got {v!r}", 'e.g. medium = { sigma_a = 0.1, sigma_s = [1, 2, 3] }')
+    for key in v:
+        if key not in _MEDIUM_KEYS:
+            hint = difflib.get_close_matches(key, sorted(_MEDIUM_KEYS), n=1)
+            raise CaseError(at(key), "not a field of a homogeneous medium",
+                            f"did you mean {hint[0]!r}?" if hint else f"fields: {', '.join(sorted(_MEDIUM_KEYS))}")
+    pairs = ({"sigma_a", "sigma_s"} & set(v), {"sigma_t", "albedo"} & set(v))
+    if all(pairs) or not any(pairs):
+        raise CaseError(where, "give sigma_a and sigma_s, or sigma_t and albedo (Mitsuba's), not both or neither",
+                        "e.g. sigma_a = 0.1, sigma_s = [1, 2, 3]")
+    vals = {}
+    for key in sorted(set(v) - {"phase"}):
+        x = _rgb(v[key], at(key))
+        if min(x) < 0:
+            raise CaseError(at(key), f"must be >= 0 per channel, got {list(x)}",
+                            "coefficients are probabilities per length: they cannot be negative")
+        if key == "albedo" and max(x) > 1:
+            raise CaseError(at(key), f"must be in [0, 1] per channel, got {list(x)}", "an albedo above 1 creates energy")
+        vals[key] = np.array(x)
+    if pairs[1]:
+        if pairs[1] != {"sigma_t", "albedo"}:
+            raise CaseError(where, f"{next(iter(pairs[1]))} needs its partner", "give both sigma_t and albedo")
+        vals["sigma_s"] = vals["sigma_t"] * vals["albedo"]
+        vals["sigma_a"] = vals["sigma_t"] - vals["sigma_s"]
+    sa, ss = (tuple(float(x) for x in vals.get(k, np.zeros(3))) for k in ("sigma_a", "sigma_s"))
+    phase = v.get("phase", "isotropic")
+    if phase == "isotropic":
+        return Medium(sa, ss)  # type: ignore[arg-type]
+    if isinstance(phase, dict) and set(phase) == {"hg"}:
+        g = phase["hg"]
+        if not _is_num(g) or not abs(g) < 1:
+            raise CaseError(at("phase.hg"), f"must be a number in (-1, 1), got {g!r}",
+                            "|g| = 1 is a delta (no scattering at all, or straight back)")
+        if abs(g) < MIN_HG:
+            raise CaseError(at("phase.hg"), f"|g| = {abs(g):.3g} is below {MIN_HG}: its sampling is inexact",
+                            'write phase = "isotropic"')
+        return Medium(sa, ss, float(g), "hg")  # type: ignore[arg-type]
+    hint = difflib.get_close_matches(str(phase), PHASES, n=1)
+    raise CaseError(at("phase"), f"unknown phase function {phase!r}",
+                    f"did you mean {hint[0]!r}?" if hint and hint[0] == "isotropic" else
+                    'use phase = "isotropic" or phase = { hg = g } (g > 0 forward, Mitsuba\'s convention)')
+
+
+def _a_point(s: Shape) -> np.ndarray:
+    M = s.matrix
+    local = s.center if s.type == "sphere" else (s.vertices[0] if s.type == "triangles" else (0, 0, 0))
+    return M[:3, :3] @ np.asarray(local, float) + M[:3, 3]
+
+
+def contains(s: Shape, point) -> bool:
+    """Whether a point lies strictly inside a sphere or cube."""
+    M = s.matrix
+    local = np.linalg.solve(M[:3, :3], np.asarray(point, float) - M[:3, 3])
+    if s.type == "sphere":
+        return bool(np.linalg.norm(local - s.center) < s.radius)
+    return bool(np.max(np.abs(local)) < 1)
+
+
+def _bounding_ball(s: Shape) -> tuple[np.ndarray, float]:
+    M = s.matrix
+    A = M[:3, :3]
+    if s.type == "sphere":
+        return A @ np.asarray(s.center) + M[:3, 3], s.radius * abs(np.linalg.det(A)) ** (1 / 3)
+    corners = np.array([(x, y, z) for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    return M[:3, 3], float(np.linalg.norm(corners @ A.T, axis=1).max())
+
+
+def _check_volumes(shapes: tuple[Shape, ...], filled: bool) -> None:
+    """A path leaving a medium's shape returns to the scene's medium: volumes with media (and, in
+    a filled scene, glass) must be closed and must not nest or overlap (by bounding balls:
+    conservative)."""
+    vols = [s for s in shapes if s.medium or (filled and s.bsdf.type == "dielectric")]
+    for i, a in enumerate(vols):
+        if a.type not in ("sphere", "cube"):
+            raise CaseError(f"{a.where}, field 'type'", "an open dielectric in a scene filled with a medium: "
+                            "the medium behind it would be lost", "use a closed sphere or cube")
+        for b in vols[i + 1:]:
+            (ca, ra), (cb, rb) = _bounding_ball(a), _bounding_ball(b)
+            if np.linalg.norm(ca - cb) < ra + rb:
+                raise CaseError(f"{b.where}, field 'to_world'", f"its volume may meet that of {a.where} "
+                                "(their bounding balls overlap): media and glass volumes cannot nest or overlap",
+                                "move the shapes apart")
 
 
 def _point(t: Any, where: str) -> PointLight:
