@@ -41,7 +41,7 @@ def test_broken_twins_are_caught(tmp_path):
     assert r.returncode == 1, r.stdout + r.stderr
     cases = json.loads((tmp_path / "b.json").read_text())["cases"]
     assert {c["defect"] for c in cases} == {"nee_no_light_cosine", "mis_double_count", "rr_no_division",
-                                            "lossy_mirror", "pixel_offset", None}
+                                            "lossy_mirror", "pixel_offset", "free_flight_pdf", None}
     assert any(c["max_depth"] > 0 and c["expect"] is None for c in cases)     # a truncation not marked biased
     for c in cases:
         assert c["verdict"] == "fail", c["id"]

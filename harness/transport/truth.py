@@ -9,7 +9,10 @@ methods):
    closed dielectrics (spheres, cubes) that the camera is outside of. The field L = Le + ρL
    is uniform and isotropic; a lossless dielectric leaves such a field unchanged (every
    path that enters a closed interface leaves it again, so Mitsuba's η² factors cancel, and
-   R + T = 1 at each crossing). Every pixel is Le/(1 − ρ).
+   R + T = 1 at each crossing). Every pixel is Le/(1 − ρ). Media that only scatter (σa = 0,
+   any phase function), filling the enclosure or inside closed null or glass boundaries in
+   it, leave the field unchanged too: scattering redistributes an isotropic field's
+   directions, and out-scattering equals in-scattering. With σa > 0 there is no closed form.
 2. Point in sphere. A point light of intensity I at the centre of a diffuse sphere of
    radius R (normals inward), the camera inside. The direct irradiance of the wall is I/R².
    Inside a sphere the form factor from any element to any element dA is dA/(4πR²)
@@ -28,6 +31,12 @@ methods):
    does not shadow itself. Each pixel is the average over its square, by `pixel_quadrature`.
    Refused: disk lights (no closed form here), spheres across the horizon (partly hidden),
    cube lights (correct in principle, but each face's plane puts a kink line in the image).
+4. Back-lit absorbing media. Every medium absorbs only (σs = 0) and every surface is a black
+   emitter or a null boundary: nothing scatters, so a camera ray carries Le·e^{−τ} from the
+   front of the emitter it reaches, with τ = Σ σt·ℓ over the lengths ℓ it runs in each medium
+   (exact chords through spheres and boxes), and 0 elsewhere. Pixels by `pixel_quadrature`,
+   keyed by the emitter and by the faces each chord enters and leaves by (ℓ has a kink where
+   they change).
 """
 from __future__ import annotations
 
@@ -53,7 +62,7 @@ def derive_image_truth(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
     """The per-pixel truth of paths of at most max_depth segments (-1: unbounded), or None.
     Truncated, the enclosures' series stop: D segments carry Le Σ_{k<D} ρ^k (the point light,
     one segment later); one bounce needs two segments, and D = 1 sees only emitters (None)."""
-    for recognise in (_uniform_enclosure, _point_in_sphere, _one_bounce):
+    for recognise in (_uniform_enclosure, _point_in_sphere, _one_bounce, _absorbing_media):
         truth = recognise(scene, max_depth)
         if truth is not None:
             return truth
@@ -156,6 +165,8 @@ def _faces_inward(wall: Shape, wall_prims: list[Primitive]) -> bool:
 def _uniform_enclosure(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
     if scene.point_lights or len(scene.area_lights) != 1:
         return None
+    if scene.media and (max_depth >= 0 or any(max(m.sigma_a) > 0 for m in scene.media)):
+        return None                 # absorption has no closed form; scattering counts towards the depth
     prims = primitives(scene)
     owned = [[p for p in prims if p.shape == i] for i in range(len(scene.shapes))]
     k = next(i for i, s in enumerate(scene.shapes) if s.radiance is not None)
@@ -168,9 +179,11 @@ def _uniform_enclosure(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
             continue
         # open dielectrics (sheets, meshes) are refused: a path may cross them once, and then
         # the η² factor of the crossing does not cancel
-        if s.bsdf.type != "dielectric" or s.type not in ("sphere", "cube"):
+        if not s.bsdf.transmits or s.type not in ("sphere", "cube"):
             return None
-        if _reach(wall, owned[k], *_body(s, owned[i])) >= 0 or _reach(s, owned[i], eye, 0.0) <= 0:
+        # the camera inside glass sees η²-scaled radiance; inside a null boundary, the field
+        if _reach(wall, owned[k], *_body(s, owned[i])) >= 0 or \
+                (s.bsdf.type == "dielectric" and _reach(s, owned[i], eye, 0.0) <= 0):
             return None
         if max_depth >= 0:
             return None             # segments through glass count towards the depth: no closed form
@@ -178,7 +191,8 @@ def _uniform_enclosure(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
     L = _geometric_series(Le, rho, wall.where, max_depth)
     if max_depth >= 0:
         return _constant(scene, L, f"Le(1 − ρ^D)/(1 − ρ), D = {max_depth}: {_fmt(L)}")
-    return _constant(scene, L, f"Le/(1 − ρ) = {_fmt(Le)}/(1 − {_fmt(rho)}) = {_fmt(L)}")
+    media = " (scattering media, σa = 0, change nothing)" if scene.media else ""
+    return _constant(scene, L, f"Le/(1 − ρ) = {_fmt(Le)}/(1 − {_fmt(rho)}) = {_fmt(L)}{media}")
 
 
 def _point_in_sphere(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
@@ -368,6 +382,92 @@ def _one_bounce(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
     return ImageTruth(mean, error, "quadrature",
                       f"Le on the emitter, ρ/π·E(p) on the receivers, {what}; adaptive pixel quadrature, "
                       f"relative error ≤ {rel:.1e}")
+
+
+# --- 4: absorbing media ------------------------------------------------------------------------
+
+def chord_interval(shape: Shape, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where rays o + t·d (N, 3) are inside a sphere or cube: (t_in, t_out, entry face, exit face),
+    exactly (a cube by the slab test in its own frame, where to_world's affine map keeps t);
+    t_in >= t_out where a ray misses. Faces 0..5 are (axis, sign) of the cube; a sphere's is 0."""
+    M = shape.matrix
+    n = len(d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if shape.type == "sphere":
+            A = M[:3, :3]
+            c, r = A @ np.asarray(shape.center) + M[:3, 3], shape.radius * abs(np.linalg.det(A)) ** (1 / 3)
+            oc = o - c
+            a = np.einsum("ij,ij->i", d, d)
+            b = np.einsum("ij,ij->i", oc, d) / a
+            disc = b * b - (np.einsum("ij,ij->i", oc, oc) - r * r) / a
+            root = np.sqrt(np.where(disc > 0, disc, np.nan))
+            t0, t1 = -b - root, -b + root
+            ok = disc > 0
+            return np.where(ok, t0, np.inf), np.where(ok, t1, -np.inf), np.zeros(n, int), np.zeros(n, int)
+        inv = np.linalg.inv(M[:3, :3])
+        lo, ld = (o - M[:3, 3]) @ inv.T, d @ inv.T
+        ta, tb = (-1 - lo) / ld, (1 - lo) / ld
+        near, far = np.minimum(ta, tb), np.maximum(ta, tb)
+        entry, exit_ = np.argmax(near, 1), np.argmin(far, 1)
+        rows = np.arange(n)
+        t0, t1 = near[rows, entry], far[rows, exit_]
+        return t0, t1, 2 * entry + (ld[rows, entry] < 0), 2 * exit_ + (ld[rows, exit_] > 0)
+
+
+def absorbing_radiance(scene: Scene) -> Shader | None:
+    """The radiance along camera rays of a scene of black emitters and purely absorbing media
+    (recogniser 4), as shade(x, y, values=True) -> (key, rgb) like one_bounce_radiance, or None."""
+    if not scene.media or scene.point_lights or any(max(m.sigma_s) > 0 for m in scene.media):
+        return None
+    if any(s.bsdf.type != "null" and (s.radiance is None or not s.bsdf.black) for s in scene.shapes):
+        return None
+    prims = primitives(scene)
+    solid = [p for p in prims if scene.shapes[p.shape].bsdf.type != "null"]
+    owner = np.array([p.shape for p in solid] + [-1])
+    Le = np.array([s.radiance if s.radiance is not None else (0.0, 0.0, 0.0) for s in scene.shapes])
+    vols = [s for s in scene.shapes if s.medium]
+    outside = scene.medium.sigma_t if scene.medium else np.zeros(3)
+    span = 7 * 7 * 4 + 1                    # chord codes: 0 none, else faces and clipping
+
+    def shade(x, y, values=True):
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        o, d = scene.camera.rays(x.ravel(), y.ravel())
+        o = np.ascontiguousarray(o)
+        hit = cast(solid, o, d)
+        shape = owner[hit.prim]
+        glows = (hit.prim >= 0) & (np.einsum("ij,ij->i", d, hit.n) < 0)
+        key = np.where(glows, shape, -1)
+        tau = np.zeros((len(d), 3))
+        inside = np.zeros(len(d))
+        for s in vols:
+            t0, t1, f0, f1 = chord_interval(s, o, d)
+            a, b = np.maximum(t0, 0.0), np.minimum(t1, hit.t)
+            ell = np.where(b > a, b - a, 0.0)
+            code = np.where(ell > 0, 1 + (f0 + 1) * (t0 > 0) + 7 * f1 + 49 * (hit.t < t1) + 98 * (t0 <= 0), 0)
+            key = key * span + code
+            tau += ell[:, None] * s.medium.sigma_t
+            inside += ell
+        key = key.reshape(x.shape)
+        if not values:
+            return key
+        with np.errstate(invalid="ignore"):
+            tau += np.where(np.isfinite(hit.t), hit.t - inside, 0.0)[:, None] * outside
+        L = np.where(glows[:, None], Le[shape] * np.exp(-tau), 0.0)
+        return key, L.reshape(x.shape + (3,))
+
+    return shade
+
+
+def _absorbing_media(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
+    # every path is one segment, from the camera to an emitter: any max_depth >= 1 sees it whole
+    shade = absorbing_radiance(scene)
+    if shade is None:
+        return None
+    mean, error = pixel_quadrature(shade, scene.camera.width, scene.camera.height)
+    rel = float(np.max(error / np.maximum(np.abs(mean), 1e-300), initial=0, where=mean > 0))
+    return ImageTruth(mean, error, "quadrature",
+                      "Le·e^{−τ} on the emitters' fronts, τ = Σ σt·ℓ over exact chords through the media; "
+                      f"adaptive pixel quadrature, relative error ≤ {rel:.1e}")
 
 
 # --- the pixel quadrature --------------------------------------------------------------------
