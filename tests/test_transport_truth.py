@@ -313,3 +313,139 @@ emitter = { type = "area", radiance = [4, 4, 4] }
         assert truth.mean[j, i, 0] == pytest.approx(ref, rel=1e-7)
         lit = truth.mean > 0
         assert (truth.error[lit] / truth.mean[lit]).max() < 1e-4
+
+
+# --- media ----------------------------------------------------------------------------------
+
+def test_scattering_medium_leaves_the_furnace_unchanged():
+    assert_constant(derive_image_truth(resolve_scene("medium-furnace")), [5, 2, 1.25])
+    text = builtin_scenes()["medium-furnace"].read_text()
+    assert "sigma_a = 0\n" in text
+    # absorption has no closed form; a truncated path count scatterings as depth
+    assert derive_image_truth(scene(text.replace("sigma_a = 0\n", "sigma_a = 0.01\n"))) is None
+    assert derive_image_truth(resolve_scene("medium-furnace"), max_depth=4) is None
+
+
+def test_glass_and_null_balls_of_scattering_medium_in_the_furnace():
+    ball = 'medium = { sigma_a = 0, sigma_s = [2, 1, 0.5], phase = { hg = -0.3 } }\n'
+    glass = furnace_with(**{"radius = 0.5": "radius = 0.5\n" + ball})
+    assert_constant(derive_image_truth(glass), np.array([0.5, 1, 1.5]) / 0.4)
+    null = furnace_with(**{'{ type = "dielectric", ior = 1.5 }': '{ type = "null" }', "radius = 0.5": "radius = 0.5\n" + ball})
+    assert_constant(derive_image_truth(null), np.array([0.5, 1, 1.5]) / 0.4)
+    assert derive_image_truth(furnace_with(**{"radius = 0.5": "radius = 0.5\n" + ball.replace("sigma_a = 0", "sigma_a = 1")})) is None
+
+
+def _inside_cube(shape, x):
+    M = shape.matrix
+    return np.abs((x - M[:3, 3]) @ np.linalg.inv(M[:3, :3]).T).max(-1) - 1        # < 0 inside, convex
+
+
+def _inside_sphere(shape, x):
+    M = shape.matrix
+    return np.linalg.norm((x - M[:3, 3]) @ np.linalg.inv(M[:3, :3]).T - shape.center, axis=-1) - shape.radius
+
+
+def _chords_by_search(inside, shape, o, d, tmax=20.0):
+    """Lengths of rays in a convex shape without ray-shape algebra: the deepest point by ternary
+    search of the convex `inside` along each ray, then each crossing by bisection."""
+    f = lambda t: inside(shape, o + t[:, None] * d)  # noqa: E731
+    a, b = np.zeros(len(d)), np.full(len(d), tmax)
+    for _ in range(200):
+        m1, m2 = a + (b - a) / 3, b - (b - a) / 3
+        lower = f(m1) < f(m2)
+        a, b = np.where(lower, a, m1), np.where(lower, m2, b)
+    deep = (a + b) / 2
+    hit = f(deep) < 0
+
+    def cross(lo, hi, rising):
+        for _ in range(100):
+            mid = (lo + hi) / 2
+            out = f(mid) > 0
+            lo, hi = np.where(out != rising, mid, lo), np.where(out != rising, hi, mid)
+        return (lo + hi) / 2
+    t_in = np.where(f(np.zeros(len(d))) < 0, 0.0, cross(np.zeros(len(d)), deep, rising=False))
+    t_out = cross(deep, np.full(len(d), tmax), rising=True)
+    return np.where(hit, t_out - t_in, 0.0)
+
+
+@pytest.mark.parametrize("kind", ["cube", "sphere"])
+def test_chords_are_exact(kind):
+    from harness.transport.truth import chord_interval
+    s = scene(CAMERA + f"""
+[[shape]]
+type = "{kind}"
+to_world = [{{ translate = [0.2, -0.1, 0.4] }}, {{ rotate = {{ axis = [1, 2, 0], angle = 40 }} }}, {{ scale = {'[0.7, 1.1, 0.4]' if kind == 'cube' else '0.9'} }}]
+bsdf = {{ type = "null" }}
+medium = {{ sigma_a = 1 }}
+[[shape]]
+type = "rectangle"
+to_world = [{{ translate = [0, 0, -3] }}, {{ scale = 9 }}]
+bsdf = {{ type = "diffuse", reflectance = 0 }}
+emitter = {{ type = "area", radiance = 1 }}
+""")
+    rng = np.random.default_rng(5)
+    o = np.where(rng.random((4000, 1)) < 0.2, [0.2, -0.1, 0.4], [0, -6, 4]) + rng.normal(0, 0.3, (4000, 3))
+    d = np.array([0.2, -0.1, 0.4]) - o + rng.normal(0, 0.8, (4000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t0, t1, _, _ = chord_interval(s.shapes[0], o, d)
+    exact = np.where(t1 > np.maximum(t0, 0), t1 - np.maximum(t0, 0), 0)
+    searched = _chords_by_search(_inside_cube if kind == "cube" else _inside_sphere, s.shapes[0], o, d)
+    assert (exact > 0).mean() > 0.5 and (exact > 0).mean() < 0.95          # hits, misses, and from inside
+    assert np.abs(exact - searched).max() < 1e-9
+
+
+def _slab_radiance(s, x, y):
+    """Le·e^{−σt ℓ} through the slab, from the chord by search and the light's plane z = 2 by hand."""
+    o, d = s.camera.rays(x, y)
+    o = np.ascontiguousarray(o)
+    slab, light = s.shapes
+    t = (2 - o[:, 2]) / d[:, 2]
+    p = o + t[:, None] * d
+    on = (np.abs(p[:, 0]) <= 1.6) & (np.abs(p[:, 1]) <= 1.6) & (d[:, 2] > 0)
+    ell = _chords_by_search(_inside_cube, slab, o, d, tmax=6.0)
+    return np.where(on[:, None], np.array(light.radiance) * np.exp(-ell[:, None] * slab.medium.sigma_t), 0.0)
+
+
+@pytest.fixture(scope="module")
+def slab():
+    s = resolve_scene("absorbing-slab")
+    return s, derive_image_truth(s)
+
+
+def test_absorbing_slab_truth_is_le_exp_minus_tau(slab):
+    s, truth = slab
+    assert truth.source == "quadrature" and "e^{−τ}" in truth.formula
+    assert truth.mean.shape == (32, 32, 3) and (truth.error <= 1e-5 * truth.mean + 1e-12).all()
+    # contrast: optical depths of order 1 across the slab, and pixels beside it that see Le
+    assert truth.mean[..., 2].min() < 0.2 * 2 and truth.mean.max() == pytest.approx(2, rel=1e-9)
+    # three rows by Monte Carlo with chords found by search: every pixel within its noise
+    rng = np.random.default_rng(11)
+    n = 1024
+    for j in (5, 16, 27):
+        x = np.arange(32)[:, None] + rng.random((32, n))
+        L = _slab_radiance(s, x.ravel(), j + rng.random(32 * n)).reshape(32, n, 3)
+        sem = L.std(axis=1, ddof=1) / math.sqrt(n)
+        z = (L.mean(axis=1) - truth.mean[j]) / np.where(sem > 0, sem, np.inf)
+        assert np.abs(z).max() < 4.5 and (z[sem > 0] ** 2).mean() < 2, (j, z)
+        assert np.all((sem > 0) | (np.abs(L.mean(axis=1) - truth.mean[j]) < 1e-12))
+
+
+def test_absorbing_slab_pixel_by_dblquad(slab):
+    from harness.transport.truth import absorbing_radiance
+    s, truth = slab
+    key = absorbing_radiance(s)
+    g = np.linspace(0, 1, 9)
+    smooth = [(j, i) for j in range(8, 24, 3) for i in range(8, 24, 3)
+              if len(np.unique(key(i + g[:, None] + 0 * g, j + g[None, :] + 0 * g[:, None], values=False))) == 1]
+    assert smooth
+    j, i = smooth[len(smooth) // 2]
+    f = lambda y, x: _slab_radiance(s, np.array([x]), np.array([y]))[0, 2]  # noqa: E731
+    ref = dblquad(f, i, i + 1, j, j + 1, epsabs=1e-10, epsrel=1e-9)[0]
+    assert 0.05 < ref < 2 and truth.mean[j, i, 2] == pytest.approx(ref, rel=1e-7)
+
+
+def test_absorbing_media_refusals():
+    text = builtin_scenes()["absorbing-slab"].read_text()
+    assert "sigma_s = 0 }" in text
+    assert derive_image_truth(scene(text.replace("sigma_s = 0 }", "sigma_s = 0.1 }"))) is None     # scatters
+    assert derive_image_truth(scene(text.replace("reflectance = 0 }", "reflectance = 0.5 }"))) is None  # reflects
