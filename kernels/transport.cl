@@ -25,10 +25,13 @@
  *
  * Media (HAS_MEDIUM): each lane knows the medium its ray is in (-1: none), switching it where it
  * crosses a null boundary or refracts, by the side of the normal. Distances are drawn from one
- * channel's σt, the channel uniform, and weighted by the average of the three channels' pdfs
- * (the balance heuristic over channels, one-sample MIS): homogeneous media have each channel's
- * transmittance in closed form, the weights stay below 3·albedo, and there are no chains of null
- * collisions to pay for, which the max-σt scheme would spend on the least dense channels.
+ * channel's σt, the path's hero channel (uniform, drawn at its first free flight), and the path
+ * is weighted by the average over channels of its pdf (the balance heuristic over channels, as
+ * pbrt-v4's spectral MIS): each lane carries the channels' path pdfs relative to each other, so
+ * the spectral weight of a whole path stays below 3, where the balance taken per free flight
+ * multiplies factors up to 3 along long paths (heavy tails). Homogeneous media have each
+ * channel's transmittance in closed form: no null collisions, whose chains the max-σt scheme
+ * would spend on the less dense channels.
  * Null crossings do not count as depth; next-event rays multiply by the transmittance along
  * them (through null boundaries, anything else occludes); MIS weighs phase against light
  * sampling at medium vertices as BSDF against light sampling at surfaces.
@@ -218,6 +221,8 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
   intv med = (intv)(CAM_MEDIUM);                    /* the medium each lane's ray is in */
   mv prev_vol = (mv)(0);                            /* the last vertex scattered in a medium ... */
   fv prev_pdf = (fv)(0.0f);                         /* ... and drew its direction with this pdf */
+  intv hero = (intv)(-1);                           /* the channel free flights are drawn with */
+  v3 rel = splat3(1.0f, 1.0f, 1.0f);                /* the channels' path pdfs, over their largest */
 #endif
 
   while (ANY(active)) {
@@ -238,6 +243,8 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
 #if HAS_MEDIUM
       med = select(med, (intv)(CAM_MEDIUM), fresh);
       prev_vol &= ~fresh;
+      hero = select(hero, (intv)(-1), fresh);
+      rel = sel3(rel, splat3(1.0f, 1.0f, 1.0f), fresh);
 #endif
     }
     intv prim;
@@ -251,8 +258,9 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
     if (ANY(inside)) {
       C = philox4x32_10v(sample, (uintv)(pixel), MEDIUM_BLOCK | k, (uintv)(case_key), k0, k1);
       v3 st = medium_sigma(med, M_SIGMA_T SCENE_ARG), ss = medium_sigma(med, M_SIGMA_S SCENE_ARG);
-      fv uc = 3.0f * u01_floatv(C.v[0]);
-      fv sc = select(select(st.x, st.y, uc >= 1.0f), st.z, uc >= 2.0f);
+      hero = select(hero, min(CONVERT(intv, 3.0f * u01_floatv(C.v[0])), (intv)(2)), inside & (hero < 0));
+      mv h1 = hero == 1, h2 = hero == 2;
+      fv sc = select(select(st.x, st.y, h1), st.z, h2);
       fv ts = -mch_log(u01_floatv(C.v[1])) / sc;      /* infinite where the channel's σt is 0 */
       vol = inside & (ts < t);
       t = select(t, ts, vol);
@@ -262,12 +270,14 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       v3 sp = st;
 #endif
       /* each channel's pdf of what happened: σt e^{-σt t} for a scattering, e^{-σt t} for
-       * passing; the weight is the transmittance, times σs at a scattering, over their average */
+       * passing; the path's weight gains the transmittance (times σs at a scattering) over
+       * the growth of its pdf averaged over channels */
       v3 tp = tr3(sp, t), tr = tr3(st, t);
-      v3 pc = sel3(tp, mul3(sp, tp), vol);
-      fv pdf = (pc.x + pc.y + pc.z) * (1.0f / 3.0f);
+      v3 pc = mul3(rel, sel3(tp, mul3(sp, tp), vol));
+      fv before = rel.x + rel.y + rel.z, after = pc.x + pc.y + pc.z, top = maxc3(pc);
       v3 wgt = sel3(tr, mul3(ss, tr), vol);
-      beta = sel3(beta, scale3(mul3(beta, wgt), select((fv)(0.0f), 1.0f / pdf, pdf > 0.0f)), inside);
+      beta = sel3(beta, scale3(mul3(beta, wgt), select((fv)(0.0f), before / after, after > 0.0f)), inside);
+      rel = sel3(rel, scale3(pc, 1.0f / top), inside & (top > 0.0f));
       hit &= ~vol;
     }
     segments -= CONVERT(uintv, hit | vol);

@@ -7,7 +7,7 @@ import pytest
 
 from harness.transport.images import ImageMoments, compare_renders, compare_to_truth
 from harness.transport.kernel import TransportSpec, render_sums
-from harness.transport.scene import load_scene
+from harness.transport.scene import SCENES_DIR, load_scene
 from harness.transport.truth import derive_image_truth
 
 CAMERA = """
@@ -122,3 +122,22 @@ def test_disk_emitter_and_mixed_lights_agree_between_strategies(device, tmp_path
     for mis, seed in (("balance", 2), ("power", 3)):
         t = compare_renders(moments(device, s, "path_nee", mis, spp=1024, seed=seed), ref, "none", 2.0 ** -22)
         assert t.p_value > 1e-3 and t.image_p_value > 1e-3, (mis, t.summary())
+
+
+def test_glass_ball_of_scattering_medium_in_the_furnace(device, tmp_path):
+    """A dielectric with a medium inside: refraction switches the lane's medium. The furnace's
+    field stays Le/(1 − ρ) (σa = 0); absorption inside must darken it."""
+    text = (SCENES_DIR / "glass-furnace.toml").read_text()
+    ball = "radius = 0.5\nmedium = { sigma_a = 0, sigma_s = [2, 1, 0.5], phase = { hg = -0.3 } }\n"
+    p = tmp_path / "g.toml"
+    p.write_text(text.replace("radius = 0.5\n", ball))
+    s = load_scene(p)
+    truth = derive_image_truth(s)
+    assert {"dielectric", "medium", "hg"} <= set(s.features()) and truth is not None
+    for m in ("path", "path_nee"):
+        t = compare_to_truth(moments(device, s, m, spp=256), truth.mean, truth.error, 2.0 ** -22)
+        assert t.p_value > 1e-3 and t.image_p_value > 1e-3, (m, t.summary())
+    p.write_text(text.replace("radius = 0.5\n", ball.replace("sigma_a = 0", "sigma_a = 2")))
+    dark = moments(device, load_scene(p), "path_nee", spp=256)
+    t = compare_to_truth(dark, truth.mean, truth.error, 2.0 ** -22)
+    assert t.image_p_value < 1e-6 and (dark.mean.mean(axis=(0, 1)) < truth.mean.mean(axis=(0, 1))).all()
