@@ -148,3 +148,43 @@ def test_our_renders_agree_with_mitsuba_block_by_block(device, cornell_reference
         assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
     else:
         assert t.p_value < 1e-6, t.summary()
+
+
+def test_absorbing_slab_reference_matches_our_truth():
+    """Media through to_mitsuba: a homogeneous interior behind a null boundary, Mitsuba's volpath,
+    against our chord-and-quadrature truth of e^{−τ}."""
+    from harness.transport.truth import derive_image_truth
+    s = resolve_scene("absorbing-slab")
+    d = mitsuba_ref.to_mitsuba(s, 4)
+    assert d["integrator"]["type"] == "volpath" and d["shape0"]["bsdf"]["type"] == "null"
+    assert "interior" in d["shape0"] and "medium" not in d["sensor"]
+    mean, sem2 = mitsuba_ref.reference(s, spp=64, renders=4)
+    truth = derive_image_truth(s).mean
+    assert _stats_agree(mean, sem2, truth.mean(axis=(0, 1)))
+    assert not _stats_agree(mean, sem2, 1.02 * truth.mean(axis=(0, 1)))
+
+
+@pytest.fixture(scope="module")
+def fog_reference():
+    """Mitsuba's volpath on fog-box: 8 independent renders of 128 spp."""
+    scene = resolve_scene("fog-box")
+    mean, sem2 = mitsuba_ref.reference(scene, spp=128, renders=8, seed0=200)
+    return scene, mean, sem2
+
+
+@pytest.mark.parametrize("method, spp, defect, agrees", [
+    ("path", 8192, "", True), ("path_nee", 1024, "", True),
+    ("path_nee", 1024, "free_flight_pdf", False),   # free-flight pdf and transmittance disagree: must fail
+], ids=["path", "path_nee", "free-flight-pdf-must-fail"])
+def test_fog_box_agrees_with_mitsuba_volpath_block_by_block(device, fog_reference, method, spp, defect, agrees):
+    from harness.transport.images import ImageMoments, block_side, compare_renders
+    from harness.transport.kernel import TransportSpec, render_sums
+    scene, mean, sem2 = fog_reference
+    s = render_sums(device, scene, TransportSpec(method, "power", defect=defect), spp, 7, 1)
+    ours = ImageMoments.from_sums(s.s1, s.s2, s.s3, s.n)
+    theirs = ImageMoments(mean, sem2, np.full_like(mean, np.nan), np.full(mean.shape[:2], 8))
+    t = compare_renders(ours, theirs, "mitsuba", 1e-6, side=block_side(ours))
+    if agrees:
+        assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
+    else:
+        assert t.p_value < 1e-6, t.summary()

@@ -11,7 +11,7 @@ import sys
 
 import numpy as np
 
-from .scene import Bsdf, Scene, Shape
+from .scene import Bsdf, Medium, Scene, Shape
 
 LLVM_VARIANT = "llvm_ad_rgb"
 
@@ -44,7 +44,17 @@ def _bsdf(b: Bsdf) -> dict:
         return {"type": "conductor", "material": "none", "specular_reflectance": _rgb(b.reflectance)}
     if b.type == "dielectric":
         return {"type": "dielectric", "int_ior": b.ior, "ext_ior": b.ext_ior}
+    if b.type == "null":
+        return {"type": "null"}
     raise ValueError(f"no Mitsuba counterpart for BSDF {b.type!r}")
+
+
+def _medium(m: Medium) -> dict:
+    phase = {"type": "hg", "g": m.g} if m.phase == "hg" else {"type": "isotropic"}
+    # RGB values are reflectances in [0, 1] to Mitsuba: σt goes as its colour times `scale`
+    top = float(max(m.sigma_t)) or 1.0
+    return {"type": "homogeneous", "sigma_t": _rgb(m.sigma_t / top), "scale": top, "albedo": _rgb(m.albedo),
+            "phase": phase}
 
 
 def _mesh(mi, s: Shape, name: str, props: dict):
@@ -57,7 +67,7 @@ def _mesh(mi, s: Shape, name: str, props: dict):
         F = F[:, ::-1]
     p = mi.Properties()
     for k, v in props.items():
-        p[k] = mi.load_dict(v)
+        p[k] = v if k in ("interior", "exterior") else mi.load_dict(v)
     mesh = mi.Mesh(name, len(V), len(F), props=p)
     params = mi.traverse(mesh)
     params["vertex_positions"] = V.astype(np.float32).ravel()
@@ -69,10 +79,15 @@ def _mesh(mi, s: Shape, name: str, props: dict):
 def to_mitsuba(scene: Scene, spp: int, seed: int = 0, max_depth: int = -1, integrator: str = "path",
                rfilter: str = "box") -> dict:
     """Our Scene as a Mitsuba scene dict, for the current Mitsuba variant (scalar_rgb if unset).
-    rfilter = "gaussian" is Mitsuba's default film filter, for tests that must see a mismatch."""
+    rfilter = "gaussian" is Mitsuba's default film filter, for tests that must see a mismatch.
+    A scene with media takes `volpath` for `path`; its media are homogeneous media objects, each
+    shape's interior and exterior where scene.boundary_media puts them, the camera's the sensor's."""
     mi = _mitsuba()
     T = mi.ScalarTransform4f
     c = scene.camera
+    media = [mi.load_dict(_medium(m)) for m in scene.media]
+    if media and integrator == "path":
+        integrator = "volpath"
     d: dict = {
         "type": "scene",
         "integrator": {"type": integrator, "max_depth": max_depth},
@@ -84,10 +99,16 @@ def to_mitsuba(scene: Scene, spp: int, seed: int = 0, max_depth: int = -1, integ
                      "rfilter": {"type": rfilter}},
         },
     }
+    if media and scene.medium_at(c.origin) >= 0:
+        d["sensor"]["medium"] = media[scene.medium_at(c.origin)]
+    sides = scene.boundary_media() if media else [(-1, -1)] * len(scene.shapes)
     for i, s in enumerate(scene.shapes):
         props = {"bsdf": _bsdf(s.bsdf)}
         if s.radiance is not None:
             props["emitter"] = {"type": "area", "radiance": _rgb(s.radiance)}
+        for side, m in zip(("interior", "exterior"), sides[i]):
+            if m >= 0:
+                props[side] = media[m]
         name = f"shape{i}"
         if s.type == "triangles":
             d[name] = _mesh(mi, s, name, props)
