@@ -33,7 +33,9 @@ def test_bench_quick_writes_ratios(tmp_path):
     assert {r["scene"] for r in tr["specialisation"]} == set(builtin_scenes())
     assert all(r["ratio"] > 0 for r in tr["specialisation"]) and "Light transport" in page
     if tr["mitsuba"] is not None:
-        assert "scalar_rgb" in tr["mitsuba"]["mitsuba"] and all(r["time_to_equal_rmse"] > 0 for r in tr["mitsuba"]["ratios"])
+        for m in (tr["mitsuba"], tr["mitsuba_media"]):
+            assert "scalar_rgb" in m["mitsuba"] and all(r["time_to_equal_rmse"] > 0 for r in m["ratios"])
+        assert tr["mitsuba_media"]["integrator"] == "volpath" and "fog-box" in page
 
 
 @pytest.fixture(scope="module")

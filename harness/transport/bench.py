@@ -1,7 +1,8 @@
 """Transport in the benchmark: each built-in scene with its specialised kernel against the
 generic one (every feature on, the scene from a buffer), and cornell-box against Mitsuba 3's
-path tracer on the same machine in the same run: camera paths per second, and the time each
-needs for equal RMSE. Rounds alternate between the contenders, each keeps its best."""
+path tracer, fog-box (a medium) against its volpath, on the same machine in the same run:
+camera paths per second, and the time each needs for equal RMSE. Rounds alternate between the
+contenders, each keeps its best."""
 from __future__ import annotations
 
 import math
@@ -56,16 +57,19 @@ def specialisation(device, quick: bool) -> list[dict]:
     return rows
 
 
-def against_mitsuba(device, quick: bool) -> dict:
-    """cornell-box at 256×256: our path and path_nee against Mitsuba's path integrator (box
-    filter, unbounded depth), scalar_rgb and llvm_ad_rgb where each runs. Time to equal RMSE two
-    ways: from per-pixel variances, σ²·(seconds per spp); and measured, MSE · seconds at equal
-    spp, the MSE against a high-spp reference less the reference's own noise."""
+def against_mitsuba(device, quick: bool, name: str = "cornell-box") -> dict:
+    """A built-in scene (cornell-box: 256×256): our path and path_nee against Mitsuba's path
+    integrator, or volpath for a scene with media (box filter, unbounded depth), scalar_rgb and
+    llvm_ad_rgb where each runs, at the same paths per render whatever the image size. Time to
+    equal RMSE two ways: from per-pixel variances, σ²·(seconds per spp); and measured, MSE ·
+    seconds at equal spp, the MSE against a high-spp reference less the reference's own noise."""
     import tempfile
     from pathlib import Path
     from . import mitsuba_ref
-    scene = resolve_scene("cornell-box")
-    spp, ref_spp = (16, 256) if quick else (64, 2048)
+    scene = resolve_scene(name)
+    pixels = scene.camera.width * scene.camera.height
+    spp = max(2, (1 << (20 if quick else 22)) // pixels)
+    ref_spp = spp * (16 if quick else 32)
     # a high-spp reference (our path_nee; the agreement tests show it unbiased against Mitsuba's)
     r = render_sums(device, scene, TransportSpec("path_nee", "power"), ref_spp, 999, 2)
     reference = ImageMoments.from_sums(r.s1, r.s2, r.s3, r.n)
@@ -78,11 +82,12 @@ def against_mitsuba(device, quick: bool) -> dict:
                 ours[method].append(_timed(device, scene, TransportSpec(method, "power"), spp, k, reference))
             for v in variants:
                 path = str(Path(tmp) / f"{v}-{k}.npy")
-                m = mitsuba_ref.throughput_in_subprocess("cornell-box", spp, v, image_path=path)
+                m = mitsuba_ref.throughput_in_subprocess(name, spp, v, image_path=path)
                 if m is not None:
                     m["mse"] = mse_against(np.load(path), reference)
                     theirs.setdefault(v, []).append(m)
-    out = {"scene": "cornell-box", "spp": spp, "reference_spp": ref_spp,
+    out = {"scene": name, "width": scene.camera.width, "height": scene.camera.height,
+           "integrator": "volpath" if scene.media else "path", "spp": spp, "reference_spp": ref_spp,
            "ours": {k: _best(v) for k, v in ours.items()},
            "mitsuba": {k: _best(v) for k, v in theirs.items()}, "variants_tried": variants, "ratios": []}
     for method, o in out["ours"].items():
@@ -97,7 +102,7 @@ def against_mitsuba(device, quick: bool) -> dict:
                                   "time_to_equal_rmse_measured": e_m / e_o if e_o > 0 else math.inf,
                                   "rmse_ours": math.sqrt(max(o["mse"], 0.0)), "rmse_mitsuba": math.sqrt(max(m["mse"], 0.0))})
             q = out["ratios"][-1]
-            print(f"  cornell-box {method:9s} {o['paths_per_second'] / 1e6:5.2f} M paths/s against Mitsuba {v} "
+            print(f"  {name} {method:9s} {o['paths_per_second'] / 1e6:5.2f} M paths/s against Mitsuba {v} "
                   f"{m['paths_per_second'] / 1e6:5.2f}: {q['paths_per_second']:.2f}× paths/s, "
                   f"{q['time_to_equal_rmse']:.2f}× faster to equal RMSE (variances), "
                   f"{q['time_to_equal_rmse_measured']:.2f}× (RMSE {q['rmse_ours']:.4g} against {q['rmse_mitsuba']:.4g} "
@@ -112,8 +117,10 @@ def transport_bench(device, quick: bool) -> dict:
         import mitsuba  # noqa: F401
     except ImportError:
         print("transport: Mitsuba 3 is not installed (pip install mitsuba): no comparison with it")
-        out["mitsuba"] = None
+        out["mitsuba"] = out["mitsuba_media"] = None
         return out
     print("transport: cornell-box against Mitsuba 3")
     out["mitsuba"] = against_mitsuba(device, quick)
+    print("transport: fog-box (a medium) against Mitsuba 3's volpath")
+    out["mitsuba_media"] = against_mitsuba(device, quick, "fog-box")
     return out
