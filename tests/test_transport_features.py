@@ -141,3 +141,41 @@ def test_glass_ball_of_scattering_medium_in_the_furnace(device, tmp_path):
     dark = moments(device, load_scene(p), "path_nee", spp=256)
     t = compare_to_truth(dark, truth.mean, truth.error, 2.0 ** -22)
     assert t.image_p_value < 1e-6 and (dark.mean.mean(axis=(0, 1)) < truth.mean.mean(axis=(0, 1))).all()
+
+
+def test_camera_inside_a_medium_in_a_filled_scene(device, tmp_path):
+    """The camera inside a null sphere of one absorbing medium, the scene filled with another:
+    the camera's medium, leaving a medium's shape for the scene's, both against the chord truth."""
+    p = tmp_path / "inside.toml"
+    p.write_text(textwrap.dedent("""
+    [camera]
+    origin = [0.1, 0, -0.2]
+    target = [0, 0, 3]
+    up = [0, 1, 0]
+    fov = 50
+    width = 24
+    height = 24
+
+    [medium]
+    sigma_a = [0.05, 0.1, 0.2]
+
+    [[shape]]
+    type = "sphere"
+    radius = 0.8
+    bsdf = { type = "null" }
+    medium = { sigma_t = [1.5, 1, 0.5], albedo = 0 }
+
+    [[shape]]
+    type = "rectangle"
+    to_world = [{ translate = [0.3, 0, 3] }, { rotate = { axis = [0, 1, 0], angle = 170 } }]
+    bsdf = { type = "diffuse", reflectance = 0 }
+    emitter = { type = "area", radiance = [3, 3, 3] }
+    """))
+    s = load_scene(p)
+    assert s.medium_at(s.camera.origin) == 1
+    truth = derive_image_truth(s)
+    assert truth is not None and truth.source == "quadrature" and 0 < truth.mean.max() < 3 * np.exp(-0.4)
+    for m, kernel in (("path", False), ("path_nee", True)):
+        r = render_sums(device, s, TransportSpec(m, "power", generic=kernel), 256, 3, 7)
+        t = compare_to_truth(ImageMoments.from_sums(r.s1, r.s2, r.s3, r.n), truth.mean, truth.error, 2.0 ** -22)
+        assert t.p_value > 1e-3 and t.image_p_value > 1e-3, (m, t.summary())
