@@ -137,10 +137,16 @@ def cornell_reference():
     ("path_nee", 128, 3, False),      # truncated at 3 segments: the test must see the missing light
 ], ids=["path", "path_nee", "path_nee-max-depth-3-must-fail"])
 def test_our_renders_agree_with_mitsuba_block_by_block(device, cornell_reference, method, spp, max_depth, agrees):
+    from harness.transport.kernel import TransportSpec
+    _check_against_mitsuba(device, cornell_reference, TransportSpec(method, "power", max_depth), spp, agrees)
+
+
+def _check_against_mitsuba(device, reference, spec, spp, agrees):
+    """Welch's block test of our render against Mitsuba's renders (scene, mean, sem2)."""
     from harness.transport.images import ImageMoments, block_side, compare_renders
-    from harness.transport.kernel import TransportSpec, render_sums
-    scene, mean, sem2 = cornell_reference
-    s = render_sums(device, scene, TransportSpec(method, "power", max_depth), spp, 7, 1)
+    from harness.transport.kernel import render_sums
+    scene, mean, sem2 = reference
+    s = render_sums(device, scene, spec, spp, 7, 1)
     ours = ImageMoments.from_sums(s.s1, s.s2, s.s3, s.n)
     theirs = ImageMoments(mean, sem2, np.full_like(mean, np.nan), np.full(mean.shape[:2], 8))
     t = compare_renders(ours, theirs, "mitsuba", 1e-6, side=block_side(ours))
@@ -177,14 +183,5 @@ def fog_reference():
     ("path_nee", 1024, "free_flight_pdf", False),   # free-flight pdf and transmittance disagree: must fail
 ], ids=["path", "path_nee", "free-flight-pdf-must-fail"])
 def test_fog_box_agrees_with_mitsuba_volpath_block_by_block(device, fog_reference, method, spp, defect, agrees):
-    from harness.transport.images import ImageMoments, block_side, compare_renders
-    from harness.transport.kernel import TransportSpec, render_sums
-    scene, mean, sem2 = fog_reference
-    s = render_sums(device, scene, TransportSpec(method, "power", defect=defect), spp, 7, 1)
-    ours = ImageMoments.from_sums(s.s1, s.s2, s.s3, s.n)
-    theirs = ImageMoments(mean, sem2, np.full_like(mean, np.nan), np.full(mean.shape[:2], 8))
-    t = compare_renders(ours, theirs, "mitsuba", 1e-6, side=block_side(ours))
-    if agrees:
-        assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
-    else:
-        assert t.p_value < 1e-6, t.summary()
+    from harness.transport.kernel import TransportSpec
+    _check_against_mitsuba(device, fog_reference, TransportSpec(method, "power", defect=defect), spp, agrees)

@@ -27,6 +27,15 @@ emitter = { type = "area", radiance = [1, 1, 1] }
 """
 
 
+FOG = """
+[[shape]]
+type = "cube"
+to_world = [{ translate = [0, 0, 1] }, { scale = 0.5 }]
+bsdf = { type = "null" }
+medium = { sigma_a = 0.1, sigma_s = [1, 2, 3], phase = { hg = 0.5 } }
+"""
+
+
 def load_text(tmp_path, text, name="s.toml"):
     p = tmp_path / name
     p.write_text(textwrap.dedent(text))
@@ -71,7 +80,23 @@ def test_primitives_of_a_cube_face_outward():
      "to_world", "singular"),
     (lambda t: t.replace('type = "rectangle"', 'type = "sphere"\nto_world = [{ scale = [1, 2, 1] }]'),
      "to_world", "unevenly"),
-    (lambda t: t.replace("fov = 39.3077", "fov = 180"), "camera, field 'fov'", "(0, 180)"),
+    (lambda t: t.replace("fov = 39.3077", "fov = 180"), "camera, field 'fov'", "(0, 180)"),    (lambda t: t + FOG, None, None),
+    (lambda t: (t + FOG).replace("sigma_a = 0.1", "sigma_a = -0.1"), "shape #2 (cube), field 'medium.sigma_a'", ">= 0"),
+    (lambda t: (t + FOG).replace("hg = 0.5", "hg = 1.0"), "field 'medium.phase.hg'", "(-1, 1)"),
+    (lambda t: (t + FOG).replace("hg = 0.5", "hg = 0.0001"), "field 'medium.phase.hg'", "isotropic"),
+    (lambda t: (t + FOG).replace("{ hg = 0.5 }", '"isotropc"'), "field 'medium.phase'", "did you mean 'isotropic'"),
+    (lambda t: (t + FOG).replace("{ hg = 0.5 }", '"rayleigh"'), "field 'medium.phase'", "hg = g"),
+    (lambda t: (t + FOG).replace('type = "cube"', 'type = "disk"'), "shape #2 (disk), field 'medium'", "open"),
+    (lambda t: (t + FOG).replace('{ type = "null" }', '{ type = "diffuse" }'), "field 'medium'", "never reached"),
+    (lambda t: (t + FOG).replace('bsdf = { type = "null" }', 'bsdf = { type = "null" }\nflip_normals = true'),
+     "field 'flip_normals'", "interior"),
+    (lambda t: (t + FOG).replace("medium = {", "x = {").replace("x = {", "# {"), "field 'bsdf'", "null BSDF is invisible"),
+    (lambda t: (t + FOG).replace("sigma_a = 0.1, sigma_s = [1, 2, 3]", "sigma_t = 2, albedo = 1.5"),
+     "field 'medium.albedo'", "[0, 1]"),
+    (lambda t: (t + FOG).replace("sigma_a = 0.1", "sigma_t = 0.1"), "field 'medium'", "not both"),
+    (lambda t: (t + FOG).replace("sigma_a = 0.1", "sigma_at = 0.1"), "field 'medium.sigma_at'", "did you mean"),
+    (lambda t: t + FOG + FOG.replace("translate = [0, 0, 1]", "translate = [0, 0, 1.5]"), "shape #3", "overlap"),
+    (lambda t: t + FOG + "[medium]\nsigma_a = 0.1\nsigma_b = 1\n", "[medium], field 'sigma_b'", "did you mean"),
 ])
 def test_bad_scenes_are_refused_with_where_and_fix(tmp_path, edit, where, words):
     text = edit(textwrap.dedent(GOOD))
@@ -84,52 +109,13 @@ def test_bad_scenes_are_refused_with_where_and_fix(tmp_path, edit, where, words)
     assert msg.startswith(str(tmp_path / "s.toml")) and where in msg and words in msg, msg
 
 
-FOG = """
-[[shape]]
-type = "cube"
-to_world = [{ translate = [0, 0, 1] }, { scale = 0.5 }]
-bsdf = { type = "null" }
-medium = { sigma_a = 0.1, sigma_s = [1, 2, 3], phase = { hg = 0.5 } }
-"""
-
-
-@pytest.mark.parametrize("edit, where, words", [
-    (lambda t: t, None, None),
-    (lambda t: t.replace("sigma_a = 0.1", "sigma_a = -0.1"), "shape #2 (cube), field 'medium.sigma_a'", ">= 0"),
-    (lambda t: t.replace("hg = 0.5", "hg = 1.0"), "field 'medium.phase.hg'", "(-1, 1)"),
-    (lambda t: t.replace("hg = 0.5", "hg = 0.0001"), "field 'medium.phase.hg'", "isotropic"),
-    (lambda t: t.replace("{ hg = 0.5 }", '"isotropc"'), "field 'medium.phase'", "did you mean 'isotropic'"),
-    (lambda t: t.replace("{ hg = 0.5 }", '"rayleigh"'), "field 'medium.phase'", "hg = g"),
-    (lambda t: t.replace('type = "cube"', 'type = "disk"'), "shape #2 (disk), field 'medium'", "open"),
-    (lambda t: t.replace('{ type = "null" }', '{ type = "diffuse" }'), "field 'medium'", "never reached"),
-    (lambda t: t.replace('bsdf = { type = "null" }', 'bsdf = { type = "null" }\nflip_normals = true'),
-     "field 'flip_normals'", "interior"),
-    (lambda t: t.replace("medium = {", "x = {").replace("x = {", "# {"), "field 'bsdf'", "null BSDF is invisible"),
-    (lambda t: t.replace("sigma_a = 0.1, sigma_s = [1, 2, 3]", "sigma_t = 2, albedo = 1.5"),
-     "field 'medium.albedo'", "[0, 1]"),
-    (lambda t: t.replace("sigma_a = 0.1", "sigma_t = 0.1"), "field 'medium'", "not both"),
-    (lambda t: t.replace("sigma_a = 0.1", "sigma_at = 0.1"), "field 'medium.sigma_at'", "did you mean"),
-    (lambda t: t + FOG.replace("translate = [0, 0, 1]", "translate = [0, 0, 1.5]"), "shape #3", "overlap"),
-    (lambda t: t + "[medium]\nsigma_a = 0.1\nsigma_b = 1\n", "[medium], field 'sigma_b'", "did you mean"),
-])
-def test_bad_media_are_refused_with_where_and_fix(tmp_path, edit, where, words):
-    text = edit(textwrap.dedent(GOOD) + FOG)
-    if where is None:
-        s = load_text(tmp_path, text)
-        assert {"medium", "hg", "null"} <= set(s.features())
-        return
-    with pytest.raises(CaseError) as e:
-        load_text(tmp_path, text)
-    msg = str(e.value)
-    assert msg.startswith(str(tmp_path / "s.toml")) and where in msg and words in msg and "\n" not in msg, msg
-
-
 def test_media_as_mitsuba_places_them():
     """The camera's medium is the one around it; a medium's shape has it inside (against the
     normal) and the scene's outside; opaque shapes have the medium they sit in on both sides."""
     import tomllib
     from harness.transport.scene import parse_scene
     s = parse_scene(tomllib.loads(textwrap.dedent(GOOD) + FOG + "[medium]\nsigma_a = 0.2\n"), "s.toml", "s")
+    assert {"medium", "hg", "null"} <= set(s.features())
     assert len(s.media) == 2 and s.media[0].sigma_a == (0.2, 0.2, 0.2) and s.media[1].g == 0.5
     assert s.boundary_media() == [(0, 0), (1, 0)]
     assert s.medium_at([0, 0, 1]) == 1 and s.medium_at([0, 0, 3.9]) == 0
