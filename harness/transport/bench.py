@@ -1,8 +1,9 @@
 """Transport in the benchmark: each built-in scene with its specialised kernel against the
-generic one (every feature on, the scene from a buffer), and cornell-box and caustic by each of
-our methods against Mitsuba 3's integrator for it (path, ptracer) on the same machine in the
-same run: samples per second, and the time each needs for equal RMSE. Rounds alternate
-between the contenders, each keeps its best."""
+generic one (every feature on, the scene from a buffer), and cornell-box, caustic and fog-box
+(a medium) by each of our methods against Mitsuba 3's integrator for it (path, ptracer for
+light tracing, volpath for media) on the same machine in the same run: samples per second, and
+the time each needs for equal RMSE. Rounds alternate between the contenders, each keeps its
+best."""
 from __future__ import annotations
 
 import math
@@ -60,33 +61,38 @@ def specialisation(device, quick: bool) -> list[dict]:
 
 
 # (our method, its max_depth, Mitsuba's integrator): Mitsuba 3 has no BDPT, so ours meets its path
-# tracer at the same depth
+# tracer at the same depth; a scene with media takes volpath for path (mitsuba_ref.to_mitsuba)
 PAIRS = [("path", -1, "path"), ("path_nee", -1, "path"), ("light", -1, "ptracer"), ("bdpt", 8, "path")]
-BENCH_SCENES = {"cornell-box": "path_nee", "caustic": "light"}     # scene: the method of its reference
+MEDIA_PAIRS = [("path", -1, "path"), ("path_nee", -1, "path")]      # light and bdpt have no media
+BENCH_SCENES = {"cornell-box": "path_nee", "caustic": "light", "fog-box": "path_nee"}   # and their references
 
 
 def against_mitsuba(device, quick: bool, scene_name: str = "cornell-box") -> dict:
     """A scene rendered by each of our methods against Mitsuba 3's integrator for it (PAIRS),
-    scalar_rgb and llvm_ad_rgb where each runs: samples per second, and the time each needs for
-    equal RMSE two ways: from per-pixel variances, σ²·(seconds per spp); and measured, MSE ·
-    seconds at equal spp, the MSE against a high-spp reference (our most efficient unbounded
-    method there) less the reference's own noise. A depth-limited method's measured MSE would
-    include its truncation, so it has the first only."""
+    scalar_rgb and llvm_ad_rgb where each runs, at the same paths per render whatever the image
+    size: samples per second, and the time each needs for equal RMSE two ways: from per-pixel
+    variances, σ²·(seconds per spp); and measured, MSE · seconds at equal spp, the MSE against a
+    high-spp reference (our most efficient unbounded method there) less the reference's own
+    noise. A depth-limited method's measured MSE would include its truncation, so it has the
+    first only."""
     import tempfile
     from pathlib import Path
     from . import mitsuba_ref
     scene = resolve_scene(scene_name)
-    spp, ref_spp = (16, 256) if quick else (64, 2048)
+    pairs = MEDIA_PAIRS if scene.media else PAIRS
+    pixels = scene.camera.width * scene.camera.height
+    spp = max(2, (1 << (20 if quick else 22)) // pixels)
+    ref_spp = spp * (16 if quick else 32)
     ref_method = BENCH_SCENES[scene_name]
     r = render_sums(device, scene, TransportSpec(ref_method, "power"), ref_spp, 999, 2)
     reference = r.moments()
-    ours: dict[str, list[dict]] = {m: [] for m, _, _ in PAIRS}
+    ours: dict[str, list[dict]] = {m: [] for m, _, _ in pairs}
     theirs: dict[tuple[str, str, int], list[dict]] = {}
     variants = ["scalar_rgb"] + ([mitsuba_ref.LLVM_VARIANT] if mitsuba_ref.llvm_variant_available() else [])
-    wanted = sorted({(integ, depth) for _, depth, integ in PAIRS})
+    wanted = sorted({(integ, depth) for _, depth, integ in pairs})
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(ROUNDS[quick]):
-            for method, depth, _ in PAIRS:
+            for method, depth, _ in pairs:
                 ours[method].append(_timed(device, scene, TransportSpec(method, "power", depth), spp, k,
                                            reference if depth < 0 else None))
             for v in variants:
@@ -99,11 +105,12 @@ def against_mitsuba(device, quick: bool, scene_name: str = "cornell-box") -> dic
                             m["mse"] = mse_against(np.load(path), reference)
                         theirs.setdefault((v, integ, depth), []).append(m)
     best_theirs = {key: _best(v) for key, v in theirs.items()}
-    out = {"scene": scene_name, "spp": spp, "reference_spp": ref_spp, "reference_method": ref_method,
+    out = {"scene": scene_name, "width": scene.camera.width, "height": scene.camera.height, "spp": spp,
+           "reference_spp": ref_spp, "reference_method": ref_method,
            "ours": {k: _best(v) for k, v in ours.items()},
            "mitsuba": {f"{v} {integ}" + (f" max_depth {d}" if d >= 0 else ""): m for (v, integ, d), m in best_theirs.items()},
            "variants_tried": variants, "ratios": []}
-    for method, depth, integ in PAIRS:
+    for method, depth, integ in pairs:
         o = out["ours"][method]
         for v in variants:
             m = best_theirs.get((v, integ, depth))
@@ -111,7 +118,8 @@ def against_mitsuba(device, quick: bool, scene_name: str = "cornell-box") -> dic
                 continue
             t_o = o["pixel_variance"] * o["seconds_per_spp"]
             t_m = m["pixel_variance"] * m["seconds_per_spp"]
-            q = {"ours": method, "max_depth": depth, "mitsuba": v, "integrator": integ,
+            q = {"ours": method, "max_depth": depth, "mitsuba": v,
+                 "integrator": "volpath" if scene.media and integ == "path" else integ,
                  "paths_per_second": o["paths_per_second"] / m["paths_per_second"],
                  "time_to_equal_rmse": t_m / t_o if t_o > 0 else math.inf,
                  "efficiency_ours": 1 / t_o if t_o > 0 else math.inf}
@@ -122,7 +130,7 @@ def against_mitsuba(device, quick: bool, scene_name: str = "cornell-box") -> dic
                       "rmse_ours": math.sqrt(max(o["mse"], 0.0)), "rmse_mitsuba": math.sqrt(max(m["mse"], 0.0))}
             out["ratios"].append(q)
             print(f"  {scene_name} {method:8s}{'' if depth < 0 else f' (depth {depth})'} "
-                  f"{o['paths_per_second'] / 1e6:5.2f} M samples/s against Mitsuba {v} {integ} "
+                  f"{o['paths_per_second'] / 1e6:5.2f} M samples/s against Mitsuba {v} {q['integrator']} "
                   f"{m['paths_per_second'] / 1e6:5.2f}: {q['paths_per_second']:.2f}× samples/s, "
                   f"{q['time_to_equal_rmse']:.2f}× faster to equal RMSE (variances)"
                   + (f", {q['time_to_equal_rmse_measured']:.2f}× (RMSE {q['rmse_ours']:.4g} against "
