@@ -66,6 +66,7 @@ typedef struct {
   intv prim;
 } vertex;
 
+/* a pdf of 0 (a vertex no strategy could generate that way) counts as 1 in the ratios */
 static inline fv remap0(fv p) { return select(p, (fv)(1.0f), p == 0.0f); }
 
 /* area pdf at q of a direction from p sampled with solid-angle pdf pdf_w, q's normal nq */
@@ -147,9 +148,15 @@ static inline intv walk(vertex *v, int most, v3 d, v3 beta, fv pdf_w, intv count
     v3 dd = sample_cosine_hemisphere(n, u01_floatv(R.v[0]), u01_floatv(R.v[1]), &c);
     dn = sel3(dn, dd, diffuse);
     beta = sel3(beta, mul3(beta, refl), diffuse);
-    /* the reverse pdf of the vertex before: sampled from here, cosine about n */
-    v[k - 1].rev = select((fv)(0.0f), to_area(fabs(cos_in) * INV_PI, p, v[k - 1].p, v[k - 1].n), diffuse);
-    pdf_w = select((fv)(0.0f), c * INV_PI, diffuse);
+    /* the reverse pdf of the vertex before: sampled from here, cosine about n. A delta BSDF's
+     * pdf counts as 1 per steradian, and still converts to area at the vertex it reaches: the
+     * δ factors are the same in every strategy's path pdf and cancel in the ratios, but the
+     * geometry factors do not (pbrt's remap of 0 to 1 drops them, which keeps the weights
+     * summing to 1 but misjudges strategies across specular chains, e.g. caustics) */
+    mv delta_here = mirror | diel;
+    v[k - 1].rev = select((fv)(0.0f), to_area(select(fabs(cos_in) * INV_PI, (fv)(1.0f), delta_here), p, v[k - 1].p,
+                                              v[k - 1].n), diffuse | delta_here);
+    pdf_w = select(select((fv)(0.0f), c * INV_PI, diffuse), (fv)(1.0f), delta_here);
     alive = go;
     d = dn;
   }

@@ -170,3 +170,20 @@ def test_bdpt_strategy_images_partition_the_render(device):
     assert len(strategies_of(3)) == 9 and images.shape[1] == 10
     assert np.allclose(images[0, 0], images[0, 1:].sum(axis=0), rtol=1e-5, atol=1e-9)
     assert all(images[0, i].mean() > 0 for i in range(1, 10))       # every strategy carries light here
+
+
+def test_bdpt_weights_across_specular_chains_beat_each_strategy(device):
+    """The caustic's light reaches the camera by 4-segment paths through the glass ball, which
+    only (0, 5) (the camera path hits the light) and (4, 1) (light tracing) can sample. Weights
+    from the proper density ratio, the geometry factors of delta-reached vertices kept, give a
+    combination with less variance than either alone; dropping those factors (pbrt's remap of 0
+    to 1) gave 106 per sample against (0, 5)'s 107 and (4, 1)'s 66."""
+    s = resolve_scene("caustic")
+    row = tuple((a, 5 - a) for a in range(5))
+
+    def var(spec):
+        r = render_sums(device, s, spec, 512, 3, 9)
+        return r.variance_per_spp(r.moments())
+    mis = var(TransportSpec("bdpt", "power", 4, strategies=row))
+    alone = [var(TransportSpec("bdpt", "none", 4, strategies=(st,))) for st in ((0, 5), (4, 1))]
+    assert mis < 0.8 * min(alone), (mis, alone)
