@@ -106,57 +106,21 @@ static inline intv walk(vertex *v, int most, v3 d, v3 beta, fv pdf_w, intv count
     v[k].n = n;
     if (k == most - 1) break;
     philox4x32_10v_block R = philox4x32_10v(sample, (uintv)(batch), 2u * (uint)k + side, (uintv)(case_key), k0, k1);
-    fv bsdf;
-    v3 refl;
-    GATHER(bsdf, prim, PRIM(j, W_BSDF));
-    GATHER3(refl, prim, PRIM, W_REFL);
-    mv go = alive;
-    mv diel = (mv)(0);
-    v3 dn = d;
-#if HAS_DIELECTRIC
-    diel = go & (bsdf == (fv)(B_DIELECTRIC));
-    if (ANY(diel)) {
-      fv eta, e;
-      GATHER(eta, prim, PRIM(j, W_ETA));
-      mv reflect;
-      dn = sel3(dn, sample_dielectric(d, n, cos_in, eta, u01_floatv(R.v[0]), &reflect, &e), diel);
-      if (radiance) beta = sel3(beta, scale3(beta, e * e), diel & ~reflect);
-    }
-#endif
-    mv back = go & ~diel & (cos_in <= 0.0f);
-#if HAS_TWO_SIDED
-    fv two;
-    GATHER(two, prim, PRIM(j, W_TWO));
-    mv turn = back & (two != 0.0f);
-    n = sel3(n, neg3(n), turn);
-    v[k].n = n;
-    back &= ~turn;
-#endif
-    go &= ~back;
-    v[k].n = sel3(v[k].n, splat3(0.0f, 0.0f, 0.0f), back);     /* the black back: nothing connects here */
-    mv diffuse = go & (bsdf == (fv)(B_DIFFUSE));
-    mv mirror = (mv)(0);
-#if HAS_MIRROR
-    mirror = go & (bsdf == (fv)(B_MIRROR));
-    dn = sel3(dn, madd3(n, 2.0f * fabs(cos_in), d), mirror);
-    beta = sel3(beta, mul3(beta, refl), mirror);
-#endif
-    diffuse &= maxc3(refl) > 0.0f;
-    go &= diffuse | mirror | diel;
-    v[k].delta = mirror | diel;
-    fv c;
-    v3 dd = sample_cosine_hemisphere(n, u01_floatv(R.v[0]), u01_floatv(R.v[1]), &c);
-    dn = sel3(dn, dd, diffuse);
-    beta = sel3(beta, mul3(beta, refl), diffuse);
+    scatter_t sc = scatter_surface(prim, d, n, cos_in, alive, u01_floatv(R.v[0]), u01_floatv(R.v[1]) SCENE_ARG);
+    v[k].n = sel3(sc.n, splat3(0.0f, 0.0f, 0.0f), sc.back);     /* the black back: nothing connects here */
+    v[k].delta = sc.delta;
+    beta = sel3(beta, mul3(beta, sc.weight), sc.go);
+    if (radiance) beta = sel3(beta, scale3(beta, sc.e * sc.e), sc.refract);
     /* the reverse pdf of the vertex before: sampled from here, cosine about n. A delta BSDF's
      * pdf counts as 1 per steradian, and still converts to area at the vertex it reaches: the
      * δ factors are the same in every strategy's path pdf and cancel in the ratios, but the
      * geometry factors do not (pbrt's remap of 0 to 1 drops them, which keeps the weights
      * summing to 1 but misjudges strategies across specular chains, e.g. caustics) */
-    mv delta_here = mirror | diel;
-    v[k - 1].rev = select((fv)(0.0f), to_area(select(fabs(cos_in) * INV_PI, (fv)(1.0f), delta_here), p, v[k - 1].p,
-                                              v[k - 1].n), diffuse | delta_here);
-    pdf_w = select(select((fv)(0.0f), c * INV_PI, diffuse), (fv)(1.0f), delta_here);
+    v[k - 1].rev = select((fv)(0.0f), to_area(select(fabs(cos_in) * INV_PI, (fv)(1.0f), sc.delta), p, v[k - 1].p,
+                                              v[k - 1].n), sc.go);
+    pdf_w = sc.pdf_w;
+    mv go = sc.go;
+    v3 dn = sc.dn;
     alive = go;
     d = dn;
   }

@@ -123,52 +123,16 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     capped -= CONVERT(uintv, cap);
     go &= ~cap;
 
-    fv bsdf;
-    v3 refl;
-    GATHER(bsdf, prim, PRIM(j, W_BSDF));
-    GATHER3(refl, prim, PRIM, W_REFL);
-    mv diel = (mv)(0);
-    v3 dn = d;
-#if HAS_DIELECTRIC
-    diel = go & (bsdf == (fv)(B_DIELECTRIC));
-    if (ANY(diel)) {
-      fv eta, e;
-      GATHER(eta, prim, PRIM(j, W_ETA));
-      mv reflect;
-      dn = sel3(dn, sample_dielectric(d, n, cos_o, eta, u01_floatv(B.v[1]), &reflect, &e), diel);
-    }
-#endif
-    mv back = go & ~diel & (cos_o <= 0.0f);
-#if HAS_TWO_SIDED
-    fv two;
-    GATHER(two, prim, PRIM(j, W_TWO));
-    mv turn = back & (two != 0.0f);
-    n = sel3(n, neg3(n), turn);
-    back &= ~turn;
-#endif
-    go &= ~back;
-    mv diffuse = go & (bsdf == (fv)(B_DIFFUSE));
-#if HAS_MIRROR
-    mv mirror = go & (bsdf == (fv)(B_MIRROR));
-    if (ANY(mirror)) {
-      dn = sel3(dn, madd3(n, 2.0f * cos_o, d), mirror);
-      beta = sel3(beta, mul3(beta, refl), mirror);
-    }
-#endif
-    mv black = diffuse & (maxc3(refl) <= 0.0f);
-    go &= ~black;
-    diffuse &= ~black;
-    if (ANY(diffuse)) {
+    scatter_t sc = scatter_surface(prim, d, n, cos_o, go, u01_floatv(B.v[1]), u01_floatv(B.v[2]) SCENE_ARG);
+    if (ANY(sc.diffuse)) {
       /* t = 1: connect to the camera */
-      fv g, cx;
-      fv pc;
-      intv pix = camera_connection(p, n, prim, diffuse, &g, &cx, &pc SCENE_ARG);
-      splat(img, pix, scale3(mul3(beta, refl), INV_PI * g * cx), &bad);
-      fv c;
-      v3 dd = sample_cosine_hemisphere(n, u01_floatv(B.v[1]), u01_floatv(B.v[2]), &c);
-      dn = sel3(dn, dd, diffuse);
-      beta = sel3(beta, mul3(beta, refl), diffuse);
+      fv g, cx, pc;
+      intv pix = camera_connection(p, sc.n, prim, sc.diffuse, &g, &cx, &pc SCENE_ARG);
+      splat(img, pix, scale3(mul3(beta, sc.weight), INV_PI * g * cx), &bad);
     }
+    go = sc.go;
+    beta = sel3(beta, mul3(beta, sc.weight), go);
+    v3 dn = sc.dn;
     mv rr = go & (depth >= RR_DEPTH);
     if (ANY(rr)) {
       fv q = fmin(maxc3(beta) / beta0, 0.95f);

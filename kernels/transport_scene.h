@@ -429,6 +429,64 @@ static inline v3 sample_dielectric(v3 d, v3 n, fv cos_o, fv eta, fv u, mv *refle
 }
 #endif
 
+/* the BSDF's sampled continuation at a surface hit, for lanes `go` (transport.cl interleaves NEE
+ * and media with these steps, so it keeps its own): the dielectric's Fresnel choice (by u0), the
+ * mirror, or cosine sampling of the diffuse lobe (by u0, u1). n comes back turned where a
+ * two-sided BSDF is seen from behind; lanes that cannot go on (a black BSDF, the back of a
+ * one-sided one) leave go. weight is the throughput factor (refraction's (η_i/η_t)² left to the
+ * caller: radiance has it, importance not), pdf_w the direction's pdf (1 for delta lobes). */
+typedef struct { v3 dn, weight, n; fv pdf_w, e; mv go, diffuse, delta, refract, back; } scatter_t;
+
+static inline scatter_t scatter_surface(intv prim, v3 d, v3 n, fv cos_in, mv go, fv u0, fv u1 SCENE_PARAM) {
+  scatter_t r;
+  fv bsdf;
+  v3 refl;
+  GATHER(bsdf, prim, PRIM(j, W_BSDF));
+  GATHER3(refl, prim, PRIM, W_REFL);
+  r.dn = d;
+  r.weight = splat3(1.0f, 1.0f, 1.0f);
+  r.e = (fv)(1.0f);
+  r.refract = (mv)(0);
+  mv diel = (mv)(0);
+#if HAS_DIELECTRIC
+  diel = go & (bsdf == (fv)(B_DIELECTRIC));
+  if (ANY(diel)) {
+    fv eta;
+    GATHER(eta, prim, PRIM(j, W_ETA));
+    mv reflect;
+    r.dn = sel3(r.dn, sample_dielectric(d, n, cos_in, eta, u0, &reflect, &r.e), diel);
+    r.refract = diel & ~reflect;
+  }
+#endif
+  mv back = go & ~diel & (cos_in <= 0.0f);
+#if HAS_TWO_SIDED
+  fv two;
+  GATHER(two, prim, PRIM(j, W_TWO));
+  mv turn = back & (two != 0.0f);
+  n = sel3(n, neg3(n), turn);
+  back &= ~turn;
+#endif
+  go &= ~back;
+  r.back = back;
+  mv mirror = (mv)(0);
+#if HAS_MIRROR
+  mirror = go & (bsdf == (fv)(B_MIRROR));
+  r.dn = sel3(r.dn, madd3(n, 2.0f * fabs(cos_in), d), mirror);
+  r.weight = sel3(r.weight, refl, mirror);
+#endif
+  mv diffuse = go & (bsdf == (fv)(B_DIFFUSE)) & (maxc3(refl) > 0.0f);
+  fv c;
+  v3 dd = sample_cosine_hemisphere(n, u0, u1, &c);
+  r.dn = sel3(r.dn, dd, diffuse);
+  r.weight = sel3(r.weight, refl, diffuse);
+  r.pdf_w = select(select((fv)(0.0f), c * INV_PI, diffuse), (fv)(1.0f), mirror | diel);
+  r.go = diffuse | mirror | diel;
+  r.diffuse = diffuse;
+  r.delta = mirror | diel;
+  r.n = n;
+  return r;
+}
+
 /* the film: rays through film positions (fx, fy) in pixels, per lane */
 static inline v3 camera_ray(fv fx, fv fy) {
   fv x = (2.0f * fx / (float)WIDTH - 1.0f) * CAM_HX;

@@ -174,17 +174,9 @@ def test_light_tracing_and_bdpt_agree_with_mitsuba_ptracer(device, cornell_ptrac
                                                            agrees):
     """Mitsuba's ptracer as the independent reference for splatting renders: the camera's
     importance, the film's pixel footprint and max_depth's count of segments all as Mitsuba's."""
-    from harness.transport.images import ImageMoments, block_side, compare_renders
-    from harness.transport.kernel import TransportSpec, render_sums
-    scene, mean, sem2 = cornell_ptracer_reference
-    s = render_sums(device, scene, TransportSpec(method, "power" if method == "bdpt" else "none", max_depth), spp, 7, 1)
-    ours = s.moments()
-    theirs = ImageMoments(mean, sem2, np.full_like(mean, np.nan), np.full(mean.shape[:2], 8))
-    t = compare_renders(ours, theirs, "mitsuba ptracer", 1e-6, side=block_side(ours))
-    if agrees:
-        assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
-    else:
-        assert t.p_value < 1e-6, t.summary()
+    from harness.transport.kernel import TransportSpec
+    spec = TransportSpec(method, "power" if method == "bdpt" else "none", max_depth)
+    _check_against_mitsuba(device, cornell_ptracer_reference, spec, spp, agrees)
 
 
 def test_absorbing_slab_reference_matches_our_truth():
