@@ -228,44 +228,18 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
                    sample, batch, 0u, case_key, k0, k1 SCENE_ARG);
 
     /* the light subpath */
-    intv l, li = pick_light(u01_floatv(L0.v[0]), &l SCENE_ARG);
-    fv kind, inv_area, cz;
-    GATHER(kind, li, PRIM(j, W_KIND));
-    GATHER(inv_area, li, PRIM(j, W_INV_AREA));
-    v3 y0 = sample_light_area(li, kind, u01_floatv(L0.v[1]), u01_floatv(L0.v[2]) SCENE_ARG), Le;
-    v3 ny = normal_at(li, y0 SCENE_ARG);
-    GATHER3(Le, li, PRIM, W_LE);
-    v3 w = sample_cosine_hemisphere(ny, u01_floatv(L0.v[3]), u01_floatv(C0.v[2]), &cz);
-    fv emit = cz;                                   /* the cosine at the light (1: a point light) */
-    y[0].p = y0;
-    y[0].n = ny;
-    y[0].fwd = inv_area / (float)N_LIGHTS_;
-    y[0].delta = (mv)(0);
-    fv pdf_w = cz * INV_PI;
-#if HAS_POINT_LIGHT
-    mv point = li < 0;
-    if (ANY(point)) {
-      v3 pos, I;
-      GATHER3(pos, l, LIGHT, 1);
-      GATHER3(I, l, LIGHT, 4);
-      fv zz = 1.0f - 2.0f * u01_floatv(L0.v[3]), st = sqrt(fmax(0.0f, 1.0f - zz * zz));
-      fv phi = 2.0f * PI_F * u01_floatv(C0.v[2]);
-      y[0].p = sel3(y[0].p, pos, point);
-      y[0].n = sel3(y[0].n, splat3(0.0f, 0.0f, 0.0f), point);
-      w = sel3(w, V3(st * mch_cos(phi), st * mch_sin(phi), zz), point);
-      Le = sel3(Le, I, point);
-      y[0].fwd = select(y[0].fwd, (fv)(1.0f / (float)N_LIGHTS_), point);
-      y[0].delta = point;
-      pdf_w = select(pdf_w, (fv)(0.25f * INV_PI), point);
-      emit = select(emit, (fv)(1.0f), point);
-    }
-#endif
-    y[0].beta = scale3(Le, 1.0f / y[0].fwd);
+    emission_t e = sample_emission(u01_floatv(L0.v[0]), u01_floatv(L0.v[1]), u01_floatv(L0.v[2]), u01_floatv(L0.v[3]),
+                                   u01_floatv(C0.v[2]) SCENE_ARG);
+    y[0].p = e.y;
+    y[0].n = e.ny;
+    y[0].fwd = select(e.inv_area, (fv)(1.0f), e.point) / (float)N_LIGHTS_;    /* a point light: by selection alone */
+    y[0].delta = e.point;
+    y[0].beta = scale3(e.Le, 1.0f / y[0].fwd);
     y[0].rev = (fv)(0.0f);
     y[0].front = (mv)(-1);
-    y[0].prim = li;
-    intv ny_ = walk(y, MAX_DEPTH, w, scale3(y[0].beta, emit / pdf_w), pdf_w, select((intv)(0), (intv)(1), live), 0,
-                    sample, batch, 1u, case_key, k0, k1 SCENE_ARG);
+    y[0].prim = e.li;
+    intv ny_ = walk(y, MAX_DEPTH, e.w, scale3(y[0].beta, e.cos_w / e.pdf_w), e.pdf_w,
+                    select((intv)(0), (intv)(1), live), 0, sample, batch, 1u, case_key, k0, k1 SCENE_ARG);
     segments += CONVERT(uintv, max(nz - 1, (intv)(0)) + max(ny_ - 1, (intv)(0)));
 
     v3 L = splat3(0.0f, 0.0f, 0.0f);

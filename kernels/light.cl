@@ -69,44 +69,23 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     mv fresh = active & CONVERT(MASKV, k == 0u);
     if (ANY(fresh)) {
       /* the light, the point on it and the emitted direction */
-      intv l, li = pick_light(u01_floatv(A.v[0]), &l SCENE_ARG);
-      fv kind;
-      GATHER(kind, li, PRIM(j, W_KIND));
-      v3 y = sample_light_area(li, kind, u01_floatv(A.v[1]), u01_floatv(A.v[2]) SCENE_ARG);
-      v3 ny = normal_at(li, y SCENE_ARG), Le;
-      fv inv_area, cz;
-      GATHER(inv_area, li, PRIM(j, W_INV_AREA));
-      GATHER3(Le, li, PRIM, W_LE);
-      v3 w = sample_cosine_hemisphere(ny, u01_floatv(A.v[3]), u01_floatv(B.v[0]), &cz);
-      v3 b0 = scale3(Le, (float)N_LIGHTS_ * PI_F / inv_area);
-#if HAS_POINT_LIGHT
-      mv point = li < 0;
-      if (ANY(point)) {
-        v3 pos, I;
-        GATHER3(pos, l, LIGHT, 1);
-        GATHER3(I, l, LIGHT, 4);
-        fv z = 1.0f - 2.0f * u01_floatv(A.v[3]), st = sqrt(fmax(0.0f, 1.0f - z * z));
-        fv phi = 2.0f * PI_F * u01_floatv(B.v[0]);
-        y = sel3(y, pos, point);
-        w = sel3(w, V3(st * mch_cos(phi), st * mch_sin(phi), z), point);
-        b0 = sel3(b0, scale3(I, 4.0f * PI_F * (float)N_LIGHTS_), point);
-      }
-      mv surface = fresh & ~point;
-#else
-      mv surface = fresh;
-#endif
+      emission_t e = sample_emission(u01_floatv(A.v[0]), u01_floatv(A.v[1]), u01_floatv(A.v[2]), u01_floatv(A.v[3]),
+                                     u01_floatv(B.v[0]) SCENE_ARG);
+      v3 b0 = sel3(scale3(e.Le, (float)N_LIGHTS_ * PI_F / e.inv_area), scale3(e.Le, 4.0f * PI_F * (float)N_LIGHTS_),
+                   e.point);
+      mv surface = fresh & ~e.point;
       /* s = 1: the emitter's own point, seen by the camera (Le / p_A and the connection) */
       {
         fv g, cy;
         fv pc;
-        intv pix = camera_connection(y, ny, li, surface, &g, &cy, &pc SCENE_ARG);
-        splat(img, pix, scale3(Le, (float)N_LIGHTS_ / inv_area * g * cy), &bad);
+        intv pix = camera_connection(e.y, e.ny, e.li, surface, &g, &cy, &pc SCENE_ARG);
+        splat(img, pix, scale3(e.Le, (float)N_LIGHTS_ / e.inv_area * g * cy), &bad);
       }
-      o = sel3(o, y, fresh);
-      d = sel3(d, w, fresh);
+      o = sel3(o, e.y, fresh);
+      d = sel3(d, e.w, fresh);
       beta = sel3(beta, b0, fresh);
       beta0 = select(beta0, maxc3(b0), fresh);
-      self = select(self, li, fresh);
+      self = select(self, e.li, fresh);
       depth = select(depth, (intv)(0), fresh);
     }
     intv prim;

@@ -487,6 +487,42 @@ static inline scatter_t scatter_surface(intv prim, v3 d, v3 n, fv cos_in, mv go,
   return r;
 }
 
+/* where a light path starts: a light picked uniformly (by u0), a point on it uniform by area
+ * (u1, u2) and a direction leaving it (u3, u4), cosine-distributed about its emitting normal,
+ * or uniform over the sphere for a point light (whose ny is 0 and cos_w 1). Le is the
+ * radiance, or a point light's intensity. */
+typedef struct { intv l, li; v3 y, ny, Le, w; fv inv_area, cos_w, pdf_w; mv point; } emission_t;
+
+static inline emission_t sample_emission(fv u0, fv u1, fv u2, fv u3, fv u4 SCENE_PARAM) {
+  emission_t e;
+  e.li = pick_light(u0, &e.l SCENE_ARG);
+  fv kind;
+  GATHER(kind, e.li, PRIM(j, W_KIND));
+  GATHER(e.inv_area, e.li, PRIM(j, W_INV_AREA));
+  GATHER3(e.Le, e.li, PRIM, W_LE);
+  e.y = sample_light_area(e.li, kind, u1, u2 SCENE_ARG);
+  e.ny = normal_at(e.li, e.y SCENE_ARG);
+  e.w = sample_cosine_hemisphere(e.ny, u3, u4, &e.cos_w);
+  e.pdf_w = e.cos_w * INV_PI;
+  e.point = (mv)(0);
+#if HAS_POINT_LIGHT
+  e.point = e.li < 0;
+  if (ANY(e.point)) {
+    v3 pos, I;
+    GATHER3(pos, e.l, LIGHT, 1);
+    GATHER3(I, e.l, LIGHT, 4);
+    fv z = 1.0f - 2.0f * u3, st = sqrt(fmax(0.0f, 1.0f - z * z)), phi = 2.0f * PI_F * u4;
+    e.y = sel3(e.y, pos, e.point);
+    e.ny = sel3(e.ny, splat3(0.0f, 0.0f, 0.0f), e.point);
+    e.w = sel3(e.w, V3(st * mch_cos(phi), st * mch_sin(phi), z), e.point);
+    e.Le = sel3(e.Le, I, e.point);
+    e.cos_w = select(e.cos_w, (fv)(1.0f), e.point);
+    e.pdf_w = select(e.pdf_w, (fv)(0.25f * INV_PI), e.point);
+  }
+#endif
+  return e;
+}
+
 /* the film: rays through film positions (fx, fy) in pixels, per lane */
 static inline v3 camera_ray(fv fx, fv fy) {
   fv x = (2.0f * fx / (float)WIDTH - 1.0f) * CAM_HX;
