@@ -20,7 +20,19 @@
  * Random numbers: iteration k of path i of batch b draws Philox blocks 2k and 2k + 1 of stream
  * b · 2^32 + i. Words at k = 0: 0 light selection, 1, 2 the point on the light, 3, 4 the
  * emitted direction; at every k: 5, 6 the BSDF sample (or 5 the dielectric's choice), 7
- * roulette. (max_depth >= 1 always, so the s = 1 connection is always in.)
+ * roulette. (max_depth >= 1 always, so the s = 1 connection is always in.) A lane in a medium
+ * also draws block 2^31 + k, as transport.cl's (below 2k for any k a path reaches, so scenes
+ * without media draw what they drew before): 0 the channel, 1 the free-flight distance, 2, 3
+ * the phase direction; a medium vertex takes its roulette from word 7.
+ *
+ * Media (HAS_MEDIUM), as transport.cl's camera paths (its top comment): importance attenuates
+ * and scatters as radiance does, so the free flights, the hero channel with the per-path balance
+ * over channels (free_flight) and phase sampling are the same. A path starts in the medium on
+ * its emitter's exterior (the side it emits to; a point light: the medium it sits in); null
+ * boundaries switch it without a vertex or depth, refraction by the side of the normal. Every
+ * medium vertex is a vertex of depth and roulette like a surface one, and is connected to the
+ * camera with the phase function in place of f·|cos θ_x|; every connection, the s = 1 one
+ * included, multiplies by the transmittance to the camera (which may sit in a medium).
  *
  * Knobs (-D): MAX_DEPTH (-1: unbounded; segments, the camera connection included), RR_DEPTH,
  * DEFECT, SAFETY_DEPTH, the HAS_* features, SCENE_IN_BUFFER.
@@ -45,6 +57,8 @@
 
 #include "transport_scene.h"
 
+#define MEDIUM_BLOCK 0x80000000u        /* the medium's Philox block, 2^31 + k, as transport.cl's */
+
 /* per batch, after its image: counts of non-finite contributions, capped paths, segments */
 #define STAT_WORDS 3
 
@@ -62,6 +76,12 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
   v3 o = splat3(0.0f, 0.0f, 0.0f), d = o, beta = o;
   fv beta0 = (fv)(1.0f);                            /* roulette compares the weight with its start */
   intv self = (intv)(-1), depth = (intv)(0);
+#if HAS_MEDIUM
+  intv med = (intv)(-1);                            /* the medium each lane's ray is in */
+  intv hero = (intv)(-1);                           /* the channel free flights are drawn with */
+  v3 rel = splat3(1.0f, 1.0f, 1.0f);                /* the channels' path pdfs, over their largest */
+  const float3 cam = CAM_ORIGIN;
+#endif
 
   while (ANY(active)) {
     philox4x32_10v_block A = philox4x32_10v(path, (uintv)(batch), 2u * k, (uintv)(case_key), k0, k1);
@@ -74,12 +94,31 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       v3 b0 = sel3(scale3(e.Le, (float)N_LIGHTS_ * PI_F / e.inv_area), scale3(e.Le, 4.0f * PI_F * (float)N_LIGHTS_),
                    e.point);
       mv surface = fresh & ~e.point;
+#if HAS_MEDIUM
+      /* the medium light leaves into: an area emitter's exterior (emitters are opaque), a point
+       * light's own (its light record's last word) */
+      fv ex;
+      GATHER(ex, e.li, PMED(j, 1));
+      intv m0 = CONVERT(intv, ex);
+#if HAS_POINT_LIGHT
+      fv lm;
+      GATHER(lm, e.l, LIGHT(j, 7));
+      m0 = select(m0, CONVERT(intv, lm), e.point);
+#endif
+      med = select(med, m0, fresh);
+      hero = select(hero, (intv)(-1), fresh);
+      rel = sel3(rel, splat3(1.0f, 1.0f, 1.0f), fresh);
+#endif
       /* s = 1: the emitter's own point, seen by the camera (Le / p_A and the connection) */
       {
         fv g, cy;
         fv pc;
         intv pix = camera_connection(e.y, e.ny, e.li, surface, &g, &cy, &pc SCENE_ARG);
-        splat(img, pix, scale3(e.Le, (float)N_LIGHTS_ / e.inv_area * g * cy), &bad);
+        v3 c = scale3(e.Le, (float)N_LIGHTS_ / e.inv_area * g * cy);
+#if HAS_MEDIUM
+        c = mul3(c, camera_transmittance(e.y, e.li, m0, surface & (pix >= 0) SCENE_ARG));
+#endif
+        splat(img, pix, c, &bad);
       }
       o = sel3(o, e.y, fresh);
       d = sel3(d, e.w, fresh);
@@ -91,27 +130,82 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     intv prim;
     fv t = intersect(o, d, self, &prim SCENE_ARG);
     mv hit = active & (prim >= 0);
+#if HAS_MEDIUM
+    /* free flight: scatter at ts < t (lanes vol), or reach the surface (or escape) */
+    mv vol = (mv)(0);
+    philox4x32_10v_block C;
+    mv inside = active & (med >= 0);
+    if (ANY(inside)) {
+      C = philox4x32_10v(path, (uintv)(batch), MEDIUM_BLOCK | k, (uintv)(case_key), k0, k1);
+      vol = free_flight(med, inside, u01_floatv(C.v[0]), u01_floatv(C.v[1]), &t, &hero, &beta, &rel SCENE_ARG);
+      hit &= ~vol;
+    }
+    segments -= CONVERT(uintv, hit | vol);
+#else
     segments -= CONVERT(uintv, hit);
+#endif
     v3 p = madd3(d, t, o);
     v3 n = normal_at(prim, p SCENE_ARG);
     fv cos_o = -dot3(d, n);
-    depth += CONVERT(intv, hit) & 1;
-    mv go = hit;
+#if HAS_MEDIUM
+    mv pass = (mv)(0);                               /* through a null boundary: no vertex, no depth */
+#if HAS_NULL
+    {
+      fv b0;
+      GATHER(b0, prim, PRIM(j, W_BSDF));
+      pass = hit & (b0 == (fv)(B_NULL));
+    }
+#endif
+    mv real = (hit & ~pass) | vol;
+#else
+    mv real = hit;
+#endif
+    depth += CONVERT(intv, real) & 1;
+    mv go = real;
     if (MAX_DEPTH >= 0) go &= depth < MAX_DEPTH;     /* the camera connection adds a segment */
     mv cap = go & (depth >= SAFETY_DEPTH);
     capped -= CONVERT(uintv, cap);
     go &= ~cap;
+#if HAS_MEDIUM
+    vol &= go;
+    go &= ~vol;                                      /* go: the lanes at surface vertices */
+#endif
 
     scatter_t sc = scatter_surface(prim, d, n, cos_o, go, u01_floatv(B.v[1]), u01_floatv(B.v[2]) SCENE_ARG);
     if (ANY(sc.diffuse)) {
       /* t = 1: connect to the camera */
       fv g, cx, pc;
       intv pix = camera_connection(p, sc.n, prim, sc.diffuse, &g, &cx, &pc SCENE_ARG);
-      splat(img, pix, scale3(mul3(beta, sc.weight), INV_PI * g * cx), &bad);
+      v3 c = scale3(mul3(beta, sc.weight), INV_PI * g * cx);
+#if HAS_MEDIUM
+      c = mul3(c, camera_transmittance(p, prim, med, sc.diffuse & (pix >= 0) SCENE_ARG));
+#endif
+      splat(img, pix, c, &bad);
     }
     go = sc.go;
     beta = sel3(beta, mul3(beta, sc.weight), go);
-    v3 dn = sc.dn;
+    v3 dn = sc.dn;                                   /* d where no surface scattered: null crossings */
+#if HAS_MEDIUM
+    med = select(med, medium_beyond(prim, n, dn SCENE_ARG), go & sc.refract);
+    if (ANY(vol)) {
+      fv hg;
+      GATHER(hg, med, MED(j, M_G));
+      /* t = 1 from a medium vertex: the phase function towards the camera in place of f·cos
+       * (the connection's normal is the camera's direction, so its cosine test passes) */
+      v3 wc = normalize3(sub3(splat3(cam.x, cam.y, cam.z), p));
+      fv g, cx, pc;
+      intv pix = camera_connection(p, wc, (intv)(-1), vol, &g, &cx, &pc SCENE_ARG);
+      v3 c = scale3(beta, phase_eval(dot3(d, wc), hg) * g);
+#if DEFECT != TDEFECT_LIGHT_MEDIUM_NO_TRANSMITTANCE
+      c = mul3(c, camera_transmittance(p, (intv)(-1), med, vol & (pix >= 0) SCENE_ARG));
+#endif
+      splat(img, pix, c, &bad);
+      fv ppdf;
+      dn = sel3(dn, sample_phase(d, hg, u01_floatv(C.v[2]), u01_floatv(C.v[3]), &ppdf), vol);
+    }
+    go |= vol;
+    med = select(med, medium_beyond(prim, n, d SCENE_ARG), pass);
+#endif
     mv rr = go & (depth >= RR_DEPTH);
     if (ANY(rr)) {
       fv q = fmin(maxc3(beta) / beta0, 0.95f);
@@ -119,9 +213,14 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       beta = sel3(beta, scale3(beta, 1.0f / q), rr & ~die);
       go &= ~die;
     }
+#if HAS_MEDIUM
+    self = select(self, select(prim, (intv)(-1), vol), go | pass);
+    go |= pass;                                      /* null crossings: no roulette */
+#else
+    self = select(self, prim, go);
+#endif
     o = sel3(o, p, go);
     d = sel3(d, dn, go);
-    self = select(self, prim, go);
     k += CONVERT(uintv, go) & 1u;
 
     mv done = active & ~go;

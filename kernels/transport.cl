@@ -250,27 +250,7 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
     mv inside = active & (med >= 0);
     if (ANY(inside)) {
       C = philox4x32_10v(sample, (uintv)(pixel), MEDIUM_BLOCK | k, (uintv)(case_key), k0, k1);
-      v3 st = medium_sigma(med, M_SIGMA_T SCENE_ARG), ss = medium_sigma(med, M_SIGMA_S SCENE_ARG);
-      hero = select(hero, min(CONVERT(intv, 3.0f * u01_floatv(C.v[0])), (intv)(2)), inside & (hero < 0));
-      mv h1 = hero == 1, h2 = hero == 2;
-      fv sc = select(select(st.x, st.y, h1), st.z, h2);
-      fv ts = -mch_log(u01_floatv(C.v[1])) / sc;      /* infinite where the channel's σt is 0 */
-      vol = inside & (ts < t);
-      t = select(t, ts, vol);
-#if DEFECT == TDEFECT_FREE_FLIGHT_PDF
-      v3 sp = scale3(st, 0.9f);
-#else
-      v3 sp = st;
-#endif
-      /* each channel's pdf of what happened: σt e^{-σt t} for a scattering, e^{-σt t} for
-       * passing; the path's weight gains the transmittance (times σs at a scattering) over
-       * the growth of its pdf averaged over channels */
-      v3 tp = tr3(sp, t), tr = tr3(st, t);
-      v3 pc = mul3(rel, sel3(tp, mul3(sp, tp), vol));
-      fv before = rel.x + rel.y + rel.z, after = pc.x + pc.y + pc.z, top = maxc3(pc);
-      v3 wgt = sel3(tr, mul3(ss, tr), vol);
-      beta = sel3(beta, scale3(mul3(beta, wgt), select((fv)(0.0f), before / after, after > 0.0f)), inside);
-      rel = sel3(rel, scale3(pc, 1.0f / top), inside & (top > 0.0f));
+      vol = free_flight(med, inside, u01_floatv(C.v[0]), u01_floatv(C.v[1]), &t, &hero, &beta, &rel SCENE_ARG);
       hit &= ~vol;
     }
     segments -= CONVERT(uintv, hit | vol);

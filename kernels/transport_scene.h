@@ -18,6 +18,7 @@
 #define TDEFECT_BDPT_CAMERA_WEIGHTS_ONLY 7   /* MIS sums over the camera side's strategies only: weights do not sum to 1 */
 #define TDEFECT_BDPT_NO_VISIBILITY 8    /* connections without the shadow ray */
 #define TDEFECT_FREE_FLIGHT_PDF 9       /* distances drawn with σt, weighted as if drawn with 0.9·σt */
+#define TDEFECT_LIGHT_MEDIUM_NO_TRANSMITTANCE 10  /* light tracing: medium vertices reach the camera unattenuated */
 
 #define K_RECTANGLE 0
 #define K_DISK 1
@@ -48,7 +49,7 @@
 #define W_LE 27
 #define W_LIGHT 30
 #define W_INV_AREA 31
-/* light record: prim index (-1: point light), position (3), intensity (3) */
+/* light record: prim index (-1: point light), position (3), intensity (3), a point light's medium (-1: none) */
 #define LIGHT_WORDS 8
 /* medium record (HAS_MEDIUM): σt (3), σs (3), g (Henyey–Greenstein; 0: isotropic), a pad; and per
  * primitive the media against its normal (interior) and on its side (exterior), -1: none */
@@ -312,6 +313,36 @@ static inline fv phase_eval(fv cos_t, fv g) {
 #endif
 }
 
+/* a free flight of lanes `inside` (each in its medium med) along a ray whose surface hit is *t
+ * away, for transport.cl and light.cl alike (importance and radiance attenuate the same): the
+ * distance drawn from the path's hero channel (drawn by u_channel at its first flight), and the
+ * lanes that scatter before the surface come back, *t moved to their vertex. *beta gains the
+ * transmittance (times σs at a scattering) over the growth of the path's pdf averaged over the
+ * channels; *rel keeps the channels' path pdfs relative to their largest. */
+static inline mv free_flight(intv med, mv inside, fv u_channel, fv u_dist, fv *t, intv *hero, v3 *beta, v3 *rel
+                             SCENE_PARAM) {
+  v3 st = medium_sigma(med, M_SIGMA_T SCENE_ARG), ss = medium_sigma(med, M_SIGMA_S SCENE_ARG);
+  *hero = select(*hero, min(CONVERT(intv, 3.0f * u_channel), (intv)(2)), inside & (*hero < 0));
+  mv h1 = *hero == 1, h2 = *hero == 2;
+  fv sc = select(select(st.x, st.y, h1), st.z, h2);
+  fv ts = -mch_log(u_dist) / sc;                     /* infinite where the channel's σt is 0 */
+  mv vol = inside & (ts < *t);
+  *t = select(*t, ts, vol);
+#if DEFECT == TDEFECT_FREE_FLIGHT_PDF
+  v3 sp = scale3(st, 0.9f);
+#else
+  v3 sp = st;
+#endif
+  /* each channel's pdf of what happened: σt e^{-σt t} for a scattering, e^{-σt t} for passing */
+  v3 tp = tr3(sp, *t), tr = tr3(st, *t);
+  v3 pc = mul3(*rel, sel3(tp, mul3(sp, tp), vol));
+  fv before = rel->x + rel->y + rel->z, after = pc.x + pc.y + pc.z, top = maxc3(pc);
+  v3 wgt = sel3(tr, mul3(ss, tr), vol);
+  *beta = sel3(*beta, scale3(mul3(*beta, wgt), select((fv)(0.0f), before / after, after > 0.0f)), inside);
+  *rel = sel3(*rel, scale3(pc, 1.0f / top), inside & (top > 0.0f));
+  return vol;
+}
+
 /* a direction around d drawn exactly from the phase function (HG by inverting its cdf in cos θ) */
 static inline v3 sample_phase(v3 d, fv g, fv u1, fv u2, fv *pdf) {
   fv ct = 1.0f - 2.0f * u1;
@@ -559,6 +590,17 @@ static inline intv camera_connection(v3 x, v3 n, intv self, mv on, fv *factor, f
   intv px = min(CONVERT(intv, fx), (intv)(WIDTH - 1)), py = min(CONVERT(intv, fy), (intv)(HEIGHT - 1));
   return select((intv)(-1), py * (int)WIDTH + px, ok);
 }
+
+#if HAS_MEDIUM
+/* the transmittance from x (on `self`, in medium med) to the camera, for lanes `on`: what a
+ * camera connection (camera_connection has found the occluders) multiplies by in a medium */
+static inline v3 camera_transmittance(v3 x, intv self, intv med, mv on SCENE_PARAM) {
+  const float3 c = CAM_ORIGIN;
+  v3 w = sub3(splat3(c.x, c.y, c.z), x);
+  fv dist = sqrt(dot3(w, w));
+  return transmittance(x, scale3(w, 1.0f / dist), dist, self, med, on SCENE_ARG);
+}
+#endif
 
 /* add each lane's contribution to its pixel (-1: none) of a batch image that only this work-item
  * writes, lanes in order; non-finite contributions are dropped and counted */

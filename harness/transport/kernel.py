@@ -21,7 +21,7 @@ SPLATTING = {"light": "light.cl", "bdpt": "bdpt.cl"}     # methods whose paths a
 MIS_CODE = {"none": 0, "balance": 1, "power": 2}
 DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_division": 3, "lossy_mirror": 4,
            "pixel_offset": 5, "light_no_cos3": 6, "bdpt_camera_weights_only": 7, "bdpt_no_visibility": 8,
-           "free_flight_pdf": 9}
+           "free_flight_pdf": 9, "light_medium_no_transmittance": 10}
 PIXEL_WORDS = 12
 PRIM_WORDS = 32
 LANES = 16                       # paths per work-item, one per vector lane
@@ -65,7 +65,7 @@ def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
         rec[31] = 1.0 / p.area
         prims.append(rec)
     for pl in scene.point_lights:
-        lights.append([-1, *pl.position, *pl.intensity, 0])
+        lights.append([-1, *pl.position, *pl.intensity, scene.medium_at(pl.position)])   # light.cl starts there
     return (np.array(prims, dtype=np.float32), np.array(lights, dtype=np.float32).reshape(-1, LIGHT_WORDS),
             sum(p.kind != "sphere" for p in order))
 

@@ -33,7 +33,7 @@ SCENES_DIR = Path(__file__).parent / "scenes"
 SHAPES = ("rectangle", "disk", "cube", "sphere", "triangles")
 BSDFS = ("diffuse", "mirror", "dielectric", "null")
 METHODS = ("path", "path_nee", "light", "bdpt")
-UNMEDIATED = ("light", "bdpt")        # methods without participating media (kernels/light.cl, bdpt.cl)
+UNMEDIATED = ("bdpt",)                # methods without participating media (kernels/bdpt.cl)
 MIS = ("none", "balance", "power")
 MAX_PIXELS = 4096
 
