@@ -219,9 +219,19 @@ class Scene:
     def methods(self) -> tuple[str, ...]:
         """The methods whose estimate is not identically zero where light is, nor missing light
         the camera gets: `path` finds emitters only by hitting them, so it cannot see point
-        lights; `light` reaches the camera only from non-delta vertices."""
+        lights; `light` reaches the camera only from non-delta vertices, and with finite variance
+        only from medium vertices that keep away from it."""
         return tuple(m for m in METHODS if not (m == "path" and not self.area_lights)
-                     and not (m == "light" and self.delta_seen()) and not (m in UNMEDIATED and self.media))
+                     and not (m == "light" and (self.delta_seen() or self.camera_scatters()))
+                     and not (m in UNMEDIATED and self.media))
+
+    def camera_scatters(self) -> bool:
+        """Whether the camera sits in a medium that scatters. Light tracing connects every medium
+        vertex to the pinhole with a weight ∝ 1/d²: vertices within d of it carry a share ∝ d of a
+        pixel's mean and ∝ 1/d of its second moment, so the pixels' variance is infinite and no
+        error bar (nor a z test) holds. A clear bubble (a null sphere of σ = 0) around it is enough."""
+        m = self.medium_at(self.camera.origin)
+        return m >= 0 and max(self.media[m].sigma_s) > 0
 
     def delta_seen(self) -> tuple[str, ...]:
         """The delta-BSDF shapes the camera sees directly (light tracing cannot render them)."""
@@ -240,12 +250,18 @@ class Scene:
                             "use method = \"path_nee\", or give the scene an area emitter")
         if method in UNMEDIATED and self.media:
             raise CaseError(where, f"method {method!r} does not simulate participating media yet, and scene "
-                            f"{self.name!r} has them", "use method = \"path_nee\" or \"path\"")
+                            f"{self.name!r} has them", "use method = \"path_nee\", \"path\" or \"light\"")
         if method == "light" and self.delta_seen():
             raise CaseError(where, f"method 'light' cannot render scene {self.name!r}: the camera sees "
                             f"the delta surface(s) {', '.join(self.delta_seen())} directly, and light paths "
                             "reach the camera only through non-delta vertices (Veach's t = 1)",
                             "use method = \"path_nee\" or \"bdpt\" (or move the camera)")
+        if method == "light" and self.camera_scatters():
+            raise CaseError(where, f"method 'light' cannot render scene {self.name!r} with finite variance: the "
+                            "camera sits in a scattering medium, and the camera connections of medium vertices "
+                            "a distance d from it weigh 1/d² (the pixels' variance diverges as the nearest "
+                            "vertex's 1/d)", "use method = \"path_nee\", or put the camera in a clear bubble "
+                            "(a null sphere with medium = { sigma_a = 0, sigma_s = 0 })")
 
 
 def builtin_scenes() -> dict[str, Path]:
