@@ -201,10 +201,14 @@ def fog_reference():
     return scene, mean, sem2
 
 
+# Mitsuba 3's ptracer does not support media (its plugin documentation says so), so our light
+# tracer meets volpath: the same image by camera paths, an independent renderer all the same
 @pytest.mark.parametrize("method, spp, defect, agrees", [
     ("path", 8192, "", True), ("path_nee", 1024, "", True),
     ("path_nee", 1024, "free_flight_pdf", False),   # free-flight pdf and transmittance disagree: must fail
-], ids=["path", "path_nee", "free-flight-pdf-must-fail"])
+    ("light", 1024, "", True),
+    ("light", 1024, "light_medium_no_transmittance", False),    # in-scattered light unattenuated: must fail
+], ids=["path", "path_nee", "free-flight-pdf-must-fail", "light", "light-no-transmittance-must-fail"])
 def test_fog_box_agrees_with_mitsuba_volpath_block_by_block(device, fog_reference, method, spp, defect, agrees):
     from harness.transport.kernel import TransportSpec
     _check_against_mitsuba(device, fog_reference, TransportSpec(method, "power", defect=defect), spp, agrees)

@@ -179,3 +179,56 @@ def test_camera_inside_a_medium_in_a_filled_scene(device, tmp_path):
         r = render_sums(device, s, TransportSpec(m, "power", generic=kernel), 256, 3, 7)
         t = compare_to_truth(ImageMoments.from_sums(r.s1, r.s2, r.s3, r.n), truth.mean, truth.error, 2.0 ** -22)
         assert t.p_value > 1e-3 and t.image_p_value > 1e-3, (m, t.summary())
+
+
+def test_light_tracing_through_media_against_truths(device):
+    """Light paths in media: scattering from the furnace wall's exterior medium, medium vertices
+    connected through the bubble's null boundary (Le/(1 − ρ)); the emitter's own point through an
+    absorbing box (e^{−τ}), by the generic kernel too. The twin without the transmittance on
+    medium vertices' connections must fail."""
+    from harness.transport.scene import resolve_scene
+    for name, spec, spp in (("medium-furnace-bubble", TransportSpec("light", "none"), 512),
+                            ("absorbing-slab", TransportSpec("light", "none"), 256),
+                            ("absorbing-slab", TransportSpec("light", "none", generic=True), 256)):
+        s = resolve_scene(name)
+        truth = derive_image_truth(s)
+        r = render_sums(device, s, spec, spp, 3, 7)
+        assert r.non_finite == 0 and r.capped == 0
+        t = compare_to_truth(r.moments(), truth.mean, truth.error, 2.0 ** -22)
+        assert t.p_value > 1e-3 and t.image_p_value > 1e-3, (name, spec.generic, t.summary())
+    s = resolve_scene("medium-furnace-bubble")
+    truth = derive_image_truth(s)
+    r = render_sums(device, s, TransportSpec("light", "none", defect="light_medium_no_transmittance"), 256, 3, 7)
+    t = compare_to_truth(r.moments(), truth.mean, truth.error, 2.0 ** -22)
+    assert t.image_p_value < 1e-6 and (r.moments().mean.mean(axis=(0, 1)) > truth.mean.mean(axis=(0, 1))).all()
+
+
+POINT_IN_ABSORBER = """
+[[shape]]
+type = "rectangle"
+to_world = [{ scale = 2 }]
+bsdf = { type = "diffuse", reflectance = [0.7, 0.6, 0.5] }
+
+[[shape]]
+type = "cube"
+to_world = [{ translate = [0, 0, 0.7] }, { scale = [0.8, 0.8, 0.6] }]
+bsdf = { type = "null" }
+medium = { sigma_a = [1.5, 0.8, 0.3], sigma_s = 0 }
+
+[[emitter]]
+type = "point"
+position = [0.2, -0.1, 0.8]
+intensity = [2, 2, 2]
+"""
+
+
+def test_point_light_in_a_medium_light_tracing_agrees_with_path_nee(device, tmp_path):
+    """A point light inside a null box of absorbing medium: light paths start in the medium the
+    light sits in (its light record's medium) and leave it through the null boundary. The medium
+    only absorbs: a point light among scattering vertices gives next-event estimation infinite
+    variance (I/d² at vertices near it), as a scattering medium around the camera does light tracing."""
+    s = scene(tmp_path, POINT_IN_ABSORBER)
+    assert s.medium_at([0.2, -0.1, 0.8]) == 0 and "light" in s.methods()
+    light = moments(device, s, "light", "none", spp=1024, seed=2)
+    t = compare_renders(light, moments(device, s, "path_nee", spp=512, seed=3), "path_nee", 2.0 ** -22)
+    assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
