@@ -57,8 +57,6 @@
 
 #include "transport_scene.h"
 
-#define MEDIUM_BLOCK 0x80000000u        /* the medium's Philox block, 2^31 + k, as transport.cl's */
-
 /* per batch, after its image: counts of non-finite contributions, capped paths, segments */
 #define STAT_WORDS 3
 
@@ -132,14 +130,9 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     mv hit = active & (prim >= 0);
 #if HAS_MEDIUM
     /* free flight: scatter at ts < t (lanes vol), or reach the surface (or escape) */
-    mv vol = (mv)(0);
     philox4x32_10v_block C;
-    mv inside = active & (med >= 0);
-    if (ANY(inside)) {
-      C = philox4x32_10v(path, (uintv)(batch), MEDIUM_BLOCK | k, (uintv)(case_key), k0, k1);
-      vol = free_flight(med, inside, u01_floatv(C.v[0]), u01_floatv(C.v[1]), &t, &hero, &beta, &rel SCENE_ARG);
-      hit &= ~vol;
-    }
+    mv vol = medium_flight(path, (uintv)(batch), k, case_key, k0, k1, med, active, &t, &hit, &hero, &beta, &rel, &C
+                           SCENE_ARG);
     segments -= CONVERT(uintv, hit | vol);
 #else
     segments -= CONVERT(uintv, hit);
@@ -148,14 +141,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     v3 n = normal_at(prim, p SCENE_ARG);
     fv cos_o = -dot3(d, n);
 #if HAS_MEDIUM
-    mv pass = (mv)(0);                               /* through a null boundary: no vertex, no depth */
-#if HAS_NULL
-    {
-      fv b0;
-      GATHER(b0, prim, PRIM(j, W_BSDF));
-      pass = hit & (b0 == (fv)(B_NULL));
-    }
-#endif
+    mv pass = null_crossing(prim, hit SCENE_ARG);   /* through a null boundary: no vertex, no depth */
     mv real = (hit & ~pass) | vol;
 #else
     mv real = hit;

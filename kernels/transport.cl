@@ -71,8 +71,6 @@
 
 #include "transport_scene.h"
 
-#define MEDIUM_BLOCK 0x80000000u        /* the medium's Philox block, 2^31 + k */
-
 static inline fv mis_weight(fv a, fv b) {
 #if DEFECT == TDEFECT_MIS_DOUBLE_COUNT
   return (fv)(1.0f);
@@ -245,14 +243,9 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
     mv hit = active & (prim >= 0);
 #if HAS_MEDIUM
     /* free flight: scatter at ts < t (lanes vol), or reach the surface (or escape) */
-    mv vol = (mv)(0);
     philox4x32_10v_block C;
-    mv inside = active & (med >= 0);
-    if (ANY(inside)) {
-      C = philox4x32_10v(sample, (uintv)(pixel), MEDIUM_BLOCK | k, (uintv)(case_key), k0, k1);
-      vol = free_flight(med, inside, u01_floatv(C.v[0]), u01_floatv(C.v[1]), &t, &hero, &beta, &rel SCENE_ARG);
-      hit &= ~vol;
-    }
+    mv vol = medium_flight(sample, (uintv)(pixel), k, case_key, k0, k1, med, active, &t, &hit, &hero, &beta, &rel, &C
+                           SCENE_ARG);
     segments -= CONVERT(uintv, hit | vol);
 #else
     segments -= CONVERT(uintv, hit);
@@ -290,14 +283,7 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
 #endif
 #if HAS_MEDIUM
     end &= ~vol;
-    mv pass = (mv)(0);                               /* through a null boundary: no vertex */
-#if HAS_NULL
-    {
-      fv b0;
-      GATHER(b0, prim, PRIM(j, W_BSDF));
-      pass = hit & (b0 == (fv)(B_NULL));
-    }
-#endif
+    mv pass = null_crossing(prim, hit SCENE_ARG);   /* through a null boundary: no vertex */
     mv real = (hit & ~pass) | vol;
 #else
     mv real = hit;

@@ -343,6 +343,34 @@ static inline mv free_flight(intv med, mv inside, fv u_channel, fv u_dist, fv *t
   return vol;
 }
 
+#define MEDIUM_BLOCK 0x80000000u        /* the medium's Philox block of iteration k, 2^31 + k */
+
+/* the free flight of iteration k of every active lane in a medium, Philox stream (c0, c1) of the
+ * kernel's: block 2^31 + k into *C (0 the channel, 1 the distance; 2, 3 are the phase sample's),
+ * then free_flight; the lanes that scatter come back, and leave *hit */
+static inline mv medium_flight(uintv c0, uintv c1, uintv k, uint case_key, uint k0, uint k1, intv med, mv active,
+                               fv *t, mv *hit, intv *hero, v3 *beta, v3 *rel, philox4x32_10v_block *C SCENE_PARAM) {
+  mv vol = (mv)(0);
+  mv inside = active & (med >= 0);
+  if (ANY(inside)) {
+    *C = philox4x32_10v(c0, c1, MEDIUM_BLOCK | k, (uintv)(case_key), k0, k1);
+    vol = free_flight(med, inside, u01_floatv(C->v[0]), u01_floatv(C->v[1]), t, hero, beta, rel SCENE_ARG);
+    *hit &= ~vol;
+  }
+  return vol;
+}
+
+/* lanes whose hit is a null boundary: the ray passes on, with no vertex and no depth */
+static inline mv null_crossing(intv prim, mv hit SCENE_PARAM) {
+#if HAS_NULL
+  fv b0;
+  GATHER(b0, prim, PRIM(j, W_BSDF));
+  return hit & (b0 == (fv)(B_NULL));
+#else
+  return (mv)(0);
+#endif
+}
+
 /* a direction around d drawn exactly from the phase function (HG by inverting its cdf in cos θ) */
 static inline v3 sample_phase(v3 d, fv g, fv u1, fv u2, fv *pdf) {
   fv ct = 1.0f - 2.0f * u1;
