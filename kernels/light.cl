@@ -32,7 +32,9 @@
  * boundaries switch it without a vertex or depth, refraction by the side of the normal. Every
  * medium vertex is a vertex of depth and roulette like a surface one, and is connected to the
  * camera with the phase function in place of f·|cos θ_x|; every connection, the s = 1 one
- * included, multiplies by the transmittance to the camera (which may sit in a medium).
+ * included, multiplies by the transmittance to the camera (which may sit in a medium). A camera
+ * in a scattering medium is refused on the host: connections from vertices d from the pinhole
+ * weigh 1/d², and the pixels' variance diverges (scene.camera_scatters).
  *
  * Knobs (-D): MAX_DEPTH (-1: unbounded; segments, the camera connection included), RR_DEPTH,
  * DEFECT, SAFETY_DEPTH, the HAS_* features, SCENE_IN_BUFFER.
