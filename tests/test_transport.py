@@ -9,10 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from harness.transport.cases import TransportCase
-from harness.transport.images import ImageMoments, compare_renders
+from harness.transport.images import compare_renders
 from harness.transport.kernel import TransportSpec, kernel_spec, render_sums
-from harness.transport.scene import builtin_scenes, load_scene, resolve_scene
+from harness.transport.scene import builtin_scenes, resolve_scene
 
 
 def cli(*args):

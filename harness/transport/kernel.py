@@ -262,8 +262,8 @@ def strategy_images(device, scene: Scene, t: TransportSpec, spp: int, seed: int,
     """Each BDPT strategy's MIS-weighted image, (H, W, 3) per (s, t): what each carries, for the
     report. One batch: these are pictures, not tested."""
     strategies = strategies_of(t.max_depth)
-    images, _, _, per_batch = _splat(device, scene, replace(t, strategy_images=True), spp, seed, key, label, None,
-                                     1, 1, 1 + len(strategies))
+    images, *_ = _splat(device, scene, replace(t, strategy_images=True), spp, seed, key, label, None, 1, 1,
+                        1 + len(strategies))
     return {st: images[0, 1 + i] for i, st in enumerate(strategies)}
 
 
