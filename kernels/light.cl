@@ -75,7 +75,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
   uintv k = (uintv)(0);
   v3 o = splat3(0.0f, 0.0f, 0.0f), d = o, beta = o;
   fv beta0 = (fv)(1.0f);                            /* roulette compares the weight with its start */
-  intv self = (intv)(-1), depth = (intv)(0);
+  intv self = (intv)(-1), depth = (intv)(0), crossings = (intv)(0);
 #if HAS_MEDIUM
   intv med = (intv)(-1);                            /* the medium each lane's ray is in */
   intv hero = (intv)(-1);                           /* the channel free flights are drawn with */
@@ -126,6 +126,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       beta0 = select(beta0, maxc3(b0), fresh);
       self = select(self, e.li, fresh);
       depth = select(depth, (intv)(0), fresh);
+      crossings = select(crossings, (intv)(0), fresh);
     }
     intv prim;
     fv t = intersect(o, d, self, &prim SCENE_ARG);
@@ -152,6 +153,12 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     mv go = real;
     if (MAX_DEPTH >= 0) go &= depth < MAX_DEPTH;     /* the camera connection adds a segment */
     mv cap = go & (depth >= SAFETY_DEPTH);
+#if HAS_MEDIUM
+    /* null crossings add no depth: they have their own cap (transport.cl says why) */
+    crossings += CONVERT(intv, pass) & 1;
+    cap |= pass & (crossings >= SAFETY_DEPTH);
+    pass &= ~cap;
+#endif
     capped -= CONVERT(uintv, cap);
     go &= ~cap;
 #if HAS_MEDIUM
@@ -208,6 +215,12 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     self = select(self, prim, go);
 #endif
     o = sel3(o, p, go);
+#if HAS_MEDIUM
+    /* a null face met again at (almost) no distance: the ray is on an edge between two null faces,
+     * which would take turns as `self` forever; step past the edge (the step is far below what
+     * any test resolves) */
+    o = sel3(o, madd3(d, (fv)(NULL_EDGE_STEP), p), pass & (t < NULL_EDGE_STEP));
+#endif
     d = sel3(d, dn, go);
     k += CONVERT(uintv, go) & 1u;
 

@@ -204,7 +204,7 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
   mv active = CONVERT(MASKV, sample < spp);
   uintv k = (uintv)(0);                             /* iteration of each lane's path */
   v3 o = splat3(cam.x, cam.y, cam.z), d = o, beta = o, L = o, prev = o, prev_n = o;
-  intv self = (intv)(-1), depth = (intv)(0);
+  intv self = (intv)(-1), depth = (intv)(0), crossings = (intv)(0);
   mv specular = (mv)(-1);
   fv eta2 = (fv)(1.0f);
 #if HAS_MEDIUM
@@ -229,6 +229,7 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       prev = sel3(prev, o, fresh);
       self = select(self, (intv)(-1), fresh);
       depth = select(depth, (intv)(0), fresh);
+      crossings = select(crossings, (intv)(0), fresh);
       specular |= fresh;
       eta2 = select(eta2, (fv)(1.0f), fresh);
 #if HAS_MEDIUM
@@ -291,6 +292,12 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
     depth += CONVERT(intv, real) & 1;
     if (MAX_DEPTH >= 0) end |= real & (depth >= MAX_DEPTH);
     mv cap = real & ~end & (depth >= SAFETY_DEPTH);
+#if HAS_MEDIUM
+    /* null crossings add no depth: a ray caught between two null faces at an edge would loop
+     * forever, so they have their own cap, counted like the depth's */
+    crossings += CONVERT(intv, pass) & 1;
+    cap |= pass & ~end & (crossings >= SAFETY_DEPTH);
+#endif
     capped -= CONVERT(uintv, cap);
     end |= cap;
     mv go = active & ~end;
@@ -415,6 +422,12 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
     self = select(self, prim, go);
 #endif
     o = sel3(o, p, go);
+#if HAS_MEDIUM
+    /* a null face met again at (almost) no distance: the ray is on an edge between two null faces,
+     * which would take turns as `self` forever; step past the edge (the step is far below what
+     * any test resolves) */
+    o = sel3(o, madd3(d, (fv)(NULL_EDGE_STEP), p), pass & (t < NULL_EDGE_STEP));
+#endif
     d = sel3(d, dn, go);
     k += CONVERT(uintv, go) & 1u;
 

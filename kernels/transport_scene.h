@@ -360,6 +360,8 @@ static inline mv medium_flight(uintv c0, uintv c1, uintv k, uint case_key, uint 
   return vol;
 }
 
+#define NULL_EDGE_STEP 1e-5f    /* how far a ray caught on an edge of null faces steps past it */
+
 /* lanes whose hit is a null boundary: the ray passes on, with no vertex and no depth */
 static inline mv null_crossing(intv prim, mv hit SCENE_PARAM) {
 #if HAS_NULL

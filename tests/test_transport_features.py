@@ -232,3 +232,15 @@ def test_point_light_in_a_medium_light_tracing_agrees_with_path_nee(device, tmp_
     light = moments(device, s, "light", "none", spp=1024, seed=2)
     t = compare_renders(light, moments(device, s, "path_nee", spp=512, seed=3), "path_nee", 2.0 ** -22)
     assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
+
+
+def test_a_ray_on_an_edge_of_null_faces_steps_past_it(device):
+    """Null crossings add no depth, so a ray that met two null faces at their shared edge took
+    them in turn forever (this seed and case hung the calibration). It now steps past the edge,
+    and null crossings have their own counted cap."""
+    import zlib
+    from harness.transport.kernel import TransportSpec, render_sums
+    from harness.transport.scene import resolve_scene
+    s = render_sums(device, resolve_scene("absorbing-slab"), TransportSpec("path", "none"), 1024, 6,
+                    zlib.crc32(b"absorbing-slab-path"))
+    assert s.capped == 0 and s.non_finite == 0
