@@ -40,7 +40,6 @@ methods):
 """
 from __future__ import annotations
 
-import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -48,7 +47,7 @@ from typing import Callable
 
 import numpy as np
 
-from .scene import Primitive, Scene, Shape, primitives
+from .scene import Primitive, Scene, Shape, cast, primitives
 
 
 @dataclass(frozen=True)
@@ -87,66 +86,6 @@ def _geometric_series(Le: np.ndarray, rho: np.ndarray, where: str, terms: int = 
         raise ValueError(f"{where}: reflectance 1 in a channel that emits: the radiance is infinite "
                          "(Le/(1 − ρ) diverges); lower the reflectance below 1")
     return np.where(Le > 0, Le / np.where(rho < 1, 1 - rho, 1), 0.0)
-
-
-# --- ray casting -----------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Hit:
-    t: np.ndarray       # (N,) distance along the unit direction, inf where the ray escapes
-    prim: np.ndarray    # (N,) index into primitives(scene), -1 where the ray escapes
-    p: np.ndarray       # (N, 3) hit point
-    n: np.ndarray       # (N, 3) the primitive's oriented normal (its reflecting, emitting side)
-
-
-def intersect(prim: Primitive, o: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Distance to the nearest intersection ahead of each ray (o, d: (N, 3)), inf for none."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        if prim.kind == "sphere":
-            oc = o - prim.o
-            b = np.einsum("ij,ij->i", oc, d)
-            disc = b * b - (np.einsum("ij,ij->i", oc, oc) - prim.radius ** 2)
-            root = np.sqrt(np.maximum(disc, 0))
-            t = np.where(-b - root > 0, -b - root, -b + root)
-            return np.where((disc >= 0) & (t > 0), t, np.inf)
-        g = np.cross(prim.e1, prim.e2)
-        t = ((prim.o - o) @ g) / (d @ g)
-        x = o + t[:, None] * d - prim.o
-        u, v = x @ np.cross(prim.e2, g) / (g @ g), x @ np.cross(g, prim.e1) / (g @ g)
-        inside = {"rectangle": (np.abs(u) <= 1) & (np.abs(v) <= 1), "disk": u * u + v * v <= 1,
-                  "triangle": (u >= 0) & (v >= 0) & (u + v <= 1)}[prim.kind]
-        return np.where(inside & (t > 0), t, np.inf)
-
-
-def cast(prims: list[Primitive], o: np.ndarray, d: np.ndarray) -> Hit:
-    """Nearest hit of each ray (o, d: (N, 3), d unit) among the primitives."""
-    t = np.full(len(d), np.inf)
-    which = np.full(len(d), -1)
-    for i, prim in enumerate(prims):
-        ti = intersect(prim, o, d)
-        nearer = ti < t
-        t[nearer], which[nearer] = ti[nearer], i
-    p = o + np.where(np.isfinite(t), t, 0)[:, None] * d
-    n = np.zeros_like(p)
-    for i, prim in enumerate(prims):
-        at = which == i
-        n[at] = prim.sign * (p[at] - prim.o) / prim.radius if prim.kind == "sphere" else prim.n
-    return Hit(t, which, p, n)
-
-
-@functools.lru_cache(maxsize=64)
-def seen_by_camera(scene: Scene, per_side: int = 4) -> frozenset[int]:
-    """Indices of the shapes the camera sees directly, by rays through a per_side² grid in
-    every pixel (a shape thinner than a grid step can be missed)."""
-    cam = scene.camera
-    g = (np.arange(per_side) + 0.5) / per_side
-    x = (np.arange(cam.width)[:, None] + g).ravel()
-    y = (np.arange(cam.height)[:, None] + g).ravel()
-    X, Y = np.meshgrid(x, y)
-    o, d = cam.rays(X.ravel(), Y.ravel())
-    prims = primitives(scene)
-    hit = cast(prims, np.ascontiguousarray(o), d)
-    return frozenset(prims[i].shape for i in np.unique(hit.prim) if i >= 0)
 
 
 # --- 1 and 2: closed forms -------------------------------------------------------------------
