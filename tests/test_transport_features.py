@@ -5,7 +5,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from harness.transport.images import ImageMoments, compare_renders, compare_to_truth
+from harness.transport.images import compare_renders, compare_to_truth
 from harness.transport.kernel import TransportSpec, render_sums
 from harness.transport.scene import SCENES_DIR, load_scene
 from harness.transport.truth import derive_image_truth
@@ -177,7 +177,7 @@ def test_camera_inside_a_medium_in_a_filled_scene(device, tmp_path):
     assert truth is not None and truth.source == "quadrature" and 0 < truth.mean.max() < 3 * np.exp(-0.4)
     for m, kernel in (("path", False), ("path_nee", True)):
         r = render_sums(device, s, TransportSpec(m, "power", generic=kernel), 256, 3, 7)
-        t = compare_to_truth(ImageMoments.from_sums(r.s1, r.s2, r.s3, r.n), truth.mean, truth.error, 2.0 ** -22)
+        t = compare_to_truth(r.moments(), truth.mean, truth.error, 2.0 ** -22)
         assert t.p_value > 1e-3 and t.image_p_value > 1e-3, (m, t.summary())
 
 

@@ -70,11 +70,6 @@ class ImageMoments:
     def shape(self) -> tuple[int, int]:
         return self.mean.shape[:2]
 
-    @property
-    def sample_variance(self) -> float:
-        """The variance of one sample, averaged over pixels and channels: σ² of the image."""
-        return float(np.mean(self.sem2 * self.n[..., None]))
-
 
 def block_side(m: ImageMoments) -> int:
     """The smallest power-of-two block side whose block means are near-normal (module doc);
