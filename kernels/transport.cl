@@ -36,8 +36,13 @@
  * them (through null boundaries, anything else occludes); MIS weighs phase against light
  * sampling at medium vertices as BSDF against light sampling at surfaces.
  *
+ * Spectral scenes (HAS_SPECTRAL): a lane's path carries its radiance at NW wavelengths (4: hero
+ * wavelength sampling; 1: one uniform wavelength), drawn from word 0 of block WAVELENGTH_BLOCK
+ * when the sample starts; reflectances and emission are looked up at them, and the path's
+ * radiance becomes linear sRGB when it ends (transport_scene.h's colour section).
+ *
  * Knobs (-D), defaults here: METHOD, MIS, MAX_DEPTH (-1: unbounded), RR_DEPTH, DEFECT,
- * SAFETY_DEPTH, the HAS_* features, SCENE_IN_BUFFER.
+ * SAFETY_DEPTH, the HAS_* features, NW, SCENE_IN_BUFFER.
  */
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 
@@ -68,6 +73,7 @@
 #ifndef SCENE_IN_BUFFER
 #define SCENE_IN_BUFFER 0
 #endif
+#define WAVELENGTH_BLOCK 0xffffffffu     /* above every block a path's iterations or media draw */
 
 #include "transport_scene.h"
 
@@ -84,11 +90,12 @@ static inline fv mis_weight(fv a, fv b) {
 /* next-event estimation at p (normal n, diffuse reflectance refl) in lanes `on`: each lane's
  * light contribution over the selection, with its MIS weight against cosine sampling; in lanes
  * `vol` p is a medium vertex (ray direction wi, phase asymmetry hg), and med the lane's medium */
-static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self, mv on, mv vol, v3 wi, fv hg,
-                            intv med SCENE_PARAM) {
+static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv self, mv on, mv vol, v3 wi, fv hg,
+                             intv med WL_PARAM SCENE_PARAM) {
   intv l, li = pick_light(us, &l SCENE_ARG);
-  v3 f = scale3(refl, (fv)(INV_PI));
-  v3 y, ny, Le;
+  col f = cscale(refl, (fv)(INV_PI));
+  v3 y, ny;
+  col Le;
   fv pdf;
   mv delta = (mv)(0);
   fv kind;
@@ -134,16 +141,17 @@ static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self,
 #if HAS_SPHERE_LIGHT
     pdf = select(pdf, cone_pdf(cone), by_cone);
 #endif
-    GATHER3(Le, li, PRIM, W_LE);
+    COLOUR_AT(Le, li, PRIM, W_LE);
   }
 #if HAS_POINT_LIGHT
   delta = li < 0;
   if (ANY(delta)) {
-    v3 pos, I;
+    v3 pos;
+    col I;
     GATHER3(pos, l, LIGHT, 1);
-    GATHER3(I, l, LIGHT, 4);
+    COLOUR_AT(I, l, LIGHT, 4);
     y = sel3(y, pos, delta);
-    Le = sel3(Le, I, delta);
+    Le = csel(Le, I, delta);
   }
 #endif
   v3 w = sub3(y, p);
@@ -159,7 +167,7 @@ static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self,
   if (ANY(vol)) {
     fv ph = phase_eval(dot3(wi, w), hg);
     c = select(c, ph, vol);
-    f = sel3(f, splat3(1.0f, 1.0f, 1.0f), vol);
+    f = csel(f, csplat(1.0f), vol);
     facing |= vol;
 #if MIS != MIS_NONE
     bpdf = select(bpdf, ph, vol);
@@ -168,7 +176,7 @@ static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self,
 #endif
   /* emitters are one-sided: light leaves on the normal's side */
   mv ok = on & facing & (delta | ((dot3(ny, w) < 0.0f) & (pdf > 0.0f) & isfinite(pdf)));
-  if (!ANY(ok)) return splat3(0.0f, 0.0f, 0.0f);
+  if (!ANY(ok)) return csplat(0.0f);
   ok &= ~occluded(p, w, dist, li, self, ok SCENE_ARG);
   pdf /= (float)N_LIGHTS_;
 #if MIS == MIS_NONE
@@ -177,7 +185,7 @@ static inline v3 next_event(fv us, fv u1, fv u2, v3 p, v3 n, v3 refl, intv self,
   fv wt = mis_weight(pdf, bpdf);
 #endif
   fv g = select(c * wt / pdf, c / d2 * (float)N_LIGHTS_, delta);    /* a point light: I cos/d² */
-  v3 r = scale3(mul3(f, Le), select((fv)(0.0f), g, ok));
+  col r = cscale(cmul(f, Le), select((fv)(0.0f), g, ok));
 #if HAS_MEDIUM
   r = mul3(r, transmittance(p, w, dist, self, med, ok SCENE_ARG));
 #endif
@@ -203,7 +211,11 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
   uintv sample = CONVERT(uintv, LANE_IOTA);         /* lane l: samples l, l + LANES, ... */
   mv active = CONVERT(MASKV, sample < spp);
   uintv k = (uintv)(0);                             /* iteration of each lane's path */
-  v3 o = splat3(cam.x, cam.y, cam.z), d = o, beta = o, L = o, prev = o, prev_n = o;
+  v3 o = splat3(cam.x, cam.y, cam.z), d = o, prev = o, prev_n = o;
+  col beta = csplat(1.0f), L = csplat(0.0f);
+#if HAS_SPECTRAL
+  col wl = csplat(0.0f);                            /* each lane's wavelengths, as grid positions */
+#endif
   intv self = (intv)(-1), depth = (intv)(0), crossings = (intv)(0);
   mv specular = (mv)(-1);
   fv eta2 = (fv)(1.0f);
@@ -224,8 +236,13 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
                          (float)py + u01_floatv(A.v[1]));
       o = sel3(o, splat3(cam.x, cam.y, cam.z), fresh);
       d = sel3(d, dc, fresh);
-      beta = sel3(beta, splat3(1.0f, 1.0f, 1.0f), fresh);
-      L = sel3(L, splat3(0.0f, 0.0f, 0.0f), fresh);
+      beta = csel(beta, csplat(1.0f), fresh);
+      L = csel(L, csplat(0.0f), fresh);
+#if HAS_SPECTRAL
+      philox4x32_10v_block W = philox4x32_10v(sample, (uintv)(pixel), (uintv)(WAVELENGTH_BLOCK), (uintv)(case_key),
+                                              k0, k1);
+      wl = csel(wl, wavelengths(u01_floatv(W.v[0])), fresh);
+#endif
       prev = sel3(prev, o, fresh);
       self = select(self, (intv)(-1), fresh);
       depth = select(depth, (intv)(0), fresh);
@@ -261,8 +278,8 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       GATHER(lidx, prim, PRIM(j, W_LIGHT));
       mv glow = hit & (lidx >= 0.0f) & (cos_o > 0.0f);
       if (ANY(glow)) {
-        v3 Le;
-        GATHER3(Le, prim, PRIM, W_LE);
+        col Le;
+        COLOUR_AT(Le, prim, PRIM, W_LE);
 #if METHOD == METHOD_PATH
         fv wt = (fv)(1.0f);
 #elif MIS == MIS_NONE
@@ -278,7 +295,7 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
         fv wb = mis_weight(bpdf, light_pdf(prim, prev, p, n SCENE_ARG));
         fv wt = select(wb, (fv)(1.0f), specular);
 #endif
-        L = madd3(mul3(beta, Le), select((fv)(0.0f), wt, glow), L);
+        L = cmadd(cmul(beta, Le), select((fv)(0.0f), wt, glow), L);
       }
     }
 #endif
@@ -308,9 +325,9 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
 #endif
 
     fv bsdf, two;
-    v3 refl;
+    col refl;
     GATHER(bsdf, prim, PRIM(j, W_BSDF));
-    GATHER3(refl, prim, PRIM, W_REFL);
+    COLOUR_AT(refl, prim, PRIM, W_REFL);
     mv diel = (mv)(0);
     v3 dn = d;                                       /* the next direction */
 #if HAS_DIELECTRIC
@@ -322,7 +339,7 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       mv reflect;
       dn = sel3(dn, sample_dielectric(d, n, cos_o, eta, u01_floatv(B.v[0]), &reflect, &e), diel);
       mv refract = diel & ~reflect;
-      beta = sel3(beta, scale3(beta, e * e), refract);
+      beta = csel(beta, cscale(beta, e * e), refract);
       eta2 = select(eta2, eta2 / (e * e), refract);
 #if HAS_MEDIUM
       med = select(med, medium_beyond(prim, n, dn SCENE_ARG), refract);
@@ -346,13 +363,13 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
     if (ANY(mirror)) {
       dn = sel3(dn, madd3(n, 2.0f * cos_o, d), mirror);
 #if DEFECT == TDEFECT_LOSSY_MIRROR
-      beta = sel3(beta, scale3(mul3(beta, refl), cos_o), mirror);
+      beta = csel(beta, cscale(cmul(beta, refl), cos_o), mirror);
 #else
-      beta = sel3(beta, mul3(beta, refl), mirror);
+      beta = csel(beta, cmul(beta, refl), mirror);
 #endif
     }
 #endif
-    mv black = diffuse & (maxc3(refl) <= 0.0f);
+    mv black = diffuse & (cmax(refl) <= 0.0f);
     end |= black;
     diffuse &= ~black;
     if (ANY(diffuse)) {
@@ -365,15 +382,15 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
 #else
         intv lmed = (intv)(-1);
 #endif
-        v3 Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), p, n, refl, prim, room,
-                           (mv)(0), d, (fv)(0.0f), lmed SCENE_ARG);
-        L = add3(L, sel3(splat3(0.0f, 0.0f, 0.0f), mul3(beta, Ld), room));
+        col Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), p, n, refl, prim, room,
+                            (mv)(0), d, (fv)(0.0f), lmed WL_ARG SCENE_ARG);
+        L = cadd(L, csel(csplat(0.0f), cmul(beta, Ld), room));
       }
 #endif
       fv c;
       v3 dd = sample_cosine_hemisphere(n, u01_floatv(A.v[2]), u01_floatv(A.v[3]), &c);
       dn = sel3(dn, dd, diffuse);
-      beta = sel3(beta, mul3(beta, refl), diffuse);
+      beta = csel(beta, cmul(beta, refl), diffuse);
       prev_n = sel3(prev_n, n, diffuse);
     }
 #if HAS_MEDIUM
@@ -384,9 +401,9 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       mv room = vol;
       if (MAX_DEPTH >= 0) room &= depth + 1 <= MAX_DEPTH;
       if (ANY(room)) {
-        v3 Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), p, n, refl, (intv)(-1), room,
-                           room, d, hg, med SCENE_ARG);
-        L = add3(L, sel3(splat3(0.0f, 0.0f, 0.0f), mul3(beta, Ld), room));
+        col Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), p, n, refl, (intv)(-1), room,
+                            room, d, hg, med WL_ARG SCENE_ARG);
+        L = cadd(L, csel(csplat(0.0f), cmul(beta, Ld), room));
       }
 #endif
       fv ppdf;
@@ -406,10 +423,10 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
 #endif
     mv rr = go & (depth >= RR_DEPTH);
     if (ANY(rr)) {
-      fv q = fmin(maxc3(beta) * eta2, 0.95f);
+      fv q = fmin(cmax(beta) * eta2, 0.95f);
       mv die = rr & ~(u01_floatv(B.v[3]) < q);
 #if DEFECT != TDEFECT_RR_NO_DIVISION
-      beta = sel3(beta, scale3(beta, 1.0f / q), rr & ~die);
+      beta = csel(beta, cscale(beta, 1.0f / q), rr & ~die);
 #endif
       end |= die;
       go &= ~die;
@@ -434,11 +451,12 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
     /* lanes whose path ended: score it, and start the lane's next sample */
     mv done = active & ~go;
     if (ANY(done)) {
-      mv fin = isfinite(L.x) & isfinite(L.y) & isfinite(L.z);
+      v3 Lc = to_rgb(L, wl);
+      mv fin = isfinite(Lc.x) & isfinite(Lc.y) & isfinite(Lc.z);
       mv take = done & fin;
       bad -= CONVERT(uintv, done & ~fin);
-      doublev r = CONVERT(doublev, select((fv)(0.0f), L.x, take)), g = CONVERT(doublev, select((fv)(0.0f), L.y, take)),
-              bl = CONVERT(doublev, select((fv)(0.0f), L.z, take));
+      doublev r = CONVERT(doublev, select((fv)(0.0f), Lc.x, take)), g = CONVERT(doublev, select((fv)(0.0f), Lc.y, take)),
+              bl = CONVERT(doublev, select((fv)(0.0f), Lc.z, take));
       s1r += r; s1g += g; s1b += bl;
       doublev r2 = r * r, g2 = g * g, b2 = bl * bl;
       s2r += r2; s2g += g2; s2b += b2;

@@ -19,6 +19,8 @@
 #define TDEFECT_BDPT_NO_VISIBILITY 8    /* connections without the shadow ray */
 #define TDEFECT_FREE_FLIGHT_PDF 9       /* distances drawn with σt, weighted as if drawn with 0.9·σt */
 #define TDEFECT_LIGHT_MEDIUM_NO_TRANSMITTANCE 10  /* light tracing: medium vertices reach the camera unattenuated */
+#define TDEFECT_CMF_NO_NORMALISATION 11 /* the host's matching functions lack 1/∫ȳ (the kernel is unchanged) */
+#define TDEFECT_HERO_PDF 12             /* hero wavelengths weighted by 1/p(λ) each, not 1/(NW p(λ)) */
 
 #define K_RECTANGLE 0
 #define K_DISK 1
@@ -123,6 +125,94 @@ static inline fv maxc3(v3 a) { return fmax(a.x, fmax(a.y, a.z)); }
   } while (0)
 
 #define ANY(m) MCH_ANY(m)
+
+/* ---- colour: RGB channels, or (HAS_SPECTRAL) a path's radiance at its NW wavelengths ----
+ * Spectral scenes store spectra on a 1 nm grid of SPECTRUM_KNOTS knots from 360 nm
+ * (SPECTRA, one row per spectrum; records hold a row index where RGB scenes hold a triple),
+ * linear between knots, and the sRGB matching functions M·(x̄, ȳ, z̄)/∫ȳ on the same grid
+ * (CMF_RGB): transport/spectral.py writes both from colour-science's data. A path's
+ * wavelengths are kept as grid positions x = (λ − 360 nm)/1 nm. Wavelength-independent
+ * sampling throughout (no dispersion, no spectral media): the NW wavelengths' path pdfs are
+ * equal, so the balance heuristic over them weighs each by 1/NW. */
+#ifndef HAS_SPECTRAL
+#define HAS_SPECTRAL 0
+#endif
+#if HAS_SPECTRAL
+#ifndef NW
+#define NW 4
+#endif
+#define SPECTRUM_SPAN ((float)(SPECTRUM_KNOTS - 1))
+typedef struct { fv c[NW]; } col;
+static inline col csplat(float x) { col r; for (int i = 0; i < NW; ++i) r.c[i] = (fv)(x); return r; }
+static inline col cmul(col a, col b) { for (int i = 0; i < NW; ++i) a.c[i] *= b.c[i]; return a; }
+static inline col cscale(col a, fv s) { for (int i = 0; i < NW; ++i) a.c[i] *= s; return a; }
+static inline col cadd(col a, col b) { for (int i = 0; i < NW; ++i) a.c[i] += b.c[i]; return a; }
+static inline col cmadd(col a, fv s, col b) { for (int i = 0; i < NW; ++i) a.c[i] = fma(a.c[i], s, b.c[i]); return a; }
+static inline col csel(col a, col b, mv m) { for (int i = 0; i < NW; ++i) a.c[i] = select(a.c[i], b.c[i], m); return a; }
+static inline fv cmax(col a) { fv m = a.c[0]; for (int i = 1; i < NW; ++i) m = fmax(m, a.c[i]); return m; }
+#define WL_PARAM , col wl
+#define WL_ARG , wl
+
+/* a lane's NW wavelengths from one uniform number: λ0 uniform, λk = λ0 + kΛ/NW wrapped */
+static inline col wavelengths(fv u) {
+  col x;
+  fv x0 = u * SPECTRUM_SPAN;
+  for (int i = 0; i < NW; ++i) {
+    fv xi = x0 + (float)i * (SPECTRUM_SPAN / (float)NW);
+    x.c[i] = select(xi, xi - SPECTRUM_SPAN, xi >= SPECTRUM_SPAN);
+  }
+  return x;
+}
+
+/* table[row · stride + knot · cols + c] at each lane's grid position x, linearly */
+static inline fv grid_lookup(__constant const float *table, fv row, fv x, int stride, int cols, int c) {
+  float r_[LANES], x_[LANES], o_[LANES];
+  MCH_PASTE(vstore, LANES)(row, 0, r_);
+  MCH_PASTE(vstore, LANES)(x, 0, x_);
+  for (int l_ = 0; l_ < LANES; ++l_) {
+    int k = min((int)x_[l_], SPECTRUM_KNOTS - 2);
+    float f = x_[l_] - (float)k;
+    __constant const float *t = table + (int)r_[l_] * stride + k * cols + c;
+    o_[l_] = fma(f, t[cols] - t[0], t[0]);
+  }
+  return MCH_PASTE(vload, LANES)(0, o_);
+}
+
+static inline col spectrum_at(fv row, col wl) {
+  col r;
+  for (int i = 0; i < NW; ++i) r.c[i] = grid_lookup(SPECTRA, row, wl.c[i], SPECTRUM_KNOTS, 1, 0);
+  return r;
+}
+#define COLOUR_AT(out, idx, REC, w) do { fv row_; GATHER(row_, idx, REC(j, w)); out = spectrum_at(row_, wl); } while (0)
+
+/* the path's linear sRGB: Λ/NW Σ_k L(λk) c̄(λk), each λk uniform on [360, 830] nm */
+static inline v3 to_rgb(col L, col wl) {
+  v3 r = splat3(0.0f, 0.0f, 0.0f);
+  for (int i = 0; i < NW; ++i) {
+    v3 c = V3(grid_lookup(CMF_RGB, (fv)(0.0f), wl.c[i], 0, 3, 0), grid_lookup(CMF_RGB, (fv)(0.0f), wl.c[i], 0, 3, 1),
+              grid_lookup(CMF_RGB, (fv)(0.0f), wl.c[i], 0, 3, 2));
+    r = madd3(c, L.c[i], r);
+  }
+#if DEFECT == TDEFECT_HERO_PDF
+  return scale3(r, (fv)(SPECTRUM_SPAN));
+#else
+  return scale3(r, (fv)(SPECTRUM_SPAN / (float)NW));
+#endif
+}
+#else
+typedef v3 col;
+#define csplat(x) splat3(x, x, x)
+#define cmul mul3
+#define cscale scale3
+#define cadd add3
+#define cmadd madd3
+#define csel sel3
+#define cmax maxc3
+#define WL_PARAM
+#define WL_ARG
+#define COLOUR_AT(out, idx, REC, w) GATHER3(out, idx, REC, w)
+#define to_rgb(L, wl) (L)
+#endif
 
 /* ---- intersection: every lane against one primitive at a time ---- */
 

@@ -16,12 +16,14 @@ from .scene import Scene, primitives
 
 FEATURES = ("rectangle", "disk", "triangle", "sphere", "diffuse", "mirror", "dielectric", "two_sided",
             "area_light", "sphere_light", "point_light", "null", "medium", "hg")
+# "spectral" is a feature too, but a kernel's colour model rather than an effect to switch on:
+# a generic kernel is spectral exactly when its scene is
 METHOD_CODE = {"path": 1, "path_nee": 2, "light": 3, "bdpt": 4}
 SPLATTING = {"light": "light.cl", "bdpt": "bdpt.cl"}     # methods whose paths add to any pixel
 MIS_CODE = {"none": 0, "balance": 1, "power": 2}
 DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_division": 3, "lossy_mirror": 4,
            "pixel_offset": 5, "light_no_cos3": 6, "bdpt_camera_weights_only": 7, "bdpt_no_visibility": 8,
-           "free_flight_pdf": 9, "light_medium_no_transmittance": 10}
+           "free_flight_pdf": 9, "light_medium_no_transmittance": 10, "cmf_no_normalisation": 11, "hero_pdf": 12}
 PIXEL_WORDS = 12
 PRIM_WORDS = 32
 LANES = 16                       # paths per work-item, one per vector lane
@@ -37,10 +39,38 @@ def ordered_primitives(scene: Scene):
     return [p for p in prims if p.kind != "sphere"] + [p for p in prims if p.kind == "sphere"]
 
 
+def spectra(scene: Scene) -> list:
+    """A spectral scene's distinct spectra in first-use order (the kernel's SPECTRA rows): the
+    reflectances and emission, and constant spectra for the triples of glass and null BSDFs."""
+    from .spectral import KNOTS, Spectrum
+    rows: list = []
+
+    def add(c) -> None:
+        c = c if isinstance(c, Spectrum) else Spectrum((float(c[0]),) * KNOTS, f"constant {c[0]:g}")
+        if c not in rows:
+            rows.append(c)
+    for s in scene.shapes:
+        add(s.bsdf.reflectance)
+        if s.radiance is not None:
+            add(s.radiance)
+    for p in scene.point_lights:
+        add(p.intensity)
+    return rows
+
+
 def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
-    """(primitive records, light records, planar count) in transport.cl's layout."""
+    """(primitive records, light records, planar count) in transport.cl's layout; in a spectral
+    scene the colour words hold the row of the spectrum in `spectra` instead of a triple."""
     prims, lights = [], []
     order = ordered_primitives(scene)
+    rows = spectra(scene) if scene.spectral else []
+
+    def colour(c) -> list[float]:
+        if not scene.spectral:
+            return list(c)
+        from .spectral import KNOTS, Spectrum
+        c = c if isinstance(c, Spectrum) else Spectrum((float(c[0]),) * KNOTS, f"constant {c[0]:g}")
+        return [rows.index(c), 0.0, 0.0]
     for p in order:
         s = scene.shapes[p.shape]
         rec = np.zeros(PRIM_WORDS)
@@ -54,18 +84,18 @@ def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
             rec[9:12], rec[12:15] = np.cross(p.e2, N) / nn, np.cross(N, p.e1) / nn   # dual basis in the plane
             rec[15:18] = p.n
         rec[20], rec[21] = _KIND[p.kind], _BSDF[s.bsdf.type]
-        rec[22:25] = s.bsdf.reflectance
+        rec[22:25] = colour(s.bsdf.reflectance)
         rec[25] = s.bsdf.ior / s.bsdf.ext_ior
         rec[26] = 1.0 if s.bsdf.two_sided else 0.0
         rec[30] = -1
         if s.radiance is not None:
-            rec[27:30] = s.radiance
+            rec[27:30] = colour(s.radiance)
             rec[30] = len(lights)
             lights.append([len(prims), 0, 0, 0, 0, 0, 0, 0])
         rec[31] = 1.0 / p.area
         prims.append(rec)
     for pl in scene.point_lights:
-        lights.append([-1, *pl.position, *pl.intensity, scene.medium_at(pl.position)])   # light.cl starts there
+        lights.append([-1, *pl.position, *colour(pl.intensity), scene.medium_at(pl.position)])   # light.cl starts there
     return (np.array(prims, dtype=np.float32), np.array(lights, dtype=np.float32).reshape(-1, LIGHT_WORDS),
             sum(p.kind != "sphere" for p in order))
 
@@ -102,11 +132,38 @@ class TransportSpec:
     generic: bool = False
     strategies: tuple[tuple[int, int], ...] = ()     # bdpt: score only these (s, t); () for all
     strategy_images: bool = False                    # bdpt: each strategy's weighted image too
+    wavelengths: str = ""                            # spectral scenes: "hero" or "uniform" ("" the scene's)
 
 
 def compiled_features(scene: Scene, t: TransportSpec) -> tuple[str, ...]:
-    """The features the kernel for (scene, t) simulates: the scene's own, or all of them."""
-    return FEATURES if t.generic else scene.features()
+    """The features the kernel for (scene, t) simulates: the scene's own, or all of them (a
+    spectral scene's generic kernel: all but media, which spectral kernels do not simulate)."""
+    if not t.generic:
+        return scene.features()
+    if scene.spectral:
+        return tuple(sorted({f for f in FEATURES if f not in ("medium", "hg")} | {"spectral"}))
+    return FEATURES
+
+
+def wavelengths_per_path(scene: Scene, t: TransportSpec) -> int:
+    """NW: 4 for hero wavelength sampling, 1 for one uniform wavelength (and RGB scenes)."""
+    if not scene.spectral:
+        return 1
+    from .spectral import HERO_WAVELENGTHS
+    return HERO_WAVELENGTHS if (t.wavelengths or scene.spectral.wavelengths) == "hero" else 1
+
+
+def spectral_lines(scene: Scene, t: TransportSpec) -> list[str]:
+    """The spectral kernel's tables: the scene's spectra on the grid, and the sRGB matching
+    functions (transport/spectral.py)."""
+    from . import spectral as sp
+    rgb = sp.rgb_matching()
+    if t.defect == "cmf_no_normalisation":
+        rgb = rgb * sp.y_integral()
+    table = np.array([r.knots for r in spectra(scene)], dtype=np.float32)
+    return [f"#define SPECTRUM_KNOTS {sp.KNOTS}",
+            f"__constant float SPECTRA[{table.size}] = {{{_floats(table)}}};",
+            f"__constant float CMF_RGB[{rgb.size}] = {{{_floats(rgb.astype(np.float32))}}};"]
 
 
 def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
@@ -131,6 +188,8 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
             pm, media = medium_arrays(scene)
             lines += [f"__constant float PRIM_MEDIA[{pm.size}] = {{{_floats(pm)}}};",
                       f"__constant float MEDIA[{media.size}] = {{{_floats(media)}}};"]
+    if scene.spectral:
+        lines += spectral_lines(scene, t)
     if t.strategies:
         on = " || ".join(f"((s) == {a} && (t) == {b})" for a, b in t.strategies)
         lines.append(f"#define STRATEGY_ON(s, t) ({on})")
@@ -139,6 +198,7 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
          "METHOD": str(METHOD_CODE[t.method]), "MIS": str(MIS_CODE[t.mis]), "MAX_DEPTH": str(t.max_depth),
          "DEFECT": str(DEFECTS[t.defect]), "SCENE_IN_BUFFER": "1" if t.generic else "0",
          "STRATEGY_IMAGES": "1" if t.strategy_images else "0",
+         "NW": str(wavelengths_per_path(scene, t)), "HAS_SPECTRAL": "1" if "spectral" in feats else "0",
          **{f"HAS_{f.upper()}": "1" if f in feats else "0" for f in FEATURES}}
     entry = "splat_paths" if t.method in SPLATTING else "render"
     return KernelSpec("\n".join(lines) + "\n", tuple(d.items()), entry=entry, words=PIXEL_WORDS)

@@ -35,10 +35,12 @@ SHAPES = ("rectangle", "disk", "cube", "sphere", "triangles")
 BSDFS = ("diffuse", "mirror", "dielectric", "null")
 METHODS = ("path", "path_nee", "light", "bdpt")
 UNMEDIATED = ("bdpt",)                # methods without participating media (kernels/bdpt.cl)
+SPECTRAL_METHODS = ("path", "path_nee")   # methods with spectral rendering (kernels/transport.cl)
 MIS = ("none", "balance", "power")
 MAX_PIXELS = 4096
 
-_SCENE_KEYS = {"camera", "shape", "emitter", "description", "medium"}
+_SCENE_KEYS = {"camera", "shape", "emitter", "description", "medium", "spectral"}
+_SPECTRAL_KEYS = {"wavelengths", "upsampling"}
 _CAMERA_KEYS = {"origin", "target", "up", "fov", "width", "height"}
 _SHAPE_KEYS = {"type", "to_world", "flip_normals", "bsdf", "emitter", "center", "radius", "vertices", "indices", "id", "medium"}
 _BSDF_KEYS = {"diffuse": {"type", "reflectance", "two_sided"},
@@ -52,9 +54,20 @@ _POINT_KEYS = {"type", "position", "intensity"}
 
 
 @dataclass(frozen=True)
+class Spectral:
+    """A spectral scene's [spectral] table: how the kernel samples wavelengths, and the
+    colour-science method that upsamples RGB values given in the scene."""
+    wavelengths: str = "hero"                   # or "uniform": one wavelength per path
+    upsampling: str = "Jakob 2019"
+
+
+Colour = tuple  # an RGB triple, or in a spectral scene a spectral.Spectrum (iterates over its knots)
+
+
+@dataclass(frozen=True)
 class Bsdf:
     type: str                                   # diffuse | mirror | dielectric | null
-    reflectance: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    reflectance: Colour = (0.5, 0.5, 0.5)
     two_sided: bool = False
     ior: float = 1.5                            # dielectric: interior index
     ext_ior: float = 1.0                        # and exterior
@@ -96,7 +109,7 @@ class Shape:
     where: str                                  # "file.toml: shape #2 (rectangle)"
     to_world: tuple[tuple[float, ...], ...]     # 4x4, row-major, applied to points
     bsdf: Bsdf
-    radiance: tuple[float, float, float] | None = None   # area emitter, on the normal's side
+    radiance: Colour | None = None              # area emitter, on the normal's side
     flip_normals: bool = False
     center: tuple[float, float, float] = (0.0, 0.0, 0.0)   # sphere, before to_world
     radius: float = 1.0
@@ -113,7 +126,7 @@ class Shape:
 class PointLight:
     where: str
     position: tuple[float, float, float]
-    intensity: tuple[float, float, float]
+    intensity: Colour
 
 
 @dataclass(frozen=True)
@@ -161,6 +174,7 @@ class Scene:
     text_hash: str = ""                         # of the file's bytes: keys truths and caches
     where: str = ""
     medium: Medium | None = None                # fills the space outside the shapes' media
+    spectral: Spectral | None = None            # None: RGB
 
     @property
     def media(self) -> tuple[Medium, ...]:
@@ -215,6 +229,8 @@ class Scene:
             f.add("medium")
         if any(m.phase == "hg" for m in self.media):
             f.add("hg")
+        if self.spectral:
+            f.add("spectral")
         return tuple(sorted(f))
 
     def methods(self) -> tuple[str, ...]:
@@ -224,7 +240,8 @@ class Scene:
         only from medium vertices that keep away from it."""
         return tuple(m for m in METHODS if not (m == "path" and not self.area_lights)
                      and not (m == "light" and (self.delta_seen() or self.camera_scatters()))
-                     and not (m in UNMEDIATED and self.media))
+                     and not (m in UNMEDIATED and self.media)
+                     and not (self.spectral and m not in SPECTRAL_METHODS))
 
     def camera_scatters(self) -> bool:
         """Whether the camera sits in a medium that scatters. Light tracing connects every medium
@@ -248,6 +265,9 @@ class Scene:
             raise CaseError(where, f"method {method!r} cannot see the lights of scene {self.name!r} (only point "
                             "lights: BSDF sampling never hits them, so it estimates zero)",
                             "use method = \"path_nee\", or give the scene an area emitter")
+        if self.spectral and method not in SPECTRAL_METHODS:
+            raise CaseError(where, f"method {method!r} does not render spectrally yet, and scene {self.name!r} is "
+                            "spectral", f"use method = {' or '.join(map(repr, SPECTRAL_METHODS))}")
         if method in UNMEDIATED and self.media:
             raise CaseError(where, f"method {method!r} does not simulate participating media yet, and scene "
                             f"{self.name!r} has them", "use method = \"path_nee\", \"path\" or \"light\"")
@@ -303,14 +323,18 @@ def parse_scene(data: dict[str, Any], label: str, name: str, path: Path | None =
     shapes_raw = data.get("shape", [])
     if not isinstance(shapes_raw, list):
         raise CaseError(label, "'shape' must be a list of tables", "write each shape as [[shape]]")
-    shapes = tuple(_shape(t, label, i) for i, t in enumerate(shapes_raw))
+    spectral = _spectral(data["spectral"], f"{label}: [spectral]") if "spectral" in data else None
+    shapes = tuple(_shape(t, label, i, spectral) for i, t in enumerate(shapes_raw))
     lights_raw = data.get("emitter", [])
     if not isinstance(lights_raw, list):
         raise CaseError(label, "'emitter' must be a list of tables", "write each emitter as [[emitter]]")
-    lights = tuple(_point(t, f"{label}: emitter #{i + 1}") for i, t in enumerate(lights_raw))
+    lights = tuple(_point(t, f"{label}: emitter #{i + 1}", spectral) for i, t in enumerate(lights_raw))
     medium = None
     if "medium" in data:
         medium = _medium(data["medium"], f"{label}: [medium]")
+    if spectral and (medium or any(s.medium for s in shapes)):
+        raise CaseError(f"{label}: [spectral]", "spectral scenes cannot hold participating media yet",
+                        "remove the media, or render the scene in RGB (remove [spectral])")
     _check_volumes(shapes, medium is not None)
     if not lights and not any(s.radiance is not None for s in shapes):
         raise CaseError(label, "the scene has no emitter: every pixel would be black",
@@ -319,7 +343,8 @@ def parse_scene(data: dict[str, Any], label: str, name: str, path: Path | None =
             not any(max(p.intensity) > 0 for p in lights):
         raise CaseError(label, "every emitter has zero radiance or intensity: every pixel would be black",
                         "give some emitter a positive radiance")
-    return Scene(name, path, camera, shapes, lights, str(data.get("description", "")), text_hash, label, medium)
+    return Scene(name, path, camera, shapes, lights, str(data.get("description", "")), text_hash, label, medium,
+                 spectral)
 
 
 def _unknown(t: dict, allowed: set[str], where: str, fix: str) -> None:
@@ -347,6 +372,86 @@ def _rgb(v: Any, where: str) -> tuple[float, float, float]:
     if _is_num(v):
         v = [v, v, v]
     return _vec3(v, where, "an RGB triple [r, g, b] or one number")
+
+
+def _spectral(t: Any, where: str) -> Spectral:
+    from . import spectral as sp
+    if not isinstance(t, dict):
+        raise CaseError(where, f"must be a table, got {t!r}", 'e.g. [spectral] wavelengths = "hero"')
+    _unknown(t, _SPECTRAL_KEYS, where, f"fields: {', '.join(sorted(_SPECTRAL_KEYS))}")
+    wl = t.get("wavelengths", "hero")
+    if wl not in sp.WAVELENGTHS:
+        raise CaseError(f"{where}, field 'wavelengths'", f"unknown wavelength sampling {wl!r}",
+                        f"use one of {', '.join(map(repr, sp.WAVELENGTHS))}")
+    up = t.get("upsampling", sp.DEFAULT_UPSAMPLING)
+    if up not in sp.UPSAMPLING:
+        hint = difflib.get_close_matches(str(up), sp.UPSAMPLING, n=1)
+        raise CaseError(f"{where}, field 'upsampling'", f"unknown RGB upsampling method {up!r}",
+                        f"did you mean {hint[0]!r}?" if hint else f"colour-science's methods: {', '.join(sp.UPSAMPLING)}")
+    return Spectral(wl, up)
+
+
+def _colour(v: Any, where: str, kind: str, spectral: Spectral | None) -> Colour:
+    """An RGB triple (or one number); in a spectral scene also { spectrum = [[nm, value], ...] },
+    { rgb = [...], method = "..." } or, for emission, { illuminant = "D65", scale = s }; plain RGB
+    there is upsampled by the scene's method. kind: "reflectance" or "emission"."""
+    if not isinstance(v, dict):
+        rgb = _rgb(v, where)
+        if spectral is None:
+            return rgb
+        v = {"rgb": list(rgb)}
+    if spectral is None:
+        raise CaseError(where, "a spectrum in an RGB scene", "add a [spectral] table to the scene, or give [r, g, b]")
+    from . import spectral as sp
+    keys = {"spectrum"} if "spectrum" in v else {"rgb", "method"} if "rgb" in v else {"illuminant", "scale"}
+    if kind == "reflectance":
+        keys -= {"illuminant", "scale"}
+    form = ('{ spectrum = [[nm, value], ...] }, { rgb = [r, g, b], method = "..." }'
+            + (', { illuminant = "D65", scale = 1 }' if kind == "emission" else ""))
+    if not keys or set(v) - keys:
+        bad = sorted(set(v) - keys) or sorted(v)
+        raise CaseError(f"{where[:-1]}.{bad[0]}'" if where.endswith("'") else where,
+                        "not a field of a colour here", f"write {form}")
+    if "spectrum" in v:
+        pairs = v["spectrum"]
+        ok = isinstance(pairs, list) and len(pairs) >= 2 and all(
+            isinstance(x, list) and len(x) == 2 and all(_is_num(y) for y in x) for x in pairs)
+        if not ok:
+            raise CaseError(where, f"spectrum must be a list of at least two [wavelength in nm, value] pairs, "
+                            f"got {pairs!r}", "e.g. spectrum = [[400, 0.2], [700, 0.8]]")
+        lam = [float(x[0]) for x in pairs]
+        if any(b <= a for a, b in zip(lam, lam[1:])):
+            raise CaseError(where, f"spectrum wavelengths must increase, got {lam}", "sort the pairs by wavelength")
+        out = sp.sampled([(float(a), float(b)) for a, b in pairs], f"sampled at {len(pairs)} wavelengths")
+    elif "rgb" in v:
+        rgb = _rgb(v["rgb"], where)
+        method = v.get("method", spectral.upsampling)
+        if method not in sp.UPSAMPLING:
+            raise CaseError(where, f"unknown RGB upsampling method {method!r}",
+                            f"colour-science's methods: {', '.join(sp.UPSAMPLING)}")
+        if kind == "reflectance" and not all(0.0 <= x <= 1.0 for x in rgb):
+            raise CaseError(where, f"must be in [0, 1] per channel, got {list(rgb)}",
+                            "a reflectance above 1 creates energy; scale it down")
+        try:
+            out = (sp.upsample_reflectance if kind == "reflectance" else sp.upsample_emission)(rgb, method)
+        except Exception as e:      # colour-science's optimisers can fail on a colour
+            raise CaseError(where, f"colour-science's {method!r} could not upsample {list(rgb)} ({e})",
+                            'try another method, e.g. method = "Jakob 2019"') from None
+    else:
+        name, scale = v.get("illuminant"), v.get("scale", 1.0)
+        if name not in sp.illuminants():
+            hint = difflib.get_close_matches(str(name), sp.illuminants(), n=1)
+            raise CaseError(where, f"unknown illuminant {name!r}",
+                            f"did you mean {hint[0]!r}?" if hint else "e.g. illuminant = \"D65\"")
+        if not _is_num(scale) or scale < 0:
+            raise CaseError(where, f"scale must be a number >= 0 (the luminance Y), got {scale!r}")
+        out = sp.scaled_illuminant(name, float(scale))
+    if min(out) < 0:
+        raise CaseError(where, f"a spectrum must be >= 0 at every wavelength, got {min(out):.4g}", "")
+    if kind == "reflectance" and max(out) > 1:
+        raise CaseError(where, f"a reflectance must be <= 1 at every wavelength, got {max(out):.4g}",
+                        "a reflectance above 1 creates energy; scale it down")
+    return out
 
 
 def _camera(t: dict, where: str) -> Camera:
@@ -427,7 +532,7 @@ def to_world_matrix(v: Any, where: str, name: str = "to_world") -> np.ndarray:
     return M
 
 
-def _bsdf(v: Any, shape: str) -> Bsdf:
+def _bsdf(v: Any, shape: str, spectral: Spectral | None = None) -> Bsdf:
     """shape: the shape's where; messages name fields 'bsdf.<key>'."""
     def at(key: str = "") -> str:
         return f"{shape}, field 'bsdf{'.' + key if key else ''}'"
@@ -456,7 +561,7 @@ def _bsdf(v: Any, shape: str) -> Bsdf:
         return Bsdf("dielectric", (1.0, 1.0, 1.0), False, iors[0], iors[1])
     if kind == "null":
         return Bsdf("null", (1.0, 1.0, 1.0))
-    refl = _rgb(v.get("reflectance", 0.5 if kind == "diffuse" else 1.0), at("reflectance"))
+    refl = _colour(v.get("reflectance", 0.5 if kind == "diffuse" else 1.0), at("reflectance"), "reflectance", spectral)
     if not all(0.0 <= x <= 1.0 for x in refl):
         raise CaseError(at("reflectance"), f"must be in [0, 1] per channel, got {list(refl)}",
                         "a reflectance above 1 creates energy; scale it down")
@@ -466,7 +571,7 @@ def _bsdf(v: Any, shape: str) -> Bsdf:
     return Bsdf(kind, refl, two)
 
 
-def _shape(t: Any, label: str, i: int) -> Shape:
+def _shape(t: Any, label: str, i: int, spectral: Spectral | None = None) -> Shape:
     if not isinstance(t, dict):
         raise CaseError(f"{label}: shape #{i + 1}", "is not a table", "write it as [[shape]]")
     kind = t.get("type")
@@ -482,7 +587,7 @@ def _shape(t: Any, label: str, i: int) -> Shape:
     flip = t.get("flip_normals", False)
     if not isinstance(flip, bool):
         raise CaseError(f"{where}, field 'flip_normals'", f"must be true or false, got {flip!r}")
-    bsdf = _bsdf(t.get("bsdf"), where)
+    bsdf = _bsdf(t.get("bsdf"), where, spectral)
     radiance = None
     if "emitter" in t:
         e = t["emitter"]
@@ -492,7 +597,7 @@ def _shape(t: Any, label: str, i: int) -> Shape:
         _unknown(e, {"type", "radiance"}, f"{where}, field 'emitter'", "an area emitter has type and radiance")
         if "radiance" not in e:
             raise CaseError(f"{where}, field 'emitter.radiance'", "required but missing", "add radiance = [r, g, b]")
-        radiance = _rgb(e["radiance"], f"{where}, field 'emitter.radiance'")
+        radiance = _colour(e["radiance"], f"{where}, field 'emitter.radiance'", "emission", spectral)
         if min(radiance) < 0:
             raise CaseError(f"{where}, field 'emitter.radiance'", f"must be >= 0 per channel, got {list(radiance)}",
                             "radiance is emitted power per area and solid angle: it cannot be negative")
@@ -636,7 +741,7 @@ def _check_volumes(shapes: tuple[Shape, ...], filled: bool) -> None:
                                 "move the shapes apart")
 
 
-def _point(t: Any, where: str) -> PointLight:
+def _point(t: Any, where: str, spectral: Spectral | None = None) -> PointLight:
     if not isinstance(t, dict):
         raise CaseError(where, "is not a table", "write it as [[emitter]]")
     if t.get("type") != "point":
@@ -646,7 +751,7 @@ def _point(t: Any, where: str) -> PointLight:
     for k in ("position", "intensity"):
         if k not in t:
             raise CaseError(f"{where}, field '{k}'", "required but missing", f"add {k} = [...]")
-    inten = _rgb(t["intensity"], f"{where}, field 'intensity'")
+    inten = _colour(t["intensity"], f"{where}, field 'intensity'", "emission", spectral)
     if min(inten) < 0:
         raise CaseError(f"{where}, field 'intensity'", f"must be >= 0 per channel, got {list(inten)}")
     return PointLight(where, _vec3(t["position"], f"{where}, field 'position'"), inten)
