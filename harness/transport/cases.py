@@ -12,7 +12,7 @@ from .kernel import DEFECTS, TransportSpec
 from .scene import MIS, Scene, resolve_scene
 
 FIELDS = {"id", "estimator", "description", "scene", "method", "mis", "spp", "max_depth", "agrees_with", "defect",
-          "expect", "kernel", "strategies"}
+          "expect", "kernel", "strategies", "wavelengths"}
 BDPT_MAX_DEPTH = 8              # bdpt stores each lane's subpaths: its depth is bounded and compiled in
 DEFAULT_SPP = 256
 MAX_SPP = 1 << 20
@@ -33,6 +33,7 @@ class TransportCase:
     kernel: str = "specialised"     # or "generic": every feature on, the scene from a buffer
     description: str = ""
     strategies: tuple[tuple[int, int], ...] = ()    # bdpt: only these (s, t), weighted unless mis = "none"
+    wavelengths: str = ""           # a spectral scene's wavelength sampling, if not the scene's own
     estimator: str = "transport"
     precision: str = "float"
 
@@ -43,7 +44,7 @@ class TransportCase:
     @property
     def spec(self) -> TransportSpec:
         return TransportSpec(self.method, self.mis if self.method in COMBINING else "none", self.max_depth,
-                             self.defect, self.kernel == "generic", self.strategies)
+                             self.defect, self.kernel == "generic", self.strategies, wavelengths=self.wavelengths)
 
     def field_where(self, name: str) -> str:
         return f"{self.where}, field '{name}'"
@@ -89,8 +90,17 @@ def transport_case(t: dict[str, Any], where: str, base: Path | None) -> Transpor
     other = t.get("agrees_with", "")
     if not isinstance(other, str) or other == t["id"]:
         raise CaseError(at("agrees_with"), f"must be the id of another case, got {other!r}")
+    wavelengths = t.get("wavelengths", "")
+    if "wavelengths" in t:
+        from .spectral import WAVELENGTHS
+        if not scene.spectral:
+            raise CaseError(at("wavelengths"), f"scene {scene.name!r} is RGB: it samples no wavelengths",
+                            "remove the field, or use a spectral scene (one with a [spectral] table)")
+        if wavelengths not in WAVELENGTHS:
+            raise CaseError(at("wavelengths"), f"unknown wavelength sampling {wavelengths!r}",
+                            f"use one of {', '.join(map(repr, WAVELENGTHS))}")
     return TransportCase(t["id"], where, scene, method, mis, spp, depth, other, defect, expect, kernel,
-                         str(t.get("description", "")), strategies=strategies)
+                         str(t.get("description", "")), strategies=strategies, wavelengths=wavelengths)
 
 
 COMBINING = ("path_nee", "bdpt")      # methods with MIS over strategies

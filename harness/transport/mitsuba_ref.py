@@ -82,6 +82,9 @@ def to_mitsuba(scene: Scene, spp: int, seed: int = 0, max_depth: int = -1, integ
     rfilter = "gaussian" is Mitsuba's default film filter, for tests that must see a mismatch.
     A scene with media takes `volpath` for `path`; its media are homogeneous media objects, each
     shape's interior and exterior where scene.boundary_media puts them, the camera's the sensor's."""
+    if scene.spectral:
+        raise ValueError(f"{scene.where}: spectral scenes are not translated to Mitsuba (its spectral variants "
+                         "use their own matching functions)")
     mi = _mitsuba()
     T = mi.ScalarTransform4f
     c = scene.camera

@@ -176,6 +176,8 @@ def _upsampled(rgb: tuple[float, float, float], method: str) -> tuple[float, ...
 def upsample_reflectance(rgb, method: str) -> Spectrum:
     """An RGB reflectance in [0, 1] as a spectrum by the named method (values clipped at 0)."""
     rgb = tuple(float(x) for x in rgb)
+    if max(rgb) == 0:                # black stays black (a sigmoid fit never reaches 0)
+        return Spectrum((0.0,) * KNOTS, "rgb [0, 0, 0]")
     return Spectrum(_upsampled(rgb, method), f"rgb {list(rgb)} upsampled by {method}")
 
 

@@ -73,9 +73,27 @@ def _fmt(v) -> str:
     return "[" + ", ".join(f"{x:.6g}" for x in np.atleast_1d(v)) + "]"
 
 
-def _constant(scene: Scene, value: np.ndarray, formula: str) -> ImageTruth:
+def _constant(scene: Scene, value: np.ndarray, formula: str, error: np.ndarray | None = None) -> ImageTruth:
     shape = (scene.camera.height, scene.camera.width, 3)
-    return ImageTruth(np.broadcast_to(value, shape).copy(), np.zeros(shape), "closed form", formula)
+    err = np.zeros(shape) if error is None else np.broadcast_to(error, shape).copy()
+    return ImageTruth(np.broadcast_to(value, shape).copy(), err, "closed form", formula)
+
+
+def colour_of(scene: Scene, radiance) -> tuple[np.ndarray, np.ndarray]:
+    """The linear sRGB (3,) of a radiance written per channel, and its error: radiance(S) with S
+    mapping a scene colour to its channels. RGB: the channels themselves, exactly. Spectral: the
+    spectrum at quadrature nodes, integrated against the matching functions (spectral.rgb_of)."""
+    if not scene.spectral:
+        rgb = np.asarray(radiance(lambda c: np.array(c, dtype=np.float64)), dtype=np.float64)
+        return rgb, np.zeros(3)
+    from . import spectral as sp
+    return sp.rgb_of(lambda nodes: radiance(lambda c: nodes(np.array(c, dtype=np.float64) if len(c) == sp.KNOTS
+                                                           else np.full(sp.KNOTS, float(c[0])))))
+
+
+def _describe(scene: Scene, c) -> str:
+    """A scene colour for a formula: its triple, or where its spectrum came from."""
+    return getattr(c, "source", None) or _fmt(c)
 
 
 def _geometric_series(Le: np.ndarray, rho: np.ndarray, where: str, terms: int = -1) -> np.ndarray:
@@ -142,12 +160,14 @@ def _uniform_enclosure(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
             return None
         if max_depth >= 0:
             return None             # segments through glass count towards the depth: no closed form
-    Le, rho = np.array(wall.radiance), np.array(wall.bsdf.reflectance)
-    L = _geometric_series(Le, rho, wall.where, max_depth)
+    L, err = colour_of(scene, lambda S: _geometric_series(S(wall.radiance), S(wall.bsdf.reflectance), wall.where,
+                                                          max_depth))
+    Le, rho = _describe(scene, wall.radiance), _describe(scene, wall.bsdf.reflectance)
+    per = " per wavelength, in sRGB by ∫ · c̄(λ) dλ" if scene.spectral else ""
     if max_depth >= 0:
-        return _constant(scene, L, f"Le(1 − ρ^D)/(1 − ρ), D = {max_depth}: {_fmt(L)}")
+        return _constant(scene, L, f"Le(1 − ρ^D)/(1 − ρ){per}, D = {max_depth}: {_fmt(L)}", err)
     media = " (scattering media, σa = 0, change nothing)" if scene.media else ""
-    return _constant(scene, L, f"Le/(1 − ρ) = {_fmt(Le)}/(1 − {_fmt(rho)}) = {_fmt(L)}{media}")
+    return _constant(scene, L, f"Le/(1 − ρ){per} = {Le}/(1 − {rho}) = {_fmt(L)}{media}", err)
 
 
 def _point_in_sphere(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
@@ -160,12 +180,13 @@ def _point_in_sphere(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
     if np.linalg.norm(np.subtract(light.position, prim.o)) > 1e-9 * R \
             or np.linalg.norm(np.subtract(scene.camera.origin, prim.o)) >= R:
         return None
-    I, rho = np.array(light.intensity), np.array(wall.bsdf.reflectance)
-    L = _geometric_series(rho * I / (math.pi * R * R), rho, wall.where, max(max_depth - 1, 0) if max_depth >= 0 else -1)
+    terms = max(max_depth - 1, 0) if max_depth >= 0 else -1
+    L, err = colour_of(scene, lambda S: _geometric_series(S(wall.bsdf.reflectance) * S(light.intensity) / (math.pi * R * R),
+                                                          S(wall.bsdf.reflectance), wall.where, terms))
+    I, rho = _describe(scene, light.intensity), _describe(scene, wall.bsdf.reflectance)
     if max_depth >= 0:
-        return _constant(scene, L, f"ρI/(πR²)·(1 − ρ^(D−1))/(1 − ρ), D = {max_depth}: {_fmt(L)}")
-    return _constant(scene, L, f"ρI/(πR²(1 − ρ)) = {_fmt(rho)}·{_fmt(I)}/(π·{R:.6g}²·(1 − {_fmt(rho)})) "
-                               f"= {_fmt(L)}")
+        return _constant(scene, L, f"ρI/(πR²)·(1 − ρ^(D−1))/(1 − ρ), D = {max_depth}: {_fmt(L)}", err)
+    return _constant(scene, L, f"ρI/(πR²(1 − ρ)) = {rho}·{I}/(π·{R:.6g}²·(1 − {rho})) = {_fmt(L)}", err)
 
 
 # --- 3: one bounce ---------------------------------------------------------------------------
@@ -261,12 +282,12 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
     sides = lambda p: 0  # noqa: E731
     if scene.point_lights:
         light = scene.point_lights[0]
-        Le, position = np.array(light.intensity), np.array(light.position)
+        Le, position = light.intensity, np.array(light.position)
         irradiance = lambda p, n: point_irradiance(p, n, position)  # noqa: E731
     else:
         emitter = next(i for i, s in enumerate(shapes) if s.radiance is not None)
         s, own = shapes[emitter], [p for p in prims if p.shape == emitter]
-        Le = np.array(s.radiance)
+        Le = s.radiance
         if not s.bsdf.black or s.type not in ("sphere", "rectangle", "triangles"):
             return None
         if s.type == "sphere":
@@ -296,7 +317,11 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
     owner = np.array([p.shape for p in prims] + [-1])
     receives = np.array([s.radiance is None for s in shapes] + [False])
     two_sided = np.array([s.bsdf.two_sided for s in shapes] + [False])
-    albedo = np.array([s.bsdf.reflectance for s in shapes] + [(0.0, 0.0, 0.0)]) / math.pi
+    # the radiance leaving the emitter, and a receiver's per unit irradiance: ρ/π times the
+    # emitter's colour (per wavelength, then in sRGB, for a spectral scene)
+    glow = colour_of(scene, lambda S: S(Le))[0]
+    bounce = np.array([colour_of(scene, lambda S, s=s: S(s.bsdf.reflectance) * S(Le))[0] for s in shapes]
+                      + [np.zeros(3)]) / math.pi
 
     def shade(x, y, values=True):
         x, y = np.asarray(x, float), np.asarray(y, float)
@@ -312,9 +337,9 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
         if not values:
             return key
         L = np.zeros((len(d), 3))
-        L[glows] = Le
+        L[glows] = glow
         n = np.where(front[:, None], hit.n, -hit.n)[reflects]
-        L[reflects] = albedo[shape[reflects]] * irradiance(hit.p[reflects], n)[:, None] * Le
+        L[reflects] = bounce[shape[reflects]] * irradiance(hit.p[reflects], n)[:, None]
         return key, L.reshape(x.shape + (3,))
 
     return shade
