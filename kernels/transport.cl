@@ -37,7 +37,7 @@
  * sampling at medium vertices as BSDF against light sampling at surfaces.
  *
  * Spectral scenes (HAS_SPECTRAL): a lane's path carries its radiance at NW wavelengths (4: hero
- * wavelength sampling; 1: one uniform wavelength), drawn from word 0 of block WAVELENGTH_BLOCK
+ * wavelength sampling; 1: a single wavelength), drawn from word 0 of block WAVELENGTH_BLOCK
  * when the sample starts; reflectances and emission are looked up at them, and the path's
  * radiance becomes linear sRGB when it ends (transport_scene.h's colour section).
  *
@@ -214,7 +214,8 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
   v3 o = splat3(cam.x, cam.y, cam.z), d = o, prev = o, prev_n = o;
   col beta = csplat(1.0f), L = csplat(0.0f);
 #if HAS_SPECTRAL
-  col wl = csplat(0.0f);                            /* each lane's wavelengths, as grid positions */
+  col wl = csplat(0.0f);                            /* each lane's wavelengths, as grid positions ... */
+  fv wnorm = (fv)(0.0f);                            /* ... and 1/Σ of their pdfs */
 #endif
   intv self = (intv)(-1), depth = (intv)(0), crossings = (intv)(0);
   mv specular = (mv)(-1);
@@ -241,7 +242,9 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
 #if HAS_SPECTRAL
       philox4x32_10v_block W = philox4x32_10v(sample, (uintv)(pixel), (uintv)(WAVELENGTH_BLOCK), (uintv)(case_key),
                                               k0, k1);
-      wl = csel(wl, wavelengths(u01_floatv(W.v[0])), fresh);
+      fv wn;
+      wl = csel(wl, wavelengths(u01_floatv(W.v[0]), &wn), fresh);
+      wnorm = select(wnorm, wn, fresh);
 #endif
       prev = sel3(prev, o, fresh);
       self = select(self, (intv)(-1), fresh);
@@ -451,7 +454,7 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
     /* lanes whose path ended: score it, and start the lane's next sample */
     mv done = active & ~go;
     if (ANY(done)) {
-      v3 Lc = to_rgb(L, wl);
+      v3 Lc = to_rgb(L, wl, wnorm);
       mv fin = isfinite(Lc.x) & isfinite(Lc.y) & isfinite(Lc.z);
       mv take = done & fin;
       bad -= CONVERT(uintv, done & ~fin);

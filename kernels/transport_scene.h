@@ -20,7 +20,7 @@
 #define TDEFECT_FREE_FLIGHT_PDF 9       /* distances drawn with σt, weighted as if drawn with 0.9·σt */
 #define TDEFECT_LIGHT_MEDIUM_NO_TRANSMITTANCE 10  /* light tracing: medium vertices reach the camera unattenuated */
 #define TDEFECT_CMF_NO_NORMALISATION 11 /* the host's matching functions lack 1/∫ȳ (the kernel is unchanged) */
-#define TDEFECT_HERO_PDF 12             /* hero wavelengths weighted by 1/p(λ) each, not 1/(NW p(λ)) */
+#define TDEFECT_HERO_PDF 12             /* hero wavelengths weighted NW/Σp: each as if it alone were sampled */
 
 #define K_RECTANGLE 0
 #define K_DISK 1
@@ -153,51 +153,84 @@ static inline fv cmax(col a) { fv m = a.c[0]; for (int i = 1; i < NW; ++i) m = f
 #define WL_PARAM , col wl
 #define WL_ARG , wl
 
-/* a lane's NW wavelengths from one uniform number: λ0 uniform, λk = λ0 + kΛ/NW wrapped */
-static inline col wavelengths(fv u) {
+/* the first wavelength's pdf per unit grid position (1 nm): uniform, or (WL_VISIBLE) Mitsuba's
+ * visible pdf C/cosh²(A(x − CENTRE)), whose CDF is a tanh */
+static inline fv wavelength_pdf(fv x) {
+#if WL_VISIBLE
+  fv c = cosh(WL_A * (x - WL_CENTRE));
+  return WL_C / (c * c);
+#else
+  return (fv)(1.0f / SPECTRUM_SPAN);
+#endif
+}
+
+/* a lane's NW wavelengths from one uniform number: λ0 by wavelength_pdf, λk = λ0 + kΛ/NW
+ * wrapped, so λk has pdf p(λk − kΛ/NW); *norm = 1/Σ_j p(λj), the balance heuristic's weight
+ * over the NW wavelengths divided by each one's pdf (the same for all of them: they form one
+ * rotated set), Wilkie et al. 2014 */
+static inline col wavelengths(fv u, fv *norm) {
   col x;
+#if WL_VISIBLE
+  fv x0 = WL_CENTRE + atanh(WL_T0 + u * (WL_T1 - WL_T0)) / WL_A;
+  x0 = clamp(x0, (fv)(0.0f), (fv)(SPECTRUM_SPAN * 0.99999994f));
+#else
   fv x0 = u * SPECTRUM_SPAN;
+#endif
+  fv p = (fv)(0.0f);
   for (int i = 0; i < NW; ++i) {
     fv xi = x0 + (float)i * (SPECTRUM_SPAN / (float)NW);
     x.c[i] = select(xi, xi - SPECTRUM_SPAN, xi >= SPECTRUM_SPAN);
+    p += wavelength_pdf(x.c[i]);
   }
+#if DEFECT == TDEFECT_HERO_PDF
+  *norm = (float)NW / p;
+#else
+  *norm = 1.0f / p;
+#endif
   return x;
 }
 
-/* table[row · stride + knot · cols + c] at each lane's grid position x, linearly */
-static inline fv grid_lookup(__constant const float *table, fv row, fv x, int stride, int cols, int c) {
-  float r_[LANES], x_[LANES], o_[LANES];
-  MCH_PASTE(vstore, LANES)(row, 0, r_);
-  MCH_PASTE(vstore, LANES)(x, 0, x_);
-  for (int l_ = 0; l_ < LANES; ++l_) {
-    int k = min((int)x_[l_], SPECTRUM_KNOTS - 2);
-    float f = x_[l_] - (float)k;
-    __constant const float *t = table + (int)r_[l_] * stride + k * cols + c;
-    o_[l_] = fma(f, t[cols] - t[0], t[0]);
-  }
-  return MCH_PASTE(vload, LANES)(0, o_);
-}
-
+/* each lane's spectrum (its row of SPECTRA) at its NW grid positions, linearly; one pass over
+ * the lanes for all wavelengths */
 static inline col spectrum_at(fv row, col wl) {
+  float r_[LANES], x_[NW][LANES], o_[NW][LANES];
+  MCH_PASTE(vstore, LANES)(row, 0, r_);
+  for (int i = 0; i < NW; ++i) MCH_PASTE(vstore, LANES)(wl.c[i], 0, x_[i]);
+  for (int l_ = 0; l_ < LANES; ++l_) {
+    __constant const float *t = SPECTRA + (int)r_[l_] * SPECTRUM_KNOTS;
+    for (int i = 0; i < NW; ++i) {
+      int k = min((int)x_[i][l_], SPECTRUM_KNOTS - 2);
+      float f = x_[i][l_] - (float)k;
+      o_[i][l_] = fma(f, t[k + 1] - t[k], t[k]);
+    }
+  }
   col r;
-  for (int i = 0; i < NW; ++i) r.c[i] = grid_lookup(SPECTRA, row, wl.c[i], SPECTRUM_KNOTS, 1, 0);
+  for (int i = 0; i < NW; ++i) r.c[i] = MCH_PASTE(vload, LANES)(0, o_[i]);
   return r;
 }
 #define COLOUR_AT(out, idx, REC, w) do { fv row_; GATHER(row_, idx, REC(j, w)); out = spectrum_at(row_, wl); } while (0)
 
-/* the path's linear sRGB: Λ/NW Σ_k L(λk) c̄(λk), each λk uniform on [360, 830] nm */
-static inline v3 to_rgb(col L, col wl) {
-  v3 r = splat3(0.0f, 0.0f, 0.0f);
+/* the path's linear sRGB: Σ_k L(λk) c̄(λk) / Σ_j p(λj) (norm, from wavelengths) */
+static inline v3 to_rgb(col L, col wl, fv norm) {
+  float x_[NW][LANES], L_[NW][LANES], o_[3][LANES];
   for (int i = 0; i < NW; ++i) {
-    v3 c = V3(grid_lookup(CMF_RGB, (fv)(0.0f), wl.c[i], 0, 3, 0), grid_lookup(CMF_RGB, (fv)(0.0f), wl.c[i], 0, 3, 1),
-              grid_lookup(CMF_RGB, (fv)(0.0f), wl.c[i], 0, 3, 2));
-    r = madd3(c, L.c[i], r);
+    MCH_PASTE(vstore, LANES)(wl.c[i], 0, x_[i]);
+    MCH_PASTE(vstore, LANES)(L.c[i], 0, L_[i]);
   }
-#if DEFECT == TDEFECT_HERO_PDF
-  return scale3(r, (fv)(SPECTRUM_SPAN));
-#else
-  return scale3(r, (fv)(SPECTRUM_SPAN / (float)NW));
-#endif
+  for (int l_ = 0; l_ < LANES; ++l_) {
+    float r = 0.0f, g = 0.0f, b = 0.0f;
+    for (int i = 0; i < NW; ++i) {
+      int k = min((int)x_[i][l_], SPECTRUM_KNOTS - 2);
+      float f = x_[i][l_] - (float)k, v = L_[i][l_];
+      __constant const float *t = CMF_RGB + 3 * k;
+      r = fma(v, fma(f, t[3] - t[0], t[0]), r);
+      g = fma(v, fma(f, t[4] - t[1], t[1]), g);
+      b = fma(v, fma(f, t[5] - t[2], t[2]), b);
+    }
+    o_[0][l_] = r; o_[1][l_] = g; o_[2][l_] = b;
+  }
+  return scale3(V3(MCH_PASTE(vload, LANES)(0, o_[0]), MCH_PASTE(vload, LANES)(0, o_[1]),
+                   MCH_PASTE(vload, LANES)(0, o_[2])), norm);
 }
 #else
 typedef v3 col;
@@ -211,7 +244,7 @@ typedef v3 col;
 #define WL_PARAM
 #define WL_ARG
 #define COLOUR_AT(out, idx, REC, w) GATHER3(out, idx, REC, w)
-#define to_rgb(L, wl) (L)
+#define to_rgb(L, wl, norm) (L)
 #endif
 
 /* ---- intersection: every lane against one primitive at a time ---- */

@@ -132,7 +132,7 @@ class TransportSpec:
     generic: bool = False
     strategies: tuple[tuple[int, int], ...] = ()     # bdpt: score only these (s, t); () for all
     strategy_images: bool = False                    # bdpt: each strategy's weighted image too
-    wavelengths: str = ""                            # spectral scenes: "hero" or "uniform" ("" the scene's)
+    wavelengths: str = ""                            # spectral scenes: a key of spectral.WAVELENGTHS ("": the scene's)
 
 
 def compiled_features(scene: Scene, t: TransportSpec) -> tuple[str, ...]:
@@ -145,12 +145,13 @@ def compiled_features(scene: Scene, t: TransportSpec) -> tuple[str, ...]:
     return FEATURES
 
 
-def wavelengths_per_path(scene: Scene, t: TransportSpec) -> int:
-    """NW: 4 for hero wavelength sampling, 1 for one uniform wavelength (and RGB scenes)."""
+def wavelength_sampling(scene: Scene, t: TransportSpec) -> tuple[int, str]:
+    """(NW, the first wavelength's pdf): NW = 4 for hero sampling, 1 for a single wavelength
+    (and for RGB scenes); the pdf "visible" or "uniform"."""
     if not scene.spectral:
-        return 1
-    from .spectral import HERO_WAVELENGTHS
-    return HERO_WAVELENGTHS if (t.wavelengths or scene.spectral.wavelengths) == "hero" else 1
+        return 1, "uniform"
+    from .spectral import WAVELENGTHS
+    return WAVELENGTHS[t.wavelengths or scene.spectral.wavelengths]
 
 
 def spectral_lines(scene: Scene, t: TransportSpec) -> list[str]:
@@ -161,7 +162,11 @@ def spectral_lines(scene: Scene, t: TransportSpec) -> list[str]:
     if t.defect == "cmf_no_normalisation":
         rgb = rgb * sp.y_integral()
     table = np.array([r.knots for r in spectra(scene)], dtype=np.float32)
-    return [f"#define SPECTRUM_KNOTS {sp.KNOTS}",
+    nw, pdf = wavelength_sampling(scene, t)
+    v = sp.visible_pdf_constants()
+    return [f"#define SPECTRUM_KNOTS {sp.KNOTS}", f"#define WL_VISIBLE {int(pdf == 'visible')}",
+            f"#define WL_A {_float(v['a'])}", f"#define WL_CENTRE {_float(v['centre'] - sp.LAMBDA_MIN)}",
+            f"#define WL_T0 {_float(v['t0'])}", f"#define WL_T1 {_float(v['t1'])}", f"#define WL_C {_float(v['c'])}",
             f"__constant float SPECTRA[{table.size}] = {{{_floats(table)}}};",
             f"__constant float CMF_RGB[{rgb.size}] = {{{_floats(rgb.astype(np.float32))}}};"]
 
@@ -198,7 +203,7 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
          "METHOD": str(METHOD_CODE[t.method]), "MIS": str(MIS_CODE[t.mis]), "MAX_DEPTH": str(t.max_depth),
          "DEFECT": str(DEFECTS[t.defect]), "SCENE_IN_BUFFER": "1" if t.generic else "0",
          "STRATEGY_IMAGES": "1" if t.strategy_images else "0",
-         "NW": str(wavelengths_per_path(scene, t)), "HAS_SPECTRAL": "1" if "spectral" in feats else "0",
+         "NW": str(wavelength_sampling(scene, t)[0]), "HAS_SPECTRAL": "1" if "spectral" in feats else "0",
          **{f"HAS_{f.upper()}": "1" if f in feats else "0" for f in FEATURES}}
     entry = "splat_paths" if t.method in SPLATTING else "render"
     return KernelSpec("\n".join(lines) + "\n", tuple(d.items()), entry=entry, words=PIXEL_WORDS)

@@ -57,7 +57,7 @@ _POINT_KEYS = {"type", "position", "intensity"}
 class Spectral:
     """A spectral scene's [spectral] table: how the kernel samples wavelengths, and the
     colour-science method that upsamples RGB values given in the scene."""
-    wavelengths: str = "hero"                   # or "uniform": one wavelength per path
+    wavelengths: str = "hero"                   # a key of spectral.WAVELENGTHS
     upsampling: str = "Jakob 2019"
 
 

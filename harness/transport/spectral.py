@@ -23,8 +23,21 @@ import numpy as np
 LAMBDA_MIN, LAMBDA_MAX, STEP = 360.0, 830.0, 1.0
 KNOTS = int(round((LAMBDA_MAX - LAMBDA_MIN) / STEP)) + 1          # 471
 GRID = LAMBDA_MIN + STEP * np.arange(KNOTS)
-WAVELENGTHS = ("hero", "uniform")
 HERO_WAVELENGTHS = 4                 # Wilkie et al. 2014: λ0 + kΛ/4, k = 0..3, one path
+# how a path's wavelengths are drawn: (wavelengths per path, pdf of the first)
+WAVELENGTHS = {"hero": (HERO_WAVELENGTHS, "visible"), "hero-uniform": (HERO_WAVELENGTHS, "uniform"),
+               "single": (1, "visible"), "single-uniform": (1, "uniform")}
+# the visible pdf, Mitsuba 3's for RGB rendering: ∝ 1/cosh²(a(λ − centre)) on [360, 830] nm,
+# sampled by inverting its CDF, tanh
+VISIBLE_A, VISIBLE_CENTRE = 0.0072, 538.0
+
+
+def visible_pdf_constants() -> dict[str, float]:
+    """tanh at the ends (t0, t1) and the normalisation c of c/cosh²(a(λ − centre))."""
+    import math
+    t0 = math.tanh(VISIBLE_A * (LAMBDA_MIN - VISIBLE_CENTRE))
+    t1 = math.tanh(VISIBLE_A * (LAMBDA_MAX - VISIBLE_CENTRE))
+    return {"a": VISIBLE_A, "centre": VISIBLE_CENTRE, "t0": t0, "t1": t1, "c": VISIBLE_A / (t1 - t0)}
 UPSAMPLING = ("Jakob 2019", "Mallett 2019", "Otsu 2018", "Smits 1999", "Meng 2015")
 DEFAULT_UPSAMPLING = "Jakob 2019"    # Mitsuba 3's method
 CMFS_NAME = "CIE 1931 2 Degree Standard Observer"
