@@ -103,6 +103,25 @@ def _block_pvalues(transport: list[dict[str, Any]]) -> str | None:
                                "Blocks against their truths")
 
 
+def _wavelength_pairs(transport: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Spectral cases of one scene and method that sample wavelengths differently, against the
+    hero case: how much colour noise (variance per sample) and time the sampling costs."""
+    hero = {(c["scene"], c["method"]): c for c in transport if c.get("wavelengths") == "hero" and not c.get("defect")
+            and c.get("max_depth", -1) == -1}
+    rows = []
+    for c in transport:
+        h = hero.get((c["scene"], c["method"]))
+        if h is None or c is h or not c.get("wavelengths") or c.get("defect") or c.get("max_depth", -1) != -1:
+            continue
+        var = lambda x: x["variance"] if isinstance(x.get("variance"), float) else None  # noqa: E731
+        eff = lambda x: x["efficiency"] if isinstance(x.get("efficiency"), float) else None  # noqa: E731
+        rows.append({"scene": c["scene"], "method": c["method"], "hero": h["id"], "other": c["id"],
+                     "wavelengths": c["wavelengths"],
+                     "variance_ratio": var(c) / var(h) if var(c) and var(h) else None,
+                     "efficiency_ratio": eff(h) / eff(c) if eff(c) and eff(h) else None})
+    return rows
+
+
 def render(result: dict[str, Any]) -> str:
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES), autoescape=True,
                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
@@ -128,7 +147,7 @@ def render(result: dict[str, Any]) -> str:
         r=result, h=result["harness"], s=result["summary"], cases=cases, failures=failures,
         plots=per_case, groups=groups, singles=singles,
         calibration_svg=plots.calibration(run_order, "calibration"), pvalue_count=len(pvalues),
-        blocks_svg=_block_pvalues(transport),
+        blocks_svg=_block_pvalues(transport), wavelength_pairs=_wavelength_pairs(transport),
         transport=sorted(transport, key=lambda c: c["verdict"] != "fail"), tgroups=tgroups, tsingles=tsingles,
         renders={c["id"]: c["images"]["render"] for c in transport if c.get("images")},
         references={r: [c["id"] for c in transport if c.get("agrees_with") == r]

@@ -63,6 +63,7 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
                     "adjusted_p_value": _num(k.adjusted_p), "reason": k.reason} for k in v.checks],
         "scene": c.scene.name, "scene_description": c.scene.description,
         "method": c.method, "mis": c.spec.mis, "max_depth": c.max_depth, "kernel": c.kernel,
+        "wavelengths": (c.wavelengths or c.scene.spectral.wavelengths) if c.scene.spectral else None,
         "features": list(s.features), "width": mo.shape[1], "height": mo.shape[0], "spp": s.spp,
         "paths": r.trials, "seconds": s.seconds, "paths_per_second": _num(s.paths_per_second),
         "segments_per_path": s.segments / max(1, r.trials), "non_finite": s.non_finite, "capped": s.capped,
