@@ -3,7 +3,7 @@ uniform), find a bias of the size they promise, and size blocks by the samples' 
 import numpy as np
 from scipy import stats
 
-from harness.transport.images import (ImageMoments, block_side, block_sums, compare_renders,
+from harness.images.stats import (ImageMoments, block_side, block_sums, compare_renders,
                                       compare_to_truth)
 
 

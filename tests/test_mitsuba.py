@@ -143,7 +143,7 @@ def test_our_renders_agree_with_mitsuba_block_by_block(device, cornell_reference
 
 def _check_against_mitsuba(device, reference, spec, spp, agrees):
     """Welch's block test of our render against Mitsuba's renders (scene, mean, sem2)."""
-    from harness.transport.images import ImageMoments, block_side, compare_renders
+    from harness.images.stats import ImageMoments, block_side, compare_renders
     from harness.transport.kernel import render_sums
     scene, mean, sem2 = reference
     s = render_sums(device, scene, spec, spp, 7, 1)

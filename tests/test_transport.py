@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from harness.transport.images import compare_renders
+from harness.images.stats import compare_renders
 from harness.transport.kernel import TransportSpec, kernel_spec, render_sums
 from harness.transport.scene import builtin_scenes, resolve_scene
 

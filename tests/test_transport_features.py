@@ -5,7 +5,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from harness.transport.images import compare_renders, compare_to_truth
+from harness.images.stats import compare_renders, compare_to_truth
 from harness.transport.kernel import TransportSpec, render_sums
 from harness.transport.scene import SCENES_DIR, load_scene
 from harness.transport.truth import derive_image_truth

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .images import ImageMoments
+from ..images.stats import ImageMoments
 from .kernel import TransportSpec, render_sums
 from .scene import builtin_scenes, resolve_scene
 

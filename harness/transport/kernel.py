@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..kernels import KernelSpec
-from .images import ImageMoments
+from ..images.stats import ImageMoments
 from .scene import Scene, primitives
 
 FEATURES = ("rectangle", "disk", "triangle", "sphere", "diffuse", "mirror", "dielectric", "two_sided",

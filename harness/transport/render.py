@@ -9,7 +9,7 @@ from ..errors import CaseError
 from ..kernels import Device
 from ..atomic import write_atomic
 from .cases import COMBINING, MAX_SPP, TransportCase, check_options
-from .imageio import write_exr, write_png
+from ..images.io import write_exr, write_png
 from .kernel import render_sums
 from .scene import resolve_scene
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .imageio import auto_exposure, data_uri, png_bytes, srgb, z_map
+from ..images.io import auto_exposure, data_uri, png_bytes, srgb, z_map
 from .verdicts import TransportVerdict
 
 IMAGE_PIXELS = 256       # small renders are shown enlarged to about this size

@@ -12,7 +12,7 @@ import numpy as np
 from ..atomic import replace_atomic
 from ..kernels import CACHE_DIR
 from .cases import TransportCase
-from .images import ImageMoments
+from ..images.stats import ImageMoments
 from .kernel import RenderSums, render_sums, strategy_images
 from .scene import Scene
 from .truth import ImageTruth
