@@ -7,6 +7,12 @@ standard errors over B² (B pixels), or, for a render that splats, the variance 
 mean over independent batch images. With N samples in a block, the block mean's skewness is the
 samples' γ/√N, so the block side is the smallest power of two with |γ|/√N <= SKEW_TARGET
 and at least MIN_BLOCK_SAMPLES samples (so its variance estimate is itself accurate).
+
+With `student=True` the tests allow for variances that are themselves estimated from few
+independent renders (batches): a block's variance from B batches has B − 1 degrees of freedom, a
+difference of two renders' blocks the Welch–Satterthwaite degrees of freedom, and p-values come
+from Student's t. Without batches the degrees of freedom are taken as infinite (a block's variance
+pools thousands of samples), as `run` does.
 """
 from __future__ import annotations
 
@@ -59,6 +65,10 @@ class ImageMoments:
         means = np.stack([block_sums(b, side)[0] for b in self.batches]) / cnt
         return means.var(axis=0, ddof=1) / B
 
+    def block_dof(self) -> float:
+        """Degrees of freedom of block_variance: B − 1 with B batches, else infinite."""
+        return float(self.batches.shape[0] - 1) if self.batches is not None else math.inf
+
     @property
     def image_variance(self) -> np.ndarray:
         """(3,): the variance of the whole image's mean, as block_variance."""
@@ -71,13 +81,13 @@ class ImageMoments:
         return self.mean.shape[:2]
 
 
-def block_side(m: ImageMoments) -> int:
+def block_side(m: ImageMoments, min_samples: float = MIN_BLOCK_SAMPLES) -> int:
     """The smallest power-of-two block side whose block means are near-normal (module doc);
     the skewness is a high quantile over pixels, so most blocks are better than the target."""
     spp = float(np.median(m.n))
     sk = np.abs(m.skewness[np.isfinite(m.skewness)])
     gamma = float(np.quantile(sk, 0.9)) if sk.size else 0.0
-    need = max(MIN_BLOCK_SAMPLES, (gamma / SKEW_TARGET) ** 2)
+    need = max(min_samples, (gamma / SKEW_TARGET) ** 2)
     side, top = 1, max(m.shape)
     while side * side * spp < need and side < top:
         side *= 2
@@ -97,10 +107,22 @@ def block_sums(a: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:
     return s, cnt.reshape(by, side, bx, side).sum(axis=(1, 3))
 
 
-def _two_sided(excess: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _two_sided(excess: np.ndarray, var: np.ndarray, dof=math.inf) -> tuple[np.ndarray, np.ndarray]:
+    """z (or Student's t with `dof` degrees of freedom) and its two-sided p-value."""
     with np.errstate(invalid="ignore", divide="ignore"):
         z = np.where(var > 0, excess / np.sqrt(var), np.where(excess == 0, 0.0, np.sign(excess) * np.inf))
-    return z, 2 * special.ndtr(-np.abs(z))
+    if np.all(np.isinf(dof)):
+        return z, 2 * special.ndtr(-np.abs(z))
+    return z, 2 * special.stdtr(dof, -np.abs(z))
+
+
+def welch_dof(va: np.ndarray, dof_a: float, vb: np.ndarray, dof_b: float) -> np.ndarray:
+    """Welch–Satterthwaite degrees of freedom of va + vb, variances estimated with dof_a and dof_b
+    degrees of freedom (infinite: known)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        den = (va * va / dof_a if math.isfinite(dof_a) else 0.0) + (vb * vb / dof_b if math.isfinite(dof_b) else 0.0)
+        nu = np.where(den > 0, (va + vb) ** 2 / np.where(den > 0, den, 1.0), math.inf)
+    return np.maximum(nu, min(dof_a, dof_b))
 
 
 @dataclass(frozen=True)
@@ -115,6 +137,8 @@ class ImageTest:
     block_reference: np.ndarray  # (by, bx, 3) the truth's (or other render's) block mean
     image_z: np.ndarray          # (3,) the whole image's mean, per channel
     image_p: np.ndarray
+    dof: np.ndarray | float = math.inf        # (by, bx, 3) degrees of freedom of each block's t (inf: z)
+    image_dof: np.ndarray | float = math.inf  # (3,)
 
     @property
     def blocks(self) -> int:
@@ -137,7 +161,11 @@ class ImageTest:
         power at family-wise alpha (Bonferroni over blocks and channels): the median over blocks,
         absolute and relative to the reference image's mean (dark blocks would make a
         block-by-block ratio meaningless)."""
-        q = norm_ppf(1 - alpha / (2 * self.p.size)) + norm_ppf(power)
+        nu = float(np.median(self.dof))
+        if math.isinf(nu):
+            q = norm_ppf(1 - alpha / (2 * self.p.size)) + norm_ppf(power)
+        else:   # Student's t: the noncentral t's quantile shifted by the central one's (close for ν ≥ 5)
+            q = float(special.stdtrit(nu, 1 - alpha / (2 * self.p.size)) + special.stdtrit(nu, power))
         d = float(np.median(q * self.block_se))
         ref = float(np.mean(np.abs(self.block_reference)))
         return d, d / ref if ref > 0 else math.nan
@@ -150,7 +178,7 @@ class ImageTest:
 
 
 def _compare(against: str, side: int, diff: np.ndarray, var: np.ndarray, image_var: np.ndarray, ref: np.ndarray,
-             error: np.ndarray, resolution: float) -> ImageTest:
+             error: np.ndarray, resolution: float, dof=math.inf, image_dof=math.inf) -> ImageTest:
     """Per-pixel differences `diff` whose side×side block means have variances `var` (and the
     whole image's mean `image_var`), against a reference `ref` known to within `error`: z of
     every block and of the whole image. Differences within the error plus `resolution`
@@ -160,32 +188,42 @@ def _compare(against: str, side: int, diff: np.ndarray, var: np.ndarray, image_v
     def block_mean(a: np.ndarray) -> np.ndarray:
         return block_sums(a, side)[0] / cnt
 
-    def z_p(d: np.ndarray, v: np.ndarray, e: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return _two_sided(np.sign(d) * np.maximum(0.0, np.abs(d) - (e + resolution * np.abs(r))), v)
+    def z_p(d: np.ndarray, v: np.ndarray, e: np.ndarray, r: np.ndarray, nu) -> tuple[np.ndarray, np.ndarray]:
+        return _two_sided(np.sign(d) * np.maximum(0.0, np.abs(d) - (e + resolution * np.abs(r))), v, nu)
 
     d, r = block_mean(diff), block_mean(ref)
-    z, p = z_p(d, var, block_mean(error), r)
+    z, p = z_p(d, var, block_mean(error), r, dof)
     _, adj = holm(p.ravel().tolist(), 0.05)
     P = diff[..., 0].size
-    iz, ip = z_p(diff.sum(axis=(0, 1)) / P, image_var, error.sum(axis=(0, 1)) / P, ref.sum(axis=(0, 1)) / P)
-    return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(var), r, iz, ip)
+    iz, ip = z_p(diff.sum(axis=(0, 1)) / P, image_var, error.sum(axis=(0, 1)) / P, ref.sum(axis=(0, 1)) / P,
+                 image_dof)
+    return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(var), r, iz, ip, dof, image_dof)
 
 
 def compare_to_truth(m: ImageMoments, truth: np.ndarray, truth_error: np.ndarray, resolution: float,
-                     side: int | None = None) -> ImageTest:
+                     side: int | None = None, student: bool = False) -> ImageTest:
     """Block means against the truth's block means. Differences below the truth's own error
-    plus `resolution` (relative: float arithmetic) are not tested."""
+    plus `resolution` (relative: float arithmetic) are not tested. student: t with the
+    moments' block_dof (module doc)."""
     side = side or block_side(m)
+    nu = m.block_dof() if student else math.inf
     return _compare("truth", side, m.mean - truth, m.block_variance(side), m.image_variance, truth, truth_error,
-                    resolution)
+                    resolution, nu, nu)
 
 
 def compare_renders(a: ImageMoments, b: ImageMoments, other: str, resolution: float,
-                    side: int | None = None) -> ImageTest:
+                    side: int | None = None, student: bool = False) -> ImageTest:
     """Welch's test of block means of two independent renders of the same scene (the
-    block variance has thousands of degrees of freedom, so its z is normal)."""
+    block variance has thousands of degrees of freedom, so its z is normal; with
+    student=True, Student's t with the Welch–Satterthwaite degrees of freedom)."""
     if a.shape != b.shape:
         raise ValueError(f"images of different sizes: {a.shape} and {b.shape}")
     side = side or max(block_side(a), block_side(b))
-    return _compare(other, side, a.mean - b.mean, a.block_variance(side) + b.block_variance(side),
-                    a.image_variance + b.image_variance, b.mean, np.zeros_like(b.mean), resolution)
+    va, vb = a.block_variance(side), b.block_variance(side)
+    ia, ib = a.image_variance, b.image_variance
+    nu = inu = math.inf
+    if student:
+        nu = welch_dof(va, a.block_dof(), vb, b.block_dof())
+        inu = welch_dof(ia, a.block_dof(), ib, b.block_dof())
+    return _compare(other, side, a.mean - b.mean, va + vb, ia + ib, b.mean, np.zeros_like(b.mean), resolution,
+                    nu, inu)
