@@ -38,6 +38,25 @@ def _alpha(s: str) -> float:
     return v
 
 
+IMAGES_HELP = """\
+Test whether TEST and REFERENCE estimate the same image, block by block and as a whole:
+Welch's test of block means (Student's t with Welch-Satterthwaite degrees of freedom when a
+variance comes from a stack of few renders), Holm over blocks and channels for the verdict,
+Benjamini-Hochberg for the map of where they differ. Writes DIR/index.html, p-value and z maps
+(EXR, PNG), the difference, CIEDE2000 colour differences, and summary.json.
+
+Each of TEST and REFERENCE is read with OpenImageIO (EXR, HDR, TIFF, PFM, ...) as:
+  one file with R, G, B and variance.R, variance.G, variance.B   (mean and squared standard
+      error: `render --exr` writes this), or R, G, B with --test-variance FILE;
+  one file of sums: sum.R/G/B, sum2.R/G/B (sums of samples and of their squares), optional
+      sum3.R/G/B (cubes), and a `count` channel or an integer `spp` attribute;
+  several files (a folder, a quoted glob, or a comma list): independent renders of the same
+      scene; the variances come from the stack (a renderer whose filter spreads a sample over
+      several pixels is allowed for);
+  one file with R, G, B only: as REFERENCE, taken as exact (a one-sample test); as TEST, refused.
+An `spp` attribute, where present, sizes the blocks. Exit 0 same, 1 differ, 2 bad input."""
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # bad arguments are bad input: exit code 2, one line
         self.print_usage(sys.stderr)
@@ -88,6 +107,20 @@ def parser() -> argparse.ArgumentParser:
     rd.add_argument("--exr", type=Path, metavar="FILE", help="write R, G, B and variance.R/G/B here")
     rd.add_argument("--png", type=Path, metavar="FILE", help="write a tone-mapped sRGB PNG here")
     rd.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
+    im = sub.add_parser("images", help="do two renders (any renderer) estimate the same image? (exit 1 if not)",
+                        formatter_class=argparse.RawDescriptionHelpFormatter, description=IMAGES_HELP)
+    im.add_argument("test", metavar="TEST", help="a file, a folder, a quoted glob pattern, or a comma list of these")
+    im.add_argument("reference", metavar="REFERENCE", help="as TEST; one file without variances is taken as exact")
+    im.add_argument("--test-variance", type=Path, metavar="FILE",
+                    help="squared standard errors of a one-file TEST (its R, G, B or variance.R/G/B)")
+    im.add_argument("--reference-variance", type=Path, metavar="FILE", help="the same for REFERENCE")
+    im.add_argument("--alpha", type=_alpha, default=0.01,
+                    help="family-wise false-alarm rate of the verdict (default 0.01)")
+    im.add_argument("--fdr", type=_alpha, help="false-discovery rate of the map of differing blocks (default: alpha)")
+    im.add_argument("--block", type=_positive_int, metavar="SIDE",
+                    help="block side in pixels (default: the smallest at which block means are near-normal)")
+    im.add_argument("--out", type=Path, metavar="DIR", default=Path("images-report"),
+                    help="where the page, maps and summary.json go (default images-report/)")
     b = sub.add_parser("bench", help="throughput of the kernels against NumPy, in one run")
     b.add_argument("--quick", action="store_true", help="a short smoke run")
     b.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
@@ -112,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
             return _scenes()
         if args.command == "render":
             return _render(args)
+        if args.command == "images":
+            return _images(args, argv)
         if args.command == "bench":
             from .bench import main as bench_main
             return bench_main(quick=args.quick, json_path=args.json, html_path=args.html)
@@ -181,6 +216,16 @@ def _compare(args: argparse.Namespace) -> int:
     c = compare(load_result(args.before), load_result(args.after), str(args.before), str(args.after))
     print(c.text())
     return c.exit_code
+
+
+def _images(args: argparse.Namespace, argv: list[str] | None) -> int:
+    from .images.command import run_images
+    command = ["python", "-m", "harness", *(argv if argv is not None else sys.argv[1:])]
+    code, line = run_images(args.test, args.reference, test_variance=args.test_variance,
+                            reference_variance=args.reference_variance, alpha=args.alpha, fdr=args.fdr,
+                            block=args.block, out=args.out, command=command)
+    print(line)
+    return code
 
 
 def _list() -> int:

@@ -26,13 +26,20 @@ def _oiio():
 
 def write_exr(path: Path, mean: np.ndarray, sem2: np.ndarray, attributes: dict) -> None:
     """mean, sem2: (H, W, 3). Attributes: ints stay ints, everything else becomes a string."""
+    write_channels(path, np.concatenate([mean, sem2], axis=-1), EXR_CHANNELS, attributes)
+
+
+def write_channels(path: Path, pixels: np.ndarray, names: tuple[str, ...], attributes: dict | None = None) -> None:
+    """pixels (H, W, C) as float EXR channels `names`, atomically."""
     oiio = _oiio()
-    H, W = mean.shape[:2]
-    pixels = np.concatenate([mean, sem2], axis=-1).astype(np.float32)
-    spec = oiio.ImageSpec(W, H, 6, oiio.FLOAT)
-    spec.channelnames = EXR_CHANNELS
+    H, W, C = pixels.shape
+    if C != len(names):
+        raise ValueError(f"{C} channels but {len(names)} names")
+    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
+    spec = oiio.ImageSpec(W, H, C, oiio.FLOAT)
+    spec.channelnames = tuple(names)
     spec.attribute("compression", "zip")
-    for k, v in attributes.items():
+    for k, v in (attributes or {}).items():
         spec.attribute(k, int(v) if isinstance(v, (int, np.integer)) and not isinstance(v, bool) else str(v))
 
     def write(tmp: str) -> None:
@@ -94,4 +101,28 @@ def z_map(z: np.ndarray, side: int) -> np.ndarray:
     hot, cold, white = np.array([178, 24, 43]), np.array([33, 102, 172]), np.array([247, 247, 247])
     rgb = np.where(zz[..., None] >= 0, white + t * (hot - white), white + t * (cold - white))
     rgb = np.repeat(np.repeat(rgb, side, axis=0), side, axis=1)
+    return rgb.astype(np.uint8)
+
+
+def blocks_to_pixels(a: np.ndarray, side: int, shape: tuple[int, int]) -> np.ndarray:
+    """(by, bx, ...) per block -> (H, W, ...) per pixel, each block's value over its pixels."""
+    big = np.repeat(np.repeat(a, side, axis=0), side, axis=1)
+    return big[:shape[0], :shape[1]]
+
+
+def p_map(p: np.ndarray, side: int, top: float = 10.0) -> np.ndarray:
+    """Blocks' two-sided p (by, bx, 3) -> an 8-bit image of -log10 of the smallest p over channels:
+    white at p = 1, dark red at p <= 10^-top."""
+    from matplotlib import colormaps
+    lp = -np.log10(np.clip(p.min(axis=-1), 1e-300, 1.0))
+    rgb = colormaps["Reds"](np.clip(lp / top, 0, 1))[..., :3]
+    return np.repeat(np.repeat(np.round(rgb * 255).astype(np.uint8), side, axis=0), side, axis=1)
+
+
+def signed_map(d: np.ndarray, scale: float) -> np.ndarray:
+    """(H, W) signed values -> 8-bit diverging image: blue negative, white 0, red positive,
+    saturated at |d| = scale."""
+    t = np.clip(np.abs(np.nan_to_num(d)) / scale if scale > 0 else 0.0, 0, 1)[..., None]
+    hot, cold, white = np.array([178, 24, 43]), np.array([33, 102, 172]), np.array([247, 247, 247])
+    rgb = np.where(d[..., None] >= 0, white + t * (hot - white), white + t * (cold - white))
     return rgb.astype(np.uint8)
