@@ -40,10 +40,10 @@ def gaussian_stack(folder, truth, renders, sigma, rng, shift=0.0):
 SIZE, SPP, RENDERS = 64, 128, 16    # 64×64 px, 16 independent renders of 128 spp a stack
 
 
-def _cornell(albedo_wall=None, albedo=1.0):
+def _cornell(size, albedo_wall=None, albedo=1.0):
     from harness.transport.scene import SCENES_DIR, parse_scene
     d = tomllib.loads((SCENES_DIR / "cornell-box.toml").read_text())
-    d["camera"] |= {"width": SIZE, "height": SIZE}
+    d["camera"] |= {"width": size, "height": size}
     if albedo_wall is not None:
         d = copy.deepcopy(d)
         bsdf = d["shape"][albedo_wall]["bsdf"]
@@ -51,11 +51,11 @@ def _cornell(albedo_wall=None, albedo=1.0):
     return parse_scene(d, "cornell-box-64", "cornell-box")
 
 
-def _mitsuba_stack(folder, seed0, max_depth=-1, rfilter="box", **scene):
+def _mitsuba_stack(folder, seed0, max_depth=-1, rfilter="box", size=SIZE, spp=SPP, renders=RENDERS, **scene):
     from harness.transport import mitsuba_ref
-    s = _cornell(**scene)
-    for k in range(RENDERS):
-        img = mitsuba_ref.render(s, spp=SPP, seed=seed0 + k, max_depth=max_depth, rfilter=rfilter)
+    s = _cornell(size, **scene)
+    for k in range(renders):
+        img = mitsuba_ref.render(s, spp=spp, seed=seed0 + k, max_depth=max_depth, rfilter=rfilter)
         write_channels(folder / f"mitsuba-{k:02d}.exr", img, RGB)
     return folder
 
@@ -75,10 +75,12 @@ MITSUBA_CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", MITSUBA_CASES)
 def test_mitsuba_renders(capsys, tmp_path, mitsuba_reference, name):
     """Two Mitsuba stacks of cornell-box: the same scene with other seeds must pass (α = 0.01);
-    each change must fail by a clear margin: p < 1e-6, 10⁴ below α."""
+    each change must fail by a clear margin: p < 1e-4, 100× below α (the albedo's p is ~1e-6 at
+    the default 4×4 blocks; with --block 16 its blocks see 16× the samples and p falls below 1e-20)."""
     kwargs, expect = MITSUBA_CASES[name]
     test = _mitsuba_stack(tmp_path / "test", 1000, **kwargs)
     code, out, err = images(capsys, test, mitsuba_reference, "--out", tmp_path / "report")
@@ -87,11 +89,28 @@ def test_mitsuba_renders(capsys, tmp_path, mitsuba_reference, name):
     assert code == expect, out + err
     assert s["block_side"] * s["blocks_x"] >= SIZE and s["distribution"].startswith("Student")
     if expect:
-        assert s["p_value"] < 1e-6, s["summary"]
+        assert s["p_value"] < 1e-4, s["summary"]
+    if "albedo" in name:
+        images(capsys, test, mitsuba_reference, "--block", "16", "--out", tmp_path / "coarse")
+        coarse = summary(tmp_path / "coarse")
+        print(name, "--block 16:", coarse["summary"])
+        assert coarse["p_value"] < 1e-20, coarse["summary"]
     else:
         assert s["p_value"] > 0.01 and s["detectable_relative_bias"] < 0.05, s["summary"]
 
 
+def test_mitsuba_small_and_quick(capsys, tmp_path):
+    """32×32, 8 renders of 16 spp a stack (a second): other seeds pass, max_depth 3 fails (α = 0.01)."""
+    pytest.importorskip("mitsuba")
+    small = {"size": 32, "spp": 16, "renders": 8}
+    ref, same, short = (_mitsuba_stack(tmp_path / k, s, **small, **kw) for k, s, kw in
+                        (("ref", 1, {}), ("same", 100, {}), ("short", 200, {"max_depth": 3})))
+    assert images(capsys, same, ref, "--out", tmp_path / "r1")[0] == 0
+    assert images(capsys, short, ref, "--out", tmp_path / "r2")[0] == 1
+    assert summary(tmp_path / "r2")["p_value"] < 1e-6
+
+
+@pytest.mark.slow
 def test_ours_agrees_with_mitsuba(capsys, tmp_path, mitsuba_reference):
     """Our path tracer (one EXR with variance channels and an spp attribute) against Mitsuba's
     stack: the same image at α = 0.01."""
