@@ -94,7 +94,8 @@ class Input:
     def describe(self) -> str:
         n = f", {self.spp:g} spp" if self.spp else ""
         if self.kind == "stack":
-            return f"a stack of {self.renders} independent renders{n} each (variances from the stack)"
+            each = f" of {self.spp:g} spp each" if self.spp else ""
+            return f"a stack of {self.renders} independent renders{each} (variances from the stack)"
         if self.kind == "sums":
             return f"per-pixel sums and sums of squares{n}"
         if self.kind == "mean+variance":
