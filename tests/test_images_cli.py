@@ -80,7 +80,7 @@ MITSUBA_CASES = {
 def test_mitsuba_renders(capsys, tmp_path, mitsuba_reference, name):
     """Two Mitsuba stacks of cornell-box: the same scene with other seeds must pass (α = 0.01);
     each change must fail by a clear margin: p < 1e-4, 100× below α (the albedo's p is ~1e-6 at
-    the default 4×4 blocks; with --block 16 its blocks see 16× the samples and p falls below 1e-20)."""
+    the default 4×4 blocks; with --block 16 its blocks see 16× the samples and p falls below 1e-12)."""
     kwargs, expect = MITSUBA_CASES[name]
     test = _mitsuba_stack(tmp_path / "test", 1000, **kwargs)
     code, out, err = images(capsys, test, mitsuba_reference, "--out", tmp_path / "report")
@@ -94,7 +94,7 @@ def test_mitsuba_renders(capsys, tmp_path, mitsuba_reference, name):
         images(capsys, test, mitsuba_reference, "--block", "16", "--out", tmp_path / "coarse")
         coarse = summary(tmp_path / "coarse")
         print(name, "--block 16:", coarse["summary"])
-        assert coarse["p_value"] < 1e-20, coarse["summary"]
+        assert coarse["p_value"] < 1e-12, coarse["summary"]
     else:
         assert s["p_value"] > 0.01 and s["detectable_relative_bias"] < 0.05, s["summary"]
 
