@@ -90,13 +90,13 @@ def test_mitsuba_renders(capsys, tmp_path, mitsuba_reference, name):
     assert s["block_side"] * s["blocks_x"] >= SIZE and s["distribution"].startswith("Student")
     if expect:
         assert s["p_value"] < 1e-4, s["summary"]
+    else:
+        assert s["p_value"] > 0.01 and s["detectable_relative_bias"] < 0.05, s["summary"]
     if "albedo" in name:
         images(capsys, test, mitsuba_reference, "--block", "16", "--out", tmp_path / "coarse")
         coarse = summary(tmp_path / "coarse")
         print(name, "--block 16:", coarse["summary"])
         assert coarse["p_value"] < 1e-12, coarse["summary"]
-    else:
-        assert s["p_value"] > 0.01 and s["detectable_relative_bias"] < 0.05, s["summary"]
 
 
 def test_mitsuba_small_and_quick(capsys, tmp_path):
