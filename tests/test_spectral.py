@@ -9,7 +9,7 @@ import pytest
 
 from harness.errors import CaseError
 from harness.transport import spectral as sp
-from harness.transport.images import compare_renders, compare_to_truth
+from harness.images.stats import compare_renders, compare_to_truth
 from harness.transport.kernel import TransportSpec, kernel_spec, render_sums
 from harness.transport.scene import SCENES_DIR, parse_scene, resolve_scene
 from harness.transport.truth import derive_image_truth
