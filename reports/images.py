@@ -10,10 +10,10 @@ from .render import TEMPLATES, _fmt, _pct
 
 
 def _p(x: Any) -> str:
-    """A p-value as a person reads it: 0.43, 3.1e-05, < 1e-300."""
+    """A p-value as a person reads it: p = 0.43, p = 3.1e-05, p < 1e-300."""
     if x is None or isinstance(x, str):
-        return "—"
-    return "< 1e-300" if x < 1e-300 else f"{x:.2g}"
+        return "p = —"
+    return "p < 1e-300" if x < 1e-300 else f"p = {x:.2g}"
 
 
 def render_images(s: dict[str, Any], images: dict[str, str]) -> str:
