@@ -72,14 +72,47 @@ def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
              local_size: int = LOCAL_SIZE, launch_chunks: int | None = None,
              progress: Callable[[float], None] | None = None, spec: KernelSpec | None = None) -> CaseRun:
     """Trials [0, trials) of the case; `spec` overrides the kernel the device would choose."""
+    trials = round_trials(trials)
+    r = chunk_records(device, case, truth, 0, trials // CHUNK, seed, local_size, launch_chunks, progress, spec)
+    return case_run(case, truth, r)
+
+
+@dataclass(frozen=True)
+class ChunkRecords:
+    """What the kernel wrote for chunks [first, first + len(rec)): one record each, a function
+    of (seed, case, chunk) alone, so records computed anywhere concatenate to the same bits."""
+    spec: KernelSpec
+    first: int
+    rec: np.ndarray         # (chunks, spec.words)
+    shift: float            # the records' values are x − shift (the truth's mean)
+    seconds: float
+    cpu_seconds: float
+
+    @staticmethod
+    def join(parts: list["ChunkRecords"]) -> "ChunkRecords":
+        """Consecutive parts, in chunk order, as one."""
+        parts = sorted(parts, key=lambda p: p.first)
+        for a, b in zip(parts, parts[1:]):
+            if a.first + len(a.rec) != b.first:
+                raise ValueError(f"chunk records are not consecutive: {a.first}+{len(a.rec)} then {b.first}")
+        return ChunkRecords(parts[0].spec, parts[0].first, np.concatenate([p.rec for p in parts]), parts[0].shift,
+                            sum(p.seconds for p in parts), sum(p.cpu_seconds for p in parts))
+
+
+def record_shift(truth: Truth) -> float:
+    return float(truth.mean) if math.isfinite(truth.mean) else 0.0
+
+
+def chunk_records(device: Device, case: Case, truth: Truth, first_chunk: int, n_chunks: int, seed: int,
+                  local_size: int = LOCAL_SIZE, launch_chunks: int | None = None,
+                  progress: Callable[[float], None] | None = None, spec: KernelSpec | None = None) -> ChunkRecords:
+    """Chunks [first_chunk, first_chunk + n_chunks) of the case (CHUNK trials each)."""
     cl = device.cl
     if spec is None:
         spec, prg = device.program(case)
     else:
         prg = device.build(spec, case.where)
     kernel = cl.Kernel(prg, spec.entry)
-    trials = round_trials(trials)
-    n_chunks = trials // CHUNK
     if launch_chunks is None:
         draws = case.draws_per_trial * (1 + (truth.mean_steps or 0))
         launch_chunks = max(1, int(DRAWS_PER_LAUNCH // (CHUNK * max(1, draws))))
@@ -87,7 +120,7 @@ def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
     launch_chunks = min(launch_chunks, math.ceil(n_chunks / local_size) * local_size)
     rec = np.empty((n_chunks, spec.words), dtype=np.float64)
     buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, launch_chunks * spec.words * 8)
-    shift = np.float64(truth.mean if math.isfinite(truth.mean) else 0.0)
+    shift = np.float64(record_shift(truth))
     # an empty launch first: PoCL compiles the work-group function lazily, and that is build
     # time, not trial time
     kernel(device.queue, (local_size,), (local_size,), np.uint64(seed), np.uint32(case.key), np.uint64(0),
@@ -98,13 +131,20 @@ def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
         count = min(launch_chunks, n_chunks - first)
         global_size = math.ceil(count / local_size) * local_size
         kernel(device.queue, (global_size,), (local_size,), np.uint64(seed), np.uint32(case.key),
-               np.uint64(first), np.uint32(count), shift, buf)
+               np.uint64(first_chunk + first), np.uint32(count), shift, buf)
         cl.enqueue_copy(device.queue, rec[first:first + count], buf, is_blocking=True)
         if progress:
             progress((first + count) / n_chunks)
-    seconds, cpu = time.perf_counter() - t0, _cpu() - c0
-    return CaseRun(case, truth, spec, trials, Moments.from_chunks(rec[:, :WORDS], float(shift)), seconds, cpu,
-                   rec[:, WORDS:] if spec.words > WORDS else None)
+    return ChunkRecords(spec, first_chunk, rec, float(shift), time.perf_counter() - t0, _cpu() - c0)
+
+
+def case_run(case: Case, truth: Truth, r: ChunkRecords) -> CaseRun:
+    """The CaseRun of chunks [0, n) from their records (computed here or anywhere)."""
+    if r.first != 0:
+        raise ValueError(f"a case run starts at chunk 0, not {r.first}")
+    words = r.spec.words
+    return CaseRun(case, truth, r.spec, len(r.rec) * CHUNK, Moments.from_chunks(r.rec[:, :WORDS], r.shift),
+                   r.seconds, r.cpu_seconds, r.rec[:, WORDS:] if words > WORDS else None)
 
 
 def _cpu() -> float:
