@@ -42,11 +42,11 @@ def ordered_primitives(scene: Scene):
 def spectra(scene: Scene) -> list:
     """A spectral scene's distinct spectra in first-use order (the kernel's SPECTRA rows): the
     reflectances and emission, and constant spectra for the triples of glass and null BSDFs."""
-    from .spectral import KNOTS, Spectrum
+    from .spectral import as_spectrum
     rows: list = []
 
     def add(c) -> None:
-        c = c if isinstance(c, Spectrum) else Spectrum((float(c[0]),) * KNOTS, f"constant {c[0]:g}")
+        c = as_spectrum(c)
         if c not in rows:
             rows.append(c)
     for s in scene.shapes:
@@ -68,9 +68,8 @@ def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
     def colour(c) -> list[float]:
         if not scene.spectral:
             return list(c)
-        from .spectral import KNOTS, Spectrum
-        c = c if isinstance(c, Spectrum) else Spectrum((float(c[0]),) * KNOTS, f"constant {c[0]:g}")
-        return [rows.index(c), 0.0, 0.0]
+        from .spectral import as_spectrum
+        return [rows.index(as_spectrum(c)), 0.0, 0.0]
     for p in order:
         s = scene.shapes[p.shape]
         rec = np.zeros(PRIM_WORDS)

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import CaseError
+from .spectral import Spectrum
 
 SCENES_DIR = Path(__file__).parent / "scenes"
 
@@ -61,7 +62,7 @@ class Spectral:
     upsampling: str = "Jakob 2019"
 
 
-Colour = tuple  # an RGB triple, or in a spectral scene a spectral.Spectrum (iterates over its knots)
+Colour = tuple[float, float, float] | Spectrum   # a Spectrum iterates over its knots: max() and min() work on both
 
 
 @dataclass(frozen=True)

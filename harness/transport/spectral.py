@@ -144,6 +144,16 @@ class Spectrum:
         return rgb_of(lambda S: S(np.array(self.knots)))[0]
 
 
+def as_spectrum(c) -> Spectrum:
+    """A scene colour in a spectral scene: its spectrum, or for the grey triples scenes use
+    where no colour is given (glass, null: (1, 1, 1)) the constant spectrum."""
+    if isinstance(c, Spectrum):
+        return c
+    if len(set(c)) != 1:
+        raise ValueError(f"a colour triple {list(c)} in a spectral scene: only grey triples have a spectrum")
+    return Spectrum((float(c[0]),) * KNOTS, f"constant {c[0]:g}")
+
+
 def sampled(pairs: list[tuple[float, float]], source: str) -> Spectrum:
     lam = np.array([p[0] for p in pairs], dtype=np.float64)
     val = np.array([p[1] for p in pairs], dtype=np.float64)

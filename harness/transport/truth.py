@@ -87,8 +87,7 @@ def colour_of(scene: Scene, radiance) -> tuple[np.ndarray, np.ndarray]:
         rgb = np.asarray(radiance(lambda c: np.array(c, dtype=np.float64)), dtype=np.float64)
         return rgb, np.zeros(3)
     from . import spectral as sp
-    return sp.rgb_of(lambda nodes: radiance(lambda c: nodes(np.array(c, dtype=np.float64) if len(c) == sp.KNOTS
-                                                           else np.full(sp.KNOTS, float(c[0])))))
+    return sp.rgb_of(lambda nodes: radiance(lambda c: nodes(np.array(sp.as_spectrum(c).knots))))
 
 
 def _describe(scene: Scene, c) -> str:
