@@ -112,6 +112,11 @@ def run_json(verdicts: list, *, seed: int, alpha: float, device: dict[str, str],
     m = family_size(verdicts)
     cases = [transport_json(v, alpha, m) if isinstance(v, TransportVerdict) else case_json(v, alpha, m)
              for v in verdicts]
+    labels = {_target_label(t): t for t in targets}
+    for v, c in zip(verdicts, cases):
+        # which target (suite name or case file) the case came from: CI reports group by it
+        label = v.run.case.where.rsplit(": case ", 1)[0]
+        c.setdefault("target", labels.get(label, label))
     return {
         "schema": SCHEMA,
         "harness": {"version": __version__, "seed": seed, "alpha": alpha, "family_size": m,
@@ -121,6 +126,13 @@ def run_json(verdicts: list, *, seed: int, alpha: float, device: dict[str, str],
                     "failed": sum(c["verdict"] == "fail" for c in cases)},
         "cases": cases,
     }
+
+
+def _target_label(target: str) -> str:
+    """The file label cases.load gives the cases of a target (their `where` prefix)."""
+    from .cases import builtin_suites
+    suites = builtin_suites()
+    return suites[target].name if target in suites else str(Path(target))
 
 
 def dumps(result: dict[str, Any]) -> str:
