@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -36,6 +37,42 @@ def _alpha(s: str) -> float:
     if not 0 < v < 1:
         raise argparse.ArgumentTypeError(f"must be in (0, 1), got {v}")
     return v
+
+
+def _number(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite, got {v}")
+    return v
+
+
+def _variance(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 (or inf), got {v}")
+    return v
+
+
+SAMPLES_HELP = """\
+Test values produced anywhere (your renderer, your NumPy code) with the checks of a case:
+  finite    any NaN or Inf fails (they are counted and left out of the moments);
+  bias      Student's t on 64 batch means of consecutive values against --mean, with the
+            detectable bias (80 % power at the Holm/Bonferroni level);
+  variance  the sample variance against --variance (an interval on log s² that uses the
+            sample kurtosis), guarded by a Hill tail estimate and VOV: a tail too heavy to
+            verify fails as unverifiable; --variance inf tests for a heavy tail instead and
+            refers the bias test to stable batch means.
+Holm over the p-valued checks at --alpha gives the verdict. The values must be independent
+draws (batch means of consecutive values must be, for the bias test). At least 1024 finite
+values. FILE: a 1-D .npy array (any real dtype; float32 sets the rounding resolution of float)
+or text with one number per line (blank lines and # comments skipped). Exit 0 pass, 1 fail,
+2 bad input (the file, its shape, too few values)."""
 
 
 IMAGES_HELP = """\
@@ -77,6 +114,21 @@ def parser() -> argparse.ArgumentParser:
                    help=f"family-wise false-alarm rate of the run (default {DEFAULT_ALPHA})")
     r.add_argument("--json", type=Path, metavar="FILE", help="write the JSON result here")
     r.add_argument("--html", type=Path, metavar="FILE", help="write the HTML report here")
+    r.add_argument("--junit", type=Path, metavar="FILE",
+                   help="write JUnit XML here (one testcase per case; with $GITHUB_STEP_SUMMARY set, "
+                        "a Markdown summary is appended there too)")
+    cs = sub.add_parser("check-samples", help="test values made anywhere (.npy or one number per line) "
+                        "against a mean (and variance): exit 0 pass, 1 fail, 2 bad input",
+                        formatter_class=argparse.RawDescriptionHelpFormatter, description=SAMPLES_HELP)
+    cs.add_argument("file", type=Path, metavar="FILE", help="a 1-D .npy array, or text with one number per line")
+    cs.add_argument("--mean", type=_number, required=True, help="the mean the values should have")
+    cs.add_argument("--variance", type=_variance, help="the variance of one value, if known (or inf)")
+    cs.add_argument("--alpha", type=_alpha, default=DEFAULT_ALPHA,
+                    help=f"family-wise false-alarm rate over the checks (default {DEFAULT_ALPHA})")
+    cs.add_argument("--id", default=None, help="the case id in the outputs (default: the file's stem)")
+    cs.add_argument("--json", type=Path, metavar="FILE", help="write the JSON result here (as run --json)")
+    cs.add_argument("--html", type=Path, metavar="FILE", help="write the HTML report here")
+    cs.add_argument("--junit", type=Path, metavar="FILE", help="write JUnit XML here")
     rp = sub.add_parser("report", help="render the HTML report of a saved JSON result")
     rp.add_argument("result", type=Path, metavar="RESULT.json", help="a result written by run --json")
     rp.add_argument("-o", "--output", type=Path, metavar="FILE", help="the HTML file (default: RESULT.html)")
@@ -145,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
             return _scenes()
         if args.command == "render":
             return _render(args)
+        if args.command == "check-samples":
+            return _check_samples(args, argv)
         if args.command == "images":
             return _images(args, argv)
         if args.command == "bench":
@@ -160,8 +214,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
-    from . import results, session
-    from .atomic import write_atomic
+    from . import session
     from .report import summary_text
     progress = None
     if sys.stderr.isatty():
@@ -172,11 +225,42 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
                          progress=progress, command=command)
     if progress:
         print("\r\033[K", end="", file=sys.stderr)
+    _write_outputs(result, args)
+    print(summary_text(result))
+    return 1 if result["summary"]["failed"] else 0
+
+
+def _write_outputs(result: dict, args: argparse.Namespace) -> None:
+    """--json, --html, --junit (each atomic), and the GitHub step summary when
+    $GITHUB_STEP_SUMMARY is set (a failure to append it is a warning, not a verdict)."""
+    import os
+    from . import results
+    from .atomic import write_atomic
     if args.json:
         write_atomic(args.json, results.dumps(result))
     if args.html:
         from reports.render import render
         write_atomic(args.html, render(result))
+    if getattr(args, "junit", None):
+        from reports.junit import junit_xml
+        write_atomic(args.junit, junit_xml(result))
+    if os.environ.get("GITHUB_STEP_SUMMARY"):
+        from reports import step_summary
+        try:
+            step_summary.append(result)
+        except OSError as e:
+            print(f"mc-harness: warning: could not append to $GITHUB_STEP_SUMMARY ({e})", file=sys.stderr)
+
+
+def _check_samples(args: argparse.Namespace, argv: list[str] | None) -> int:
+    from . import samples
+    from .report import summary_text
+    values = samples.load_values(args.file)
+    command = ["python", "-m", "harness", *(argv if argv is not None else sys.argv[1:])]
+    v = samples.examine_values(values, args.mean, args.variance, alpha=args.alpha,
+                               case_id=args.id or args.file.stem, where=str(args.file))
+    result = samples.values_result(v, alpha=args.alpha, command=command, target=str(args.file))
+    _write_outputs(result, args)
     print(summary_text(result))
     return 1 if result["summary"]["failed"] else 0
 

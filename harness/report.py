@@ -6,8 +6,9 @@ from typing import Any
 
 def summary_text(result: dict[str, Any]) -> str:
     h, s = result["harness"], result["summary"]
-    lines = [f"mc-harness {h['version']}  seed {h['seed']}  α {h['alpha']:g} (Holm over {h['family_size']} checks)  "
-             f"{h['device']}  PoCL {h['pocl']}"]
+    where = f"{h['device']}  PoCL {h['pocl']}" if h.get("pocl") else f"{h['device']}"
+    lines = [f"mc-harness {h['version']}  seed {h['seed'] if h['seed'] is not None else '—'}  α {h['alpha']:g} "
+             f"(Holm over {h['family_size']} checks)  {where}"]
     for c in sorted(result["cases"], key=lambda c: c["verdict"] != "fail"):
         mark = "✔ pass" if c["verdict"] == "pass" else "✘ FAIL"
         if c.get("family") == "transport":
@@ -22,7 +23,9 @@ def summary_text(result: dict[str, Any]) -> str:
         det = c["detectable_relative_bias"]
         lines.append(f"{mark}  {c['id']:30s} {c['estimator']:16s} mean {_g(c['mean'])} ± {_g(c['std_error'], 2)} "
                      f"(truth {_g(c['expected_mean'])}), var {_g(c['variance'], 4)} (theory {_g(c['expected_variance'], 4)}), "
-                     f"detects {_pct(det)} bias, {_g(c['trials_per_second'] / 1e6, 3)} M trials/s")
+                     f"detects {_pct(det)} bias"
+                     + (f", {_g(c['trials_per_second'] / 1e6, 3)} M trials/s" if c.get('trials_per_second') is not None
+                        else f", {c['trials']} values"))
         for r in c["reasons"]:
             lines.append(f"          {r}")
     lines.append(f"{s['passed']} passed, {s['failed']} failed of {s['cases']} cases in {h['seconds']:.1f} s")

@@ -161,13 +161,3 @@ def values_result(verdict: CaseVerdict, *, alpha: float, command: list[str], tar
     c["trials"] = c["values"]
     return r
 
-
-def z_of(case: dict[str, Any]) -> float | None:
-    """(mean − expected)/standard error of a case of the JSON, or None."""
-    from .results import read_number
-    m, se = read_number(case.get("mean")), read_number(case.get("std_error"))
-    e = case.get("estimator_mean")
-    e = read_number(e if e is not None else case.get("expected_mean"))
-    if not (math.isfinite(m) and math.isfinite(se) and math.isfinite(e)) or se <= 0:
-        return None
-    return (m - e) / se
