@@ -30,7 +30,7 @@ from .truth import Truth
 from .verdicts import CaseVerdict, decide, examine
 
 MIN_VALUES = 1024            # 16 per batch of the bias test at least
-TARGET_CHUNKS = 4096         # chunks the values are cut into: their extremes feed the tail estimate
+TARGET_CHUNKS = 1024         # chunks the values are cut into: their extremes feed the tail estimate
 SPEC = KernelSpec(source="", defines=(("LANES", "1"),))   # no kernel: the JSON names no path
 
 
