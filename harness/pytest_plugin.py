@@ -132,7 +132,9 @@ def _record_and_decide(case: dict[str, Any], alpha: float, what: str) -> dict[st
 
 def _message(case: dict[str, Any], failed: list[dict[str, Any]], alpha: float, what: str) -> str:
     from .results import read_number
-    lines = [f"{what} {case['id']!r} failed at α = {alpha:g} ({case.get('trials')} values/trials):"]
+    unit = "values" if case.get("estimator") == "samples" else "trials" if case.get("family") != "transport" else "paths"
+    n = case.get("trials", case.get("paths"))
+    lines = [f"{what} {case['id']!r} failed at α = {alpha:g} ({n} {unit}):"]
     for k in failed:
         name = k["name"]
         if name == "bias" and case.get("mean") is not None:
@@ -147,10 +149,6 @@ def _message(case: dict[str, Any], failed: list[dict[str, Any]], alpha: float, w
                          f"(Holm over the assertion's checks: {_g(k.get('adjusted_p_value'), 3)}) < α = {alpha:g}; "
                          f"the smallest bias this run detects (80 % power) is {_g(det, 3)}"
                          + (f" ({100 * det / abs(e):.3g} %)" if e and math.isfinite(det) else ""))
-        elif name == "variance" and case.get("variance") is not None:
-            v, ev = read_number(case.get("variance")), read_number(case.get("expected_variance"))
-            ratio = f", ratio {v / ev:.4g}" if math.isfinite(ev) and ev else ""
-            lines.append(f"  variance: {_g(v, 7)} vs expected {_g(ev, 7)}{ratio}: {k.get('reason', '')}")
         else:
             lines.append(f"  {name}: {k.get('reason', '')}")
     return "\n".join(lines)
@@ -211,6 +209,12 @@ def _slug(s: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.\-\[\]]+", "-", s).strip("-") or "case"
 
 
+def _toml_key(k: Any) -> str:
+    import json
+    k = str(k)
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k)
+
+
 def _toml_value(v: Any) -> str:
     import json
     if isinstance(v, bool):
@@ -224,29 +228,38 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{ " + ", ".join(f"{json.dumps(str(k))} = {_toml_value(x)}" for k, x in v.items()) + " }"
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
     raise TypeError(f"cannot write {type(v).__name__} {v!r} in a case table")
 
 
 def case_toml(tables: list[dict[str, Any]]) -> str:
-    import json
     out = []
     for t in tables:
         out.append("[[case]]")
-        out += [f"{json.dumps(str(k))} = {_toml_value(v)}" for k, v in t.items()]
+        out += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in t.items()]
         out.append("")
     return "\n".join(out)
 
 
-def _run(targets: list[str], trials: int | None, seed: int | None, alpha: float | None) -> dict[str, Any]:
+def _run(targets: list[str], trials: int | None, seed: int | None, alpha: float | None,
+         label: tuple[str, str] | None = None) -> dict[str, Any]:
+    """session.run on the session's device; bad input (exit code 2, 3, 4 in the CLI) fails the
+    test with the harness's one-line message alone."""
+    __tracebackhide__ = True
     from . import session
+    from .errors import HarnessError
     st = _state()
-    return session.run(targets, trials=trials, seed=st.seed if seed is None else seed,
-                       alpha=st.alpha if alpha is None else alpha, device=_device(),
-                       command=["pytest", _current_test()])
+    try:
+        return session.run(targets, trials=trials, seed=st.seed if seed is None else seed,
+                           alpha=st.alpha if alpha is None else alpha, device=_device(),
+                           command=["pytest", _current_test()])
+    except HarnessError as e:
+        msg = str(e).replace(*label) if label else str(e)
+    import pytest
+    pytest.fail(f"mc-harness: {msg}", pytrace=False)     # outside the except: no chained traceback
 
 
-def _decide_run(result: dict[str, Any], what: str) -> dict[str, Any]:
+def _decide_run(result: dict[str, Any], what: str, reproduce: str | None = None) -> dict[str, Any]:
     __tracebackhide__ = True
     alpha = result["harness"]["alpha"]
     errors = []
@@ -257,9 +270,9 @@ def _decide_run(result: dict[str, Any], what: str) -> dict[str, Any]:
             errors.append(str(e))
     if errors:
         h = result["harness"]
+        how = reproduce or f"python -m harness run {' '.join(h['targets'])}"
         raise HarnessCheckFailed("\n".join(errors) + f"\n(seed {h['seed']}, Holm over {h['family_size']} checks; "
-                                 f"reproduce: python -m harness run {' '.join(h['targets'])} --seed {h['seed']} "
-                                 f"--alpha {alpha:g})", result)
+                                 f"reproduce: {how} --seed {h['seed']} --alpha {alpha:g})", result)
     return result
 
 
@@ -270,11 +283,15 @@ def check_case(table: dict[str, Any], *, trials: int | None = None, seed: int | 
     __tracebackhide__ = True
     table = dict(table)
     table.setdefault("id", _slug(_current_test()))
+    text = case_toml([table])
     with tempfile.TemporaryDirectory(prefix="mc-harness-") as d:
-        path = Path(d) / f"{table['id']}.toml"
-        path.write_text(case_toml([table]), encoding="utf-8")
-        result = _run([str(path)], trials, seed, alpha)
-    return _decide_run(result, "case")["cases"][0]
+        path = Path(d) / "case.toml"
+        path.write_text(text, encoding="utf-8")
+        result = _run([str(path)], trials, seed, alpha, label=(str(path), "check_case table"))
+    for c in result["cases"]:
+        c["target"] = "check_case"
+    how = f"save as case.toml:\n{text}\nand run python -m harness run case.toml" + (f" --trials {trials}" if trials else "")
+    return _decide_run(result, "case", how)["cases"][0]
 
 
 def check_kernel(source: str, mean: float, variance: float | None = None, **fields: Any) -> dict[str, Any]:
