@@ -122,6 +122,7 @@ def test_alpha_and_seed_options(pytester):
     --harness-seed reaches generators and the fixture."""
     pytester.makepyfile(shifted=SHIFTED)
     pytester.makepyfile(test_opts='''
+        import numpy as np
         from harness.pytest_plugin import assert_unbiased
         from shifted import shifted
 
@@ -133,7 +134,8 @@ def test_alpha_and_seed_options(pytester):
 
         def test_seed(mc_harness):
             seeds = set()
-            mc_harness.assert_unbiased(lambda i, s: seeds.add(s) or shifted(s + i, 0.0, 1024), mean=0.0)
+            mc_harness.assert_unbiased(lambda i, s: seeds.add(s) or np.random.default_rng([s, i]).normal(size=1024),
+                                       mean=0.0)
             assert seeds == {mc_harness.seed}
             print("SEED", mc_harness.seed, "ALPHA", mc_harness.alpha)
     ''')
