@@ -140,7 +140,8 @@ def render(result: dict[str, Any]) -> str:
     per_case = {c["id"]: {"convergence": plots.convergence(c, f"conv-{_slug(c['id'])}"),
                           "mis": plots.mis(c, f"mis-{_slug(c['id'])}"),
                           "walk": plots.walk_lengths(c, f"walk-{_slug(c['id'])}")} for c in run_order}
-    groups, singles = _groups(run_order)
+    # values tested by check-samples have no speed: nothing to put against time
+    groups, singles = _groups([c for c in run_order if c.get("trials_per_second") is not None])
     pvalues = [k for c in run_order for k in c["checks"] if k.get("p_value") is not None]
     css = (TEMPLATES / "report.css").read_text(encoding="utf-8")
     return env.get_template("report.html.j2").render(
