@@ -283,6 +283,9 @@ def check_case(table: dict[str, Any], *, trials: int | None = None, seed: int | 
     __tracebackhide__ = True
     table = dict(table)
     table.setdefault("id", _slug(_current_test()))
+    scene = table.get("scene")
+    if isinstance(scene, str) and scene.endswith(".toml") and not Path(scene).is_absolute():
+        table["scene"] = str(Path(scene).resolve())      # relative to the test's directory, not the temp file's
     text = case_toml([table])
     with tempfile.TemporaryDirectory(prefix="mc-harness-") as d:
         path = Path(d) / "case.toml"

@@ -251,3 +251,26 @@ def test_builtin_suite_cases_carry_their_suite_name():
     from harness.results import _target_label
     assert _target_label("integrals") == "integrals.toml"
     assert _target_label("x/y.toml") == "x/y.toml"
+
+
+def test_junit_of_a_render_case():
+    """Transport cases (the dict harness/transport/results.py writes) keep their block tests."""
+    case = {"id": "cb-nee", "estimator": "transport", "family": "transport", "target": "transport", "verdict": "fail",
+            "reasons": ["blocks: 12 of 256 blocks differ (worst z = +7.1)", "image: z = +5"],
+            "checks": [{"name": "blocks", "outcome": "fail", "p_value": 1e-9, "adjusted_p_value": 2e-8,
+                        "reason": "12 of 256 blocks differ"},
+                       {"name": "image", "outcome": "fail", "p_value": 1e-6, "adjusted_p_value": 1e-5, "reason": "z"}],
+            "scene": "cornell-box", "method": "path_nee", "spp": 64, "paths": 4194304, "seconds": 1.5,
+            "image_mean": [0.1, 0.2, 0.3], "truth_mean": None,
+            "tests": [{"against": "truth", "p_value": 1e-9, "image_p_value": 1e-6, "max_abs_z": 7.1, "blocks": 256,
+                       "detectable_bias": 0.01, "detectable_relative_bias": 0.02}]}
+    result = {"harness": {"seed": 1, "alpha": 0.01, "family_size": 2, "seconds": 2.0, "targets": ["transport"],
+                          "command": ["python", "-m", "harness", "run", "transport"], "device": "cpu", "pocl": "3.1",
+                          "version": "0.1.0"},
+              "summary": {"cases": 1, "passed": 0, "failed": 1}, "cases": [case]}
+    tc = ET.fromstring(junit_xml(result)).find("testsuite/testcase")
+    props = {p.get("name"): p.get("value") for p in tc.find("properties")}
+    assert tc.get("classname") == "transport" and tc.get("time") == "1.500"
+    assert props["vs_truth.max_abs_z"] == "7.1" and props["spp"] == "64" and props["image_mean"] == "0.1 0.2 0.3"
+    assert "truth_mean" not in props and tc.find("failure").get("type") == "blocks"
+    assert step_summary.markdown(result).count("| `cb-nee` | transport | blocks |") == 1
