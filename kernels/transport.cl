@@ -216,6 +216,9 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
 #if HAS_SPECTRAL
   col wl = csplat(0.0f);                            /* each lane's wavelengths, as grid positions ... */
   fv wnorm = (fv)(0.0f);                            /* ... and 1/Σ of their pdfs */
+#if HAS_DISPERSION
+  col rw = csplat(1.0f);                            /* each wavelength's path pdf over the hero's */
+#endif
 #endif
   intv self = (intv)(-1), depth = (intv)(0), crossings = (intv)(0);
   mv specular = (mv)(-1);
@@ -245,6 +248,9 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       fv wn;
       wl = csel(wl, wavelengths(u01_floatv(W.v[0]), &wn), fresh);
       wnorm = select(wnorm, wn, fresh);
+#if HAS_DISPERSION
+      rw = csel(rw, csplat(1.0f), fresh);
+#endif
 #endif
       prev = sel3(prev, o, fresh);
       self = select(self, (intv)(-1), fresh);
@@ -339,9 +345,40 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       /* weight 1, and in radiance units (η_i/η_t)² on refraction, as Mitsuba's dielectric */
       fv eta, e;
       GATHER(eta, prim, PRIM(j, W_ETA));             /* η_inside / η_outside */
+#if HAS_DISPERSION
+      /* the hero wavelength's η picks the direction. Reflection is the same direction at every
+       * wavelength, chosen with probability F(λ0): λk's throughput and path pdf (relative to
+       * λ0's) take F(λk)/F(λ0). A dispersive refraction bends every other wavelength elsewhere:
+       * their throughput and pdf of this path are 0, and λ0 carries the path alone */
+      fv cb, a0 = eta;
+      GATHER(cb, prim, PRIM(j, W_CAUCHY_B));
+      eta = cauchy_eta(a0, cb, wl.c[0]);
+      fv ed, ci, ct;
+      fv F0 = fresnel_dielectric(cos_o, eta, &ed, &ci, &ct);
+#endif
       mv reflect;
       dn = sel3(dn, sample_dielectric(d, n, cos_o, eta, u01_floatv(B.v[0]), &reflect, &e), diel);
       mv refract = diel & ~reflect;
+#if HAS_DISPERSION
+      mv bends = refract & (cb != 0.0f);
+      fv before = wavelength_pdf(wl.c[0]), after = before;
+      for (int i = 1; i < NW; ++i) {
+        fv Fi = fresnel_dielectric(cos_o, cauchy_eta(a0, cb, wl.c[i]), &ed, &ci, &ct);
+        fv ratio = select((fv)(1.0f), Fi / F0, diel & reflect & (cb != 0.0f));
+        ratio = select(ratio, (fv)(0.0f), bends);
+        before += wavelength_pdf(wl.c[i]) * rw.c[i];
+        rw.c[i] *= ratio;
+        after += wavelength_pdf(wl.c[i]) * rw.c[i];
+#if DEFECT == TDEFECT_DISPERSION_KEEPS_SECONDARIES
+        beta.c[i] *= select(ratio, (fv)(1.0f), bends);
+#else
+        beta.c[i] *= ratio;
+#endif
+      }
+      /* the balance heuristic over the wavelengths' path pdfs is 1/Σ_j p(λj)·rw_j, and to_rgb
+       * divides by Σ_j p(λj): what the path adds from here on carries their ratio */
+      beta = csel(beta, cscale(beta, before / after), diel);
+#endif
       beta = csel(beta, cscale(beta, e * e), refract);
       eta2 = select(eta2, eta2 / (e * e), refract);
 #if HAS_MEDIUM

@@ -21,6 +21,8 @@
 #define TDEFECT_LIGHT_MEDIUM_NO_TRANSMITTANCE 10  /* light tracing: medium vertices reach the camera unattenuated */
 #define TDEFECT_CMF_NO_NORMALISATION 11 /* the host's matching functions lack 1/∫ȳ (the kernel is unchanged) */
 #define TDEFECT_HERO_PDF 12             /* hero wavelengths weighted NW/Σp: each as if it alone were sampled */
+#define TDEFECT_DISPERSION_KEEPS_SECONDARIES 13  /* after a dispersive refraction the other wavelengths keep their
+                                                  * throughput along the hero's direction */
 
 #define K_RECTANGLE 0
 #define K_DISK 1
@@ -47,6 +49,7 @@
 #define W_BSDF 21
 #define W_REFL 22
 #define W_ETA 25
+#define W_CAUCHY_B 23           /* spectral scenes: η(λ) = W_ETA + W_CAUCHY_B/λ² (nm), Cauchy's dispersion */
 #define W_TWO 26
 #define W_LE 27
 #define W_LIGHT 30
@@ -137,6 +140,9 @@ static inline fv maxc3(v3 a) { return fmax(a.x, fmax(a.y, a.z)); }
 #ifndef HAS_SPECTRAL
 #define HAS_SPECTRAL 0
 #endif
+#ifndef HAS_DISPERSION
+#define HAS_DISPERSION 0        /* spectral scenes whose glass has η(λ) */
+#endif
 #if HAS_SPECTRAL
 #ifndef NW
 #define NW 4
@@ -209,6 +215,12 @@ static inline col spectrum_at(fv row, col wl) {
   return r;
 }
 #define COLOUR_AT(out, idx, REC, w) do { fv row_; GATHER(row_, idx, REC(j, w)); out = spectrum_at(row_, wl); } while (0)
+
+/* dispersion: η at wavelength grid position x of a record's Cauchy coefficients */
+static inline fv cauchy_eta(fv a, fv b, fv x) {
+  fv lam = x + (float)SPECTRUM_LAMBDA_MIN;
+  return a + b / (lam * lam);
+}
 
 /* the path's linear sRGB: Σ_k L(λk) c̄(λk) / Σ_j p(λj) (norm, from wavelengths) */
 static inline v3 to_rgb(col L, col wl, fv norm) {
@@ -597,14 +609,21 @@ static inline intv pick_light(fv us, intv *l SCENE_PARAM) {
 /* the dielectric's Fresnel choice for direction d arriving at normal n (cos_o = -d·n; eta is
  * η_inside / η_outside): the reflected direction where *reflect, else the refracted one, and
  * *e = η_i / η_t. Weight 1 either way; radiance carries (η_i/η_t)² on refraction, importance not */
+/* the dielectric's Fresnel reflectance for cos_o = -d·n and eta = η_inside / η_outside, with
+ * *e = η_i / η_t, *ci = |cos θ_i| and *ct = cos θ_t (0 under total internal reflection) */
+static inline fv fresnel_dielectric(fv cos_o, fv eta, fv *e, fv *ci, fv *ct) {
+  *ci = fabs(cos_o);
+  *e = select(eta, 1.0f / eta, cos_o > 0.0f);
+  fv s2 = *e * *e * (1.0f - *ci * *ci);
+  *ct = sqrt(fmax(0.0f, 1.0f - s2));
+  fv rs = (*e * *ci - *ct) / (*e * *ci + *ct), rp = (*ci - *e * *ct) / (*ci + *e * *ct);
+  return select((fv)(1.0f), 0.5f * (rs * rs + rp * rp), s2 < 1.0f);
+}
+
 static inline v3 sample_dielectric(v3 d, v3 n, fv cos_o, fv eta, fv u, mv *reflect, fv *e) {
   mv entering = cos_o > 0.0f;
-  fv ci = fabs(cos_o);
-  *e = select(eta, 1.0f / eta, entering);
-  fv s2 = *e * *e * (1.0f - ci * ci);
-  fv ct = sqrt(fmax(0.0f, 1.0f - s2));
-  fv rs = (*e * ci - ct) / (*e * ci + ct), rp = (ci - *e * ct) / (ci + *e * ct);
-  fv F = select((fv)(1.0f), 0.5f * (rs * rs + rp * rp), s2 < 1.0f);
+  fv ci, ct;
+  fv F = fresnel_dielectric(cos_o, eta, e, &ci, &ct);
   v3 nf = sel3(neg3(n), n, entering);            /* on the side of wo */
   *reflect = u < F;
   v3 dr = madd3(nf, 2.0f * ci, d);

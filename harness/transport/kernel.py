@@ -23,7 +23,8 @@ SPLATTING = {"light": "light.cl", "bdpt": "bdpt.cl"}     # methods whose paths a
 MIS_CODE = {"none": 0, "balance": 1, "power": 2}
 DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_division": 3, "lossy_mirror": 4,
            "pixel_offset": 5, "light_no_cos3": 6, "bdpt_camera_weights_only": 7, "bdpt_no_visibility": 8,
-           "free_flight_pdf": 9, "light_medium_no_transmittance": 10, "cmf_no_normalisation": 11, "hero_pdf": 12}
+           "free_flight_pdf": 9, "light_medium_no_transmittance": 10, "cmf_no_normalisation": 11, "hero_pdf": 12,
+           "dispersion_keeps_secondaries": 13}
 PIXEL_WORDS = 12
 PRIM_WORDS = 32
 LANES = 16                       # paths per work-item, one per vector lane
@@ -85,6 +86,8 @@ def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
         rec[20], rec[21] = _KIND[p.kind], _BSDF[s.bsdf.type]
         rec[22:25] = colour(s.bsdf.reflectance)
         rec[25] = s.bsdf.ior / s.bsdf.ext_ior
+        if s.bsdf.cauchy_b:
+            rec[23] = s.bsdf.cauchy_b / s.bsdf.ext_ior     # spectral scenes only: the reflectance is rec[22]
         rec[26] = 1.0 if s.bsdf.two_sided else 0.0
         rec[30] = -1
         if s.radiance is not None:
@@ -140,7 +143,7 @@ def compiled_features(scene: Scene, t: TransportSpec) -> tuple[str, ...]:
     if not t.generic:
         return scene.features()
     if scene.spectral:
-        return tuple(sorted({f for f in FEATURES if f not in ("medium", "hg")} | {"spectral"}))
+        return tuple(sorted({f for f in FEATURES if f not in ("medium", "hg")} | {"spectral", "dispersion"}))
     return FEATURES
 
 
@@ -163,7 +166,8 @@ def spectral_lines(scene: Scene, t: TransportSpec) -> list[str]:
     table = np.array([r.knots for r in spectra(scene)], dtype=np.float32)
     nw, pdf = wavelength_sampling(scene, t)
     v = sp.visible_pdf_constants()
-    return [f"#define SPECTRUM_KNOTS {sp.KNOTS}", f"#define WL_VISIBLE {int(pdf == 'visible')}",
+    return [f"#define SPECTRUM_KNOTS {sp.KNOTS}", f"#define SPECTRUM_LAMBDA_MIN {_float(sp.LAMBDA_MIN)}",
+            f"#define WL_VISIBLE {int(pdf == 'visible')}",
             f"#define WL_A {_float(v['a'])}", f"#define WL_CENTRE {_float(v['centre'] - sp.LAMBDA_MIN)}",
             f"#define WL_T0 {_float(v['t0'])}", f"#define WL_T1 {_float(v['t1'])}", f"#define WL_C {_float(v['c'])}",
             f"__constant float SPECTRA[{table.size}] = {{{_floats(table)}}};",
@@ -203,6 +207,7 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
          "DEFECT": str(DEFECTS[t.defect]), "SCENE_IN_BUFFER": "1" if t.generic else "0",
          "STRATEGY_IMAGES": "1" if t.strategy_images else "0",
          "NW": str(wavelength_sampling(scene, t)[0]), "HAS_SPECTRAL": "1" if "spectral" in feats else "0",
+         "HAS_DISPERSION": "1" if "dispersion" in feats else "0",
          **{f"HAS_{f.upper()}": "1" if f in feats else "0" for f in FEATURES}}
     entry = "splat_paths" if t.method in SPLATTING else "render"
     return KernelSpec("\n".join(lines) + "\n", tuple(d.items()), entry=entry, words=PIXEL_WORDS)

@@ -70,8 +70,9 @@ class Bsdf:
     type: str                                   # diffuse | mirror | dielectric | null
     reflectance: Colour = (0.5, 0.5, 0.5)
     two_sided: bool = False
-    ior: float = 1.5                            # dielectric: interior index
+    ior: float = 1.5                            # dielectric: interior index (Cauchy's A)
     ext_ior: float = 1.0                        # and exterior
+    cauchy_b: float = 0.0                       # spectral scenes: ior(λ) = ior + cauchy_b/λ², λ in nm
 
     @property
     def black(self) -> bool:
@@ -232,6 +233,8 @@ class Scene:
             f.add("hg")
         if self.spectral:
             f.add("spectral")
+        if any(s.bsdf.cauchy_b for s in self.shapes):
+            f.add("dispersion")
         return tuple(sorted(f))
 
     def methods(self) -> tuple[str, ...]:
@@ -551,15 +554,30 @@ def _bsdf(v: Any, shape: str, spectral: Spectral | None = None) -> Bsdf:
             raise CaseError(at(key), f"not a field of a {kind} BSDF",
                             f"fields of a {kind} BSDF: {', '.join(sorted(_BSDF_KEYS[kind]))}")
     if kind == "dielectric":
-        iors = []
+        iors, cauchy_b = [], 0.0
+        if isinstance(v.get("ior"), dict):
+            c = v["ior"]
+            if set(c) != {"cauchy"} or not isinstance(c["cauchy"], list) or len(c["cauchy"]) != 2 \
+                    or not all(_is_num(x) for x in c["cauchy"]):
+                raise CaseError(at("ior"), f"a dispersive index is {{ cauchy = [A, B] }} (η(λ) = A + B/λ², λ in nm), "
+                                f"got {c!r}", "e.g. ior = { cauchy = [1.5046, 4200] } (BK7)")
+            if spectral is None:
+                raise CaseError(at("ior"), "dispersion needs wavelengths", "add a [spectral] table to the scene, "
+                                "or give one number")
+            a_, b_ = (float(x) for x in c["cauchy"])
+            if not b_ >= 0 or not (1.0 <= a_ and a_ + b_ / 360.0 ** 2 <= 4.0):
+                raise CaseError(at("ior"), f"A >= 1, B >= 0 and A + B/λ² <= 4 over 360–830 nm are needed, got "
+                                f"A = {a_:g}, B = {b_:g}", "BK7 is about A = 1.5046, B = 4200")
+            v = {**v, "ior": a_}
+            cauchy_b = b_
         for k, d in (("ior", 1.5), ("ext_ior", 1.0)):
             x = v.get(k, d)
             if not _is_num(x) or not 1.0 <= x <= 4.0:
                 raise CaseError(at(k), f"must be a refractive index in [1, 4], got {x!r}")
             iors.append(float(x))
-        if iors[0] == iors[1]:
+        if iors[0] == iors[1] and not cauchy_b:
             raise CaseError(at("ior"), "equals ext_ior: the interface would be invisible", "use a different ior")
-        return Bsdf("dielectric", (1.0, 1.0, 1.0), False, iors[0], iors[1])
+        return Bsdf("dielectric", (1.0, 1.0, 1.0), False, iors[0], iors[1], cauchy_b)
     if kind == "null":
         return Bsdf("null", (1.0, 1.0, 1.0))
     refl = _colour(v.get("reflectance", 0.5 if kind == "diffuse" else 1.0), at("reflectance"), "reflectance", spectral)
