@@ -87,6 +87,17 @@ def test_bad_spectral_scenes_get_one_clear_message(extra, body, needle):
     assert needle in str(e.value) and "s.toml" in str(e.value)
 
 
+def test_dispersion_needs_a_spectral_scene_and_a_sane_cauchy_law():
+    glass = ('[[shape]]\ntype = "sphere"\nradius = 0.5\nbsdf = { type = "dielectric", ior = %s }\n')
+    light = 'emitter = { type = "area", radiance = 1 }\n'
+    with pytest.raises(CaseError, match="dispersion needs wavelengths"):
+        _scene(BASE + light + glass % "{ cauchy = [1.5, 4200] }")
+    with pytest.raises(CaseError, match="A >= 1"):
+        _scene("[spectral]\n" + BASE + light + glass % "{ cauchy = [1.5, -10] }")
+    s = _scene("[spectral]\n" + BASE + light + glass % "{ cauchy = [1.5046, 4200] }")
+    assert "dispersion" in s.features() and s.shapes[1].bsdf.cauchy_b == 4200
+
+
 def test_spectral_scenes_refuse_media_and_methods_that_are_not_spectral():
     with pytest.raises(CaseError, match="media"):
         _scene("[spectral]\n[medium]\nsigma_a = 0.1\nsigma_s = 0.1\n" + BASE +
@@ -128,9 +139,11 @@ def test_hero_and_single_wavelengths_agree_and_hero_removes_colour_noise(device)
     assert ratio > 4, ratio
 
 
-@pytest.mark.parametrize("defect", ["cmf_no_normalisation", "hero_pdf"])
-def test_spectral_twins_are_caught(device, defect):
-    s = resolve_scene("spectral-furnace")
+@pytest.mark.parametrize("scene, defect", [("spectral-furnace", "cmf_no_normalisation"),
+                                           ("spectral-furnace", "hero_pdf"),
+                                           ("spectral-glass-furnace", "dispersion_keeps_secondaries")])
+def test_spectral_twins_are_caught(device, scene, defect):
+    s = resolve_scene(scene)
     truth = derive_image_truth(s)
     good = render_sums(device, s, TransportSpec("path_nee"), 64, 5, 2)
     bad = render_sums(device, s, TransportSpec("path_nee", defect=defect), 64, 5, 2)
