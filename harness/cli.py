@@ -38,6 +38,16 @@ def _alpha(s: str) -> float:
     return v
 
 
+def _seconds(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {s!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {s}")
+    return v
+
+
 IMAGES_HELP = """\
 Test whether TEST and REFERENCE estimate the same image, block by block and as a whole:
 Welch's test of block means (Student's t with Welch-Satterthwaite degrees of freedom when a
@@ -77,6 +87,13 @@ def parser() -> argparse.ArgumentParser:
                    help=f"family-wise false-alarm rate of the run (default {DEFAULT_ALPHA})")
     r.add_argument("--json", type=Path, metavar="FILE", help="write the JSON result here")
     r.add_argument("--html", type=Path, metavar="FILE", help="write the HTML report here")
+    r.add_argument("--workers", type=_positive_int, metavar="N",
+                   help="run the cases' batches in N local worker processes (default: in this process)")
+    r.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run them on a Dask distributed cluster (tcp://host:8786; needs mc-harness[dask])")
+    r.add_argument("--case-timeout", type=_seconds, metavar="SECONDS",
+                   help="fail a case whose work has not returned after SECONDS and go on (default 900 with "
+                        "--workers or --scheduler, none in-process; alone, it runs 1 worker process to enforce it)")
     rp = sub.add_parser("report", help="render the HTML report of a saved JSON result")
     rp.add_argument("result", type=Path, metavar="RESULT.json", help="a result written by run --json")
     rp.add_argument("-o", "--output", type=Path, metavar="FILE", help="the HTML file (default: RESULT.html)")
@@ -168,8 +185,10 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         def progress(msg: str) -> None:
             print(f"\r\033[K{msg}", end="", file=sys.stderr, flush=True)
     command = ["python", "-m", "harness", *(argv if argv is not None else sys.argv[1:])]
+    from .executors import make
+    executor = make(args.workers, args.scheduler, args.case_timeout)
     result = session.run(args.targets, trials=args.trials, seed=args.seed, alpha=args.alpha,
-                         progress=progress, command=command)
+                         progress=progress, command=command, executor=executor)
     if progress:
         print("\r\033[K", end="", file=sys.stderr)
     if args.json:

@@ -110,7 +110,8 @@ def run_json(verdicts: list, *, seed: int, alpha: float, device: dict[str, str],
     from .transport.results import case_json as transport_json
     from .transport.verdicts import TransportVerdict
     m = family_size(verdicts)
-    cases = [transport_json(v, alpha, m) if isinstance(v, TransportVerdict) else case_json(v, alpha, m)
+    cases = [transport_json(v, alpha, m) if isinstance(v, TransportVerdict) else
+             v.json() if hasattr(v, "json") else case_json(v, alpha, m)      # json(): executors.LostCase
              for v in verdicts]
     return {
         "schema": SCHEMA,

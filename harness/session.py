@@ -8,7 +8,7 @@ from __future__ import annotations
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 from .cases import Case, resolve
@@ -16,7 +16,7 @@ from .errors import CaseError
 from .kernels import CACHE_DIR, Device
 from .run import DEFAULT_SEED, auto_trials, round_trials, run_case
 from .truth import Truth, check_theory, derive_cached
-from .verdicts import add_agreement, decide, examine
+from .verdicts import Check, add_agreement, decide, examine
 from . import results
 
 DEFAULT_ALPHA = 0.01
@@ -116,21 +116,34 @@ def prepare(targets: list[str]) -> list[Prepared]:
 
 def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SEED, alpha: float = DEFAULT_ALPHA,
         device: Device | None = None, progress: Callable[[str], None] | None = None,
-        command: list[str] | None = None) -> dict[str, Any]:
+        command: list[str] | None = None, executor=None) -> dict[str, Any]:
+    """`executor` (harness.executors: InProcess, LocalPool, DaskPool) says where the cases run;
+    by default in this process, one after the other. Any executor gives the same numbers."""
+    from .executors import InProcess, LostCase
     t0 = time.perf_counter()
     cases = load(targets)
     device = device or Device()
-    # builds (PoCL threads, two at a time: two cores) while the truths are derived
+    # builds (PoCL threads, two at a time: two cores) while the truths are derived; with workers,
+    # this fills the disk caches (builds, truths) they load from
     with ThreadPoolExecutor(max_workers=1) as ex:
         builds = ex.submit(build_all, device, cases)
         prepared = with_truths(cases)
         builds.result()
-    verdicts = []
-    for i, p in enumerate(prepared):
-        label = f"[{i + 1}/{len(prepared)}] {p.case.id}"
-        cb = (lambda f, label=label: progress(f"{label} {100 * f:3.0f}%")) if progress else None
-        verdicts.append(examine_case(device, p, seed, trials, alpha / max(1, 2 * len(prepared)), cb))
-    verdicts = decide_all(verdicts, alpha)
-    return results.run_json(verdicts, seed=seed, alpha=alpha, device=device.info,
+    executor = executor or InProcess()
+    with executor:
+        verdicts = executor.verdicts(device, prepared, targets, seed, trials, alpha / max(1, 2 * len(prepared)),
+                                     progress)
+    # a case that did not finish fails; the cases that agree with it are not compared with it
+    gone = {v.case.id: v for v in verdicts if isinstance(v, LostCase)}
+    kept = decide_all([v for v in verdicts if not isinstance(v, LostCase)], alpha)
+    kept = [replace(v, checks=v.checks + (Check("agreement", "fail", None, f"not compared: {v.run.case.agrees_with!r} "
+                                                 f"did not finish ({gone[v.run.case.agrees_with].reason})"),))
+            if v.run.case.agrees_with in gone else v for v in kept]
+    it = iter(kept)
+    verdicts = [v if isinstance(v, LostCase) else next(it) for v in verdicts]
+    info = dict(device.info)
+    if not isinstance(executor, InProcess):
+        info["executor"] = executor.name
+    return results.run_json(verdicts, seed=seed, alpha=alpha, device=info,
                             command=command or ["python", "-m", "harness", *sys.argv[1:]],
                             targets=targets, seconds=time.perf_counter() - t0)

@@ -140,7 +140,7 @@ def add_agreement(verdicts: list[CaseVerdict]) -> list[CaseVerdict]:
     out = []
     for v in verdicts:
         other = v.run.case.agrees_with if isinstance(v, CaseVerdict) else ""
-        if other:
+        if other and other in by_id:      # (not when the other case did not finish: see session.run)
             a, b = v.bias, by_id[other].bias
             se = math.hypot(a.std_error, b.std_error)
             diff = abs(a.estimate - b.estimate)

@@ -59,7 +59,7 @@ def add_transport_agreement(verdicts: list) -> list:
     out = []
     for v in verdicts:
         other = v.run.case.agrees_with if isinstance(v, TransportVerdict) else ""
-        if other:
+        if other and other in by_id:      # (not when the other case did not finish: see session.run)
             t = compare_renders(v.run.moments, by_id[other].run.moments, other, RESOLUTION["float"])
             v = replace(v, tests=v.tests + (t,), checks=v.checks + (
                 Check("agreement", "pending", t.p_value, t.summary()),
