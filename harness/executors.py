@@ -355,6 +355,7 @@ class LocalPool(_Distributed):
         self.case_timeout = case_timeout
         self.ctx = multiprocessing.get_context("spawn")
         self.workers: list[_Worker] = []
+        self.spawned = 0
         self.name = f"{workers} local worker process{'es' if workers > 1 else ''}"
 
     def __enter__(self):
@@ -383,6 +384,7 @@ class LocalPool(_Distributed):
         proc = self.ctx.Process(target=_worker_main, args=(b,), daemon=True, name="mc-harness-worker")
         proc.start()
         b.close()
+        self.spawned += 1
         return _Worker(proc, a)
 
     def pids(self) -> list[int]:

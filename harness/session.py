@@ -143,7 +143,7 @@ def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SE
     verdicts = [v if isinstance(v, LostCase) else next(it) for v in verdicts]
     info = dict(device.info)
     if not isinstance(executor, InProcess):
-        info["executor"] = executor.name
+        info["executor"] = getattr(executor, "name", type(executor).__name__)
     return results.run_json(verdicts, seed=seed, alpha=alpha, device=info,
                             command=command or ["python", "-m", "harness", *sys.argv[1:]],
                             targets=targets, seconds=time.perf_counter() - t0)
