@@ -187,6 +187,9 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     command = ["python", "-m", "harness", *(argv if argv is not None else sys.argv[1:])]
     from .executors import make
     executor = make(args.workers, args.scheduler, args.case_timeout)
+    if args.case_timeout is not None and not (args.workers or args.scheduler):
+        print(f"mc-harness: --case-timeout {args.case_timeout:g} without --workers: the cases run in 1 worker "
+              "process, so that one whose kernel hangs can be ended", file=sys.stderr)
     result = session.run(args.targets, trials=args.trials, seed=args.seed, alpha=args.alpha,
                          progress=progress, command=command, executor=executor)
     if progress:

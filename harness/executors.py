@@ -286,7 +286,12 @@ class _Distributed:
             for kind, task, payload in self._poll(wait):
                 st = states.get(task.case_id) if task is not None else None
                 if kind == "error":
-                    raise payload
+                    exc, tb = payload if isinstance(payload, tuple) else (payload, "")
+                    if isinstance(exc, HarnessError) or not tb:
+                        raise exc
+                    where = f"on chunks [{task.first}, {task.first + task.n}) of {task.case_id!r}" if task else \
+                        "starting"
+                    raise RuntimeError(f"a worker failed {where}:\n{tb}") from exc
                 if st is None or st.done:
                     continue            # a duplicate, or a case already ended
                 if kind == "crashed":
@@ -366,7 +371,10 @@ class LocalPool(_Distributed):
     def __exit__(self, *exc):
         for w in self.workers:
             try:
-                w.conn.send(None)
+                if exc[0] is None and w.task is None:
+                    w.conn.send(None)
+                else:
+                    w.proc.kill()       # busy in a kernel, or the run is being abandoned
             except (OSError, ValueError):
                 pass
         deadline = time.monotonic() + 5
@@ -430,7 +438,7 @@ class LocalPool(_Distributed):
                     continue
                 if kind in ("ok", "error"):
                     task, w.task = w.task, None
-                    events.append((kind, task, payload))
+                    events.append((kind, task, payload if kind == "ok" else (payload, tb)))
                     continue
             # the process ended (killed, crashed): its task goes back to the queue
             w.proc.join(1.0)

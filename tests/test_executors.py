@@ -240,3 +240,32 @@ def test_a_dask_cluster_gives_the_in_process_numbers(case_file, in_process, smal
         r = session.run([case_file], seed=7, executor=executors.DaskPool(cluster.scheduler_address))
     assert numbers(r) == numbers(in_process)
     assert r["harness"]["opencl"]["executor"].startswith("Dask scheduler")
+
+
+TRANSPORT = """
+[[case]]
+id = "ex-furnace-path"
+estimator = "transport"
+scene = "furnace"
+method = "path"
+spp = 64
+
+[[case]]
+id = "ex-furnace-light"
+estimator = "transport"
+scene = "furnace"
+method = "light"
+spp = 64
+agrees_with = "ex-furnace-path"
+"""
+
+
+def test_transport_cases_run_whole_in_workers_with_the_same_numbers(tmp_path, device):
+    f = tmp_path / "t.toml"
+    f.write_text(TRANSPORT)
+    a = session.run([str(f)], seed=5, device=device)
+    b = session.run([str(f)], seed=5, device=device, executor=LocalPool(2))
+    drop = TIMES | {"paths_per_second", "images"}
+    strip = lambda r: [{k: v for k, v in c.items() if k not in drop} for c in r["cases"]]  # noqa: E731
+    assert strip(a) == strip(b)
+    assert [c["images"] for c in a["cases"]] == [c["images"] for c in b["cases"]]
