@@ -269,3 +269,20 @@ def test_transport_cases_run_whole_in_workers_with_the_same_numbers(tmp_path, de
     strip = lambda r: [{k: v for k, v in c.items() if k not in drop} for c in r["cases"]]  # noqa: E731
     assert strip(a) == strip(b)
     assert [c["images"] for c in a["cases"]] == [c["images"] for c in b["cases"]]
+
+
+@pytest.mark.slow
+def test_a_dask_case_that_hangs_times_out_and_its_worker_is_restarted(tmp_path, monkeypatch):
+    """On Dask the hung worker is restarted by its nanny (the test hook sleeps forever, in the
+    worker process, as a kernel that never returns would)."""
+    distributed = pytest.importorskip("distributed")
+    monkeypatch.setenv(executors.SLEEP_ENV, "ex-hangs=-1")
+    f = tmp_path / "d.toml"
+    f.write_text("".join(f'[[case]]\nid = "{i}"\nestimator = "uniform"\nintegrand = "{g}"\ntrials = 262144\n\n'
+                         for i, g in (("ex-before", "x"), ("ex-hangs", "x*x"), ("ex-after", "x*x*x"))))
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=None) as cluster:
+        r = session.run([str(f)], executor=executors.DaskPool(cluster.scheduler_address, 5))
+    verdicts = {c["id"]: (c["verdict"], c["reasons"]) for c in r["cases"]}
+    assert verdicts["ex-before"] == ("pass", []) and verdicts["ex-after"] == ("pass", [])
+    assert verdicts["ex-hangs"][1][0].startswith("timed out after 5 s (0 of 1 batches done")
