@@ -24,7 +24,7 @@ import time
 import traceback
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 from .errors import EXIT_BAD_INPUT, HarnessError
 from .verdicts import Check
@@ -506,7 +506,8 @@ class DaskPool(_Distributed):
             time.sleep(timeout)
             return []
         try:
-            done, _ = self.distributed.wait(list(self.futures), timeout=max(timeout, 0.01), return_when="FIRST_COMPLETED")
+            done, _ = self.distributed.wait(list(self.futures), timeout=max(timeout, 0.01),
+                                            return_when="FIRST_COMPLETED")
         except TimeoutError:
             return []
         events = []
@@ -552,6 +553,3 @@ def make(workers: int | None = None, scheduler: str | None = None, case_timeout:
     if case_timeout is not None:
         return LocalPool(1, case_timeout)
     return InProcess()
-
-
-Progress = Callable[[str], None]
