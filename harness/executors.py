@@ -166,6 +166,11 @@ class LostCase:
     checks: tuple[Check, ...] = field(default=())
 
     @property
+    def run(self) -> "LostCase":
+        """Like a verdict's run, for readers of `v.run.case`."""
+        return self
+
+    @property
     def verdict(self) -> str:
         return "fail"
 
