@@ -207,7 +207,8 @@ def test_a_hung_kernel_times_out_its_case_and_the_run_goes_on(tmp_path, capsys):
     f.write_text(HUNG)
     out = tmp_path / "r.json"
     t0 = time.perf_counter()
-    code = main(["run", str(f), "--case-timeout", "4", "--json", str(out), "--html", str(tmp_path / "r.html")])
+    code = main(["run", str(f), "--case-timeout", "4", "--json", str(out), "--html", str(tmp_path / "r.html"),
+                 "--junit", str(tmp_path / "r.xml")])
     took = time.perf_counter() - t0
     assert code == 1
     r = json.loads(out.read_text())
@@ -217,6 +218,7 @@ def test_a_hung_kernel_times_out_its_case_and_the_run_goes_on(tmp_path, capsys):
     assert fine["verdict"] == "pass" and fine["trials"] == 262144
     assert r["harness"]["opencl"]["executor"] == "1 local worker process"
     assert "timed out after 4 s" in (tmp_path / "r.html").read_text()
+    assert "timed out after 4 s" in (tmp_path / "r.xml").read_text()
     assert took < 40
 
 
