@@ -77,6 +77,9 @@ def parser() -> argparse.ArgumentParser:
                    help=f"family-wise false-alarm rate of the run (default {DEFAULT_ALPHA})")
     r.add_argument("--json", type=Path, metavar="FILE", help="write the JSON result here")
     r.add_argument("--html", type=Path, metavar="FILE", help="write the HTML report here")
+    r.add_argument("--sequential", action="store_true",
+                   help="run each integral and walk case in growing batches and stop when its always-valid "
+                        "bias test decides (within 4x the fixed-n trials)")
     rp = sub.add_parser("report", help="render the HTML report of a saved JSON result")
     rp.add_argument("result", type=Path, metavar="RESULT.json", help="a result written by run --json")
     rp.add_argument("-o", "--output", type=Path, metavar="FILE", help="the HTML file (default: RESULT.html)")
@@ -169,7 +172,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
             print(f"\r\033[K{msg}", end="", file=sys.stderr, flush=True)
     command = ["python", "-m", "harness", *(argv if argv is not None else sys.argv[1:])]
     result = session.run(args.targets, trials=args.trials, seed=args.seed, alpha=args.alpha,
-                         progress=progress, command=command)
+                         progress=progress, command=command, sequential=args.sequential)
     if progress:
         print("\r\033[K", end="", file=sys.stderr)
     if args.json:

@@ -72,6 +72,7 @@ def case_json(v: CaseVerdict, alpha: float, m: int) -> dict[str, Any]:
         "detectable_bias": _num(detectable_bias(v, alpha, m)),
         "detectable_relative_bias": _num(detectable_bias(v, alpha, m) / abs(t.mean)) if t.mean else None,
         "seconds": r.seconds,
+        "sequential": v.sequential.json() if v.sequential is not None else {"on": False},
         "trials_per_second": _num(r.trials_per_second),
         "kernel_path": r.spec.path,
         "lanes": r.spec.lanes,
@@ -106,17 +107,21 @@ def _efficiency(variance: float | None, trials_per_second: float) -> float | Non
 
 
 def run_json(verdicts: list, *, seed: int, alpha: float, device: dict[str, str],
-             command: list[str], targets: list[str], seconds: float) -> dict[str, Any]:
+             command: list[str], targets: list[str], seconds: float, sequential: bool = False) -> dict[str, Any]:
     from .transport.results import case_json as transport_json
     from .transport.verdicts import TransportVerdict
     m = family_size(verdicts)
     cases = [transport_json(v, alpha, m) if isinstance(v, TransportVerdict) else case_json(v, alpha, m)
              for v in verdicts]
+    for c in cases:
+        c.setdefault("sequential", {"on": False, "reason": "fixed-n: renders are not run sequentially"}
+                     if sequential else {"on": False})
     return {
         "schema": SCHEMA,
         "harness": {"version": __version__, "seed": seed, "alpha": alpha, "family_size": m,
                     "device": device.get("device"), "pocl": device.get("pocl"), "opencl": device,
-                    "command": command, "targets": targets, "seconds": seconds},
+                    "command": command, "targets": targets, "seconds": seconds,
+                    "sequential": sequential},
         "summary": {"cases": len(cases), "passed": sum(c["verdict"] == "pass" for c in cases),
                     "failed": sum(c["verdict"] == "fail" for c in cases)},
         "cases": cases,

@@ -8,7 +8,7 @@ from __future__ import annotations
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 from .cases import Case, resolve
@@ -82,16 +82,25 @@ def with_truths(cases: list[Case]) -> list[Prepared]:
     return out
 
 
-def examine_case(device: Device, p: Prepared, seed: int, trials: int | None, case_alpha: float, progress=None):
+def examine_case(device: Device, p: Prepared, seed: int, trials: int | None, case_alpha: float, progress=None,
+                 sequential: bool = False):
     """Run and examine one prepared case of any family. An integral or walk runs `trials`, its
     own, or enough for auto_trials at case_alpha (its share of the run's α); a render runs
-    its case's spp."""
+    its case's spp. With `sequential`, an integral or walk runs in growing batches until its
+    always-valid bias test decides, within BUDGET_FACTOR × that count (harness/sequential.py)."""
     if is_transport(p.case):
         from .transport.run import run_transport_case
         from .transport.verdicts import examine_transport
         return examine_transport(run_transport_case(device, p.case, seed, progress=progress, truth=p.truth))
-    n = trials or p.case.trials or auto_trials(p.truth, case_alpha)
-    return examine(run_case(device, p.case, p.truth, round_trials(n), seed, progress=progress))
+    n = round_trials(trials or p.case.trials or auto_trials(p.truth, case_alpha))
+    if sequential:
+        from . import sequential as seq
+        why = seq.why_not(p.truth)
+        if why is None:
+            r, s = seq.run_sequential(device, p.case, p.truth, seed, n, case_alpha, progress=progress)
+            return seq.apply(examine(r), s)
+        return replace(examine(run_case(device, p.case, p.truth, n, seed, progress=progress)), sequential=seq.off(why))
+    return examine(run_case(device, p.case, p.truth, n, seed, progress=progress))
 
 
 def build_all(device: Device, cases: list) -> None:
@@ -116,7 +125,7 @@ def prepare(targets: list[str]) -> list[Prepared]:
 
 def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SEED, alpha: float = DEFAULT_ALPHA,
         device: Device | None = None, progress: Callable[[str], None] | None = None,
-        command: list[str] | None = None) -> dict[str, Any]:
+        command: list[str] | None = None, sequential: bool = False) -> dict[str, Any]:
     t0 = time.perf_counter()
     cases = load(targets)
     device = device or Device()
@@ -129,8 +138,9 @@ def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SE
     for i, p in enumerate(prepared):
         label = f"[{i + 1}/{len(prepared)}] {p.case.id}"
         cb = (lambda f, label=label: progress(f"{label} {100 * f:3.0f}%")) if progress else None
-        verdicts.append(examine_case(device, p, seed, trials, alpha / max(1, 2 * len(prepared)), cb))
+        verdicts.append(examine_case(device, p, seed, trials, alpha / max(1, 2 * len(prepared)), cb,
+                                     sequential=sequential))
     verdicts = decide_all(verdicts, alpha)
     return results.run_json(verdicts, seed=seed, alpha=alpha, device=device.info,
                             command=command or ["python", "-m", "harness", *sys.argv[1:]],
-                            targets=targets, seconds=time.perf_counter() - t0)
+                            targets=targets, seconds=time.perf_counter() - t0, sequential=sequential)

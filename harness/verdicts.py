@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -58,6 +59,7 @@ class CaseVerdict(VerdictMixin):
     tail: TailDiagnostic
     checks: tuple[Check, ...] = field(default_factory=tuple)
     walk: dict | None = None
+    sequential: Any = None          # sequential.SequentialResult under run --sequential
 
 
 def _infinite(v: float | None) -> bool:
@@ -174,6 +176,8 @@ def decide(verdicts: list[CaseVerdict], alpha: float) -> list[CaseVerdict]:
 
 def detectable_bias(v: CaseVerdict, alpha: float, family_size: int) -> float:
     """The bias the run could have caught: Holm's first step is Bonferroni's α/m."""
+    if v.sequential is not None and v.sequential.on:
+        return v.sequential.detectable_bias(alpha / max(1, family_size), v.bias)
     return v.bias.detectable_bias(alpha / max(1, family_size))
 
 
