@@ -97,12 +97,18 @@ def detectable(n, sigma2, rho, alpha, power: float = POWER):
 def trials_needed(sigma2: float, target: float, rho: float, alpha: float, power: float = POWER) -> float:
     """Smallest n (real) with detectable(n) ≤ target (bisection in log n; detectable falls in n
     once n·σ² is past ρ, which is where the search ends up)."""
+    c, zp = 2 * math.log(1 / alpha), norm_ppf(power)
+
+    def det(n: float) -> float:     # detectable(), in scalar maths (this runs at every look)
+        v = n * sigma2 + rho
+        return math.sqrt(v * (math.log(v / rho) + c)) / n + zp * math.sqrt(sigma2 / n)
+
     lo, hi = 0.0, 80.0
-    if detectable(math.exp(hi), sigma2, rho, alpha, power) > target:
+    if det(math.exp(hi)) > target:
         return math.inf
-    for _ in range(80):
+    for _ in range(60):
         mid = (lo + hi) / 2
-        if detectable(math.exp(mid), sigma2, rho, alpha, power) <= target:
+        if det(math.exp(mid)) <= target:
             hi = mid
         else:
             lo = mid
