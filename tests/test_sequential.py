@@ -181,7 +181,6 @@ def cli(*args):
                           env=dict(os.environ))
 
 
-@pytest.mark.slow
 def test_integrals_sequential_passes_and_reports(tmp_path):
     r = cli("run", "integrals", "--sequential", "--json", str(tmp_path / "r.json"), "--html", str(tmp_path / "r.html"))
     assert r.returncode == 0, r.stdout + r.stderr
@@ -205,7 +204,6 @@ def test_integrals_sequential_passes_and_reports(tmp_path):
     assert used < 0.7 * fixed
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("suite", ["integrals-broken", "walks-broken"])
 def test_broken_twins_still_caught(tmp_path, suite):
     r = cli("run", suite, "--sequential", "--json", str(tmp_path / "b.json"))
