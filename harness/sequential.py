@@ -40,7 +40,9 @@ Stopping rules, per case at its share α_c of the run's α (the Bonferroni share
   - PASS ("resolved"): the test now has the power the fixed-n run promises: its detectable bias
     (the half-width of the confidence sequence plus z_POWER standard errors: a bias that large
     is caught with probability POWER) is at most TARGET_RELATIVE_BIAS·|mean|;
-  - "budget": BUDGET_FACTOR × the fixed-n trial count is spent; the p-value is still valid.
+  - "budget": BUDGET_FACTOR × the fixed-n trial count is spent (but never more than
+    run.MAX_AUTO_TRIALS, the most any case gets, unless the fixed-n count is already above it);
+    the p-value is still valid.
 Each case contributes its always-valid p-value to the run's Holm procedure as before.
 
 The other checks (variance, tail, walk cap, agreement) run on all trials used, as fixed-n tests
@@ -279,12 +281,13 @@ def run_sequential(device, case, truth, seed: int, fixed_trials: int, alpha: flo
     `fixed_trials` is what the fixed-n run would use; `alpha` the case's share of the run's α."""
     from .kernels import CHUNK
     from .moments import Moments, N as W_N, S1, BAD
-    from .run import TARGET_RELATIVE_BIAS, ChunkRecords, case_run, chunk_records, round_trials
+    from .run import MAX_AUTO_TRIALS, TARGET_RELATIVE_BIAS, ChunkRecords, case_run, chunk_records, round_trials
     from .statistics import BATCHES, STABLE_ALPHA_MIN, bias_test
     from .verdicts import RESOLUTION
 
     min_chunks = BATCHES
-    budget = round_trials(int(budget_factor * fixed_trials))
+    # a case the fixed-n run already gives the most trials any case gets is not run beyond them
+    budget = round_trials(int(min(budget_factor * fixed_trials, max(fixed_trials, MAX_AUTO_TRIALS))))
     target = TARGET_RELATIVE_BIAS * abs(truth.mean)
     res = max(RESOLUTION[case.precision] * abs(truth.mean), 2 * truth.mean_error)
     expected = truth.estimator_mean if truth.estimator_mean is not None else truth.mean
