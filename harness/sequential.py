@@ -300,7 +300,7 @@ def run_sequential(device, case, truth, seed: int, fixed_trials: int, alpha: flo
     finite = truth.variance is not None and math.isfinite(truth.variance)
 
     def chunks_of(trials: float) -> int:
-        return min(budget // CHUNK, max(min_chunks, math.ceil(trials / CHUNK)))
+        return min(budget // CHUNK, max(min_chunks, math.ceil(min(trials, budget) / CHUNK)))
 
     parts: list[ChunkRecords] = []
     looks: list[int] = []
