@@ -46,12 +46,12 @@ Stopping rules, per case at its share α_c of the run's α (the Bonferroni share
 Each case contributes its always-valid p-value to the run's Holm procedure as before.
 
 The other checks (variance, tail, walk cap, agreement) run on all trials used, as fixed-n tests
-at the final n. They are not sequential tests. Their validity: the stopping time depends on the
-data only through S_n (which is independent of the sample variance for Gaussian trials) and
-through max(σ²_theory, s²_n), which stops a run later only when its variance came out above the
-theory's, so that extra trials dilute a high estimate: conditional on stopping, the variance
-check is at most as liable to a false alarm as at a fixed n. The level is measured over seeds
-(README, *Results we measured*).
+at the final n. They are not sequential tests. Their validity: the PASS rule depends on n and
+max(σ²_theory, s²_n) alone, not on S_n, so under H0 (outside the ≤ α_c event of a false bias
+rejection) the stopping n is fixed in advance by the theory whenever s²_n ≤ σ²_theory at every
+look. Where the variance came out above the theory's, the run stops later, and the extra trials
+dilute the high estimate. Either way the variance check is at most as liable to a false alarm
+as at a fixed n. The level is measured over seeds (README, *Results we measured*).
 
 Not sequential (they run fixed-n, and the JSON says why): renders (their block tests are
 fixed-n), cases whose mean is 0 (no relative target) and zero-variance cases.
