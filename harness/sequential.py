@@ -54,7 +54,9 @@ dilute the high estimate. Either way the variance check is at most as liable to 
 as at a fixed n. The level is measured over seeds (README, *Results we measured*).
 
 Not sequential (they run fixed-n, and the JSON says why): renders (their block tests are
-fixed-n), cases whose mean is 0 (no relative target) and zero-variance cases.
+fixed-n), cases that set their own `trials` (stab-float-2^32-trials checks float accumulation
+over 2^32 trials: stopping it early would defeat it), cases whose mean is 0 (no relative
+target) and zero-variance cases.
 """
 from __future__ import annotations
 
@@ -264,8 +266,10 @@ def off(reason: str) -> SequentialResult:
     return SequentialResult(False, reason)
 
 
-def why_not(truth) -> str | None:
+def why_not(case, truth) -> str | None:
     """Why a case runs fixed-n even under --sequential, or None."""
+    if case.trials:
+        return "fixed-n: the case sets its own trials (what it checks may need them all)"
     if not math.isfinite(truth.mean) or truth.mean == 0:
         return "fixed-n: the mean is 0, so there is no relative bias target to stop at"
     if truth.variance == 0:

@@ -95,7 +95,7 @@ def examine_case(device: Device, p: Prepared, seed: int, trials: int | None, cas
     n = round_trials(trials or p.case.trials or auto_trials(p.truth, case_alpha))
     if sequential:
         from . import sequential as seq
-        why = seq.why_not(p.truth)
+        why = seq.why_not(p.case, p.truth)
         if why is None:
             r, s = seq.run_sequential(device, p.case, p.truth, seed, n, case_alpha, progress=progress)
             return seq.apply(examine(r), s)
