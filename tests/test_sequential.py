@@ -154,6 +154,16 @@ def test_larger_empirical_variance_only_widens():
     assert seq.variance_used == 16.0
 
 
+def test_what_stays_fixed_n():
+    from types import SimpleNamespace as NS
+    from harness.sequential import why_not
+    assert why_not(NS(trials=0), NS(mean=0.5, variance=1.0)) is None
+    assert why_not(NS(trials=0), NS(mean=0.5, variance=math.inf)) is None        # alpha-spending
+    assert "own trials" in why_not(NS(trials=1 << 32), NS(mean=0.5, variance=1.0))
+    assert "mean is 0" in why_not(NS(trials=0), NS(mean=0.0, variance=1.0))
+    assert "zero variance" in why_not(NS(trials=0), NS(mean=1.0, variance=0.0))
+
+
 def test_spending_level():
     """Alpha-spending over 5 pre-set looks (infinite or unknown variance): a fixed-n z-test at
     each at α/5 keeps the family at α; at α each it would not."""
@@ -181,8 +191,9 @@ def cli(*args):
                           env=dict(os.environ))
 
 
-def test_integrals_sequential_passes_and_reports(tmp_path):
-    r = cli("run", "integrals", "--sequential", "--json", str(tmp_path / "r.json"), "--html", str(tmp_path / "r.html"))
+@pytest.mark.parametrize("suite", ["integrals", "walks"])
+def test_suite_sequential_passes_and_reports(tmp_path, suite):
+    r = cli("run", suite, "--sequential", "--json", str(tmp_path / "r.json"), "--html", str(tmp_path / "r.html"))
     assert r.returncode == 0, r.stdout + r.stderr
     result = json.loads((tmp_path / "r.json").read_text())
     assert result["harness"]["sequential"] is True
@@ -200,7 +211,10 @@ def test_integrals_sequential_passes_and_reports(tmp_path):
         # the same power requirement as the fixed-n run: a 0.5 % bias is detectable
         assert c["detectable_relative_bias"] <= 0.005 + 1e-9, c["id"]
         assert f"sequential, {s['batches']} batches" in html
-        used, fixed = used + c["trials"], fixed + s["fixed_trials"]
+        if s["method"] == "normal-mixture":
+            used, fixed = used + c["trials"], fixed + s["fixed_trials"]
+    # the confidence sequence stops well before the fixed-n count (alpha-spending, for the
+    # infinite-variance cases, may not: the fixed-n count of 2^24 need not reach the target)
     assert used < 0.7 * fixed
 
 
