@@ -116,6 +116,11 @@ def run_json(verdicts: list, *, seed: int, alpha: float, device: dict[str, str],
     for c in cases:
         c.setdefault("sequential", {"on": False, "reason": "fixed-n: renders are not run sequentially"}
                      if sequential else {"on": False})
+    labels = {_target_label(t): t for t in targets}
+    for v, c in zip(verdicts, cases):
+        # which target (suite name or case file) the case came from: CI reports group by it
+        label = v.run.case.where.rsplit(": case ", 1)[0]
+        c.setdefault("target", labels.get(label, label))
     return {
         "schema": SCHEMA,
         "harness": {"version": __version__, "seed": seed, "alpha": alpha, "family_size": m,
@@ -126,6 +131,13 @@ def run_json(verdicts: list, *, seed: int, alpha: float, device: dict[str, str],
                     "failed": sum(c["verdict"] == "fail" for c in cases)},
         "cases": cases,
     }
+
+
+def _target_label(target: str) -> str:
+    """The file label cases.load gives the cases of a target (their `where` prefix)."""
+    from .cases import builtin_suites
+    suites = builtin_suites()
+    return suites[target].name if target in suites else str(Path(target))
 
 
 def dumps(result: dict[str, Any]) -> str:
