@@ -134,6 +134,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--junit", type=Path, metavar="FILE",
                    help="write JUnit XML here (one testcase per case; with $GITHUB_STEP_SUMMARY set, "
                         "a Markdown summary is appended there too)")
+    r.add_argument("--sequential", action="store_true",
+                   help="run each integral and walk case in growing batches and stop when its always-valid "
+                        "bias test decides (within 4x the fixed-n trials)")
     cs = sub.add_parser("check-samples", help="test values made anywhere (.npy or one number per line) "
                         "against a mean (and variance): exit 0 pass, 1 fail, 2 bad input",
                         formatter_class=argparse.RawDescriptionHelpFormatter, description=SAMPLES_HELP)
@@ -244,7 +247,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         print(f"mc-harness: --case-timeout {args.case_timeout:g} without --workers: the cases run in 1 worker "
               "process, so that one whose kernel hangs can be ended", file=sys.stderr)
     result = session.run(args.targets, trials=args.trials, seed=args.seed, alpha=args.alpha,
-                         progress=progress, command=command, executor=executor)
+                         progress=progress, command=command, executor=executor, sequential=args.sequential)
     if progress:
         print("\r\033[K", end="", file=sys.stderr)
     _write_outputs(result, args)

@@ -207,8 +207,12 @@ def lost(case, reason: str, check: str = "timeout") -> LostCase:
 # ---------------------------------------------------------------- executors
 
 class InProcess:
-    """Today's behaviour: every case in this process, one after the other."""
+    """Today's behaviour: every case in this process, one after the other; `sequential` runs
+    each integral and walk case in growing batches until its decision is clear (sequential.py)."""
     name = "in-process"
+
+    def __init__(self, sequential: bool = False):
+        self.sequential = sequential
 
     def __enter__(self):
         return self
@@ -222,7 +226,7 @@ class InProcess:
         for i, p in enumerate(prepared):
             label = f"[{i + 1}/{len(prepared)}] {p.case.id}"
             cb = (lambda f, label=label: progress(f"{label} {100 * f:3.0f}%")) if progress else None
-            out.append(examine_case(device, p, seed, trials, case_alpha, cb))
+            out.append(examine_case(device, p, seed, trials, case_alpha, cb, sequential=self.sequential))
         return out
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 from .cases import Case, resolve
-from .errors import CaseError
+from .errors import CaseError, HarnessError
 from .kernels import CACHE_DIR, Device
 from .run import DEFAULT_SEED, auto_trials, round_trials, run_case
 from .truth import Truth, check_theory, derive_cached
@@ -82,16 +82,25 @@ def with_truths(cases: list[Case]) -> list[Prepared]:
     return out
 
 
-def examine_case(device: Device, p: Prepared, seed: int, trials: int | None, case_alpha: float, progress=None):
+def examine_case(device: Device, p: Prepared, seed: int, trials: int | None, case_alpha: float, progress=None,
+                 sequential: bool = False):
     """Run and examine one prepared case of any family. An integral or walk runs `trials`, its
     own, or enough for auto_trials at case_alpha (its share of the run's α); a render runs
-    its case's spp."""
+    its case's spp. With `sequential`, an integral or walk runs in growing batches until its
+    always-valid bias test decides, within BUDGET_FACTOR × that count (harness/sequential.py)."""
     if is_transport(p.case):
         from .transport.run import run_transport_case
         from .transport.verdicts import examine_transport
         return examine_transport(run_transport_case(device, p.case, seed, progress=progress, truth=p.truth))
-    n = trials or p.case.trials or auto_trials(p.truth, case_alpha)
-    return examine(run_case(device, p.case, p.truth, round_trials(n), seed, progress=progress))
+    n = round_trials(trials or p.case.trials or auto_trials(p.truth, case_alpha))
+    if sequential:
+        from . import sequential as seq
+        why = seq.why_not(p.case, p.truth)
+        if why is None:
+            r, s = seq.run_sequential(device, p.case, p.truth, seed, n, case_alpha, progress=progress)
+            return seq.apply(examine(r), s)
+        return replace(examine(run_case(device, p.case, p.truth, n, seed, progress=progress)), sequential=seq.off(why))
+    return examine(run_case(device, p.case, p.truth, n, seed, progress=progress))
 
 
 def build_all(device: Device, cases: list) -> None:
@@ -116,10 +125,17 @@ def prepare(targets: list[str]) -> list[Prepared]:
 
 def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SEED, alpha: float = DEFAULT_ALPHA,
         device: Device | None = None, progress: Callable[[str], None] | None = None,
-        command: list[str] | None = None, executor=None) -> dict[str, Any]:
+        command: list[str] | None = None, executor=None,
+        sequential: bool = False) -> dict[str, Any]:
     """`executor` (harness.executors: InProcess, LocalPool, DaskPool) says where the cases run;
-    by default in this process, one after the other. Any executor gives the same numbers."""
+    by default in this process, one after the other. Any executor gives the same numbers.
+    `sequential` (in-process only) stops each integral and walk case once its decision is clear."""
     from .executors import InProcess, LostCase
+    if executor is None or isinstance(executor, InProcess):
+        executor = InProcess(sequential)
+    elif sequential:
+        raise HarnessError("--sequential runs in this process: its batches depend on what the earlier ones "
+                           "showed; drop --workers / --scheduler / --case-timeout, or --sequential")
     t0 = time.perf_counter()
     cases = load(targets)
     device = device or Device()
@@ -129,7 +145,6 @@ def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SE
         builds = ex.submit(build_all, device, cases)
         prepared = with_truths(cases)
         builds.result()
-    executor = executor or InProcess()
     with executor:
         verdicts = executor.verdicts(device, prepared, targets, seed, trials, alpha / max(1, 2 * len(prepared)),
                                      progress)
@@ -146,4 +161,4 @@ def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SE
         info["executor"] = getattr(executor, "name", type(executor).__name__)
     return results.run_json(verdicts, seed=seed, alpha=alpha, device=info,
                             command=command or ["python", "-m", "harness", *sys.argv[1:]],
-                            targets=targets, seconds=time.perf_counter() - t0)
+                            targets=targets, seconds=time.perf_counter() - t0, sequential=sequential)
