@@ -9,64 +9,25 @@ from pathlib import Path
 from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, HarnessError
 
 
-def _positive_int(s: str) -> int:
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {v}")
-    return v
+def _checked(convert, expected: str, ok, rule: str):
+    """An argparse type: convert the text, then ok(value), else one line saying what it must be."""
+    def parse(s: str):
+        try:
+            v = convert(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {s!r}") from None
+        if not ok(v):
+            raise argparse.ArgumentTypeError(f"must be {rule}, got {v}")
+        return v
+    return parse
 
 
-def _seed(s: str) -> int:
-    try:
-        v = int(s, 0)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer seed, got {s!r}") from None
-    if not 0 <= v < 2 ** 64:
-        raise argparse.ArgumentTypeError(f"must be in [0, 2^64), got {v}")
-    return v
-
-
-def _alpha(s: str) -> float:
-    try:
-        v = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
-    if not 0 < v < 1:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1), got {v}")
-    return v
-
-
-def _seconds(s: str) -> float:
-    try:
-        v = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {s!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {s}")
-    return v
-
-
-def _number(s: str) -> float:
-    try:
-        v = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite, got {v}")
-    return v
-
-
-def _variance(s: str) -> float:
-    try:
-        v = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
-    if not v >= 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0 (or inf), got {v}")
-    return v
+_positive_int = _checked(int, "a whole number", lambda v: v > 0, "positive")
+_seed = _checked(lambda s: int(s, 0), "an integer seed", lambda v: 0 <= v < 2 ** 64, "in [0, 2^64)")
+_alpha = _checked(float, "a number", lambda v: 0 < v < 1, "in (0, 1)")
+_seconds = _checked(float, "a number of seconds", lambda v: v > 0, "positive")
+_number = _checked(float, "a number", math.isfinite, "finite")
+_variance = _checked(float, "a number", lambda v: v >= 0, ">= 0 (or inf)")
 
 
 SAMPLES_HELP = """\
