@@ -25,9 +25,16 @@ def summary_text(result: dict[str, Any]) -> str:
                      f"(truth {_g(c['expected_mean'])}), var {_g(c['variance'], 4)} (theory {_g(c['expected_variance'], 4)}), "
                      f"detects {_pct(det)} bias"
                      + (f", {_g(c['trials_per_second'] / 1e6, 3)} M trials/s" if c.get('trials_per_second') is not None
-                        else f", {c['trials']} values"))
+                        else f", {c['trials']} values")
+                     + (f"; sequential: {sq['trials']} trials (fixed-n {sq['fixed_trials']}), {sq['stop_text']}"
+                        if (sq := c.get("sequential") or {}).get("on") else ""))
         for r in c["reasons"]:
             lines.append(f"          {r}")
+    seq = [c["sequential"] for c in result["cases"] if (c.get("sequential") or {}).get("on")]
+    if seq:
+        used, fixed = sum(q["trials"] for q in seq), sum(q["fixed_trials"] for q in seq)
+        lines.append(f"sequential: {len(seq)} cases used {used} trials where fixed-n runs take {fixed} "
+                     f"({100 * (used / fixed - 1):+.0f} %)")
     lines.append(f"{s['passed']} passed, {s['failed']} failed of {s['cases']} cases in {h['seconds']:.1f} s")
     return "\n".join(lines)
 

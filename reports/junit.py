@@ -70,6 +70,9 @@ def case_properties(c: dict[str, Any]) -> list[tuple[str, Any]]:
                   ("tail_index", c.get("tail_index")), ("non_finite", c.get("non_finite"))]
         if c.get("estimator_mean") is not None:
             props.append(("solution", c.get("expected_mean")))
+        if (sq := c.get("sequential") or {}).get("on"):
+            props += [("sequential.trials", sq.get("trials")), ("sequential.fixed_trials", sq.get("fixed_trials")),
+                      ("sequential.looks", sq.get("batches")), ("sequential.stop", sq.get("stop"))]
     for k in c.get("checks", []):
         props.append((f"check.{k['name']}.outcome", k.get("outcome")))
         if k.get("p_value") is not None:
