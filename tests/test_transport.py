@@ -93,8 +93,9 @@ def test_specialised_kernel_compiles_only_the_scene_features():
     assert d["HAS_SPHERE"] == "1" and d["HAS_SPHERE_LIGHT"] == "1" and d["HAS_DIFFUSE"] == "1"
     assert d["HAS_RECTANGLE"] == d["HAS_TRIANGLE"] == d["HAS_DIELECTRIC"] == d["HAS_POINT_LIGHT"] == "0"
     g = dict(kernel_spec(s, TransportSpec(generic=True)).defines)
-    assert all(v == "1" for k, v in g.items() if k.startswith("HAS_") and k != "HAS_SPECTRAL")
-    assert g["SCENE_IN_BUFFER"] == "1" and g["HAS_SPECTRAL"] == "0"     # the colour model is the scene's
+    colour = ("HAS_SPECTRAL", "HAS_DISPERSION")     # the colour model is the scene's, generic or not
+    assert all(v == "1" for k, v in g.items() if k.startswith("HAS_") and k not in colour)
+    assert g["SCENE_IN_BUFFER"] == "1" and g["HAS_SPECTRAL"] == g["HAS_DISPERSION"] == "0"
 
 
 @pytest.mark.parametrize("name", ["mirror", "glass", "point-in-sphere"])
