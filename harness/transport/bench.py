@@ -38,13 +38,16 @@ def _best(runs: list[dict]) -> dict:
 
 
 def specialisation(device, quick: bool) -> list[dict]:
-    """Per built-in scene and method, the specialised kernel's speed over the generic one's."""
+    """Per built-in scene and method (quick: its first method), the specialised kernel's speed over
+    the generic one's."""
     rows = []
     for name in builtin_scenes():
         scene = resolve_scene(name)
         pixels = scene.camera.width * scene.camera.height
         spp = max(2, (1 << (18 if quick else 21)) // pixels)
-        for method in scene.methods():
+        # a quick run (the test's smoke run) times every scene by its first method only: each
+        # pair costs two builds, and all of them cost 4 minutes on two cores
+        for method in scene.methods()[:1] if quick else scene.methods():
             runs: dict[bool, list[dict]] = {False: [], True: []}
             depth = 5 if method == "bdpt" else -1
             for r in range(ROUNDS[quick]):
