@@ -28,6 +28,10 @@ WORKLOADS = {
     "MIS balance, 2 techniques": "mis-balance",
     "roulette, P = 0.5": "roulette-half",
     "roulette walk, constant kernel 0.9": "walk-const-0.9-roulette",
+    "roulette walk, K = 0.9, source x": "walk-const-0.9-roulette-source-x",
+    "collision walk, K = 0.9, source x": "walk-const-0.9-collision-source-x",
+    "roulette walk, separable (source, survival, pdf of x)": "walk-separable-roulette",
+    "collision walk, separable (source, survival, pdf of x)": "walk-separable-collision",
     "next-event walk, separable kernel": "walk-separable-next-event",
 }
 
