@@ -68,9 +68,8 @@ def batch_chunks(case, truth, n_chunks: int) -> int:
 def case_chunks(p, trials: int | None, case_alpha: float) -> int:
     """The chunks an integral or walk case runs, as session.examine_case decides its trials."""
     from .kernels import CHUNK
-    from .run import auto_trials, round_trials
-    n = trials or p.case.trials or auto_trials(p.truth, case_alpha)
-    return round_trials(n) // CHUNK
+    from .run import case_trials
+    return case_trials(p.case, p.truth, trials, case_alpha) // CHUNK
 
 
 # ---------------------------------------------------------------- the worker side

@@ -47,6 +47,12 @@ def auto_trials(truth: Truth, alpha: float) -> int:
     return round_trials(min(MAX_AUTO_TRIALS, max(MIN_AUTO_TRIALS, need)))
 
 
+def case_trials(case: Case, truth: Truth, trials: int | None, case_alpha: float) -> int:
+    """The trials an integral or walk case runs: the run's `trials`, else its own, else enough
+    for auto_trials at its share of the run's α; whole chunks. One rule for every executor."""
+    return round_trials(trials or case.trials or auto_trials(truth, case_alpha))
+
+
 @dataclass(frozen=True)
 class CaseRun:
     case: Case

@@ -14,7 +14,7 @@ from typing import Any, Callable
 from .cases import Case, resolve
 from .errors import CaseError, HarnessError
 from .kernels import CACHE_DIR, Device
-from .run import DEFAULT_SEED, auto_trials, round_trials, run_case
+from .run import DEFAULT_SEED, case_trials, run_case
 from .truth import Truth, check_theory, derive_cached
 from .verdicts import Check, add_agreement, decide, examine
 from . import results
@@ -92,7 +92,7 @@ def examine_case(device: Device, p: Prepared, seed: int, trials: int | None, cas
         from .transport.run import run_transport_case
         from .transport.verdicts import examine_transport
         return examine_transport(run_transport_case(device, p.case, seed, progress=progress, truth=p.truth))
-    n = round_trials(trials or p.case.trials or auto_trials(p.truth, case_alpha))
+    n = case_trials(p.case, p.truth, trials, case_alpha)
     if sequential:
         from . import sequential as seq
         why = seq.why_not(p.case, p.truth)
