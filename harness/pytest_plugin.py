@@ -50,6 +50,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .report import _g
+
 DEFAULT_BATCHES = 64
 
 
@@ -101,14 +103,6 @@ def _device():
 def _current_test() -> str:
     t = os.environ.get("PYTEST_CURRENT_TEST", "")
     return t.rsplit(" (", 1)[0] if t else "(outside a test)"
-
-
-def _g(x: Any, d: int = 6) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, str):
-        return x
-    return f"{x:.{d}g}"
 
 
 def _record_and_decide(case: dict[str, Any], alpha: float, what: str) -> dict[str, Any]:
