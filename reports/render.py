@@ -108,13 +108,17 @@ def _wavelength_pairs(transport: list[dict[str, Any]]) -> list[dict[str, Any]]:
     hero case: how much colour noise (variance per sample) and time the sampling costs."""
     hero = {(c["scene"], c["method"]): c for c in transport if c.get("wavelengths") == "hero" and not c.get("defect")
             and c.get("max_depth", -1) == -1}
+    def var(x):
+        return x["variance"] if isinstance(x.get("variance"), float) else None
+
+    def eff(x):
+        return x["efficiency"] if isinstance(x.get("efficiency"), float) else None
+
     rows = []
     for c in transport:
         h = hero.get((c["scene"], c["method"]))
         if h is None or c is h or not c.get("wavelengths") or c.get("defect") or c.get("max_depth", -1) != -1:
             continue
-        var = lambda x: x["variance"] if isinstance(x.get("variance"), float) else None  # noqa: E731
-        eff = lambda x: x["efficiency"] if isinstance(x.get("efficiency"), float) else None  # noqa: E731
         rows.append({"scene": c["scene"], "method": c["method"], "hero": h["id"], "other": c["id"],
                      "wavelengths": c["wavelengths"],
                      "variance_ratio": var(c) / var(h) if var(c) and var(h) else None,

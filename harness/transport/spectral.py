@@ -107,11 +107,16 @@ def at_nodes(knots: np.ndarray, order: int = GAUSS_ORDER) -> np.ndarray:
     return np.stack([_interp(k, lam) for k in flat]).reshape(knots.shape[:-1] + lam.shape)
 
 
+@functools.cache
+def _weighted_matching(order: int) -> np.ndarray:
+    """(nodes, 3): the quadrature weights times the sRGB matching functions at the nodes."""
+    lam, w = _nodes(order)
+    return w[:, None] * np.stack([_interp(rgb_matching()[:, i], lam) for i in range(3)], axis=-1)
+
+
 def rgb_of_nodes(values: np.ndarray, order: int = GAUSS_ORDER) -> np.ndarray:
     """Linear sRGB (..., 3) of a radiance given at the quadrature nodes (..., nodes)."""
-    lam, w = _nodes(order)
-    c = np.stack([_interp(rgb_matching()[:, i], lam) for i in range(3)], axis=-1)
-    return np.asarray(values) @ (w[:, None] * c)
+    return np.asarray(values) @ _weighted_matching(order)
 
 
 def rgb_of(f, order: int = GAUSS_ORDER) -> tuple[np.ndarray, np.ndarray]:
