@@ -6,7 +6,7 @@ One C frame holds what every workload shares:
   * lanes: a chunk's QUEUES = 16 queues are 16 SIMD lanes (arrays of 16 and `#pragma omp
     simd` loops, one 512-bit vector each), as rng.h's LANES = 16;
   * the RNG: Philox over the 16 lanes and NB blocks at once (2·NB independent chains for the
-    out-of-order core; AVX-512 intrinsics where gcc's own code is slow, plain C elsewhere)
+    out-of-order core; AVX-512 or AVX2 intrinsics where gcc's own code is slow, plain C elsewhere)
     into a buffer of 4·NB words per lane that every lane consumes at the same draw, so lane
     q draws stream c·4096 + q word by word: the kernel's stream, whatever NB is;
   * moments: a chunk's values go to a buffer, then one pass computes moments.h's eight words
@@ -47,7 +47,7 @@ _FRAME = r"""
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
-#ifdef __AVX512F__
+#if defined(__AVX512F__) || defined(__AVX2__)
 #include <immintrin.h>
 #endif
 
@@ -107,6 +107,39 @@ static void __attribute__((noinline)) rng_refill(rng_t *r) {
     _mm256_store_si256((__m256i *)(r->w[4 * b + 2] + 8 * h), _mm512_cvtepi64_epi32(c2[j]));
     _mm256_store_si256((__m256i *)(r->w[4 * b + 3] + 8 * h), _mm512_cvtepi64_epi32(c3[j]));
   }
+#elif defined(__AVX2__)
+  /* the same with 4 lanes a vector: 4·NB chains of 256 bits; the low halves are gathered back
+   * into words by a permute, as AVX2 has no 64 -> 32 bit narrowing */
+  __m256i c0[4 * NB], c1[4 * NB], c2[4 * NB], c3[4 * NB];
+  for (int j = 0; j < 4 * NB; ++j) {
+    int b = j / 4, h = j % 4;
+    c0[j] = _mm256_cvtepu32_epi64(_mm_load_si128((const __m128i *)(r->t0 + 4 * h)));
+    c1[j] = _mm256_cvtepu32_epi64(_mm_load_si128((const __m128i *)(r->t1 + 4 * h)));
+    c2[j] = _mm256_set1_epi64x(r->block + (uint32_t)b);
+    c3[j] = _mm256_set1_epi64x(r->ckey);
+  }
+  const __m256i m0 = _mm256_set1_epi64x(0xD2511F53u), m1 = _mm256_set1_epi64x(0xCD9E8D57u);
+  uint32_t k0 = r->k0, k1 = r->k1;
+  for (int i = 0; i < 10; ++i) {
+    const __m256i K0 = _mm256_set1_epi64x(k0), K1 = _mm256_set1_epi64x(k1);
+    for (int j = 0; j < 4 * NB; ++j) {
+      __m256i p0 = _mm256_mul_epu32(c0[j], m0), p1 = _mm256_mul_epu32(c2[j], m1);
+      c0[j] = _mm256_xor_si256(_mm256_xor_si256(_mm256_shuffle_epi32(p1, 0xB1), c1[j]), K0);
+      c2[j] = _mm256_xor_si256(_mm256_xor_si256(_mm256_shuffle_epi32(p0, 0xB1), c3[j]), K1);
+      c1[j] = p1; c3[j] = p0;
+    }
+    k0 += 0x9E3779B9u; k1 += 0xBB67AE85u;
+  }
+  const __m256i low = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
+#define LOW_WORDS(x) _mm256_castsi256_si128(_mm256_permutevar8x32_epi32((x), low))
+  for (int j = 0; j < 4 * NB; ++j) {
+    int b = j / 4, h = j % 4;
+    _mm_store_si128((__m128i *)(r->w[4 * b] + 4 * h), LOW_WORDS(c0[j]));
+    _mm_store_si128((__m128i *)(r->w[4 * b + 1] + 4 * h), LOW_WORDS(c1[j]));
+    _mm_store_si128((__m128i *)(r->w[4 * b + 2] + 4 * h), LOW_WORDS(c2[j]));
+    _mm_store_si128((__m128i *)(r->w[4 * b + 3] + 4 * h), LOW_WORDS(c3[j]));
+  }
+#undef LOW_WORDS
 #else
   for (int b = 0; b < NB; ++b)
     EACH {
@@ -130,12 +163,37 @@ static inline void next_uniform(rng_t *r, float *restrict u) {
   EACH u[l] = (float)(int32_t)((w[l] >> 8) | 1u) * 0x1p-24f;
 }
 
+#if !defined(__AVX512F__) && defined(__AVX2__)
+/* left_pack[m]: the byte indices of mask m's set bits, lowest first (main() fills it) */
+static uint64_t left_pack[256];
+static void left_pack_init(void) {
+  for (unsigned m = 0; m < 256; ++m) {
+    uint64_t t = 0;
+    for (unsigned b = 0, k = 0; b < 8; ++b)
+      if (m >> b & 1) t |= (uint64_t)b << (8 * k++);
+    left_pack[m] = t;
+  }
+}
+#else
+static void left_pack_init(void) {}
+#endif
+
 /* the lanes' values where take[l] is nonzero, appended to out[*n...] in lane order */
 static inline void append_where(float *restrict out, int *n, const float *restrict v, const int32_t *restrict take) {
 #ifdef __AVX512F__
   __mmask16 m = _mm512_test_epi32_mask(_mm512_load_si512(take), _mm512_set1_epi32(-1));
   _mm512_storeu_ps(out + *n, _mm512_maskz_compress_ps(m, _mm512_load_ps(v)));
   *n += __builtin_popcount(m);
+#elif defined(__AVX2__)
+  /* AVX2 has no compress: 8 lanes at a time, permuted by a table of the 256 masks' left-packs */
+  const __m256i zero = _mm256_setzero_si256();
+  for (int h = 0; h < L; h += 8) {
+    __m256i t = _mm256_cmpeq_epi32(_mm256_load_si256((const __m256i *)(take + h)), zero);
+    unsigned m = ~(unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(t)) & 0xFFu;
+    __m256i perm = _mm256_cvtepu8_epi32(_mm_loadl_epi64((const __m128i *)&left_pack[m]));
+    _mm256_storeu_ps(out + *n, _mm256_permutevar8x32_ps(_mm256_load_ps(v + h), perm));
+    *n += __builtin_popcount(m);
+  }
 #else
   for (int l = 0; l < L; ++l) if (take[l]) out[(*n)++] = v[l];
 #endif
@@ -390,6 +448,7 @@ int main(int argc, char **argv) {
   uint32_t ckey = (uint32_t)strtoul(argv[3], 0, 10);
   double shift = atof(argv[4]);
   int reps = atoi(argv[5]);
+  left_pack_init();
   double *rec = calloc(n_chunks * WORDS, sizeof(double));
   if (!rec) return 1;
   time_chunks(n_chunks < 64 ? n_chunks : 64, seed, ckey, shift, rec);   /* threads and pages, untimed */

@@ -70,10 +70,11 @@ def test_c_reference_draws_the_same_stream(device, bench_cases, workload):
         assert got["max_steps"] == run.extra[:, 1].max()
 
 
-@pytest.mark.parametrize("flags", [("-mno-avx512f",), ("-DNO_MVEC",)], ids=["no-avx512", "scalar-libm"])
+@pytest.mark.parametrize("flags", [("-mno-avx512f",), ("-mno-avx512f", "-mno-avx2"), ("-DNO_MVEC",)],
+                         ids=["no-avx512", "plain-c", "scalar-libm"])
 @pytest.mark.parametrize("cid", ["mis-balance", "walk-separable-next-event"])
 def test_c_reference_portable_paths(bench_cases, cid, flags):
-    """The C frame's portable paths (Philox and appends in plain C, scalar libm) draw the same stream."""
+    """The C frame's other paths (Philox and appends in AVX2 or plain C, scalar libm) draw the same stream."""
     from harness import cref
     if cref.compiler() is None:
         pytest.skip("no C compiler on this machine")
