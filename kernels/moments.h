@@ -81,12 +81,15 @@ static inline void acc_add_all(acc_t *a, const REAL *v, uint n, double shift) {
 }
 
 /* MCH_COMPRESS: append_where(buf, n, v, m) appends the lanes of v where m is true to buf[n ..]
- * in lane order (buf has LANES spare words at its end) and returns the new n. One vcompressps
- * where the target has AVX-512 (PoCL compiles for the host CPU), as the C reference does; no
- * portable form is as cheap, so without it walks accumulate as they go. -DMCH_COMPRESS=0 forces
- * that path (tests compare the two). */
+ * in lane order (buf has LANES spare words at its end) and returns the new n, as the C
+ * reference does: one vcompressps with AVX-512 (PoCL compiles for the host CPU); with AVX2 (float,
+ * 16 lanes), two vpermps of 8 lanes by a table of the 256 masks' left-packs. No portable form is
+ * as cheap, so elsewhere walks accumulate as they go. -DMCH_COMPRESS=0 forces that path (tests
+ * compare the two). */
 #if defined(__AVX512F__) && defined(__AVX512DQ__) && LANES == (REAL_IS_DOUBLE ? 8 : 16)
 #define MCH_CAN_COMPRESS 1
+#elif defined(__AVX2__) && !REAL_IS_DOUBLE && LANES == 16
+#define MCH_CAN_COMPRESS 2
 #else
 #define MCH_CAN_COMPRESS 0
 #endif
@@ -94,19 +97,50 @@ static inline void acc_add_all(acc_t *a, const REAL *v, uint n, double shift) {
 #define MCH_COMPRESS MCH_CAN_COMPRESS
 #endif
 #if MCH_COMPRESS && !MCH_CAN_COMPRESS
-#error "MCH_COMPRESS=1 needs AVX-512 (F and DQ) and a full 512-bit lane vector"
+#error "MCH_COMPRESS needs AVX-512 (F and DQ) and a full 512-bit lane vector, or AVX2 and 16 float lanes"
 #endif
-#if MCH_COMPRESS && REAL_IS_DOUBLE
+#if MCH_COMPRESS && MCH_CAN_COMPRESS == 1 && REAL_IS_DOUBLE
 static inline uint append_where(REAL *buf, uint n, REALV v, MASKV m) {
   uchar k = (uchar)__builtin_ia32_cvtq2mask512(m);
   VSTORER(__builtin_ia32_compressdf512_mask(v, (REALV)(0), k), 0, buf + n);
   return n + popcount((uint)k);
 }
-#elif MCH_COMPRESS
+#elif MCH_COMPRESS && MCH_CAN_COMPRESS == 1
 static inline uint append_where(REAL *buf, uint n, REALV v, MASKV m) {
   ushort k = (ushort)__builtin_ia32_cvtd2mask512(m);
   VSTORER(__builtin_ia32_compresssf512_mask(v, (REALV)(0), k), 0, buf + n);
   return n + popcount((uint)k);
+}
+#elif MCH_COMPRESS
+/* mch_left_pack[k]: the lanes of mask k's set bits, lowest first, 3 bits each; built by the
+ * preprocessor from its definition (a lane b goes to the place of the set bits below it) */
+#define MCH_B(k, b) (((k) >> (b)) & 1u)
+#define MCH_POPC8(x) (MCH_B(x, 0) + MCH_B(x, 1) + MCH_B(x, 2) + MCH_B(x, 3) + MCH_B(x, 4) + MCH_B(x, 5) + \
+                      MCH_B(x, 6) + MCH_B(x, 7))
+#define MCH_LP_LANE(k, b) (MCH_B(k, b) * ((uint)(b) << (3u * MCH_POPC8((k) & ((1u << (b)) - 1u)))))
+#define MCH_LP(k) (MCH_LP_LANE(k, 0) | MCH_LP_LANE(k, 1) | MCH_LP_LANE(k, 2) | MCH_LP_LANE(k, 3) | \
+                   MCH_LP_LANE(k, 4) | MCH_LP_LANE(k, 5) | MCH_LP_LANE(k, 6) | MCH_LP_LANE(k, 7))
+#define MCH_LP4(k) MCH_LP(k), MCH_LP((k) + 1u), MCH_LP((k) + 2u), MCH_LP((k) + 3u)
+#define MCH_LP16(k) MCH_LP4(k), MCH_LP4((k) + 4u), MCH_LP4((k) + 8u), MCH_LP4((k) + 12u)
+#define MCH_LP64(k) MCH_LP16(k), MCH_LP16((k) + 16u), MCH_LP16((k) + 32u), MCH_LP16((k) + 48u)
+__constant uint mch_left_pack[256] = {MCH_LP64(0u), MCH_LP64(64u), MCH_LP64(128u), MCH_LP64(192u)};
+
+/* the lanes of m's true lanes, lowest first, and in *count how many (the other lanes are junk) */
+static inline int8 left_pack8(int8 m, uint *count) {
+  uint k = (uint)__builtin_ia32_movmskps256(as_float8(m));
+  *count = popcount(k);
+  return ((int8)((int)mch_left_pack[k]) >> (int8)(0, 3, 6, 9, 12, 15, 18, 21)) & 7;
+}
+#define PERMUTE8(v, lanes) __builtin_ia32_permvarsf256((v), (lanes))
+
+static inline uint append_where(REAL *buf, uint n, REALV v, MASKV m) {
+  uint k;
+  int8 lanes = left_pack8(m.lo, &k);
+  vstore8(PERMUTE8(v.lo, lanes), 0, buf + n);
+  n += k;
+  lanes = left_pack8(m.hi, &k);
+  vstore8(PERMUTE8(v.hi, lanes), 0, buf + n);
+  return n + k;
 }
 #endif
 

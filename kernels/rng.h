@@ -205,7 +205,12 @@ static inline rng_t rng_init(ulong first_stream, uint case_key, ulong seed) {
   return r;
 }
 
-static inline uintv next_u32(rng_t *r) {
+/* The index of the next n words, refilling first if the buffer is empty. Where every draw of
+ * a stream takes the same n words and n divides 4 · RNG_BLOCKS, the buffer empties exactly
+ * between draws, so one test serves all n: the same words as n calls of next_u32, with one
+ * refill site instead of n. Each site is four Philox blocks inlined, or a call that spills
+ * every live vector (the compiler's choice once there are two; walks.cl draws a step this way). */
+static inline uint rng_take(rng_t *r, uint n) {
   if (r->used == 4 * RNG_BLOCKS) {
     for (uint b = 0; b < RNG_BLOCKS; ++b) {
       philox4x32_10v_block p = philox4x32_10v(r->t0, r->t1, (uintv)(r->block + b), (uintv)(r->case_key), r->k0, r->k1);
@@ -213,17 +218,31 @@ static inline uintv next_u32(rng_t *r) {
     }
     r->block += RNG_BLOCKS; r->used = 0;
   }
-  return r->buf[r->used++];
+  uint i = r->used;
+  r->used += n;
+  return i;
 }
 
-/* A REAL uniform in (0,1): one word in float, two in double. */
+static inline uintv next_u32(rng_t *r) { return r->buf[rng_take(r, 1)]; }
+
+/* A REAL uniform in (0,1) from the words at buf[i]: one word in float, two in double. */
+#if REAL_IS_DOUBLE
+#define UNIFORM_WORDS 2
+static inline REALV uniform_at(const rng_t *r, uint i) { return u01_doublev(r->buf[i], r->buf[i + 1]); }
+#else
+#define UNIFORM_WORDS 1
+static inline REALV uniform_at(const rng_t *r, uint i) { return u01_floatv(r->buf[i]); }
+#endif
+
+/* The next REAL uniform. A double's two words are taken one at a time: a stream that also
+ * draws single words (next_below) may have one word left before a refill. */
 static inline REALV next_uniform(rng_t *r) {
 #if REAL_IS_DOUBLE
   uintv a = next_u32(r);
   uintv b = next_u32(r);
   return u01_doublev(a, b);
 #else
-  return u01_floatv(next_u32(r));
+  return uniform_at(r, rng_take(r, 1));
 #endif
 }
 

@@ -45,6 +45,14 @@
                                            Same numbers (they would add zeros); faster for long walks
                                            (+30 % at 100 steps), slower for short ones (-10 % at 10) */
 #endif
+/* Uniforms drawn every step, in this order. Where their words divide the RNG buffer, the step
+ * takes them with one refill test (rng.h's rng_take): the same words as one draw at a time,
+ * and one copy of the refill in the loop instead of one per draw */
+#define DRAWS_ROULETTE (METHOD != M_TRUNCATED)
+#define DRAWS_POINT (METHOD == M_NEXT_EVENT || (METHOD == M_COLLISION && DEFECT == WDEFECT_SKIPS_LAST_VERTEX))
+#define STEP_DRAWS (DRAWS_ROULETTE + NEEDS_DIRECTION + DRAWS_POINT)
+#define STEP_WORDS (STEP_DRAWS * UNIFORM_WORDS)
+#define STEP_TAKE (STEP_WORDS > 0 && (4 * RNG_BLOCKS) % STEP_WORDS == 0)
 #define WALK_WORDS 28                   /* moments (8), then Σ steps, max steps, capped walks, Σ steps²,
                                            then the length of each lane's first walk (16 words): a sample
                                            of the walk-length distribution at no cost to the walks */
@@ -66,9 +74,14 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
   ulongv steps_sq = (ulongv)(0);
 #if MCH_COMPRESS
   /* each ended walk's estimate and length, in the order they end, for moments after all walks:
-   * a step pays two compresses instead of the accumulators: +22 % (next-event) to +43 % (K = 0.9) */
+   * a step pays two compresses instead of the accumulators: +22 % (next-event) to +43 % (K = 0.9)
+   * with AVX-512, +31 to +63 % with AVX2 */
   REAL vals[CHUNK + LANES], lengths[CHUNK + LANES];
   uint n_ended = 0;
+#if MCH_COMPRESS == 2
+  REAL slots[CHUNK + LANES];             /* where each value goes to be added in the accumulators' order */
+  const uintv lane = CONVERT(uintv, LANE_IOTA);
+#endif
 #endif
   uint lens[QUEUES];                     /* the first walk of each queue */
   const REALV at = (REALV)((REAL)(AT));
@@ -82,16 +95,26 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
     MASKV active = (MASKV)(-1);
 
     while (MCH_ANY(active)) {
+#if STEP_TAKE
+      const uint w0 = rng_take(&rng, STEP_WORDS);
+      const bool fits = true;
+#else
+      /* only a step whose words straddle a refill draws them one at a time */
+      const uint w0 = rng.used;
+      const bool fits = w0 + STEP_WORDS <= 4 * RNG_BLOCKS;
+      if (fits) rng.used += STEP_WORDS;
+#endif
+#define STEP_UNIFORM(j) (fits ? uniform_at(&rng, w0 + (j) * UNIFORM_WORDS) : next_uniform(&rng))
 #if METHOD != M_TRUNCATED
-      REALV u_rr = next_uniform(&rng);
+      REALV u_rr = STEP_UNIFORM(0);
 #endif
 #if NEEDS_DIRECTION
-      REALV u_s = next_uniform(&rng);
+      REALV u_s = STEP_UNIFORM(DRAWS_ROULETTE);
 #else
       REALV u_s = (REALV)(0.5);
 #endif
-#if METHOD == M_NEXT_EVENT || (METHOD == M_COLLISION && DEFECT == WDEFECT_SKIPS_LAST_VERTEX)
-      REALV u_q = next_uniform(&rng);
+#if DRAWS_POINT
+      REALV u_q = STEP_UNIFORM(DRAWS_ROULETTE + NEEDS_DIRECTION);
 #endif
 
 #if METHOD == M_NEXT_EVENT
@@ -136,9 +159,26 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
 
       MASKV ended = active & ~moving;
       intv endi = CONVERT(intv, ended);
-#if MCH_COMPRESS
+#if MCH_COMPRESS == 1
       append_where(lengths, n_ended, CONVERT(REALV, step), ended);   /* exact: steps <= MAX_STEPS < 2^24 */
       n_ended = append_where(vals, n_ended, est, ended);
+#elif MCH_COMPRESS == 2
+      /* one left-pack of each half's mask serves the values, their lengths and their slots:
+       * lane l's k-th walk goes to k·LANES + l (exact in REAL: < 2^24) */
+      {
+        REALV len = CONVERT(REALV, step), slot = CONVERT(REALV, k * LANES + lane);
+        uint c;
+        int8 pick = left_pack8(ended.lo, &c);
+        vstore8(PERMUTE8(est.lo, pick), 0, vals + n_ended);
+        vstore8(PERMUTE8(len.lo, pick), 0, lengths + n_ended);
+        vstore8(PERMUTE8(slot.lo, pick), 0, slots + n_ended);
+        n_ended += c;
+        pick = left_pack8(ended.hi, &c);
+        vstore8(PERMUTE8(est.hi, pick), 0, vals + n_ended);
+        vstore8(PERMUTE8(len.hi, pick), 0, lengths + n_ended);
+        vstore8(PERMUTE8(slot.hi, pick), 0, slots + n_ended);
+        n_ended += c;
+      }
 #else
 #if ACC_WHEN_ENDED
       if (MCH_ANY(ended))
@@ -165,9 +205,16 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
 #endif
   }
 #if MCH_COMPRESS
-  acc_add_all(&acc, vals, CHUNK / LANES, shift);
   for (uint i = 0; i < CHUNK / LANES; ++i)
     walk_lengths_add(&steps_sum, &steps_sq, &steps_max, CONVERT(uintv, VLOADR(i, lengths)));
+#if MCH_COMPRESS == 2
+  /* the values back in each lane's order, in the lengths' place, where accumulating as the walks
+   * ended would have added them: the same sums, bit for bit */
+  for (uint i = 0; i < CHUNK; ++i) lengths[(uint)slots[i]] = vals[i];
+  acc_add_all(&acc, lengths, CHUNK / LANES, shift);
+#else
+  acc_add_all(&acc, vals, CHUNK / LANES, shift);
+#endif
 #endif
   __global double *o = out + gid * WALK_WORDS;
   acc_store(&acc, shift, o);
