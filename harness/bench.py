@@ -15,7 +15,7 @@ import numpy as np
 
 from .cases import Case
 from .kernels import Device
-from .atomic import write_atomic
+from .core.atomic import write_atomic
 from .run import CaseRun, run_case
 from .session import prepare
 

@@ -14,7 +14,7 @@ from scipy import stats
 from .kernels import Device
 from .run import round_trials, run_case
 from .session import DEFAULT_ALPHA, Prepared, build_all, decide_all, examine_case, is_transport, prepare
-from .statistics import holm
+from .core.statistics import holm
 from .verdicts import decide, examine
 
 # the bias family of the power study: a correct estimator whose every trial is scaled by (1 + b)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import CaseError
+from .core.errors import CaseError
 from .expr import Expr, ExprError, parse
 
 SUITES_DIR = Path(__file__).parent / "suites"

@@ -6,7 +6,7 @@ import math
 import sys
 from pathlib import Path
 
-from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, HarnessError
+from .core.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, HarnessError
 
 
 def _checked(convert, expected: str, ok, rule: str):
@@ -221,7 +221,7 @@ def _write_outputs(result: dict, args: argparse.Namespace) -> None:
     $GITHUB_STEP_SUMMARY is set (a failure to append it is a warning, not a verdict)."""
     import os
     from . import results
-    from .atomic import write_atomic
+    from .core.atomic import write_atomic
     if args.json:
         write_atomic(args.json, results.dumps(result))
     if args.html:
@@ -254,7 +254,7 @@ def _check_samples(args: argparse.Namespace, argv: list[str] | None) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     import json
     from . import calibrate
-    from .atomic import write_atomic
+    from .core.atomic import write_atomic
     progress = (lambda m: print(f"\r\033[K{m}", end="", file=sys.stderr, flush=True)) if sys.stderr.isatty() else None
     cal = calibrate.calibrate(args.targets, args.seeds, trials=args.trials, alpha=args.alpha, progress=progress)
     if progress:
@@ -274,7 +274,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from reports.compare import load_result
     from reports.render import render
-    from .atomic import write_atomic
+    from .core.atomic import write_atomic
     out = args.output or args.result.with_suffix(".html")
     write_atomic(out, render(load_result(args.result)))
     print(out)

@@ -26,7 +26,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from .errors import EXIT_BAD_INPUT, HarnessError
+from .core.errors import EXIT_BAD_INPUT, HarnessError
 from .verdicts import Check
 
 DEFAULT_CASE_TIMEOUT = 900.0     # seconds; with --workers / --scheduler, or asked for explicitly

@@ -17,7 +17,7 @@ from functools import cached_property
 from pathlib import Path
 
 from .cases import Case
-from .errors import BuildError, DeviceError
+from .core.errors import BuildError, DeviceError
 
 KERNEL_DIR = Path(__file__).resolve().parent.parent / "kernels"
 CACHE_DIR = Path(os.environ.get("MC_HARNESS_CACHE", Path.home() / ".cache" / "mc-harness"))

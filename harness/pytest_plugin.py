@@ -241,7 +241,7 @@ def _run(targets: list[str], trials: int | None, seed: int | None, alpha: float 
     test with the harness's one-line message alone."""
     __tracebackhide__ = True
     from . import session
-    from .errors import HarnessError
+    from .core.errors import HarnessError
     st = _state()
     try:
         return session.run(targets, trials=trials, seed=st.seed if seed is None else seed,
@@ -367,7 +367,7 @@ def pytest_sessionfinish(session, exitstatus) -> None:
     st = session.config.stash.get(_KEY, None)
     if st is None or not st.holm or not st.records:
         return
-    from .statistics import holm
+    from .core.statistics import holm
     rejected, adjusted = holm([r.p_value for r in st.records], st.alpha)
     st.holm_result = list(zip(st.records, adjusted, rejected))
     if st.holm == "gate" and any(rejected) and session.exitstatus == 0:

@@ -16,8 +16,8 @@ import numpy as np
 
 from .cases import Case
 from .kernels import CHUNK, Device, KernelSpec
-from .moments import WORDS, Moments
-from .statistics import BATCHES, POWER, norm_ppf
+from .core.moments import WORDS, Moments
+from .core.statistics import BATCHES, POWER, norm_ppf
 from .truth import Truth
 
 DEFAULT_SEED = 20261214

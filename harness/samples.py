@@ -22,9 +22,9 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from .cases import Case
-from .errors import HarnessError
+from .core.errors import HarnessError
 from .kernels import KernelSpec
-from .moments import BAD, HI, LO, S1, S2, S3, S4, WORDS, Moments
+from .core.moments import BAD, HI, LO, S1, S2, S3, S4, WORDS, Moments
 from .run import CaseRun
 from .truth import Truth
 from .verdicts import CaseVerdict, decide, examine

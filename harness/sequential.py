@@ -66,7 +66,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .statistics import POWER, norm_ppf
+from .core.statistics import POWER, norm_ppf
 
 BUDGET_FACTOR = 4                 # the budget: this many times the fixed-n trial count
 FIRST_FRACTION = 1 / 16           # the first look: this share of the predicted stopping n ...
@@ -284,9 +284,9 @@ def run_sequential(device, case, truth, seed: int, fixed_trials: int, alpha: flo
     """Run one integral or walk case sequentially: (CaseRun of chunks [0, N), SequentialResult).
     `fixed_trials` is what the fixed-n run would use; `alpha` the case's share of the run's α."""
     from .kernels import CHUNK
-    from .moments import Moments, N as W_N, S1, BAD
+    from .core.moments import Moments, N as W_N, S1, BAD
     from .run import MAX_AUTO_TRIALS, TARGET_RELATIVE_BIAS, ChunkRecords, case_run, chunk_records, round_trials
-    from .statistics import BATCHES, STABLE_ALPHA_MIN, bias_test
+    from .core.statistics import BATCHES, STABLE_ALPHA_MIN, bias_test
     from .verdicts import RESOLUTION
 
     min_chunks = BATCHES
@@ -354,7 +354,7 @@ def run_sequential(device, case, truth, seed: int, fixed_trials: int, alpha: flo
             batches = chunks.batches(BATCHES)
             kw = {}
             if heavy:
-                from .statistics import tail_diagnostic
+                from .core.statistics import tail_diagnostic
                 kw = {"stable_alpha": truth.tail_exponent or STABLE_ALPHA_MIN,
                       "heavy_side": tail_diagnostic(chunks, chunks.total()).side}
             tests = {k: bias_test(batches, mu0, res, **kw) for k, mu0 in nulls.items()}

@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 from .cases import Case, resolve
-from .errors import CaseError, HarnessError
+from .core.errors import CaseError, HarnessError
 from .kernels import CACHE_DIR, Device
 from .run import DEFAULT_SEED, case_trials, run_case
 from .truth import Truth, check_theory, derive_cached

@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from .moments import Moments
+from .core.moments import Moments
 from .run import CaseRun
-from .statistics import (BATCHES, STABLE_ALPHA_MIN, BiasTest, TailDiagnostic, VarianceTest, bias_test, holm, norm_sf,
+from .core.statistics import (BATCHES, STABLE_ALPHA_MIN, BiasTest, TailDiagnostic, VarianceTest, bias_test, holm, norm_sf,
                          tail_diagnostic, variance_test)
 
 # What the arithmetic of each precision cannot resolve, relative to the mean: a bias this

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from harness.errors import HarnessError
+from harness.core.errors import HarnessError
 from harness.results import read_number as _f
 
 SPEED_THRESHOLD = 0.10    # timings of one run wander by a few per cent; report larger moves

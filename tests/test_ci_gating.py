@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from harness import cli, samples
-from harness.statistics import t_sf
+from harness.core.statistics import t_sf
 from reports import step_summary
 from reports.junit import junit_xml
 

@@ -8,7 +8,7 @@ import textwrap
 
 import pytest
 
-from harness.errors import EXIT_BAD_INPUT, EXIT_BUILD, EXIT_DEVICE
+from harness.core.errors import EXIT_BAD_INPUT, EXIT_BUILD, EXIT_DEVICE
 
 
 def cli(*args, env=None, cwd=None):
@@ -133,7 +133,7 @@ def test_list():
 def test_results_are_written_readable_as_the_umask_allows(tmp_path):
     """mkstemp creates 0600 files; a report must be readable like any file the user writes."""
     import importlib
-    import harness.atomic as atomic
+    import harness.core.atomic as atomic
     old = os.umask(0o022)
     try:
         importlib.reload(atomic)                 # the umask is read once, at import

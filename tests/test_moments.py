@@ -1,6 +1,6 @@
 import numpy as np
 
-from harness.moments import Moments
+from harness.core.moments import Moments
 
 
 def chunk_records(x, chunk, shift):

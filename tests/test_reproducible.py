@@ -7,7 +7,7 @@ from scipy import stats
 from harness.cases import resolve
 from harness.run import run_case
 from harness.session import prepare
-from harness.statistics import BATCHES
+from harness.core.statistics import BATCHES
 from harness.verdicts import examine
 
 

@@ -9,7 +9,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from harness.errors import EXIT_BAD_INPUT, CaseError
+from harness.core.errors import EXIT_BAD_INPUT, CaseError
 from harness.transport.scene import builtin_scenes, load_scene, primitives, to_world_matrix
 
 GOOD = """

@@ -16,7 +16,7 @@ import pytest
 
 from harness.sequential import (MixtureSequence, SpendingSequence, boundary, detectable, log_e, trials_needed,
                                 tune_rho)
-from harness.statistics import norm_ppf, norm_sf
+from harness.core.statistics import norm_ppf, norm_sf
 
 CHUNK = 4096
 SEEDS = 2000

@@ -7,7 +7,7 @@ import pytest
 
 from harness import series
 from harness.cases import resolve
-from harness.moments import Moments
+from harness.core.moments import Moments
 
 
 def chunks_of(x, chunk):

@@ -7,7 +7,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from harness.errors import CaseError
+from harness.core.errors import CaseError
 from harness.transport import spectral as sp
 from harness.images.stats import compare_renders, compare_to_truth
 from harness.transport.kernel import TransportSpec, kernel_spec, render_sums

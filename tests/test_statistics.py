@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from harness.moments import Moments
-from harness.statistics import (BATCHES, STABLE_DRAWS, BiasTest, bias_test, holm, stable_draws, stable_t, t_sf,
+from harness.core.moments import Moments
+from harness.core.statistics import (BATCHES, STABLE_DRAWS, BiasTest, bias_test, holm, stable_draws, stable_t, t_sf,
                                 tail_diagnostic, variance_test)
 
 from test_moments import chunk_records

@@ -77,7 +77,7 @@ def test_splatting_same_bytes_whatever_the_work_group(device, furnace, method):
 
 
 def test_light_tracing_refuses_scenes_whose_camera_sees_a_delta_surface():
-    from harness.errors import CaseError
+    from harness.core.errors import CaseError
     from harness.transport.cases import transport_case
     for name in ("glass-furnace", "mirror-furnace", "glass"):
         with pytest.raises(CaseError, match="method 'light' cannot render .*delta surface") as e:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from harness.cases import load
-from harness.errors import CaseError
+from harness.core.errors import CaseError
 from harness.truth import check_theory, derive
 
 

@@ -11,7 +11,7 @@ import pytest
 from harness import kernels
 from harness.bench import numpy_walks
 from harness.cases import load
-from harness.errors import CaseError
+from harness.core.errors import CaseError
 from harness.run import run_case
 from harness.truth import check_theory, derive
 from harness.verdicts import examine

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import HarnessError
+from ..core.errors import HarnessError
 from .io import auto_exposure
 
 PERCENTILES = (50, 90, 99, 100)

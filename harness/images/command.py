@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from ..atomic import replace_atomic, write_atomic
+from ..core.atomic import replace_atomic, write_atomic
 from .colour_diff import colour_difference, delta_e_map
 from .compare import DEFAULT_ALPHA, ImageComparison, compare_images
 from .inputs import Input, read_input

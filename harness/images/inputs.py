@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import HarnessError
+from ..core.errors import HarnessError
 from .stats import ImageMoments
 
 RGB = ("R", "G", "B")

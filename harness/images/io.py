@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import replace_atomic
-from ..errors import HarnessError
+from ..core.atomic import replace_atomic
+from ..core.errors import HarnessError
 
 EXR_CHANNELS = ("R", "G", "B", "variance.R", "variance.G", "variance.B")
 

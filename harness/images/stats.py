@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..statistics import POWER, holm, norm_ppf
+from ..core.statistics import POWER, holm, norm_ppf
 from scipy import special
 
 SKEW_TARGET = 0.1          # skewness of a block mean: the normal approximation's error is ~γ/6 in p

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..errors import CaseError
+from ..core.errors import CaseError
 from .kernel import DEFECTS, TransportSpec
 from .scene import MIS, Scene, resolve_scene
 

@@ -5,9 +5,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ..errors import CaseError
+from ..core.errors import CaseError
 from ..kernels import Device
-from ..atomic import write_atomic
+from ..core.atomic import write_atomic
 from .cases import COMBINING, MAX_SPP, TransportCase, check_options
 from ..images.io import write_exr, write_png
 from .kernel import render_sums

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import replace_atomic
+from ..core.atomic import replace_atomic
 from ..kernels import CACHE_DIR
 from .cases import TransportCase
 from ..images.stats import ImageMoments

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import CaseError
+from ..core.errors import CaseError
 from .spectral import Spectrum
 
 SCENES_DIR = Path(__file__).parent / "scenes"

@@ -48,7 +48,7 @@ def _colour():
     try:
         import colour
     except ImportError:
-        from ..errors import HarnessError
+        from ..core.errors import HarnessError
         raise HarnessError("spectral scenes need colour-science: pip install colour-science "
                            "(./setup.sh installs it)") from None
     return colour
