@@ -36,7 +36,7 @@ def main():
         print(f"{name:12s} {dt:7.2f} s  {TRIALS * len(prepared) / dt / 1e6:8.1f} M trials/s", flush=True)
     ex = pools["1 worker"]
     p = prepared[0]
-    from harness.run import chunk_records
+    from harness.estimators.run import chunk_records
     for rnd in range(3):
         t = [Task(tuple(targets), p.case.id, 8 * i, 8, 3) for i in range(200)]
         t0 = time.perf_counter()

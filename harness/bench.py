@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .cases import Case
+from .estimators.cases import Case
 from .kernels import Device
 from .core.atomic import write_atomic
-from .run import CaseRun, run_case
+from .estimators.run import CaseRun, run_case
 from .session import prepare
 
 # workload name -> case of the integrals suite
@@ -199,7 +199,7 @@ def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
 
 def constant_walk(case: Case, k: float) -> Case:
     """The case's walk on the constant kernel k with survival k: k / (1 - k) steps on average."""
-    from .expr import parse
+    from .estimators.expr import parse
     return replace(case, id=f"{case.id}-K{k:g}", walk_kernel=parse(repr(k), ("x", "y")),
                    walk_survival=parse(repr(k), ("x",)), mean=None, variance=None)
 
@@ -207,7 +207,7 @@ def constant_walk(case: Case, k: float) -> Case:
 def scaling(device: Device, prepared: dict, suite: list, quick: bool) -> dict:
     """How cost grows: with trials (it must be linear), samples per trial, walk length
     (near-critical kernels), and the number of cases in a suite (builds amortised)."""
-    from .truth import derive
+    from .estimators.truth import derive
     out: dict = {}
     p = prepared["uniform-smooth"]
     run_case(device, p.case, p.truth, 1 << 18, 1)

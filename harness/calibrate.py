@@ -12,7 +12,7 @@ import numpy as np
 from scipy import stats
 
 from .kernels import Device
-from .run import round_trials, run_case
+from .estimators.run import round_trials, run_case
 from .session import DEFAULT_ALPHA, Prepared, build_all, decide_all, examine_case, is_transport, prepare
 from .core.statistics import holm
 from .verdicts import decide, examine

@@ -73,7 +73,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def parser() -> argparse.ArgumentParser:
-    from .run import DEFAULT_SEED
+    from .estimators.run import DEFAULT_SEED
     from .session import DEFAULT_ALPHA
     p = _Parser(prog="mc-harness", description="Statistical tests of Monte Carlo estimators on OpenCL.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -299,7 +299,7 @@ def _images(args: argparse.Namespace, argv: list[str] | None) -> int:
 
 
 def _list() -> int:
-    from .cases import builtin_suites, load
+    from .estimators.cases import builtin_suites, load
     for name, path in builtin_suites().items():
         suite = load(path, name=name)
         print(f"{name}: {suite.description}")

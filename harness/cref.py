@@ -30,8 +30,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from .cases import Case
-from .expr import C_ALIASES
+from .estimators.cases import Case
+from .estimators.expr import C_ALIASES
 
 # 512-bit vectors: gcc's -march=native prefers 256 on AVX-512 parts (1.5x slower here).
 # -fno-trapping-math and -fallow-store-data-races let gcc if-convert the walks' selects and

@@ -58,7 +58,7 @@ class Task:
 def batch_chunks(case, truth, n_chunks: int) -> int:
     """Chunks per batch: about BATCH_DRAWS draws, whole work-groups; from the case alone."""
     from .kernels import CHUNK
-    from .run import LOCAL_SIZE
+    from .estimators.run import LOCAL_SIZE
     steps = truth.mean_steps or 0
     draws = case.draws_per_trial * (1 + (steps if math.isfinite(steps) else 0))
     per = max(LOCAL_SIZE, int(BATCH_DRAWS // (CHUNK * max(1, draws))) // LOCAL_SIZE * LOCAL_SIZE)
@@ -68,7 +68,7 @@ def batch_chunks(case, truth, n_chunks: int) -> int:
 def case_chunks(p, trials: int | None, case_alpha: float) -> int:
     """The chunks an integral or walk case runs, as session.examine_case decides its trials."""
     from .kernels import CHUNK
-    from .run import case_trials
+    from .estimators.run import case_trials
     return case_trials(p.case, p.truth, trials, case_alpha) // CHUNK
 
 
@@ -121,7 +121,7 @@ def execute(task: Task):
             from .transport.run import run_transport_case
             r = run_transport_case(_device(), p.case, task.seed, truth=p.truth)
             return (r.sums, r.strategy_images)
-        from .run import chunk_records
+        from .estimators.run import chunk_records
         return chunk_records(_device(), p.case, p.truth, task.first, task.n, task.seed)
 
 
@@ -339,7 +339,7 @@ def _examine(p, parts: dict[int, Any]):
         from .transport.verdicts import examine_transport
         sums, pictures = parts[0]
         return examine_transport(TransportRun(p.case, sums, sums.moments(), p.truth, pictures))
-    from .run import ChunkRecords, case_run
+    from .estimators.run import ChunkRecords, case_run
     from .verdicts import examine
     return examine(case_run(p.case, p.truth, ChunkRecords.join(list(parts.values()))))
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 
-from .cases import Case
+from .estimators.cases import Case
 from .core.errors import BuildError, DeviceError
 
 KERNEL_DIR = Path(__file__).resolve().parent.parent / "kernels"
@@ -161,7 +161,7 @@ def _trial_spec(case: Case, lanes: int, fallback: KernelSpec | None = None) -> K
     if case.estimator == "roulette":
         d["SURVIVAL"] = _lit(case.survival, "double")
     if case.estimator == "control_variate":
-        from .truth import integrate01  # J derived when the case does not give it
+        from .estimators.truth import integrate01  # J derived when the case does not give it
         J = case.control_integral if case.control_integral is not None else integrate01(case.control.to_numpy())[0]
         d["CONTROL_INTEGRAL"] = _lit(J, "double")
     return KernelSpec(source, tuple(d.items()), fallback=fallback)

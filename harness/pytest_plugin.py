@@ -87,7 +87,7 @@ _DEVICE = None
 def _state() -> _State:
     if _STACK:
         return _STACK[-1]
-    from .run import DEFAULT_SEED
+    from .estimators.run import DEFAULT_SEED
     from .session import DEFAULT_ALPHA
     return _State(DEFAULT_SEED, DEFAULT_ALPHA)
 
@@ -333,7 +333,7 @@ class Harness:
 # ---- pytest hooks -------------------------------------------------------------------------
 
 def pytest_addoption(parser) -> None:
-    from .run import DEFAULT_SEED
+    from .estimators.run import DEFAULT_SEED
     g = parser.getgroup("mc-harness", "mc-harness statistical checks")
     g.addoption("--harness-seed", type=lambda s: int(s, 0), default=DEFAULT_SEED,
                 help=f"seed of harness runs and generators (default {DEFAULT_SEED})")

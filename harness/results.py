@@ -6,7 +6,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from . import __version__, series
+from . import __version__
+from .estimators import series
 from .verdicts import CaseVerdict, detectable_bias, family_size
 
 SCHEMA = 1
@@ -136,7 +137,7 @@ def run_json(verdicts: list, *, seed: int, alpha: float, device: dict[str, str],
 
 def _target_label(target: str) -> str:
     """The file label cases.load gives the cases of a target (their `where` prefix)."""
-    from .cases import builtin_suites
+    from .estimators.cases import builtin_suites
     suites = builtin_suites()
     return suites[target].name if target in suites else str(Path(target))
 

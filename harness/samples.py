@@ -21,12 +21,12 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from .cases import Case
+from .estimators.cases import Case
 from .core.errors import HarnessError
 from .kernels import KernelSpec
 from .core.moments import BAD, HI, LO, S1, S2, S3, S4, WORDS, Moments
-from .run import CaseRun
-from .truth import Truth
+from .estimators.run import CaseRun
+from .estimators.truth import Truth
 from .verdicts import CaseVerdict, decide, examine
 
 MIN_VALUES = 1024            # 16 per batch of the bias test at least

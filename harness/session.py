@@ -11,11 +11,11 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any, Callable
 
-from .cases import Case, resolve
+from .estimators.cases import Case, resolve
 from .core.errors import CaseError, HarnessError
 from .kernels import CACHE_DIR, Device
-from .run import DEFAULT_SEED, case_trials, run_case
-from .truth import Truth, check_theory, derive_cached
+from .estimators.run import DEFAULT_SEED, case_trials, run_case
+from .estimators.truth import Truth, check_theory, derive_cached
 from .verdicts import Check, add_agreement, decide, examine
 from . import results
 

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from .core.moments import Moments
-from .run import CaseRun
+from .estimators.run import CaseRun
 from .core.statistics import (BATCHES, STABLE_ALPHA_MIN, BiasTest, TailDiagnostic, VarianceTest, bias_test, holm, norm_sf,
                          tail_diagnostic, variance_test)
 

@@ -53,7 +53,7 @@ def test_c_reference_draws_the_same_stream(device, bench_cases, workload):
     trials equals the kernel's to float rounding of the maths (libmvec against mathf.h). A walk's
     uniforms decide the same walks in both, so their lengths agree exactly."""
     from harness import cref
-    from harness.run import run_case
+    from harness.estimators.run import run_case
     if cref.compiler() is None:
         pytest.skip("no C compiler on this machine")
     p = bench_cases[WORKLOADS[workload]]

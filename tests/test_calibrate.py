@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from harness.calibrate import calibrate, power
-from harness.run import run_case
+from harness.estimators.run import run_case
 from harness.session import prepare
 from harness.verdicts import decide, examine
 

@@ -6,7 +6,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from harness.expr import C_ALIASES, MAX_DEPTH, ExprError, Expr, parse
+from harness.estimators.expr import C_ALIASES, MAX_DEPTH, ExprError, Expr, parse
 
 XY = ("x", "y")
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from harness.kernels import spec_for
-from harness.run import run_case
+from harness.estimators.run import run_case
 from harness.session import prepare
 
 

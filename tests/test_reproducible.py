@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from harness.cases import resolve
-from harness.run import run_case
+from harness.estimators.cases import resolve
+from harness.estimators.run import run_case
 from harness.session import prepare
 from harness.core.statistics import BATCHES
 from harness.verdicts import examine

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from harness import series
-from harness.cases import resolve
+from harness.estimators import series
+from harness.estimators.cases import resolve
 from harness.core.moments import Moments
 
 
@@ -59,7 +59,7 @@ def _case(cid):
 
 @pytest.mark.parametrize("cid", ["mis-balance", "mis-power-2-unequal", "mis-maximum", "mis-power-3"])
 def test_mis_contributions_add_up_to_the_integral_for_every_heuristic(cid):
-    from harness.truth import derive
+    from harness.estimators.truth import derive
     case = _case(cid)
     truth = derive(case).mean
     m = series.mis_transform(case)

@@ -5,9 +5,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from harness.cases import load
+from harness.estimators.cases import load
 from harness.core.errors import CaseError
-from harness.truth import check_theory, derive
+from harness.estimators.truth import check_theory, derive
 
 
 def case(tmp_path, body):
@@ -136,7 +136,7 @@ def test_wrong_control_integral(tmp_path):
 
 
 def test_truth_cache_is_keyed_by_the_maths(tmp_path):
-    from harness.truth import derive_cached, truth_key
+    from harness.estimators.truth import derive_cached, truth_key
     a = case(tmp_path, '[[case]]\nid="a"\nestimator="uniform"\nintegrand="exp(-x)*sin(3*x)"\n')
     b = case(tmp_path, '[[case]]\nid="b"\nestimator="uniform"\nintegrand="exp(-x)*sin(3*x)"\ndescription="z"\n')
     c = case(tmp_path, '[[case]]\nid="a"\nestimator="uniform"\nintegrand="exp(-x)*sin(3.0001*x)"\n')

@@ -10,10 +10,10 @@ import pytest
 
 from harness import kernels
 from harness.bench import numpy_walks
-from harness.cases import load
+from harness.estimators.cases import load
 from harness.core.errors import CaseError
-from harness.run import run_case
-from harness.truth import check_theory, derive
+from harness.estimators.run import run_case
+from harness.estimators.truth import check_theory, derive
 from harness.verdicts import examine
 
 from test_cli import cli

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .core.moments import Moments
+from ..core.moments import Moments
 
 MIN_BLOCKS = 8          # fewer disjoint blocks than this make a poor RMSE estimate
 MIS_POINTS = 200        # grid of t for the transformed integrands

@@ -15,9 +15,9 @@ from typing import Callable
 import numpy as np
 
 from .cases import Case
-from .kernels import CHUNK, Device, KernelSpec
-from .core.moments import WORDS, Moments
-from .core.statistics import BATCHES, POWER, norm_ppf
+from ..kernels import CHUNK, Device, KernelSpec
+from ..core.moments import WORDS, Moments
+from ..core.statistics import BATCHES, POWER, norm_ppf
 from .truth import Truth
 
 DEFAULT_SEED = 20261214

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cases import Case
-from .core.errors import CaseError
+from ..core.errors import CaseError
 
 NODES = 16                      # Gauss–Legendre nodes per panel
 LEVELS = (4, 8, 16, 32, 64, 128)  # panels; dyadic, so kinks at dyadic points sit on panel edges

@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from .cases import Case
-from .core.errors import CaseError
+from ..core.errors import CaseError
 
 RTOL = 1e-10          # accuracy promised for every derived number
 _PANELS = 64          # [0,1] is integrated as this many panels, so quad sees kinks and peaks
@@ -590,7 +590,7 @@ def derive_cached(case: Case, cache_dir: Path | None) -> Truth:
         pass
     t = derive(case)
     try:
-        from .core.atomic import write_atomic
+        from ..core.atomic import write_atomic
         path.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(path, json.dumps(dataclasses.asdict(t)))
     except OSError:

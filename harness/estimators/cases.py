@@ -12,10 +12,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .core.errors import CaseError
+from ..core.errors import CaseError
 from .expr import Expr, ExprError, parse
 
-SUITES_DIR = Path(__file__).parent / "suites"
+SUITES_DIR = Path(__file__).parent.parent / "suites"
 
 ESTIMATORS = ("uniform", "stratified", "importance", "mis", "control_variate", "roulette", "kernel", "walk")
 WALK_METHODS = ("truncated", "roulette", "collision", "next_event")
@@ -204,7 +204,7 @@ def _case(t: dict[str, Any], label: str, index: int, base: Path | None = None) -
 
     est = t.get("estimator")
     if est == "transport":
-        from .transport.cases import transport_case
+        from ..transport.cases import transport_case
         return transport_case(t, where, base)
     if est not in ESTIMATORS:
         hint = difflib.get_close_matches(str(est), ESTIMATORS + ("transport",), n=1)
