@@ -6,7 +6,7 @@ import time
 
 from harness import executors, session
 from harness.executors import InProcess, LocalPool, Task
-from harness.kernels import Device
+from harness.core.device import Device
 
 CASES = {"integrals": ["uniform-smooth", "secondary-smooth-16", "mis-balance"],
          "walks": ["walk-const-0.9-roulette", "walk-separable-next-event"]}

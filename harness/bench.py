@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .estimators.cases import Case
-from .kernels import Device
+from .core.device import Device
 from .core.atomic import write_atomic
 from .estimators.run import CaseRun, run_case
 from .session import prepare

@@ -11,7 +11,7 @@ from typing import Any, Callable
 import numpy as np
 from scipy import stats
 
-from .kernels import Device
+from .core.device import Device
 from .estimators.run import round_trials, run_case
 from .session import DEFAULT_ALPHA, Prepared, build_all, decide_all, examine_case, is_transport, prepare
 from .core.statistics import holm

@@ -57,7 +57,7 @@ class Task:
 
 def batch_chunks(case, truth, n_chunks: int) -> int:
     """Chunks per batch: about BATCH_DRAWS draws, whole work-groups; from the case alone."""
-    from .kernels import CHUNK
+    from .core.device import CHUNK
     from .estimators.run import LOCAL_SIZE
     steps = truth.mean_steps or 0
     draws = case.draws_per_trial * (1 + (steps if math.isfinite(steps) else 0))
@@ -67,7 +67,7 @@ def batch_chunks(case, truth, n_chunks: int) -> int:
 
 def case_chunks(p, trials: int | None, case_alpha: float) -> int:
     """The chunks an integral or walk case runs, as session.examine_case decides its trials."""
-    from .kernels import CHUNK
+    from .core.device import CHUNK
     from .estimators.run import case_trials
     return case_trials(p.case, p.truth, trials, case_alpha) // CHUNK
 
@@ -80,7 +80,7 @@ _LOCK = threading.Lock()
 
 def _device():
     if _STATE["device"] is None:
-        from .kernels import Device
+        from .core.device import Device
         _STATE["device"] = Device()
     return _STATE["device"]
 

@@ -95,7 +95,7 @@ def _state() -> _State:
 def _device():
     global _DEVICE
     if _DEVICE is None:
-        from .kernels import Device
+        from .core.device import Device
         _DEVICE = Device()
     return _DEVICE
 

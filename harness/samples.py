@@ -23,7 +23,7 @@ import numpy as np
 
 from .estimators.cases import Case
 from .core.errors import HarnessError
-from .kernels import KernelSpec
+from .core.device import KernelSpec
 from .core.moments import BAD, HI, LO, S1, S2, S3, S4, WORDS, Moments
 from .estimators.run import CaseRun
 from .estimators.truth import Truth

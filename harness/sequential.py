@@ -283,7 +283,7 @@ def run_sequential(device, case, truth, seed: int, fixed_trials: int, alpha: flo
                    budget_factor: float = BUDGET_FACTOR, progress: Callable[[float], None] | None = None):
     """Run one integral or walk case sequentially: (CaseRun of chunks [0, N), SequentialResult).
     `fixed_trials` is what the fixed-n run would use; `alpha` the case's share of the run's α."""
-    from .kernels import CHUNK
+    from .core.device import CHUNK
     from .core.moments import Moments, N as W_N, S1, BAD
     from .estimators.run import MAX_AUTO_TRIALS, TARGET_RELATIVE_BIAS, ChunkRecords, case_run, chunk_records, round_trials
     from .core.statistics import BATCHES, STABLE_ALPHA_MIN, bias_test

@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 from .estimators.cases import Case, resolve
 from .core.errors import CaseError, HarnessError
-from .kernels import CACHE_DIR, Device
+from .core.device import CACHE_DIR, Device
 from .estimators.run import DEFAULT_SEED, case_trials, run_case
 from .estimators.truth import Truth, check_theory, derive_cached
 from .verdicts import Check, add_agreement, decide, examine

@@ -3,5 +3,5 @@ import pytest
 
 @pytest.fixture(scope="session")
 def device():
-    from harness.kernels import Device
+    from harness.core.device import Device
     return Device()

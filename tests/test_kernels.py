@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from harness.kernels import spec_for
+from harness.core.device import spec_for
 from harness.estimators.run import run_case
 from harness.session import prepare
 

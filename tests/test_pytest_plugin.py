@@ -16,7 +16,7 @@ import scipy.special  # noqa: F401
 import harness.pytest_plugin  # noqa: F401
 import harness.samples  # noqa: F401
 import harness.session  # noqa: F401
-import harness.kernels  # noqa: F401
+import harness.core.device  # noqa: F401
 import pyopencl  # noqa: F401
 
 pytest_plugins = ["pytester"]

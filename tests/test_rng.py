@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.kernels import KERNEL_DIR
+from harness.core.device import KERNEL_DIR
 
 KAT = KERNEL_DIR / "philox4x32-10-kat.txt"
 

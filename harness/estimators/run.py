@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from .cases import Case
-from ..kernels import CHUNK, Device, KernelSpec
+from ..core.device import CHUNK, Device, KernelSpec
 from ..core.moments import WORDS, Moments
 from ..core.statistics import BATCHES, POWER, norm_ppf
 from .truth import Truth

@@ -10,7 +10,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..kernels import KernelSpec
+from ..core.device import KernelSpec
 from ..images.stats import ImageMoments
 from .scene import Scene, primitives
 

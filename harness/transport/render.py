@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import CaseError
-from ..kernels import Device
+from ..core.device import Device
 from ..core.atomic import write_atomic
 from .cases import COMBINING, MAX_SPP, TransportCase, check_options
 from ..images.io import write_exr, write_png

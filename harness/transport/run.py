@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.atomic import replace_atomic
-from ..kernels import CACHE_DIR
+from ..core.device import CACHE_DIR
 from .cases import TransportCase
 from ..images.stats import ImageMoments
 from .kernel import RenderSums, render_sums, strategy_images

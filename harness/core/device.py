@@ -16,10 +16,10 @@ from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 
-from .estimators.cases import Case
-from .core.errors import BuildError, DeviceError
+from ..estimators.cases import Case
+from .errors import BuildError, DeviceError
 
-KERNEL_DIR = Path(__file__).resolve().parent.parent / "kernels"
+KERNEL_DIR = Path(__file__).resolve().parent.parent.parent / "kernels"
 CACHE_DIR = Path(os.environ.get("MC_HARNESS_CACHE", Path.home() / ".cache" / "mc-harness"))
 # PoCL reads this when the platform is first opened; our own directory keeps its cache ours.
 os.environ.setdefault("POCL_CACHE_DIR", str(CACHE_DIR / "pocl"))
@@ -161,7 +161,7 @@ def _trial_spec(case: Case, lanes: int, fallback: KernelSpec | None = None) -> K
     if case.estimator == "roulette":
         d["SURVIVAL"] = _lit(case.survival, "double")
     if case.estimator == "control_variate":
-        from .estimators.truth import integrate01  # J derived when the case does not give it
+        from ..estimators.truth import integrate01  # J derived when the case does not give it
         J = case.control_integral if case.control_integral is not None else integrate01(case.control.to_numpy())[0]
         d["CONTROL_INTEGRAL"] = _lit(J, "double")
     return KernelSpec(source, tuple(d.items()), fallback=fallback)
