@@ -15,6 +15,7 @@ import numpy as np
 
 from .estimators.cases import Case
 from .core.device import Device
+from .estimators.kernel import spec_for
 from .core.atomic import write_atomic
 from .estimators.run import CaseRun, run_case
 from .session import prepare
@@ -257,7 +258,7 @@ def scaling(device: Device, prepared: dict, suite: list, quick: bool) -> dict:
     for k in sorted({1, 4, 8, len(cases)} if not quick else {1, 4}):
         fresh = Device()                     # builds from PoCL's disk cache, not this process's memo
         t0 = time.perf_counter()
-        fresh.build_all([q.case for q in cases[:k]])
+        fresh.build_all([(spec_for(q.case), q.case.where) for q in cases[:k]])
         t_build = time.perf_counter() - t0
         for q in cases[:k]:
             run_case(fresh, q.case, q.truth, 1 << 20, 1)

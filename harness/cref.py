@@ -435,7 +435,7 @@ def supported(case: Case) -> bool:
 
 def source(case: Case) -> str:
     """The C program for a supported case: frame, the case's functions, its estimator body."""
-    from .core.device import MAX_STEPS, _lit, _walk_moves_matter, case_functions, inline_function
+    from .estimators.kernel import MAX_STEPS, _lit, _walk_moves_matter, case_functions, inline_function
     fns = [inline_function(*f, "float") + "\n" for f in case_functions(case)]
     if case.estimator == "walk":
         knobs = {"METHOD": _METHODS[case.method], "DEPTH": case.depth, "AT": _lit(case.at, "double"),

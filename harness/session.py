@@ -14,6 +14,7 @@ from typing import Any, Callable
 from .estimators.cases import Case, resolve
 from .core.errors import CaseError, HarnessError
 from .core.device import CACHE_DIR, Device
+from .estimators.kernel import spec_for
 from .estimators.run import DEFAULT_SEED, case_trials, run_case
 from .estimators.truth import Truth, check_theory, derive_cached
 from .verdicts import Check, add_agreement, decide, examine
@@ -106,7 +107,7 @@ def examine_case(device: Device, p: Prepared, seed: int, trials: int | None, cas
 def build_all(device: Device, cases: list) -> None:
     """Every program the cases need, built in parallel (PoCL compiles release the GIL)."""
     from .transport.kernel import kernel_spec
-    device.build_all([c for c in cases if not is_transport(c)])
+    device.build_all([(spec_for(c), c.where) for c in cases if not is_transport(c)])
     specs = {kernel_spec(c.scene, c.spec): c.where for c in cases if is_transport(c)}
     with ThreadPoolExecutor(max_workers=2) as ex:
         for f in [ex.submit(device.build, s, w) for s, w in specs.items()]:

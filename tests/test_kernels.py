@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from harness.core.device import spec_for
+from harness.estimators.kernel import spec_for
 from harness.estimators.run import run_case
 from harness.session import prepare
 
@@ -17,9 +17,11 @@ def by_id(prepared, cid):
 
 
 def test_user_kernels_take_vector_lanes_where_the_source_allows(device, prepared):
-    spec, _ = device.program(by_id(prepared, "kernel-product").case)
+    c = by_id(prepared, "kernel-product").case
+    spec, _ = device.program(spec_for(c), c.where)
     assert (spec.path, spec.lanes) == ("vector", 16)
-    spec, _ = device.program(by_id(prepared, "kernel-branching").case)
+    c = by_id(prepared, "kernel-branching").case
+    spec, _ = device.program(spec_for(c), c.where)
     assert (spec.path, spec.lanes) == ("scalar", 1)
 
 

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from harness.core import device as kernels
+from harness.estimators import kernel
 from harness.bench import numpy_walks
 from harness.estimators.cases import load
 from harness.core.errors import CaseError
@@ -119,7 +119,7 @@ def test_bad_walks_are_refused(tmp_path, fields, words):
 
 
 def test_safety_cap_is_counted_and_fails(tmp_path, device, monkeypatch):
-    monkeypatch.setattr(kernels, "MAX_STEPS", 8)
+    monkeypatch.setattr(kernel, "MAX_STEPS", 8)
     c = walk(tmp_path, kernel="0.9", survival=0.9)
     v = examine(run_case(device, c, derive(c), 1 << 18, 1))
     cap = next(k for k in v.checks if k.name == "walk_cap")
@@ -146,7 +146,7 @@ def _with(spec, **defines):
 def test_skipping_accumulators_between_ends_changes_no_number(tmp_path, device, kernel):
     """ACC_WHEN_ENDED is a speed knob of the accumulate-as-you-go path: with and without it,
     every chunk's words are identical."""
-    from harness.core.device import spec_for
+    from harness.estimators.kernel import spec_for
     c = walk(tmp_path, kernel=kernel, survival=float(kernel), method="roulette", sampling=None)
     t = derive(c)
     spec = spec_for(c)
@@ -159,9 +159,9 @@ def test_skipping_accumulators_between_ends_changes_no_number(tmp_path, device, 
 def test_walks_take_the_compress_path_where_the_target_has_avx512(tmp_path, device):
     """The accumulate path is only a fallback: on an AVX-512 target the walk kernel must build
     with compress (a build failure there would otherwise hide behind the fallback)."""
-    from harness.core.device import spec_for
+    from harness.estimators.kernel import spec_for
     c = walk(tmp_path, kernel="0.5", survival=0.5, method="roulette", sampling=None)
-    spec, _ = device.program(c)
+    spec, _ = device.program(spec_for(c), c.where)
     assert spec.fallback is not None and dict(spec.fallback.defines)["MCH_COMPRESS"] == "0"
     first = spec_for(c)
     if device.compresses(first):
@@ -174,7 +174,7 @@ def test_walks_take_the_compress_path_where_the_target_has_avx512(tmp_path, devi
 def test_compressed_and_accumulated_walks_agree(tmp_path, device, method, precision):
     """Holding ended walks back (MCH_COMPRESS, on AVX-512) changes only the order of the sums:
     lengths, counts and extremes are identical, moments agree to rounding."""
-    from harness.core.device import spec_for
+    from harness.estimators.kernel import spec_for
     c = walk(tmp_path, source="x", kernel="1.8*x*y", at=0.7, survival="0.9*x", method=method,
              sampling={"pdf": "2*y", "sample": "sqrt(u)"}, precision=precision,
              **({"next_event": {"pdf": "2*x", "sample": "sqrt(u)"}} if method == "next_event" else {}))

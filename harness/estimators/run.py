@@ -16,6 +16,7 @@ import numpy as np
 
 from .cases import Case
 from ..core.device import CHUNK, Device, KernelSpec
+from .kernel import spec_for
 from ..core.moments import WORDS, Moments
 from ..core.statistics import BATCHES, POWER, norm_ppf
 from .truth import Truth
@@ -115,7 +116,7 @@ def chunk_records(device: Device, case: Case, truth: Truth, first_chunk: int, n_
     """Chunks [first_chunk, first_chunk + n_chunks) of the case (CHUNK trials each)."""
     cl = device.cl
     if spec is None:
-        spec, prg = device.program(case)
+        spec, prg = device.program(spec_for(case), case.where)
     else:
         prg = device.build(spec, case.where)
     kernel = cl.Kernel(prg, spec.entry)
