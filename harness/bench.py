@@ -17,7 +17,8 @@ from .estimators.cases import Case
 from .core.device import Device
 from .estimators.kernel import spec_for
 from .core.atomic import write_atomic
-from .estimators.run import CaseRun, run_case
+from .core.records import CaseRun
+from .estimators.run import run_case
 from .session import prepare
 
 # workload name -> case of the integrals suite

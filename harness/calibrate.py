@@ -15,7 +15,7 @@ from .core.device import Device
 from .estimators.run import round_trials, run_case
 from .session import DEFAULT_ALPHA, Prepared, build_all, decide_all, examine_case, is_transport, prepare
 from .core.statistics import holm
-from .verdicts import decide, examine
+from .core.verdicts import decide, examine
 
 # the bias family of the power study: a correct estimator whose every trial is scaled by (1 + b)
 POWER_BASE = "uniform-smooth"

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .core.errors import EXIT_BAD_INPUT, HarnessError
-from .verdicts import Check
+from .core.verdicts import Check
 
 DEFAULT_CASE_TIMEOUT = 900.0     # seconds; with --workers / --scheduler, or asked for explicitly
 BATCH_DRAWS = 1 << 27            # random draws per batch: ~0.1 s of one machine's cores
@@ -339,8 +339,8 @@ def _examine(p, parts: dict[int, Any]):
         from .transport.verdicts import examine_transport
         sums, pictures = parts[0]
         return examine_transport(TransportRun(p.case, sums, sums.moments(), p.truth, pictures))
-    from .estimators.run import ChunkRecords, case_run
-    from .verdicts import examine
+    from .core.records import ChunkRecords, case_run
+    from .core.verdicts import examine
     return examine(case_run(p.case, p.truth, ChunkRecords.join(list(parts.values()))))
 
 

@@ -8,7 +8,7 @@ from typing import Any
 
 from . import __version__
 from .estimators import series
-from .verdicts import CaseVerdict, detectable_bias, family_size
+from .core.verdicts import CaseVerdict, detectable_bias, family_size
 
 SCHEMA = 1
 

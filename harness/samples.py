@@ -25,9 +25,9 @@ from .estimators.cases import Case
 from .core.errors import HarnessError
 from .core.device import KernelSpec
 from .core.moments import BAD, HI, LO, S1, S2, S3, S4, WORDS, Moments
-from .estimators.run import CaseRun
+from .core.records import CaseRun
 from .estimators.truth import Truth
-from .verdicts import CaseVerdict, decide, examine
+from .core.verdicts import CaseVerdict, decide, examine
 
 MIN_VALUES = 1024            # 16 per batch of the bias test at least
 TARGET_CHUNKS = 1024         # chunks the values are cut into: their extremes feed the tail estimate

@@ -285,9 +285,10 @@ def run_sequential(device, case, truth, seed: int, fixed_trials: int, alpha: flo
     `fixed_trials` is what the fixed-n run would use; `alpha` the case's share of the run's α."""
     from .core.device import CHUNK
     from .core.moments import Moments, N as W_N, S1, BAD
-    from .estimators.run import MAX_AUTO_TRIALS, TARGET_RELATIVE_BIAS, ChunkRecords, case_run, chunk_records, round_trials
+    from .core.records import ChunkRecords, case_run
+    from .estimators.run import MAX_AUTO_TRIALS, TARGET_RELATIVE_BIAS, chunk_records, round_trials
     from .core.statistics import BATCHES, STABLE_ALPHA_MIN, bias_test
-    from .verdicts import RESOLUTION
+    from .core.verdicts import RESOLUTION
 
     min_chunks = BATCHES
     # a case the fixed-n run already gives the most trials any case gets is not run beyond them

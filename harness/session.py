@@ -17,7 +17,7 @@ from .core.device import CACHE_DIR, Device
 from .estimators.kernel import spec_for
 from .estimators.run import DEFAULT_SEED, case_trials, run_case
 from .estimators.truth import Truth, check_theory, derive_cached
-from .verdicts import Check, add_agreement, decide, examine
+from .core.verdicts import Check, add_agreement, decide, examine
 from . import results
 
 DEFAULT_ALPHA = 0.01

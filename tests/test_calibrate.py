@@ -6,7 +6,7 @@ import pytest
 from harness.calibrate import calibrate, power
 from harness.estimators.run import run_case
 from harness.session import prepare
-from harness.verdicts import decide, examine
+from harness.core.verdicts import decide, examine
 
 
 def test_calibration_of_the_integrals_suite(device):

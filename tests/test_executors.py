@@ -98,7 +98,8 @@ def test_batches_depend_on_the_case_alone(case_file):
 def test_records_of_any_split_join_to_the_same_bytes(case_file, device):
     """The property every executor rests on, in this process: chunk records of uneven batches,
     joined in any arrival order, give moments identical to the byte to one launch's."""
-    from harness.estimators.run import ChunkRecords, case_run, chunk_records, run_case
+    from harness.core.records import ChunkRecords, case_run
+    from harness.estimators.run import chunk_records, run_case
     for p in session.prepare([case_file]):
         whole = run_case(device, p.case, p.truth, 1 << 18, 11)
         n = whole.trials // 4096

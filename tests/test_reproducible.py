@@ -8,7 +8,7 @@ from harness.estimators.cases import resolve
 from harness.estimators.run import run_case
 from harness.session import prepare
 from harness.core.statistics import BATCHES
-from harness.verdicts import examine
+from harness.core.verdicts import examine
 
 
 @pytest.fixture(scope="module")

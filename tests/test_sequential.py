@@ -242,7 +242,7 @@ def test_sequential_stop_at_n_is_bit_identical_to_fixed_n(device, cid):
     """Chunks [0, N) in several batches give the same bits as one fixed run of N."""
     from harness import session
     from harness.estimators.run import run_case
-    from harness.verdicts import examine
+    from harness.core.verdicts import examine
     prepared = {p.case.id: p for p in session.prepare(["integrals", "walks"])}
     p = prepared[cid]
     v = session.examine_case(device, p, 20261214, None, 0.01 / 50, sequential=True)

@@ -14,7 +14,7 @@ from harness.estimators.cases import load
 from harness.core.errors import CaseError
 from harness.estimators.run import run_case
 from harness.estimators.truth import check_theory, derive
-from harness.verdicts import examine
+from harness.core.verdicts import examine
 
 from test_cli import cli
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 import resource
 import time
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -17,7 +16,7 @@ import numpy as np
 from .cases import Case
 from ..core.device import CHUNK, Device, KernelSpec
 from .kernel import spec_for
-from ..core.moments import WORDS, Moments
+from ..core.records import CaseRun, ChunkRecords, case_run
 from ..core.statistics import BATCHES, POWER, norm_ppf
 from .truth import Truth
 
@@ -54,27 +53,6 @@ def case_trials(case: Case, truth: Truth, trials: int | None, case_alpha: float)
     return round_trials(trials or case.trials or auto_trials(truth, case_alpha))
 
 
-@dataclass(frozen=True)
-class CaseRun:
-    case: Case
-    truth: Truth
-    spec: KernelSpec
-    trials: int
-    chunks: Moments
-    seconds: float          # device time of the trials, builds excluded
-    cpu_seconds: float = math.nan   # CPU time of this process (PoCL's threads) over the same span:
-                                    # on a shared VM, stolen time inflates `seconds` but not this
-    extra: np.ndarray | None = None   # per-chunk words beyond the moments (walk lengths)
-
-    @property
-    def trials_per_second(self) -> float:
-        return self.trials / self.seconds if self.seconds > 0 else math.inf
-
-    @property
-    def trials_per_cpu_second(self) -> float:
-        return self.trials / self.cpu_seconds if self.cpu_seconds > 0 else math.inf
-
-
 def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
              local_size: int = LOCAL_SIZE, launch_chunks: int | None = None,
              progress: Callable[[float], None] | None = None, spec: KernelSpec | None = None) -> CaseRun:
@@ -82,28 +60,6 @@ def run_case(device: Device, case: Case, truth: Truth, trials: int, seed: int,
     trials = round_trials(trials)
     r = chunk_records(device, case, truth, 0, trials // CHUNK, seed, local_size, launch_chunks, progress, spec)
     return case_run(case, truth, r)
-
-
-@dataclass(frozen=True)
-class ChunkRecords:
-    """What the kernel wrote for chunks [first, first + len(rec)): one record each, a function
-    of (seed, case, chunk) alone, so records computed anywhere concatenate to the same bits."""
-    spec: KernelSpec
-    first: int
-    rec: np.ndarray         # (chunks, spec.words)
-    shift: float            # the records' values are x − shift (the truth's mean)
-    seconds: float
-    cpu_seconds: float
-
-    @staticmethod
-    def join(parts: list["ChunkRecords"]) -> "ChunkRecords":
-        """Consecutive parts, in chunk order, as one."""
-        parts = sorted(parts, key=lambda p: p.first)
-        for a, b in zip(parts, parts[1:]):
-            if a.first + len(a.rec) != b.first:
-                raise ValueError(f"chunk records are not consecutive: {a.first}+{len(a.rec)} then {b.first}")
-        return ChunkRecords(parts[0].spec, parts[0].first, np.concatenate([p.rec for p in parts]), parts[0].shift,
-                            sum(p.seconds for p in parts), sum(p.cpu_seconds for p in parts))
 
 
 def record_shift(truth: Truth) -> float:
@@ -143,15 +99,6 @@ def chunk_records(device: Device, case: Case, truth: Truth, first_chunk: int, n_
         if progress:
             progress((first + count) / n_chunks)
     return ChunkRecords(spec, first_chunk, rec, float(shift), time.perf_counter() - t0, _cpu() - c0)
-
-
-def case_run(case: Case, truth: Truth, r: ChunkRecords) -> CaseRun:
-    """The CaseRun of chunks [0, n) from their records (computed here or anywhere)."""
-    if r.first != 0:
-        raise ValueError(f"a case run starts at chunk 0, not {r.first}")
-    words = r.spec.words
-    return CaseRun(case, truth, r.spec, len(r.rec) * CHUNK, Moments.from_chunks(r.rec[:, :WORDS], r.shift),
-                   r.seconds, r.cpu_seconds, r.rec[:, WORDS:] if words > WORDS else None)
 
 
 def _cpu() -> float:

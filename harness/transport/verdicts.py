@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from ..verdicts import RESOLUTION, Check, VerdictMixin
+from ..core.verdicts import RESOLUTION, Check, VerdictMixin
 from ..images.stats import ImageTest, compare_renders, compare_to_truth
 from .run import TransportRun
 

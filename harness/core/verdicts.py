@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from .core.moments import Moments
-from .estimators.run import CaseRun
-from .core.statistics import (BATCHES, STABLE_ALPHA_MIN, BiasTest, TailDiagnostic, VarianceTest, bias_test, holm, norm_sf,
+from .moments import Moments
+from .records import CaseRun
+from .statistics import (BATCHES, STABLE_ALPHA_MIN, BiasTest, TailDiagnostic, VarianceTest, bias_test, holm, norm_sf,
                          tail_diagnostic, variance_test)
 
 # What the arithmetic of each precision cannot resolve, relative to the mean: a bias this
