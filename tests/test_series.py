@@ -1,4 +1,4 @@
-"""The report's data series (harness/series.py): running estimates, block RMSE, slopes and
+"""The report's data series (harness/estimators/series.py): running estimates, block RMSE, slopes and
 the MIS transformation curves, against direct NumPy computations. No OpenCL here."""
 import math
 
