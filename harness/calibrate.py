@@ -11,11 +11,11 @@ from typing import Any, Callable
 import numpy as np
 from scipy import stats
 
-from .kernels import Device
-from .run import round_trials, run_case
+from .core.device import Device
+from .estimators.run import round_trials, run_case
 from .session import DEFAULT_ALPHA, Prepared, build_all, decide_all, examine_case, is_transport, prepare
-from .statistics import holm
-from .verdicts import decide, examine
+from .core.statistics import holm
+from .core.verdicts import decide, examine
 
 # the bias family of the power study: a correct estimator whose every trial is scaled by (1 + b)
 POWER_BASE = "uniform-smooth"

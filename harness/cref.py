@@ -30,8 +30,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from .cases import Case
-from .expr import C_ALIASES
+from .estimators.cases import Case
+from .estimators.expr import C_ALIASES
 
 # 512-bit vectors: gcc's -march=native prefers 256 on AVX-512 parts (1.5x slower here).
 # -fno-trapping-math and -fallow-store-data-races let gcc if-convert the walks' selects and
@@ -494,7 +494,7 @@ def supported(case: Case) -> bool:
 
 def source(case: Case) -> str:
     """The C program for a supported case: frame, the case's functions, its estimator body."""
-    from .kernels import MAX_STEPS, _lit, _walk_moves_matter, case_functions, inline_function
+    from .estimators.kernel import MAX_STEPS, _lit, _walk_moves_matter, case_functions, inline_function
     fns = [inline_function(*f, "float") + "\n" for f in case_functions(case)]
     if case.estimator == "walk":
         knobs = {"METHOD": _METHODS[case.method], "DEPTH": case.depth, "AT": _lit(case.at, "double"),

@@ -26,8 +26,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from .errors import EXIT_BAD_INPUT, HarnessError
-from .verdicts import Check
+from .core.errors import EXIT_BAD_INPUT, HarnessError
+from .core.verdicts import Check
 
 DEFAULT_CASE_TIMEOUT = 900.0     # seconds; with --workers / --scheduler, or asked for explicitly
 BATCH_DRAWS = 1 << 27            # random draws per batch: ~0.1 s of one machine's cores
@@ -57,8 +57,8 @@ class Task:
 
 def batch_chunks(case, truth, n_chunks: int) -> int:
     """Chunks per batch: about BATCH_DRAWS draws, whole work-groups; from the case alone."""
-    from .kernels import CHUNK
-    from .run import LOCAL_SIZE
+    from .core.device import CHUNK
+    from .estimators.run import LOCAL_SIZE
     steps = truth.mean_steps or 0
     draws = case.draws_per_trial * (1 + (steps if math.isfinite(steps) else 0))
     per = max(LOCAL_SIZE, int(BATCH_DRAWS // (CHUNK * max(1, draws))) // LOCAL_SIZE * LOCAL_SIZE)
@@ -67,8 +67,8 @@ def batch_chunks(case, truth, n_chunks: int) -> int:
 
 def case_chunks(p, trials: int | None, case_alpha: float) -> int:
     """The chunks an integral or walk case runs, as session.examine_case decides its trials."""
-    from .kernels import CHUNK
-    from .run import case_trials
+    from .core.device import CHUNK
+    from .estimators.run import case_trials
     return case_trials(p.case, p.truth, trials, case_alpha) // CHUNK
 
 
@@ -80,7 +80,7 @@ _LOCK = threading.Lock()
 
 def _device():
     if _STATE["device"] is None:
-        from .kernels import Device
+        from .core.device import Device
         _STATE["device"] = Device()
     return _STATE["device"]
 
@@ -121,7 +121,7 @@ def execute(task: Task):
             from .transport.run import run_transport_case
             r = run_transport_case(_device(), p.case, task.seed, truth=p.truth)
             return (r.sums, r.strategy_images)
-        from .run import chunk_records
+        from .estimators.run import chunk_records
         return chunk_records(_device(), p.case, p.truth, task.first, task.n, task.seed)
 
 
@@ -339,8 +339,8 @@ def _examine(p, parts: dict[int, Any]):
         from .transport.verdicts import examine_transport
         sums, pictures = parts[0]
         return examine_transport(TransportRun(p.case, sums, sums.moments(), p.truth, pictures))
-    from .run import ChunkRecords, case_run
-    from .verdicts import examine
+    from .core.records import ChunkRecords, case_run
+    from .core.verdicts import examine
     return examine(case_run(p.case, p.truth, ChunkRecords.join(list(parts.values()))))
 
 

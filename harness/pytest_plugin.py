@@ -87,7 +87,7 @@ _DEVICE = None
 def _state() -> _State:
     if _STACK:
         return _STACK[-1]
-    from .run import DEFAULT_SEED
+    from .estimators.run import DEFAULT_SEED
     from .session import DEFAULT_ALPHA
     return _State(DEFAULT_SEED, DEFAULT_ALPHA)
 
@@ -95,7 +95,7 @@ def _state() -> _State:
 def _device():
     global _DEVICE
     if _DEVICE is None:
-        from .kernels import Device
+        from .core.device import Device
         _DEVICE = Device()
     return _DEVICE
 
@@ -241,7 +241,7 @@ def _run(targets: list[str], trials: int | None, seed: int | None, alpha: float 
     test with the harness's one-line message alone."""
     __tracebackhide__ = True
     from . import session
-    from .errors import HarnessError
+    from .core.errors import HarnessError
     st = _state()
     try:
         return session.run(targets, trials=trials, seed=st.seed if seed is None else seed,
@@ -333,7 +333,7 @@ class Harness:
 # ---- pytest hooks -------------------------------------------------------------------------
 
 def pytest_addoption(parser) -> None:
-    from .run import DEFAULT_SEED
+    from .estimators.run import DEFAULT_SEED
     g = parser.getgroup("mc-harness", "mc-harness statistical checks")
     g.addoption("--harness-seed", type=lambda s: int(s, 0), default=DEFAULT_SEED,
                 help=f"seed of harness runs and generators (default {DEFAULT_SEED})")
@@ -367,7 +367,7 @@ def pytest_sessionfinish(session, exitstatus) -> None:
     st = session.config.stash.get(_KEY, None)
     if st is None or not st.holm or not st.records:
         return
-    from .statistics import holm
+    from .core.statistics import holm
     rejected, adjusted = holm([r.p_value for r in st.records], st.alpha)
     st.holm_result = list(zip(st.records, adjusted, rejected))
     if st.holm == "gate" and any(rejected) and session.exitstatus == 0:

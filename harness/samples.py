@@ -21,13 +21,13 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from .cases import Case
-from .errors import HarnessError
-from .kernels import KernelSpec
-from .moments import BAD, HI, LO, S1, S2, S3, S4, WORDS, Moments
-from .run import CaseRun
-from .truth import Truth
-from .verdicts import CaseVerdict, decide, examine
+from .estimators.cases import Case
+from .core.errors import HarnessError
+from .core.device import KernelSpec
+from .core.moments import BAD, HI, LO, S1, S2, S3, S4, WORDS, Moments
+from .core.records import CaseRun
+from .estimators.truth import Truth
+from .core.verdicts import CaseVerdict, decide, examine
 
 MIN_VALUES = 1024            # 16 per batch of the bias test at least
 TARGET_CHUNKS = 1024         # chunks the values are cut into: their extremes feed the tail estimate

@@ -16,7 +16,7 @@ import pytest
 
 from harness.sequential import (MixtureSequence, SpendingSequence, boundary, detectable, log_e, trials_needed,
                                 tune_rho)
-from harness.statistics import norm_ppf, norm_sf
+from harness.core.statistics import norm_ppf, norm_sf
 
 CHUNK = 4096
 SEEDS = 2000
@@ -241,8 +241,8 @@ def test_broken_twins_still_caught(tmp_path, suite):
 def test_sequential_stop_at_n_is_bit_identical_to_fixed_n(device, cid):
     """Chunks [0, N) in several batches give the same bits as one fixed run of N."""
     from harness import session
-    from harness.run import run_case
-    from harness.verdicts import examine
+    from harness.estimators.run import run_case
+    from harness.core.verdicts import examine
     prepared = {p.case.id: p for p in session.prepare(["integrals", "walks"])}
     p = prepared[cid]
     v = session.examine_case(device, p, 20261214, None, 0.01 / 50, sequential=True)

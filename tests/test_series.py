@@ -1,13 +1,13 @@
-"""The report's data series (harness/series.py): running estimates, block RMSE, slopes and
+"""The report's data series (harness/estimators/series.py): running estimates, block RMSE, slopes and
 the MIS transformation curves, against direct NumPy computations. No OpenCL here."""
 import math
 
 import numpy as np
 import pytest
 
-from harness import series
-from harness.cases import resolve
-from harness.moments import Moments
+from harness.estimators import series
+from harness.estimators.cases import resolve
+from harness.core.moments import Moments
 
 
 def chunks_of(x, chunk):
@@ -59,7 +59,7 @@ def _case(cid):
 
 @pytest.mark.parametrize("cid", ["mis-balance", "mis-power-2-unequal", "mis-maximum", "mis-power-3"])
 def test_mis_contributions_add_up_to_the_integral_for_every_heuristic(cid):
-    from harness.truth import derive
+    from harness.estimators.truth import derive
     case = _case(cid)
     truth = derive(case).mean
     m = series.mis_transform(case)

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from .moments import Moments
-from .run import CaseRun
+from .records import CaseRun
 from .statistics import (BATCHES, STABLE_ALPHA_MIN, BiasTest, TailDiagnostic, VarianceTest, bias_test, holm, norm_sf,
                          tail_diagnostic, variance_test)
 
