@@ -80,12 +80,14 @@ static inline void acc_add_all(acc_t *a, const REAL *v, uint n, double shift) {
   a->n += n; a->lo = lo; a->hi = hi;
 }
 
-/* MCH_COMPRESS: append_where(buf, n, v, m) appends the lanes of v where m is true to buf[n ..]
- * in lane order (buf has LANES spare words at its end) and returns the new n, as the C
- * reference does: one vcompressps with AVX-512 (PoCL compiles for the host CPU); with AVX2 (float,
- * 16 lanes), two vpermps of 8 lanes by a table of the 256 masks' left-packs. No portable form is
- * as cheap, so elsewhere walks accumulate as they go. -DMCH_COMPRESS=0 forces that path (tests
- * compare the two). */
+/* MCH_COMPRESS: appending the lanes of a vector where a mask is true to a buffer, in lane order,
+ * as the C reference does. PoCL compiles for the host CPU, and the mode is what it has:
+ *   1: AVX-512 (F and DQ, a full 512-bit lane vector): append_where(buf, n, v, m), one
+ *      vcompressps; buf has LANES spare words at its end, and the new n is returned;
+ *   2: AVX2 with 16 float lanes: left_pack8(m, &count), the lanes to PERMUTE8 8 lanes by, from a
+ *      table of the 256 masks' left-packs (walks.cl appends three vectors with one);
+ *   0: none; no portable form is as cheap, so walks accumulate as they go.
+ * -DMCH_COMPRESS=0 forces the accumulate path (tests compare the two). */
 #if defined(__AVX512F__) && defined(__AVX512DQ__) && LANES == (REAL_IS_DOUBLE ? 8 : 16)
 #define MCH_CAN_COMPRESS 1
 #elif defined(__AVX2__) && !REAL_IS_DOUBLE && LANES == 16
@@ -96,22 +98,22 @@ static inline void acc_add_all(acc_t *a, const REAL *v, uint n, double shift) {
 #ifndef MCH_COMPRESS
 #define MCH_COMPRESS MCH_CAN_COMPRESS
 #endif
-#if MCH_COMPRESS && !MCH_CAN_COMPRESS
-#error "MCH_COMPRESS needs AVX-512 (F and DQ) and a full 512-bit lane vector, or AVX2 and 16 float lanes"
+#if MCH_COMPRESS && MCH_COMPRESS != MCH_CAN_COMPRESS
+#error "MCH_COMPRESS: 1 needs AVX-512 (F and DQ) and a full 512-bit lane vector, 2 AVX2 and 16 float lanes; 0 always builds"
 #endif
-#if MCH_COMPRESS && MCH_CAN_COMPRESS == 1 && REAL_IS_DOUBLE
+#if MCH_COMPRESS == 1 && REAL_IS_DOUBLE
 static inline uint append_where(REAL *buf, uint n, REALV v, MASKV m) {
   uchar k = (uchar)__builtin_ia32_cvtq2mask512(m);
   VSTORER(__builtin_ia32_compressdf512_mask(v, (REALV)(0), k), 0, buf + n);
   return n + popcount((uint)k);
 }
-#elif MCH_COMPRESS && MCH_CAN_COMPRESS == 1
+#elif MCH_COMPRESS == 1
 static inline uint append_where(REAL *buf, uint n, REALV v, MASKV m) {
   ushort k = (ushort)__builtin_ia32_cvtd2mask512(m);
   VSTORER(__builtin_ia32_compresssf512_mask(v, (REALV)(0), k), 0, buf + n);
   return n + popcount((uint)k);
 }
-#elif MCH_COMPRESS
+#elif MCH_COMPRESS == 2
 /* mch_left_pack[k]: the lanes of mask k's set bits, lowest first, 3 bits each; built by the
  * preprocessor from its definition (a lane b goes to the place of the set bits below it) */
 #define MCH_B(k, b) (((k) >> (b)) & 1u)
@@ -133,15 +135,6 @@ static inline int8 left_pack8(int8 m, uint *count) {
 }
 #define PERMUTE8(v, lanes) __builtin_ia32_permvarsf256((v), (lanes))
 
-static inline uint append_where(REAL *buf, uint n, REALV v, MASKV m) {
-  uint k;
-  int8 lanes = left_pack8(m.lo, &k);
-  vstore8(PERMUTE8(v.lo, lanes), 0, buf + n);
-  n += k;
-  lanes = left_pack8(m.hi, &k);
-  vstore8(PERMUTE8(v.hi, lanes), 0, buf + n);
-  return n + k;
-}
 #endif
 
 #if LANES == 1

@@ -40,7 +40,7 @@
 #define NEEDS_DIRECTION 1
 #endif
 #ifndef ACC_WHEN_ENDED
-#define ACC_WHEN_ENDED 0                /* without MCH_COMPRESS (moments.h), 1: skip the accumulators on
+#define ACC_WHEN_ENDED 0                /* with MCH_COMPRESS = 0 (moments.h), 1: skip the accumulators on
                                            steps where no lane's walk ended.
                                            Same numbers (they would add zeros); faster for long walks
                                            (+30 % at 100 steps), slower for short ones (-10 % at 10) */
@@ -74,8 +74,8 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
   ulongv steps_sq = (ulongv)(0);
 #if MCH_COMPRESS
   /* each ended walk's estimate and length, in the order they end, for moments after all walks:
-   * a step pays two compresses instead of the accumulators: +22 % (next-event) to +43 % (K = 0.9)
-   * with AVX-512, +31 to +63 % with AVX2 */
+   * a step pays two compresses instead of the accumulators, +22 % (next-event) to +43 % (K = 0.9)
+   * with AVX-512; with AVX2, three permutes and a reordering at the end, +11 to +35 % */
   REAL vals[CHUNK + LANES], lengths[CHUNK + LANES];
   uint n_ended = 0;
 #if MCH_COMPRESS == 2

@@ -26,7 +26,7 @@ def test_bench_quick_writes_ratios(tmp_path):
         assert len(ours) == len(WORKLOADS) and all(r["ratio_vs_c"] is not None and r["ratio_vs_c"] > 0 for r in ours)
     # walks say how they took their moments
     ours = [r for r in rows if r["implementation"] == "mc-harness"]
-    assert all(r.get("walk_moments") in ("compressed", "accumulated") for r in ours if r["case"].startswith("walk"))
+    assert all(r.get("walk_moments") in ("compressed", "compressed in lane order", "accumulated") for r in ours if r["case"].startswith("walk"))
     # transport: every built-in scene, specialised against generic, and cornell-box against Mitsuba
     from harness.transport.scene import builtin_scenes
     tr = bench["transport"]

@@ -156,9 +156,9 @@ def test_skipping_accumulators_between_ends_changes_no_number(tmp_path, device, 
     np.testing.assert_array_equal(a.extra, b.extra)
 
 
-def test_walks_take_the_compress_path_where_the_target_has_avx512(tmp_path, device):
-    """The accumulate path is only a fallback: on an AVX-512 target the walk kernel must build
-    with compress (a build failure there would otherwise hide behind the fallback)."""
+def test_walks_take_the_compress_path_where_the_target_has_one(tmp_path, device):
+    """The accumulate path is only a fallback: on an AVX-512 or AVX2 target the walk kernel must
+    build with compress (a build failure there would otherwise hide behind the fallback)."""
     from harness.estimators.kernel import spec_for
     c = walk(tmp_path, kernel="0.5", survival=0.5, method="roulette", sampling=None)
     spec, _ = device.program(spec_for(c), c.where)
@@ -166,27 +166,33 @@ def test_walks_take_the_compress_path_where_the_target_has_avx512(tmp_path, devi
     first = spec_for(c)
     if device.compresses(first):
         assert spec == first                                  # the first choice built
-    assert device.walk_moments(spec) == ("compressed" if device.compresses(first) else "accumulated")
+    assert device.walk_moments(spec) == ("accumulated", "compressed", "compressed in lane order")[
+        device.compress_mode(first)]
     assert device.walk_moments(spec.fallback) == "accumulated"
 
 
 @pytest.mark.parametrize("method,precision", [("roulette", "float"), ("next_event", "float"), ("roulette", "double")])
 def test_compressed_and_accumulated_walks_agree(tmp_path, device, method, precision):
-    """Holding ended walks back (MCH_COMPRESS, on AVX-512) changes only the order of the sums:
-    lengths, counts and extremes are identical, moments agree to rounding."""
+    """Holding ended walks back (MCH_COMPRESS) changes at most the order of the sums: lengths,
+    counts and extremes are identical, and moments agree to rounding (AVX-512, in the order the
+    walks end) or to the bit (AVX2, put back in each lane's order)."""
     from harness.estimators.kernel import spec_for
     c = walk(tmp_path, source="x", kernel="1.8*x*y", at=0.7, survival="0.9*x", method=method,
              sampling={"pdf": "2*y", "sample": "sqrt(u)"}, precision=precision,
              **({"next_event": {"pdf": "2*x", "sample": "sqrt(u)"}} if method == "next_event" else {}))
     t = derive(c)
     spec = spec_for(c)
-    if not device.compresses(spec):
-        pytest.skip("PoCL's target has no AVX-512: walks have only the accumulate-as-you-go path")
-    a, b = (run_case(device, c, t, 1 << 17, 3, spec=_with(spec, MCH_COMPRESS=m)) for m in (0, 1))
+    mode = device.compress_mode(spec)
+    if not mode:
+        pytest.skip(f"PoCL's target has no compress path for {precision} walks: they only accumulate as they go")
+    a, b = (run_case(device, c, t, 1 << 17, 3, spec=_with(spec, MCH_COMPRESS=m)) for m in (0, mode))
     for f in ("n", "lo", "hi", "non_finite"):
         np.testing.assert_array_equal(getattr(a.chunks, f), getattr(b.chunks, f))
     for f in ("mean", "m2", "m3", "m4"):
-        np.testing.assert_allclose(getattr(a.chunks, f), getattr(b.chunks, f), rtol=1e-12, atol=1e-15)
+        if mode == 2:
+            np.testing.assert_array_equal(getattr(a.chunks, f), getattr(b.chunks, f))
+        else:
+            np.testing.assert_allclose(getattr(a.chunks, f), getattr(b.chunks, f), rtol=1e-12, atol=1e-15)
     np.testing.assert_array_equal(a.extra, b.extra)
 
 

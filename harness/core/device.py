@@ -112,7 +112,7 @@ class Device:
         self.queue = cl.CommandQueue(self.context)
         self._programs: dict[tuple[str, tuple[str, ...]], object] = {}
         self._failed: set[tuple[str, tuple[str, ...]]] = set()     # specs with a fallback that did not build
-        self._compresses: dict[tuple, bool] = {}
+        self._compresses: dict[tuple, int] = {}
         self._lock = threading.Lock()
         if not self.device.double_fp_config:
             raise DeviceError(f"device {self.device.name!r} has no double precision, which accumulation needs")
@@ -125,27 +125,36 @@ class Device:
                 "driver_version": self.device.driver_version, "compute_units": str(self.device.max_compute_units),
                 "pocl": m.group(1) if m else None}
 
-    def compresses(self, spec: KernelSpec) -> bool:
-        """Whether spec's kernel takes moments.h's compress path, as this device's compiler
-        decides it (MCH_CAN_COMPRESS: AVX-512 F and DQ, full-width lanes)."""
+    def compress_mode(self, spec: KernelSpec) -> int:
+        """Which of moments.h's compress paths spec's kernel takes, as this device's compiler
+        decides it (MCH_CAN_COMPRESS): 1 with AVX-512 F and DQ and full-width lanes, 2 with AVX2
+        and 16 float lanes, 0 for none."""
         d = dict(spec.defines)
         key = (d["LANES"], d.get("REAL_IS_DOUBLE", "0"), d.get("MCH_COMPRESS"))
         if key not in self._compresses:
-            src = '#include "rng.h"\n#include "moments.h"\n#if !MCH_COMPRESS\n#error no\n#endif\n__kernel void k(void) {}\n'
             opts = [f"-I{KERNEL_DIR}", f"-DLANES={key[0]}", f"-DREAL_IS_DOUBLE={key[1]}"] + \
                 ([f"-DMCH_COMPRESS={key[2]}"] if key[2] is not None else [])
-            try:
-                with _quiet_stderr(True):
-                    self.cl.Program(self.context, src).build(options=opts)
-                self._compresses[key] = True
-            except self.cl.RuntimeError:
-                self._compresses[key] = False
+            self._compresses[key] = 0
+            for mode in (1, 2):
+                src = ('#include "rng.h"\n#include "moments.h"\n'
+                       f'#if MCH_COMPRESS != {mode}\n#error no\n#endif\n__kernel void k(void) {{}}\n')
+                try:
+                    with _quiet_stderr(True):
+                        self.cl.Program(self.context, src).build(options=opts)
+                    self._compresses[key] = mode
+                    break
+                except self.cl.RuntimeError:
+                    pass
         return self._compresses[key]
 
+    def compresses(self, spec: KernelSpec) -> bool:
+        return self.compress_mode(spec) != 0
+
     def walk_moments(self, spec: KernelSpec) -> str:
-        """How a walk kernel takes its moments: "compressed" (ended walks appended, moments at
-        the end) or "accumulated" (on every step)."""
-        return "compressed" if self.compresses(spec) else "accumulated"
+        """How a walk kernel takes its moments: "compressed" (ended walks appended in the order
+        they end, moments at the end), "compressed in lane order" (appended, then put back where
+        accumulating would have added them: the same bits) or "accumulated" (as they end)."""
+        return ("accumulated", "compressed", "compressed in lane order")[self.compress_mode(spec)]
 
     def build(self, spec: KernelSpec, label: str):
         """The program for spec, built once per context (PoCL also caches binaries on disk)."""
