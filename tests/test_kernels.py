@@ -36,3 +36,18 @@ def test_vector_and_scalar_paths_draw_the_same_trials(device, prepared, cid):
     runs = [run_case(device, p.case, p.truth, 1 << 18, 5, spec=s).chunks.total() for s in (vector, scalar)]
     np.testing.assert_allclose(runs[0].mean, runs[1].mean, rtol=1e-8)
     np.testing.assert_allclose(runs[0].m2, runs[1].m2, rtol=1e-6)
+
+
+def test_left_pack_table_is_its_definition():
+    """moments.h's AVX2 compress table, a literal (the preprocessor took half a second a build
+    to compute it): entry k lists the lanes of k's set bits, lowest first, 3 bits each."""
+    import re
+    from harness.core.device import KERNEL_DIR
+    text = (KERNEL_DIR / "moments.h").read_text()
+    body = re.search(r"mch_left_pack\[256\] = \{(.*?)\};", text, re.S).group(1)
+    table = [int(v, 16) for v in re.findall(r"0x[0-9a-f]+", body)]
+    want = []
+    for k in range(256):
+        lanes = [b for b in range(8) if k >> b & 1]
+        want.append(sum(b << (3 * i) for i, b in enumerate(lanes)))
+    assert table == want
