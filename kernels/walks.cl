@@ -166,7 +166,7 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
       /* one left-pack of each half's mask serves the values, their lengths and their slots:
        * lane l's k-th walk goes to k·LANES + l (exact in REAL: < 2^24) */
       {
-        REALV len = CONVERT(REALV, step), slot = CONVERT(REALV, k * LANES + lane);
+        REALV len = as_float16(step), slot = as_float16(k * LANES + lane);   /* integer bits, moved only */
         uint c;
         int8 pick = left_pack8(ended.lo, &c);
         vstore8(PERMUTE8(est.lo, pick), 0, vals + n_ended);
@@ -205,14 +205,16 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
 #endif
   }
 #if MCH_COMPRESS
-  for (uint i = 0; i < CHUNK / LANES; ++i)
-    walk_lengths_add(&steps_sum, &steps_sq, &steps_max, CONVERT(uintv, VLOADR(i, lengths)));
 #if MCH_COMPRESS == 2
+  for (uint i = 0; i < CHUNK / LANES; ++i)
+    walk_lengths_add(&steps_sum, &steps_sq, &steps_max, as_uint16(VLOADR(i, lengths)));
   /* the values back in each lane's order, in the lengths' place, where accumulating as the walks
    * ended would have added them: the same sums, bit for bit */
-  for (uint i = 0; i < CHUNK; ++i) lengths[(uint)slots[i]] = vals[i];
+  for (uint i = 0; i < CHUNK; ++i) lengths[as_uint(slots[i])] = vals[i];
   acc_add_all(&acc, lengths, CHUNK / LANES, shift);
 #else
+  for (uint i = 0; i < CHUNK / LANES; ++i)
+    walk_lengths_add(&steps_sum, &steps_sq, &steps_max, CONVERT(uintv, VLOADR(i, lengths)));
   acc_add_all(&acc, vals, CHUNK / LANES, shift);
 #endif
 #endif
