@@ -75,7 +75,8 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
 #if MCH_COMPRESS
   /* each ended walk's estimate and length, in the order they end, for moments after all walks:
    * a step pays two compresses instead of the accumulators, +22 % (next-event) to +43 % (K = 0.9)
-   * with AVX-512; with AVX2, three permutes and a reordering at the end, +11 to +35 % */
+   * with AVX-512; with AVX2, three permutes and a reordering at the end, +11 to +35 %, and
+   * +5 to +14 % more with lengths and slots as integer bits (no converts) */
   REAL vals[CHUNK + LANES], lengths[CHUNK + LANES];
   uint n_ended = 0;
 #if MCH_COMPRESS == 2
