@@ -80,7 +80,13 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
   REAL vals[CHUNK + LANES], lengths[CHUNK + LANES];
   uint n_ended = 0;
 #if MCH_COMPRESS == 2
-  REAL slots[CHUNK + LANES];             /* where each value goes to be added in the accumulators' order */
+  /* lengths holds tags: a walk's length above its slot, k·LANES + l for lane l's k-th walk, where its
+   * value goes to be added in the accumulators' order. One word, so one permute and store a half-step */
+#define SLOT_BITS 12
+#if CHUNK > (1 << SLOT_BITS) || MAX_STEPS > (1u << (32 - SLOT_BITS))
+#error "walks.cl: a tag packs a slot (< CHUNK) and a length (< MAX_STEPS) into 32 bits; CHUNK or MAX_STEPS is too large for SLOT_BITS"
+#endif
+  REAL slots[CHUNK + LANES];             /* the values in the accumulators' order, at the end */
   const uintv lane = CONVERT(uintv, LANE_IOTA);
 #endif
 #endif
@@ -153,9 +159,9 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
       REALV gain = Wn * source(y);
 #endif
       MASKV moving = active & go & ~cap;
-      x = moving ? y : x;
-      W = moving ? Wn : W;
-      est = moving ? est + gain : est;
+      x = select(x, y, moving);
+      W = select(W, Wn, moving);
+      est = select(est, est + gain, moving);
       step = step + CONVERT(uintv, -moving);       /* masks are -1 where true */
 
       MASKV ended = active & ~moving;
@@ -164,20 +170,17 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
       append_where(lengths, n_ended, CONVERT(REALV, step), ended);   /* exact: steps <= MAX_STEPS < 2^24 */
       n_ended = append_where(vals, n_ended, est, ended);
 #elif MCH_COMPRESS == 2
-      /* one left-pack of each half's mask serves the values, their lengths and their slots:
-       * lane l's k-th walk goes to k·LANES + l (exact in REAL: < 2^24) */
+      /* one left-pack of each half's mask serves the values and their tags */
       {
-        REALV len = as_float16(step), slot = as_float16(k * LANES + lane);   /* integer bits, moved only */
+        REALV tag = as_float16((step << SLOT_BITS) | (k * LANES + lane));   /* integer bits, moved only */
         uint c;
         int8 pick = left_pack8(ended.lo, &c);
         vstore8(PERMUTE8(est.lo, pick), 0, vals + n_ended);
-        vstore8(PERMUTE8(len.lo, pick), 0, lengths + n_ended);
-        vstore8(PERMUTE8(slot.lo, pick), 0, slots + n_ended);
+        vstore8(PERMUTE8(tag.lo, pick), 0, lengths + n_ended);
         n_ended += c;
         pick = left_pack8(ended.hi, &c);
         vstore8(PERMUTE8(est.hi, pick), 0, vals + n_ended);
-        vstore8(PERMUTE8(len.hi, pick), 0, lengths + n_ended);
-        vstore8(PERMUTE8(slot.hi, pick), 0, slots + n_ended);
+        vstore8(PERMUTE8(tag.hi, pick), 0, lengths + n_ended);
         n_ended += c;
       }
 #else
@@ -193,9 +196,9 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
       first_len = select(first_len, step, endi & CONVERT(intv, TRUTH(k == 0u)));
       /* lanes whose walk ended start their next one */
       k = k + CONVERT(uintv, -ended);
-      x = ended ? at : x;
-      W = ended ? (REALV)(1) : W;
-      est = ended ? source(at) : est;
+      x = select(x, at, ended);
+      W = select(W, (REALV)(1), ended);
+      est = select(est, source(at), ended);
       step = select(step, (uintv)(0), CONVERT(intv, ended));
       active = active & CONVERT(MASKV, TRUTH(k < per_lane));
     }
@@ -208,11 +211,11 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
 #if MCH_COMPRESS
 #if MCH_COMPRESS == 2
   for (uint i = 0; i < CHUNK / LANES; ++i)
-    walk_lengths_add(&steps_sum, &steps_sq, &steps_max, as_uint16(VLOADR(i, lengths)));
-  /* the values back in each lane's order, in the lengths' place, where accumulating as the walks
-   * ended would have added them: the same sums, bit for bit */
-  for (uint i = 0; i < CHUNK; ++i) lengths[as_uint(slots[i])] = vals[i];
-  acc_add_all(&acc, lengths, CHUNK / LANES, shift);
+    walk_lengths_add(&steps_sum, &steps_sq, &steps_max, as_uint16(VLOADR(i, lengths)) >> SLOT_BITS);
+  /* the values back in each lane's order, where accumulating as the walks ended would have added
+   * them: the same sums, bit for bit */
+  for (uint i = 0; i < CHUNK; ++i) slots[as_uint(lengths[i]) & ((1u << SLOT_BITS) - 1)] = vals[i];
+  acc_add_all(&acc, slots, CHUNK / LANES, shift);
 #else
   for (uint i = 0; i < CHUNK / LANES; ++i)
     walk_lengths_add(&steps_sum, &steps_sq, &steps_max, CONVERT(uintv, VLOADR(i, lengths)));
