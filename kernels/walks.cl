@@ -99,7 +99,10 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
     uintv first_len = (uintv)(0);
     uintv step = (uintv)(0);
     REALV x = at, W = (REALV)(1), est = source(at);
-    MASKV active = (MASKV)(-1);
+    /* lanes still running walks; counters compared as signed (they are far below 2^31), which
+     * AVX2 does in one instruction and unsigned in three */
+#define ACTIVE CONVERT(MASKV, TRUTH(CONVERT(intv, k) < (int)per_lane))
+    MASKV active = ACTIVE;
 
     while (MCH_ANY(active)) {
 #if STEP_TAKE
@@ -132,12 +135,12 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
 
 #if METHOD == M_TRUNCATED
       REALV P = (REALV)(1);
-      MASKV go = CONVERT(MASKV, TRUTH(step < (uint)DEPTH));
+      MASKV go = CONVERT(MASKV, TRUTH(CONVERT(intv, step) < (int)DEPTH));
 #else
       REALV P = survival(x);
       MASKV go = TRUTH(u_rr < P);
 #endif
-      MASKV cap = CONVERT(MASKV, TRUTH(step + 1u >= (uint)MAX_STEPS));
+      MASKV cap = CONVERT(MASKV, TRUTH(CONVERT(intv, step) >= (int)MAX_STEPS - 1));
       REALV y = sampling_sample(x, u_s);
 #if METHOD == M_COLLISION || METHOD == M_NEXT_EVENT
       REALV Wn = W;                      /* K = P p: every weight is 1 */
@@ -200,7 +203,7 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
       W = select(W, (REALV)(1), ended);
       est = select(est, source(at), ended);
       step = select(step, (uintv)(0), CONVERT(intv, ended));
-      active = active & CONVERT(MASKV, TRUTH(k < per_lane));
+      active = ACTIVE;
     }
 #if LANES == 1
     lens[group] = first_len;
