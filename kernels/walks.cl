@@ -3,7 +3,7 @@
  *
  * The harness prepends generated code defining source(x), kern(x, y), and as the method
  * needs: survival(x), sampling_pdf(x, y), sampling_sample(x, u), nee_pdf(x), nee_sample(u).
- * Knobs (-D), defaults here: METHOD, DEPTH, AT, MAX_STEPS, DEFECT, plus those of rng.h, moments.h.
+ * Knobs (-D): walks.h's, plus those of rng.h, moments.h; AT, the point.
  *
  * Each lane runs one queue of walks (rng.h: trials b + q, b + q + QUEUES, ...), starting the
  * next walk as soon as one ends, so lanes stay busy whatever the walk lengths. Every step
@@ -14,45 +14,7 @@
  * NEEDS_DIRECTION = 0 when source, kernel, survival and pdf are all constants: then where
  * the walk goes changes nothing it scores, and the direction is not drawn.
  */
-#define M_TRUNCATED 1
-#define M_ROULETTE 2
-#define M_COLLISION 3
-#define M_NEXT_EVENT 4
-
-#define WDEFECT_NONE 0
-#define WDEFECT_NO_SURVIVAL_DIVISION 1  /* roulette: weight K/p instead of K/(P p) */
-#define WDEFECT_SOURCE_TWICE 2          /* next-event: g scored at every vertex as well */
-#define WDEFECT_SKIPS_LAST_VERTEX 3     /* collision: the vertex where the walk dies is not scored */
-
-#ifndef METHOD
-#define METHOD M_ROULETTE
-#endif
-#ifndef DEPTH
-#define DEPTH 1
-#endif
-#ifndef MAX_STEPS
-#define MAX_STEPS (1u << 20)            /* a safety cap: counted, reported, and it fails the case */
-#endif
-#ifndef DEFECT
-#define DEFECT WDEFECT_NONE
-#endif
-#ifndef NEEDS_DIRECTION
-#define NEEDS_DIRECTION 1
-#endif
-#ifndef ACC_WHEN_ENDED
-#define ACC_WHEN_ENDED 0                /* with MCH_COMPRESS = 0 (moments.h), 1: skip the accumulators on
-                                           steps where no lane's walk ended.
-                                           Same numbers (they would add zeros); faster for long walks
-                                           (+30 % at 100 steps), slower for short ones (-10 % at 10) */
-#endif
-/* Uniforms drawn every step, in this order. Where their words divide the RNG buffer, the step
- * takes them with one refill test (rng.h's rng_take): the same words as one draw at a time,
- * and one copy of the refill in the loop instead of one per draw */
-#define DRAWS_ROULETTE (METHOD != M_TRUNCATED)
-#define DRAWS_POINT (METHOD == M_NEXT_EVENT || (METHOD == M_COLLISION && DEFECT == WDEFECT_SKIPS_LAST_VERTEX))
-#define STEP_DRAWS (DRAWS_ROULETTE + NEEDS_DIRECTION + DRAWS_POINT)
-#define STEP_WORDS (STEP_DRAWS * UNIFORM_WORDS)
-#define STEP_TAKE (STEP_WORDS > 0 && (4 * RNG_BLOCKS) % STEP_WORDS == 0)
+#include "walks.h"
 #define WALK_WORDS 28                   /* moments (8), then Σ steps, max steps, capped walks, Σ steps²,
                                            then the length of each lane's first walk (16 words): a sample
                                            of the walk-length distribution at no cost to the walks */

@@ -140,7 +140,8 @@ def _rough_walk_length(case: Case) -> float:
 def _walk_spec(case: Case) -> KernelSpec:
     prec = case.precision
     fns = [inline_function(*f, prec) for f in case_functions(case)]
-    source = _PRELUDE + "\n".join(fns) + "\n#include \"walks.cl\"\n"
+    # walks.h first: what a step draws sizes rng.h's buffer
+    source = "#include \"walks.h\"\n" + _PRELUDE + "\n".join(fns) + "\n#include \"walks.cl\"\n"
     d = {"LANES": str(LANES[prec]), "REAL_IS_DOUBLE": "1" if prec == "double" else "0", "CHUNK": str(CHUNK),
          "METHOD": str(_METHOD[case.method]), "DEPTH": str(case.depth), "AT": _lit(case.at, "double"),
          "DEFECT": str(_WALK_DEFECT[case.defect]), "MAX_STEPS": f"{MAX_STEPS}u",
