@@ -35,20 +35,23 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
   uintv steps_sum = (uintv)(0), steps_max = (uintv)(0), capped = (uintv)(0);   /* < 256 · 2^20 per lane */
   ulongv steps_sq = (ulongv)(0);
 #if MCH_COMPRESS
-  /* each ended walk's estimate and length, in the order they end, for moments after all walks:
-   * a step pays two compresses instead of the accumulators, +22 % (next-event) to +43 % (K = 0.9)
-   * with AVX-512; with AVX2, three permutes and a reordering at the end, +11 to +35 %, and
-   * +5 to +14 % more with lengths and slots as integer bits (no converts) */
-  REAL vals[CHUNK + LANES], lengths[CHUNK + LANES];
+  /* each ended walk's estimate, and its length (AVX-512) or tag (AVX2), in the order they end, for
+   * moments after all walks: a step pays two compresses instead of the accumulators, +22 %
+   * (next-event) to +43 % (K = 0.9) with AVX-512; with AVX2, permutes and a reordering at the end,
+   * +11 to +35 %, then +5 to +14 % with integer bits (no converts), and +2 % with tags */
+  REAL vals[CHUNK + LANES];
   uint n_ended = 0;
-#if MCH_COMPRESS == 2
-  /* lengths holds tags: a walk's length above its slot, k·LANES + l for lane l's k-th walk, where its
-   * value goes to be added in the accumulators' order. One word, so one permute and store a half-step */
+#if MCH_COMPRESS == 1
+  REAL lengths[CHUNK + LANES];
+#else
+  /* a tag is a walk's length above its slot, k·LANES + l for lane l's k-th walk, where its value
+   * goes to be added in the accumulators' order: one word, so one permute and store a half-step */
 #define SLOT_BITS 12
 #if CHUNK > (1 << SLOT_BITS) || MAX_STEPS > (1u << (32 - SLOT_BITS))
 #error "walks.cl: a tag packs a slot (< CHUNK) and a length (< MAX_STEPS) into 32 bits; CHUNK or MAX_STEPS is too large for SLOT_BITS"
 #endif
-  REAL slots[CHUNK + LANES];             /* the values in the accumulators' order, at the end */
+  REAL tags[CHUNK + LANES];              /* integer bits in REAL, so that a float permute moves them */
+  REAL in_order[CHUNK];                  /* the values in their slots, at the end */
   const uintv lane = CONVERT(uintv, LANE_IOTA);
 #endif
 #endif
@@ -141,11 +144,11 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
         uint c;
         int8 pick = left_pack8(ended.lo, &c);
         vstore8(PERMUTE8(est.lo, pick), 0, vals + n_ended);
-        vstore8(PERMUTE8(tag.lo, pick), 0, lengths + n_ended);
+        vstore8(PERMUTE8(tag.lo, pick), 0, tags + n_ended);
         n_ended += c;
         pick = left_pack8(ended.hi, &c);
         vstore8(PERMUTE8(est.hi, pick), 0, vals + n_ended);
-        vstore8(PERMUTE8(tag.hi, pick), 0, lengths + n_ended);
+        vstore8(PERMUTE8(tag.hi, pick), 0, tags + n_ended);
         n_ended += c;
       }
 #else
@@ -176,11 +179,11 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
 #if MCH_COMPRESS
 #if MCH_COMPRESS == 2
   for (uint i = 0; i < CHUNK / LANES; ++i)
-    walk_lengths_add(&steps_sum, &steps_sq, &steps_max, as_uint16(VLOADR(i, lengths)) >> SLOT_BITS);
+    walk_lengths_add(&steps_sum, &steps_sq, &steps_max, as_uint16(VLOADR(i, tags)) >> SLOT_BITS);
   /* the values back in each lane's order, where accumulating as the walks ended would have added
    * them: the same sums, bit for bit */
-  for (uint i = 0; i < CHUNK; ++i) slots[as_uint(lengths[i]) & ((1u << SLOT_BITS) - 1)] = vals[i];
-  acc_add_all(&acc, slots, CHUNK / LANES, shift);
+  for (uint i = 0; i < CHUNK; ++i) in_order[as_uint(tags[i]) & ((1u << SLOT_BITS) - 1)] = vals[i];
+  acc_add_all(&acc, in_order, CHUNK / LANES, shift);
 #else
   for (uint i = 0; i < CHUNK / LANES; ++i)
     walk_lengths_add(&steps_sum, &steps_sq, &steps_max, CONVERT(uintv, VLOADR(i, lengths)));

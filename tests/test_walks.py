@@ -156,6 +156,25 @@ def test_skipping_accumulators_between_ends_changes_no_number(tmp_path, device, 
     np.testing.assert_array_equal(a.extra, b.extra)
 
 
+@pytest.mark.parametrize("method", ["roulette", "next_event"])
+def test_the_refill_size_changes_no_number(tmp_path, device, method):
+    """walks.h sizes the Philox buffer to whole steps (2 blocks for roulette's 2 words, 6 for
+    next-event's 3); 1 and 4 blocks (where next-event's steps straddle refills) give the same
+    words, so every chunk's words are identical."""
+    from harness.estimators.kernel import spec_for
+    c = walk(tmp_path, source="x", kernel="1.8*x*y", at=0.7, survival="0.9*x", method=method,
+             sampling={"pdf": "2*y", "sample": "sqrt(u)"},
+             **({"next_event": {"pdf": "2*x", "sample": "sqrt(u)"}} if method == "next_event" else {}))
+    t = derive(c)
+    spec = spec_for(c)
+    assert "RNG_BLOCKS" not in dict(spec.defines)          # walks.h chooses
+    runs = [run_case(device, c, t, 1 << 17, 3, spec=s) for s in (spec, _with(spec, RNG_BLOCKS=1), _with(spec, RNG_BLOCKS=4))]
+    for r in runs[1:]:
+        for f in ("n", "mean", "m2", "m3", "m4", "lo", "hi", "non_finite"):
+            np.testing.assert_array_equal(getattr(runs[0].chunks, f), getattr(r.chunks, f))
+        np.testing.assert_array_equal(runs[0].extra, r.extra)
+
+
 def test_walks_take_the_compress_path_where_the_target_has_one(tmp_path, device):
     """The accumulate path is only a fallback: on an AVX-512 or AVX2 target the walk kernel must
     build with compress (a build failure there would otherwise hide behind the fallback)."""
