@@ -5,6 +5,7 @@ import pytest
 from harness.bench import WORKLOADS, main
 
 
+@pytest.mark.slow            # 4-5 minutes: every workload against C, and the transport bench against Mitsuba
 def test_bench_quick_writes_ratios(tmp_path):
     """A smoke run: numbers are written and positive, and the page shows them; speed itself
     is not asserted."""
