@@ -151,18 +151,24 @@ def time_against_c(device: Device, p, trials: int, rounds: int):
 _MATH_CALLS = ("mch_sin(", "mch_cos(", "mch_tan(", "mch_exp(", "mch_log(", "mch_sqrt(")
 
 
-def native_cost(device: Device, p, accurate: CaseRun, accurate_rate: float, rounds: int) -> dict | None:
-    """math = "native" on the same trials: its speed, and what it moves the mean by (the same
-    uniforms, so the whole shift is the maths), in standard errors at these trials."""
+def native_cost(device: Device, p, accurate: CaseRun, rounds: int) -> dict | None:
+    """math = "native" on the same trials: its speed against accurate maths in alternating rounds
+    (best of each, so that a slow spell of the machine hits both), and what it moves the mean by
+    (the same uniforms, so the whole shift is the maths), in standard errors at these trials."""
     if p.case.precision != "float" or not any(c in accurate.spec.source for c in _MATH_CALLS):
         return None
     trials = accurate.trials
-    # as many rounds as the accurate rate had: a best of more tries is a higher best
-    rate, _, native = time_kernel(device, replace(p, case=replace(p.case, math="native")), trials, rounds)
+    native_case = replace(p.case, math="native")
+    run_case(device, native_case, p.truth, 1 << 18, 1)     # build and warm up outside the timing
+    acc_rate, nat_rate, native = 0.0, 0.0, None
+    for r in range(rounds):
+        acc_rate = max(acc_rate, run_case(device, p.case, p.truth, trials, 2 + r).trials_per_second)
+        run = run_case(device, native_case, p.truth, trials, 2 + r)
+        nat_rate, native = max(nat_rate, run.trials_per_second), native or run    # the run of seed 2
     acc, nat = accurate.chunks.total(), native.chunks.total()
     mean, shift = float(acc.mean[0]), float(nat.mean[0] - acc.mean[0])
     se = math.sqrt(acc.variance / trials)
-    return {"throughput": rate, "speedup": rate / accurate_rate, "mean_shift": shift,
+    return {"throughput": nat_rate, "speedup": nat_rate / acc_rate, "mean_shift": shift,
             "relative_shift": shift / abs(mean) if mean else None, "shift_in_se": shift / se if se else None,
             "trials": trials}
 
@@ -179,7 +185,7 @@ def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
         ours, ours_cpu, first, c_rate, c_cpu, c_mean = time_against_c(device, p, trials, ROUNDS[quick])
         vs_c = ours / c_rate if c_rate else None
         vs_c_cpu = ours_cpu / c_cpu if c_cpu else None
-        nat = native_cost(device, p, first, ours, ROUNDS[quick])
+        nat = native_cost(device, p, first, ROUNDS[quick])
         print(f"{name:36s} {np_rate / 1e6:8.1f} M {(f'{c_rate / 1e6:10.1f} M') if c_rate else '         —':>12s} "
               f"{ours / 1e6:9.1f} M {ours / np_rate:8.1f}× {(f'{vs_c:5.2f}×') if vs_c else '    —':>6s}"
               f" {(f'{vs_c_cpu:5.2f}×') if vs_c_cpu else '    —':>9s}"
