@@ -73,73 +73,70 @@ static inline void rng_init(rng_t *r, uint64_t first_stream, uint32_t ckey, uint
   r->used = 4 * NB;
 }
 
-/* NB blocks of every lane: 2·NB independent Philox chains for the out-of-order core */
+/* NB blocks of every lane, as independent Philox chains for the out-of-order core (2·NB vectors
+ * with AVX-512, 4·NB with AVX2) */
 static void __attribute__((noinline)) rng_refill(rng_t *r) {
-#ifdef __AVX512F__
-  /* 8 lanes a vector, each lane's word in the low half of a 64-bit element, so vpmuludq
+#if defined(__AVX512F__) || defined(__AVX2__)
+  /* VW lanes a vector, each lane's word in the low half of a 64-bit element, so vpmuludq
    * gives the whole 32x32->64 product (gcc 12 makes slow vpmullq of the plain C below);
    * the high halves move down by a shuffle (port 5) rather than a shift (port 0, with the products) */
-  __m512i c0[2 * NB], c1[2 * NB], c2[2 * NB], c3[2 * NB];
-  for (int j = 0; j < 2 * NB; ++j) {
-    int b = j / 2, h = j % 2;
-    c0[j] = _mm512_cvtepu32_epi64(_mm256_load_si256((const __m256i *)(r->t0 + 8 * h)));
-    c1[j] = _mm512_cvtepu32_epi64(_mm256_load_si256((const __m256i *)(r->t1 + 8 * h)));
-    c2[j] = _mm512_set1_epi64(r->block + (uint32_t)b);
-    c3[j] = _mm512_set1_epi64(r->ckey);
+#ifdef __AVX512F__
+  typedef __m512i V;
+#define VW 8
+#define LOADW(p) _mm512_cvtepu32_epi64(_mm256_load_si256((const __m256i *)(p)))
+#define SET1 _mm512_set1_epi64
+#define MULU _mm512_mul_epu32
+#define SWAP(x) _mm512_shuffle_epi32((x), _MM_PERM_CDAB)
+#define XOR3(a, b, c) _mm512_ternarylogic_epi64((a), (b), (c), 0x96)
+#define STOREW(p, x) _mm256_store_si256((__m256i *)(p), _mm512_cvtepi64_epi32(x))
+#else
+  /* AVX2 has no 64 -> 32 bit narrowing: the low halves are gathered back into words by a permute */
+  typedef __m256i V;
+#define VW 4
+  const __m256i low = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
+#define LOADW(p) _mm256_cvtepu32_epi64(_mm_load_si128((const __m128i *)(p)))
+#define SET1 _mm256_set1_epi64x
+#define MULU _mm256_mul_epu32
+#define SWAP(x) _mm256_shuffle_epi32((x), 0xB1)
+#define XOR3(a, b, c) _mm256_xor_si256(_mm256_xor_si256((a), (b)), (c))
+#define STOREW(p, x) _mm_store_si128((__m128i *)(p), _mm256_castsi256_si128(_mm256_permutevar8x32_epi32((x), low)))
+#endif
+#define PER (L / VW)             /* vectors per block of the 16 lanes: 2 * NB or 4 * NB chains */
+  V c0[PER * NB], c1[PER * NB], c2[PER * NB], c3[PER * NB];
+  for (int j = 0; j < PER * NB; ++j) {
+    int b = j / PER, h = j % PER;
+    c0[j] = LOADW(r->t0 + VW * h);
+    c1[j] = LOADW(r->t1 + VW * h);
+    c2[j] = SET1(r->block + (uint32_t)b);
+    c3[j] = SET1(r->ckey);
   }
-  const __m512i m0 = _mm512_set1_epi64(0xD2511F53u), m1 = _mm512_set1_epi64(0xCD9E8D57u);
+  const V m0 = SET1(0xD2511F53u), m1 = SET1(0xCD9E8D57u);
   uint32_t k0 = r->k0, k1 = r->k1;
   for (int i = 0; i < 10; ++i) {
-    const __m512i K0 = _mm512_set1_epi64(k0), K1 = _mm512_set1_epi64(k1);
-    for (int j = 0; j < 2 * NB; ++j) {
-      __m512i p0 = _mm512_mul_epu32(c0[j], m0), p1 = _mm512_mul_epu32(c2[j], m1);
-      __m512i hi0 = _mm512_shuffle_epi32(p0, _MM_PERM_CDAB), hi1 = _mm512_shuffle_epi32(p1, _MM_PERM_CDAB);
-      c0[j] = _mm512_ternarylogic_epi64(hi1, c1[j], K0, 0x96);   /* a ^ b ^ c */
-      c2[j] = _mm512_ternarylogic_epi64(hi0, c3[j], K1, 0x96);
+    const V K0 = SET1(k0), K1 = SET1(k1);
+    for (int j = 0; j < PER * NB; ++j) {
+      V p0 = MULU(c0[j], m0), p1 = MULU(c2[j], m1);
+      c0[j] = XOR3(SWAP(p1), c1[j], K0);
+      c2[j] = XOR3(SWAP(p0), c3[j], K1);
       c1[j] = p1; c3[j] = p0;     /* the high halves are junk the next products ignore */
     }
     k0 += 0x9E3779B9u; k1 += 0xBB67AE85u;
   }
-  for (int j = 0; j < 2 * NB; ++j) {
-    int b = j / 2, h = j % 2;
-    _mm256_store_si256((__m256i *)(r->w[4 * b] + 8 * h), _mm512_cvtepi64_epi32(c0[j]));
-    _mm256_store_si256((__m256i *)(r->w[4 * b + 1] + 8 * h), _mm512_cvtepi64_epi32(c1[j]));
-    _mm256_store_si256((__m256i *)(r->w[4 * b + 2] + 8 * h), _mm512_cvtepi64_epi32(c2[j]));
-    _mm256_store_si256((__m256i *)(r->w[4 * b + 3] + 8 * h), _mm512_cvtepi64_epi32(c3[j]));
+  for (int j = 0; j < PER * NB; ++j) {
+    int b = j / PER, h = j % PER;
+    STOREW(r->w[4 * b] + VW * h, c0[j]);
+    STOREW(r->w[4 * b + 1] + VW * h, c1[j]);
+    STOREW(r->w[4 * b + 2] + VW * h, c2[j]);
+    STOREW(r->w[4 * b + 3] + VW * h, c3[j]);
   }
-#elif defined(__AVX2__)
-  /* the same with 4 lanes a vector: 4·NB chains of 256 bits; the low halves are gathered back
-   * into words by a permute, as AVX2 has no 64 -> 32 bit narrowing */
-  __m256i c0[4 * NB], c1[4 * NB], c2[4 * NB], c3[4 * NB];
-  for (int j = 0; j < 4 * NB; ++j) {
-    int b = j / 4, h = j % 4;
-    c0[j] = _mm256_cvtepu32_epi64(_mm_load_si128((const __m128i *)(r->t0 + 4 * h)));
-    c1[j] = _mm256_cvtepu32_epi64(_mm_load_si128((const __m128i *)(r->t1 + 4 * h)));
-    c2[j] = _mm256_set1_epi64x(r->block + (uint32_t)b);
-    c3[j] = _mm256_set1_epi64x(r->ckey);
-  }
-  const __m256i m0 = _mm256_set1_epi64x(0xD2511F53u), m1 = _mm256_set1_epi64x(0xCD9E8D57u);
-  uint32_t k0 = r->k0, k1 = r->k1;
-  for (int i = 0; i < 10; ++i) {
-    const __m256i K0 = _mm256_set1_epi64x(k0), K1 = _mm256_set1_epi64x(k1);
-    for (int j = 0; j < 4 * NB; ++j) {
-      __m256i p0 = _mm256_mul_epu32(c0[j], m0), p1 = _mm256_mul_epu32(c2[j], m1);
-      c0[j] = _mm256_xor_si256(_mm256_xor_si256(_mm256_shuffle_epi32(p1, 0xB1), c1[j]), K0);
-      c2[j] = _mm256_xor_si256(_mm256_xor_si256(_mm256_shuffle_epi32(p0, 0xB1), c3[j]), K1);
-      c1[j] = p1; c3[j] = p0;
-    }
-    k0 += 0x9E3779B9u; k1 += 0xBB67AE85u;
-  }
-  const __m256i low = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
-#define LOW_WORDS(x) _mm256_castsi256_si128(_mm256_permutevar8x32_epi32((x), low))
-  for (int j = 0; j < 4 * NB; ++j) {
-    int b = j / 4, h = j % 4;
-    _mm_store_si128((__m128i *)(r->w[4 * b] + 4 * h), LOW_WORDS(c0[j]));
-    _mm_store_si128((__m128i *)(r->w[4 * b + 1] + 4 * h), LOW_WORDS(c1[j]));
-    _mm_store_si128((__m128i *)(r->w[4 * b + 2] + 4 * h), LOW_WORDS(c2[j]));
-    _mm_store_si128((__m128i *)(r->w[4 * b + 3] + 4 * h), LOW_WORDS(c3[j]));
-  }
-#undef LOW_WORDS
+#undef VW
+#undef LOADW
+#undef SET1
+#undef MULU
+#undef SWAP
+#undef XOR3
+#undef STOREW
+#undef PER
 #else
   for (int b = 0; b < NB; ++b)
     EACH {
