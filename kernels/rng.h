@@ -208,7 +208,7 @@ static inline rng_t rng_init(ulong first_stream, uint case_key, ulong seed) {
 /* The index of the next n words, refilling first if the buffer is empty. Where every draw of
  * a stream takes the same n words and n divides 4 · RNG_BLOCKS, the buffer empties exactly
  * between draws, so one test serves all n: the same words as n calls of next_u32, with one
- * refill site instead of n. Each site is four Philox blocks inlined, or a call that spills
+ * refill site instead of n. Each site is RNG_BLOCKS Philox blocks inlined, or a call that spills
  * every live vector (the compiler's choice once there are two; walks.cl draws a step this way). */
 static inline uint rng_take(rng_t *r, uint n) {
   if (r->used == 4 * RNG_BLOCKS) {

@@ -74,7 +74,8 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
       const uint w0 = rng_take(&rng, STEP_WORDS);
       const bool fits = true;
 #else
-      /* only a step whose words straddle a refill draws them one at a time */
+      /* a step that draws nothing, or RNG_BLOCKS set by hand (walks.h sizes it to whole steps):
+       * only a step whose words straddle a refill draws them one at a time */
       const uint w0 = rng.used;
       const bool fits = w0 + STEP_WORDS <= 4 * RNG_BLOCKS;
       if (fits) rng.used += STEP_WORDS;
