@@ -4,24 +4,56 @@ family's kernel is lives with the family (estimators/kernel.py, transport/kernel
 """
 from __future__ import annotations
 
+import atexit
 import hashlib
 import os
 import re
+import shutil
+import tempfile
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cached_property
+from importlib import resources
 from pathlib import Path
 
 from .errors import BuildError, DeviceError
 
-KERNEL_DIR = Path(__file__).resolve().parent.parent.parent / "kernels"
 CACHE_DIR = Path(os.environ.get("MC_HARNESS_CACHE", Path.home() / ".cache" / "mc-harness"))
 # PoCL reads this when the platform is first opened; our own directory keeps its cache ours.
 os.environ.setdefault("POCL_CACHE_DIR", str(CACHE_DIR / "pocl"))
 
 CHUNK = 4096                     # trials per work-item (moments.h)
+
+
+def _kernel_dir() -> Path:
+    """The package harness.kernels (the repository's kernels/, which setup.py maps there) as a
+    folder, which -I needs. Installed by pip, editable or not, it is one."""
+    try:
+        top = resources.files("harness.kernels")
+    except ModuleNotFoundError:
+        raise ImportError("harness.kernels cannot be imported: harness runs from a checkout that is not installed, "
+                          "or from an editable install older than the kernels' packaging; install it with "
+                          "`pip install -e .` (./setup.sh does)") from None
+    if isinstance(top, Path):
+        return top
+    # Imported from a zip: copied out for this process (so its builds are not cached across runs).
+    out = Path(tempfile.mkdtemp(prefix="mc-harness-kernels-"))
+    atexit.register(shutil.rmtree, out, True)
+    todo = [(top, out)]
+    while todo:
+        src, dst = todo.pop()
+        for t in src.iterdir():
+            if t.is_dir():
+                (dst / t.name).mkdir()
+                todo.append((t, dst / t.name))
+            else:
+                (dst / t.name).write_bytes(t.read_bytes())
+    return out
+
+
+KERNEL_DIR = _kernel_dir()
 
 
 def _headers_hash() -> str:
