@@ -12,10 +12,13 @@ import numpy as np
 from scipy import stats
 
 from .core.device import Device
-from .estimators.run import round_trials, run_case
-from .session import DEFAULT_ALPHA, Prepared, build_all, decide_all, examine_case, is_transport, prepare
+from .core.family import Prepared
 from .core.statistics import holm
-from .core.verdicts import decide, examine
+from .core.verdicts import decide
+from .estimators.run import round_trials, run_case
+from .estimators.verdicts import examine
+from .families import family_of
+from .pipeline import DEFAULT_ALPHA, build_all, decide_all, examine_case, prepare
 
 # the bias family of the power study: a correct estimator whose every trial is scaled by (1 + b)
 POWER_BASE = "uniform-smooth"
@@ -63,14 +66,9 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
         verdicts = decide_all(verdicts, alpha)
         alarm = False
         for v in verdicts:
-            for t in getattr(v, "tests", ()):
-                if t.against == "truth":        # raw block p-values: is each block's z normal?
-                    blocks.extend(t.p[t.block_se > 0].tolist())   # (black blocks equal their truth exactly)
-            for c in v.checks:
-                if c.p_value is None or (c.name == "solution" and v.run.case.expect == "biased"):
-                    continue
-                if not is_transport(v.run.case) and v.run.truth.variance == 0 and c.name in ("bias", "solution"):
-                    continue                     # p = 1 by construction (bias below resolution)
+            fam = family_of(v.run.case)
+            blocks.extend(fam.block_p_values(v))   # raw block p-values: is each block's z normal?
+            for c in fam.null_checks(v):
                 raw.setdefault(c.name, []).append(c.p_value)
                 alarm |= c.outcome == "fail"
         family_alarms += alarm

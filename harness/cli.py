@@ -74,7 +74,7 @@ class _Parser(argparse.ArgumentParser):
 
 def parser() -> argparse.ArgumentParser:
     from .estimators.run import DEFAULT_SEED
-    from .session import DEFAULT_ALPHA
+    from .pipeline import DEFAULT_ALPHA
     p = _Parser(prog="mc-harness", description="Statistical tests of Monte Carlo estimators on OpenCL.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="run suites or case files and decide pass/fail")
@@ -220,10 +220,10 @@ def _write_outputs(result: dict, args: argparse.Namespace) -> None:
     """--json, --html, --junit (each atomic), and the GitHub step summary when
     $GITHUB_STEP_SUMMARY is set (a failure to append it is a warning, not a verdict)."""
     import os
-    from . import results
     from .core.atomic import write_atomic
+    from .core.jsonio import dumps
     if args.json:
-        write_atomic(args.json, results.dumps(result))
+        write_atomic(args.json, dumps(result))
     if args.html:
         from reports.render import render
         write_atomic(args.html, render(result))
@@ -299,7 +299,7 @@ def _images(args: argparse.Namespace, argv: list[str] | None) -> int:
 
 
 def _list() -> int:
-    from .estimators.cases import builtin_suites, load
+    from .case_files import builtin_suites, load
     for name, path in builtin_suites().items():
         suite = load(path, name=name)
         print(f"{name}: {suite.description}")
@@ -309,7 +309,7 @@ def _list() -> int:
 
 
 def _scenes() -> int:
-    from .transport.scene import builtin_scenes, load_scene
+    from .transport.scene_files import builtin_scenes, load_scene
     for name, path in builtin_scenes().items():
         sc = load_scene(path, name=name)
         print(f"{name}: {sc.camera.width}x{sc.camera.height}, features {', '.join(sc.features())}; "

@@ -1,16 +1,15 @@
 """Where a run's work goes: this process (the default), local worker processes, or a Dask cluster.
 
-The unit of work is a `Task`: chunks [first, first + n) of an integral or walk case, or a whole
-transport case. A task is small and picklable (the targets, a case id, a chunk range, the seed);
-the worker loads and caches the cases and truths itself (session.prepare) and its own OpenCL
-device, and sends back numpy records. Records are a function of (seed, case, chunk) alone
-(counter-based streams), so the host, joining a case's records in chunk order, examines exactly
-the numbers an in-process run would: the split into batches, the number of workers and which
-worker ran what do not change a bit.
+The unit of work is a `Task`: one of a case's units (its family's `units`: chunks
+[first, first + n) of an integral or walk case, or a whole render). A task is small and
+picklable (the targets, a case id, a unit, the seed); the worker loads and caches the cases and
+truths itself (pipeline.prepare) and its own OpenCL device, and sends back the unit's output. A
+unit's output is a function of (seed, case, unit) alone (counter-based streams), so the host,
+joining a case's outputs in unit order, examines exactly the numbers an in-process run would:
+the split into units, the number of workers and which worker ran what do not change a bit.
 
-Batches are sized from the case alone (`batch_chunks`), never from the number of workers.
-Results are keyed by (case, first chunk): a batch re-run after its worker died, or computed
-twice, is counted once. A case whose work has not come back `case_timeout` seconds after its
+Units are sized from the case alone, never from the number of workers. Results are keyed by
+(case, first): a unit re-run after its worker died, or computed twice, is counted once. A case whose work has not come back `case_timeout` seconds after its
 first batch was handed out is ended: OpenCL cannot cancel a running kernel, so the workers
 running it are killed and replaced, the case is reported as failed, and the run goes on.
 """
@@ -26,11 +25,13 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+from .core.device import Device
 from .core.errors import EXIT_BAD_INPUT, HarnessError
-from .core.verdicts import Check
+from .core.verdicts import lost
+from .families import family_of
+from .pipeline import examine_case, examine_units, prepare
 
 DEFAULT_CASE_TIMEOUT = 900.0     # seconds; with --workers / --scheduler, or asked for explicitly
-BATCH_DRAWS = 1 << 27            # random draws per batch: ~0.1 s of one machine's cores
 MAX_LOSSES = 3                   # a batch whose worker died this often fails its case
 # Test hooks, read by the workers: "case-id=seconds,..." makes each batch of those cases sleep
 # first (a negative number: forever), and a directory where a sleeping worker writes its pid.
@@ -46,30 +47,13 @@ class ExecutorError(HarnessError):
 class Task:
     targets: tuple[str, ...]
     case_id: str
-    first: int          # first chunk (a transport case: 0)
-    n: int              # chunks (a transport case: 0, the whole render)
+    first: int          # the unit (harness/core/family.py): first chunk, or 0 for a whole render
+    n: int              # chunks, or 0
     seed: int
 
     @property
     def key(self) -> tuple[str, int]:
         return (self.case_id, self.first)
-
-
-def batch_chunks(case, truth, n_chunks: int) -> int:
-    """Chunks per batch: about BATCH_DRAWS draws, whole work-groups; from the case alone."""
-    from .core.device import CHUNK
-    from .estimators.run import LOCAL_SIZE
-    steps = truth.mean_steps or 0
-    draws = case.draws_per_trial * (1 + (steps if math.isfinite(steps) else 0))
-    per = max(LOCAL_SIZE, int(BATCH_DRAWS // (CHUNK * max(1, draws))) // LOCAL_SIZE * LOCAL_SIZE)
-    return min(per, n_chunks)
-
-
-def case_chunks(p, trials: int | None, case_alpha: float) -> int:
-    """The chunks an integral or walk case runs, as session.examine_case decides its trials."""
-    from .core.device import CHUNK
-    from .estimators.run import case_trials
-    return case_trials(p.case, p.truth, trials, case_alpha) // CHUNK
 
 
 # ---------------------------------------------------------------- the worker side
@@ -80,7 +64,6 @@ _LOCK = threading.Lock()
 
 def _device():
     if _STATE["device"] is None:
-        from .core.device import Device
         _STATE["device"] = Device()
     return _STATE["device"]
 
@@ -88,7 +71,6 @@ def _device():
 def _prepared(targets: tuple[str, ...]) -> dict:
     got = _STATE["prepared"].get(targets)
     if got is None:
-        from .session import prepare
         got = _STATE["prepared"][targets] = {p.case.id: p for p in prepare(list(targets))}
     return got
 
@@ -111,18 +93,11 @@ def _test_sleep(case_id: str) -> None:
 
 
 def execute(task: Task):
-    """Run one task in this process (a worker): ChunkRecords, or a transport case's
-    (RenderSums, strategy pictures)."""
+    """Run one task in this process (a worker): its unit's output."""
     with _LOCK:
         p = _prepared(task.targets)[task.case_id]
         _test_sleep(task.case_id)
-        from .session import is_transport
-        if is_transport(p.case):
-            from .transport.run import run_transport_case
-            r = run_transport_case(_device(), p.case, task.seed, truth=p.truth)
-            return (r.sums, r.strategy_images)
-        from .estimators.run import chunk_records
-        return chunk_records(_device(), p.case, p.truth, task.first, task.n, task.seed)
+        return family_of(p.case).run_unit(_device(), p, (task.first, task.n), task.seed)
 
 
 def _portable(e: BaseException) -> BaseException:
@@ -155,54 +130,6 @@ def _worker_main(conn) -> None:
             conn.send(("error", task.key, _portable(e), traceback.format_exc()))
 
 
-# ---------------------------------------------------------------- what a case that did not finish reports
-
-@dataclass(frozen=True)
-class LostCase:
-    """A case whose work did not come back (timed out, or its workers kept dying): failed."""
-    case: Any
-    reason: str
-    checks: tuple[Check, ...] = field(default=())
-
-    @property
-    def run(self) -> "LostCase":
-        """Like a verdict's run, for readers of `v.run.case`."""
-        return self
-
-    @property
-    def verdict(self) -> str:
-        return "fail"
-
-    @property
-    def failed(self) -> bool:
-        return True
-
-    @property
-    def failed_reasons(self) -> list[str]:
-        return [self.reason]
-
-    def json(self) -> dict[str, Any]:
-        c = self.case
-        return {
-            "id": c.id, "estimator": c.estimator, "description": c.description, "defect": c.defect or None,
-            "precision": getattr(c, "precision", None), "verdict": "fail", "reasons": [self.reason],
-            "lost": self.reason,
-            "checks": [{"name": k.name, "outcome": k.outcome, "p_value": None, "adjusted_p_value": None,
-                        "reason": k.reason} for k in self.checks],
-            "trials": 0, "samples": getattr(c, "samples", None), "draws_per_trial": getattr(c, "draws_per_trial", None),
-            "mean": None, "std_error": None, "mean_interval_99": [None, None], "expected_mean": None,
-            "mean_source": None, "variance": None, "expected_variance": None, "variance_source": None,
-            "variance_interval": [None, None], "variance_outcome": None, "skewness": None, "kurtosis": None,
-            "tail_index": None, "tail_index_se": None, "vov": None, "min": None, "max": None, "non_finite": 0,
-            "detectable_bias": None, "detectable_relative_bias": None, "seconds": 0.0, "trials_per_second": 0.0,
-            "kernel_path": None, "lanes": None, "expect": c.expect or None,
-        }
-
-
-def lost(case, reason: str, check: str = "timeout") -> LostCase:
-    return LostCase(case, reason, (Check(check, "fail", None, reason),))
-
-
 # ---------------------------------------------------------------- executors
 
 class InProcess:
@@ -220,7 +147,6 @@ class InProcess:
         return False
 
     def verdicts(self, device, prepared, targets, seed, trials, case_alpha, progress=None) -> list:
-        from .session import examine_case
         out = []
         for i, p in enumerate(prepared):
             label = f"[{i + 1}/{len(prepared)}] {p.case.id}"
@@ -251,17 +177,11 @@ class _Distributed:
     def capacity(self) -> int: ...
 
     def verdicts(self, device, prepared, targets, seed, trials, case_alpha, progress=None) -> list:
-        from .session import is_transport
         targets = tuple(_portable_target(t) for t in targets)
         states: dict[str, _CaseState] = {}
         queue: deque[Task] = deque()
         for i, p in enumerate(prepared):
-            if is_transport(p.case):
-                tasks = [Task(targets, p.case.id, 0, 0, seed)]
-            else:
-                n = case_chunks(p, trials, case_alpha)
-                b = batch_chunks(p.case, p.truth, n)
-                tasks = [Task(targets, p.case.id, f, min(b, n - f), seed) for f in range(0, n, b)]
+            tasks = [Task(targets, p.case.id, f, n, seed) for f, n in family_of(p.case).units(p, trials, case_alpha)]
             states[p.case.id] = _CaseState(i, p, tasks)
             queue.extend(tasks)
         out: list = [None] * len(prepared)
@@ -319,7 +239,7 @@ class _Distributed:
                     continue            # counted once
                 st.parts[task.first] = payload
                 if len(st.parts) == len(st.tasks):
-                    finish(st, _examine(st.prepared, st.parts))
+                    finish(st, examine_units(st.prepared, [st.parts[f] for f in sorted(st.parts)]))
             if self.case_timeout is not None:
                 now = time.monotonic()
                 for st in states.values():
@@ -330,18 +250,6 @@ class _Distributed:
                                         f"running kernel, so {killed} worker process(es) running it were killed "
                                         "and replaced)"))
         return out
-
-
-def _examine(p, parts: dict[int, Any]):
-    from .session import is_transport
-    if is_transport(p.case):
-        from .transport.run import TransportRun
-        from .transport.verdicts import examine_transport
-        sums, pictures = parts[0]
-        return examine_transport(TransportRun(p.case, sums, sums.moments(), p.truth, pictures))
-    from .core.records import ChunkRecords, case_run
-    from .core.verdicts import examine
-    return examine(case_run(p.case, p.truth, ChunkRecords.join(list(parts.values()))))
 
 
 def _portable_target(t: str) -> str:

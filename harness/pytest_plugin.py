@@ -88,7 +88,7 @@ def _state() -> _State:
     if _STACK:
         return _STACK[-1]
     from .estimators.run import DEFAULT_SEED
-    from .session import DEFAULT_ALPHA
+    from .pipeline import DEFAULT_ALPHA
     return _State(DEFAULT_SEED, DEFAULT_ALPHA)
 
 
@@ -125,7 +125,7 @@ def _record_and_decide(case: dict[str, Any], alpha: float, what: str) -> dict[st
 
 
 def _message(case: dict[str, Any], failed: list[dict[str, Any]], alpha: float, what: str) -> str:
-    from .results import read_number
+    from .core.jsonio import read_number
     unit = "values" if case.get("estimator") == "samples" else "trials" if case.get("family") != "transport" else "paths"
     n = case.get("trials", case.get("paths"))
     lines = [f"{what} {case['id']!r} failed at α = {alpha:g} ({n} {unit}):"]

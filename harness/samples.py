@@ -25,9 +25,10 @@ from .estimators.cases import Case
 from .core.errors import HarnessError
 from .core.device import KernelSpec
 from .core.moments import BAD, HI, LO, S1, S2, S3, S4, WORDS, Moments
-from .core.records import CaseRun
+from .estimators.records import CaseRun
 from .estimators.truth import Truth
-from .core.verdicts import CaseVerdict, decide, examine
+from .core.verdicts import decide
+from .estimators.verdicts import CaseVerdict, examine
 
 MIN_VALUES = 1024            # 16 per batch of the bias test at least
 TARGET_CHUNKS = 1024         # chunks the values are cut into: their extremes feed the tail estimate
@@ -153,7 +154,8 @@ def values_result(verdict: CaseVerdict, *, alpha: float, command: list[str], tar
     from . import results
     r = results.run_json([verdict], seed=None, alpha=alpha, device={"device": "none (values from a file)",
                                                                     "pocl": None},
-                         command=command, targets=[target], seconds=verdict.run.seconds)
+                         command=command, targets=[target], case_targets={verdict.run.case.id: target},
+                         seconds=verdict.run.seconds)
     c = r["cases"][0]
     # no kernel ran: speeds and paths are not the harness's to report
     c.update(kernel_path=None, lanes=None, trials_per_second=None, efficiency=None, samples=1, draws_per_trial=1)

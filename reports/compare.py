@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.core.errors import HarnessError
-from harness.results import read_number as _f
+from harness.core.jsonio import read_number as _f
 
 SPEED_THRESHOLD = 0.10    # timings of one run wander by a few per cent; report larger moves
 

@@ -15,7 +15,7 @@ import numpy as np
 from matplotlib.backends.backend_svg import FigureCanvasSVG
 from matplotlib.figure import Figure
 
-from harness.results import read_number
+from harness.core.jsonio import read_number
 
 # Okabe–Ito: distinguishable with colour-blindness; markers and dashes differ too, so no
 # series is told apart by colour alone.

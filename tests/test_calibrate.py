@@ -5,8 +5,9 @@ import pytest
 
 from harness.calibrate import calibrate, power
 from harness.estimators.run import run_case
-from harness.session import prepare
-from harness.core.verdicts import decide, examine
+from harness.pipeline import prepare
+from harness.core.verdicts import decide
+from harness.estimators.verdicts import examine
 
 
 def test_calibration_of_the_integrals_suite(device):

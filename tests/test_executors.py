@@ -9,8 +9,10 @@ import time
 import numpy as np
 import pytest
 
-from harness import executors, session
-from harness.executors import LocalPool, Task, batch_chunks
+from harness import executors, pipeline, session
+from harness.estimators import family as estimators_family
+from harness.estimators.family import batch_chunks
+from harness.executors import LocalPool, Task
 
 CASES = """
 [[case]]
@@ -76,7 +78,7 @@ def case_file(tmp_path_factory):
 @pytest.fixture
 def small_batches(monkeypatch):
     """Batches of 8-64 chunks, so every case splits into several (the host chooses them)."""
-    monkeypatch.setattr(executors, "BATCH_DRAWS", 1 << 18)
+    monkeypatch.setattr(estimators_family, "BATCH_DRAWS", 1 << 18)
 
 
 @pytest.fixture(scope="module")
@@ -85,11 +87,12 @@ def in_process(case_file, device):
 
 
 def test_batches_depend_on_the_case_alone(case_file):
-    ps = session.prepare([case_file])
+    ps = pipeline.prepare([case_file])
     for p in ps:
-        n = executors.case_chunks(p, None, 0.001)
-        b = batch_chunks(p.case, p.truth, n)
-        assert 0 < b <= n and (b % 8 == 0 or b == n)
+        units = estimators_family.FAMILY.units(p, None, 0.001)
+        assert units[0][0] == 0 and all(a + n == b for (a, n), (b, _) in zip(units, units[1:]))
+        for _, n in units[:-1]:
+            assert n % 8 == 0
     walk = next(p for p in ps if p.case.id == "ex-walk-roulette")
     uni = next(p for p in ps if p.case.id == "ex-uniform")
     assert batch_chunks(walk.case, walk.truth, 1 << 20) < batch_chunks(uni.case, uni.truth, 1 << 20)
@@ -98,9 +101,9 @@ def test_batches_depend_on_the_case_alone(case_file):
 def test_records_of_any_split_join_to_the_same_bytes(case_file, device):
     """The property every executor rests on, in this process: chunk records of uneven batches,
     joined in any arrival order, give moments identical to the byte to one launch's."""
-    from harness.core.records import ChunkRecords, case_run
+    from harness.estimators.records import ChunkRecords, case_run
     from harness.estimators.run import chunk_records, run_case
-    for p in session.prepare([case_file]):
+    for p in pipeline.prepare([case_file]):
         whole = run_case(device, p.case, p.truth, 1 << 18, 11)
         n = whole.trials // 4096
         cuts = [0, 8, 13, 40, n]

@@ -4,7 +4,7 @@ import pytest
 
 from harness.estimators.kernel import spec_for
 from harness.estimators.run import run_case
-from harness.session import prepare
+from harness.pipeline import prepare
 
 
 @pytest.fixture(scope="module")

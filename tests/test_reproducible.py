@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from harness.estimators.cases import resolve
+from harness.case_files import resolve
 from harness.estimators.run import run_case
-from harness.session import prepare
+from harness.pipeline import prepare
 from harness.core.statistics import BATCHES
-from harness.core.verdicts import examine
+from harness.estimators.verdicts import examine
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from harness.core.errors import EXIT_BAD_INPUT, CaseError
-from harness.transport.scene import builtin_scenes, load_scene, primitives, to_world_matrix
+from harness.transport.geometry import primitives
+from harness.transport.scene_files import builtin_scenes, load_scene, to_world_matrix
 
 GOOD = """
 [camera]
@@ -115,7 +116,7 @@ def test_media_as_mitsuba_places_them():
     """The camera's medium is the one around it; a medium's shape has it inside (against the
     normal) and the scene's outside; opaque shapes have the medium they sit in on both sides."""
     import tomllib
-    from harness.transport.scene import parse_scene
+    from harness.transport.scene_files import parse_scene
     s = parse_scene(tomllib.loads(textwrap.dedent(GOOD) + FOG + "[medium]\nsigma_a = 0.2\n"), "s.toml", "s")
     assert {"medium", "hg", "null"} <= set(s.features())
     assert len(s.media) == 2 and s.media[0].sigma_a == (0.2, 0.2, 0.2) and s.media[1].g == 0.5
@@ -164,8 +165,8 @@ def test_scene_path_in_a_case_file_is_relative_to_it(tmp_path):
     cases.write_text('[[case]]\nid = "a"\nestimator = "transport"\nscene = "s.toml"\nmethod = "path"\nspp = 4\n'
                      '[[case]]\nid = "b"\nestimator = "transport"\nscene = "s.toml"\nmethod = "path_nee"\nspp = 4\n'
                      'agrees_with = "a"\n')
-    from harness.session import load
-    assert [c.scene.name for c in load([str(cases)])] == ["s", "s"]
+    from harness.pipeline import load
+    assert [p.case.scene.name for p in load([str(cases)])] == ["s", "s"]
 
 
 def test_agreement_across_scenes_is_refused(tmp_path):

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 
-from harness.sequential import (MixtureSequence, SpendingSequence, boundary, detectable, log_e, trials_needed,
+from harness.estimators.sequential import (MixtureSequence, SpendingSequence, boundary, detectable, log_e, trials_needed,
                                 tune_rho)
 from harness.core.statistics import norm_ppf, norm_sf
 
@@ -156,7 +156,7 @@ def test_larger_empirical_variance_only_widens():
 
 def test_what_stays_fixed_n():
     from types import SimpleNamespace as NS
-    from harness.sequential import why_not
+    from harness.estimators.sequential import why_not
     assert why_not(NS(trials=0), NS(mean=0.5, variance=1.0)) is None
     assert why_not(NS(trials=0), NS(mean=0.5, variance=math.inf)) is None        # alpha-spending
     assert "own trials" in why_not(NS(trials=1 << 32), NS(mean=0.5, variance=1.0))
@@ -240,12 +240,12 @@ def test_broken_twins_still_caught(tmp_path, suite):
 @pytest.mark.parametrize("cid", ["kernel-product", "walk-separable-collision"])
 def test_sequential_stop_at_n_is_bit_identical_to_fixed_n(device, cid):
     """Chunks [0, N) in several batches give the same bits as one fixed run of N."""
-    from harness import session
+    from harness import pipeline
     from harness.estimators.run import run_case
-    from harness.core.verdicts import examine
-    prepared = {p.case.id: p for p in session.prepare(["integrals", "walks"])}
+    from harness.estimators.verdicts import examine
+    prepared = {p.case.id: p for p in pipeline.prepare(["integrals", "walks"])}
     p = prepared[cid]
-    v = session.examine_case(device, p, 20261214, None, 0.01 / 50, sequential=True)
+    v = pipeline.examine_case(device, p, 20261214, None, 0.01 / 50, sequential=True)
     assert v.sequential.on and len(v.sequential.looks) >= 2, v.sequential
     fixed = examine(run_case(device, p.case, p.truth, v.run.trials, 20261214))
     for k in ("n", "mean", "m2", "m3", "m4", "lo", "hi", "non_finite"):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from harness.estimators import series
-from harness.estimators.cases import resolve
+from harness.case_files import resolve
 from harness.core.moments import Moments
 
 

@@ -5,7 +5,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from harness.estimators.cases import load
+from harness.case_files import load
 from harness.core.errors import CaseError
 from harness.estimators.truth import check_theory, derive
 

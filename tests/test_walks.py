@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from harness.estimators import kernel
-from harness.bench import numpy_walks
-from harness.estimators.cases import load
+from harness.bench.numpy_ref import numpy_walks
+from harness.case_files import load
 from harness.core.errors import CaseError
 from harness.estimators.run import run_case
 from harness.estimators.truth import check_theory, derive
-from harness.core.verdicts import examine
+from harness.estimators.verdicts import examine
 
 from test_cli import cli
 

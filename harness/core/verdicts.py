@@ -1,17 +1,13 @@
-"""From a case's moments to its checks, and from a run's checks to verdicts, with Holm's
-procedure holding the family-wise false-alarm rate of the whole run at α."""
+"""A run's checks and verdicts, for every family: a check, a verdict's pass/fail from its
+checks, a case that never came back, and Holm's procedure holding the family-wise
+false-alarm rate of the whole run at α. What a family's checks are is its own
+(estimators/verdicts.py, transport/verdicts.py)."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-import numpy as np
-
-from .moments import Moments
-from .records import CaseRun
-from .statistics import (BATCHES, STABLE_ALPHA_MIN, BiasTest, TailDiagnostic, VarianceTest, bias_test, holm, norm_sf,
-                         tail_diagnostic, variance_test)
+from .statistics import holm
 
 # What the arithmetic of each precision cannot resolve, relative to the mean: a bias this
 # small is rounding (of f/p in float, say), and a zero-variance estimator's variance
@@ -51,112 +47,52 @@ class VerdictMixin:
 
 
 @dataclass(frozen=True)
-class CaseVerdict(VerdictMixin):
-    run: CaseRun
-    total: Moments
-    bias: BiasTest
-    variance: VarianceTest
-    tail: TailDiagnostic
-    checks: tuple[Check, ...] = field(default_factory=tuple)
-    walk: dict | None = None
-    sequential: Any = None          # sequential.SequentialResult under run --sequential
+class LostCase:
+    """A case whose work did not come back (timed out, or its workers kept dying): failed."""
+    case: Any
+    reason: str
+    checks: tuple[Check, ...] = field(default=())
+
+    @property
+    def run(self) -> "LostCase":
+        """Like a verdict's run, for readers of `v.run.case`."""
+        return self
+
+    @property
+    def verdict(self) -> str:
+        return "fail"
+
+    @property
+    def failed(self) -> bool:
+        return True
+
+    @property
+    def failed_reasons(self) -> list[str]:
+        return [self.reason]
+
+    def json(self) -> dict[str, Any]:
+        c = self.case
+        return {
+            "id": c.id, "estimator": c.estimator, "description": c.description, "defect": c.defect or None,
+            "precision": getattr(c, "precision", None), "verdict": "fail", "reasons": [self.reason],
+            "lost": self.reason,
+            "checks": [{"name": k.name, "outcome": k.outcome, "p_value": None, "adjusted_p_value": None,
+                        "reason": k.reason} for k in self.checks],
+            "trials": 0, "samples": getattr(c, "samples", None), "draws_per_trial": getattr(c, "draws_per_trial", None),
+            "mean": None, "std_error": None, "mean_interval_99": [None, None], "expected_mean": None,
+            "mean_source": None, "variance": None, "expected_variance": None, "variance_source": None,
+            "variance_interval": [None, None], "variance_outcome": None, "skewness": None, "kurtosis": None,
+            "tail_index": None, "tail_index_se": None, "vov": None, "min": None, "max": None, "non_finite": 0,
+            "detectable_bias": None, "detectable_relative_bias": None, "seconds": 0.0, "trials_per_second": 0.0,
+            "kernel_path": None, "lanes": None, "expect": c.expect or None,
+        }
 
 
-def _infinite(v: float | None) -> bool:
-    return v is not None and math.isinf(v)
+def lost(case, reason: str, check: str = "timeout") -> LostCase:
+    return LostCase(case, reason, (Check(check, "fail", None, reason),))
 
 
-def examine(run: CaseRun) -> CaseVerdict:
-    """The checks of one case, before multiple-testing control (outcomes of p-valued
-    checks are decided by `decide`)."""
-    chunks = run.chunks
-    total = chunks.total()
-    batches = chunks.batches(BATCHES)
-    truth = run.truth
-    # biases below the arithmetic's resolution or the truth's own error are not tested
-    res = max(RESOLUTION[run.case.precision] * abs(truth.mean), 2 * truth.mean_error)
-    expected = truth.estimator_mean if truth.estimator_mean is not None else truth.mean
-    tail = tail_diagnostic(chunks, total)
-    # no central limit with an infinite variance: bias_test then allows for stable batch means,
-    # with the theory's tail index, or the heaviest tail it allows where the theory gives none
-    heavy = {"stable_alpha": truth.tail_exponent or STABLE_ALPHA_MIN, "heavy_side": tail.side} \
-        if _infinite(truth.variance) else {}
-    bias = bias_test(batches, expected, res, **heavy)
-    tol = max(res * res, 1e-300)
-    var = variance_test(total, truth.variance, tail, tol)
-    bad = int(total.non_finite[0])
-    checks = [
-        Check("finite", "fail" if bad else "pass", None,
-              f"{bad} of {run.trials} trials were not finite (NaN or Inf)" if bad else "every trial value finite"),
-        Check("bias", "pending", bias.p_value, bias.summary()),
-    ]
-    if var.p_value is not None:
-        checks.append(Check("variance", "pending", var.p_value, var.reason))
-    elif var.outcome == "zero":
-        checks.append(Check("variance", "pass" if "within" in var.reason else "fail", None, var.reason))
-    elif var.outcome == "unknown":
-        checks.append(Check("variance", "not_applicable", None, var.reason))
-    else:
-        checks.append(Check("variance", "fail", None, var.reason))
-    if truth.estimator_mean is not None:
-        # biased by design (a truncated walk): its mean is checked against its own expectation
-        # above, and here against the solution, where the bias should show
-        sol = bias_test(batches, truth.mean, res, **heavy)
-        checks.append(Check("solution", "pending", sol.p_value,
-                            f"against the solution f = {truth.mean:.9g}: {sol.summary()}; theory's bias "
-                            f"{expected - truth.mean:+.3g}"))
-    walk = walk_stats(run)
-    if walk is not None:
-        capped, cap = int(walk["capped"]), dict(run.spec.defines)["MAX_STEPS"].rstrip("u")
-        checks.append(Check("walk_cap", "fail" if capped else "pass", None,
-                            f"{capped} walks hit the safety cap of {cap} steps and were cut short"
-                            if capped else f"no walk reached the safety cap of {cap} steps"))
-    return CaseVerdict(run, total, bias, var, tail, tuple(checks), walk)
-
-
-def walk_stats(run: CaseRun) -> dict | None:
-    """Walk lengths from the per-chunk words after the moments: Σ steps, max, capped, Σ steps²."""
-    if run.extra is None:
-        return None
-    e = run.extra
-    n = run.trials
-    mean = float(e[:, 0].sum() / n)
-    sd = float(np.sqrt(max(e[:, 3].sum() / n - mean * mean, 0.0)))
-    steps = float(e[:, 0].sum())
-    first = e[:, 4:20].ravel()
-    first = first[first >= 0]                 # one walk per lane per chunk: a sample of the lengths
-    top = max(1, int(first.max()) if first.size else 1)
-    edges = [0] + [2 ** i for i in range(int(math.log2(top)) + 2)]
-    counts, _ = np.histogram(first, bins=edges)
-    return {"walk_length_histogram": {"edges": edges, "counts": [int(c) for c in counts],
-                                      "sampled_walks": int(first.size)},
-            "mean_walk_length": mean, "walk_length_sd": sd, "max_walk_length": int(e[:, 1].max()),
-            "capped": int(e[:, 2].sum()), "expected_walk_length": run.truth.mean_steps,
-            "seconds_per_walk": run.seconds / n, "steps_per_second": steps / run.seconds if run.seconds else None}
-
-
-def add_agreement(verdicts: list[CaseVerdict]) -> list[CaseVerdict]:
-    """For each case with `agrees_with`: a two-sample test of its mean against the other
-    case's (float against double, say); each mean's error includes its bias resolution."""
-    by_id = {v.run.case.id: v for v in verdicts}
-    out = []
-    for v in verdicts:
-        other = v.run.case.agrees_with if isinstance(v, CaseVerdict) else ""
-        if other and other in by_id:      # (not when the other case did not finish: see session.run)
-            a, b = v.bias, by_id[other].bias
-            se = math.hypot(a.std_error, b.std_error)
-            diff = abs(a.estimate - b.estimate)
-            excess = max(0.0, diff - a.resolution - b.resolution)
-            p = 2 * norm_sf(excess / se) if se > 0 else (1.0 if excess == 0 else 0.0)
-            v = replace(v, checks=v.checks + (Check(
-                "agreement", "pending", p,
-                f"mean {a.estimate:.9g} ± {a.std_error:.2g} against {other}'s {b.estimate:.9g} ± {b.std_error:.2g} "
-                f"(z = {excess / se if se > 0 else 0:.2f}, p = {p:.3g})"),))
-        out.append(v)
-    return out
-
-
-def decide(verdicts: list[CaseVerdict], alpha: float) -> list[CaseVerdict]:
+def decide(verdicts: list, alpha: float) -> list:
     """Holm over every p-valued check of the run. The `solution` check of a case that
     expects to be biased passes when the bias is found."""
     slots = [(i, j) for i, v in enumerate(verdicts) for j, c in enumerate(v.checks) if c.outcome == "pending"]
@@ -174,12 +110,5 @@ def decide(verdicts: list[CaseVerdict], alpha: float) -> list[CaseVerdict]:
     return [replace(v, checks=tuple(cs)) for v, cs in zip(verdicts, new)]
 
 
-def detectable_bias(v: CaseVerdict, alpha: float, family_size: int) -> float:
-    """The bias the run could have caught: Holm's first step is Bonferroni's α/m."""
-    if v.sequential is not None and v.sequential.on:
-        return v.sequential.detectable_bias(alpha / max(1, family_size), v.bias)
-    return v.bias.detectable_bias(alpha / max(1, family_size))
-
-
-def family_size(verdicts: list[CaseVerdict]) -> int:
+def family_size(verdicts: list) -> int:
     return sum(1 for v in verdicts for c in v.checks if c.p_value is not None)

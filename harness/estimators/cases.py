@@ -1,21 +1,19 @@
-"""Cases: TOML files of `[[case]]` tables -> validated, immutable Case objects.
+"""Integral and walk cases: `[[case]]` tables -> validated, immutable Case objects.
 
-One validation function per entry point (`load`); every message names the file, the case,
-the field and the fix. Built-in suites live in `harness/suites/` in the same format users write.
+One validation function per entry point (`parse_case`, called by harness/case_files.py for
+the tables whose estimator is one of ESTIMATORS); every message names the file, the case,
+the field and the fix.
 """
 from __future__ import annotations
 
 import difflib
-import tomllib
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..core.errors import CaseError
 from .expr import Expr, ExprError, parse
-
-SUITES_DIR = Path(__file__).parent.parent / "suites"
 
 ESTIMATORS = ("uniform", "stratified", "importance", "mis", "control_variate", "roulette", "kernel", "walk")
 WALK_METHODS = ("truncated", "roulette", "collision", "next_event")
@@ -72,6 +70,7 @@ class Technique:
 
 @dataclass(frozen=True)
 class Case:
+    family = "estimators"           # its room (harness/families.py); not a field
     id: str
     estimator: str
     where: str                      # "file.toml: case 'id'", the prefix of every message about it
@@ -136,80 +135,14 @@ class Case:
         return f"{self.where}, field '{name}'"
 
 
-@dataclass(frozen=True)
-class Suite:
-    name: str
-    path: Path
-    cases: tuple[Case, ...] = field(default_factory=tuple)
-    description: str = ""
-
-
-def builtin_suites() -> dict[str, Path]:
-    return {p.stem.replace("_", "-"): p for p in sorted(SUITES_DIR.glob("*.toml"))}
-
-
-def resolve(target: str) -> Suite:
-    """A built-in suite name or a case file path."""
-    suites = builtin_suites()
-    if target in suites:
-        return load(suites[target], name=target)
-    path = Path(target)
-    if not path.exists():
-        hint = difflib.get_close_matches(target, suites, n=1)
-        fix = f"did you mean the suite '{hint[0]}'?" if hint else f"built-in suites: {', '.join(suites)}"
-        raise CaseError(target, "no such suite or case file", fix)
-    return load(path)
-
-
-def load(path: Path, name: str | None = None) -> Suite:
-    label = path.name if path.parent == SUITES_DIR else str(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise CaseError(label, f"not valid TOML ({e})", "fix the syntax at the line named") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise CaseError(label, f"cannot be read ({e})") from None
-    unknown = set(data) - {"case", "description", "trials"}
-    if unknown:
-        raise CaseError(label, f"unknown top-level key {sorted(unknown)[0]!r}",
-                        "a case file holds [[case]] tables and optionally 'description' and 'trials'")
-    tables = data.get("case")
-    if not isinstance(tables, list) or not tables:
-        raise CaseError(label, "no [[case]] tables", "add at least one [[case]] table")
-    default_trials = data.get("trials")
-    cases: list[Case] = []
-    seen: set[str] = set()
-    for i, table in enumerate(tables):
-        if not isinstance(table, dict):
-            raise CaseError(f"{label}: case #{i + 1}", "is not a table", "write it as [[case]]")
-        if default_trials is not None and "trials" not in table:
-            table = {**table, "trials": default_trials}
-        case = _case(table, label, i, path.parent)
-        if case.id in seen:
-            raise CaseError(case.field_where("id"), f"duplicate id {case.id!r}", "give every case its own id")
-        seen.add(case.id)
-        cases.append(case)
-    return Suite(name or path.stem, path, tuple(cases), str(data.get("description", "")))
-
-
-def _case(t: dict[str, Any], label: str, index: int, base: Path | None = None) -> Case:
-    cid = t.get("id")
-    if not isinstance(cid, str) or not cid.strip():
-        raise CaseError(f"{label}: case #{index + 1}, field 'id'", f"missing or not a string: {cid!r}",
-                        "give each case an id = \"...\"")
-    where = f"{label}: case {cid!r}"
+def parse_case(t: dict[str, Any], where: str, base: Path | None = None) -> Case:
+    """One [[case]] table of an integral or walk estimator (`where` names it in messages)."""
+    cid = t["id"]
 
     def at(name: str) -> str:
         return f"{where}, field '{name}'"
 
-    est = t.get("estimator")
-    if est == "transport":
-        from ..transport.cases import transport_case
-        return transport_case(t, where, base)
-    if est not in ESTIMATORS:
-        hint = difflib.get_close_matches(str(est), ESTIMATORS + ("transport",), n=1)
-        raise CaseError(at("estimator"), f"unknown estimator {est!r}",
-                        f"did you mean {hint[0]!r}?" if hint else f"use one of {', '.join(ESTIMATORS)}, transport")
+    est = t["estimator"]
     allowed = _COMMON | _FIELDS[est]
     for key in t:
         if key not in allowed:

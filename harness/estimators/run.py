@@ -16,7 +16,7 @@ import numpy as np
 from .cases import Case
 from ..core.device import CHUNK, Device, KernelSpec
 from .kernel import spec_for
-from ..core.records import CaseRun, ChunkRecords, case_run
+from .records import CaseRun, ChunkRecords, case_run
 from ..core.statistics import BATCHES, POWER, norm_ppf
 from .truth import Truth
 

@@ -9,7 +9,8 @@ from typing import Any
 
 from ..core.errors import CaseError
 from .kernel import DEFECTS, TransportSpec
-from .scene import MIS, Scene, resolve_scene
+from .scene import MIS, Scene
+from .scene_files import resolve_scene
 
 FIELDS = {"id", "estimator", "description", "scene", "method", "mis", "spp", "max_depth", "agrees_with", "defect",
           "expect", "kernel", "strategies", "wavelengths"}
@@ -20,6 +21,7 @@ MAX_SPP = 1 << 20
 
 @dataclass(frozen=True)
 class TransportCase:
+    family = "transport"            # its room (harness/families.py); not a field
     id: str
     where: str
     scene: Scene

@@ -53,18 +53,12 @@ def examine_transport(run: TransportRun) -> TransportVerdict:
     return TransportVerdict(run, tuple(checks), tuple(tests))
 
 
-def add_transport_agreement(verdicts: list) -> list:
-    """Welch's block test of each transport case with `agrees_with` against the other render."""
-    by_id = {v.run.case.id: v for v in verdicts if isinstance(v, TransportVerdict)}
-    out = []
-    for v in verdicts:
-        other = v.run.case.agrees_with if isinstance(v, TransportVerdict) else ""
-        if other and other in by_id:      # (not when the other case did not finish: see session.run)
-            t = compare_renders(v.run.moments, by_id[other].run.moments, other, RESOLUTION["float"])
-            v = replace(v, tests=v.tests + (t,), checks=v.checks + (
-                Check("agreement", "pending", t.p_value, t.summary()),
-                Check("agreement_image", "pending", t.image_p_value,
-                      f"whole-image mean against {other}'s: z = {_zs(t.image_z)}, p = {t.image_p_value:.3g} "
-                      "(Bonferroni over channels)")))
-        out.append(v)
-    return out
+def agree(v: TransportVerdict, o: TransportVerdict) -> TransportVerdict:
+    """Welch's block test of v's render against another render of the same scene, o."""
+    other = o.run.case.id
+    t = compare_renders(v.run.moments, o.run.moments, other, RESOLUTION["float"])
+    return replace(v, tests=v.tests + (t,), checks=v.checks + (
+        Check("agreement", "pending", t.p_value, t.summary()),
+        Check("agreement_image", "pending", t.image_p_value,
+              f"whole-image mean against {other}'s: z = {_zs(t.image_z)}, p = {t.image_p_value:.3g} "
+              "(Bonferroni over channels)")))

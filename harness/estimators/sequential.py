@@ -61,12 +61,17 @@ target) and zero-variance cases.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
 
-from .core.statistics import POWER, norm_ppf
+from ..core.device import CHUNK
+from ..core.moments import BAD, N as W_N, S1, Moments
+from ..core.statistics import BATCHES, POWER, STABLE_ALPHA_MIN, bias_test, norm_ppf, tail_diagnostic
+from ..core.verdicts import RESOLUTION
+from .records import ChunkRecords, case_run
+from .run import MAX_AUTO_TRIALS, TARGET_RELATIVE_BIAS, chunk_records, round_trials
 
 BUDGET_FACTOR = 4                 # the budget: this many times the fixed-n trial count
 FIRST_FRACTION = 1 / 16           # the first look: this share of the predicted stopping n ...
@@ -283,12 +288,6 @@ def run_sequential(device, case, truth, seed: int, fixed_trials: int, alpha: flo
                    budget_factor: float = BUDGET_FACTOR, progress: Callable[[float], None] | None = None):
     """Run one integral or walk case sequentially: (CaseRun of chunks [0, N), SequentialResult).
     `fixed_trials` is what the fixed-n run would use; `alpha` the case's share of the run's α."""
-    from .core.device import CHUNK
-    from .core.moments import Moments, N as W_N, S1, BAD
-    from .core.records import ChunkRecords, case_run
-    from .estimators.run import MAX_AUTO_TRIALS, TARGET_RELATIVE_BIAS, chunk_records, round_trials
-    from .core.statistics import BATCHES, STABLE_ALPHA_MIN, bias_test
-    from .core.verdicts import RESOLUTION
 
     min_chunks = BATCHES
     # a case the fixed-n run already gives the most trials any case gets is not run beyond them
@@ -355,7 +354,6 @@ def run_sequential(device, case, truth, seed: int, fixed_trials: int, alpha: flo
             batches = chunks.batches(BATCHES)
             kw = {}
             if heavy:
-                from .core.statistics import tail_diagnostic
                 kw = {"stable_alpha": truth.tail_exponent or STABLE_ALPHA_MIN,
                       "heavy_side": tail_diagnostic(chunks, chunks.total()).side}
             tests = {k: bias_test(batches, mu0, res, **kw) for k, mu0 in nulls.items()}
@@ -372,7 +370,6 @@ def run_sequential(device, case, truth, seed: int, fixed_trials: int, alpha: flo
 def apply(verdict, result: SequentialResult):
     """The verdict of examine() on the trials used, its bias (and solution) checks' p-values
     replaced by the sequential test's always-valid ones."""
-    from dataclasses import replace
     checks = []
     for c in verdict.checks:
         if c.name in result.p_values and c.outcome == "pending":

@@ -1,6 +1,6 @@
 """What a run of an integral or walk case leaves: the per-chunk records its kernel wrote
 (ChunkRecords, computed in one process or joined from many) and the CaseRun made of them,
-which the verdicts examine. No device here: running is estimators/run.py's.
+which the verdicts examine. No device here: running is run.py's.
 """
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .device import CHUNK, KernelSpec
-from .moments import WORDS, Moments
+from ..core.device import CHUNK, KernelSpec
+from ..core.moments import WORDS, Moments
 
 if TYPE_CHECKING:
-    from ..estimators.cases import Case
-    from ..estimators.truth import Truth
+    from .cases import Case
+    from .truth import Truth
 
 
 @dataclass(frozen=True)

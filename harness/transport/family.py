@@ -1,0 +1,80 @@
+"""Light transport as a family (harness/core/family.py): scenes rendered by a specialised
+kernel, per-pixel truths, and block tests against a truth or another render."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+from ..core.device import Device
+from ..core.family import Prepared, Unit
+from ..core.verdicts import Check
+from .cases import TransportCase, transport_case
+from .kernel import kernel_spec
+from .results import case_json
+from .run import TransportRun, TransportTruth, case_truth, run_transport_case
+from .verdicts import TransportVerdict, agree, examine_transport
+
+
+class Transport:
+    name = "transport"
+    estimators = ("transport",)
+    not_sequential = "fixed-n: renders are not run sequentially"
+
+    def parse(self, table: dict[str, Any], where: str, base: Path | None) -> TransportCase:
+        return transport_case(table, where, base)
+
+    def check(self, case: TransportCase) -> None:
+        pass                        # a scene is checked as it is parsed
+
+    def check_agreement(self, case: TransportCase, other: TransportCase) -> str | None:
+        if case.scene.text_hash != other.scene.text_hash or case.scene.camera != other.scene.camera:
+            return f"{other.id!r} renders another scene ({other.scene.name!r}, not {case.scene.name!r})"
+        return None
+
+    def truth(self, case: TransportCase) -> TransportTruth:
+        return case_truth(case)
+
+    def unchecked(self, p: Prepared) -> str | None:
+        if p.truth.image is not None:
+            return None
+        depth = f" at max_depth {p.case.max_depth}" if p.case.max_depth >= 0 else ""
+        return f"scene {p.case.scene.name!r} has no truth the harness can derive{depth}"
+
+    def kernels(self, case: TransportCase):
+        return [kernel_spec(case.scene, case.spec)]
+
+    def units(self, p: Prepared, trials: int | None, case_alpha: float) -> list[Unit]:
+        return [(0, 0)]             # a render is one unit: its spp, whole
+
+    def run_unit(self, device: Device, p: Prepared, unit: Unit, seed: int):
+        r = run_transport_case(device, p.case, seed, truth=p.truth)
+        return (r.sums, r.strategy_images)
+
+    def join(self, p: Prepared, parts: list) -> TransportRun:
+        sums, pictures = parts[0]
+        return TransportRun(p.case, sums, sums.moments(), p.truth, pictures)
+
+    def examine(self, p: Prepared, run: TransportRun) -> TransportVerdict:
+        return examine_transport(run)
+
+    def examine_case(self, device: Device, p: Prepared, seed: int, trials: int | None, case_alpha: float,
+                     progress: Callable[[float], None] | None = None, sequential: bool = False) -> TransportVerdict:
+        """The case's spp, whatever `trials` says (renders are fixed-n)."""
+        return examine_transport(run_transport_case(device, p.case, seed, progress=progress, truth=p.truth))
+
+    def agree(self, verdict: TransportVerdict, other: TransportVerdict) -> TransportVerdict:
+        return agree(verdict, other)
+
+    def json(self, verdict: TransportVerdict, alpha: float, family_size: int) -> dict[str, Any]:
+        return case_json(verdict, alpha, family_size)
+
+    def null_checks(self, v: TransportVerdict) -> list[Check]:
+        return [c for c in v.checks
+                if c.p_value is not None and not (c.name == "solution" and v.run.case.expect == "biased")]
+
+    def block_p_values(self, v: TransportVerdict) -> list[float]:
+        # raw block p-values against the truth (black blocks equal their truth exactly)
+        return [float(x) for t in v.tests if t.against == "truth" for x in t.p[t.block_se > 0]]
+
+
+FAMILY = Transport()
