@@ -1,4 +1,4 @@
-/* integrals.cl: one trial of each integral estimator of THEORY.md sections 1-5 and 7.
+/* integrals.cl: one trial of each integral estimator of docs/theory.md §1-5 and §7.
  *
  * The harness prepends generated code defining, for the case at hand,
  *   integrand(x[, y]), and as the estimator needs: pdf(x), sample(u), control(x),

@@ -1,5 +1,5 @@
 /* walks.cl: random-walk estimators of f(x) = g(x) + ∫ K(x,y) f(y) dy at one point
- * (THEORY.md sections 6-8), one walk per trial.
+ * (docs/theory.md §6-8), one walk per trial.
  *
  * The harness prepends generated code defining source(x), kern(x, y), and as the method
  * needs: survival(x), sampling_pdf(x, y), sampling_sample(x, u), nee_pdf(x), nee_sample(u).

@@ -58,9 +58,9 @@ KERNEL_DIR = _kernel_dir()
 
 def _headers_hash() -> str:
     h = hashlib.sha256()
-    for p in sorted(KERNEL_DIR.glob("*")):
+    for p in sorted(KERNEL_DIR.rglob("*")):
         if p.suffix in (".h", ".cl"):
-            h.update(p.name.encode() + p.read_bytes())
+            h.update(p.relative_to(KERNEL_DIR).as_posix().encode() + p.read_bytes())
     return h.hexdigest()[:16]
 
 

@@ -1,5 +1,5 @@
 """A scene as OpenCL: its primitives, lights and camera compiled in as constants, and the
-features it has as -D knobs of kernels/transport.cl, so a kernel simulates only what its
+features it has as -D knobs of kernels/transport/path.cl, so a kernel simulates only what its
 scene calls for. `generic=True` builds the kernel a renderer would ship instead: every
 feature on, the scene read from a buffer (the benchmark's baseline, and a test's twin)."""
 from __future__ import annotations
@@ -19,7 +19,7 @@ FEATURES = ("rectangle", "disk", "triangle", "sphere", "diffuse", "mirror", "die
 # "spectral" is a feature too, but a kernel's colour model rather than an effect to switch on:
 # a generic kernel is spectral exactly when its scene is
 METHOD_CODE = {"path": 1, "path_nee": 2, "light": 3, "bdpt": 4}
-SPLATTING = {"light": "light.cl", "bdpt": "bdpt.cl"}     # methods whose paths add to any pixel
+SPLATTING = {"light": "transport/light.cl", "bdpt": "transport/bdpt.cl"}     # methods whose paths add to any pixel
 MIS_CODE = {"none": 0, "balance": 1, "power": 2}
 DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_division": 3, "lossy_mirror": 4,
            "pixel_offset": 5, "light_no_cos3": 6, "bdpt_camera_weights_only": 7, "bdpt_no_visibility": 8,
@@ -60,7 +60,7 @@ def spectra(scene: Scene) -> list:
 
 
 def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
-    """(primitive records, light records, planar count) in transport.cl's layout; in a spectral
+    """(primitive records, light records, planar count) in kernels/transport/scene.h's layout; in a spectral
     scene the colour words hold the row of the spectrum in `spectra` instead of a triple."""
     prims, lights = [], []
     order = ordered_primitives(scene)
@@ -201,7 +201,7 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
     if t.strategies:
         on = " || ".join(f"((s) == {a} && (t) == {b})" for a, b in t.strategies)
         lines.append(f"#define STRATEGY_ON(s, t) ({on})")
-    lines.append(f'#include "{SPLATTING.get(t.method, "transport.cl")}"')
+    lines.append(f'#include "{SPLATTING.get(t.method, "transport/path.cl")}"')
     d = {"LANES": str(LANES), "REAL_IS_DOUBLE": "0",
          "METHOD": str(METHOD_CODE[t.method]), "MIS": str(MIS_CODE[t.mis]), "MAX_DEPTH": str(t.max_depth),
          "DEFECT": str(DEFECTS[t.defect]), "SCENE_IN_BUFFER": "1" if t.generic else "0",

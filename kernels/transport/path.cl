@@ -1,4 +1,4 @@
-/* transport.cl: camera-side light transport (THEORY.md section 9): path tracing with BSDF
+/* path.cl: camera-side light transport (docs/theory.md §9): path tracing with BSDF
  * sampling (METHOD_PATH) or with next-event estimation and MIS (METHOD_PATH_NEE), Russian
  * roulette from RR_DEPTH segments on.
  *
@@ -7,7 +7,8 @@
  * path ends, so lanes stay busy whatever the path lengths. Every ray is tested against one
  * primitive at a time in all lanes: the scene's data is the same for every lane.
  *
- * The scene's geometry, sampling and camera are transport_scene.h's, shared with light.cl.
+ * The scene's geometry, sampling and camera are the headers' beside it, shared with light.cl
+ * and bdpt.cl.
  * The harness prepends the scene (transport/kernel.py): PRIM_WORDS floats per primitive,
  * LIGHT_WORDS per light, the camera, and HAS_* feature knobs; only the features a scene has
  * are compiled in. With SCENE_IN_BUFFER = 1 the scene is read from the `scene` argument
@@ -39,7 +40,7 @@
  * Spectral scenes (HAS_SPECTRAL): a lane's path carries its radiance at NW wavelengths (4: hero
  * wavelength sampling; 1: a single wavelength), drawn from word 0 of block WAVELENGTH_BLOCK
  * when the sample starts; reflectances and emission are looked up at them, and the path's
- * radiance becomes linear sRGB when it ends (transport_scene.h's colour section).
+ * radiance becomes linear sRGB when it ends (spectrum.h).
  *
  * Knobs (-D), defaults here: METHOD, MIS, MAX_DEPTH (-1: unbounded), RR_DEPTH, DEFECT,
  * SAFETY_DEPTH, the HAS_* features, NW, SCENE_IN_BUFFER.
@@ -75,7 +76,15 @@
 #endif
 #define WAVELENGTH_BLOCK 0xffffffffu     /* above every block a path's iterations or media draw */
 
-#include "transport_scene.h"
+#include "lanes.h"
+#include "scene.h"
+#include "spectrum.h"
+#include "intersect.h"
+#include "sampling.h"
+#include "media.h"
+#include "lights.h"
+#include "bsdf.h"
+#include "camera.h"
 
 static inline fv mis_weight(fv a, fv b) {
 #if DEFECT == TDEFECT_MIS_DOUBLE_COUNT

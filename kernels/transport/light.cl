@@ -1,4 +1,4 @@
-/* light.cl: light tracing (THEORY.md section 9; Veach 1997, 10.2): paths start on the emitters
+/* light.cl: light tracing (docs/theory.md §9; Veach 1997, 10.2): paths start on the emitters
  * and every vertex that can scatter towards the camera is connected to it (the t = 1
  * strategies), including the emitter's own point (s = 1, t = 1: emitters the camera sees).
  *
@@ -21,11 +21,11 @@
  * b · 2^32 + i. Words at k = 0: 0 light selection, 1, 2 the point on the light, 3, 4 the
  * emitted direction; at every k: 5, 6 the BSDF sample (or 5 the dielectric's choice), 7
  * roulette. (max_depth >= 1 always, so the s = 1 connection is always in.) A lane in a medium
- * also draws block 2^31 + k, as transport.cl's (below 2k for any k a path reaches, so scenes
+ * also draws block 2^31 + k, as path.cl's (below 2k for any k a path reaches, so scenes
  * without media draw what they drew before): 0 the channel, 1 the free-flight distance, 2, 3
  * the phase direction; a medium vertex takes its roulette from word 7.
  *
- * Media (HAS_MEDIUM), as transport.cl's camera paths (its top comment): importance attenuates
+ * Media (HAS_MEDIUM), as path.cl's camera paths (its top comment): importance attenuates
  * and scatters as radiance does, so the free flights, the hero channel with the per-path balance
  * over channels (free_flight) and phase sampling are the same. A path starts in the medium on
  * its emitter's exterior (the side it emits to; a point light: the medium it sits in); null
@@ -57,7 +57,15 @@
 #define SCENE_IN_BUFFER 0
 #endif
 
-#include "transport_scene.h"
+#include "lanes.h"
+#include "scene.h"
+#include "spectrum.h"
+#include "intersect.h"
+#include "sampling.h"
+#include "media.h"
+#include "lights.h"
+#include "bsdf.h"
+#include "camera.h"
 
 /* per batch, after its image: counts of non-finite contributions, capped paths, segments */
 #define STAT_WORDS 3
@@ -154,7 +162,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     if (MAX_DEPTH >= 0) go &= depth < MAX_DEPTH;     /* the camera connection adds a segment */
     mv cap = go & (depth >= SAFETY_DEPTH);
 #if HAS_MEDIUM
-    /* null crossings add no depth: they have their own cap (transport.cl says why) */
+    /* null crossings add no depth: they have their own cap (path.cl says why) */
     crossings += CONVERT(intv, pass) & 1;
     cap |= pass & (crossings >= SAFETY_DEPTH);
     pass &= ~cap;

@@ -1,5 +1,5 @@
-/* bdpt.cl: bidirectional path tracing (Veach and Guibas 1995; Veach 1997, chapter 10; THEORY.md
- * section 9). Each sample traces a camera subpath z0 (the pinhole) z1 ... and a light subpath
+/* bdpt.cl: bidirectional path tracing (Veach and Guibas 1995; Veach 1997, chapter 10; docs/theory.md
+ * §9). Each sample traces a camera subpath z0 (the pinhole) z1 ... and a light subpath
  * y0 (on an emitter) y1 ..., and combines every strategy (s, t) of s light and t camera vertices
  * with s + t - 1 <= MAX_DEPTH segments: s = 0 (the camera path hits an emitter), s = 1 (the
  * camera vertex connected to the light subpath's origin), t = 1 (a light vertex connected to
@@ -53,7 +53,15 @@
 #define STRATEGY_INDEX(s, t) (((s) + (t) - 2) * ((s) + (t) + 1) / 2 + (s))
 #define SLOTS (1 + STRATEGY_IMAGES * (MAX_DEPTH * (MAX_DEPTH + 3) / 2))
 
-#include "transport_scene.h"
+#include "lanes.h"
+#include "scene.h"
+#include "spectrum.h"
+#include "intersect.h"
+#include "sampling.h"
+#include "media.h"
+#include "lights.h"
+#include "bsdf.h"
+#include "camera.h"
 
 #define NV (MAX_DEPTH + 1)          /* vertices of the longest path, the camera's included */
 #define STAT_WORDS 3
