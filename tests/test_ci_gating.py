@@ -248,9 +248,11 @@ def test_run_writes_junit_and_step_summary(tmp_path):
 
 
 def test_builtin_suite_cases_carry_their_suite_name():
-    from harness.results import _target_label
-    assert _target_label("integrals") == "integrals.toml"
-    assert _target_label("x/y.toml") == "x/y.toml"
+    from pathlib import Path
+    from harness.case_files import Suite, resolve
+    suite = resolve("integrals")
+    assert suite.label == "integrals.toml" and suite.cases[0].where.startswith("integrals.toml: ")
+    assert Suite("y", Path("x/y.toml")).label == "x/y.toml"
 
 
 def test_junit_of_a_render_case():

@@ -122,7 +122,7 @@ def test_skewed_trials_keep_the_level_under_the_schedule():
 
 
 def test_boundary_and_p_value_agree():
-    """p ≤ α exactly when |S| crosses the boundary of THEORY.md §12."""
+    """p ≤ α exactly when |S| crosses the boundary of docs/theory.md §12."""
     rho, v = 123.0, 4567.0
     for alpha in (0.1, 0.01, 1e-4):
         b = float(boundary(v, rho, alpha))

@@ -1,6 +1,6 @@
 """Truth for random walks: the solution of f = g + T f and the second moment of each walk
 estimator, by Nyström discretisation on composite Gauss–Legendre rules, refined until
-successive levels agree (THEORY.md §6–8).
+successive levels agree (docs/theory.md §6–8).
 
 Second-moment equations (X(x) is one walk's estimate of f(x)):
 - weighted walk with roulette P(x) and proposals p(y|x) (§7):

@@ -7,7 +7,7 @@ at N are exactly chunks [0, N/CHUNK) and its moments are bit-identical to a fixe
 Two always-valid tests, chosen by what the theory knows about the case:
 
 * **Finite analytic variance σ² > 0: the normal-mixture confidence sequence** (Robbins 1970;
-  Howard, Ramdas, McAuliffe & Sekhon 2021; THEORY.md §12). With S_n = Σ(Xᵢ − μ₀) over n trials
+  Howard, Ramdas, McAuliffe & Sekhon 2021; docs/theory.md §12). With S_n = Σ(Xᵢ − μ₀) over n trials
   and V_n = n·σ², the mixture E_n = √(ρ/(V_n+ρ)) · exp(S_n²/(2(V_n+ρ))) is a nonnegative
   martingale under H0 when the increments are N(0, σ²), so by Ville's inequality
   P(sup_n E_n ≥ 1/α) ≤ α: rejecting at the first n with
@@ -51,7 +51,7 @@ max(σ²_theory, s²_n) alone, not on S_n, so under H0 (outside the ≤ α_c eve
 rejection) the stopping n is fixed in advance by the theory whenever s²_n ≤ σ²_theory at every
 look. Where the variance came out above the theory's, the run stops later, and the extra trials
 dilute the high estimate. Either way the variance check is at most as liable to a false alarm
-as at a fixed n. The level is measured over seeds (README, *Results we measured*).
+as at a fixed n. The level is measured over seeds (docs/results.md).
 
 Not sequential (they run fixed-n, and the JSON says why): renders (their block tests are
 fixed-n), cases that set their own `trials` (stab-float-2^32-trials checks float accumulation

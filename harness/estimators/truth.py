@@ -1,5 +1,5 @@
 """The truth of a case: its true mean and the analytic variance of one trial, derived
-from the case by the formulas of THEORY.md, by adaptive quadrature (1-D) or refined
+from the case by the formulas of docs/theory.md, by adaptive quadrature (1-D) or refined
 Gauss-Legendre product rules (2-D), to a relative accuracy of 1e-10 or better.
 
 Before deriving anything, the case is checked against what the theory requires
@@ -268,7 +268,7 @@ def _check_mis_weights(case: Case, f: Fn) -> None:
 # ---------------------------------------------------------------- derivation
 
 def derive(case: Case) -> Truth:
-    """The true mean and one trial's analytic variance (THEORY.md §1-5, §7; walks §6-8)."""
+    """The true mean and one trial's analytic variance (docs/theory.md §1-5, §7; walks §6-8)."""
     if case.estimator == "kernel":
         return Truth(case.mean, case.variance, "case", "case" if case.variance is not None else "unknown")
     if case.estimator == "walk":
@@ -386,7 +386,7 @@ def _derive_1d(case: Case) -> tuple[float, float, float, float]:
         var, ve = _variance(_trial_terms(case, f)[0], mean)
         return mean, var / n, me, ve / n
     if est == "mis":
-        # σ² = Σ_i (1/n_i) Var_u[w_i f / p_i (P_i⁻¹(u))] (Veach's multi-sample model, THEORY §4)
+        # σ² = Σ_i (1/n_i) Var_u[w_i f / p_i (P_i⁻¹(u))] (Veach's multi-sample model, docs/theory.md §4)
         var = err = 0.0
         for t, term in zip(case.techniques, _trial_terms(case, f)):
             mi, _ = integrate01(term)
