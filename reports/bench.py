@@ -1,4 +1,4 @@
-"""The benchmark JSON (harness/bench.py) -> a self-contained HTML page."""
+"""The benchmark JSON (harness/bench/) -> a self-contained HTML page."""
 from __future__ import annotations
 
 from typing import Any

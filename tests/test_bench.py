@@ -2,7 +2,8 @@ import json
 
 import pytest
 
-from harness.bench import WORKLOADS, main
+from harness.bench import cref, main
+from harness.bench.estimators import WORKLOADS
 
 
 @pytest.mark.slow            # 4-5 minutes: every workload against C, and the transport bench against Mitsuba
@@ -17,7 +18,6 @@ def test_bench_quick_writes_ratios(tmp_path):
     assert {"trials", "samples", "walk_length", "cases"} <= set(bench["scaling"]) and bench["math"]
     # the machine is named, on the page too
     assert bench["host"]["logical_cpus"] >= 1 and bench["host"]["cpu"] and f"Host: {bench['host']['cpu']}" in page
-    from harness import cref
     expected = {"numpy", "mc-harness"} | ({"c"} if cref.compiler() else set())
     assert {r["implementation"] for r in rows} == expected
     assert all(r["throughput"] > 0 and r["ratio_vs_numpy"] > 0 for r in rows)
@@ -53,7 +53,6 @@ def test_c_reference_draws_the_same_stream(device, bench_cases, workload):
     """The C ceiling is the same estimator on the same Philox stream: its mean over the same
     trials equals the kernel's to float rounding of the maths (libmvec against mathf.h). A walk's
     uniforms decide the same walks in both, so their lengths agree exactly."""
-    from harness import cref
     from harness.estimators.run import run_case
     if cref.compiler() is None:
         pytest.skip("no C compiler on this machine")
@@ -76,7 +75,6 @@ def test_c_reference_draws_the_same_stream(device, bench_cases, workload):
 @pytest.mark.parametrize("cid", ["mis-balance", "walk-separable-next-event"])
 def test_c_reference_portable_paths(bench_cases, cid, flags):
     """The C frame's other paths (Philox and appends in AVX2 or plain C, scalar libm) draw the same stream."""
-    from harness import cref
     if cref.compiler() is None:
         pytest.skip("no C compiler on this machine")
     p = bench_cases[cid]

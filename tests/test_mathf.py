@@ -5,8 +5,8 @@ far beyond 2^16, so the measurement can see a bad function."""
 import numpy as np
 import pytest
 
-from harness.mathcost import N_POINTS as N
-from harness.mathcost import evaluate, program as build, trig_points, ulps
+from harness.bench.mathcost import N_POINTS as N
+from harness.bench.mathcost import evaluate, program as build, trig_points, ulps
 
 
 # measured: sin and cos 1.5-2.2 ulp (PoCL's builtins the same), tan 3.5-3.9 (builtin 3.3-3.9)

@@ -11,8 +11,8 @@ import math
 import numpy as np
 
 from ..images.stats import ImageMoments
-from .kernel import TransportSpec, render_sums
-from .scene import builtin_scenes, resolve_scene
+from ..transport.kernel import TransportSpec, render_sums
+from ..transport.scene import builtin_scenes, resolve_scene
 
 ROUNDS = {True: 1, False: 3}
 
@@ -80,7 +80,7 @@ def against_mitsuba(device, quick: bool, scene_name: str = "cornell-box") -> dic
     first only."""
     import tempfile
     from pathlib import Path
-    from . import mitsuba_ref
+    from ..transport import mitsuba_ref
     scene = resolve_scene(scene_name)
     pairs = MEDIA_PAIRS if scene.media else PAIRS
     pixels = scene.camera.width * scene.camera.height

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .core.device import KERNEL_DIR
+from ..core.device import KERNEL_DIR
 
 N_POINTS = 1 << 20
 TRIG_RANGES = (4.0, 100.0, 65536.0, 1e7)

@@ -1,25 +1,23 @@
-"""Throughput of our kernels against NumPy written as a user would write it
-(np.random.default_rng(), float64, vectorised in chunks), measured in the same run.
+"""The integrals and walks in the benchmark: throughput of our kernels against NumPy written as
+a user would write it (numpy_ref) and against the plain C ceiling (cref), measured in the same
+run; the native-maths cost; how cost scales with trials, samples, walk length and suite size.
 
 Absolute numbers on a shared machine are noise; the ratio is the result."""
 from __future__ import annotations
 
-import json
 import math
-import os
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
-from .estimators.cases import Case
-from .core.device import Device
-from .estimators.kernel import spec_for
-from .core.atomic import write_atomic
-from .core.records import CaseRun
-from .estimators.run import run_case
-from .session import prepare
+from ..core.device import Device
+from ..estimators.cases import Case
+from ..estimators.kernel import spec_for
+from ..estimators.records import CaseRun
+from ..estimators.run import run_case
+from . import cref
+from .numpy_ref import time_numpy
 
 # workload name -> case of the integrals suite
 WORKLOADS = {
@@ -37,84 +35,6 @@ WORKLOADS = {
     "next-event walk, separable kernel": "walk-separable-next-event",
 }
 
-
-
-def numpy_trials(case: Case, rng: np.random.Generator, n: int) -> np.ndarray:
-    """n trials of the case's estimator in float64 NumPy."""
-    f = case.integrand.to_numpy("x")
-    e = case.estimator
-    if e == "uniform":
-        return f(rng.random((n, case.samples))).mean(axis=1)
-    if e == "stratified":
-        N = case.strata
-        return f((np.arange(N) + rng.random((n, N))) / N).mean(axis=1)
-    if e == "importance":
-        x = case.sample.to_numpy()(rng.random((n, case.samples)))
-        return (f(x) / case.pdf.to_numpy()(x)).mean(axis=1)
-    if e == "mis":   # balance heuristic
-        pdfs = [t.pdf.to_numpy() for t in case.techniques]
-        total = np.zeros(n)
-        for t in case.techniques:
-            x = t.sample.to_numpy()(rng.random((n, t.samples)))
-            denom = sum(s.samples * p(x) for s, p in zip(case.techniques, pdfs))
-            total += (f(x) / denom).sum(axis=1)
-        return total
-    if e == "roulette":
-        P = case.survival
-        xi = rng.random((n, case.samples))
-        return np.where(xi < P, f(np.minimum(xi / P, 1.0)) / P, 0.0).mean(axis=1)
-    raise ValueError(f"no NumPy reference for {e}")
-
-
-def numpy_walks(case: Case, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """n walks of the case's method in float64 NumPy, vectorised over the walks still alive:
-    (estimates, steps)."""
-    g = case.walk_source.to_numpy("x")
-    K = case.walk_kernel.to_numpy("x", "y")
-    p = case.sampling_pdf.to_numpy("x", "y")
-    s = case.sampling_sample.to_numpy("x", "u")
-    P = case.walk_survival.to_numpy("x") if case.walk_survival is not None else None
-    x = np.full(n, case.at)
-    W = np.ones(n)
-    est = np.broadcast_to(g(x), (n,)).astype(np.float64).copy()
-    steps = np.zeros(n, dtype=np.int64)
-    live = np.arange(n)
-    while live.size:
-        xl = x[live]
-        u = rng.random((3, live.size))
-        if case.method == "next_event":
-            z = case.nee_sample.to_numpy("u")(u[2])
-            est[live] += K(xl, z) * g(z) / case.nee_pdf.to_numpy("x")(z)
-        if case.method == "truncated":
-            Pl = np.ones_like(xl)
-            go = steps[live] < case.depth
-        else:
-            Pl = np.broadcast_to(P(xl), xl.shape)
-            go = u[0] < Pl
-        live, xl, Pl, u1 = live[go], xl[go], Pl[go], u[1][go]
-        y = s(xl, u1)
-        if case.method in ("roulette", "truncated"):
-            W[live] *= K(xl, y) / (Pl * p(xl, y))
-        if case.method != "next_event":
-            est[live] += W[live] * g(y)
-        x[live] = y
-        steps[live] += 1
-    return est, steps
-
-
-def time_numpy(case: Case, seconds: float, chunk: int = 1 << 18) -> float:
-    rng = np.random.default_rng(1)
-    done, t0 = 0, time.perf_counter()
-    while True:
-        x = numpy_walks(case, rng, chunk)[0] if case.estimator == "walk" else numpy_trials(case, rng, chunk)
-        # the same statistics our kernels accumulate: four moments, extremes, finiteness
-        ok = np.isfinite(x)
-        d = x[ok] - 0.5
-        _ = (d.sum(), (d * d).sum(), (d ** 3).sum(), (d ** 4).sum(), d.min(), d.max(), (~ok).sum())
-        done += chunk
-        el = time.perf_counter() - t0
-        if el >= seconds:
-            return done / el
 
 
 def _best(runs: list[CaseRun]) -> tuple[float, float, CaseRun]:
@@ -135,7 +55,6 @@ def time_against_c(device: Device, p, trials: int, rounds: int):
     """The kernel and its C ceiling in alternating rounds, best of each, so that a slow spell of
     the shared machine hits both: (ours per second, ours per CPU second, the run of seed 2,
     C per second, C per CPU second, C's mean), C's three None where there is no C program."""
-    from . import cref
     run_case(device, p.case, p.truth, 1 << 18, 1)          # build and warm up outside the timing
     runs, refs = [], []
     with cref.Reference(p.case) as ref:
@@ -174,7 +93,6 @@ def native_cost(device: Device, p, accurate: CaseRun, rounds: int) -> dict | Non
 
 
 def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
-    from . import cref
     rows = []
     print(f"{'workload':36s} {'NumPy':>10s} {'C (ceiling)':>12s} {'mc-harness':>11s} {'vs NumPy':>9s} {'vs C':>6s}"
           f" {'per CPU-s':>9s}  {'native math':>12s}")
@@ -207,7 +125,7 @@ def workloads(device: Device, prepared: dict, quick: bool) -> list[dict]:
 
 def constant_walk(case: Case, k: float) -> Case:
     """The case's walk on the constant kernel k with survival k: k / (1 - k) steps on average."""
-    from .estimators.expr import parse
+    from ..estimators.expr import parse
     return replace(case, id=f"{case.id}-K{k:g}", walk_kernel=parse(repr(k), ("x", "y")),
                    walk_survival=parse(repr(k), ("x",)), mean=None, variance=None)
 
@@ -215,7 +133,7 @@ def constant_walk(case: Case, k: float) -> Case:
 def scaling(device: Device, prepared: dict, suite: list, quick: bool) -> dict:
     """How cost grows: with trials (it must be linear), samples per trial, walk length
     (near-critical kernels), and the number of cases in a suite (builds amortised)."""
-    from .estimators.truth import derive
+    from ..estimators.truth import derive
     out: dict = {}
     p = prepared["uniform-smooth"]
     run_case(device, p.case, p.truth, 1 << 18, 1)
@@ -275,72 +193,3 @@ def scaling(device: Device, prepared: dict, suite: list, quick: bool) -> dict:
     print("cases in a suite (2^20 trials each, warm caches): " + ", ".join(
         f"{r['cases']}: {r['total_seconds']:.2f} s ({r['build_seconds']:.2f} s builds)" for r in rows))
     return out
-
-
-def suite_times() -> dict:
-    """`run integrals` end to end in a fresh process, from empty caches and then warm."""
-    import subprocess
-    import sys
-    import tempfile
-    out = {}
-    with tempfile.TemporaryDirectory() as d:
-        env = {**os.environ, "MC_HARNESS_CACHE": d}
-        env.pop("POCL_CACHE_DIR", None)
-        for label in ("cold", "warm"):
-            t0 = time.perf_counter()
-            r = subprocess.run([sys.executable, "-m", "harness", "run", "integrals", "--json", str(Path(d) / "r.json")],
-                               env=env, capture_output=True, text=True)
-            out[label] = {"seconds": time.perf_counter() - t0, "exit_code": r.returncode}
-    print(f"`run integrals`: {out['cold']['seconds']:.1f} s from cold caches, {out['warm']['seconds']:.1f} s warm "
-          f"(exit codes {out['cold']['exit_code']}, {out['warm']['exit_code']})")
-    return out
-
-
-def host_info() -> dict:
-    """The machine, as far as it says: CPU model and vector extensions (a VM may hide the model),
-    logical CPUs, and the C compiler the ceiling was built with."""
-    import platform
-    import subprocess
-    from . import cref
-    info: dict[str, str] = {}
-    try:                                   # Linux; elsewhere only what platform knows
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            info.setdefault(key.strip(), value.strip())
-    except OSError:
-        pass
-    model = info.get("model name") or platform.processor() or platform.machine()
-    flags = set(info.get("flags", info.get("Features", "")).split())
-    cc = cref.compiler()
-    version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout.splitlines()[:1] if cc else []
-    return {"cpu": model, "logical_cpus": os.cpu_count(), "machine": platform.machine(),
-            "vector_extensions": [f for f in ("avx2", "avx512f", "avx512dq", "amx_tile", "sve", "asimd") if f in flags],
-            "c_compiler": version[0] if version else None}
-
-
-def main(quick: bool = False, json_path: Path | None = None, html_path: Path | None = None) -> int:
-    from . import mathcost
-    device = Device()
-    suite = prepare(["integrals"])
-    prepared = {p.case.id: p for p in suite + prepare(["walks"])}
-    print(f"device: {device.info['device']}, PoCL {device.info['pocl']}; "
-          f"{'quick smoke run' if quick else 'full run'}; kernel and C alternate, best of {ROUNDS[quick]} rounds each")
-    host = host_info()
-    print(f"host: {host['cpu']}, {host['logical_cpus']} logical CPUs, {' '.join(host['vector_extensions']) or 'no'} "
-          f"vector extensions of note; C compiler: {host['c_compiler'] or 'none'}")
-    result = {"device": device.info, "host": host, "quick": quick, "results": workloads(device, prepared, quick)}
-    result["math"] = mathcost.table(device, n=1 << 16 if quick else mathcost.N_POINTS)
-    print("float maths, max error in ulps (accurate / PoCL builtin / native_): " + "; ".join(
-        f"{r['function']} {r['range']}: {r['accurate']:.1f}/{r['builtin']:.1f}/{r['native']:.3g}"
-        for r in result["math"] if r["function"] in ("sin", "tan") and "≤" in r["range"]))
-    result["scaling"] = scaling(device, prepared, suite, quick)
-    from .transport.bench import transport_bench
-    result["transport"] = transport_bench(device, quick)
-    if not quick:
-        result["suite"] = suite_times()
-    if json_path:
-        write_atomic(json_path, json.dumps(result, indent=1) + "\n")
-    if html_path:
-        from reports.bench import render_bench
-        write_atomic(html_path, render_bench(result))
-    return 0
