@@ -29,7 +29,7 @@ def test_bench_quick_writes_ratios(tmp_path):
     ours = [r for r in rows if r["implementation"] == "mc-harness"]
     assert all(r.get("walk_moments") in ("compressed", "compressed in lane order", "accumulated") for r in ours if r["case"].startswith("walk"))
     # transport: every built-in scene, specialised against generic, and cornell-box against Mitsuba
-    from harness.transport.scene import builtin_scenes
+    from harness.transport.scene_files import builtin_scenes
     tr = bench["transport"]
     assert {r["scene"] for r in tr["specialisation"]} == set(builtin_scenes())
     assert all(r["ratio"] > 0 for r in tr["specialisation"]) and "Light transport" in page
@@ -44,7 +44,7 @@ def test_bench_quick_writes_ratios(tmp_path):
 
 @pytest.fixture(scope="module")
 def bench_cases():
-    from harness.session import prepare
+    from harness.pipeline import prepare
     return {p.case.id: p for p in prepare(["integrals", "walks"])}
 
 

@@ -41,7 +41,7 @@ SIZE, SPP, RENDERS = 64, 128, 16    # 64×64 px, 16 independent renders of 128 s
 
 
 def _cornell(size, albedo_wall=None, albedo=1.0):
-    from harness.transport.scene import SCENES_DIR, parse_scene
+    from harness.transport.scene_files import SCENES_DIR, parse_scene
     d = tomllib.loads((SCENES_DIR / "cornell-box.toml").read_text())
     d["camera"] |= {"width": size, "height": size}
     if albedo_wall is not None:
@@ -115,7 +115,7 @@ def test_ours_agrees_with_mitsuba(capsys, tmp_path, mitsuba_reference):
     """Our path tracer (one EXR with variance channels and an spp attribute) against Mitsuba's
     stack: the same image at α = 0.01."""
     from harness.transport.render import render
-    from harness.transport.scene import SCENES_DIR
+    from harness.transport.scene_files import SCENES_DIR
     toml = (SCENES_DIR / "cornell-box.toml").read_text()
     toml = toml.replace("width = 256", f"width = {SIZE}").replace("height = 256", f"height = {SIZE}")
     (tmp_path / "cb.toml").write_text(toml)

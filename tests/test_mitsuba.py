@@ -8,7 +8,7 @@ import pytest
 pytest.importorskip("mitsuba")
 
 from harness.transport import mitsuba_ref  # noqa: E402
-from harness.transport.scene import SCENES_DIR, parse_scene, resolve_scene  # noqa: E402
+from harness.transport.scene_files import SCENES_DIR, parse_scene, resolve_scene  # noqa: E402
 
 
 def _sphere_over_plane(width, height):

@@ -11,7 +11,7 @@ import pytest
 
 from harness.images.stats import compare_renders
 from harness.transport.kernel import TransportSpec, kernel_spec, render_sums
-from harness.transport.scene import builtin_scenes, resolve_scene
+from harness.transport.scene_files import builtin_scenes, resolve_scene
 
 
 def cli(*args):

@@ -7,7 +7,7 @@ import pytest
 
 from harness.images.stats import compare_renders, compare_to_truth
 from harness.transport.kernel import TransportSpec, render_sums
-from harness.transport.scene import SCENES_DIR, load_scene
+from harness.transport.scene_files import SCENES_DIR, load_scene
 from harness.transport.truth import derive_image_truth
 
 CAMERA = """
@@ -186,7 +186,7 @@ def test_light_tracing_through_media_against_truths(device):
     connected through the bubble's null boundary (Le/(1 − ρ)); the emitter's own point through an
     absorbing box (e^{−τ}), by the generic kernel too. The twin without the transmittance on
     medium vertices' connections must fail."""
-    from harness.transport.scene import resolve_scene
+    from harness.transport.scene_files import resolve_scene
     for name, spec, spp in (("medium-furnace-bubble", TransportSpec("light", "none"), 512),
                             ("absorbing-slab", TransportSpec("light", "none"), 256),
                             ("absorbing-slab", TransportSpec("light", "none", generic=True), 256)):
@@ -240,7 +240,7 @@ def test_a_ray_on_an_edge_of_null_faces_steps_past_it(device):
     and null crossings have their own counted cap."""
     import zlib
     from harness.transport.kernel import TransportSpec, render_sums
-    from harness.transport.scene import resolve_scene
+    from harness.transport.scene_files import resolve_scene
     s = render_sums(device, resolve_scene("absorbing-slab"), TransportSpec("path", "none"), 1024, 6,
                     zlib.crc32(b"absorbing-slab-path"))
     assert s.capped == 0 and s.non_finite == 0

@@ -9,7 +9,8 @@ import pytest
 from scipy.integrate import dblquad, quad
 from scipy.optimize import brentq
 
-from harness.transport.scene import builtin_scenes, parse_scene, primitives, resolve_scene
+from harness.transport.geometry import primitives
+from harness.transport.scene_files import builtin_scenes, parse_scene, resolve_scene
 from harness.transport.truth import (derive_image_truth, one_bounce_radiance, polygon_irradiance,
                                      sphere_irradiance)
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..images.stats import ImageMoments
 from ..transport.kernel import TransportSpec, render_sums
-from ..transport.scene import builtin_scenes, resolve_scene
+from ..transport.scene_files import builtin_scenes, resolve_scene
 
 ROUNDS = {True: 1, False: 3}
 

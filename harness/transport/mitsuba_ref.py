@@ -189,7 +189,7 @@ def throughput(scene_name: str, spp: int, variant: str, rounds: int = 2, image_p
     and the variance of one sample per pixel, from the difference of two independent renders.
     The first timed image is saved to image_path (.npy) if given."""
     import time
-    from .scene import resolve_scene
+    from .scene_files import resolve_scene
     scene = resolve_scene(scene_name)
     mi, ms = _load(scene, spp, max_depth, variant, "box", integrator)
     mi.render(ms, spp=spp, seed=1000)

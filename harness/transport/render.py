@@ -11,7 +11,7 @@ from ..core.atomic import write_atomic
 from .cases import COMBINING, MAX_SPP, TransportCase, check_options
 from ..images.io import write_exr, write_png
 from .kernel import render_sums
-from .scene import resolve_scene
+from .scene_files import resolve_scene
 
 
 def render(scene_name: str, *, method: str, mis: str, spp: int, seed: int, max_depth: int,

@@ -47,7 +47,8 @@ from typing import Callable
 
 import numpy as np
 
-from .scene import Primitive, Scene, Shape, cast, primitives
+from .geometry import Primitive, cast, primitives
+from .scene import Scene, Shape
 
 
 @dataclass(frozen=True)
