@@ -47,6 +47,13 @@ at = 0.3
 method = "roulette"
 survival = 0.7
 trials = 65536
+
+[[case]]
+id = "user-furnace"
+estimator = "transport"
+scene = "furnace"
+method = "path"
+spp = 16
 '''
 
 USER_TESTS = '''
@@ -67,8 +74,8 @@ def test_biased_kernel_fails():
     check_kernel("REAL u = next_uniform(rng); return u * u * 1.05f;", mean=1 / 3, trials=1 << 20)
 
 def test_case_file(mc_harness):          # the fixture: the plugin registered by its entry point
-    r = mc_harness.run_suite("cases.toml")
-    assert r["summary"]["passed"] == 2, r["summary"]
+    r = mc_harness.run_suite("cases.toml")   # an integral, a walk and a render (kernels/transport/)
+    assert r["summary"]["passed"] == 3, r["summary"]
 '''
 
 # Run inside the fresh environment: where everything it imports comes from.
