@@ -1,7 +1,7 @@
 """Open a report in headless Chromium (Debian's `chromium`, driven by Playwright): for the
 test that the report loads offline with no console error, and for README's screenshot.
 
-    python -m reports.browser REPORT.html SHOT.png [--width 1200] [--height 1500] [--full | --selector CSS]
+    python -m reports.browser REPORT.html SHOT.png [--width 1200] [--height 1500] [--full | --selector CSS] [--layout]
 
 Playwright's own browser download is never used (`playwright install` needs a CDN)."""
 from __future__ import annotations
@@ -36,12 +36,46 @@ class PageLoad:
     title: str = ""
     summary_rows: int = 0
     summary_visible: bool = False
+    overflowing: list[str] = field(default_factory=list)     # tables wider than their box (with check_layout)
+    broken_words: list[str] = field(default_factory=list)    # words of table cells split across lines
+
+
+# With every <details> open: each table that is wider than the box it sits in (a scrolling
+# div, or its parent), and each word of a table cell that the browser split across lines. A
+# word ends at white space or after a hyphen (case ids may break there, at their <wbr>).
+_LAYOUT_JS = r"""() => {
+  document.querySelectorAll('details').forEach(d => { d.open = true; });
+  const name = t => t.id || (t.caption ? t.caption.textContent.slice(0, 60) : t.className || 'table');
+  const overflowing = [], broken = [];
+  for (const t of document.querySelectorAll('table')) {
+    const box = t.closest('.scroll') || t.parentElement;
+    if (box.scrollWidth > box.clientWidth + 1 || t.getBoundingClientRect().right > box.getBoundingClientRect().right + 1)
+      overflowing.push(`${name(t)}: ${t.scrollWidth} px in ${box.clientWidth} px`);
+  }
+  if (document.documentElement.scrollWidth > window.innerWidth)
+    overflowing.push(`page: ${document.documentElement.scrollWidth} px in ${window.innerWidth} px`);
+  for (const cell of document.querySelectorAll('th, td')) {
+    const walk = document.createTreeWalker(cell, NodeFilter.SHOW_TEXT);
+    for (let n = walk.nextNode(); n; n = walk.nextNode()) {
+      for (const m of n.data.matchAll(/[^\s-]+-?/g)) {
+        const r = document.createRange();
+        r.setStart(n, m.index);
+        r.setEnd(n, m.index + m[0].length);
+        const tops = new Set([...r.getClientRects()].filter(x => x.width > 0).map(x => Math.round(x.top)));
+        if (tops.size > 1) broken.push(m[0]);
+      }
+    }
+  }
+  return [overflowing, broken];
+}"""
 
 
 def open_report(path: Path, *, screenshot: Path | None = None, width: int = 1200, height: int = 1500,
-                full_page: bool = False, selector: str | None = None) -> PageLoad:
+                full_page: bool = False, selector: str | None = None, check_layout: bool = False) -> PageLoad:
     """Load the report from a local file with every other request blocked, and collect what
-    a reader's browser would complain about."""
+    a reader's browser would complain about; with check_layout, also the tables that do not
+    fit the window's width and the words of their cells split across lines (after the
+    screenshot, which shows the page as it opens)."""
     from playwright.sync_api import sync_playwright
     exe = find_chromium()
     if exe is None:
@@ -73,6 +107,8 @@ def open_report(path: Path, *, screenshot: Path | None = None, width: int = 1200
                 page.locator(selector).first.screenshot(path=str(screenshot))
             elif screenshot is not None:
                 page.screenshot(path=str(screenshot), full_page=full_page)
+            if check_layout:
+                out.overflowing, out.broken_words = page.evaluate(_LAYOUT_JS)
         finally:
             browser.close()
     return out
@@ -86,12 +122,18 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--height", type=int, default=1500)
     a.add_argument("--full", action="store_true", help="the whole page, not the first screen")
     a.add_argument("--selector", help="only the first element matching this CSS selector")
+    a.add_argument("--layout", action="store_true",
+                   help="also list tables wider than the window and words of cells split across lines (exit 1 if any)")
     args = a.parse_args(argv)
     r = open_report(args.report, screenshot=args.png, width=args.width, height=args.height, full_page=args.full,
-                     selector=args.selector)
+                     selector=args.selector, check_layout=args.layout)
     print(f"{args.png}: {r.summary_rows} summary rows, {len(r.blocked)} blocked requests, "
           f"{len(r.console_errors)} console errors")
-    return 0 if not (r.blocked or r.console_errors or r.page_errors) else 1
+    for t in r.overflowing:
+        print(f"  too wide: {t}")
+    if r.broken_words:
+        print(f"  {len(r.broken_words)} words split across lines: {', '.join(sorted(set(r.broken_words))[:20])}")
+    return 0 if not (r.blocked or r.console_errors or r.page_errors or r.overflowing or r.broken_words) else 1
 
 
 if __name__ == "__main__":

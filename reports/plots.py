@@ -48,10 +48,13 @@ RC = {
     "path.simplify": True,
 }
 
-_ID = re.compile(r'\bid="([^"]+)"')
-_REF = re.compile(r'(\bid="|"#|url\(#)([^")]+)')
-_COORD = re.compile(r"(-?\d+\.\d{2})\d+")
+_ID = re.compile(r'\sid="([^"]+)"')
+_REF = re.compile(r'(?:"#|url\(#)([^")]+)')
+_COORD = re.compile(r"(-?\d+\.\d)\d+")
 _ATTR = re.compile(r'\b(d|x|y|x1|x2|y1|y2|width|height)="([^"]*)"')
+_STYLE = re.compile(r'style="([^"]*)"')
+_FONT = re.compile(r"font-family: ?[^;\"]*;? ?")
+_NO_ROTATION = re.compile(r' transform="rotate\(-?0 [^)]*\)"')
 
 
 def _keep(m: re.Match) -> str:
@@ -82,13 +85,48 @@ def _svg(fig: Figure, name: str) -> str:
     s = s[s.index("<svg"):]                                   # drop the XML prologue and DOCTYPE
     s = re.sub(r"\s*<metadata>.*?</metadata>", "", s, flags=re.S)
     s = re.sub(r'\s+xmlns(:\w+)?="[^"]*"', "", s)             # HTML needs no namespaces for inline SVG
-    # hundredths of a point are plenty, and halve the size
+    # a report holds a hundred plots: what follows halves each one, and changes no pixel
+    s = re.sub(r">\s+<", "><", s)
+    s = re.sub(r'\bd="([^"]*)"', lambda m: 'd="' + " ".join(m.group(1).split()) + '"', s)   # a point a line
+    s = _NO_ROTATION.sub("", s)
+    font = _FONT.search(s)                                    # one font rule for every label
+    s = _STYLE.sub(lambda m: 'style="' + re.sub(r"([:;]) ", r"\1", _FONT.sub("", m.group(1))).rstrip(";") + '"', s)
+    s = s.replace('style=""', "")
+    if font:
+        s = s.replace("<style type=\"text/css\">", "<style>text{" + font.group(0).strip().rstrip(";") + "}", 1)
+    # a tenth of a point is a fifth of a pixel at the widest the page shows a plot
     s = _ATTR.sub(lambda m: f'{m.group(1)}="{_COORD.sub(_keep, m.group(2))}"', s)
-    # ids are content hashes, so two plots may share one: prefix them per plot
+    # ids are content hashes, so two plots may share one: those referred to become the plot's
+    # name and a number, the rest go (matplotlib names every group)
     prefix = re.sub(r"[^A-Za-z0-9_-]", "_", name)
-    ids = set(_ID.findall(s))
-    s = _REF.sub(lambda m: f"{m.group(1)}{prefix}-{m.group(2)}" if m.group(2) in ids else m.group(0), s)
+    refs = set(_REF.findall(s))
+    short = {i: f"{prefix}-{k}" for k, i in enumerate(i for i in _ID.findall(s) if i in refs)}
+    s = _ID.sub(lambda m: f' id="{short[m.group(1)]}"' if m.group(1) in short else "", s)
+    s = _REF.sub(lambda m: m.group(0).replace(m.group(1), short[m.group(1)]) if m.group(1) in short else m.group(0), s)
+    s = _bare_groups_dropped(s).replace("xlink:href=", "href=")
+    # a <use> styled as what it uses (a tick mark) needs no style of its own
+    own = dict(re.findall(r'<path id="([^"]+)" d="[^"]*" style="([^"]*)"', s))
+    s = re.sub(r'(<use href="#([^"]+)"[^>]*?) style="([^"]*)"',
+               lambda m: m.group(1) if own.get(m.group(2)) == m.group(3) else m.group(0), s)
     return s.replace("<svg ", '<svg role="img" aria-hidden="true" focusable="false" ', 1)
+
+
+def _bare_groups_dropped(s: str) -> str:
+    """Without <g> elements that have no attributes (they group nothing a renderer uses)."""
+    out, bare, at = [], [], 0
+    for m in re.finditer(r"<g\b[^>]*>|</g>", s):
+        out.append(s[at:m.start()])
+        at = m.end()
+        tag = m.group(0)
+        if tag == "</g>":
+            if not bare.pop():
+                out.append(tag)
+        else:
+            bare.append(tag == "<g>")
+            if tag != "<g>":
+                out.append(tag)
+    out.append(s[at:])
+    return "".join(out)
 
 
 _SUP = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
@@ -150,7 +188,7 @@ def convergence(c: dict[str, Any], name: str) -> str | None:
         ax = fig.add_subplot()
         lo = float(np.nanmin(np.concatenate([pn, bn]))) if bn.size else float(pn.min())
         hi = float(pn.max())
-        grid = np.geomspace(lo, hi, 50)
+        grid = np.array([lo, hi])                 # theory lines are straight on log–log axes
         var = _num(c.get("expected_variance"))
         if math.isfinite(var) and var > 0:
             ax.plot(grid, np.sqrt(var / grid), color="#000000", linestyle="--", linewidth=1.0,
@@ -262,7 +300,7 @@ def accuracy_time(cases: list[dict[str, Any]], name: str, title: str) -> str | N
     # from one chunk of trials (4096), or one sample per pixel for renders
     t_lo = min(c.get("plot_min_trials", 4096) / _num(c["trials_per_second"]) for c in usable)
     t_hi = max(_num(c["seconds"]) for c in usable) * 4
-    grid = np.geomspace(t_lo, t_hi, 60)
+    grid = np.geomspace(t_lo, t_hi, 30)     # straight lines, but for a bias's bend
     with matplotlib.rc_context(RC):
         fig = _figure(8.6, 4.2)
         ax = fig.add_subplot()

@@ -1,4 +1,5 @@
-"""JSON result -> one self-contained HTML file (no network, no JavaScript needed).
+"""JSON result -> one self-contained HTML file (no network, no JavaScript needed), and
+optionally a folder beside it with the full images whose previews the page shows shrunk.
 
 Reads only the JSON, so a saved result can be re-rendered later; identical JSON gives
 identical bytes."""
@@ -11,9 +12,13 @@ from pathlib import Path
 from typing import Any
 
 import jinja2
+import markupsafe
 import numpy as np
 
+from harness.core.atomic import replace_atomic, write_atomic
+
 from . import plots
+from .pictures import PREVIEW_SIDE, THUMB_SIDE, Pictures
 
 TEMPLATES = Path(__file__).parent / "templates"
 TARGET_RELATIVE_SE = 1e-3     # the accuracy table's "time to 0.1 % standard error"
@@ -51,6 +56,18 @@ def _slug(s: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]+", "-", s).strip("-") or "x"
 
 
+def _ident(s: Any) -> markupsafe.Markup:
+    """A case id that may break across lines after its hyphens, and nowhere else."""
+    return markupsafe.Markup("-<wbr>").join(markupsafe.escape(str(s)).split("-"))
+
+
+def quantity(c: dict[str, Any]) -> str:
+    """What a case estimates: its efficiency compares only with cases of the same quantity.
+    Transport cases say so (`quantity`: scene and the paths counted); integrals and walks
+    by their integrand; older results by their integrand (transport: the scene)."""
+    return c.get("quantity") or c.get("integrand") or f"(case {c['id']})"
+
+
 def _f(x: Any) -> float:
     return plots._num(x)
 
@@ -74,19 +91,19 @@ def _group_rows(cases: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return sorted(rows, key=lambda r: -(r["efficiency"] if math.isfinite(r["efficiency"]) else -1.0))
 
 
-def _groups(cases: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """Cases by integrand (JSON key `integrand`), in run order: groups of two or more get
-    plots; the rest share one table."""
+def _groups(cases: list[dict[str, Any]], plot: str) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Cases by the quantity they estimate, in run order: groups of two or more get plots
+    and a ranking; the rest share one table, unranked. `plot` starts the plots' names."""
     by: dict[str, list[dict[str, Any]]] = {}
     for c in cases:
-        by.setdefault(c.get("integrand") or f"(case {c['id']})", []).append(c)
+        by.setdefault(quantity(c), []).append(c)
     multi, single = [], []
     for n, (key, cs) in enumerate(by.items()):
         if len(cs) >= 2:
             name = f"g{n}-{_slug(key)[:24]}"
             multi.append({"integrand": key, "cases": cs, "rows": _group_rows(cs), "id": name,
-                          "time_svg": plots.accuracy_time(cs, f"{name}-time", "Accuracy against time"),
-                          "eff_svg": plots.efficiency(cs, f"{name}-eff", "Efficiency (1/(σ²·t))")})
+                          "time_svg": plots.accuracy_time(cs, f"{plot}{n}t", "Accuracy against time"),
+                          "eff_svg": plots.efficiency(cs, f"{plot}{n}e", "Efficiency (1/(σ²·t))")})
         else:
             single.extend(cs)
     return multi, _group_rows(single) if single else []
@@ -127,6 +144,37 @@ def _wavelength_pairs(transport: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def render(result: dict[str, Any]) -> str:
+    """The page alone: images larger than a preview are shown shrunk, with no full image."""
+    return render_with_images(result, None)[0]
+
+
+def images_folder(path: Path) -> Path:
+    """Where the full images of the report at `path` go: REPORT-images/ beside it."""
+    return path.with_name(path.stem + "-images")
+
+
+def write_report(path: Path, result: dict[str, Any]) -> None:
+    """The report at `path` and its full images in images_folder(path): each image, then the
+    page, replaced atomically (a reader sees the old page or the new, each with its images);
+    images the new page does not link are removed after it."""
+    path = Path(path)
+    folder = images_folder(path)
+    html, files = render_with_images(result, folder.name)
+    for name, data in files.items():
+        replace_atomic(folder / name, lambda tmp, data=data: Path(tmp).write_bytes(data))
+    write_atomic(path, html)
+    if folder.is_dir():
+        for old in folder.glob("*.png"):
+            if old.name not in files:
+                old.unlink(missing_ok=True)
+        if not any(folder.iterdir()):
+            folder.rmdir()
+
+
+def render_with_images(result: dict[str, Any], folder: str | None) -> tuple[str, dict[str, bytes]]:
+    """(the page, {file name: PNG} of the full images it links in `folder`, a URL relative to
+    the page); with folder None the page links none."""
+    pictures = Pictures(folder)
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES), autoescape=True,
                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
     env.filters["g"] = _fmt
@@ -134,21 +182,23 @@ def render(result: dict[str, Any]) -> str:
     env.filters["secs"] = _seconds
     env.filters["slug"] = _slug
     env.filters["shell"] = shlex.join
+    env.filters["ident"] = _ident
+    env.globals.update(show=pictures.show, preview_side=PREVIEW_SIDE, thumb_side=THUMB_SIDE)
     every = result["cases"]
     failures = [{"case": c, "reason": _first_reason(c)}
                 for c in sorted(every, key=lambda c: c["verdict"] != "fail") if c["verdict"] == "fail"]
     transport = [c for c in every if c.get("family") == "transport"]
     run_order = [c for c in every if c.get("family") != "transport"]
     cases = sorted(run_order, key=lambda c: c["verdict"] != "fail")
-    tgroups, tsingles = _groups(transport)
-    per_case = {c["id"]: {"convergence": plots.convergence(c, f"conv-{_slug(c['id'])}"),
-                          "mis": plots.mis(c, f"mis-{_slug(c['id'])}"),
-                          "walk": plots.walk_lengths(c, f"walk-{_slug(c['id'])}")} for c in run_order}
+    tgroups, tsingles = _groups(transport, "t")
+    # plots' names prefix their SVG ids, referred to many times each: short ones
+    per_case = {c["id"]: {"convergence": plots.convergence(c, f"c{i}"), "mis": plots.mis(c, f"m{i}"),
+                          "walk": plots.walk_lengths(c, f"w{i}")} for i, c in enumerate(run_order)}
     # values tested by check-samples have no speed: nothing to put against time
-    groups, singles = _groups([c for c in run_order if c.get("trials_per_second") is not None])
+    groups, singles = _groups([c for c in run_order if c.get("trials_per_second") is not None], "g")
     pvalues = [k for c in run_order for k in c["checks"] if k.get("p_value") is not None]
     css = (TEMPLATES / "report.css").read_text(encoding="utf-8")
-    return env.get_template("report.html.j2").render(
+    html = env.get_template("report.html.j2").render(
         r=result, h=result["harness"], s=result["summary"], cases=cases, failures=failures,
         plots=per_case, groups=groups, singles=singles,
         calibration_svg=plots.calibration(run_order, "calibration"), pvalue_count=len(pvalues),
@@ -158,3 +208,4 @@ def render(result: dict[str, Any]) -> str:
         references={r: [c["id"] for c in transport if c.get("agrees_with") == r]
                     for r in {c.get("agrees_with") for c in transport} if r},
         mis_cases=[c for c in run_order if per_case[c["id"]]["mis"]], css=css)
+    return html, pictures.files

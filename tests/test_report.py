@@ -1,18 +1,24 @@
 """The HTML report of a real run (passing and broken cases together, at a small trial count):
 its content, its determinism, re-rendering from the JSON, `compare`, and loading it in
-headless Chromium with no network request and no console error."""
+headless Chromium with no network request and no console error; of a small transport run:
+its size, its images beside it, its tables at 1280 px, and efficiencies compared only
+between estimators of one quantity."""
+import base64
 import copy
+import io
 import json
 import os
 import re
 import subprocess
 import sys
+import tomllib
+from pathlib import Path
 
 import pytest
 
 from reports import browser
 from reports.compare import compare
-from reports.render import render
+from reports.render import images_folder, render, write_report
 
 TRIALS = "262144"
 
@@ -156,3 +162,117 @@ def test_report_loads_in_headless_chromium_offline(run, tmp_path):
     assert page.summary_visible and page.summary_rows == result["summary"]["cases"]
     assert page.title.startswith("mc-harness:")
     assert (tmp_path / "shot.png").stat().st_size > 10_000
+
+
+def _chromium():
+    pytest.importorskip("playwright.sync_api", reason="playwright (the test extra) is not installed")
+    if browser.find_chromium() is None:
+        pytest.skip("no Chromium binary: install Debian's chromium (./setup.sh test does)")
+
+
+def test_report_tables_fit_1280_px_without_splitting_words(run, tmp_path):
+    _chromium()
+    d, _, _ = run
+    page = browser.open_report(d / "r.html", width=1280, check_layout=True)
+    assert not page.overflowing, page.overflowing
+    assert not page.broken_words, sorted(set(page.broken_words))
+    # the check itself can fail: squeeze the page until names must split
+    squeezed = tmp_path / "narrow.html"
+    squeezed.write_text((d / "r.html").read_text(encoding="utf-8").replace(
+        "</style>", "body { max-width: 30rem; } th, td { overflow-wrap: anywhere; }</style>"), encoding="utf-8")
+    page = browser.open_report(squeezed, width=1280, check_layout=True)
+    assert page.broken_words
+
+
+def test_transport_cases_are_grouped_by_the_quantity_they_estimate():
+    """Efficiencies compare between estimators of one image only: same scene, same paths."""
+    from harness.transport.cases import transport_case
+    from harness.transport.results import quantity
+    suite = Path(__file__).parent.parent / "harness" / "suites" / "transport.toml"
+    cases = {c["id"]: transport_case(c, "t", None) for c in tomllib.loads(suite.read_text())["case"]}
+    q = {i: quantity(c) for i, c in cases.items()}
+    assert q["furnace-path"] == q["furnace-nee"] == q["furnace-light"] == "furnace: paths of any length"
+    assert q["furnace-bdpt"] == "furnace: paths of 1–5 segments"          # bounded: not beside the unbounded
+    assert q["cornell-box-bdpt"] == q["cornell-box-nee-depth-5"] != q["cornell-box-path"]
+    # a strategy alone counts every path of its length; a whole MIS-weighted row too
+    assert q["furnace-bdpt-1-3"] == q["furnace-bdpt-2-2"] == "furnace: paths of 3 segments" != q["furnace-bdpt-1-2"]
+    assert q["box-furnace-bdpt-0-4"] == q["box-furnace-bdpt-3-1"] == q["box-furnace-bdpt-row-3"]
+    part = transport_case({"id": "p", "estimator": "transport", "scene": "box-furnace", "method": "bdpt",
+                           "max_depth": 3, "mis": "power", "strategies": [[0, 4], [1, 3]]}, "t", None)
+    assert quantity(part) == "box-furnace: strategies (0, 4), (1, 3), power weights"
+
+
+BIG = 160       # a render larger than the report's inline previews
+
+
+@pytest.fixture(scope="module")
+def transport_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("transport-report")
+    scenes = Path(__file__).parent.parent / "harness" / "transport" / "scenes"
+    big = (scenes / "furnace.toml").read_text().replace("width = 32", f"width = {BIG}").replace(
+        "height = 32", f"height = {BIG}")
+    (d / "big-furnace.toml").write_text(big)
+    case = '[[case]]\nid = "{}"\nestimator = "transport"\nscene = "{}"\nmethod = "{}"\nspp = {}\n'
+    (d / "cases.toml").write_text(
+        case.format("furnace-path", "furnace", "path", 64) + case.format("furnace-nee", "furnace", "path_nee", 64)
+        + case.format("big-bdpt", "big-furnace.toml", "bdpt", 4) + 'max_depth = 2\nmis = "balance"\nexpect = "biased"\n')
+    r = cli("run", str(d / "cases.toml"), "--json", str(d / "t.json"), "--html", str(d / "cli.html"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    result = json.loads((d / "t.json").read_text())
+    write_report(d / "t.html", result)
+    return d, result
+
+
+def _png_size(uri):
+    from PIL import Image
+    with Image.open(io.BytesIO(base64.b64decode(uri.split(",", 1)[1]))) as im:
+        return im.size
+
+
+def test_transport_report_is_small_with_full_images_beside_it(transport_run):
+    d, result = transport_run
+    by = {c["id"]: c for c in result["cases"]}
+    # the JSON keeps images at the render's resolution (the report enlarges them)
+    assert _png_size(by["furnace-path"]["images"]["render"]) == (32, 32)
+    assert _png_size(by["big-bdpt"]["images"]["render"]) == (BIG, BIG)
+    html = (d / "t.html").read_text(encoding="utf-8")
+    # under 2 MB for the ~80 cases of the default run: about 20 kB a case, a big BDPT render
+    # with its 5 strategy pictures included; the plots are most of it
+    assert len(html.encode()) < 25_000 * len(result["cases"]) + 250_000, len(html.encode())
+    previews = [_png_size(u) if u.startswith("data:image/png") else None
+                for u in re.findall(r'<img src="(data:[^"]+)"', html)]
+    assert len(previews) >= 3 + 2 + 3 + 5          # renders, truths, z maps, strategies
+    assert all(p is None or max(p) <= 128 for p in previews), previews
+    folder = images_folder(d / "t.html")
+    files = sorted(f.name for f in folder.iterdir())
+    # the render and its 5 strategies; its flat truth and blocky z map fit a preview losslessly
+    assert "big-bdpt-render.png" in files and "big-bdpt-s1-t1.png" in files and len(files) == 1 + 5, files
+    assert f'href="{folder.name}/big-bdpt-render.png"' in html and "furnace-path-render.png" not in html
+    from PIL import Image
+    assert Image.open(folder / "big-bdpt-render.png").size == (BIG, BIG)
+    # identical JSON, identical page and images; files no longer linked are removed
+    (folder / "stale.png").write_bytes(b"x")
+    write_report(d / "t.html", result)
+    assert (d / "t.html").read_text(encoding="utf-8") == html and not (folder / "stale.png").exists()
+    # the page alone (what `run --html` writes today) links no folder and stays small
+    alone = render(result)
+    assert folder.name not in alone and len(alone.encode()) <= len(html.encode()) + 1000
+
+
+def test_efficiencies_rank_only_estimators_of_one_quantity(transport_run):
+    d, result = transport_run
+    html = (d / "t.html").read_text(encoding="utf-8")
+    costs = html[html.index('id="transport-time"'):]
+    costs = costs[:costs.index('<section class="case')]
+    assert "furnace: paths of any length" in costs and "furnace-nee" in costs
+    assert "big-bdpt" not in costs                 # paths of 1–2 segments: nothing to compare with
+
+
+def test_transport_report_fits_1280_px(transport_run, tmp_path):
+    _chromium()
+    d, _ = transport_run
+    for width in (1280, 1400):
+        page = browser.open_report(d / "t.html", width=width, check_layout=True,
+                                   screenshot=tmp_path / f"transport-{width}.png", full_page=True)
+        assert page.requests == [page.url], page.requests     # full images only on a click
+        assert not page.overflowing and not page.broken_words, (width, page.overflowing, page.broken_words)

@@ -1,5 +1,5 @@
-"""A transport case in the run's JSON: numbers, and its images as PNG data URIs (the
-report reads only the JSON, and stays one file)."""
+"""A transport case in the run's JSON: numbers, and its images as PNG data URIs at the
+render's own resolution (the report reads only the JSON, and enlarges them crisply)."""
 from __future__ import annotations
 
 import math
@@ -10,8 +10,6 @@ import numpy as np
 from ..images.io import auto_exposure, data_uri, png_bytes, srgb, z_map
 from .verdicts import TransportVerdict
 
-IMAGE_PIXELS = 256       # small renders are shown enlarged to about this size
-
 
 def _num(x: float | None) -> float | str | None:
     if x is None:
@@ -20,20 +18,35 @@ def _num(x: float | None) -> float | str | None:
     return x if math.isfinite(x) else ("inf" if x > 0 else "-inf" if x < 0 else None)
 
 
-def _scale(shape: tuple[int, int]) -> int:
-    return max(1, IMAGE_PIXELS // max(shape))
+def quantity(c: Any) -> str:
+    """What a transport case estimates, as text: the image of its scene made of the paths it
+    counts. The report compares efficiencies only between cases of one quantity; a strategy
+    alone and unweighted counts every path of its length s + t − 1, MIS-weighted strategies
+    every path of a length only when they are the whole row of that length."""
+    if not c.strategies:
+        return f"{c.scene.name}: " + ("paths of any length" if c.max_depth < 0 else
+                                      "paths of 1 segment" if c.max_depth == 1 else
+                                      f"paths of 1–{c.max_depth} segments")
+    rows: dict[int, list[tuple[int, int]]] = {}
+    for s, t in c.strategies:
+        rows.setdefault(s + t - 1, []).append((s, t))
+    weighted = c.mis != "none"
+    if weighted and any(len(v) != k + 1 for k, v in rows.items()):
+        return f"{c.scene.name}: strategies " + ", ".join(f"({s}, {t})" for s, t in c.strategies) + f", {c.mis} weights"
+    ks = sorted(rows) if weighted else sorted(s + t - 1 for s, t in c.strategies)
+    lengths = ", ".join(map(str, ks))
+    return f"{c.scene.name}: paths of {lengths} segment{'' if ks == [1] else 's'}"
 
 
 def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
     r, c = v.run, v.run.case
     s, mo = r.sums, r.moments
-    scale = _scale(mo.shape)
     # one exposure for render and truth, so they can be compared by eye
     ref = r.truth.mean if r.truth is not None else mo.mean
     exposure = auto_exposure(ref)
-    images = {"render": data_uri(png_bytes(srgb(mo.mean, exposure), scale))}
+    images = {"render": data_uri(png_bytes(srgb(mo.mean, exposure)))}
     if r.truth is not None:
-        images["truth"] = data_uri(png_bytes(srgb(r.truth.mean, exposure), scale))
+        images["truth"] = data_uri(png_bytes(srgb(r.truth.mean, exposure)))
     tests = []
     for t in v.tests:
         d_abs, d_rel = t.detectable_bias(alpha / max(1, m))
@@ -45,7 +58,7 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
                       "max_abs_z": _num(float(np.max(np.abs(t.z)))),
                       # raw block p-values in 20 bins (blocks with zero variance equal their reference)
                       "p_histogram": np.histogram(t.p[t.block_se > 0], bins=20, range=(0, 1))[0].tolist(),
-                      "z_map": data_uri(png_bytes(z_map(t.z, t.side), scale))})
+                      "z_map": data_uri(png_bytes(z_map(t.z, t.side)))})
     var = s.variance_per_spp(mo)
     rmse = float(np.sqrt(np.mean((mo.mean - r.truth.mean) ** 2))) if r.truth is not None else None
     sec_per_spp = s.seconds / s.spp_done
@@ -54,7 +67,7 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
         total = sum(float(np.mean(im)) for im in r.strategy_images.values())
         for (a, b), im in r.strategy_images.items():
             strategies.append({"s": a, "t": b, "k": a + b - 1, "share": _num(float(np.mean(im)) / total if total else 0),
-                               "image": data_uri(png_bytes(srgb(im, exposure), scale))})
+                               "image": data_uri(png_bytes(srgb(im, exposure)))})
     return {
         "id": c.id, "estimator": "transport", "family": "transport", "description": c.description,
         "defect": c.defect or None, "expect": c.expect or None, "precision": c.precision,
@@ -74,7 +87,7 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
         "agrees_with": c.agrees_with or None,
         # accuracy against time: RMSE over pixels after t seconds is sqrt(σ² · (s per spp) / t)
         # as a 'trial' of the report's accuracy-against-time plots: one sample in every pixel
-        "integrand": f"scene {c.scene.name}", "variance": _num(var),
+        "integrand": f"scene {c.scene.name}", "quantity": quantity(c), "variance": _num(var),
         "trials_per_second": _num(1.0 / sec_per_spp if sec_per_spp > 0 else math.inf),
         "expected_mean": _num(float(np.mean(ref))), "plot_min_trials": 1,
         "efficiency": _num(1.0 / (var * sec_per_spp) if var > 0 and sec_per_spp > 0 else math.inf),
