@@ -12,26 +12,16 @@ import numpy as np
 
 from ..core.device import KernelSpec
 from ..images.stats import ImageMoments
+from .abi import (BSDF, DEFECTS, KIND, LANES, LIGHT_AT, LIGHT_WORDS, MEDIUM_AT, MEDIUM_WORDS, METHOD_CODE, MIS_CODE,
+                  PIXEL_AT, PIXEL_WORDS, PRIM_AT, PRIM_MEDIUM_AT, PRIM_MEDIUM_WORDS, PRIM_WORDS, SCENE_HEAD_AT,
+                  SCENE_HEAD_WORDS, STAT_AT, STAT_WORDS)
 from .scene import Scene, primitives
 
 FEATURES = ("rectangle", "disk", "triangle", "sphere", "diffuse", "mirror", "dielectric", "two_sided",
             "area_light", "sphere_light", "point_light", "null", "medium", "hg")
 # "spectral" is a feature too, but a kernel's colour model rather than an effect to switch on:
 # a generic kernel is spectral exactly when its scene is
-METHOD_CODE = {"path": 1, "path_nee": 2, "light": 3, "bdpt": 4}
 SPLATTING = {"light": "transport/light.cl", "bdpt": "transport/bdpt.cl"}     # methods whose paths add to any pixel
-MIS_CODE = {"none": 0, "balance": 1, "power": 2}
-DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_division": 3, "lossy_mirror": 4,
-           "pixel_offset": 5, "light_no_cos3": 6, "bdpt_camera_weights_only": 7, "bdpt_no_visibility": 8,
-           "free_flight_pdf": 9, "light_medium_no_transmittance": 10, "cmf_no_normalisation": 11, "hero_pdf": 12,
-           "dispersion_keeps_secondaries": 13}
-PIXEL_WORDS = 12
-PRIM_WORDS = 32
-LANES = 16                       # paths per work-item, one per vector lane
-LIGHT_WORDS = 8
-MEDIUM_WORDS = 8
-_KIND = {"rectangle": 0, "disk": 1, "triangle": 2, "sphere": 3}
-_BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2, "null": 3}
 
 
 def ordered_primitives(scene: Scene):
@@ -74,30 +64,38 @@ def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
     for p in order:
         s = scene.shapes[p.shape]
         rec = np.zeros(PRIM_WORDS)
-        rec[0:3] = p.o
+        v3 = lambda w: slice(PRIM_AT[w], PRIM_AT[w] + 3)
+        rec[v3("o")] = p.o
         if p.kind == "sphere":
-            rec[18], rec[19] = p.radius, p.sign
+            rec[PRIM_AT["radius"]], rec[PRIM_AT["sign"]] = p.radius, p.sign
         else:
             N = np.cross(p.e1, p.e2)
             nn = N @ N
-            rec[3:6], rec[6:9] = p.e1, p.e2
-            rec[9:12], rec[12:15] = np.cross(p.e2, N) / nn, np.cross(N, p.e1) / nn   # dual basis in the plane
-            rec[15:18] = p.n
-        rec[20], rec[21] = _KIND[p.kind], _BSDF[s.bsdf.type]
-        rec[22:25] = colour(s.bsdf.reflectance)
-        rec[25] = s.bsdf.ior / s.bsdf.ext_ior
+            rec[v3("e1")], rec[v3("e2")] = p.e1, p.e2
+            rec[v3("a1")], rec[v3("a2")] = np.cross(p.e2, N) / nn, np.cross(N, p.e1) / nn   # dual basis in the plane
+            rec[v3("n")] = p.n
+        rec[PRIM_AT["kind"]], rec[PRIM_AT["bsdf"]] = KIND[p.kind], BSDF[s.bsdf.type]
+        rec[v3("refl")] = colour(s.bsdf.reflectance)
+        rec[PRIM_AT["eta"]] = s.bsdf.ior / s.bsdf.ext_ior
         if s.bsdf.cauchy_b:
-            rec[23] = s.bsdf.cauchy_b / s.bsdf.ext_ior     # spectral scenes only: the reflectance is rec[22]
-        rec[26] = 1.0 if s.bsdf.two_sided else 0.0
-        rec[30] = -1
+            rec[PRIM_AT["cauchy_b"]] = s.bsdf.cauchy_b / s.bsdf.ext_ior     # spectral scenes only: a one-word reflectance
+        rec[PRIM_AT["two"]] = 1.0 if s.bsdf.two_sided else 0.0
+        rec[PRIM_AT["light"]] = -1
         if s.radiance is not None:
-            rec[27:30] = colour(s.radiance)
-            rec[30] = len(lights)
-            lights.append([len(prims), 0, 0, 0, 0, 0, 0, 0])
-        rec[31] = 1.0 / p.area
+            rec[v3("le")] = colour(s.radiance)
+            rec[PRIM_AT["light"]] = len(lights)
+            light = np.zeros(LIGHT_WORDS)
+            light[LIGHT_AT["prim"]] = len(prims)
+            lights.append(light)
+        rec[PRIM_AT["inv_area"]] = 1.0 / p.area
         prims.append(rec)
     for pl in scene.point_lights:
-        lights.append([-1, *pl.position, *colour(pl.intensity), scene.medium_at(pl.position)])   # light.cl starts there
+        light = np.zeros(LIGHT_WORDS)
+        light[LIGHT_AT["prim"]] = -1
+        light[LIGHT_AT["position"]:LIGHT_AT["position"] + 3] = pl.position
+        light[LIGHT_AT["intensity"]:LIGHT_AT["intensity"] + 3] = colour(pl.intensity)
+        light[LIGHT_AT["medium"]] = scene.medium_at(pl.position)                # light.cl starts there
+        lights.append(light)
     return (np.array(prims, dtype=np.float32), np.array(lights, dtype=np.float32).reshape(-1, LIGHT_WORDS),
             sum(p.kind != "sphere" for p in order))
 
@@ -106,9 +104,14 @@ def medium_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     """(per primitive in kernel order its media (interior, exterior), medium records σt, σs, g):
     -1 for no medium; one zero record where the scene has none, so that reads stay in bounds."""
     sides = scene.boundary_media()
-    per_prim = np.array([sides[p.shape] for p in ordered_primitives(scene)], dtype=np.float32).reshape(-1, 2)
-    recs = [[*m.sigma_t, *m.sigma_s, m.g, 0.0] for m in scene.media] or [[0.0] * MEDIUM_WORDS]
-    return per_prim, np.array(recs, dtype=np.float32)
+    per_prim = np.zeros((len(ordered_primitives(scene)), PRIM_MEDIUM_WORDS))
+    for i, p in enumerate(ordered_primitives(scene)):
+        per_prim[i, PRIM_MEDIUM_AT["interior"]], per_prim[i, PRIM_MEDIUM_AT["exterior"]] = sides[p.shape]
+    recs = np.zeros((max(1, len(scene.media)), MEDIUM_WORDS))
+    for i, m in enumerate(scene.media):
+        recs[i, MEDIUM_AT["sigma_t"]:MEDIUM_AT["sigma_t"] + 3], recs[i, MEDIUM_AT["sigma_s"]:MEDIUM_AT["sigma_s"] + 3] = m.sigma_t, m.sigma_s
+        recs[i, MEDIUM_AT["g"]] = m.g
+    return per_prim.astype(np.float32), recs.astype(np.float32)
 
 
 def _float(x: float) -> str:
@@ -218,8 +221,9 @@ def scene_buffer(scene: Scene) -> np.ndarray:
     then the records: primitives, lights, each primitive's media, media."""
     prims, lights, n_planar = scene_arrays(scene)
     pm, media = medium_arrays(scene)
-    return np.concatenate([[len(prims), len(lights), n_planar, 0], prims.ravel(), lights.ravel(), pm.ravel(),
-                           media.ravel()]).astype(np.float32)
+    head = np.zeros(SCENE_HEAD_WORDS)
+    head[SCENE_HEAD_AT["n_prims"]], head[SCENE_HEAD_AT["n_lights"]], head[SCENE_HEAD_AT["n_planar"]] = len(prims), len(lights), n_planar
+    return np.concatenate([head, prims.ravel(), lights.ravel(), pm.ravel(), media.ravel()]).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -295,10 +299,10 @@ def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
             progress((first + count) / n_pix)
     seconds = time.perf_counter() - t0
     img = out.reshape(H, W, PIXEL_WORDS)
-    bad = img[..., 9]
-    return RenderSums(img[..., 0:3].copy(), img[..., 3:6].copy(), img[..., 6:9].copy(), spp - bad,
-                      int(bad.sum()), int(img[..., 10].sum()), int(img[..., 11].sum()), spp, seconds,
-                      compiled_features(scene, t), n_pix * spp)
+    bad = img[..., PIXEL_AT["non_finite"]]
+    sums = [img[..., PIXEL_AT[w]:PIXEL_AT[w] + 3].copy() for w in ("s1", "s2", "s3")]
+    return RenderSums(*sums, spp - bad, int(bad.sum()), int(img[..., PIXEL_AT["capped"]].sum()),
+                      int(img[..., PIXEL_AT["segments"]].sum()), spp, seconds, compiled_features(scene, t), n_pix * spp)
 
 
 BATCHES = 64                    # independent images of a splatting render: per-pixel errors from 63 dof
@@ -316,9 +320,9 @@ def render_splats(device, scene: Scene, t: TransportSpec, spp: int, seed: int, k
     images = images[:, 0]
     H, W = images.shape[1:3]
     return RenderSums(images.sum(axis=0), (images ** 2).sum(axis=0), (images ** 3).sum(axis=0),
-                      np.full((H, W), batches), int(stats[:, 0].sum()), int(stats[:, 1].sum()),
-                      int(stats[:, 2].sum()), spp, seconds, compiled_features(scene, t), per_batch * batches,
-                      images)
+                      np.full((H, W), batches), int(stats[:, STAT_AT["non_finite"]].sum()), int(stats[:, STAT_AT["capped"]].sum()),
+                      int(stats[:, STAT_AT["segments"]].sum()), spp, seconds, compiled_features(scene, t),
+                      per_batch * batches, images)
 
 
 def strategies_of(max_depth: int) -> list[tuple[int, int]]:
@@ -348,7 +352,7 @@ def _splat(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int
     per_batch = W * H * math.ceil(spp / batches)     # every batch covers every pixel alike
     mf = cl.mem_flags
     images = np.zeros((batches, slots, H, W, 3))
-    stats = np.zeros((batches, 3))
+    stats = np.zeros((batches, STAT_WORDS))
     ibuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=images)
     sbuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=stats)
     extra = []

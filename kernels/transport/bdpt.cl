@@ -27,28 +27,10 @@
  * With STRATEGY_IMAGES each strategy's weighted contribution also goes to an image of its own
  * (Veach's triangle of images: which strategy carries which light).
  *
- * Knobs (-D): MAX_DEPTH, MIS, STRATEGY_ON, STRATEGY_IMAGES, DEFECT, the HAS_* features, SCENE_IN_BUFFER.
+ * Knobs (-D, defaults in abi.h): MAX_DEPTH, MIS, STRATEGY_ON, STRATEGY_IMAGES, DEFECT, the HAS_* features, SCENE_IN_BUFFER.
  */
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 
-#define MIS_NONE 0
-#define MIS_BALANCE 1
-#define MIS_POWER 2
-#ifndef MIS
-#define MIS MIS_POWER
-#endif
-#ifndef DEFECT
-#define DEFECT 0
-#endif
-#ifndef SCENE_IN_BUFFER
-#define SCENE_IN_BUFFER 0
-#endif
-#ifndef STRATEGY_ON
-#define STRATEGY_ON(s, t) 1         /* the host writes the chosen set as a macro of (s, t) */
-#endif
-#ifndef STRATEGY_IMAGES
-#define STRATEGY_IMAGES 0           /* 1: also each strategy's weighted image, after the total */
-#endif
 /* strategy (s, t) of a path of k = s + t - 1 segments: its image's index, k by k, s by s */
 #define STRATEGY_INDEX(s, t) (((s) + (t) - 2) * ((s) + (t) + 1) / 2 + (s))
 #define SLOTS (1 + STRATEGY_IMAGES * (MAX_DEPTH * (MAX_DEPTH + 3) / 2))
@@ -64,7 +46,6 @@
 #include "camera.h"
 
 #define NV (MAX_DEPTH + 1)          /* vertices of the longest path, the camera's included */
-#define STAT_WORDS 3
 
 typedef struct {
   v3 p, n, beta;        /* n: the normal on the side the subpath arrived from (emitters: their emitting side) */
@@ -340,5 +321,5 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     }
   }
   __global double *st = stats + (size_t)batch * STAT_WORDS;
-  st[0] += (double)HSUM(bad); st[2] += (double)HSUM(segments);
+  st[ST_NON_FINITE] += (double)HSUM(bad); st[ST_SEGMENTS] += (double)HSUM(segments);
 }

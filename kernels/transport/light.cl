@@ -36,26 +36,10 @@
  * in a scattering medium is refused on the host: connections from vertices d from the pinhole
  * weigh 1/d², and the pixels' variance diverges (scene.camera_scatters).
  *
- * Knobs (-D): MAX_DEPTH (-1: unbounded; segments, the camera connection included), RR_DEPTH,
+ * Knobs (-D, defaults in abi.h): MAX_DEPTH (-1: unbounded; segments, the camera connection included), RR_DEPTH,
  * DEFECT, SAFETY_DEPTH, the HAS_* features, SCENE_IN_BUFFER.
  */
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
-
-#ifndef MAX_DEPTH
-#define MAX_DEPTH -1
-#endif
-#ifndef RR_DEPTH
-#define RR_DEPTH 5
-#endif
-#ifndef DEFECT
-#define DEFECT 0
-#endif
-#ifndef SAFETY_DEPTH
-#define SAFETY_DEPTH 4096
-#endif
-#ifndef SCENE_IN_BUFFER
-#define SCENE_IN_BUFFER 0
-#endif
 
 #include "lanes.h"
 #include "scene.h"
@@ -66,9 +50,6 @@
 #include "lights.h"
 #include "bsdf.h"
 #include "camera.h"
-
-/* per batch, after its image: counts of non-finite contributions, capped paths, segments */
-#define STAT_WORDS 3
 
 __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first, uint count,
                           __global double *images, __global double *stats SCENE_PARAM) {
@@ -106,11 +87,11 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       /* the medium light leaves into: an area emitter's exterior (emitters are opaque), a point
        * light's own (its light record's last word) */
       fv ex;
-      GATHER(ex, e.li, PMED(j, 1));
+      GATHER(ex, e.li, PMED(j, PM_EXTERIOR));
       intv m0 = CONVERT(intv, ex);
 #if HAS_POINT_LIGHT
       fv lm;
-      GATHER(lm, e.l, LIGHT(j, 7));
+      GATHER(lm, e.l, LIGHT(j, LW_MEDIUM));
       m0 = select(m0, CONVERT(intv, lm), e.point);
 #endif
       med = select(med, m0, fresh);
@@ -240,5 +221,5 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     }
   }
   __global double *s = stats + (size_t)batch * STAT_WORDS;
-  s[0] += (double)HSUM(bad); s[1] += (double)HSUM(capped); s[2] += (double)HSUM(segments);
+  s[ST_NON_FINITE] += (double)HSUM(bad); s[ST_CAPPED] += (double)HSUM(capped); s[ST_SEGMENTS] += (double)HSUM(segments);
 }

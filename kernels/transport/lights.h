@@ -85,7 +85,7 @@ static inline v3 sample_light_area(intv li, fv kind, fv u1, fv u2 SCENE_PARAM) {
 static inline intv pick_light(fv us, intv *l SCENE_PARAM) {
   *l = min(CONVERT(intv, us * (float)N_LIGHTS_), (intv)(N_LIGHTS_ - 1));
   fv lif;
-  GATHER(lif, *l, LIGHT(j, 0));
+  GATHER(lif, *l, LIGHT(j, LW_PRIM));
   return CONVERT(intv, lif);
 }
 
@@ -111,8 +111,8 @@ static inline emission_t sample_emission(fv u0, fv u1, fv u2, fv u3, fv u4 SCENE
   e.point = e.li < 0;
   if (ANY(e.point)) {
     v3 pos, I;
-    GATHER3(pos, e.l, LIGHT, 1);
-    GATHER3(I, e.l, LIGHT, 4);
+    GATHER3(pos, e.l, LIGHT, LW_POSITION);
+    GATHER3(I, e.l, LIGHT, LW_INTENSITY);
     fv z = 1.0f - 2.0f * u3, st = sqrt(fmax(0.0f, 1.0f - z * z)), phi = 2.0f * PI_F * u4;
     e.y = sel3(e.y, pos, e.point);
     e.ny = sel3(e.ny, splat3(0.0f, 0.0f, 0.0f), e.point);

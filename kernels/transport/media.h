@@ -25,8 +25,8 @@ static inline v3 tr3(v3 sigma, fv s) { return V3(tr1(sigma.x, s), tr1(sigma.y, s
  * target_medium: the exterior on the normal's side, else the interior */
 static inline intv medium_beyond(intv prim, v3 n, v3 d SCENE_PARAM) {
   fv in, ex;
-  GATHER(in, prim, PMED(j, 0));
-  GATHER(ex, prim, PMED(j, 1));
+  GATHER(in, prim, PMED(j, PM_INTERIOR));
+  GATHER(ex, prim, PMED(j, PM_EXTERIOR));
   return CONVERT(intv, select(in, ex, dot3(d, n) > 0.0f));
 }
 

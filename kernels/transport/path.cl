@@ -42,38 +42,11 @@
  * when the sample starts; reflectances and emission are looked up at them, and the path's
  * radiance becomes linear sRGB when it ends (spectrum.h).
  *
- * Knobs (-D), defaults here: METHOD, MIS, MAX_DEPTH (-1: unbounded), RR_DEPTH, DEFECT,
+ * Knobs (-D), defaults in abi.h: METHOD, MIS, MAX_DEPTH (-1: unbounded), RR_DEPTH, DEFECT,
  * SAFETY_DEPTH, the HAS_* features, NW, SCENE_IN_BUFFER.
  */
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 
-#define METHOD_PATH 1
-#define METHOD_PATH_NEE 2
-#define MIS_NONE 0
-#define MIS_BALANCE 1
-#define MIS_POWER 2
-
-#ifndef METHOD
-#define METHOD METHOD_PATH_NEE
-#endif
-#ifndef MIS
-#define MIS MIS_POWER
-#endif
-#ifndef MAX_DEPTH
-#define MAX_DEPTH -1
-#endif
-#ifndef RR_DEPTH
-#define RR_DEPTH 5                      /* Mitsuba's default */
-#endif
-#ifndef DEFECT
-#define DEFECT TDEFECT_NONE
-#endif
-#ifndef SAFETY_DEPTH
-#define SAFETY_DEPTH 4096               /* a path this long is cut, counted, and fails the case */
-#endif
-#ifndef SCENE_IN_BUFFER
-#define SCENE_IN_BUFFER 0
-#endif
 #define WAVELENGTH_BLOCK 0xffffffffu     /* above every block a path's iterations or media draw */
 
 #include "lanes.h"
@@ -157,8 +130,8 @@ static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv sel
   if (ANY(delta)) {
     v3 pos;
     col I;
-    GATHER3(pos, l, LIGHT, 1);
-    COLOUR_AT(I, l, LIGHT, 4);
+    GATHER3(pos, l, LIGHT, LW_POSITION);
+    COLOUR_AT(I, l, LIGHT, LW_INTENSITY);
     y = sel3(y, pos, delta);
     Le = csel(Le, I, delta);
   }
@@ -201,10 +174,8 @@ static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv sel
   return r;
 }
 
-/* output per pixel: Σ, Σ², Σ³ of each channel over its finite samples, then the counts of
- * non-finite samples, of capped paths, and of segments traced */
-#define PIXEL_WORDS 12
-
+/* output per pixel (abi.h's PX_ words): Σ, Σ², Σ³ of each channel over its finite samples,
+ * then the counts of non-finite samples, of capped paths, and of segments traced */
 __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels, uint spp,
                      __global double *out SCENE_PARAM) {
   uint gid = get_global_id(0);
@@ -516,8 +487,8 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
     }
   }
   __global double *w = out + (size_t)gid * PIXEL_WORDS;
-  w[0] = HSUM(s1r); w[1] = HSUM(s1g); w[2] = HSUM(s1b);
-  w[3] = HSUM(s2r); w[4] = HSUM(s2g); w[5] = HSUM(s2b);
-  w[6] = HSUM(s3r); w[7] = HSUM(s3g); w[8] = HSUM(s3b);
-  w[9] = (double)HSUM(bad); w[10] = (double)HSUM(capped); w[11] = (double)HSUM(segments);
+  w[PX_S1] = HSUM(s1r); w[PX_S1 + 1] = HSUM(s1g); w[PX_S1 + 2] = HSUM(s1b);
+  w[PX_S2] = HSUM(s2r); w[PX_S2 + 1] = HSUM(s2g); w[PX_S2 + 2] = HSUM(s2b);
+  w[PX_S3] = HSUM(s3r); w[PX_S3 + 1] = HSUM(s3g); w[PX_S3 + 2] = HSUM(s3b);
+  w[PX_NON_FINITE] = (double)HSUM(bad); w[PX_CAPPED] = (double)HSUM(capped); w[PX_SEGMENTS] = (double)HSUM(segments);
 }

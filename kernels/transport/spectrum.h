@@ -2,6 +2,7 @@
 #ifndef MCH_TRANSPORT_SPECTRUM_H
 #define MCH_TRANSPORT_SPECTRUM_H
 
+#include "abi.h"
 #include "lanes.h"
 
 /* ---- colour: RGB channels, or (HAS_SPECTRAL) a path's radiance at its NW wavelengths ----
@@ -12,16 +13,7 @@
  * wavelengths are kept as grid positions x = (λ − 360 nm)/1 nm. Wavelength-independent
  * sampling throughout (no dispersion, no spectral media): the NW wavelengths' path pdfs are
  * equal, so the balance heuristic over them weighs each by 1/NW. */
-#ifndef HAS_SPECTRAL
-#define HAS_SPECTRAL 0
-#endif
-#ifndef HAS_DISPERSION
-#define HAS_DISPERSION 0        /* spectral scenes whose glass has η(λ) */
-#endif
 #if HAS_SPECTRAL
-#ifndef NW
-#define NW 4
-#endif
 #define SPECTRUM_SPAN ((float)(SPECTRUM_KNOTS - 1))
 typedef struct { fv c[NW]; } col;
 static inline col csplat(float x) { col r; for (int i = 0; i < NW; ++i) r.c[i] = (fv)(x); return r; }

@@ -1,0 +1,100 @@
+"""The transport kernels' ABI: method, MIS and defect numbers, the scene's and the outputs'
+record layouts, and the knobs' defaults, emitted as kernels/transport/abi.h
+(`python -m harness.transport.abi`; tests/test_abi.py checks the file is current)."""
+from __future__ import annotations
+
+from ..core import abi
+
+METHOD_CODE = {"path": 1, "path_nee": 2, "light": 3, "bdpt": 4}
+MIS_CODE = {"none": 0, "balance": 1, "power": 2}
+DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_division": 3, "lossy_mirror": 4,
+           "pixel_offset": 5, "light_no_cos3": 6, "bdpt_camera_weights_only": 7, "bdpt_no_visibility": 8,
+           "free_flight_pdf": 9, "light_medium_no_transmittance": 10, "cmf_no_normalisation": 11, "hero_pdf": 12,
+           "dispersion_keeps_secondaries": 13}
+DEFECT_NOTES = {
+    "nee_no_light_cosine": "the light sample's area-to-solid-angle pdf drops cos at the light",
+    "mis_double_count": "both strategies weighted 1",
+    "rr_no_division": "roulette survivors not divided by the survival probability",
+    "lossy_mirror": "the mirror multiplies by cos θ as if it were diffuse",
+    "pixel_offset": "the film is read one pixel to the right",
+    "light_no_cos3": "the camera's importance without 1/cos³ θ_c",
+    "bdpt_camera_weights_only": "MIS sums over the camera side's strategies only: weights do not sum to 1",
+    "bdpt_no_visibility": "connections without the shadow ray",
+    "free_flight_pdf": "distances drawn with σt, weighted as if drawn with 0.9·σt",
+    "light_medium_no_transmittance": "light tracing: medium vertices reach the camera unattenuated",
+    "cmf_no_normalisation": "the host's matching functions lack 1/∫ȳ (the kernel is unchanged)",
+    "hero_pdf": "hero wavelengths weighted NW/Σp: each as if it alone were sampled",
+    "dispersion_keeps_secondaries": "after a dispersive refraction the other wavelengths keep their throughput "
+                                    "along the hero's direction"}
+HOST_DEFECTS = ("cmf_no_normalisation",)     # broken on the host side: no kernel code of their own
+KIND = {"rectangle": 0, "disk": 1, "triangle": 2, "sphere": 3}
+BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2, "null": 3}
+LANES = 16                       # paths per work-item, one per vector lane
+
+# primitive record: o e1 e2 a1 a2 n (a1, a2 the dual basis of e1, e2 in the plane), radius and
+# sign (spheres: +1 normals out), kind, bsdf, reflectance, ior ratio (in/out), two_sided,
+# radiance, light index (-1: none), 1/area. Planar primitives come first.
+PRIM_FIELDS = (("o", 3), ("e1", 3), ("e2", 3), ("a1", 3), ("a2", 3), ("n", 3), ("radius", 1), ("sign", 1),
+               ("kind", 1), ("bsdf", 1), ("refl", 3), ("eta", 1), ("two", 1), ("le", 3), ("light", 1),
+               ("inv_area", 1))
+PRIM_AT, PRIM_WORDS = abi.layout(PRIM_FIELDS)
+PRIM_AT["cauchy_b"] = PRIM_AT["refl"] + 1    # spectral scenes (a one-word reflectance): η(λ) = eta + cauchy_b/λ²
+# light record: its primitive (-1: a point light), a point light's position, intensity and medium (-1: none)
+LIGHT_FIELDS = (("prim", 1), ("position", 3), ("intensity", 3), ("medium", 1))
+LIGHT_AT, LIGHT_WORDS = abi.layout(LIGHT_FIELDS)
+# medium record: σt, σs, g (Henyey–Greenstein; 0: isotropic), a pad; and per primitive the media
+# against its normal (interior) and on its side (exterior), -1: none
+MEDIUM_FIELDS = (("sigma_t", 3), ("sigma_s", 3), ("g", 1), ("pad", 1))
+MEDIUM_AT, MEDIUM_WORDS = abi.layout(MEDIUM_FIELDS)
+PRIM_MEDIUM_FIELDS = (("interior", 1), ("exterior", 1))
+PRIM_MEDIUM_AT, PRIM_MEDIUM_WORDS = abi.layout(PRIM_MEDIUM_FIELDS)
+# the generic kernel's scene buffer starts with the counts, then a pad word
+SCENE_HEAD_FIELDS = (("n_prims", 1), ("n_lights", 1), ("n_planar", 1), ("pad", 1))
+SCENE_HEAD_AT, SCENE_HEAD_WORDS = abi.layout(SCENE_HEAD_FIELDS)
+# path.cl's output per pixel: Σ, Σ², Σ³ of each channel over its finite samples, then the counts of
+# non-finite samples, of capped paths and of segments traced
+PIXEL_FIELDS = (("s1", 3), ("s2", 3), ("s3", 3), ("non_finite", 1), ("capped", 1), ("segments", 1))
+PIXEL_AT, PIXEL_WORDS = abi.layout(PIXEL_FIELDS)
+# light.cl's and bdpt.cl's per batch, beside its images: the same counts
+STAT_FIELDS = (("non_finite", 1), ("capped", 1), ("segments", 1))
+STAT_AT, STAT_WORDS = abi.layout(STAT_FIELDS)
+
+KNOBS = (("METHOD", "METHOD_PATH_NEE", ""), ("MIS", "MIS_POWER", ""),
+         ("MAX_DEPTH", "-1", "-1: unbounded"), ("RR_DEPTH", "5", "Mitsuba's default"),
+         ("DEFECT", "TDEFECT_NONE", ""),
+         ("SAFETY_DEPTH", "4096", "a path this long is cut, counted, and fails the case"),
+         ("SCENE_IN_BUFFER", "0", "1: the scene from the `scene` argument (the generic kernel)"),
+         ("HAS_SPECTRAL", "0", ""), ("HAS_DISPERSION", "0", "spectral scenes whose glass has η(λ)"),
+         ("NW", "4", "wavelengths per path (spectral scenes)"),
+         ("STRATEGY_ON(s, t)", "1", "bdpt: the host writes the chosen set as a macro of (s, t)"),
+         ("STRATEGY_IMAGES", "0", "bdpt, 1: also each strategy's weighted image, after the total"))
+
+
+def header() -> str:
+    return abi.header(
+        "abi.h", "MCH_TRANSPORT_ABI_H", "the transport kernels' numbers and record layouts, as the host writes them",
+        [("methods (METHOD) and MIS heuristics (MIS)", abi.codes("METHOD_", METHOD_CODE) + abi.codes("MIS_", MIS_CODE)),
+         ("broken twins (DEFECT), one list for every transport kernel", abi.codes("TDEFECT_", DEFECTS, DEFECT_NOTES)),
+         ("primitive kinds and BSDFs (B_NULL: an index-matched boundary of a medium, rays pass straight through)",
+          abi.codes("K_", KIND) + abi.codes("B_", BSDF)),
+         ("primitive record (planar primitives first); W_CAUCHY_B: spectral scenes, η(λ) = W_ETA + W_CAUCHY_B/λ² "
+          "(nm), Cauchy's dispersion", abi.offsets("W_", PRIM_FIELDS, "PRIM_WORDS") + [
+              f"#define W_CAUCHY_B {PRIM_AT['cauchy_b']}"]),
+         ("light record: its primitive (-1: a point light), a point light's position, intensity, medium (-1: none)",
+          abi.offsets("LW_", LIGHT_FIELDS, "LIGHT_WORDS")),
+         ("medium record (HAS_MEDIUM): σt, σs, g (Henyey–Greenstein; 0: isotropic), a pad; per primitive its "
+          "media against its normal (interior) and on its side (exterior), -1: none",
+          abi.offsets("M_", MEDIUM_FIELDS, "MEDIUM_WORDS") + abi.offsets("PM_", PRIM_MEDIUM_FIELDS,
+                                                                           "PRIM_MEDIUM_WORDS")),
+         ("the generic kernel's scene buffer: counts, a pad, then the records",
+          abi.offsets("SB_", SCENE_HEAD_FIELDS, "SCENE_HEAD_WORDS")),
+         ("path.cl's words per pixel: Σ, Σ², Σ³ per channel, counts of non-finite samples, capped paths, segments",
+          abi.offsets("PX_", PIXEL_FIELDS, "PIXEL_WORDS")),
+         ("light.cl's and bdpt.cl's counts per batch", abi.offsets("ST_", STAT_FIELDS, "STAT_WORDS")),
+         ("knobs (-D) and their defaults", abi.knobs(KNOBS))],
+        "harness.transport.abi")
+
+
+if __name__ == "__main__":
+    from ..core.device import KERNEL_DIR
+    abi.write(KERNEL_DIR / "transport" / "abi.h", header())
