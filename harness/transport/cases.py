@@ -8,9 +8,10 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import CaseError
-from .kernel import DEFECTS, TransportSpec
+from .abi import DEFECTS
 from .scene import MIS, Scene
 from .scene_files import resolve_scene
+from .source import TransportSpec
 
 FIELDS = {"id", "estimator", "description", "scene", "method", "mis", "spp", "max_depth", "agrees_with", "defect",
           "expect", "kernel", "strategies", "wavelengths"}

@@ -1,0 +1,116 @@
+"""A scene as the transport kernels read it (kernels/transport/abi.h's layouts): its primitive,
+light and medium records, the generic kernel's scene buffer, and C literals of them."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.abi import put
+from .abi import (BSDF, KIND, LIGHT_AT, LIGHT_WORDS, MEDIUM_AT, MEDIUM_WORDS, PRIM_AT, PRIM_MEDIUM_AT,
+                  PRIM_MEDIUM_WORDS, PRIM_WORDS, SCENE_HEAD_AT, SCENE_HEAD_WORDS)
+from .scene import Scene, primitives
+
+
+def ordered_primitives(scene: Scene):
+    """Planar primitives first, then the spheres: the kernel loops over each kind apart."""
+    prims = primitives(scene)
+    return [p for p in prims if p.kind != "sphere"] + [p for p in prims if p.kind == "sphere"]
+
+
+def spectra(scene: Scene) -> list:
+    """A spectral scene's distinct spectra in first-use order (the kernel's SPECTRA rows): the
+    reflectances and emission, and constant spectra for the triples of glass and null BSDFs."""
+    from .spectral import as_spectrum
+    rows: list = []
+
+    def add(c) -> None:
+        c = as_spectrum(c)
+        if c not in rows:
+            rows.append(c)
+    for s in scene.shapes:
+        add(s.bsdf.reflectance)
+        if s.radiance is not None:
+            add(s.radiance)
+    for p in scene.point_lights:
+        add(p.intensity)
+    return rows
+
+
+def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
+    """(primitive records, light records, planar count) in kernels/transport/scene.h's layout; in a spectral
+    scene the colour words hold the row of the spectrum in `spectra` instead of a triple."""
+    prims, lights = [], []
+    order = ordered_primitives(scene)
+    rows = spectra(scene) if scene.spectral else []
+
+    def colour(c) -> list[float]:
+        if not scene.spectral:
+            return list(c)
+        from .spectral import as_spectrum
+        return [rows.index(as_spectrum(c)), 0.0, 0.0]
+    for p in order:
+        s = scene.shapes[p.shape]
+        rec = np.zeros(PRIM_WORDS)
+        put(rec, PRIM_AT, o=p.o)
+        if p.kind == "sphere":
+            put(rec, PRIM_AT, radius=p.radius, sign=p.sign)
+        else:
+            N = np.cross(p.e1, p.e2)
+            nn = N @ N
+            put(rec, PRIM_AT, e1=p.e1, e2=p.e2, a1=np.cross(p.e2, N) / nn, a2=np.cross(N, p.e1) / nn,  # dual basis
+                n=p.n)
+        put(rec, PRIM_AT, kind=KIND[p.kind], bsdf=BSDF[s.bsdf.type], refl=colour(s.bsdf.reflectance),
+            eta=s.bsdf.ior / s.bsdf.ext_ior, two=1.0 if s.bsdf.two_sided else 0.0, light=-1, inv_area=1.0 / p.area)
+        if s.bsdf.cauchy_b:        # spectral scenes only, whose reflectance is one word
+            put(rec, PRIM_AT, cauchy_b=s.bsdf.cauchy_b / s.bsdf.ext_ior)
+        if s.radiance is not None:
+            put(rec, PRIM_AT, le=colour(s.radiance), light=len(lights))
+            light = np.zeros(LIGHT_WORDS)
+            put(light, LIGHT_AT, prim=len(prims))
+            lights.append(light)
+        prims.append(rec)
+    for pl in scene.point_lights:
+        light = np.zeros(LIGHT_WORDS)
+        put(light, LIGHT_AT, prim=-1, position=pl.position, intensity=colour(pl.intensity),
+            medium=scene.medium_at(pl.position))                 # light.cl starts there
+        lights.append(light)
+    return (np.array(prims, dtype=np.float32), np.array(lights, dtype=np.float32).reshape(-1, LIGHT_WORDS),
+            sum(p.kind != "sphere" for p in order))
+
+
+def medium_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """(per primitive in kernel order its media (interior, exterior), medium records σt, σs, g):
+    -1 for no medium; one zero record where the scene has none, so that reads stay in bounds."""
+    sides = scene.boundary_media()
+    prims = ordered_primitives(scene)
+    per_prim = np.zeros((len(prims), PRIM_MEDIUM_WORDS))
+    for rec, p in zip(per_prim, prims):
+        interior, exterior = sides[p.shape]
+        put(rec, PRIM_MEDIUM_AT, interior=interior, exterior=exterior)
+    recs = np.zeros((max(1, len(scene.media)), MEDIUM_WORDS))
+    for rec, m in zip(recs, scene.media):
+        put(rec, MEDIUM_AT, sigma_t=m.sigma_t, sigma_s=m.sigma_s, g=m.g)
+    return per_prim.astype(np.float32), recs.astype(np.float32)
+
+
+def c_float(x: float) -> str:
+    """x as a C float literal that reads back as x's float32."""
+    r = f"{float(x):.9g}"
+    return r + ("f" if "." in r or "e" in r else ".0f")
+
+
+def c_floats(a: np.ndarray) -> str:
+    return ", ".join(c_float(x) for x in a.ravel())
+
+
+def c_float3(v) -> str:
+    return f"((float3)({c_floats(np.asarray(v, dtype=np.float32))}))"
+
+
+def scene_buffer(scene: Scene) -> np.ndarray:
+    """The generic kernel's scene argument: primitives, lights, planar primitives, a pad word,
+    then the records: primitives, lights, each primitive's media, media."""
+    prims, lights, n_planar = scene_arrays(scene)
+    pm, media = medium_arrays(scene)
+    head = np.zeros(SCENE_HEAD_WORDS)
+    put(head, SCENE_HEAD_AT, n_prims=len(prims), n_lights=len(lights), n_planar=n_planar)
+    return np.concatenate([head, prims.ravel(), lights.ravel(), pm.ravel(), media.ravel()]).astype(np.float32)

@@ -1,0 +1,166 @@
+"""A transport kernel's launches: a render's per-pixel sums (path.cl), or a splatting
+render's batch images (light.cl, bdpt.cl), each the same bytes whatever the work-group size
+and the launch split."""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..images.stats import ImageMoments
+from .abi import PIXEL_AT, PIXEL_WORDS, STAT_AT, STAT_WORDS
+from .encode import scene_buffer
+from .scene import Scene
+from .source import SPLATTING, TransportSpec, compiled_features, kernel_spec
+
+
+@dataclass(frozen=True)
+class RenderSums:
+    """Per-pixel sums of one render: s1, s2, s3 (H, W, 3) over each pixel's finite samples."""
+    s1: np.ndarray
+    s2: np.ndarray
+    s3: np.ndarray
+    n: np.ndarray           # (H, W): finite samples per pixel (a splatting render: its batches)
+    non_finite: int
+    capped: int
+    segments: int
+    spp: int
+    seconds: float          # rendering, builds excluded
+    features: tuple[str, ...]
+    paths: int              # samples: pixels × spp (a splatting render rounds spp up to whole batches)
+    batches: np.ndarray | None = None    # (B, H, W, 3): a splatting render's batch images
+
+    def moments(self) -> ImageMoments:
+        return ImageMoments.from_sums(self.s1, self.s2, self.s3, self.n, self.batches)
+
+    @property
+    def spp_done(self) -> float:
+        """Samples per pixel traced (a splatting render rounds spp up to whole batches)."""
+        return self.paths / self.n.size
+
+    def variance_per_spp(self, m: ImageMoments) -> float:
+        """σ² of one sample per pixel, averaged over pixels: a pixel mean's variance times its
+        samples (for a splatting render, the samples spread over the whole image)."""
+        return float(np.mean(m.sem2)) * self.spp_done
+
+    @property
+    def paths_per_second(self) -> float:
+        return self.paths / self.seconds if self.seconds > 0 else math.inf
+
+
+LOCAL_SIZE = 8
+PATHS_PER_LAUNCH = 1 << 19      # launches of ~0.1 s: progress, and no watchdog-length kernels
+
+
+def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int,
+                label: str = "", progress=None, local_size: int = LOCAL_SIZE,
+                paths_per_launch: int = PATHS_PER_LAUNCH) -> RenderSums:
+    """Render `spp` samples per pixel. A work-item renders one pixel, each lane summing its own
+    samples in order and the lanes summed in lane order, so the result does not depend on the
+    work-group size or on how pixels are split into launches."""
+    if t.method in SPLATTING:
+        return render_splats(device, scene, t, spp, seed, key, label, progress, local_size)
+    cl = device.cl
+    spec = kernel_spec(scene, t)
+    prg = device.build(spec, label or scene.where)
+    kernel = cl.Kernel(prg, "render")
+    W, H = scene.camera.width, scene.camera.height
+    n_pix = W * H
+    per_launch = max(local_size, (paths_per_launch // max(1, spp)) // local_size * local_size)
+    per_launch = min(per_launch, math.ceil(n_pix / local_size) * local_size)
+    out = np.empty((n_pix, PIXEL_WORDS), dtype=np.float64)
+    buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, per_launch * PIXEL_WORDS * 8)
+    extra = []
+    if t.generic:
+        sb = scene_buffer(scene)
+        extra = [cl.Buffer(device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=sb)]
+    args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(first), np.uint32(count),
+                                 np.uint32(spp), buf, *extra)
+    kernel(device.queue, (local_size,), (local_size,), *args(0, 0))     # PoCL compiles lazily: not render time
+    device.queue.finish()
+    t0 = time.perf_counter()
+    for first in range(0, n_pix, per_launch):
+        count = min(per_launch, n_pix - first)
+        kernel(device.queue, (math.ceil(count / local_size) * local_size,), (local_size,), *args(first, count))
+        cl.enqueue_copy(device.queue, out[first:first + count], buf, is_blocking=True)
+        if progress:
+            progress((first + count) / n_pix)
+    seconds = time.perf_counter() - t0
+    img = out.reshape(H, W, PIXEL_WORDS)
+    bad = img[..., PIXEL_AT["non_finite"]]
+    sums = [img[..., PIXEL_AT[w]:PIXEL_AT[w] + 3].copy() for w in ("s1", "s2", "s3")]
+    return RenderSums(*sums, spp - bad, int(bad.sum()), int(img[..., PIXEL_AT["capped"]].sum()),
+                      int(img[..., PIXEL_AT["segments"]].sum()), spp, seconds, compiled_features(scene, t), n_pix * spp)
+
+
+BATCHES = 64                    # independent images of a splatting render: per-pixel errors from 63 dof
+SPLAT_CHUNK = 2048              # paths per batch per launch: fixed, so the bytes never depend on launches
+
+
+def render_splats(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, label: str = "",
+                  progress=None, local_size: int = LOCAL_SIZE, batches: int = BATCHES) -> RenderSums:
+    """A render whose paths add to any pixel (light tracing, BDPT): spp × pixels samples (spp
+    rounded up to whole batches) in `batches` independent batch images. Work-item b alone adds
+    to image b, in a fixed order, so the result depends on neither the work-group size nor the
+    launches; the host sums the batches in order."""
+    images, stats, seconds, per_batch = _splat(device, scene, t, spp, seed, key, label, progress, local_size,
+                                               batches, 1)
+    images = images[:, 0]
+    H, W = images.shape[1:3]
+    count = {w: int(stats[:, STAT_AT[w]].sum()) for w in ("non_finite", "capped", "segments")}
+    return RenderSums(images.sum(axis=0), (images ** 2).sum(axis=0), (images ** 3).sum(axis=0),
+                      np.full((H, W), batches), count["non_finite"], count["capped"], count["segments"], spp, seconds,
+                      compiled_features(scene, t), per_batch * batches, images)
+
+
+def strategies_of(max_depth: int) -> list[tuple[int, int]]:
+    """BDPT's strategies (s, t) of paths up to max_depth segments, in the kernel's image order."""
+    return [(s, k + 1 - s) for k in range(1, max_depth + 1) for s in range(k + 1)]
+
+
+def strategy_images(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int,
+                    label: str = "") -> dict[tuple[int, int], np.ndarray]:
+    """Each BDPT strategy's MIS-weighted image, (H, W, 3) per (s, t): what each carries, for the
+    report. One batch: these are pictures, not tested."""
+    strategies = strategies_of(t.max_depth)
+    images, *_ = _splat(device, scene, replace(t, strategy_images=True), spp, seed, key, label, None, 1, 1,
+                        1 + len(strategies))
+    return {st: images[0, 1 + i] for i, st in enumerate(strategies)}
+
+
+def _splat(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, label: str, progress,
+           local_size: int, batches: int, slots: int):
+    """Launch a splatting kernel over `batches` work-items, each adding to its own `slots`
+    images; returns the images (batches, slots, H, W, 3) divided by the samples of a batch,
+    the per-batch counts, the seconds, and the samples per batch."""
+    cl = device.cl
+    prg = device.build(kernel_spec(scene, t), label or scene.where)
+    kernel = cl.Kernel(prg, "splat_paths")
+    W, H = scene.camera.width, scene.camera.height
+    per_batch = W * H * math.ceil(spp / batches)     # every batch covers every pixel alike
+    mf = cl.mem_flags
+    images = np.zeros((batches, slots, H, W, 3))
+    stats = np.zeros((batches, STAT_WORDS))
+    ibuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=images)
+    sbuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=stats)
+    extra = []
+    if t.generic:
+        extra = [cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=scene_buffer(scene))]
+    size = math.ceil(batches / local_size) * local_size
+    args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(batches), np.uint32(first),
+                                 np.uint32(count), ibuf, sbuf, *extra)
+    kernel(device.queue, (size,), (local_size,), *args(0, 0))            # compile outside the timing
+    device.queue.finish()
+    t0 = time.perf_counter()
+    for first in range(0, per_batch, SPLAT_CHUNK):
+        kernel(device.queue, (size,), (local_size,), *args(first, min(SPLAT_CHUNK, per_batch - first)))
+        device.queue.finish()
+        if progress:
+            progress(min(1.0, (first + SPLAT_CHUNK) / per_batch))
+    cl.enqueue_copy(device.queue, images, ibuf)
+    cl.enqueue_copy(device.queue, stats, sbuf, is_blocking=True)
+    seconds = time.perf_counter() - t0
+    images /= per_batch
+    return images, stats, seconds, per_batch
