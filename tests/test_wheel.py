@@ -111,6 +111,8 @@ def _clean_env(venv_dir: Path) -> dict[str, str]:
     env["PATH"] = f"{venv_dir / 'bin'}{os.pathsep}{env.get('PATH', '')}"
     env["VIRTUAL_ENV"] = str(venv_dir)
     env["PYTHONNOUSERSITE"] = "1"
+    # a cache of its own: the fresh -I path makes every build new, and they would pile up in the user's
+    env["MC_HARNESS_CACHE"] = str(venv_dir.parent / "cache")
     return env
 
 
