@@ -92,8 +92,9 @@ def _svg(fig: Figure, name: str) -> str:
     font = _FONT.search(s)                                    # one font rule for every label
     s = _STYLE.sub(lambda m: 'style="' + re.sub(r"([:;]) ", r"\1", _FONT.sub("", m.group(1))).rstrip(";") + '"', s)
     s = s.replace('style=""', "")
+    s = s.replace('<style type="text/css">', "<style>", 1)
     if font:
-        s = s.replace("<style type=\"text/css\">", "<style>text{" + font.group(0).strip().rstrip(";") + "}", 1)
+        s = s.replace("<style>", "<style>text{" + font.group(0).strip().rstrip(";") + "}", 1)
     # a tenth of a point is a fifth of a pixel at the widest the page shows a plot
     s = _ATTR.sub(lambda m: f'{m.group(1)}="{_COORD.sub(_keep, m.group(2))}"', s)
     # ids are content hashes, so two plots may share one: those referred to become the plot's
@@ -108,6 +109,12 @@ def _svg(fig: Figure, name: str) -> str:
     own = dict(re.findall(r'<path id="([^"]+)" d="[^"]*" style="([^"]*)"', s))
     s = re.sub(r'(<use href="#([^"]+)"[^>]*?) style="([^"]*)"',
                lambda m: m.group(1) if own.get(m.group(2)) == m.group(3) else m.group(0), s)
+    # a style written three times or more (grid lines, tick labels, markers) becomes a class
+    styles = re.findall(r' style="([^"]*)"', s)
+    common = [st for st in dict.fromkeys(styles) if styles.count(st) >= 3]
+    names = {st: f"{prefix}-s{k}" for k, st in enumerate(common)}
+    s = re.sub(r' style="([^"]*)"', lambda m: f' class="{names[m.group(1)]}"' if m.group(1) in names else m.group(0), s)
+    s = s.replace("<style>", "<style>" + "".join(f".{names[st]}{{{st}}}" for st in common), 1)
     return s.replace("<svg ", '<svg role="img" aria-hidden="true" focusable="false" ', 1)
 
 

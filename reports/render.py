@@ -64,8 +64,13 @@ def _ident(s: Any) -> markupsafe.Markup:
 def quantity(c: dict[str, Any]) -> str:
     """What a case estimates: its efficiency compares only with cases of the same quantity.
     Transport cases say so (`quantity`: scene and the paths counted); integrals and walks
-    by their integrand; older results by their integrand (transport: the scene)."""
-    return c.get("quantity") or c.get("integrand") or f"(case {c['id']})"
+    by their integrand."""
+    if c.get("quantity"):
+        return c["quantity"]
+    if c.get("family") == "transport" and c.get("integrand"):
+        # older results: bounded and unbounded renders apart at least (strategies unknown)
+        return f"{c['integrand']}, max depth {'unbounded' if c.get('max_depth', -1) == -1 else c['max_depth']}"
+    return c.get("integrand") or f"(case {c['id']})"
 
 
 def _f(x: Any) -> float:
