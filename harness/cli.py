@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     from . import session
-    from .report import summary_text
+    from reports.summary import summary_text
     progress = None
     if sys.stderr.isatty():
         def progress(msg: str) -> None:
@@ -239,8 +239,8 @@ def _write_outputs(result: dict, args: argparse.Namespace) -> None:
 
 
 def _check_samples(args: argparse.Namespace, argv: list[str] | None) -> int:
-    from . import samples
-    from .report import summary_text
+    from .ci import samples
+    from reports.summary import summary_text
     values = samples.load_values(args.file)
     command = ["python", "-m", "harness", *(argv if argv is not None else sys.argv[1:])]
     v = samples.examine_values(values, args.mean, args.variance, alpha=args.alpha,

@@ -13,7 +13,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from harness import cli, samples
+from harness import cli
+from harness.ci import samples
 from harness.core.statistics import t_sf
 from reports import step_summary
 from reports.junit import junit_xml

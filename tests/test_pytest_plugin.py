@@ -13,8 +13,8 @@ import pytest
 # pyopencl's extensions cannot be loaded twice, so everything the plugin uses is imported here
 import numpy  # noqa: F401
 import scipy.special  # noqa: F401
-import harness.pytest_plugin  # noqa: F401
-import harness.samples  # noqa: F401
+import harness.ci.pytest_plugin  # noqa: F401
+import harness.ci.samples  # noqa: F401
 import harness.session  # noqa: F401
 import harness.core.device  # noqa: F401
 import pyopencl  # noqa: F401
@@ -25,10 +25,10 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _plugin_args() -> list[str]:
-    """-p harness.pytest_plugin, unless the installed package already registers the entry point
+    """-p harness.ci.pytest_plugin, unless the installed package already registers the entry point
     (loading it twice would be refused)."""
     eps = importlib.metadata.entry_points(group="pytest11")
-    return [] if any(e.value == "harness.pytest_plugin" for e in eps) else ["-p", "harness.pytest_plugin"]
+    return [] if any(e.value == "harness.ci.pytest_plugin" for e in eps) else ["-p", "harness.ci.pytest_plugin"]
 
 
 def run(pytester, *args):
@@ -38,7 +38,7 @@ def run(pytester, *args):
 
 SHIFTED = '''
 import numpy as np
-from harness.samples import examine_values
+from harness.ci.samples import examine_values
 
 def shifted(seed, t, n=1 << 16):
     """Standard normal values shifted so that the bias test's t against mean 0 is exactly t."""
@@ -50,8 +50,8 @@ def shifted(seed, t, n=1 << 16):
 
 def test_entry_point_is_declared():
     eps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["entry-points"]["pytest11"]
-    assert eps == {"mc_harness": "harness.pytest_plugin"}
-    import harness.pytest_plugin as p
+    assert eps == {"mc_harness": "harness.ci.pytest_plugin"}
+    import harness.ci.pytest_plugin as p
     assert callable(p.pytest_addoption) and callable(p.pytest_terminal_summary)
 
 
@@ -61,7 +61,7 @@ def test_passing_and_failing_user_tests(pytester):
     message says by how much."""
     pytester.makepyfile(test_user='''
         import numpy as np
-        from harness.pytest_plugin import assert_unbiased, assert_variance, assert_samples, HarnessCheckFailed
+        from harness.ci.pytest_plugin import assert_unbiased, assert_variance, assert_samples, HarnessCheckFailed
 
         def test_correct():
             x = np.random.default_rng(1).random(1 << 20)
@@ -114,7 +114,7 @@ def test_passing_and_failing_user_tests(pytester):
     assert "variance: variance 0.0833347 vs 0.085 (ratio 0.9804, z = -22.66" in out
     assert "finite: 1 of 4096 trials were not finite" in out
     assert "test_biased_generator" in out and "differs by +0.003" in out
-    assert "harness/pytest_plugin.py" not in out          # the plugin's frames are hidden
+    assert "harness/ci/pytest_plugin.py" not in out          # the plugin's frames are hidden
 
 
 def test_alpha_and_seed_options(pytester):
@@ -123,7 +123,7 @@ def test_alpha_and_seed_options(pytester):
     pytester.makepyfile(shifted=SHIFTED)
     pytester.makepyfile(test_opts='''
         import numpy as np
-        from harness.pytest_plugin import assert_unbiased
+        from harness.ci.pytest_plugin import assert_unbiased
         from shifted import shifted
 
         def test_marginal():
@@ -150,7 +150,7 @@ def test_alpha_and_seed_options(pytester):
 
 
 HOLM_TESTS = '''
-    from harness.pytest_plugin import assert_unbiased
+    from harness.ci.pytest_plugin import assert_unbiased
     from shifted import shifted
 
     def test_strong():
@@ -210,7 +210,7 @@ def test_kernel_case_and_suite_on_the_device(pytester):
         trials = 1048576
     ''')
     pytester.makepyfile(test_dev='''
-        from harness.pytest_plugin import check_case, check_kernel, run_suite
+        from harness.ci.pytest_plugin import check_case, check_kernel, run_suite
 
         SRC = "REAL u = next_uniform(rng); return u * u;"
 

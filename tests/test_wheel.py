@@ -58,11 +58,11 @@ spp = 16
 
 USER_TESTS = '''
 import numpy as np
-import harness.pytest_plugin
-from harness.pytest_plugin import assert_unbiased, check_kernel
+import harness.ci.pytest_plugin
+from harness.ci.pytest_plugin import assert_unbiased, check_kernel
 
 def test_the_installed_plugin():
-    assert harness.pytest_plugin.__file__.startswith({venv!r}), harness.pytest_plugin.__file__
+    assert harness.ci.pytest_plugin.__file__.startswith({venv!r}), harness.ci.pytest_plugin.__file__
 
 def test_values():
     assert_unbiased(np.random.default_rng(1).random(1 << 16), mean=0.5)
@@ -81,7 +81,7 @@ def test_case_file(mc_harness):          # the fixture: the plugin registered by
 # Run inside the fresh environment: where everything it imports comes from.
 WHERE = '''
 import importlib.metadata, json, sys
-import harness, harness.kernels, harness.pytest_plugin
+import harness, harness.kernels, harness.ci.pytest_plugin
 from harness.core.device import KERNEL_DIR
 print(json.dumps({"harness": harness.__file__, "kernels": str(KERNEL_DIR), "path": sys.path,
                   "meta_path": [repr(f) for f in sys.meta_path],
@@ -171,7 +171,7 @@ def test_the_fresh_environment_does_not_see_the_checkout(installed):
     assert not [s for s in w["path"] if s.startswith(str(ROOT))], w["path"]
     assert not [f for f in w["meta_path"] if "editable" in f.lower()], w["meta_path"]
     assert len(w["dists"]) == 1 and w["dists"][0].startswith(venv_dir), w["dists"]
-    assert w["pytest11"].count("harness.pytest_plugin") == 1, w["pytest11"]
+    assert w["pytest11"].count("harness.ci.pytest_plugin") == 1, w["pytest11"]
 
 
 def test_a_suite_and_check_samples_from_another_folder(installed):

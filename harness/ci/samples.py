@@ -21,14 +21,14 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from .estimators.cases import Case
-from .core.errors import HarnessError
-from .core.device import KernelSpec
-from .core.moments import BAD, HI, LO, S1, S2, S3, S4, WORDS, Moments
-from .estimators.records import CaseRun
-from .estimators.truth import Truth
-from .core.verdicts import decide
-from .estimators.verdicts import CaseVerdict, examine
+from ..estimators.cases import Case
+from ..core.errors import HarnessError
+from ..core.device import KernelSpec
+from ..core.moments import BAD, HI, LO, S1, S2, S3, S4, WORDS, Moments
+from ..estimators.records import CaseRun
+from ..estimators.truth import Truth
+from ..core.verdicts import decide
+from ..estimators.verdicts import CaseVerdict, examine
 
 MIN_VALUES = 1024            # 16 per batch of the bias test at least
 TARGET_CHUNKS = 1024         # chunks the values are cut into: their extremes feed the tail estimate
@@ -151,7 +151,7 @@ def examine_values(values: np.ndarray, mean: float, variance: float | None = Non
 
 def values_result(verdict: CaseVerdict, *, alpha: float, command: list[str], target: str) -> dict[str, Any]:
     """The JSON `run --json` writes, for one case of values (no device: values came from outside)."""
-    from . import results
+    from .. import results
     r = results.run_json([verdict], seed=None, alpha=alpha, device={"device": "none (values from a file)",
                                                                     "pocl": None},
                          command=command, targets=[target], case_targets={verdict.run.case.id: target},

@@ -1,10 +1,10 @@
 """mc-harness in your own pytest suite.
 
 Registered as the pytest plugin `mc_harness` (entry point `pytest11`), or load it with
-`-p harness.pytest_plugin`. It gives importable helpers and a fixture, `mc_harness`, with the
+`-p harness.ci.pytest_plugin`. It gives importable helpers and a fixture, `mc_harness`, with the
 same methods bound to the session's options:
 
-    from harness.pytest_plugin import assert_unbiased, assert_variance, check_case, check_kernel, run_suite
+    from harness.ci.pytest_plugin import assert_unbiased, assert_variance, check_case, check_kernel, run_suite
 
     def test_my_sampler():
         assert_unbiased(my_estimates(1 << 20), mean=0.25)          # a NumPy array
@@ -50,7 +50,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .report import _g
+from reports.summary import _g
 
 DEFAULT_BATCHES = 64
 
@@ -87,15 +87,15 @@ _DEVICE = None
 def _state() -> _State:
     if _STACK:
         return _STACK[-1]
-    from .estimators.run import DEFAULT_SEED
-    from .pipeline import DEFAULT_ALPHA
+    from ..estimators.run import DEFAULT_SEED
+    from ..pipeline import DEFAULT_ALPHA
     return _State(DEFAULT_SEED, DEFAULT_ALPHA)
 
 
 def _device():
     global _DEVICE
     if _DEVICE is None:
-        from .core.device import Device
+        from ..core.device import Device
         _DEVICE = Device()
     return _DEVICE
 
@@ -125,7 +125,7 @@ def _record_and_decide(case: dict[str, Any], alpha: float, what: str) -> dict[st
 
 
 def _message(case: dict[str, Any], failed: list[dict[str, Any]], alpha: float, what: str) -> str:
-    from .core.jsonio import read_number
+    from ..core.jsonio import read_number
     unit = "values" if case.get("estimator") == "samples" else "trials" if case.get("family") != "transport" else "paths"
     n = case.get("trials", case.get("paths"))
     lines = [f"{what} {case['id']!r} failed at α = {alpha:g} ({n} {unit}):"]
@@ -240,8 +240,8 @@ def _run(targets: list[str], trials: int | None, seed: int | None, alpha: float 
     """session.run on the session's device; bad input (exit code 2, 3, 4 in the CLI) fails the
     test with the harness's one-line message alone."""
     __tracebackhide__ = True
-    from . import session
-    from .core.errors import HarnessError
+    from .. import session
+    from ..core.errors import HarnessError
     st = _state()
     try:
         return session.run(targets, trials=trials, seed=st.seed if seed is None else seed,
@@ -333,7 +333,7 @@ class Harness:
 # ---- pytest hooks -------------------------------------------------------------------------
 
 def pytest_addoption(parser) -> None:
-    from .estimators.run import DEFAULT_SEED
+    from ..estimators.run import DEFAULT_SEED
     g = parser.getgroup("mc-harness", "mc-harness statistical checks")
     g.addoption("--harness-seed", type=lambda s: int(s, 0), default=DEFAULT_SEED,
                 help=f"seed of harness runs and generators (default {DEFAULT_SEED})")
@@ -367,7 +367,7 @@ def pytest_sessionfinish(session, exitstatus) -> None:
     st = session.config.stash.get(_KEY, None)
     if st is None or not st.holm or not st.records:
         return
-    from .core.statistics import holm
+    from ..core.statistics import holm
     rejected, adjusted = holm([r.p_value for r in st.records], st.alpha)
     st.holm_result = list(zip(st.records, adjusted, rejected))
     if st.holm == "gate" and any(rejected) and session.exitstatus == 0:
