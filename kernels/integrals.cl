@@ -8,27 +8,7 @@
  *   BETA (BETA_IS_TWO), SURVIVAL, CONTROL_INTEGRAL, plus those of rng.h and moments.h.
  * A DEFECT other than DEFECT_NONE plants a known bug, so tests can show the checks catch it.
  */
-#define EST_UNIFORM 1
-#define EST_STRATIFIED 2
-#define EST_IMPORTANCE 3
-#define EST_MIS 4
-#define EST_CONTROL 5
-#define EST_ROULETTE 6
-#define EST_KERNEL 7
-
-#define DEFECT_NONE 0
-#define DEFECT_SHARED_SAMPLE 1        /* uniform: all samples of a trial reuse one point */
-#define DEFECT_OVERLAPPING_STRATA 2   /* stratified: stratum i covers [i, i+2)/(N+1) */
-#define DEFECT_NO_PDF_DIVISION 3      /* importance: f(x) instead of f(x)/p(x) */
-#define DEFECT_WEIGHTS_ABOVE_ONE 4    /* mis: weights that sum to more than 1 */
-#define DEFECT_INDEPENDENT_CONTROL 5  /* control variate: g evaluated at another point */
-#define DEFECT_NO_SURVIVAL_DIVISION 6 /* roulette: f(x) instead of f(x)/P */
-#define DEFECT_SCALED 7               /* any: every trial times 1 + DEFECT_SCALE (a bias of known size) */
-
-#define H_AVERAGE 1
-#define H_MAXIMUM 2
-#define H_BALANCE 3
-#define H_POWER 4
+#include "abi.h"                /* the EST_, DEFECT_ and H_ numbers, from harness/estimators/abi.py */
 
 #ifndef ESTIMATOR
 #define ESTIMATOR EST_UNIFORM
@@ -190,7 +170,7 @@ static inline REALV trial_estimate(rng_t *rng) {
   }
   return acc;
 
-#elif ESTIMATOR == EST_CONTROL
+#elif ESTIMATOR == EST_CONTROL_VARIATE
   REALV acc = (REALV)(0);
   for (int j = 0; j < SAMPLES; ++j) {
     REALV x = next_uniform(rng);

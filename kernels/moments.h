@@ -10,10 +10,7 @@
 #ifndef MCH_MOMENTS_H
 #define MCH_MOMENTS_H
 
-#ifndef CHUNK
-#define CHUNK 4096
-#endif
-#define MOMENT_WORDS 8
+#include "abi.h"                /* MOMENT_WORDS, the MOM_ words, CHUNK's default */
 
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 
@@ -179,10 +176,10 @@ static inline int8 left_pack8(int8 m, uint *count) {
 #endif
 
 static inline void acc_store(const acc_t *a, double shift, __global double *out) {
-  out[0] = (double)HSUM(a->n); out[1] = HSUM(a->s1); out[2] = HSUM(a->s2); out[3] = HSUM(a->s3);
-  out[4] = HSUM(a->s4); out[7] = (double)HSUM(a->bad);
+  out[MOM_N] = (double)HSUM(a->n); out[MOM_S1] = HSUM(a->s1); out[MOM_S2] = HSUM(a->s2); out[MOM_S3] = HSUM(a->s3);
+  out[MOM_S4] = HSUM(a->s4); out[MOM_BAD] = (double)HSUM(a->bad);
   /* extremes of d = value - shift; an empty chunk keeps its infinities */
-  out[5] = (double)HMIN(a->lo) - shift; out[6] = (double)HMAX(a->hi) - shift;
+  out[MOM_LO] = (double)HMIN(a->lo) - shift; out[MOM_HI] = (double)HMAX(a->hi) - shift;
 }
 
 

@@ -15,9 +15,11 @@
  * the walk goes changes nothing it scores, and the direction is not drawn.
  */
 #include "walks.h"
-#define WALK_WORDS 28                   /* moments (8), then Σ steps, max steps, capped walks, Σ steps²,
-                                           then the length of each lane's first walk (16 words): a sample
-                                           of the walk-length distribution at no cost to the walks */
+/* a chunk's record (abi.h's WALK_ words): moments, then Σ steps, max steps, capped walks, Σ steps²,
+ * then the length of each queue's first walk: a sample of the walk-length distribution at no cost */
+#if WALK_WORDS != WALK_FIRST_LENGTHS + QUEUES
+#error "abi.h's walk record holds a first length per queue: WALK_FIELDS in harness/estimators/abi.py"
+#endif
 
 static inline void walk_lengths_add(uintv *sum, ulongv *sq, uintv *mx, uintv len) {
   *sum += len;
@@ -193,7 +195,7 @@ __kernel void run_walks(ulong seed, uint case_key, ulong first_chunk, uint n_chu
 #endif
   __global double *o = out + gid * WALK_WORDS;
   acc_store(&acc, shift, o);
-  o[8] = (double)HSUM(CONVERT(ulongv, steps_sum)); o[9] = (double)HMAXU(steps_max);
-  o[10] = (double)HSUM(capped); o[11] = (double)HSUM(steps_sq);
-  for (int q = 0; q < QUEUES; ++q) o[12 + q] = (double)lens[q];
+  o[WALK_STEPS_SUM] = (double)HSUM(CONVERT(ulongv, steps_sum)); o[WALK_STEPS_MAX] = (double)HMAXU(steps_max);
+  o[WALK_CAPPED] = (double)HSUM(capped); o[WALK_STEPS_SQ] = (double)HSUM(steps_sq);
+  for (int q = 0; q < QUEUES; ++q) o[WALK_FIRST_LENGTHS + q] = (double)lens[q];
 }

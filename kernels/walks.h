@@ -2,15 +2,7 @@
  * before rng.h, so that a walk can size the RNG's buffer by what a step draws. */
 #ifndef MCH_WALKS_H
 #define MCH_WALKS_H
-#define M_TRUNCATED 1
-#define M_ROULETTE 2
-#define M_COLLISION 3
-#define M_NEXT_EVENT 4
-
-#define WDEFECT_NONE 0
-#define WDEFECT_NO_SURVIVAL_DIVISION 1  /* roulette: weight K/p instead of K/(P p) */
-#define WDEFECT_SOURCE_TWICE 2          /* next-event: g scored at every vertex as well */
-#define WDEFECT_SKIPS_LAST_VERTEX 3     /* collision: the vertex where the walk dies is not scored */
+#include "abi.h"                /* the M_ and WDEFECT_ numbers, the WALK_ words, from harness/estimators/abi.py */
 
 #ifndef METHOD
 #define METHOD M_ROULETTE
@@ -19,7 +11,7 @@
 #define DEPTH 1
 #endif
 #ifndef MAX_STEPS
-#define MAX_STEPS (1u << 20)            /* a safety cap: counted, reported, and it fails the case */
+#define MAX_STEPS WALK_MAX_STEPS        /* a safety cap: counted, reported, and it fails the case */
 #endif
 #ifndef DEFECT
 #define DEFECT WDEFECT_NONE

@@ -6,18 +6,10 @@ from __future__ import annotations
 from dataclasses import replace
 
 from ..core.device import CHUNK, KernelSpec
+from .abi import DEFECT, EST, HEURISTIC, MAX_STEPS, WALK_DEFECT, WALK_METHOD, WALK_WORDS
 from .cases import Case
 
-MAX_STEPS = 1 << 20              # walks' safety cap (walks.cl): hitting it is counted and fails the case
 LANES = {"float": 16, "double": 8}
-
-_EST = {"uniform": 1, "stratified": 2, "importance": 3, "mis": 4, "control_variate": 5, "roulette": 6,
-        "kernel": 7}
-_DEFECT = {"": 0, "shared_sample": 1, "overlapping_strata": 2, "no_pdf_division": 3,
-           "weights_above_one": 4, "independent_control": 5, "no_survival_division": 6, "scaled": 7}
-_HEURISTIC = {"average": 1, "maximum": 2, "balance": 3, "power": 4}
-_METHOD = {"truncated": 1, "roulette": 2, "collision": 3, "next_event": 4}
-_WALK_DEFECT = {"": 0, "no_survival_division": 1, "source_twice": 2, "skips_last_vertex": 3}
 
 
 _PRELUDE = "#include \"rng.h\"\n#include \"moments.h\"\n#include \"mathf.h\"\n"
@@ -94,8 +86,8 @@ def _trial_spec(case: Case, lanes: int, fallback: KernelSpec | None = None) -> K
         "LANES": str(lanes),
         "REAL_IS_DOUBLE": "1" if prec == "double" else "0",
         "CHUNK": str(CHUNK),
-        "ESTIMATOR": str(_EST[case.estimator]),
-        "DEFECT": str(_DEFECT[case.defect]),
+        "ESTIMATOR": str(EST[case.estimator]),
+        "DEFECT": str(DEFECT[case.defect]),
         "DIMS": str(case.dims),
         "SAMPLES": str(case.samples),
         "MATH_NATIVE": "1" if case.math == "native" else "0",
@@ -106,7 +98,7 @@ def _trial_spec(case: Case, lanes: int, fallback: KernelSpec | None = None) -> K
         d["STRATA"] = str(case.strata)
     if case.estimator == "mis":
         d["N_TECH"] = str(len(case.techniques))
-        d["HEURISTIC"] = str(_HEURISTIC[case.heuristic])
+        d["HEURISTIC"] = str(HEURISTIC[case.heuristic])
         d["BETA"] = _lit(case.beta, "double")
         d["BETA_IS_TWO"] = "1" if case.beta == 2 else "0"
     if case.estimator == "roulette":
@@ -143,12 +135,12 @@ def _walk_spec(case: Case) -> KernelSpec:
     # walks.h first: what a step draws sizes rng.h's buffer
     source = "#include \"walks.h\"\n" + _PRELUDE + "\n".join(fns) + "\n#include \"walks.cl\"\n"
     d = {"LANES": str(LANES[prec]), "REAL_IS_DOUBLE": "1" if prec == "double" else "0", "CHUNK": str(CHUNK),
-         "METHOD": str(_METHOD[case.method]), "DEPTH": str(case.depth), "AT": _lit(case.at, "double"),
-         "DEFECT": str(_WALK_DEFECT[case.defect]), "MAX_STEPS": f"{MAX_STEPS}u",
+         "METHOD": str(WALK_METHOD[case.method]), "DEPTH": str(case.depth), "AT": _lit(case.at, "double"),
+         "DEFECT": str(WALK_DEFECT[case.defect]), "MAX_STEPS": f"{MAX_STEPS}u",
          "NEEDS_DIRECTION": "1" if _walk_moves_matter(case) else "0",
          "ACC_WHEN_ENDED": "1" if _rough_walk_length(case) >= LONG_WALK else "0",
          "MATH_NATIVE": "1" if case.math == "native" else "0"}
-    spec = KernelSpec(source, tuple(d.items()), entry="run_walks", words=28)
+    spec = KernelSpec(source, tuple(d.items()), entry="run_walks", words=WALK_WORDS)
     # the compress path (moments.h) uses clang's x86 builtins; a compiler that refuses them
     # still runs the walks, accumulating as they go
     return replace(spec, fallback=replace(spec, defines=spec.defines + (("MCH_COMPRESS", "0"),)))
