@@ -7,7 +7,8 @@ import numpy as np
 from ..core.abi import put
 from .abi import (BSDF, KIND, LIGHT_AT, LIGHT_WORDS, MEDIUM_AT, MEDIUM_WORDS, PRIM_AT, PRIM_MEDIUM_AT,
                   PRIM_MEDIUM_WORDS, PRIM_WORDS, SCENE_HEAD_AT, SCENE_HEAD_WORDS)
-from .scene import Scene, primitives
+from .geometry import primitives
+from .scene import Scene
 
 
 def ordered_primitives(scene: Scene):
