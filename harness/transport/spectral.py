@@ -1,4 +1,4 @@
-"""Spectral colour (THEORY.md section 11), computed from colour-science's data, never typed in.
+"""Spectral colour (docs/theory.md §11), computed from colour-science's data, never typed in.
 
 A spectrum is a function of wavelength on [360, 830] nm, linear between the knots of a 1 nm
 grid: the grid of colour-science's CIE 1931 2° colour-matching functions. Sampled spectra

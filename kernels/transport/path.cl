@@ -174,6 +174,364 @@ static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv sel
   return r;
 }
 
+/* ---- the camera path's iteration, step by step (render's loop calls them in this order) ---- */
+
+/* each lane's path: where its ray is, what it carries, and what MIS and media need of its last
+ * vertex */
+typedef struct {
+  v3 o, d, prev, prev_n;        /* the ray; the last vertex and its shading normal */
+  col beta, L;                  /* throughput and radiance gathered */
+#if HAS_SPECTRAL
+  col wl;                       /* the lane's wavelengths, as grid positions ... */
+  fv wnorm;                     /* ... and 1/Σ of their pdfs */
+#if HAS_DISPERSION
+  col rw;                       /* each wavelength's path pdf over the hero's */
+#endif
+#endif
+  intv self, depth, crossings;  /* the primitive the ray leaves (-1: none); vertices; null crossings */
+  mv specular;                  /* the last vertex was a delta one (or the camera) */
+  fv eta2;                      /* Π (η_t/η_i)² of the refractions: roulette weighs radiance without it */
+#if HAS_MEDIUM
+  intv med;                     /* the medium the ray is in */
+  mv prev_vol;                  /* the last vertex scattered in a medium ... */
+  fv prev_pdf;                  /* ... and drew its direction with this pdf */
+  intv hero;                    /* the channel free flights are drawn with */
+  v3 rel;                       /* the channels' path pdfs, over their largest */
+#endif
+} path_t;
+
+/* what one iteration's segment found: the hit (or the medium vertex before it) */
+typedef struct {
+  intv prim;
+  fv t;
+  v3 p, n;
+  fv cos_o;
+  mv hit, vol, pass;            /* a surface hit; a medium vertex; a null boundary crossed */
+} segment_t;
+
+#if HAS_SPECTRAL
+#define PATH_WAVELENGTHS(P) const col wl = (P)->wl     /* COLOUR_AT and WL_ARG read `wl` */
+#else
+#define PATH_WAVELENGTHS(P)
+#endif
+
+/* lanes `fresh` start a sample: a camera ray through the pixel (film position from words 0, 1
+ * of A) and, spectral, the sample's wavelengths */
+static inline void start_paths(path_t *P, mv fresh, philox4x32_10v_block A, uintv sample, uint pixel, uint px,
+                               uint py, uint case_key, uint k0, uint k1) {
+  const float3 cam = CAM_ORIGIN;
+  v3 dc = camera_ray((float)(px + (DEFECT == TDEFECT_PIXEL_OFFSET)) + u01_floatv(A.v[0]),
+                     (float)py + u01_floatv(A.v[1]));
+  P->o = sel3(P->o, splat3(cam.x, cam.y, cam.z), fresh);
+  P->d = sel3(P->d, dc, fresh);
+  P->beta = csel(P->beta, csplat(1.0f), fresh);
+  P->L = csel(P->L, csplat(0.0f), fresh);
+#if HAS_SPECTRAL
+  philox4x32_10v_block W = philox4x32_10v(sample, (uintv)(pixel), (uintv)(WAVELENGTH_BLOCK), (uintv)(case_key),
+                                          k0, k1);
+  fv wn;
+  P->wl = csel(P->wl, wavelengths(u01_floatv(W.v[0]), &wn), fresh);
+  P->wnorm = select(P->wnorm, wn, fresh);
+#if HAS_DISPERSION
+  P->rw = csel(P->rw, csplat(1.0f), fresh);
+#endif
+#endif
+  P->prev = sel3(P->prev, P->o, fresh);
+  P->self = select(P->self, (intv)(-1), fresh);
+  P->depth = select(P->depth, (intv)(0), fresh);
+  P->crossings = select(P->crossings, (intv)(0), fresh);
+  P->specular |= fresh;
+  P->eta2 = select(P->eta2, (fv)(1.0f), fresh);
+#if HAS_MEDIUM
+  P->med = select(P->med, (intv)(CAM_MEDIUM), fresh);
+  P->prev_vol &= ~fresh;
+  P->hero = select(P->hero, (intv)(-1), fresh);
+  P->rel = sel3(P->rel, splat3(1.0f, 1.0f, 1.0f), fresh);
+#endif
+}
+
+/* the ray's next segment in lanes `active`: the nearest surface, or (a lane in a medium) the
+ * free flight's vertex before it, drawn from block C; counts the segments */
+static inline segment_t trace_segment(path_t *P, mv active, uintv sample, uint pixel, uintv k, uint case_key,
+                                      uint k0, uint k1, philox4x32_10v_block *C, uintv *segments SCENE_PARAM) {
+  segment_t s;
+  s.t = intersect(P->o, P->d, P->self, &s.prim SCENE_ARG);
+  s.hit = active & (s.prim >= 0);
+#if HAS_MEDIUM
+  /* free flight: scatter at ts < t (lanes vol), or reach the surface (or escape) */
+  s.vol = medium_flight(sample, (uintv)(pixel), k, case_key, k0, k1, P->med, active, &s.t, &s.hit, &P->hero, &P->beta,
+                        &P->rel, C SCENE_ARG);
+  *segments -= CONVERT(uintv, s.hit | s.vol);
+#else
+  s.vol = (mv)(0);
+  *segments -= CONVERT(uintv, s.hit);
+#endif
+  s.pass = (mv)(0);
+  s.p = madd3(P->d, s.t, P->o);
+  s.n = normal_at(s.prim, s.p SCENE_ARG);
+  s.cos_o = -dot3(P->d, s.n);
+  return s;
+}
+
+#if HAS_AREA_LIGHT || HAS_SPHERE_LIGHT
+/* emitters the segment hits from their front add their radiance, weighted against next-event
+ * estimation's sample of the same point (path tracing alone: weight 1) */
+static inline void add_emission(path_t *P, const segment_t *s SCENE_PARAM) {
+  PATH_WAVELENGTHS(P);
+  fv lidx;
+  GATHER(lidx, s->prim, PRIM(j, W_LIGHT));
+  mv glow = s->hit & (lidx >= 0.0f) & (s->cos_o > 0.0f);
+  if (ANY(glow)) {
+    col Le;
+    COLOUR_AT(Le, s->prim, PRIM, W_LE);
+#if METHOD == METHOD_PATH
+    fv wt = (fv)(1.0f);
+#elif MIS == MIS_NONE
+    fv wt = select((fv)(0.0f), (fv)(1.0f), P->specular);
+#else
+    /* both pdfs of the segment prev -> p as next_event computes them, from the surface
+     * points, so that the two strategies' weights sum to 1 */
+    v3 w = normalize3(sub3(s->p, P->prev));
+    fv bpdf = fmax(dot3(w, P->prev_n), 0.0f) * INV_PI;
+#if HAS_MEDIUM
+    bpdf = select(bpdf, P->prev_pdf, P->prev_vol);
+#endif
+    fv wb = mis_weight(bpdf, light_pdf(s->prim, P->prev, s->p, s->n SCENE_ARG));
+    fv wt = select(wb, (fv)(1.0f), P->specular);
+#endif
+    P->L = cmadd(cmul(P->beta, Le), select((fv)(0.0f), wt, glow), P->L);
+  }
+}
+#endif
+
+/* what the segment's end is: a vertex (of depth), a null crossing (s->pass, none), or the path's
+ * end (*end: an escape, MAX_DEPTH, or the safety caps, counted in *capped); returns the lanes
+ * going on from a surface vertex, s->vol and s->pass those going on from the others */
+static inline mv classify_vertex(path_t *P, segment_t *s, mv active, mv *end, uintv *capped SCENE_PARAM) {
+#if HAS_MEDIUM
+  *end &= ~s->vol;
+  s->pass = null_crossing(s->prim, s->hit SCENE_ARG);   /* through a null boundary: no vertex */
+  mv real = (s->hit & ~s->pass) | s->vol;
+#else
+  mv real = s->hit;
+#endif
+  P->depth += CONVERT(intv, real) & 1;
+  if (MAX_DEPTH >= 0) *end |= real & (P->depth >= MAX_DEPTH);
+  mv cap = real & ~*end & (P->depth >= SAFETY_DEPTH);
+#if HAS_MEDIUM
+  /* null crossings add no depth: a ray caught between two null faces at an edge would loop
+   * forever, so they have their own cap, counted like the depth's */
+  P->crossings += CONVERT(intv, s->pass) & 1;
+  cap |= s->pass & ~*end & (P->crossings >= SAFETY_DEPTH);
+#endif
+  *capped -= CONVERT(uintv, cap);
+  *end |= cap;
+  mv go = active & ~*end;
+#if HAS_MEDIUM
+  s->pass &= go;
+  s->vol &= go;
+  go &= ~(s->pass | s->vol);                         /* go: the lanes at surface vertices */
+#endif
+  return go;
+}
+
+#if HAS_DIELECTRIC
+/* lanes `diel` on glass: the Fresnel choice (word 0 of B) of reflection or refraction into *dn;
+ * weight 1, and in radiance units (η_i/η_t)² on refraction, as Mitsuba's dielectric */
+static inline void dielectric_vertex(path_t *P, const segment_t *s, mv diel, philox4x32_10v_block B, v3 *dn
+                                     SCENE_PARAM) {
+  fv eta, e;
+  GATHER(eta, s->prim, PRIM(j, W_ETA));             /* η_inside / η_outside */
+#if HAS_DISPERSION
+  /* the hero wavelength's η picks the direction. Reflection is the same direction at every
+   * wavelength, chosen with probability F(λ0): λk's throughput and path pdf (relative to
+   * λ0's) take F(λk)/F(λ0). A dispersive refraction bends every other wavelength elsewhere:
+   * their throughput and pdf of this path are 0, and λ0 carries the path alone */
+  fv cb, a0 = eta;
+  GATHER(cb, s->prim, PRIM(j, W_CAUCHY_B));
+  eta = cauchy_eta(a0, cb, P->wl.c[0]);
+  fv ed, ci, ct;
+  fv F0 = fresnel_dielectric(s->cos_o, eta, &ed, &ci, &ct);
+#endif
+  mv reflect;
+  *dn = sel3(*dn, sample_dielectric(P->d, s->n, s->cos_o, eta, u01_floatv(B.v[0]), &reflect, &e), diel);
+  mv refract = diel & ~reflect;
+#if HAS_DISPERSION
+  mv bends = refract & (cb != 0.0f);
+  fv before = wavelength_pdf(P->wl.c[0]), after = before;
+  for (int i = 1; i < NW; ++i) {
+    fv Fi = fresnel_dielectric(s->cos_o, cauchy_eta(a0, cb, P->wl.c[i]), &ed, &ci, &ct);
+    fv ratio = select((fv)(1.0f), Fi / F0, diel & reflect & (cb != 0.0f));
+    ratio = select(ratio, (fv)(0.0f), bends);
+    before += wavelength_pdf(P->wl.c[i]) * P->rw.c[i];
+    P->rw.c[i] *= ratio;
+    after += wavelength_pdf(P->wl.c[i]) * P->rw.c[i];
+#if DEFECT == TDEFECT_DISPERSION_KEEPS_SECONDARIES
+    P->beta.c[i] *= select(ratio, (fv)(1.0f), bends);
+#else
+    P->beta.c[i] *= ratio;
+#endif
+  }
+  /* the balance heuristic over the wavelengths' path pdfs is 1/Σ_j p(λj)·rw_j, and to_rgb
+   * divides by Σ_j p(λj): what the path adds from here on carries their ratio */
+  P->beta = csel(P->beta, cscale(P->beta, before / after), diel);
+#endif
+  P->beta = csel(P->beta, cscale(P->beta, e * e), refract);
+  P->eta2 = select(P->eta2, P->eta2 / (e * e), refract);
+#if HAS_MEDIUM
+  P->med = select(P->med, medium_beyond(s->prim, s->n, *dn SCENE_ARG), refract);
+#endif
+}
+#endif
+
+/* next-event estimation from lanes `at` (a surface vertex, or with `vol` a medium one of phase
+ * asymmetry hg), words 0-2 of B, unless the light's segment would pass MAX_DEPTH */
+static inline void next_event_at(path_t *P, const segment_t *s, mv at, mv vol, intv self, col refl, fv hg, intv med,
+                                 philox4x32_10v_block B SCENE_PARAM) {
+#if METHOD == METHOD_PATH_NEE
+  PATH_WAVELENGTHS(P);
+  mv room = at;
+  if (MAX_DEPTH >= 0) room &= P->depth + 1 <= MAX_DEPTH;
+  if (ANY(room)) {
+    col Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), s->p, s->n, refl, self, room,
+                        vol & room, P->d, hg, med WL_ARG SCENE_ARG);
+    P->L = cadd(P->L, csel(csplat(0.0f), cmul(P->beta, Ld), room));
+  }
+#endif
+}
+
+/* the BSDF at surface vertices *go: glass, the black back of a one-sided BSDF (leaves *go and
+ * ends the path; two-sided diffuse turns around), the mirror, or the diffuse lobe with next-event
+ * estimation and cosine sampling (words 2, 3 of A). The next direction into *dn; returns the
+ * diffuse lanes */
+static inline mv surface_vertex(path_t *P, segment_t *s, mv *go, mv *end, v3 *dn, philox4x32_10v_block A,
+                                philox4x32_10v_block B SCENE_PARAM) {
+  PATH_WAVELENGTHS(P);
+  fv bsdf, two;
+  col refl;
+  GATHER(bsdf, s->prim, PRIM(j, W_BSDF));
+  COLOUR_AT(refl, s->prim, PRIM, W_REFL);
+  mv diel = (mv)(0);
+#if HAS_DIELECTRIC
+  diel = *go & (bsdf == (fv)(B_DIELECTRIC));
+  if (ANY(diel)) dielectric_vertex(P, s, diel, B, dn SCENE_ARG);
+#endif
+  mv back = *go & ~diel & (s->cos_o <= 0.0f);
+#if HAS_TWO_SIDED
+  GATHER(two, s->prim, PRIM(j, W_TWO));
+  mv turn = back & (two != 0.0f);
+  s->n = sel3(s->n, neg3(s->n), turn);
+  s->cos_o = select(s->cos_o, -s->cos_o, turn);
+  back &= ~turn;
+#endif
+  *end |= back;
+  *go &= ~back;
+  mv diffuse = *go & (bsdf == (fv)(B_DIFFUSE));
+#if HAS_MIRROR
+  mv mirror = *go & (bsdf == (fv)(B_MIRROR));
+  if (ANY(mirror)) {
+    *dn = sel3(*dn, madd3(s->n, 2.0f * s->cos_o, P->d), mirror);
+#if DEFECT == TDEFECT_LOSSY_MIRROR
+    P->beta = csel(P->beta, cscale(cmul(P->beta, refl), s->cos_o), mirror);
+#else
+    P->beta = csel(P->beta, cmul(P->beta, refl), mirror);
+#endif
+  }
+#endif
+  mv black = diffuse & (cmax(refl) <= 0.0f);
+  *end |= black;
+  diffuse &= ~black;
+  if (ANY(diffuse)) {
+#if HAS_MEDIUM
+    intv lmed = P->med;
+#else
+    intv lmed = (intv)(-1);
+#endif
+    next_event_at(P, s, diffuse, (mv)(0), s->prim, refl, (fv)(0.0f), lmed, B SCENE_ARG);
+    fv c;
+    v3 dd = sample_cosine_hemisphere(s->n, u01_floatv(A.v[2]), u01_floatv(A.v[3]), &c);
+    *dn = sel3(*dn, dd, diffuse);
+    P->beta = csel(P->beta, cmul(P->beta, refl), diffuse);
+    P->prev_n = sel3(P->prev_n, s->n, diffuse);
+  }
+  return diffuse;
+}
+
+#if HAS_MEDIUM
+/* medium vertices s->vol: next-event estimation and a phase-sampled direction (words 2, 3 of C)
+ * into *dn; null crossings s->pass keep their direction and change medium. Returns the lanes
+ * going on */
+static inline mv medium_vertex(path_t *P, const segment_t *s, mv go, v3 *dn, philox4x32_10v_block B,
+                               philox4x32_10v_block C SCENE_PARAM) {
+  if (ANY(s->vol)) {
+    fv hg;
+    GATHER(hg, P->med, MED(j, M_G));
+    next_event_at(P, s, s->vol, s->vol, (intv)(-1), csplat(0.0f), hg, P->med, B SCENE_ARG);
+    fv ppdf;
+    v3 dv = sample_phase(P->d, hg, u01_floatv(C.v[2]), u01_floatv(C.v[3]), &ppdf);
+    *dn = sel3(*dn, dv, s->vol);
+    P->prev_pdf = select(P->prev_pdf, ppdf, s->vol);
+  }
+  P->prev_vol = select(P->prev_vol, s->vol, go | s->vol);
+  go |= s->vol;
+  *dn = sel3(*dn, P->d, s->pass);
+  P->med = select(P->med, medium_beyond(s->prim, s->n, P->d SCENE_ARG), s->pass);
+  return go;
+}
+#endif
+
+/* Russian roulette from RR_DEPTH vertices on (word 3 of B), by the throughput in radiance units;
+ * survivors divided by the survival probability. Returns the lanes going on */
+static inline mv roulette(path_t *P, mv go, mv *end, philox4x32_10v_block B) {
+  mv rr = go & (P->depth >= RR_DEPTH);
+  if (ANY(rr)) {
+    fv q = fmin(cmax(P->beta) * P->eta2, 0.95f);
+    mv die = rr & ~(u01_floatv(B.v[3]) < q);
+#if DEFECT != TDEFECT_RR_NO_DIVISION
+    P->beta = csel(P->beta, cscale(P->beta, 1.0f / q), rr & ~die);
+#endif
+    *end |= die;
+    go &= ~die;
+  }
+  return go;
+}
+
+/* lanes `go` move their ray to the segment's end, in direction dn; null crossings pass on */
+static inline void advance(path_t *P, const segment_t *s, mv go, v3 dn) {
+  P->prev = sel3(P->prev, s->p, go);
+#if HAS_MEDIUM
+  P->self = select(P->self, select(s->prim, (intv)(-1), s->vol), go | s->pass);
+  go |= s->pass;
+#else
+  P->self = select(P->self, s->prim, go);
+#endif
+  P->o = sel3(P->o, s->p, go);
+#if HAS_MEDIUM
+  /* a null face met again at (almost) no distance: the ray is on an edge between two null faces,
+   * which would take turns as `self` forever; step past the edge (the step is far below what
+   * any test resolves) */
+  P->o = sel3(P->o, madd3(P->d, (fv)(NULL_EDGE_STEP), s->p), s->pass & (s->t < NULL_EDGE_STEP));
+#endif
+  P->d = sel3(P->d, dn, go);
+}
+
+/* Σ, Σ², Σ³ per channel of a pixel's finite samples, per lane */
+typedef struct { doublev s1r, s1g, s1b, s2r, s2g, s2b, s3r, s3g, s3b; } pixel_sums;
+
+/* lanes `done` score their path's radiance (as linear sRGB); non-finite ones are counted in *bad */
+static inline void score(pixel_sums *S, const path_t *P, mv done, uintv *bad) {
+  v3 Lc = to_rgb(P->L, P->wl, P->wnorm);
+  mv fin = isfinite(Lc.x) & isfinite(Lc.y) & isfinite(Lc.z);
+  mv take = done & fin;
+  *bad -= CONVERT(uintv, done & ~fin);
+  doublev r = CONVERT(doublev, select((fv)(0.0f), Lc.x, take)), g = CONVERT(doublev, select((fv)(0.0f), Lc.y, take)),
+          bl = CONVERT(doublev, select((fv)(0.0f), Lc.z, take));
+  S->s1r += r; S->s1g += g; S->s1b += bl;
+  doublev r2 = r * r, g2 = g * g, b2 = bl * bl;
+  S->s2r += r2; S->s2g += g2; S->s2b += b2;
+  S->s3r += r2 * r; S->s3g += g2 * g; S->s3b += b2 * bl;
+}
+
 /* output per pixel (abi.h's PX_ words): Σ, Σ², Σ³ of each channel over its finite samples,
  * then the counts of non-finite samples, of capped paths, and of segments traced */
 __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels, uint spp,
@@ -185,310 +543,81 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
   const uint k0 = (uint)seed, k1 = (uint)(seed >> 32);
   const float3 cam = CAM_ORIGIN;
 
-  doublev s1r = 0.0, s1g = 0.0, s1b = 0.0, s2r = 0.0, s2g = 0.0, s2b = 0.0, s3r = 0.0, s3g = 0.0, s3b = 0.0;
+  pixel_sums S;
+  S.s1r = S.s1g = S.s1b = S.s2r = S.s2g = S.s2b = S.s3r = S.s3g = S.s3b = 0.0;
   uintv bad = (uintv)(0), capped = (uintv)(0), segments = (uintv)(0);
 
   uintv sample = CONVERT(uintv, LANE_IOTA);         /* lane l: samples l, l + LANES, ... */
   mv active = CONVERT(MASKV, sample < spp);
   uintv k = (uintv)(0);                             /* iteration of each lane's path */
-  v3 o = splat3(cam.x, cam.y, cam.z), d = o, prev = o, prev_n = o;
-  col beta = csplat(1.0f), L = csplat(0.0f);
+  path_t P;
+  P.o = splat3(cam.x, cam.y, cam.z);
+  P.d = P.o;
+  P.prev = P.o;
+  P.prev_n = P.o;
+  P.beta = csplat(1.0f);
+  P.L = csplat(0.0f);
 #if HAS_SPECTRAL
-  col wl = csplat(0.0f);                            /* each lane's wavelengths, as grid positions ... */
-  fv wnorm = (fv)(0.0f);                            /* ... and 1/Σ of their pdfs */
+  P.wl = csplat(0.0f);
+  P.wnorm = (fv)(0.0f);
 #if HAS_DISPERSION
-  col rw = csplat(1.0f);                            /* each wavelength's path pdf over the hero's */
+  P.rw = csplat(1.0f);
 #endif
 #endif
-  intv self = (intv)(-1), depth = (intv)(0), crossings = (intv)(0);
-  mv specular = (mv)(-1);
-  fv eta2 = (fv)(1.0f);
+  P.self = (intv)(-1);
+  P.depth = (intv)(0);
+  P.crossings = (intv)(0);
+  P.specular = (mv)(-1);
+  P.eta2 = (fv)(1.0f);
 #if HAS_MEDIUM
-  intv med = (intv)(CAM_MEDIUM);                    /* the medium each lane's ray is in */
-  mv prev_vol = (mv)(0);                            /* the last vertex scattered in a medium ... */
-  fv prev_pdf = (fv)(0.0f);                         /* ... and drew its direction with this pdf */
-  intv hero = (intv)(-1);                           /* the channel free flights are drawn with */
-  v3 rel = splat3(1.0f, 1.0f, 1.0f);                /* the channels' path pdfs, over their largest */
+  P.med = (intv)(CAM_MEDIUM);
+  P.prev_vol = (mv)(0);
+  P.prev_pdf = (fv)(0.0f);
+  P.hero = (intv)(-1);
+  P.rel = splat3(1.0f, 1.0f, 1.0f);
 #endif
 
   while (ANY(active)) {
     philox4x32_10v_block A = philox4x32_10v(sample, (uintv)(pixel), 2u * k, (uintv)(case_key), k0, k1);
     philox4x32_10v_block B = philox4x32_10v(sample, (uintv)(pixel), 2u * k + 1u, (uintv)(case_key), k0, k1);
     mv fresh = CONVERT(MASKV, k == 0u);
-    if (ANY(fresh)) {
-      v3 dc = camera_ray((float)(px + (DEFECT == TDEFECT_PIXEL_OFFSET)) + u01_floatv(A.v[0]),
-                         (float)py + u01_floatv(A.v[1]));
-      o = sel3(o, splat3(cam.x, cam.y, cam.z), fresh);
-      d = sel3(d, dc, fresh);
-      beta = csel(beta, csplat(1.0f), fresh);
-      L = csel(L, csplat(0.0f), fresh);
-#if HAS_SPECTRAL
-      philox4x32_10v_block W = philox4x32_10v(sample, (uintv)(pixel), (uintv)(WAVELENGTH_BLOCK), (uintv)(case_key),
-                                              k0, k1);
-      fv wn;
-      wl = csel(wl, wavelengths(u01_floatv(W.v[0]), &wn), fresh);
-      wnorm = select(wnorm, wn, fresh);
-#if HAS_DISPERSION
-      rw = csel(rw, csplat(1.0f), fresh);
-#endif
-#endif
-      prev = sel3(prev, o, fresh);
-      self = select(self, (intv)(-1), fresh);
-      depth = select(depth, (intv)(0), fresh);
-      crossings = select(crossings, (intv)(0), fresh);
-      specular |= fresh;
-      eta2 = select(eta2, (fv)(1.0f), fresh);
-#if HAS_MEDIUM
-      med = select(med, (intv)(CAM_MEDIUM), fresh);
-      prev_vol &= ~fresh;
-      hero = select(hero, (intv)(-1), fresh);
-      rel = sel3(rel, splat3(1.0f, 1.0f, 1.0f), fresh);
-#endif
-    }
-    intv prim;
-    fv t = intersect(o, d, self, &prim SCENE_ARG);
-    mv hit = active & (prim >= 0);
-#if HAS_MEDIUM
-    /* free flight: scatter at ts < t (lanes vol), or reach the surface (or escape) */
+    if (ANY(fresh)) start_paths(&P, fresh, A, sample, pixel, px, py, case_key, k0, k1);
     philox4x32_10v_block C;
-    mv vol = medium_flight(sample, (uintv)(pixel), k, case_key, k0, k1, med, active, &t, &hit, &hero, &beta, &rel, &C
-                           SCENE_ARG);
-    segments -= CONVERT(uintv, hit | vol);
-#else
-    segments -= CONVERT(uintv, hit);
-#endif
-    v3 p = madd3(d, t, o);
-    v3 n = normal_at(prim, p SCENE_ARG);
-    fv cos_o = -dot3(d, n);
-    mv end = ~hit;
+    segment_t s = trace_segment(&P, active, sample, pixel, k, case_key, k0, k1, &C, &segments SCENE_ARG);
+    mv end = ~s.hit;
 #if HAS_AREA_LIGHT || HAS_SPHERE_LIGHT
-    {
-      fv lidx;
-      GATHER(lidx, prim, PRIM(j, W_LIGHT));
-      mv glow = hit & (lidx >= 0.0f) & (cos_o > 0.0f);
-      if (ANY(glow)) {
-        col Le;
-        COLOUR_AT(Le, prim, PRIM, W_LE);
-#if METHOD == METHOD_PATH
-        fv wt = (fv)(1.0f);
-#elif MIS == MIS_NONE
-        fv wt = select((fv)(0.0f), (fv)(1.0f), specular);
-#else
-        /* both pdfs of the segment prev -> p as next_event computes them, from the surface
-         * points, so that the two strategies' weights sum to 1 */
-        v3 w = normalize3(sub3(p, prev));
-        fv bpdf = fmax(dot3(w, prev_n), 0.0f) * INV_PI;
+    add_emission(&P, &s SCENE_ARG);
+#endif
+    mv go = classify_vertex(&P, &s, active, &end, &capped SCENE_ARG);
+    v3 dn = P.d;                                     /* the next direction */
+    mv diffuse = surface_vertex(&P, &s, &go, &end, &dn, A, B SCENE_ARG);
 #if HAS_MEDIUM
-        bpdf = select(bpdf, prev_pdf, prev_vol);
-#endif
-        fv wb = mis_weight(bpdf, light_pdf(prim, prev, p, n SCENE_ARG));
-        fv wt = select(wb, (fv)(1.0f), specular);
-#endif
-        L = cmadd(cmul(beta, Le), select((fv)(0.0f), wt, glow), L);
-      }
-    }
-#endif
-#if HAS_MEDIUM
-    end &= ~vol;
-    mv pass = null_crossing(prim, hit SCENE_ARG);   /* through a null boundary: no vertex */
-    mv real = (hit & ~pass) | vol;
-#else
-    mv real = hit;
-#endif
-    depth += CONVERT(intv, real) & 1;
-    if (MAX_DEPTH >= 0) end |= real & (depth >= MAX_DEPTH);
-    mv cap = real & ~end & (depth >= SAFETY_DEPTH);
-#if HAS_MEDIUM
-    /* null crossings add no depth: a ray caught between two null faces at an edge would loop
-     * forever, so they have their own cap, counted like the depth's */
-    crossings += CONVERT(intv, pass) & 1;
-    cap |= pass & ~end & (crossings >= SAFETY_DEPTH);
-#endif
-    capped -= CONVERT(uintv, cap);
-    end |= cap;
-    mv go = active & ~end;
-#if HAS_MEDIUM
-    pass &= go;
-    vol &= go;
-    go &= ~(pass | vol);                             /* go: the lanes at surface vertices */
-#endif
-
-    fv bsdf, two;
-    col refl;
-    GATHER(bsdf, prim, PRIM(j, W_BSDF));
-    COLOUR_AT(refl, prim, PRIM, W_REFL);
-    mv diel = (mv)(0);
-    v3 dn = d;                                       /* the next direction */
-#if HAS_DIELECTRIC
-    diel = go & (bsdf == (fv)(B_DIELECTRIC));
-    if (ANY(diel)) {
-      /* weight 1, and in radiance units (η_i/η_t)² on refraction, as Mitsuba's dielectric */
-      fv eta, e;
-      GATHER(eta, prim, PRIM(j, W_ETA));             /* η_inside / η_outside */
-#if HAS_DISPERSION
-      /* the hero wavelength's η picks the direction. Reflection is the same direction at every
-       * wavelength, chosen with probability F(λ0): λk's throughput and path pdf (relative to
-       * λ0's) take F(λk)/F(λ0). A dispersive refraction bends every other wavelength elsewhere:
-       * their throughput and pdf of this path are 0, and λ0 carries the path alone */
-      fv cb, a0 = eta;
-      GATHER(cb, prim, PRIM(j, W_CAUCHY_B));
-      eta = cauchy_eta(a0, cb, wl.c[0]);
-      fv ed, ci, ct;
-      fv F0 = fresnel_dielectric(cos_o, eta, &ed, &ci, &ct);
-#endif
-      mv reflect;
-      dn = sel3(dn, sample_dielectric(d, n, cos_o, eta, u01_floatv(B.v[0]), &reflect, &e), diel);
-      mv refract = diel & ~reflect;
-#if HAS_DISPERSION
-      mv bends = refract & (cb != 0.0f);
-      fv before = wavelength_pdf(wl.c[0]), after = before;
-      for (int i = 1; i < NW; ++i) {
-        fv Fi = fresnel_dielectric(cos_o, cauchy_eta(a0, cb, wl.c[i]), &ed, &ci, &ct);
-        fv ratio = select((fv)(1.0f), Fi / F0, diel & reflect & (cb != 0.0f));
-        ratio = select(ratio, (fv)(0.0f), bends);
-        before += wavelength_pdf(wl.c[i]) * rw.c[i];
-        rw.c[i] *= ratio;
-        after += wavelength_pdf(wl.c[i]) * rw.c[i];
-#if DEFECT == TDEFECT_DISPERSION_KEEPS_SECONDARIES
-        beta.c[i] *= select(ratio, (fv)(1.0f), bends);
-#else
-        beta.c[i] *= ratio;
-#endif
-      }
-      /* the balance heuristic over the wavelengths' path pdfs is 1/Σ_j p(λj)·rw_j, and to_rgb
-       * divides by Σ_j p(λj): what the path adds from here on carries their ratio */
-      beta = csel(beta, cscale(beta, before / after), diel);
-#endif
-      beta = csel(beta, cscale(beta, e * e), refract);
-      eta2 = select(eta2, eta2 / (e * e), refract);
-#if HAS_MEDIUM
-      med = select(med, medium_beyond(prim, n, dn SCENE_ARG), refract);
-#endif
-    }
-#endif
-    /* the black back of a one-sided BSDF ends the path; two-sided diffuse turns around */
-    mv back = go & ~diel & (cos_o <= 0.0f);
-#if HAS_TWO_SIDED
-    GATHER(two, prim, PRIM(j, W_TWO));
-    mv turn = back & (two != 0.0f);
-    n = sel3(n, neg3(n), turn);
-    cos_o = select(cos_o, -cos_o, turn);
-    back &= ~turn;
-#endif
-    end |= back;
-    go &= ~back;
-    mv diffuse = go & (bsdf == (fv)(B_DIFFUSE));
-#if HAS_MIRROR
-    mv mirror = go & (bsdf == (fv)(B_MIRROR));
-    if (ANY(mirror)) {
-      dn = sel3(dn, madd3(n, 2.0f * cos_o, d), mirror);
-#if DEFECT == TDEFECT_LOSSY_MIRROR
-      beta = csel(beta, cscale(cmul(beta, refl), cos_o), mirror);
-#else
-      beta = csel(beta, cmul(beta, refl), mirror);
-#endif
-    }
-#endif
-    mv black = diffuse & (cmax(refl) <= 0.0f);
-    end |= black;
-    diffuse &= ~black;
-    if (ANY(diffuse)) {
-#if METHOD == METHOD_PATH_NEE
-      mv room = diffuse;
-      if (MAX_DEPTH >= 0) room &= depth + 1 <= MAX_DEPTH;
-      if (ANY(room)) {
-#if HAS_MEDIUM
-        intv lmed = med;
-#else
-        intv lmed = (intv)(-1);
-#endif
-        col Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), p, n, refl, prim, room,
-                            (mv)(0), d, (fv)(0.0f), lmed WL_ARG SCENE_ARG);
-        L = cadd(L, csel(csplat(0.0f), cmul(beta, Ld), room));
-      }
-#endif
-      fv c;
-      v3 dd = sample_cosine_hemisphere(n, u01_floatv(A.v[2]), u01_floatv(A.v[3]), &c);
-      dn = sel3(dn, dd, diffuse);
-      beta = csel(beta, cmul(beta, refl), diffuse);
-      prev_n = sel3(prev_n, n, diffuse);
-    }
-#if HAS_MEDIUM
-    if (ANY(vol)) {
-      fv hg;
-      GATHER(hg, med, MED(j, M_G));
-#if METHOD == METHOD_PATH_NEE
-      mv room = vol;
-      if (MAX_DEPTH >= 0) room &= depth + 1 <= MAX_DEPTH;
-      if (ANY(room)) {
-        col Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), p, n, refl, (intv)(-1), room,
-                            room, d, hg, med WL_ARG SCENE_ARG);
-        L = cadd(L, csel(csplat(0.0f), cmul(beta, Ld), room));
-      }
-#endif
-      fv ppdf;
-      v3 dv = sample_phase(d, hg, u01_floatv(C.v[2]), u01_floatv(C.v[3]), &ppdf);
-      dn = sel3(dn, dv, vol);
-      prev_pdf = select(prev_pdf, ppdf, vol);
-    }
-    prev_vol = select(prev_vol, vol, go | vol);
-    go |= vol;
-    dn = sel3(dn, d, pass);
-    med = select(med, medium_beyond(prim, n, d SCENE_ARG), pass);
+    go = medium_vertex(&P, &s, go, &dn, B, C SCENE_ARG);
 #endif
     go &= ~end;
-    specular = select(specular, ~diffuse, go);
+    P.specular = select(P.specular, ~diffuse, go);
 #if HAS_MEDIUM
-    specular &= ~vol;
+    P.specular &= ~s.vol;
 #endif
-    mv rr = go & (depth >= RR_DEPTH);
-    if (ANY(rr)) {
-      fv q = fmin(cmax(beta) * eta2, 0.95f);
-      mv die = rr & ~(u01_floatv(B.v[3]) < q);
-#if DEFECT != TDEFECT_RR_NO_DIVISION
-      beta = csel(beta, cscale(beta, 1.0f / q), rr & ~die);
-#endif
-      end |= die;
-      go &= ~die;
-    }
-    prev = sel3(prev, p, go);
+    go = roulette(&P, go, &end, B);
+    advance(&P, &s, go, dn);
 #if HAS_MEDIUM
-    self = select(self, select(prim, (intv)(-1), vol), go | pass);
-    go |= pass;
-#else
-    self = select(self, prim, go);
+    go |= s.pass;
 #endif
-    o = sel3(o, p, go);
-#if HAS_MEDIUM
-    /* a null face met again at (almost) no distance: the ray is on an edge between two null faces,
-     * which would take turns as `self` forever; step past the edge (the step is far below what
-     * any test resolves) */
-    o = sel3(o, madd3(d, (fv)(NULL_EDGE_STEP), p), pass & (t < NULL_EDGE_STEP));
-#endif
-    d = sel3(d, dn, go);
     k += CONVERT(uintv, go) & 1u;
 
     /* lanes whose path ended: score it, and start the lane's next sample */
     mv done = active & ~go;
     if (ANY(done)) {
-      v3 Lc = to_rgb(L, wl, wnorm);
-      mv fin = isfinite(Lc.x) & isfinite(Lc.y) & isfinite(Lc.z);
-      mv take = done & fin;
-      bad -= CONVERT(uintv, done & ~fin);
-      doublev r = CONVERT(doublev, select((fv)(0.0f), Lc.x, take)), g = CONVERT(doublev, select((fv)(0.0f), Lc.y, take)),
-              bl = CONVERT(doublev, select((fv)(0.0f), Lc.z, take));
-      s1r += r; s1g += g; s1b += bl;
-      doublev r2 = r * r, g2 = g * g, b2 = bl * bl;
-      s2r += r2; s2g += g2; s2b += b2;
-      s3r += r2 * r; s3g += g2 * g; s3b += b2 * bl;
+      score(&S, &P, done, &bad);
       sample = select(sample, sample + (uint)LANES, CONVERT(uintv, done));
       k = select(k, (uintv)(0u), CONVERT(uintv, done));
       active &= ~(done & CONVERT(MASKV, sample >= spp));
     }
   }
   __global double *w = out + (size_t)gid * PIXEL_WORDS;
-  w[PX_S1] = HSUM(s1r); w[PX_S1 + 1] = HSUM(s1g); w[PX_S1 + 2] = HSUM(s1b);
-  w[PX_S2] = HSUM(s2r); w[PX_S2 + 1] = HSUM(s2g); w[PX_S2 + 2] = HSUM(s2b);
-  w[PX_S3] = HSUM(s3r); w[PX_S3 + 1] = HSUM(s3g); w[PX_S3 + 2] = HSUM(s3b);
+  w[PX_S1] = HSUM(S.s1r); w[PX_S1 + 1] = HSUM(S.s1g); w[PX_S1 + 2] = HSUM(S.s1b);
+  w[PX_S2] = HSUM(S.s2r); w[PX_S2 + 1] = HSUM(S.s2g); w[PX_S2 + 2] = HSUM(S.s2b);
+  w[PX_S3] = HSUM(S.s3r); w[PX_S3 + 1] = HSUM(S.s3g); w[PX_S3 + 2] = HSUM(S.s3b);
   w[PX_NON_FINITE] = (double)HSUM(bad); w[PX_CAPPED] = (double)HSUM(capped); w[PX_SEGMENTS] = (double)HSUM(segments);
 }
