@@ -64,13 +64,37 @@ def _png(a: np.ndarray) -> bytes:
 @dataclass
 class Pictures:
     """Previews for the page; `files` are the full images to write into `folder` (a URL
-    relative to the page), or nothing when there is no folder (the page alone)."""
+    relative to the page), or nothing when there is no folder (the page alone).
+
+    A preview shown more than once (a z map in the table and in its case, a reference render
+    beside each render that must agree with it) is written once, as a CSS class: render the
+    page once to count (`uses`), then `share()`, then render it again."""
     folder: str | None = None
     files: dict[str, bytes] = field(default_factory=dict)
+    uses: dict[str, int] = field(default_factory=dict)
+    shared: dict[str, str] = field(default_factory=dict)      # preview src -> CSS class
+    _done: dict[tuple[str, str, int], dict] = field(default_factory=dict)
 
     def show(self, uri: str | None, name: str, side: int = PREVIEW_SIDE) -> dict[str, str | int | None]:
         """{"src": inline preview, "full": link to the full image or None, "width", "height"
-        (the full image's pixels)}; a URI that is no PNG (or None) is passed through."""
+        (the full image's pixels), "class": the CSS class that holds the preview if shared};
+        a URI that is no PNG (or None) is passed through."""
+        key = (uri or "", name, side)
+        if key not in self._done:
+            self._done[key] = self._preview(uri, name, side)
+        im = self._done[key]
+        self.uses[im["src"]] = self.uses.get(im["src"], 0) + 1
+        return {**im, "class": self.shared.get(im["src"])}
+
+    def share(self) -> None:
+        """Previews used more than once become classes (in the order of their first use)."""
+        self.shared = {src: f"pic{k}" for k, src in enumerate(s for s, n in self.uses.items() if n > 1 and s)}
+        self.uses = {}
+
+    def css(self) -> str:
+        return "".join(f".{c}{{background-image:url({src})}}" for src, c in self.shared.items())
+
+    def _preview(self, uri: str | None, name: str, side: int) -> dict[str, str | int | None]:
         a = _decode(uri) if uri else None
         if a is None:
             return {"src": uri or "", "full": None, "width": None, "height": None}

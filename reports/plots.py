@@ -46,6 +46,8 @@ RC = {
     "lines.linewidth": 1.4,
     "lines.markersize": 4.5,
     "path.simplify": True,
+    "figure.facecolor": "none",         # the page is white: no background to write
+    "axes.facecolor": "none",
 }
 
 _ID = re.compile(r'\sid="([^"]+)"')
@@ -87,11 +89,13 @@ def _svg(fig: Figure, name: str) -> str:
     s = re.sub(r'\s+xmlns(:\w+)?="[^"]*"', "", s)             # HTML needs no namespaces for inline SVG
     # a report holds a hundred plots: what follows halves each one, and changes no pixel
     s = re.sub(r">\s+<", "><", s)
-    s = re.sub(r'\bd="([^"]*)"', lambda m: 'd="' + " ".join(m.group(1).split()) + '"', s)   # a point a line
+    # path data is written a point a line, with spaces about its commands
+    s = re.sub(r'\bd="([^"]*)"', lambda m: 'd="' + re.sub(r" ?([A-Za-z]) ?", r"\1", " ".join(m.group(1).split())) + '"', s)
     s = _NO_ROTATION.sub("", s)
     font = _FONT.search(s)                                    # one font rule for every label
     s = _STYLE.sub(lambda m: 'style="' + re.sub(r"([:;]) ", r"\1", _FONT.sub("", m.group(1))).rstrip(";") + '"', s)
     s = s.replace('style=""', "")
+    s = re.sub(r'<path d="[^"]*" style="fill:none"/>', "", s)   # the transparent backgrounds
     s = s.replace('<style type="text/css">', "<style>", 1)
     if font:
         s = s.replace("<style>", "<style>text{" + font.group(0).strip().rstrip(";") + "}", 1)

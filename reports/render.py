@@ -188,7 +188,7 @@ def render_with_images(result: dict[str, Any], folder: str | None) -> tuple[str,
     env.filters["slug"] = _slug
     env.filters["shell"] = shlex.join
     env.filters["ident"] = _ident
-    env.globals.update(show=pictures.show, preview_side=PREVIEW_SIDE, thumb_side=THUMB_SIDE)
+    env.globals.update(show=pictures.show, preview_side=PREVIEW_SIDE, thumb_side=THUMB_SIDE, quantity=quantity)
     every = result["cases"]
     failures = [{"case": c, "reason": _first_reason(c)}
                 for c in sorted(every, key=lambda c: c["verdict"] != "fail") if c["verdict"] == "fail"]
@@ -203,7 +203,7 @@ def render_with_images(result: dict[str, Any], folder: str | None) -> tuple[str,
     groups, singles = _groups([c for c in run_order if c.get("trials_per_second") is not None], "g")
     pvalues = [k for c in run_order for k in c["checks"] if k.get("p_value") is not None]
     css = (TEMPLATES / "report.css").read_text(encoding="utf-8")
-    html = env.get_template("report.html.j2").render(
+    page = dict(
         r=result, h=result["harness"], s=result["summary"], cases=cases, failures=failures,
         plots=per_case, groups=groups, singles=singles,
         calibration_svg=plots.calibration(run_order, "calibration"), pvalue_count=len(pvalues),
@@ -213,4 +213,7 @@ def render_with_images(result: dict[str, Any], folder: str | None) -> tuple[str,
         references={r: [c["id"] for c in transport if c.get("agrees_with") == r]
                     for r in {c.get("agrees_with") for c in transport} if r},
         mis_cases=[c for c in run_order if per_case[c["id"]]["mis"]], css=css)
-    return html, pictures.files
+    template = env.get_template("report.html.j2")
+    template.render(**page, picture_css="")          # counts the uses of each image
+    pictures.share()
+    return template.render(**page, picture_css=pictures.css()), pictures.files

@@ -239,10 +239,13 @@ def test_transport_report_is_small_with_full_images_beside_it(transport_run):
     # under 2 MB for the ~80 cases of the default run: about 20 kB a case, a big BDPT render
     # with its 5 strategy pictures included; the plots are most of it
     assert len(html.encode()) < 25_000 * len(result["cases"]) + 250_000, len(html.encode())
-    previews = [_png_size(u) if u.startswith("data:image/png") else None
-                for u in re.findall(r'<img src="(data:[^"]+)"', html)]
-    assert len(previews) >= 3 + 2 + 3 + 5          # renders, truths, z maps, strategies
+    uris = re.findall(r'(?:<img src="|url\()(data:[^")]+)', html)
+    assert len(uris) == len(set(uris)) >= 3 + 1 + 3 + 5     # renders, truths (2 alike), z maps, strategies
+    previews = [_png_size(u) if u.startswith("data:image/png") else None for u in uris]
     assert all(p is None or max(p) <= 128 for p in previews), previews
+    # an image shown twice (a z map in the table and in its case) is written once, as a class
+    shared = re.findall(r"\.(pic\d+)\{background-image", html)
+    assert shared and all(html.count(f" {k}\"") >= 2 for k in shared), shared
     folder = images_folder(d / "t.html")
     files = sorted(f.name for f in folder.iterdir())
     # the render and its 5 strategies; its flat truth and blocky z map fit a preview losslessly
@@ -264,8 +267,10 @@ def test_efficiencies_rank_only_estimators_of_one_quantity(transport_run):
     html = (d / "t.html").read_text(encoding="utf-8")
     costs = html[html.index('id="transport-time"'):]
     costs = costs[:costs.index('<section class="case')]
-    assert "furnace: paths of any length" in costs and "furnace-nee" in costs
-    assert "big-bdpt" not in costs                 # paths of 1–2 segments: nothing to compare with
+    ranked, alone = costs.split('<p class="note">Alone in estimating their image')
+    assert "furnace: paths of any length" in ranked and "furnace-nee" in ranked
+    # paths of 1–2 segments: nothing to compare with, so named and not ranked
+    assert "big-bdpt" not in ranked and "big-bdpt</a> (" in alone and "paths of 1–2 segments" in alone
 
 
 def test_transport_report_fits_1280_px(transport_run, tmp_path):
