@@ -137,14 +137,14 @@ def cornell_reference():
     ("path_nee", 128, 3, False),      # truncated at 3 segments: the test must see the missing light
 ], ids=["path", "path_nee", "path_nee-max-depth-3-must-fail"])
 def test_our_renders_agree_with_mitsuba_block_by_block(device, cornell_reference, method, spp, max_depth, agrees):
-    from harness.transport.kernel import TransportSpec
+    from harness.transport.source import TransportSpec
     _check_against_mitsuba(device, cornell_reference, TransportSpec(method, "power", max_depth), spp, agrees)
 
 
 def _check_against_mitsuba(device, reference, spec, spp, agrees):
     """Welch's block test of our render against Mitsuba's renders (scene, mean, sem2)."""
     from harness.images.stats import ImageMoments, block_side, compare_renders
-    from harness.transport.kernel import render_sums
+    from harness.transport.launch import render_sums
     scene, mean, sem2 = reference
     s = render_sums(device, scene, spec, spp, 7, 1)
     ours = s.moments()
@@ -174,7 +174,7 @@ def test_light_tracing_and_bdpt_agree_with_mitsuba_ptracer(device, cornell_ptrac
                                                            agrees):
     """Mitsuba's ptracer as the independent reference for splatting renders: the camera's
     importance, the film's pixel footprint and max_depth's count of segments all as Mitsuba's."""
-    from harness.transport.kernel import TransportSpec
+    from harness.transport.source import TransportSpec
     spec = TransportSpec(method, "power" if method == "bdpt" else "none", max_depth)
     _check_against_mitsuba(device, cornell_ptracer_reference, spec, spp, agrees)
 
@@ -210,5 +210,5 @@ def fog_reference():
     ("light", 1024, "light_medium_no_transmittance", False),    # in-scattered light unattenuated: must fail
 ], ids=["path", "path_nee", "free-flight-pdf-must-fail", "light", "light-no-transmittance-must-fail"])
 def test_fog_box_agrees_with_mitsuba_volpath_block_by_block(device, fog_reference, method, spp, defect, agrees):
-    from harness.transport.kernel import TransportSpec
+    from harness.transport.source import TransportSpec
     _check_against_mitsuba(device, fog_reference, TransportSpec(method, "power", defect=defect), spp, agrees)

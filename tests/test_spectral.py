@@ -10,8 +10,9 @@ import pytest
 from harness.core.errors import CaseError
 from harness.transport import spectral as sp
 from harness.images.stats import compare_renders, compare_to_truth
-from harness.transport.kernel import TransportSpec, kernel_spec, render_sums
+from harness.transport.launch import render_sums
 from harness.transport.scene_files import SCENES_DIR, parse_scene, resolve_scene
+from harness.transport.source import TransportSpec, kernel_spec
 from harness.transport.truth import derive_image_truth
 
 colour = pytest.importorskip("colour")

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from harness.images.stats import compare_renders
-from harness.transport.kernel import TransportSpec, kernel_spec, render_sums
+from harness.transport.launch import render_sums
 from harness.transport.scene_files import builtin_scenes, resolve_scene
+from harness.transport.source import TransportSpec, kernel_spec
 
 
 def cli(*args):
@@ -39,7 +40,7 @@ def test_broken_twins_are_caught(tmp_path):
     r = cli("run", "transport-broken", "--json", str(tmp_path / "b.json"))
     assert r.returncode == 1, r.stdout + r.stderr
     cases = json.loads((tmp_path / "b.json").read_text())["cases"]
-    from harness.transport.kernel import DEFECTS
+    from harness.transport.abi import DEFECTS
     assert {c["defect"] for c in cases} == {d for d in DEFECTS if d} | {None}
     assert any(c["max_depth"] > 0 and c["expect"] is None and c["defect"] is None and
                not c["id"].startswith("reference-") for c in cases)     # a truncation not marked biased
@@ -164,7 +165,7 @@ def test_agreement_checks_catch_a_broken_render(tmp_path):
 def test_bdpt_strategy_images_partition_the_render(device):
     """Each strategy's weighted image, as the report shows them, adds up to the render itself:
     every contribution goes to exactly one strategy's picture."""
-    from harness.transport.kernel import _splat, strategies_of
+    from harness.transport.launch import _splat, strategies_of
     s = resolve_scene("box-furnace")
     t = TransportSpec("bdpt", "power", 3, strategy_images=True)
     images, *_ = _splat(device, s, t, 8, 1, 2, "", None, 1, 1, 1 + len(strategies_of(3)))

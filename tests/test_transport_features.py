@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from harness.images.stats import compare_renders, compare_to_truth
-from harness.transport.kernel import TransportSpec, render_sums
+from harness.transport.launch import render_sums
 from harness.transport.scene_files import SCENES_DIR, load_scene
+from harness.transport.source import TransportSpec
 from harness.transport.truth import derive_image_truth
 
 CAMERA = """
@@ -239,8 +240,9 @@ def test_a_ray_on_an_edge_of_null_faces_steps_past_it(device):
     them in turn forever (this seed and case hung the calibration). It now steps past the edge,
     and null crossings have their own counted cap."""
     import zlib
-    from harness.transport.kernel import TransportSpec, render_sums
+    from harness.transport.launch import render_sums
     from harness.transport.scene_files import resolve_scene
+    from harness.transport.source import TransportSpec
     s = render_sums(device, resolve_scene("absorbing-slab"), TransportSpec("path", "none"), 1024, 6,
                     zlib.crc32(b"absorbing-slab-path"))
     assert s.capped == 0 and s.non_finite == 0

@@ -11,8 +11,9 @@ import math
 import numpy as np
 
 from ..images.stats import ImageMoments
-from ..transport.kernel import TransportSpec, render_sums
+from ..transport.launch import render_sums
 from ..transport.scene_files import builtin_scenes, resolve_scene
+from ..transport.source import TransportSpec
 
 ROUNDS = {True: 1, False: 3}
 

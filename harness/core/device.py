@@ -1,6 +1,6 @@
 """OpenCL side: device choice, kernel specs (generated source and -D knobs) and their builds,
 memoised per context and cached across runs. Every family builds through here; what a
-family's kernel is lives with the family (estimators/kernel.py, transport/kernel.py).
+family's kernel is lives with the family (estimators/kernel.py, transport/source.py).
 """
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ from ..core.device import Device
 from ..core.family import Prepared, Unit
 from ..core.verdicts import Check
 from .cases import TransportCase, transport_case
-from .kernel import kernel_spec
+from .source import kernel_spec
 from .results import case_json
 from .run import TransportRun, TransportTruth, case_truth, run_transport_case
 from .verdicts import TransportVerdict, agree, examine_transport

@@ -10,7 +10,7 @@ from ..core.device import Device
 from ..core.atomic import write_atomic
 from .cases import COMBINING, MAX_SPP, TransportCase, check_options
 from ..images.io import write_exr, write_png
-from .kernel import render_sums
+from .launch import render_sums
 from .scene_files import resolve_scene
 
 

@@ -13,7 +13,7 @@ from ..core.atomic import replace_atomic
 from ..core.device import CACHE_DIR
 from .cases import TransportCase
 from ..images.stats import ImageMoments
-from .kernel import RenderSums, render_sums, strategy_images
+from .launch import RenderSums, render_sums, strategy_images
 from .scene import Scene
 from .truth import ImageTruth
 
