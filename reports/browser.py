@@ -42,7 +42,8 @@ class PageLoad:
 
 # With every <details> open: each table that is wider than the box it sits in (a scrolling
 # div, or its parent), and each word of a table cell that the browser split across lines. A
-# word ends at white space or after a hyphen (case ids may break there, at their <wbr>).
+# word ends at white space, at a <wbr> (case ids) and after a hyphen between letters
+# ("row-fail"), not inside a number ("7.1e-05").
 _LAYOUT_JS = r"""() => {
   document.querySelectorAll('details').forEach(d => { d.open = true; });
   const name = t => t.id || (t.caption ? t.caption.textContent.slice(0, 60) : t.className || 'table');
@@ -57,7 +58,7 @@ _LAYOUT_JS = r"""() => {
   for (const cell of document.querySelectorAll('th, td')) {
     const walk = document.createTreeWalker(cell, NodeFilter.SHOW_TEXT);
     for (let n = walk.nextNode(); n; n = walk.nextNode()) {
-      for (const m of n.data.matchAll(/[^\s-]+-?/g)) {
+      for (const m of n.data.matchAll(/\S+?(?:(?<=[A-Za-z_]-)(?=[A-Za-z])|(?=\s)|$)/g)) {
         const r = document.createRange();
         r.setStart(n, m.index);
         r.setEnd(n, m.index + m[0].length);

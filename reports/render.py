@@ -61,6 +61,13 @@ def _ident(s: Any) -> markupsafe.Markup:
     return markupsafe.Markup("-<wbr>").join(markupsafe.escape(str(s)).split("-"))
 
 
+def _unbroken(x: Any, digits: int = 6) -> markupsafe.Markup:
+    """A number for a cell that wraps: browsers break 7.1e-05 after its hyphen, so a number
+    with one is kept whole."""
+    s = _fmt(x, digits)
+    return markupsafe.Markup('<span class="n">%s</span>') % s if "-" in s else markupsafe.escape(s)
+
+
 def quantity(c: dict[str, Any]) -> str:
     """What a case estimates: its efficiency compares only with cases of the same quantity.
     Transport cases say so (`quantity`: scene and the paths counted); integrals and walks
@@ -188,6 +195,7 @@ def render_with_images(result: dict[str, Any], folder: str | None) -> tuple[str,
     env.filters["slug"] = _slug
     env.filters["shell"] = shlex.join
     env.filters["ident"] = _ident
+    env.filters["gn"] = _unbroken
     env.globals.update(show=pictures.show, preview_side=PREVIEW_SIDE, thumb_side=THUMB_SIDE, quantity=quantity)
     every = result["cases"]
     failures = [{"case": c, "reason": _first_reason(c)}
