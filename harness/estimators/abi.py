@@ -27,11 +27,12 @@ WALK_DEFECT_NOTES = {
     "skips_last_vertex": "collision: the vertex where the walk dies is not scored"}
 MAX_STEPS = 1 << 20              # walks' safety cap: hitting it is counted and fails the case
 MOMENT_AT = {"n": N, "s1": S1, "s2": S2, "s3": S3, "s4": S4, "lo": LO, "hi": HI, "bad": BAD}
+QUEUES = 16                      # rng.h's queues per chunk (walks.cl checks that the two agree)
 # a walk chunk's words after its moments: Σ steps, max steps, capped walks, Σ steps², then the
-# length of each queue's first walk (rng.h's QUEUES = 16): a sample of the walk lengths
-WALK_FIELDS = (("steps_sum", 1), ("steps_max", 1), ("capped", 1), ("steps_sq", 1), ("first_lengths", 16))
-_at, _words = abi.layout(WALK_FIELDS)
-WALK_AT = {k: WORDS + v for k, v in _at.items()}
+# length of each queue's first walk: a sample of the walk lengths
+WALK_FIELDS = (("steps_sum", 1), ("steps_max", 1), ("capped", 1), ("steps_sq", 1), ("first_lengths", QUEUES))
+WALK_EXTRA_AT, _words = abi.layout(WALK_FIELDS)       # offsets in the words after the moments
+WALK_AT = {k: WORDS + v for k, v in WALK_EXTRA_AT.items()}
 WALK_WORDS = WORDS + _words
 
 

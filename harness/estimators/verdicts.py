@@ -13,6 +13,7 @@ from ..core.moments import Moments
 from ..core.statistics import (BATCHES, STABLE_ALPHA_MIN, BiasTest, TailDiagnostic, VarianceTest, bias_test, norm_sf,
                                tail_diagnostic, variance_test)
 from ..core.verdicts import RESOLUTION, Check, VerdictMixin
+from .abi import QUEUES, WALK_EXTRA_AT
 from .records import CaseRun
 
 
@@ -84,20 +85,21 @@ def walk_stats(run: CaseRun) -> dict | None:
     """Walk lengths from the per-chunk words after the moments: Σ steps, max, capped, Σ steps²."""
     if run.extra is None:
         return None
-    e = run.extra
+    col = {w: run.extra[:, at] for w, at in WALK_EXTRA_AT.items()}
     n = run.trials
-    mean = float(e[:, 0].sum() / n)
-    sd = float(np.sqrt(max(e[:, 3].sum() / n - mean * mean, 0.0)))
-    steps = float(e[:, 0].sum())
-    first = e[:, 4:20].ravel()
+    mean = float(col["steps_sum"].sum() / n)
+    sd = float(np.sqrt(max(col["steps_sq"].sum() / n - mean * mean, 0.0)))
+    steps = float(col["steps_sum"].sum())
+    at = WALK_EXTRA_AT["first_lengths"]
+    first = run.extra[:, at:at + QUEUES].ravel()
     first = first[first >= 0]                 # one walk per lane per chunk: a sample of the lengths
     top = max(1, int(first.max()) if first.size else 1)
     edges = [0] + [2 ** i for i in range(int(math.log2(top)) + 2)]
     counts, _ = np.histogram(first, bins=edges)
     return {"walk_length_histogram": {"edges": edges, "counts": [int(c) for c in counts],
                                       "sampled_walks": int(first.size)},
-            "mean_walk_length": mean, "walk_length_sd": sd, "max_walk_length": int(e[:, 1].max()),
-            "capped": int(e[:, 2].sum()), "expected_walk_length": run.truth.mean_steps,
+            "mean_walk_length": mean, "walk_length_sd": sd, "max_walk_length": int(col["steps_max"].max()),
+            "capped": int(col["capped"].sum()), "expected_walk_length": run.truth.mean_steps,
             "seconds_per_walk": run.seconds / n, "steps_per_second": steps / run.seconds if run.seconds else None}
 
 
