@@ -236,9 +236,9 @@ def test_transport_report_is_small_with_full_images_beside_it(transport_run):
     assert _png_size(by["furnace-path"]["images"]["render"]) == (32, 32)
     assert _png_size(by["big-bdpt"]["images"]["render"]) == (BIG, BIG)
     html = (d / "t.html").read_text(encoding="utf-8")
-    # under 2 MB for the ~80 cases of the default run: about 20 kB a case, a big BDPT render
-    # with its 5 strategy pictures included; the plots are most of it
-    assert len(html.encode()) < 25_000 * len(result["cases"]) + 250_000, len(html.encode())
+    # the default run's report (123 cases) is 1.8 MB, 15 kB a case; this one is 50 kB (the
+    # page's style, 3 renders, their z maps and plots, 5 strategy pictures); it was 7.4 MB, 60 kB a case
+    assert len(html.encode()) < 30_000 * len(result["cases"]) + 60_000, len(html.encode())
     uris = re.findall(r'(?:<img src="|url\()(data:[^")]+)', html)
     assert len(uris) == len(set(uris)) >= 3 + 1 + 3 + 5     # renders, truths (2 alike), z maps, strategies
     previews = [_png_size(u) if u.startswith("data:image/png") else None for u in uris]
