@@ -225,8 +225,8 @@ def _write_outputs(result: dict, args: argparse.Namespace) -> None:
     if args.json:
         write_atomic(args.json, dumps(result))
     if args.html:
-        from reports.render import render
-        write_atomic(args.html, render(result))
+        from reports.render import write_report
+        write_report(args.html, result)
     if getattr(args, "junit", None):
         from reports.junit import junit_xml
         write_atomic(args.junit, junit_xml(result))
@@ -273,10 +273,9 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 def _report(args: argparse.Namespace) -> int:
     from reports.compare import load_result
-    from reports.render import render
-    from .core.atomic import write_atomic
+    from reports.render import write_report
     out = args.output or args.result.with_suffix(".html")
-    write_atomic(out, render(load_result(args.result)))
+    write_report(out, load_result(args.result))
     print(out)
     return 0
 

@@ -7,15 +7,9 @@ from typing import Any
 
 import numpy as np
 
+from ..core.jsonio import number as _num
 from ..images.io import auto_exposure, data_uri, png_bytes, srgb, z_map
 from .verdicts import TransportVerdict
-
-
-def _num(x: float | None) -> float | str | None:
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else ("inf" if x > 0 else "-inf" if x < 0 else None)
 
 
 def quantity(c: Any) -> str:
