@@ -2,18 +2,12 @@
 bad input with its one-line message and exit code."""
 import json
 import os
-import subprocess
-import sys
 import textwrap
 
 import pytest
 
 from harness.core.errors import EXIT_BAD_INPUT, EXIT_BUILD, EXIT_DEVICE
-
-
-def cli(*args, env=None, cwd=None):
-    e = {**os.environ, **(env or {})}
-    return subprocess.run([sys.executable, "-m", "harness", *args], capture_output=True, text=True, env=e, cwd=cwd)
+from tests.helpers import cli
 
 
 @pytest.fixture(scope="module")

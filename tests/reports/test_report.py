@@ -188,7 +188,7 @@ def test_transport_cases_are_grouped_by_the_quantity_they_estimate():
     """Efficiencies compare between estimators of one image only: same scene, same paths."""
     from harness.transport.cases import transport_case
     from harness.transport.results import quantity
-    suite = Path(__file__).parent.parent / "harness" / "suites" / "transport.toml"
+    suite = Path(__file__).resolve().parents[2] / "harness" / "suites" / "transport.toml"
     cases = {c["id"]: transport_case(c, "t", None) for c in tomllib.loads(suite.read_text())["case"]}
     q = {i: quantity(c) for i, c in cases.items()}
     assert q["furnace-path"] == q["furnace-nee"] == q["furnace-light"] == "furnace: paths of any length"
@@ -208,7 +208,7 @@ BIG = 160       # a render larger than the report's inline previews
 @pytest.fixture(scope="module")
 def transport_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("transport-report")
-    scenes = Path(__file__).parent.parent / "harness" / "transport" / "scenes"
+    scenes = Path(__file__).resolve().parents[2] / "harness" / "transport" / "scenes"
     big = (scenes / "furnace.toml").read_text().replace("width = 32", f"width = {BIG}").replace(
         "height = 32", f"height = {BIG}")
     (d / "big-furnace.toml").write_text(big)

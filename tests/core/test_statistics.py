@@ -10,7 +10,7 @@ from harness.core.moments import Moments
 from harness.core.statistics import (BATCHES, STABLE_DRAWS, BiasTest, bias_test, holm, stable_draws, stable_t, t_sf,
                                 tail_diagnostic, variance_test)
 
-from test_moments import chunk_records
+from tests.helpers import chunk_records
 
 
 def simulate(draw, chunks=BATCHES * 4, chunk=256, shift=0.0):

@@ -1,12 +1,7 @@
 import numpy as np
 
 from harness.core.moments import Moments
-
-
-def chunk_records(x, chunk, shift):
-    d = x.reshape(-1, chunk) - shift
-    return np.stack([np.full(d.shape[0], chunk, float), d.sum(1), (d ** 2).sum(1), (d ** 3).sum(1),
-                     (d ** 4).sum(1), d.min(1), d.max(1), np.zeros(d.shape[0])], axis=1)
+from tests.helpers import chunk_records
 
 
 def test_chunks_merge_to_the_moments_of_all_values():

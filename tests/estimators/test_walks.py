@@ -16,7 +16,7 @@ from harness.estimators.run import run_case
 from harness.estimators.truth import check_theory, derive
 from harness.estimators.verdicts import examine
 
-from test_cli import cli
+from tests.helpers import cli
 
 
 def walk(tmp_path, **fields):

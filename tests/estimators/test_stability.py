@@ -1,6 +1,6 @@
 import json
 
-from test_cli import cli
+from tests.helpers import cli
 
 
 def test_stability_suite(tmp_path):

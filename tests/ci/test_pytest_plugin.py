@@ -21,7 +21,7 @@ import pyopencl  # noqa: F401
 
 pytest_plugins = ["pytester"]
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _plugin_args() -> list[str]:
