@@ -3,7 +3,7 @@
  * PoCL's accurate float sin/cos/tan run at about a seventh of its exp here (its argument
  * reduction handles every float); pow at a twentieth. These keep the accuracy and lose the
  * cost: expressions call mch_sin, mch_cos, mch_tan, mch_pow (expr.py), and tests measure the
- * error in ulps against double over wide ranges (tests/test_mathf.py).
+ * error in ulps against double over wide ranges (tests/core/test_mathf.py).
  *   sin, cos, tan: a three-part Cody-Waite reduction by pi/2 with fma, Cephes' minimax
  *     polynomials on [-pi/4, pi/4]; lanes with |x| > MCH_TRIG_MAX (or inf, NaN) take the
  *     builtin, behind a branch that costs nothing when no lane needs it.

@@ -112,7 +112,7 @@ static inline uint append_where(REAL *buf, uint n, REALV v, MASKV m) {
 }
 #elif MCH_COMPRESS == 2
 /* mch_left_pack[k]: the lanes of mask k's set bits, lowest first, 3 bits each (lane b of k goes
- * to the place of k's set bits below b; tests/test_kernels.py checks every entry against that) */
+ * to the place of k's set bits below b; tests/estimators/test_kernels.py checks every entry against that) */
 __constant uint mch_left_pack[256] = {
   0x000000, 0x000000, 0x000001, 0x000008, 0x000002, 0x000010, 0x000011, 0x000088,
   0x000003, 0x000018, 0x000019, 0x0000c8, 0x00001a, 0x0000d0, 0x0000d1, 0x000688,

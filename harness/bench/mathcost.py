@@ -1,6 +1,6 @@
 """What float maths costs in accuracy: the largest error, in ulps of the float result, of
 kernels/mathf.h's functions, PoCL's builtins and their native_ versions against double, over
-ranges that reach mathf.h's fallback. Tests bound it (tests/test_mathf.py); the benchmark
+ranges that reach mathf.h's fallback. Tests bound it (tests/core/test_mathf.py); the benchmark
 reports it beside the speed of math = "native"."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Sequential testing (`run --sequential`, harness/sequential.py).
+"""Sequential testing (`run --sequential`, harness/estimators/sequential.py).
 
 First the statistics alone, on synthetic streams of chunk sums (no OpenCL): the always-valid
 tests keep their level under optional stopping where a fixed-n test repeated at every look
