@@ -9,16 +9,6 @@ from pathlib import Path
 
 import pytest
 
-# pytester's in-process runs drop the modules first imported inside them; numpy's and
-# pyopencl's extensions cannot be loaded twice, so everything the plugin uses is imported here
-import numpy  # noqa: F401
-import scipy.special  # noqa: F401
-import harness.ci.pytest_plugin  # noqa: F401
-import harness.ci.samples  # noqa: F401
-import harness.session  # noqa: F401
-import harness.core.device  # noqa: F401
-import pyopencl  # noqa: F401
-
 pytest_plugins = ["pytester"]
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -32,7 +22,9 @@ def _plugin_args() -> list[str]:
 
 
 def run(pytester, *args):
-    return pytester.runpytest_inprocess(*_plugin_args(), "-p", "no:cacheprovider",
+    # a subprocess, as a user's pytest is: in process, pytester drops the modules first imported
+    # inside the run, and extension modules (numpy's, pyopencl's, Mitsuba's) reloaded crashed it
+    return pytester.runpytest_subprocess(*_plugin_args(), "-p", "no:cacheprovider",
                                         "-W", "ignore::pytest.PytestAssertRewriteWarning", *args)
 
 
