@@ -103,3 +103,18 @@ def test_the_hallway_never_asks_which_family(module):
     src = (ROOT / (module.replace(".", "/") + ".py")).read_text()
     for word in ("is_transport", "TransportVerdict", "TransportCase", "transport.", '"transport"', "CaseVerdict"):
         assert word not in src, f"{module} names {word!r}"
+
+
+def test_every_family_implements_the_interface():
+    from harness.core.family import Family
+    from harness.families import FAMILIES, family_named
+    assert FAMILIES and all(isinstance(f, Family) for f in FAMILIES)
+    names = [e for f in FAMILIES for e in f.estimators]
+    assert len(names) == len(set(names)), "an estimator name belongs to two families"
+    assert all(family_named(e).estimators.count(e) == 1 for e in names)
+
+    class Half:                     # what the check would say of a family missing a stage
+        name, estimators, not_sequential = "half", ("half",), None
+
+        def parse(self, table, where, base): ...
+    assert not isinstance(Half(), Family)

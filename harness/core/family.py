@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence, runtime_checkable
 
 from .device import Device, KernelSpec
 from .verdicts import Check
@@ -30,6 +30,7 @@ class Prepared:
 Unit = tuple[int, int]      # (first, count) in the family's own units; (0, 0): the whole case
 
 
+@runtime_checkable
 class Family(Protocol):
     name: str                           # as the JSON's "family" and the report name it
     estimators: tuple[str, ...]         # the `estimator` values of its case tables
