@@ -15,7 +15,6 @@ running it are killed and replaced, the case is reported as failed, and the run 
 """
 from __future__ import annotations
 
-import math
 import os
 import pickle
 import threading

@@ -13,7 +13,6 @@ the moments, and fail the `finite` check, as a kernel's non-finite trials do.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import replace
 from pathlib import Path
