@@ -174,6 +174,22 @@ def test_bdpt_strategy_images_partition_the_render(device):
     assert all(images[0, i].mean() > 0 for i in range(1, 10))       # every strategy carries light here
 
 
+@pytest.mark.slow      # nine BDPT kernels, one per strategy compiled alone
+def test_bdpt_strategy_images_carry_the_strategy_they_are_named_for(device):
+    """The kernel writes strategy (s, t)'s picture at STRATEGY_INDEX(s, t) (bdpt.cl) and the host
+    names picture i strategies_of(depth)[i] (launch.py): the two orders are written twice, so each
+    picture must look like a render of its strategy alone (MIS-weighted, other seeds), and unlike
+    every other picture, pixel by pixel."""
+    from harness.transport.launch import strategy_images
+    s = resolve_scene("box-furnace")
+    pictures = strategy_images(device, s, TransportSpec("bdpt", "power", 3), 256, 1, 2)
+    for st in pictures:
+        alone = render_sums(device, s, TransportSpec("bdpt", "power", 3, strategies=(st,)), 256, 5, 3).moments().mean
+        rel = {k: float(np.sqrt(np.mean((im - alone) ** 2) / np.mean(alone ** 2))) for k, im in pictures.items()}
+        others = min(v for k, v in rel.items() if k != st)
+        assert rel[st] < 0.5 * others, (st, rel)
+
+
 def test_bdpt_weights_across_specular_chains_beat_each_strategy(device):
     """The caustic's light reaches the camera by 4-segment paths through the glass ball, which
     only (0, 5) (the camera path hits the light) and (4, 1) (light tracing) can sample. Weights
