@@ -9,9 +9,10 @@ joining a case's outputs in unit order, examines exactly the numbers an in-proce
 the split into units, the number of workers and which worker ran what do not change a bit.
 
 Units are sized from the case alone, never from the number of workers. Results are keyed by
-(case, first): a unit re-run after its worker died, or computed twice, is counted once. A case whose work has not come back `case_timeout` seconds after its
-first batch was handed out is ended: OpenCL cannot cancel a running kernel, so the workers
-running it are killed and replaced, the case is reported as failed, and the run goes on.
+(case, first): a unit re-run after its worker died, or computed twice, is counted once. A case
+whose work has not come back `case_timeout` seconds after its first unit was handed out is
+ended: OpenCL cannot cancel a running kernel, so the workers running it are killed and replaced,
+the case is reported as failed, and the run goes on.
 """
 from __future__ import annotations
 

@@ -110,5 +110,11 @@ def decide(verdicts: list, alpha: float) -> list:
     return [replace(v, checks=tuple(cs)) for v, cs in zip(verdicts, new)]
 
 
+def null_checks(v) -> list[Check]:
+    """The verdict's p-valued checks whose raw p-values are uniform when the case is right: all
+    but a `solution` check the case expects to reject (decide's one reversed outcome)."""
+    return [c for c in v.checks if c.p_value is not None and not (c.name == "solution" and v.run.case.expect == "biased")]
+
+
 def family_size(verdicts: list) -> int:
     return sum(1 for v in verdicts for c in v.checks if c.p_value is not None)

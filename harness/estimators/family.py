@@ -9,7 +9,7 @@ from typing import Any, Callable
 
 from ..core.device import CACHE_DIR, CHUNK, Device
 from ..core.family import Prepared, Unit
-from ..core.verdicts import Check
+from ..core.verdicts import Check, null_checks
 from . import sequential as seq
 from .cases import ESTIMATORS, Case, parse_case
 from .kernel import spec_for
@@ -90,14 +90,8 @@ class Estimators:
         return case_json(verdict, alpha, family_size)
 
     def null_checks(self, v: CaseVerdict) -> list[Check]:
-        out = []
-        for c in v.checks:
-            if c.p_value is None or (c.name == "solution" and v.run.case.expect == "biased"):
-                continue
-            if v.run.truth.variance == 0 and c.name in ("bias", "solution"):
-                continue                     # p = 1 by construction (bias below resolution)
-            out.append(c)
-        return out
+        # a zero-variance case's bias and solution p-values are 1 by construction (bias below resolution)
+        return [c for c in null_checks(v) if not (v.run.truth.variance == 0 and c.name in ("bias", "solution"))]
 
     def block_p_values(self, v: CaseVerdict) -> list[float]:
         return []

@@ -7,7 +7,7 @@ from typing import Any, Callable
 
 from ..core.device import Device
 from ..core.family import Prepared, Unit
-from ..core.verdicts import Check
+from ..core.verdicts import Check, null_checks
 from .cases import TransportCase, transport_case
 from .source import kernel_spec
 from .results import case_json
@@ -69,8 +69,7 @@ class Transport:
         return case_json(verdict, alpha, family_size)
 
     def null_checks(self, v: TransportVerdict) -> list[Check]:
-        return [c for c in v.checks
-                if c.p_value is not None and not (c.name == "solution" and v.run.case.expect == "biased")]
+        return null_checks(v)
 
     def block_p_values(self, v: TransportVerdict) -> list[float]:
         # raw block p-values against the truth (black blocks equal their truth exactly)
