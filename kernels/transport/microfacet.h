@@ -9,8 +9,8 @@
  * weight f·|cos θ_o|/pdf computed as Mitsuba computes it (F·G1(wo) for the conductor, G1(wo)
  * times the lobe's factor for the dielectric). A sample that failed has pdf 0 and weight 0.
  * The dielectric's eta is η_int / η_ext (the normal points outside); `radiance` != 0 gives
- * radiance transport, whose refraction carries (η_i/η_t)² (η_i on wi's side... of the ray that
- * arrives: Mitsuba's inv_eta² in eval, eta_ti² in sample); 0 gives importance, without it.
+ * radiance transport, whose refraction carries (η_wi/η_wo)², the path going from wi's medium
+ * into wo's (Mitsuba's inv_eta² in eval, eta_ti² in sample); 0 gives importance, without it.
  * Reciprocity: conductor f(wi,wo) = f(wo,wi); dielectric, radiance f(wi,wo)/η_wi² = f(wo,wi)/η_wo²
  * (importance: /η_wo², /η_wi²), f without the cosine.
  *
