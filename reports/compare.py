@@ -1,5 +1,6 @@
-"""What changed between two saved runs: cases that flipped, variances and speeds that moved.
-For regressions in CI: a case that flipped from pass to fail makes the exit code 1."""
+"""What changed between two saved runs: cases that flipped, variances and speeds that moved, and
+samplers whose checks' p-values fell or whose detectable density error moved. For regressions
+in CI: a case that flipped from pass to fail makes the exit code 1."""
 from __future__ import annotations
 
 import json
@@ -10,6 +11,8 @@ from typing import Any
 
 from harness.core.errors import HarnessError
 from harness.core.jsonio import read_number as _f
+
+from .views import view_of
 
 SPEED_THRESHOLD = 0.10    # timings of one run wander by a few per cent; report larger moves
 
@@ -48,6 +51,7 @@ class Shift:
     before: float
     after: float
     significant: bool = True
+    unit: str = "trials"           # of a speed: what it counts per second
 
     @property
     def ratio(self) -> float:
@@ -65,6 +69,7 @@ class Comparison:
     removed: list[str] = field(default_factory=list)
     variance: list[Shift] = field(default_factory=list)
     speed: list[Shift] = field(default_factory=list)
+    drift: list[str] = field(default_factory=list)      # a family's own lines (a sampler's p-values, power)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -82,9 +87,11 @@ class Comparison:
             lines.append(f"~ variance     {s.id}: {s.before:.6g} → {s.after:.6g} (×{s.ratio:.3g}"
                          f"{', 99 % intervals disjoint' if s.significant else ''})")
         for s in self.speed:
-            lines.append(f"~ speed        {s.id}: {s.before / 1e6:.4g} → {s.after / 1e6:.4g} M trials/s (×{s.ratio:.3g})")
+            lines.append(f"~ speed        {s.id}: {s.before / 1e6:.4g} → {s.after / 1e6:.4g} M {s.unit}/s (×{s.ratio:.3g})")
+        lines += self.drift
         lines += [f"note: {n}" for n in self.notes]
-        if not (self.to_fail or self.to_pass or self.added or self.removed or self.variance or self.speed):
+        if not (self.to_fail or self.to_pass or self.added or self.removed or self.variance or self.speed
+                or self.drift):
             lines.append("no case flipped; no variance moved beyond its interval; no speed changed by "
                          f"more than {SPEED_THRESHOLD:.0%}")
         return "\n".join(lines)
@@ -110,9 +117,13 @@ def compare(a: dict[str, Any], b: dict[str, Any], a_name: str = "A", b_name: str
         lo_a, hi_a, lo_b, hi_b = (_f(v) for v in (*ia, *ib))
         if all(math.isfinite(v) for v in (va, vb, lo_a, hi_a, lo_b, hi_b)) and (hi_a < lo_b or hi_b < lo_a):
             out.variance.append(Shift(i, va, vb))
-        sa, sb = _f(x.get("trials_per_second")), _f(y.get("trials_per_second"))
+        view = view_of(y)
+        rate, unit = view.speed
+        sa, sb = _f(x.get(rate)), _f(y.get(rate))
         if math.isfinite(sa) and math.isfinite(sb) and sa > 0 and abs(sb / sa - 1) > SPEED_THRESHOLD:
-            out.speed.append(Shift(i, sa, sb))
+            out.speed.append(Shift(i, sa, sb, unit=unit))
+        if view_of(x) is view:
+            out.drift += view.drift(x, y)
     ha, hb = a.get("harness", {}), b.get("harness", {})
     for key, what in (("seed", "seeds"), ("device", "devices"), ("pocl", "PoCL versions"), ("version", "mc-harness versions")):
         if ha.get(key) != hb.get(key):

@@ -4,8 +4,10 @@ result dict that `run --json` writes (harness/results.py run_json).
 One <testsuite> per target (a suite name or a case file), one <testcase> per case:
 classname = the target, name = the case id, time = the case's seconds. A failed case has a
 <failure> whose message is its first failed check's reason (one line) and whose text is every
-reason. Every case carries its statistics as <properties> (mean, truth, z, p-values, detectable
-bias, trials); every suite the run's seed, α and the size of the Holm family.
+reason (and, for a sampler, where its map is furthest off). Every case carries its statistics as
+<properties> (mean, truth, z, p-values, detectable bias, trials; a sampler's samples, χ² per grid,
+detectable density error, failing checks); every suite the run's seed, α and the size of the
+Holm family.
 """
 from __future__ import annotations
 
@@ -13,6 +15,8 @@ import math
 import re
 import xml.etree.ElementTree as ET
 from typing import Any
+
+from .views import view_of
 
 # XML 1.0 cannot hold most control characters, even escaped
 _INVALID = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff]")
@@ -36,43 +40,10 @@ def _one_line(s: str) -> str:
     return s if len(s) <= MESSAGE_CHARS else s[:MESSAGE_CHARS - 1] + "…"
 
 
-def _z(c: dict[str, Any]) -> float | None:
-    def num(x):
-        if x is None:
-            return math.nan
-        if isinstance(x, str):
-            return math.inf if x == "inf" else -math.inf if x == "-inf" else math.nan
-        return float(x)
-    m, se = num(c.get("mean")), num(c.get("std_error"))
-    e = num(c["estimator_mean"] if c.get("estimator_mean") is not None else c.get("expected_mean"))
-    return (m - e) / se if all(map(math.isfinite, (m, se, e))) and se > 0 else None
-
-
 def case_properties(c: dict[str, Any]) -> list[tuple[str, Any]]:
     """The statistics a CI user wants beside a verdict, as (name, value) pairs."""
     props: list[tuple[str, Any]] = [("verdict", c.get("verdict")), ("estimator", c.get("estimator"))]
-    if c.get("family") == "transport":
-        props += [("scene", c.get("scene")), ("method", c.get("method")), ("spp", c.get("spp")),
-                  ("paths", c.get("paths")), ("image_mean", c.get("image_mean")), ("truth_mean", c.get("truth_mean"))]
-        for t in c.get("tests", []):
-            k = f"vs_{t.get('against')}"
-            props += [(f"{k}.p_value", t.get("p_value")), (f"{k}.image_p_value", t.get("image_p_value")),
-                      (f"{k}.max_abs_z", t.get("max_abs_z")), (f"{k}.blocks", t.get("blocks")),
-                      (f"{k}.detectable_bias", t.get("detectable_bias")),
-                      (f"{k}.detectable_relative_bias", t.get("detectable_relative_bias"))]
-    else:
-        expected = c["estimator_mean"] if c.get("estimator_mean") is not None else c.get("expected_mean")
-        props += [("trials", c.get("trials")), ("mean", c.get("mean")), ("std_error", c.get("std_error")),
-                  ("truth", expected), ("z", _z(c)),
-                  ("detectable_bias", c.get("detectable_bias")),
-                  ("detectable_relative_bias", c.get("detectable_relative_bias")),
-                  ("variance", c.get("variance")), ("expected_variance", c.get("expected_variance")),
-                  ("tail_index", c.get("tail_index")), ("non_finite", c.get("non_finite"))]
-        if c.get("estimator_mean") is not None:
-            props.append(("solution", c.get("expected_mean")))
-        if (sq := c.get("sequential") or {}).get("on"):
-            props += [("sequential.trials", sq.get("trials")), ("sequential.fixed_trials", sq.get("fixed_trials")),
-                      ("sequential.looks", sq.get("batches")), ("sequential.stop", sq.get("stop"))]
+    props += view_of(c).properties(c)
     for k in c.get("checks", []):
         props.append((f"check.{k['name']}.outcome", k.get("outcome")))
         if k.get("p_value") is not None:
@@ -112,7 +83,8 @@ def junit_xml(result: dict[str, Any]) -> str:
                 reasons = c.get("reasons") or ["failed"]
                 first = next((k["name"] for k in c.get("checks", []) if k.get("outcome") == "fail"), "expect")
                 f = ET.SubElement(tc, "failure", message=_one_line(reasons[0]), type=_text(first))
-                f.text = _text("\n".join(reasons))
+                where = view_of(c).where(c)
+                f.text = _text("\n".join(reasons + ([where] if where else [])))
             out = ET.SubElement(tc, "system-out")
             out.text = _text("\n".join(f"{'✘' if k.get('outcome') == 'fail' else '✔' if k.get('outcome') == 'pass' else '–'}"
                                        f" {k['name']}: {k.get('reason', '')}" for k in c.get("checks", [])))

@@ -512,3 +512,95 @@ def cost_against_trials(sc: dict[str, Any], name: str) -> str | None:
         ax.set_title(f"Cost against trials (top slope {sc['exponent']:.2f})")
         ax.legend(loc="upper left")
     return _svg(fig, name)
+
+
+# ---------------------------------------------------------------- sampler cases
+
+MAP_DPI = 110                # the cells are drawn as an image inside the SVG: a vector quad each is megabytes
+MIN_Z_RANGE = 3.0            # a map of noise alone is shown as noise, not stretched to look like a signal
+
+
+def _cell_maps(fig: Any, axes: Any, bars: Any, c: Any, h: Any, compact: bool) -> None:
+    from matplotlib import colormaps
+    from matplotlib.collections import PolyCollection
+    from matplotlib.colors import LogNorm, Normalize
+    x0, x1, y0, y1 = c.quads()
+    quads = np.stack([np.column_stack([x0, y0]), np.column_stack([x1, y0]), np.column_stack([x1, y1]),
+                      np.column_stack([x0, y1])], axis=1)
+    obs, exp = c.density(c.observed), c.density(c.expected)
+    # one scale for both, so they compare cell by cell: the expected density's range, widened to
+    # the observed's but for its extreme cells (an excess saturates rather than dims the rest)
+    positive = exp[np.isfinite(exp) & (exp > 0)]
+    seen = obs[np.isfinite(obs)]
+    if positive.size:
+        lo, hi = float(positive.min()), float(positive.max())
+        if seen.size:
+            lo, hi = min(lo, float(np.quantile(seen, 0.005))), max(hi, float(np.quantile(seen, 0.995)))
+    else:
+        lo, hi = 0.0, float(seen.max()) if seen.size and seen.max() > 0 else 1.0
+    # a peaked density on a linear scale is one bright cell and the rest dark: logarithmic then
+    peaked = positive.size and float(np.median(positive)) < 0.05 * hi
+    norm = LogNorm(max(lo, float(positive.min()) if positive.size else lo), hi) if peaked else Normalize(lo, hi)
+    z = c.z
+    finite = np.abs(z[np.isfinite(z)])
+    zmax = max(MIN_Z_RANGE, float(finite.max()) if finite.size else 0.0)
+    shown = np.clip(z, -zmax, zmax)           # ±∞ (samples where the pdf is 0) at the ends of the range
+    unit = "" if compact else " (per sr)" if c.domain == "sphere" else " (per unit area)"
+    panels = ((obs, norm, colormaps["viridis"], f"Observed density{unit}"),
+              (exp, norm, colormaps["viridis"], f"Expected density{unit}"),
+              (shown, Normalize(-zmax, zmax), colormaps["RdBu_r"], "(O − E)/√E"))
+    for ax, bar, (values, nm, cmap, title) in zip(axes, bars, panels):
+        cmap = cmap.with_extremes(bad="#d9d9d9", under=cmap(0.0), over=cmap(1.0))
+        coll = PolyCollection(quads, array=np.ma.masked_invalid(values), cmap=cmap, norm=nm, edgecolors="none",
+                              antialiaseds=False, rasterized=True)
+        ax.add_collection(coll)
+        ax.grid(False)
+        ax.set_title(title)
+        if c.domain == "sphere":
+            ax.set_xlim(0, 2 * math.pi)
+            ax.set_ylim(math.pi, 0)
+            ax.set_xticks([0, math.pi / 2, math.pi, 3 * math.pi / 2, 2 * math.pi], ["0", "π/2", "π", "3π/2", "2π"])
+            ax.set_yticks([0, math.pi / 2, math.pi], ["0", "π/2", "π"])
+            ax.set_xlabel("φ", labelpad=1)
+            ax.set_ylabel("θ", labelpad=1)
+        else:
+            ax.set_xlim(0, 1)
+            ax.set_ylim(0, 1)
+            ax.set_xticks([0, 0.5, 1], ["0", "0.5", "1"])
+            ax.set_yticks([0, 0.5, 1], ["0", "0.5", "1"])
+            ax.set_xlabel("x", labelpad=1)
+            ax.set_ylabel("y", labelpad=1)
+        for side in ("top", "right"):
+            ax.spines[side].set_visible(True)
+        fig.colorbar(coll, cax=bar)
+        bar.grid(False)
+        bar.tick_params(labelsize=6.5)
+    if h is not None and not compact:       # a passing map's largest cell is noise: nothing to point at
+        axes[2].plot(*h.centre, marker="o", markersize=11, markerfacecolor="none", markeredgecolor="#000000",
+                     markeredgewidth=1.3, linestyle="")
+
+
+def sampler_maps(case: dict[str, Any], name: str, compact: bool = False) -> str | None:
+    """Mitsuba's χ² pictures of a sampler case's map, side by side: the density of the samples,
+    the density its pdf claims, and (O − E)/√E per cell (the largest |O − E|/√E circled); each
+    cell drawn as its own quad, so rows with their own column edges draw right."""
+    from . import samplers
+    c = samplers.cells(case)
+    if c is None:
+        return None
+    # fixed places (inches): constrained layout would take most of the time
+    scale = 0.62 if compact else 1.0
+    aw, ah = (2.8 * scale, 1.4 * scale) if c.domain == "sphere" else (2.0 * scale, 2.0 * scale)
+    left, gap, bar, after, top, bottom = 0.42, 0.07, 0.09, 0.62, 0.28, 0.4
+    panel = left + aw + gap + bar + after
+    w, hgt = 3 * panel, bottom + ah + top
+    with matplotlib.rc_context({**RC, "figure.dpi": MAP_DPI}):
+        fig = Figure(figsize=(w, hgt))
+        FigureCanvasSVG(fig)
+        axes, bars = [], []
+        for k in range(3):
+            x = k * panel + left
+            axes.append(fig.add_axes((x / w, bottom / hgt, aw / w, ah / hgt)))
+            bars.append(fig.add_axes(((x + aw + gap) / w, bottom / hgt, bar / w, ah / hgt)))
+        _cell_maps(fig, axes, bars, c, samplers.hottest(c), compact)
+    return _svg(fig, name)

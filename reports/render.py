@@ -17,8 +17,9 @@ import numpy as np
 
 from harness.core.atomic import replace_atomic, write_atomic
 
-from . import plots
+from . import plots, samplers
 from .pictures import PREVIEW_SIDE, THUMB_SIDE, Pictures
+from .views import view_of
 
 TEMPLATES = Path(__file__).parent / "templates"
 TARGET_RELATIVE_SE = 1e-3     # the accuracy table's "time to 0.1 % standard error"
@@ -155,6 +156,23 @@ def _wavelength_pairs(transport: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def _sampler_section(cases: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The sampling routines' section: failures first, each with its maps at full size and
+    what they show; passing cases with small maps, collapsed. Every check a case of the run
+    has is a column of the table, in the order the cases first name them."""
+    if not cases:
+        return None
+    cases = sorted(cases, key=lambda c: c["verdict"] != "fail")
+    return {"cases": cases, "failed": [c for c in cases if c["verdict"] == "fail"],
+            "passed": [c for c in cases if c["verdict"] != "fail"],
+            "checks": list(dict.fromkeys(k["name"] for c in cases for k in c["checks"])),
+            "check": {c["id"]: {k["name"]: k for k in c["checks"]} for c in cases},
+            # plots' names prefix their SVG ids: short ones
+            "maps": {c["id"]: plots.sampler_maps(c, f"s{i}", compact=c["verdict"] != "fail")
+                     for i, c in enumerate(cases)},
+            "explain": {c["id"]: samplers.explanation(c) for c in cases if c["verdict"] == "fail"}}
+
+
 def render(result: dict[str, Any]) -> str:
     """The page alone: images larger than a preview are shown shrunk, with no full image."""
     return render_with_images(result, None)[0]
@@ -200,8 +218,10 @@ def render_with_images(result: dict[str, Any], folder: str | None) -> tuple[str,
     every = result["cases"]
     failures = [{"case": c, "reason": _first_reason(c)}
                 for c in sorted(every, key=lambda c: c["verdict"] != "fail") if c["verdict"] == "fail"]
-    transport = [c for c in every if c.get("family") == "transport"]
-    run_order = [c for c in every if c.get("family") != "transport"]
+    family: dict[str, list[dict[str, Any]]] = {}
+    for c in every:
+        family.setdefault(view_of(c).family, []).append(c)
+    transport, run_order = family.get("transport", []), family.get("integrals", [])
     cases = sorted(run_order, key=lambda c: c["verdict"] != "fail")
     tgroups, tsingles = _groups(transport, "t")
     # plots' names prefix their SVG ids, referred to many times each: short ones
@@ -211,6 +231,8 @@ def render_with_images(result: dict[str, Any], folder: str | None) -> tuple[str,
     groups, singles = _groups([c for c in run_order if c.get("trials_per_second") is not None], "g")
     pvalues = [k for c in run_order for k in c["checks"] if k.get("p_value") is not None]
     css = (TEMPLATES / "report.css").read_text(encoding="utf-8")
+    if family.get("samplers"):
+        css += (TEMPLATES / "samplers.css").read_text(encoding="utf-8")
     page = dict(
         r=result, h=result["harness"], s=result["summary"], cases=cases, failures=failures,
         plots=per_case, groups=groups, singles=singles,
@@ -220,7 +242,8 @@ def render_with_images(result: dict[str, Any], folder: str | None) -> tuple[str,
         renders={c["id"]: c["images"]["render"] for c in transport if c.get("images")},
         references={r: [c["id"] for c in transport if c.get("agrees_with") == r]
                     for r in {c.get("agrees_with") for c in transport} if r},
-        mis_cases=[c for c in run_order if per_case[c["id"]]["mis"]], css=css)
+        mis_cases=[c for c in run_order if per_case[c["id"]]["mis"]],
+        samplers=_sampler_section(family.get("samplers", [])), css=css)
     template = env.get_template("report.html.j2")
     template.render(**page, picture_css="")          # counts the uses of each image
     pictures.share()

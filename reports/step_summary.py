@@ -12,6 +12,8 @@ import shlex
 from pathlib import Path
 from typing import Any
 
+from .views import view_of
+
 LIMIT = 1024 * 1024 - 16 * 1024    # GitHub's cap is 1 MiB per step; keep a margin
 REASON_CHARS = 300
 
@@ -43,8 +45,10 @@ def markdown(result: dict[str, Any], limit: int = LIMIT) -> str:
     for c in failed:
         check = next((k["name"] for k in c.get("checks", []) if k.get("outcome") == "fail"), "expect")
         reasons = c.get("reasons") or ["failed"]
+        where = view_of(c).where(c)
         line = (f"| `{_cell(c['id'], 100)}` | {_cell(c.get('target', ''), 100)} | {check} | {_cell(reasons[0])}"
-                + (f" (+{len(reasons) - 1} more)" if len(reasons) > 1 else "") + " |")
+                + (f" (+{len(reasons) - 1} more)" if len(reasons) > 1 else "")
+                + (f"; {_cell(where)}" if where else "") + " |")
         n = len(line.encode()) + 1
         if used + n > limit:
             break

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from reports.summary import _g
+from reports.views import _g, view_of
 
 DEFAULT_BATCHES = 64
 
@@ -126,8 +126,8 @@ def _record_and_decide(case: dict[str, Any], alpha: float, what: str) -> dict[st
 
 def _message(case: dict[str, Any], failed: list[dict[str, Any]], alpha: float, what: str) -> str:
     from ..core.jsonio import read_number
-    unit = "values" if case.get("estimator") == "samples" else "trials" if case.get("family") != "transport" else "paths"
-    n = case.get("trials", case.get("paths"))
+    view = view_of(case)
+    n, unit = view.count(case)
     lines = [f"{what} {case['id']!r} failed at α = {alpha:g} ({n} {unit}):"]
     for k in failed:
         name = k["name"]
@@ -145,6 +145,8 @@ def _message(case: dict[str, Any], failed: list[dict[str, Any]], alpha: float, w
                          + (f" ({100 * det / abs(e):.3g} %)" if e and math.isfinite(det) else ""))
         else:
             lines.append(f"  {name}: {k.get('reason', '')}")
+    if where := view.where(case):
+        lines.append(f"  map: {where}")
     return "\n".join(lines)
 
 

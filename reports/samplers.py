@@ -1,0 +1,182 @@
+"""A sampler case's map (the JSON's `map`: counts of one grid) as the report shows it: each
+cell's observed and expected density and (O − E)/√E, over θ–φ on the sphere and x–y on the
+square, and where the largest |O − E|/√E lies. Reads only the JSON.
+
+Cell coordinates (a, b) ∈ [0,1)² have uniform measure: on the sphere a = (1 − cos θ)/2 and
+b = φ/2π, so a density per unit (a, b) is 4π times one per steradian; on the square a = x and
+b = y. A grid is rows of a, each with its own column edges in b."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from harness.core.jsonio import read_number
+
+SPHERE_AREA = 4 * math.pi
+
+
+@dataclass(frozen=True)
+class Cells:
+    """A map's cells, flat (row by row): their edges in (a, b), the row and column of each,
+    and the counts observed and expected."""
+    domain: str
+    grid: str
+    a0: np.ndarray
+    a1: np.ndarray
+    b0: np.ndarray
+    b1: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+    observed: np.ndarray
+    expected: np.ndarray
+    failed_observed: int
+    failed_expected: float
+    samples: float                  # every sample drawn: the densities' denominator
+
+    @property
+    def z(self) -> np.ndarray:
+        """(O − E)/√E per cell: ±∞ where E = 0 and samples fell (a sampler drawing where its pdf
+        is zero), NaN where neither."""
+        return _z(self.observed, self.expected)
+
+    def density(self, counts: np.ndarray) -> np.ndarray:
+        """Counts as densities: per steradian on the sphere, per unit area on the square."""
+        area = (self.a1 - self.a0) * (self.b1 - self.b0) * (SPHERE_AREA if self.domain == "sphere" else 1.0)
+        n = self.samples
+        return counts / (n * area) if n > 0 else np.full(counts.shape, np.nan)
+
+    def quads(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Each cell as (x0, x1, y0, y1) in the plot's coordinates: φ across and θ down on the
+        sphere (radians), x across and y up on the square."""
+        if self.domain == "sphere":
+            return 2 * math.pi * self.b0, 2 * math.pi * self.b1, theta(self.a0), theta(self.a1)
+        return self.a0, self.a1, self.b0, self.b1
+
+
+def _z(o: np.ndarray, e: np.ndarray) -> np.ndarray:
+    o, e = np.asarray(o, dtype=np.float64), np.asarray(e, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = (o - e) / np.sqrt(e)
+    return np.where(e > 0, z, np.where(o > 0, math.inf, math.nan))
+
+
+def theta(a: np.ndarray) -> np.ndarray:
+    return np.arccos(np.clip(1 - 2 * np.asarray(a, dtype=np.float64), -1.0, 1.0))
+
+
+def cells(case: dict[str, Any]) -> Cells | None:
+    """The case's map as cells, or None when the JSON has none (or one whose shapes disagree)."""
+    m = case.get("map")
+    if not m or not m.get("row_edges") or case.get("domain") not in ("sphere", "square"):
+        return None
+    re_ = np.asarray([read_number(x) for x in m["row_edges"]])
+    rows = len(re_) - 1
+    if not (len(m.get("col_edges", ())) == len(m.get("observed", ())) == len(m.get("expected", ())) == rows):
+        return None
+    a0, a1, b0, b1, r, c, o, e = ([] for _ in range(8))
+    for k in range(rows):
+        ce = np.asarray([read_number(x) for x in m["col_edges"][k]])
+        n = len(ce) - 1
+        if len(m["observed"][k]) != n or len(m["expected"][k]) != n:
+            return None
+        a0.append(np.full(n, re_[k]))
+        a1.append(np.full(n, re_[k + 1]))
+        b0.append(ce[:-1])
+        b1.append(ce[1:])
+        r.append(np.full(n, k))
+        c.append(np.arange(n))
+        o.append(np.asarray(m["observed"][k], dtype=np.float64))
+        e.append(np.asarray([read_number(x) for x in m["expected"][k]]))
+    cat = np.concatenate
+    o, failed = cat(o), int(m.get("failed_observed") or 0)
+    n = read_number(case.get("samples"))
+    return Cells(case["domain"], m.get("grid", ""), cat(a0), cat(a1), cat(b0), cat(b1), cat(r).astype(int),
+                 cat(c).astype(int), o, cat(e), failed, read_number(m.get("failed_expected") or 0.0),
+                 n if math.isfinite(n) and n > 0 else float(o.sum()) + failed)
+
+
+@dataclass(frozen=True)
+class Hottest:
+    """The cell with the largest |O − E|/√E."""
+    index: int
+    row: int
+    col: int
+    z: float
+    observed: float
+    expected: float
+    x: tuple[float, float]          # its extent in the plot's coordinates (φ, θ or x, y)
+    y: tuple[float, float]
+    zero_pdf_cells: int             # cells with samples where the pdf is zero
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        return 0.5 * (self.x[0] + self.x[1]), 0.5 * (self.y[0] + self.y[1])
+
+
+def hottest(c: Cells) -> Hottest | None:
+    z = c.z
+    finite = np.where(np.isnan(z), -1.0, np.abs(z))
+    if not finite.size or finite.max() < 0:
+        return None
+    # ties (several cells where the pdf is zero, say) go to the cell with the most samples
+    best = np.lexsort((-c.observed, -finite))[0]
+    x0, x1, y0, y1 = c.quads()
+    return Hottest(int(best), int(c.row[best]), int(c.col[best]), float(z[best]), float(c.observed[best]),
+                   float(c.expected[best]), (float(x0[best]), float(x1[best])), (float(y0[best]), float(y1[best])),
+                   int(np.sum((c.expected <= 0) & (c.observed > 0))))
+
+
+def _span(lo: float, hi: float, angle: bool) -> str:
+    if angle:
+        return f"{lo:.3g}–{hi:.3g} rad ({math.degrees(lo):.3g}–{math.degrees(hi):.3g}°)"
+    return f"{lo:.3g}–{hi:.3g}"
+
+
+def location(c: Cells, h: Hottest) -> str:
+    """Where a cell is, in the domain's own coordinates."""
+    if c.domain == "sphere":
+        return f"θ {_span(*h.y, True)}, φ {_span(*h.x, True)}"
+    return f"x {_span(*h.x, False)}, y {_span(*h.y, False)}"
+
+
+def _signed(z: float) -> str:
+    return ("+∞" if z > 0 else "−∞") if math.isinf(z) else f"{z:+.3g}".replace("-", "−")
+
+
+def where(case: dict[str, Any]) -> str | None:
+    """One line: the largest |O − E|/√E of the case's map, where it is and its counts."""
+    c = cells(case)
+    h = hottest(c) if c else None
+    if h is None:
+        return None
+    return (f"largest (O − E)/√E {_signed(h.z)} at {location(c, h)} ({_count(h.observed)} samples, "
+            f"{h.expected:.4g} expected; grid {c.grid})")
+
+
+def _count(x: float) -> str:
+    return f"{int(x):,}".replace(",", " ")
+
+
+def explanation(case: dict[str, Any]) -> str | None:
+    """What a failed case's map shows, and where its largest |O − E|/√E lies."""
+    c = cells(case)
+    h = hottest(c) if c else None
+    if h is None:
+        return None
+    axes = "θ down from 0 to π, φ across from 0 to 2π" if c.domain == "sphere" else "x across, y up"
+    n_cells = len(c.observed)
+    rows = int(c.row.max()) + 1 if n_cells else 0
+    text = (f"The maps are of grid {c.grid} ({rows} rows, {n_cells} cells; {axes}). Left, the density the samples "
+            f"have; middle, the density the pdf claims; right, (O − E)/√E of each cell, red where the sampler draws "
+            f"more than its pdf says and blue where fewer, about N(0, 1) in each cell if it is right. The largest "
+            f"|O − E|/√E is {_signed(h.z)}, at {location(c, h)} (circled): {_count(h.observed)} samples where "
+            f"{h.expected:.4g} were expected.")
+    if h.zero_pdf_cells:
+        text += f" {h.zero_pdf_cells} cells hold samples where the pdf is zero."
+    if c.failed_observed or c.failed_expected > 0:
+        text += (f" Failed samples (density 0): {_count(c.failed_observed)}, where the pdf's integral expects "
+                 f"{c.failed_expected:.4g}.")
+    return text
