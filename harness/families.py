@@ -8,9 +8,10 @@ from typing import Any
 
 from .core.family import Family
 from .estimators.family import FAMILY as ESTIMATORS
+from .samplers.family import FAMILY as SAMPLERS
 from .transport.family import FAMILY as TRANSPORT
 
-FAMILIES: tuple[Family, ...] = (ESTIMATORS, TRANSPORT)
+FAMILIES: tuple[Family, ...] = (ESTIMATORS, TRANSPORT, SAMPLERS)
 _BY_ESTIMATOR = {e: f for f in FAMILIES for e in f.estimators}
 _BY_NAME = {f.name: f for f in FAMILIES}
 

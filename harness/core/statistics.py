@@ -290,3 +290,72 @@ def holm(p_values: list[float], alpha: float) -> tuple[list[bool], list[float]]:
         running = max(running, min(1.0, (m - rank) * p_values[i]))
         adjusted[i] = running
     return [a <= alpha for a in adjusted], adjusted
+
+
+# ---- goodness of fit (THEORY §13) ----
+
+MIN_EXPECTED = 5.0     # Pearson's rule: cells expecting fewer are pooled
+
+
+@dataclass(frozen=True)
+class PearsonTest:
+    """Pearson's X² of observed counts against expected ones, cells expecting fewer than
+    MIN_EXPECTED pooled into one (itself merged into the smallest other cell when it still
+    expects too few)."""
+    statistic: float
+    dof: int
+    p_value: float
+    pooled: int                 # cells that went into the pool
+
+    def detectable_relative_error(self, alpha: float, n: int, mass: float = 0.1, power: float = POWER) -> float:
+        """The smallest relative density error over a region of `mass` (compensated on the rest)
+        the test finds with `power` at level alpha: its non-centrality is n·mass·ε²/(1 − mass),
+        with the region's edges on the cells' (THEORY §13)."""
+        return math.sqrt(chi2_noncentrality(self.dof, alpha, power) * (1 - mass) / (n * mass))
+
+
+def pearson_test(observed: np.ndarray, expected: np.ndarray, expected_error: np.ndarray | None = None) -> PearsonTest:
+    """`expected_error`: a bound on each expected count's own error (a quadrature's), whose
+    square joins the cell's variance, so that the test keeps its level where E is uncertain."""
+    from scipy import stats
+    o = np.asarray(observed, dtype=np.float64).ravel()
+    e = np.asarray(expected, dtype=np.float64).ravel()
+    d = np.zeros_like(e) if expected_error is None else np.asarray(expected_error, dtype=np.float64).ravel()
+    small = e < MIN_EXPECTED
+    o_big, e_big, d_big = o[~small], e[~small], d[~small]
+    o_pool, e_pool, d_pool = o[small].sum(), e[small].sum(), d[small].sum()
+    if small.any():
+        if e_pool < MIN_EXPECTED and e_big.size:
+            k = int(np.argmin(e_big))
+            o_big, e_big, d_big = o_big.copy(), e_big.copy(), d_big.copy()
+            o_big[k] += o_pool
+            e_big[k] += e_pool
+            d_big[k] += d_pool
+        else:
+            o_big, e_big, d_big = np.append(o_big, o_pool), np.append(e_big, e_pool), np.append(d_big, d_pool)
+    dof = max(1, e_big.size - 1)
+    var = e_big + d_big ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(var > 0, (o_big - e_big) ** 2 / var, np.where(o_big > 0, np.inf, 0.0))
+    x2 = float(terms.sum())
+    return PearsonTest(x2, dof, float(stats.chi2.sf(x2, dof)) if math.isfinite(x2) else 0.0, int(small.sum()))
+
+
+def chi2_noncentrality(dof: int, alpha: float, power: float = POWER) -> float:
+    """The non-centrality at which a χ²(dof) test at level alpha rejects with `power`."""
+    from scipy import optimize, stats
+    crit = stats.chi2.isf(alpha, dof)
+    f = lambda lam: stats.ncx2.sf(crit, dof, lam) - power      # noqa: E731
+    hi = 1.0
+    while f(hi) < 0:
+        hi *= 2
+    return float(optimize.brentq(f, 0.0, hi, xtol=1e-6 * hi))
+
+
+def binomial_two_sided(k: int, n: int, p: float) -> float:
+    """Two-sided p-value of k successes in n trials with probability p (the smaller tail,
+    doubled, at most 1); p outside [0, 1] is clipped."""
+    from scipy import stats
+    p = min(1.0, max(0.0, p))
+    lo, hi = stats.binom.cdf(k, n, p), stats.binom.sf(k - 1, n, p)
+    return float(min(1.0, 2 * min(lo, hi)))

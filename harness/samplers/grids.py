@@ -1,0 +1,166 @@
+"""The cells a sampler's samples are counted in, and the quadrature of its pdf over them.
+
+Every domain is seen through cell coordinates (a, b) in [0,1)² of uniform measure (kernels/
+samplers.cl): on the sphere a = (1 − cos θ)/2 and b = φ/2π, so cells of equal (a, b)-area are
+cells of equal solid angle. A grid is rows of `a`, each row with its own column edges in `b`:
+uniform grids (Mitsuba's equal-measure cells) and grids adapted to a pilot run's quantiles,
+whose cells hold equal mass and so resolve a peaked density where uniform cells cannot.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+# (rows, columns) of each grid, per domain
+UNIFORM = {"sphere": (32, 64), "square": (32, 32)}
+ADAPTED = {"sphere": ((8, 16), (64, 128)), "square": ((8, 8), (64, 64))}
+MIN_PER_CELL = 16          # pilot points a column of an adapted row needs, at least
+
+# adaptive quadrature: a rectangle is accepted when its rule and its quarters' disagree by at
+# most REL_TOL of its mass, or by ABS_COUNTS / N of the whole mass (a twentieth of a count of N
+# samples): where an edge of the support cuts it, the error falls only as its area does, and
+# needs to be small only against the counts' own noise, to which the χ² adds it (verdicts.py)
+REL_TOL = 1e-7
+ABS_COUNTS = 0.05
+HIGH_ORDER_LEVELS = 3       # levels refined with the 5-point rule; deeper ones with 3 points
+MAX_LEVELS = 28
+MAX_ACTIVE = 1 << 22
+
+
+@dataclass(frozen=True)
+class Grid:
+    name: str
+    kind: str                       # "uniform" | "adapted"
+    row_edges: np.ndarray           # (R + 1,) in a, from 0 to 1
+    col_edges: tuple[np.ndarray, ...]   # per row, (C_r + 1,) in b, from 0 to 1
+
+    @property
+    def rows(self) -> int:
+        return len(self.row_edges) - 1
+
+    @property
+    def cells(self) -> int:
+        return sum(len(c) - 1 for c in self.col_edges)
+
+    def split(self, flat: np.ndarray) -> list[np.ndarray]:
+        """A flat per-cell array as one array per row."""
+        ends = np.cumsum([len(c) - 1 for c in self.col_edges])
+        return np.split(np.asarray(flat), ends[:-1])
+
+
+def uniform_grid(rows: int, cols: int) -> Grid:
+    edges = np.linspace(0.0, 1.0, cols + 1)
+    return Grid(f"uniform {rows}×{cols}", "uniform", np.linspace(0.0, 1.0, rows + 1), tuple(edges for _ in range(rows)))
+
+
+def _quantile_edges(v: np.ndarray, k: int) -> np.ndarray:
+    """k cells at the quantiles of v."""
+    inner = np.quantile(v, np.arange(1, k) / k) if v.size else np.empty(0)
+    e = np.unique(np.concatenate([[0.0], inner, [1.0]]))
+    return e[(e >= 0) & (e <= 1)]
+
+
+def adapted_grid(ab: np.ndarray, rows: int, cols: int) -> Grid:
+    """Rows at the pilot points' quantiles of a, columns at each row's quantiles of b."""
+    a, b = ab[:, 0], ab[:, 1]
+    re = _quantile_edges(a, rows)
+    row_of = np.clip(np.searchsorted(re, a, side="right") - 1, 0, len(re) - 2)
+    cols_ = []
+    for r in range(len(re) - 1):
+        br = b[row_of == r]
+        cols_.append(_quantile_edges(br, max(1, min(cols, br.size // MIN_PER_CELL))))
+    return Grid(f"adapted {rows}×{cols}", "adapted", re, tuple(cols_))
+
+
+def grids_for(domain: str, pilot_ab: np.ndarray) -> tuple[Grid, ...]:
+    return (uniform_grid(*UNIFORM[domain]),) + tuple(adapted_grid(pilot_ab, r, c) for r, c in ADAPTED[domain])
+
+
+def pack(grids: tuple[Grid, ...]) -> dict[str, np.ndarray]:
+    """The grids as the histogram kernel reads them (samplers.cl)."""
+    row_e, col_e, gi, ri = [], [], [], []
+    n_e = n_c = n_rows = n_cells = 0
+    for g in grids:
+        gi.append((n_e, n_rows, g.rows))
+        row_e.append(g.row_edges)
+        n_e += len(g.row_edges)
+        for c in g.col_edges:
+            ri.append((n_c, len(c) - 1, n_cells))
+            col_e.append(c)
+            n_c += len(c)
+            n_cells += len(c) - 1
+        n_rows += g.rows
+    return {"row_edges": np.concatenate(row_e).astype(np.float64), "col_edges": np.concatenate(col_e).astype(np.float64),
+            "grid_info": np.asarray(gi, dtype=np.int32).ravel(), "row_info": np.asarray(ri, dtype=np.int32).ravel(),
+            "cells": np.int64(n_cells)}
+
+
+def common_rectangles(grids: tuple[Grid, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The coarsest rectangles every grid's cells are unions of: (n, 4) as (a0, a1, b0, b1),
+    and (n, len(grids)) the flat cell of each grid each lies in."""
+    bands = np.unique(np.concatenate([g.row_edges for g in grids]))
+    offsets = np.cumsum([0] + [g.cells for g in grids])
+    rects, owners = [], []
+    for a0, a1 in zip(bands[:-1], bands[1:]):
+        mid = 0.5 * (a0 + a1)
+        rows = [int(np.clip(np.searchsorted(g.row_edges, mid, side="right") - 1, 0, g.rows - 1)) for g in grids]
+        edges = np.unique(np.concatenate([g.col_edges[r] for g, r in zip(grids, rows)]))
+        b0, b1 = edges[:-1], edges[1:]
+        bm = 0.5 * (b0 + b1)
+        own = []
+        for k, (g, r) in enumerate(zip(grids, rows)):
+            first = offsets[k] + sum(len(c) - 1 for c in g.col_edges[:r])
+            own.append(first + np.clip(np.searchsorted(g.col_edges[r], bm, side="right") - 1, 0, len(g.col_edges[r]) - 2))
+        rects.append(np.column_stack([np.full_like(b0, a0), np.full_like(b0, a1), b0, b1]))
+        owners.append(np.column_stack(own) - offsets[:-1])
+    return np.concatenate(rects), np.concatenate(owners).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class Quadrature:
+    values: np.ndarray              # per rectangle
+    errors: np.ndarray              # per rectangle, estimated (the rule against its quarters)
+    evaluations: int
+    levels: int
+    unresolved: float               # error estimate of rectangles given up on
+
+
+def adaptive(rects: np.ndarray, integrate: Callable[[np.ndarray, int, bool], np.ndarray], samples: int) -> Quadrature:
+    """Each rectangle's integral, refined by quarters where the rule on a rectangle and on its
+    quarters disagree (an edge of the support, a peak), to what `samples` samples can see.
+    `integrate(rects, order, whole)` returns, per rectangle, the rule of `order` points on the
+    whole (where `whole`) and on its four quarters (n, 5)."""
+    abs_tol = ABS_COUNTS / samples
+    n = len(rects)
+    values, errors = np.zeros(n), np.zeros(n)
+    active, owner, coarse = rects, np.arange(n), None
+    evaluations, level, unresolved = 0, 0, 0.0
+    while active.size:
+        order = 5 if level < HIGH_ORDER_LEVELS else 3
+        out = integrate(active, order, coarse is None)
+        evaluations += (5 if coarse is None else 4) * order * order * len(active)
+        whole = out[:, 0] if coarse is None else coarse
+        fine = out[:, 1:].sum(axis=1)
+        err = np.abs(fine - whole)
+        # every rectangle is refined once: two rules agreeing by chance (both missing a peak) is rarer
+        done = ((err <= np.maximum(REL_TOL * np.abs(fine), abs_tol)) & (level > 0)) | ~np.isfinite(err)
+        last = level == MAX_LEVELS or 4 * int((~done).sum()) > MAX_ACTIVE
+        if last:
+            unresolved = float(err[~done].sum())
+            done[:] = True
+        np.add.at(values, owner[done], fine[done])
+        np.add.at(errors, owner[done], err[done])
+        keep = ~done
+        if not keep.any():
+            break
+        q = active[keep]
+        am, bm = 0.5 * (q[:, 0] + q[:, 1]), 0.5 * (q[:, 2] + q[:, 3])
+        kids = np.stack([np.column_stack([q[:, 0], am, q[:, 2], bm]), np.column_stack([am, q[:, 1], q[:, 2], bm]),
+                         np.column_stack([q[:, 0], am, bm, q[:, 3]]), np.column_stack([am, q[:, 1], bm, q[:, 3]])], axis=1)
+        active = kids.reshape(-1, 4)
+        coarse = out[keep, 1:].reshape(-1)
+        owner = np.repeat(owner[keep], 4)
+        level += 1
+    return Quadrature(values, errors, evaluations, level, unresolved)

@@ -1,0 +1,136 @@
+"""A sampler case's run: its samples in units of UNIT_SAMPLES, each unit's counts and checks'
+counters from the kernel, joined in unit order (integers and per-work-item sums added in a
+fixed order: the same numbers whatever the work-group size or the number of workers)."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.device import Device
+from ..core.family import Unit
+from .cases import SamplerCase
+from .kernel import PER_ITEM, spec_for
+from .truth import SamplerTruth
+
+UNIT_SAMPLES = 1 << 24          # about a tenth of a second of a simple sampler on two cores
+NONE = 0xFFFFFFFF
+STATS = ("failed", "non_finite", "outside", "pdf_bad", "mismatch", "first_bad", "first_mismatch", "max_rel",
+         "weight_mismatch", "first_weight", "max_weight_rel")     # samplers.cl's S_ words, in order
+_FIRSTS = ("first_bad", "first_mismatch", "first_weight")
+_MAXES = ("max_rel", "max_weight_rel")
+
+
+def case_samples(case: SamplerCase, samples: int | None = None) -> int:
+    """The samples a run draws: the case's (or the run's override), in whole work-items."""
+    n = samples if samples is not None else case.samples
+    return max(PER_ITEM, -(-n // PER_ITEM) * PER_ITEM)
+
+
+def units(case: SamplerCase, samples: int | None = None) -> list[Unit]:
+    n = case_samples(case, samples)
+    return [(f, min(UNIT_SAMPLES, n - f)) for f in range(0, n, UNIT_SAMPLES)]
+
+
+@dataclass(frozen=True)
+class UnitCounts:
+    """One unit's output: per-cell counts of every grid (flat), the checks' counters (firsts as
+    absolute sample indices, or -1), and the weights' sum and sum of squares."""
+    first: int
+    samples: int
+    cells: np.ndarray
+    stats: dict[str, float]
+    weight_sum: float
+    weight_sq: float
+    seconds: float
+    u_at: dict[str, tuple[float, float]] = field(default_factory=dict)   # the u of each first
+
+
+def run_unit(device: Device, case: SamplerCase, truth: SamplerTruth, unit: Unit, seed: int) -> UnitCounts:
+    cl = device.cl
+    t0 = time.perf_counter()
+    _, prg = device.program(spec_for(case), case.where)
+    first, count = unit
+    packed = truth.packed
+    mf = cl.mem_flags
+    bufs = [cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=packed[k])
+            for k in ("row_edges", "col_edges", "grid_info", "row_info")]
+    cells = np.zeros(int(packed["cells"]), dtype=np.uint32)
+    stats = np.zeros(len(STATS), dtype=np.uint32)
+    for k in _FIRSTS:
+        stats[STATS.index(k)] = NONE
+    items = count // PER_ITEM
+    cb = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=cells)
+    sb = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=stats)
+    wb = cl.Buffer(device.context, mf.WRITE_ONLY, size=items * 16)
+    cl.Kernel(prg, "histogram")(device.queue, (items,), None, np.uint64(first), np.uint32(case.key),
+                                np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32 & 0xFFFFFFFF),
+                                *bufs, cb, sb, wb)
+    sums = np.empty(items * 2)
+    cl.enqueue_copy(device.queue, cells, cb)
+    cl.enqueue_copy(device.queue, stats, sb)
+    cl.enqueue_copy(device.queue, sums, wb)
+    st: dict[str, float] = {}
+    for k, v in zip(STATS, stats.tolist()):
+        if k in _FIRSTS:
+            st[k] = -1 if v == NONE else first + v
+        elif k in _MAXES:
+            st[k] = float(np.uint32(v).view(np.float32))
+        else:
+            st[k] = v
+    u_at = {k: uniforms_of(device, case, int(st[k]), seed) for k in _FIRSTS if st[k] >= 0}
+    return UnitCounts(first, count, cells.astype(np.int64), st, float(sums[0::2].sum()), float(sums[1::2].sum()),
+                      time.perf_counter() - t0, u_at)
+
+
+def uniforms_of(device: Device, case: SamplerCase, index: int, seed: int) -> tuple[float, float]:
+    """The u of sample `index` of a run: what a message about a bad sample quotes."""
+    cl = device.cl
+    _, prg = device.program(spec_for(case), case.where)
+    ob = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, size=16)
+    cl.Kernel(prg, "uniforms_of")(device.queue, (1,), None, np.uint64(index), np.uint32(case.key),
+                                  np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32 & 0xFFFFFFFF), ob)
+    out = np.empty(2)
+    cl.enqueue_copy(device.queue, out, ob)
+    return float(out[0]), float(out[1])
+
+
+@dataclass(frozen=True)
+class SamplerRun:
+    case: SamplerCase
+    truth: SamplerTruth
+    samples: int
+    cells: np.ndarray               # flat over the grids
+    stats: dict[str, float]
+    weight_sum: float
+    weight_sq: float
+    seconds: float
+    u_at: dict[str, tuple[float, float]] = field(default_factory=dict)   # the u of each first bad sample
+
+    def grid_counts(self) -> list[np.ndarray]:
+        ends = np.cumsum([g.cells for g in self.truth.grids])
+        return np.split(self.cells, ends[:-1])
+
+
+def join(case: SamplerCase, truth: SamplerTruth, parts: list[UnitCounts]) -> SamplerRun:
+    """The units' outputs added, in unit order."""
+    st: dict[str, float] = {}
+    u_at: dict[str, tuple[float, float]] = {}
+    for k in STATS:
+        vals = [p.stats[k] for p in parts]
+        if k in _FIRSTS:
+            hits = [p for p in parts if p.stats[k] >= 0]
+            st[k] = hits[0].stats[k] if hits else -1      # units are in sample order
+            if hits:
+                u_at[k] = hits[0].u_at[k]
+        elif k in _MAXES:
+            st[k] = max(vals)
+        else:
+            st[k] = int(sum(vals))
+    cells = np.sum([p.cells for p in parts], axis=0)
+    ws = wq = 0.0
+    for p in parts:
+        ws += p.weight_sum
+        wq += p.weight_sq
+    return SamplerRun(case, truth, sum(p.samples for p in parts), cells, st, ws, wq, sum(p.seconds for p in parts), u_at)

@@ -1,0 +1,157 @@
+"""A sampler run's checks (THEORY §13): every sample finite and in its domain, the density it
+carries equal to pdf at it, ∫pdf against the fraction of successful samples, Pearson's χ² on
+each grid, and with eval the weights: w·p = f at the samples, E[w] = ∫f, ∫f ≤ 1."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.statistics import PearsonTest, binomial_two_sided, norm_sf, pearson_test
+from ..core.verdicts import RESOLUTION, Check, VerdictMixin
+from .grids import ADAPTED, UNIFORM
+from .kernel import DENSITY_TOL
+from .run import SamplerRun
+
+CHECK_NAMES = ("domain", "density", "pdf_integral",
+               *sorted({f"chi2 uniform {r}×{c}" for r, c in UNIFORM.values()}
+                       | {f"chi2 adapted {r}×{c}" for v in ADAPTED.values() for r, c in v}),
+               "weight", "weight_mean", "albedo")
+MAX_QUADRATURE_BLUR = 0.5      # a cell's quadrature error, in its count's standard deviations, at most
+                               # (it joins the cell's variance: beyond this, power is lost unseen)
+DETECT_MASS = 0.1              # the detectable density error is over a tenth of the mass
+
+
+@dataclass(frozen=True)
+class SamplerVerdict(VerdictMixin):
+    run: SamplerRun
+    checks: tuple[Check, ...]
+    tests: tuple[PearsonTest | None, ...]       # per grid (None where not applicable)
+
+    @property
+    def bad(self) -> int:
+        s = self.run.stats
+        return int(s["non_finite"] + s["outside"] + s["pdf_bad"])
+
+    @property
+    def counted(self) -> int:
+        """Samples the χ² counts: all but those that are not samples at all (domain check)."""
+        return self.run.samples - self.bad
+
+    @property
+    def caught(self) -> bool:
+        """A twin is caught when a check it names (or, naming none, any check) fails."""
+        names = self.run.case.fails
+        return any(c.outcome == "fail" and (not names or any(c.name.startswith(f) for f in names)) for c in self.checks)
+
+    @property
+    def verdict(self) -> str:
+        if self.run.case.expect == "fail":
+            return "pass" if self.caught else "fail"
+        return "fail" if self.failed else "pass"
+
+    @property
+    def failed_reasons(self) -> list[str]:
+        if self.run.case.expect == "fail" and not self.caught:
+            named = f" by {', '.join(self.run.case.fails)}" if self.run.case.fails else ""
+            return [f"expected to fail{named} (expect = \"fail\"), but it was not caught"]
+        return [f"{c.name}: {c.reason}" for c in self.checks if c.outcome == "fail"]
+
+    def detectable_density_error(self, alpha: float, family_size: int) -> float | None:
+        """Holm's first step is Bonferroni's α/m."""
+        errs = [t.detectable_relative_error(alpha / max(1, family_size), self.counted, DETECT_MASS)
+                for t in self.tests if t is not None]
+        return min(errs) if errs else None
+
+
+def _u(run: SamplerRun, key: str) -> str:
+    u = run.u_at.get(key)
+    return f"sample #{int(run.stats[key])} at u = ({u[0]:.9g}, {u[1]:.9g})" if u else ""
+
+
+def examine(run: SamplerRun) -> SamplerVerdict:
+    t, s, n = run.truth, run.stats, run.samples
+    prec = run.case.precision
+    tol = float(DENSITY_TOL[prec])
+    checks: list[Check] = []
+    bad = int(s["non_finite"] + s["outside"] + s["pdf_bad"])
+    if bad:
+        checks.append(Check("domain", "fail", None,
+                            f"{s['non_finite']} of {n} samples not finite (or with a negative density), "
+                            f"{s['outside']} outside the {run.case.domain}, {s['pdf_bad']} where pdf is not finite "
+                            f"or negative; the first is {_u(run, 'first_bad')}"))
+    else:
+        checks.append(Check("domain", "pass", None, f"all {n} samples finite and in the {run.case.domain}"))
+    if s["mismatch"]:
+        checks.append(Check("density", "fail", None,
+                            f"{s['mismatch']} samples carry a density that differs from pdf at the sample by more "
+                            f"than {tol:g} relative (largest {s['max_rel']:.3g}); the first is {_u(run, 'first_mismatch')}"))
+    else:
+        checks.append(Check("density", "pass", None,
+                            f"the density of every sample equals pdf there (largest relative difference {s['max_rel']:.2g})"))
+    checks.append(_pdf_integral(run, bad))
+    counted = n - bad
+    tests: list[PearsonTest | None] = []
+    failed_e = counted * max(0.0, 1.0 - t.pdf_integral)
+    for g, obs, mass, merr in zip(t.grids, run.grid_counts(), t.mass, t.mass_error):
+        e = counted * mass
+        with np.errstate(divide="ignore", invalid="ignore"):
+            blur = float(np.max(np.where(e > 0, counted * merr / np.sqrt(e), 0.0), initial=0.0))
+        name = f"chi2 {g.name}"
+        if not np.isfinite(e).all() or blur > MAX_QUADRATURE_BLUR:
+            why = ("pdf is not finite somewhere in the domain" if not np.isfinite(e).all() else
+                   f"the quadrature of pdf is not accurate enough for {counted} samples (its error in a cell reaches "
+                   f"{blur:.3g} of the count's standard deviation)")
+            checks.append(Check(name, "not_applicable", None, why))
+            tests.append(None)
+            continue
+        pt = pearson_test(np.append(obs, s["failed"]), np.append(e, failed_e),
+                          np.append(counted * merr, counted * t.quadrature_error))
+        tests.append(pt)
+        checks.append(Check(name, "pending", pt.p_value,
+                            f"X² = {pt.statistic:.6g} on {pt.dof} dof ({g.cells} cells, {pt.pooled} pooled"
+                            f"{', and failed samples' if s['failed'] or failed_e >= 0.5 else ''}), p = {pt.p_value:.3g}"))
+    if run.case.has_eval:
+        checks += _weights(run, tol)
+    return SamplerVerdict(run, tuple(checks), tuple(tests))
+
+
+def _pdf_integral(run: SamplerRun, bad: int) -> Check:
+    t, n = run.truth, run.samples
+    q = t.pdf_integral
+    tol = max(2 * t.quadrature_error, RESOLUTION[run.case.precision])     # a pdf is rounded too
+    ok = n - bad - int(run.stats["failed"])
+    what = f"∫pdf = {q:.9g} (quadrature error ≤ {tol:.2g}); {ok} of {n} samples succeeded ({ok / n:.9g})"
+    if not math.isfinite(q):
+        return Check("pdf_integral", "fail", None, what + "; pdf is not finite somewhere in the domain")
+    if q > 1 + tol:
+        return Check("pdf_integral", "fail", None, what + "; a density integrates to at most 1: pdf is not normalised")
+    lo, hi = max(0.0, q - tol), min(1.0, q + tol)
+    p = max(binomial_two_sided(ok, n, x) for x in (lo, hi, min(hi, max(lo, ok / n))))
+    return Check("pdf_integral", "pending", p, what + f", p = {p:.3g}")
+
+
+def _weights(run: SamplerRun, tol: float) -> list[Check]:
+    t, s, n = run.truth, run.stats, run.samples
+    out = []
+    if s["weight_mismatch"]:
+        out.append(Check("weight", "fail", None,
+                         f"{s['weight_mismatch']} samples' weight × density differs from eval by more than {tol:g} "
+                         f"relative (largest {s['max_weight_rel']:.3g}); the first is {_u(run, 'first_weight')}"))
+    else:
+        out.append(Check("weight", "pass", None,
+                         f"weight × density = eval at every sample (largest relative difference {s['max_weight_rel']:.2g})"))
+    albedo, aerr = t.eval_integral, t.eval_error
+    mean = run.weight_sum / n
+    se = math.sqrt(max(0.0, run.weight_sq / n - mean * mean) / max(1, n - 1))
+    scale = math.hypot(se, aerr)
+    z = abs(mean - albedo) / scale if scale > 0 else (0.0 if mean == albedo else math.inf)
+    p = float(min(1.0, 2 * norm_sf(z))) if math.isfinite(z) else 0.0
+    out.append(Check("weight_mean", "pending", p,
+                     f"E[weight] = {mean:.7g} ± {se:.2g} against ∫eval = {albedo:.7g} ± {aerr:.2g} (quadrature), p = {p:.3g}"))
+    lim = 1 + max(10 * aerr, 1e-9)
+    out.append(Check("albedo", "pass" if albedo <= lim else "fail", None,
+                     f"∫eval (the directional albedo) = {albedo:.7g}" + (" ≤ 1" if albedo <= lim else
+                                                                         " > 1: the BSDF creates energy")))
+    return out

@@ -1,0 +1,233 @@
+/* samplers.cl: a sampling routine against the density it claims (docs/theory.md §13).
+ *
+ * The case's source (before this file) defines, for DOMAIN_SPHERE, REAL3 sample(REAL2 u, REAL
+ * *density) and REAL pdf(REAL3 w); for DOMAIN_SQUARE, REAL2 sample(...) and REAL pdf(REAL2 x);
+ * with HAS_EVAL also REAL eval(x), and sample then writes its weight through a third pointer.
+ * Sample i draws u from Philox block (i_lo, i_hi, STREAM, case_key) under the run's key: a
+ * function of (seed, case, i) alone. A point's cell coordinates (a, b) in [0,1)² have uniform
+ * measure: on the sphere a = (1 - cos θ)/2, b = φ/2π (4π (a, b)-area per steradian).
+ *
+ * Knobs (-D): DOMAIN_SPHERE (1) or 0 for the square, HAS_EVAL (0), PER_ITEM samples per
+ * work-item, N_GRIDS, DENSITY_TOL, DOMAIN_TOL.
+ */
+#ifndef PER_ITEM
+#define PER_ITEM 4096
+#endif
+#ifndef HAS_EVAL
+#define HAS_EVAL 0
+#endif
+#ifndef DENSITY_TOL
+#define DENSITY_TOL 1e-3
+#endif
+#ifndef DOMAIN_TOL
+#define DOMAIN_TOL 1e-4
+#endif
+
+#define STREAM_RUN 0u
+#define STREAM_PILOT 1u
+#define TWO_PI_D 6.283185307179586
+
+/* stats words (harness/samplers/run.py reads them by these offsets) */
+#define S_FAILED 0
+#define S_NON_FINITE 1
+#define S_OUTSIDE 2
+#define S_PDF_BAD 3
+#define S_MISMATCH 4
+#define S_FIRST_BAD 5
+#define S_FIRST_MISMATCH 6
+#define S_MAX_REL 7
+#define S_WEIGHT_MISMATCH 8
+#define S_FIRST_WEIGHT 9
+#define S_MAX_WEIGHT_REL 10
+#define S_WORDS 11
+
+static inline REAL2 uniforms(ulong i, uint stream, uint case_key, uint k0, uint k1) {
+  philox4x32_10_block b = philox4x32_10((uint)i, (uint)(i >> 32), stream, case_key, k0, k1);
+#if REAL_IS_DOUBLE
+  return (REAL2)(u01_double(b.v[0], b.v[1]), u01_double(b.v[2], b.v[3]));
+#else
+  return (float2)(u01_float(b.v[0]), u01_float(b.v[1]));
+#endif
+}
+
+#if DOMAIN_SPHERE
+typedef REAL3 point_t;
+static inline int point_finite(point_t x) { return isfinite(x.x) && isfinite(x.y) && isfinite(x.z); }
+/* in REAL: a sample is checked and binned at the precision it was made in */
+static inline int in_domain(point_t x) { return fabs(dot(x, x) - (REAL)(1)) <= (REAL)(2 * DOMAIN_TOL); }
+/* a = (1 - z)/2 without cancellation near the pole, b = φ/2π */
+static inline double2 cell_coords(point_t w) {
+  REAL r2 = w.x * w.x + w.y * w.y;
+  REAL a = w.z >= 0 ? r2 / (2 * (1 + w.z)) : (REAL)(0.5) * (1 - w.z);
+  REAL b = atan2(w.y, w.x) * (REAL)(1.0 / TWO_PI_D);
+  b = b < 0 ? b + 1 : b;
+  return (double2)(fmin(fmax((double)a, 0.0), 1.0), b >= 1 ? 0.0 : (double)b);
+}
+static inline point_t from_coords(double a, double b) {
+  double s = 2.0 * sqrt(a * (1.0 - a)), phi = TWO_PI_D * b;
+  double3 w = (double3)(s * cos(phi), s * sin(phi), 1.0 - 2.0 * a);
+#if REAL_IS_DOUBLE
+  return w;
+#else
+  return convert_float3(w);
+#endif
+}
+#define MEASURE (2.0 * TWO_PI_D)            /* steradians per unit (a, b)-area */
+#else
+typedef REAL2 point_t;
+static inline int point_finite(point_t x) { return isfinite(x.x) && isfinite(x.y); }
+static inline int in_domain(point_t x) { return x.x >= 0 && x.x < 1 && x.y >= 0 && x.y < 1; }
+static inline double2 cell_coords(point_t x) { return convert_double2(x); }
+static inline point_t from_coords(double a, double b) {
+#if REAL_IS_DOUBLE
+  return (double2)(a, b);
+#else
+  return (float2)((float)a, (float)b);
+#endif
+}
+#define MEASURE 1.0
+#endif
+
+static inline point_t draw(REAL2 u, REAL *density, REAL *weight) {
+  *density = (REAL)(-1);
+  *weight = (REAL)(0);
+#if HAS_EVAL
+  return sample(u, density, weight);
+#else
+  return sample(u, density);
+#endif
+}
+
+/* the pilot run: each sample's cell coordinates, and whether it is a valid sample */
+__kernel void pilot(ulong first, uint case_key, uint k0, uint k1, __global double2 *ab, __global uchar *ok) {
+  size_t j = get_global_id(0);
+  REAL d, w;
+  point_t x = draw(uniforms(first + j, STREAM_PILOT, case_key, k0, k1), &d, &w);
+  int good = d > 0 && isfinite(d) && point_finite(x) && in_domain(x);
+  ok[j] = good;
+  ab[j] = good ? cell_coords(x) : (double2)(0.0, 0.0);
+}
+
+/* the k in [0, n) with e[k] <= v < e[k + 1] (e[0] <= v <= e[n] assumed): branch-free halving,
+ * whose trip count depends on n alone (a data-dependent branch mispredicts every other step) */
+static inline int bin(__global const double *e, int n, double v) {
+  int lo = 0;
+  for (int len = n; len > 1;) {
+    int step = len >> 1;
+    lo = e[lo + step] <= v ? lo + step : lo;
+    len -= step;
+  }
+  return lo;
+}
+
+static inline uint rel_bits(REAL x, REAL y) {
+  float r = (float)(fabs(x - y) / fmax(fabs(x), fabs(y)));
+  return as_uint(isnan(r) ? INFINITY : r);     /* positive floats order as their bits */
+}
+
+/* PER_ITEM samples per work-item from sample `first`: counts into every grid's cells (grids as
+ * rows of row edges, each row its own column edges: grid_info[g] = (first edge, first row,
+ * rows); row_info[r] = (first column edge, columns, first cell)) and the checks' counters.
+ * Sample indices in stats are relative to `first`. */
+__kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
+                        __global const double *row_edges, __global const double *col_edges,
+                        __global const int *grid_info, __global const int *row_info,
+                        __global volatile uint *cells, __global volatile uint *stats, __global double *sums) {
+  size_t item = get_global_id(0);
+  double ws = 0.0, ww = 0.0;
+  /* the checks' counters are the work-item's own until its end: one atomic each, not one a sample */
+  uint n[S_WORDS];
+  for (int k = 0; k < S_WORDS; ++k) n[k] = 0;
+  n[S_FIRST_BAD] = n[S_FIRST_MISMATCH] = n[S_FIRST_WEIGHT] = 0xFFFFFFFFu;
+  for (uint k = 0; k < PER_ITEM; ++k) {
+    uint j = (uint)(item * PER_ITEM + k);
+    REAL2 u = uniforms(first + j, STREAM_RUN, case_key, k0, k1);
+    REAL d, w;
+    point_t x = draw(u, &d, &w);
+    if (d == 0) { n[S_FAILED]++; continue; }
+    int word = !(isfinite(d) && point_finite(x)) || d < 0 ? S_NON_FINITE : !in_domain(x) ? S_OUTSIDE : -1;
+    REAL p = word < 0 ? pdf(x) : (REAL)(0);
+    word = word < 0 && !(isfinite(p) && p >= 0) ? S_PDF_BAD : word;
+    if (word >= 0) { n[word]++; n[S_FIRST_BAD] = min(n[S_FIRST_BAD], j); continue; }
+    uint rel = rel_bits(d, p);
+    if (as_float(rel) > DENSITY_TOL) { n[S_MISMATCH]++; n[S_FIRST_MISMATCH] = min(n[S_FIRST_MISMATCH], j); }
+    n[S_MAX_REL] = max(n[S_MAX_REL], rel);
+#if HAS_EVAL
+    REAL f = eval(x);
+    if (!(f == 0 && w == 0)) {
+      uint wrel = rel_bits(w * d, f);
+      if (!(as_float(wrel) <= DENSITY_TOL)) { n[S_WEIGHT_MISMATCH]++; n[S_FIRST_WEIGHT] = min(n[S_FIRST_WEIGHT], j); }
+      n[S_MAX_WEIGHT_REL] = max(n[S_MAX_WEIGHT_REL], isfinite(as_float(wrel)) ? wrel : as_uint(INFINITY));
+    }
+    ws += (double)w;
+    ww += (double)w * (double)w;
+#endif
+    double2 c = cell_coords(x);
+    /* grid 0 is uniform: its cell by arithmetic */
+    int nr0 = grid_info[2], nc0 = row_info[1];
+    int r = min((int)(c.x * nr0), nr0 - 1);
+    atomic_inc(&cells[r * nc0 + min((int)(c.y * nc0), nc0 - 1)]);
+    for (int g = 1; g < N_GRIDS; ++g) {
+      int e0 = grid_info[3 * g], r0 = grid_info[3 * g + 1], nr = grid_info[3 * g + 2];
+      r = r0 + bin(row_edges + e0, nr, c.x);
+      int c0 = row_info[3 * r], nc = row_info[3 * r + 1], cell0 = row_info[3 * r + 2];
+      atomic_inc(&cells[cell0 + bin(col_edges + c0, nc, c.y)]);
+    }
+  }
+  for (int k = 0; k < S_WORDS; ++k) {
+    if (k == S_FIRST_BAD || k == S_FIRST_MISMATCH || k == S_FIRST_WEIGHT) {
+      if (n[k] != 0xFFFFFFFFu) atomic_min(&stats[k], n[k]);
+    } else if (k == S_MAX_REL || k == S_MAX_WEIGHT_REL) {
+      if (n[k]) atomic_max(&stats[k], n[k]);
+    } else if (n[k]) {
+      atomic_add(&stats[k], n[k]);
+    }
+  }
+  sums[2 * item] = ws;
+  sums[2 * item + 1] = ww;
+}
+
+/* Gauss–Lobatto rules on [0, 1]: 5 points (rows 0-4) where the pdf is smooth, 3 (Simpson's,
+ * rows 5-7) where refinement has gone deep (an edge of the support, where order buys nothing).
+ * Their nodes include the ends: a sliver of support along a side of a rectangle is seen there,
+ * where Gauss–Legendre's inner nodes would all miss it and agree on nothing. */
+__constant double GL_X[8] = {0.0, 0.17267316464601143, 0.5, 0.8273268353539886, 1.0, 0.0, 0.5, 1.0};
+__constant double GL_W[8] = {0.05, 0.2722222222222222, 0.35555555555555557, 0.2722222222222222, 0.05,
+                             0.16666666666666666, 0.6666666666666666, 0.16666666666666666};
+
+static inline double rule(double a0, double a1, double b0, double b1, int which, int order) {
+  int i0 = order == 5 ? 0 : 5, i1 = i0 + order;
+  double s = 0.0;
+  for (int i = i0; i < i1; ++i)
+    for (int k = i0; k < i1; ++k) {
+      point_t x = from_coords(a0 + (a1 - a0) * GL_X[i], b0 + (b1 - b0) * GL_X[k]);
+#if HAS_EVAL
+      double v = which ? (double)eval(x) : (double)pdf(x);
+#else
+      double v = (double)pdf(x);
+#endif
+      s += GL_W[i] * GL_W[k] * v;
+    }
+  return s * (a1 - a0) * (b1 - b0) * MEASURE;
+}
+
+/* each rectangle (a0, a1, b0, b1)'s integral of pdf (of eval where `which` = 1) by the rule of
+ * `order` points on its four quarters into out[5 r + 1 ..], and on the whole into out[5 r]
+ * where `whole` (refined rectangles know theirs from their parent) */
+__kernel void integrate(__global const double4 *rects, int which, int order, int whole, __global double *out) {
+  size_t r = get_global_id(0);
+  double4 q = rects[r];
+  double am = 0.5 * (q.x + q.y), bm = 0.5 * (q.z + q.w);
+  out[5 * r] = whole ? rule(q.x, q.y, q.z, q.w, which, order) : 0.0;
+  out[5 * r + 1] = rule(q.x, am, q.z, bm, which, order);
+  out[5 * r + 2] = rule(am, q.y, q.z, bm, which, order);
+  out[5 * r + 3] = rule(q.x, am, bm, q.w, which, order);
+  out[5 * r + 4] = rule(am, q.y, bm, q.w, which, order);
+}
+
+/* the uniforms of sample `index` of the run (for messages naming the first bad sample) */
+__kernel void uniforms_of(ulong index, uint case_key, uint k0, uint k1, __global double *out) {
+  REAL2 u = uniforms(index, STREAM_RUN, case_key, k0, k1);
+  out[0] = (double)u.x;
+  out[1] = (double)u.y;
+}
