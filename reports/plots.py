@@ -524,27 +524,29 @@ def _cell_maps(fig: Any, axes: Any, bars: Any, c: Any, h: Any, compact: bool) ->
     from matplotlib import colormaps
     from matplotlib.collections import PolyCollection
     from matplotlib.colors import LogNorm, Normalize
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
     x0, x1, y0, y1 = c.quads()
     quads = np.stack([np.column_stack([x0, y0]), np.column_stack([x1, y0]), np.column_stack([x1, y1]),
                       np.column_stack([x0, y1])], axis=1)
     obs, exp = c.density(c.observed), c.density(c.expected)
     # one scale for both, so they compare cell by cell: the expected density's range, widened to
-    # the observed's but for its extreme cells (an excess saturates rather than dims the rest)
+    # the observed's in cells the χ² tests unpooled but for the extreme ones (an excess saturates
+    # rather than dims the rest, and a sliver's few samples set nothing)
     positive = exp[np.isfinite(exp) & (exp > 0)]
-    seen = obs[np.isfinite(obs)]
+    seen = obs[np.isfinite(obs) & (c.expected >= 5)]
     if positive.size:
         lo, hi = float(positive.min()), float(positive.max())
         if seen.size:
             lo, hi = min(lo, float(np.quantile(seen, 0.005))), max(hi, float(np.quantile(seen, 0.995)))
     else:
-        lo, hi = 0.0, float(seen.max()) if seen.size and seen.max() > 0 else 1.0
+        top = float(np.nanmax(obs, initial=0.0))
+        lo, hi = 0.0, top if top > 0 else 1.0
     # a peaked density on a linear scale is one bright cell and the rest dark: logarithmic then
-    peaked = positive.size and float(np.median(positive)) < 0.05 * hi
-    norm = LogNorm(max(lo, float(positive.min()) if positive.size else lo), hi) if peaked else Normalize(lo, hi)
-    z = c.z
-    finite = np.abs(z[np.isfinite(z)])
-    zmax = max(MIN_Z_RANGE, float(finite.max()) if finite.size else 0.0)
-    shown = np.clip(z, -zmax, zmax)           # ±∞ (samples where the pdf is 0) at the ends of the range
+    peaked = bool(positive.size) and float(np.median(positive)) < 0.05 * hi
+    norm = LogNorm(float(positive.min()), hi) if peaked else Normalize(lo, hi if hi > lo else lo + 1)
+    # beyond the range (samples where the pdf is 0 included) cells take the ends' colours
+    zmax = max(MIN_Z_RANGE, float(np.nanmax(c.score, initial=0.0)))
+    shown = np.clip(c.deviation, -zmax, zmax)
     unit = "" if compact else " (per sr)" if c.domain == "sphere" else " (per unit area)"
     panels = ((obs, norm, colormaps["viridis"], f"Observed density{unit}"),
               (exp, norm, colormaps["viridis"], f"Expected density{unit}"),
@@ -558,11 +560,16 @@ def _cell_maps(fig: Any, axes: Any, bars: Any, c: Any, h: Any, compact: bool) ->
         ax.set_title(title)
         if c.domain == "sphere":
             ax.set_xlim(0, 2 * math.pi)
-            ax.set_ylim(math.pi, 0)
+            bottom = c.theta_shown()
+            ax.set_ylim(bottom, 0)
             ax.set_xticks([0, math.pi / 2, math.pi, 3 * math.pi / 2, 2 * math.pi], ["0", "π/2", "π", "3π/2", "2π"])
-            ax.set_yticks([0, math.pi / 2, math.pi], ["0", "π/2", "π"])
+            if bottom == math.pi:
+                ax.set_yticks([0, math.pi / 2, math.pi], ["0", "π/2", "π"])
+            else:
+                ax.yaxis.set_major_locator(MaxNLocator(3))
+                ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _p: f"{v:.2g}"))
             ax.set_xlabel("φ", labelpad=1)
-            ax.set_ylabel("θ", labelpad=1)
+            ax.set_ylabel("θ" if bottom == math.pi else "θ (rad)", labelpad=1)
         else:
             ax.set_xlim(0, 1)
             ax.set_ylim(0, 1)
@@ -575,14 +582,14 @@ def _cell_maps(fig: Any, axes: Any, bars: Any, c: Any, h: Any, compact: bool) ->
         fig.colorbar(coll, cax=bar)
         bar.grid(False)
         bar.tick_params(labelsize=6.5)
-    if h is not None and not compact:       # a passing map's largest cell is noise: nothing to point at
+    if h is not None and not compact:       # a passing map is noise: no cell to point at
         axes[2].plot(*h.centre, marker="o", markersize=11, markerfacecolor="none", markeredgecolor="#000000",
                      markeredgewidth=1.3, linestyle="")
 
 
 def sampler_maps(case: dict[str, Any], name: str, compact: bool = False) -> str | None:
     """Mitsuba's χ² pictures of a sampler case's map, side by side: the density of the samples,
-    the density its pdf claims, and (O − E)/√E per cell (the largest |O − E|/√E circled); each
+    the density its pdf claims, and (O − E)/√E per cell (the cell furthest off circled); each
     cell drawn as its own quad, so rows with their own column edges draw right."""
     from . import samplers
     c = samplers.cells(case)

@@ -1,6 +1,6 @@
 """A sampler case's map (the JSON's `map`: counts of one grid) as the report shows it: each
 cell's observed and expected density and (O − E)/√E, over θ–φ on the sphere and x–y on the
-square, and where the largest |O − E|/√E lies. Reads only the JSON.
+square, and the cell furthest off. Reads only the JSON.
 
 Cell coordinates (a, b) ∈ [0,1)² have uniform measure: on the sphere a = (1 − cos θ)/2 and
 b = φ/2π, so a density per unit (a, b) is 4π times one per steradian; on the square a = x and
@@ -34,13 +34,34 @@ class Cells:
     expected: np.ndarray
     failed_observed: int
     failed_expected: float
-    samples: float                  # every sample drawn: the densities' denominator
 
     @property
-    def z(self) -> np.ndarray:
-        """(O − E)/√E per cell: ±∞ where E = 0 and samples fell (a sampler drawing where its pdf
-        is zero), NaN where neither."""
-        return _z(self.observed, self.expected)
+    def samples(self) -> float:
+        """The samples counted (all but non-finite ones and those outside the domain): the
+        expected counts, with the failed cell's, add up to this."""
+        return float(self.observed.sum()) + self.failed_observed
+
+    @property
+    def deviation(self) -> np.ndarray:
+        """(O − E)/√E per cell, with E taken as 1 where the pdf expects less: a sliver the pdf
+        gives next to nothing (a pole's, the outside of a cone's rim) and a few samples in it
+        are not the story when a whole region is off by hundreds of σ; a cell where the pdf is
+        zero and samples fell is as far off as it has samples."""
+        return (self.observed - self.expected) / np.sqrt(np.maximum(self.expected, 1.0))
+
+    @property
+    def score(self) -> np.ndarray:
+        return np.abs(self.deviation)
+
+    def theta_shown(self) -> float:
+        """How far down in θ the sphere's maps go: to π, or to just past the last row that
+        holds anything (an expected or observed sample), when that is above the equator: a
+        cone's or a peaked lobe's cells would otherwise be a strip along the top."""
+        content = (self.expected >= 1) | (self.observed >= 10)
+        if self.domain != "sphere" or not content.any():
+            return math.pi
+        last = float(theta(self.a1[content]).max())
+        return math.pi if last >= math.pi / 2 else min(math.pi, 1.15 * last)
 
     def density(self, counts: np.ndarray) -> np.ndarray:
         """Counts as densities: per steradian on the sphere, per unit area on the square."""
@@ -54,13 +75,6 @@ class Cells:
         if self.domain == "sphere":
             return 2 * math.pi * self.b0, 2 * math.pi * self.b1, theta(self.a0), theta(self.a1)
         return self.a0, self.a1, self.b0, self.b1
-
-
-def _z(o: np.ndarray, e: np.ndarray) -> np.ndarray:
-    o, e = np.asarray(o, dtype=np.float64), np.asarray(e, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        z = (o - e) / np.sqrt(e)
-    return np.where(e > 0, z, np.where(o > 0, math.inf, math.nan))
 
 
 def theta(a: np.ndarray) -> np.ndarray:
@@ -91,16 +105,14 @@ def cells(case: dict[str, Any]) -> Cells | None:
         o.append(np.asarray(m["observed"][k], dtype=np.float64))
         e.append(np.asarray([read_number(x) for x in m["expected"][k]]))
     cat = np.concatenate
-    o, failed = cat(o), int(m.get("failed_observed") or 0)
-    n = read_number(case.get("samples"))
     return Cells(case["domain"], m.get("grid", ""), cat(a0), cat(a1), cat(b0), cat(b1), cat(r).astype(int),
-                 cat(c).astype(int), o, cat(e), failed, read_number(m.get("failed_expected") or 0.0),
-                 n if math.isfinite(n) and n > 0 else float(o.sum()) + failed)
+                 cat(c).astype(int), cat(o), cat(e), int(m.get("failed_observed") or 0),
+                 read_number(m.get("failed_expected") or 0.0))
 
 
 @dataclass(frozen=True)
 class Hottest:
-    """The cell with the largest |O − E|/√E."""
+    """The cell furthest off (by Cells.score)."""
     index: int
     row: int
     col: int
@@ -117,12 +129,12 @@ class Hottest:
 
 
 def hottest(c: Cells) -> Hottest | None:
-    z = c.z
-    finite = np.where(np.isnan(z), -1.0, np.abs(z))
-    if not finite.size or finite.max() < 0:
+    score = c.score
+    if not np.isfinite(score).any() or not c.observed.any():
         return None
-    # ties (several cells where the pdf is zero, say) go to the cell with the most samples
-    best = np.lexsort((-c.observed, -finite))[0]
+    # ties go to the cell with the most samples
+    best = np.lexsort((-c.observed, -score))[0]
+    z = c.deviation
     x0, x1, y0, y1 = c.quads()
     return Hottest(int(best), int(c.row[best]), int(c.col[best]), float(z[best]), float(c.observed[best]),
                    float(c.expected[best]), (float(x0[best]), float(x1[best])), (float(y0[best]), float(y1[best])),
@@ -146,14 +158,23 @@ def _signed(z: float) -> str:
     return ("+∞" if z > 0 else "−∞") if math.isinf(z) else f"{z:+.3g}".replace("-", "−")
 
 
+def caught(case: dict[str, Any]) -> bool:
+    """Whether anything is wrong to show: a check failed (a broken twin's, expected to, too),
+    or the case failed."""
+    return case.get("verdict") == "fail" or any(k.get("outcome") == "fail" for k in case.get("checks", []))
+
+
 def where(case: dict[str, Any]) -> str | None:
-    """One line: the largest |O − E|/√E of the case's map, where it is and its counts."""
+    """One line: the map's cell furthest off, where it is and its counts; None when no check
+    failed (a map of noise is off nowhere in particular)."""
+    if not any(k.get("outcome") == "fail" for k in case.get("checks", [])):
+        return None
     c = cells(case)
     h = hottest(c) if c else None
     if h is None:
         return None
-    return (f"largest (O − E)/√E {_signed(h.z)} at {location(c, h)} ({_count(h.observed)} samples, "
-            f"{h.expected:.4g} expected; grid {c.grid})")
+    return (f"furthest off at {location(c, h)}: (O − E)/√E {_signed(h.z)}, {_count(h.observed)} samples where "
+            f"{h.expected:.4g} expected (grid {c.grid})")
 
 
 def _count(x: float) -> str:
@@ -161,22 +182,29 @@ def _count(x: float) -> str:
 
 
 def explanation(case: dict[str, Any]) -> str | None:
-    """What a failed case's map shows, and where its largest |O − E|/√E lies."""
+    """What a failed case's map shows, and where it is furthest off."""
     c = cells(case)
     h = hottest(c) if c else None
     if h is None:
         return None
-    axes = "θ down from 0 to π, φ across from 0 to 2π" if c.domain == "sphere" else "x across, y up"
+    bottom = c.theta_shown()
+    axes = (f"θ down from 0 to {'π' if bottom == math.pi else f'{bottom:.3g} rad'}, φ across from 0 to 2π"
+            if c.domain == "sphere" else "x across, y up")
     n_cells = len(c.observed)
     rows = int(c.row.max()) + 1 if n_cells else 0
     text = (f"The maps are of grid {c.grid} ({rows} rows, {n_cells} cells; {axes}). Left, the density the samples "
             f"have; middle, the density the pdf claims; right, (O − E)/√E of each cell, red where the sampler draws "
-            f"more than its pdf says and blue where fewer, about N(0, 1) in each cell if it is right. The largest "
-            f"|O − E|/√E is {_signed(h.z)}, at {location(c, h)} (circled): {_count(h.observed)} samples where "
-            f"{h.expected:.4g} were expected.")
+            f"more than its pdf says and blue where fewer, about N(0, 1) in each cell if it is right. Furthest off "
+            f"(circled) is the cell at {location(c, h)}: {_count(h.observed)} samples where {h.expected:.4g} were "
+            f"expected, (O − E)/√E = {_signed(h.z)}.")
     if h.zero_pdf_cells:
         text += f" {h.zero_pdf_cells} cells hold samples where the pdf is zero."
-    if c.failed_observed or c.failed_expected > 0:
+    if (c.expected < 1).any():
+        text += " Where the pdf expects less than one sample, E counts as 1."
+    if bottom < math.pi:
+        text += " Below it the pdf expects nothing and the sampler drew next to nothing."
+    failed = (c.failed_observed - c.failed_expected) / math.sqrt(max(c.failed_expected, 1.0))
+    if abs(failed) >= 3:
         text += (f" Failed samples (density 0): {_count(c.failed_observed)}, where the pdf's integral expects "
                  f"{c.failed_expected:.4g}.")
     return text

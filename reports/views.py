@@ -139,7 +139,7 @@ def _sampler_properties(c: dict[str, Any]) -> list[tuple[str, Any]]:
     failing = [k["name"] for k in c.get("checks", []) if k.get("outcome") == "fail"]
     if failing:
         props.append(("failed_checks", ", ".join(failing)))
-    if c.get("verdict") == "fail" and (w := samplers.where(c)):
+    if w := samplers.where(c):
         props.append(("map", w))
     return props
 
@@ -163,7 +163,7 @@ def _sampler_drift(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
 
 SAMPLERS = View("samplers", _sampler_line, _sampler_properties, lambda c: (c.get("samples"), "samples"),
                 speed=("samples_per_second", "samples"), drift=_sampler_drift,
-                where=lambda c: samplers.where(c) if c.get("verdict") == "fail" else None)
+                where=samplers.where)
 
 VIEWS = {v.family: v for v in (TRANSPORT, SAMPLERS)}
 
