@@ -301,7 +301,8 @@ MIN_EXPECTED = 5.0     # Pearson's rule: cells expecting fewer are pooled
 class PearsonTest:
     """Pearson's X² of observed counts against expected ones, cells expecting fewer than
     MIN_EXPECTED pooled into one (itself merged into the smallest other cell when it still
-    expects too few)."""
+    expects too few). A few samples where the pdf has no mass can hide in that merge: a
+    sampler's own check of density against pdf at each sample is what sees them."""
     statistic: float
     dof: int
     p_value: float
