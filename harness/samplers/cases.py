@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import CaseError
+from .grids import ADAPTED, UNIFORM
 
 FIELDS = {"id", "estimator", "description", "domain", "source", "source_file", "defines", "samples",
           "precision", "expect", "fails", "agrees_with"}
@@ -21,6 +22,11 @@ DOMAINS = ("sphere", "square")
 DEFAULT_SAMPLES = 100_000_000
 MIN_SAMPLES = 1 << 16
 MAX_SAMPLES = 1 << 40
+# the checks verdicts.py makes, for a broken twin's `fails`
+CHECK_NAMES = ("domain", "density", "pdf_integral",
+               *sorted({f"chi2 uniform {r}×{c}" for r, c in UNIFORM.values()}
+                       | {f"chi2 adapted {r}×{c}" for v in ADAPTED.values() for r, c in v}),
+               "weight", "weight_mean", "albedo")
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _SIGNATURES = {   # what each domain's functions look like, for the messages
     "sphere": ("float3 sample(float2 u, float *density)", "float pdf(float3 w)"),
@@ -120,7 +126,6 @@ def sampler_case(t: dict[str, Any], where: str, base: Path | None) -> SamplerCas
         fails = [fails]
     if not isinstance(fails, list) or not all(isinstance(f, str) and f for f in fails):
         raise CaseError(at("fails"), f"must be a list of check names, got {fails!r}", 'e.g. fails = ["chi2"]')
-    from .verdicts import CHECK_NAMES
     for f in fails:
         if not any(n.startswith(f) for n in CHECK_NAMES):
             raise CaseError(at("fails"), f"no check is named {f!r}", f"checks: {', '.join(CHECK_NAMES)}")

@@ -10,14 +10,9 @@ import numpy as np
 
 from ..core.statistics import PearsonTest, binomial_two_sided, norm_sf, pearson_test
 from ..core.verdicts import RESOLUTION, Check, VerdictMixin
-from .grids import ADAPTED, UNIFORM
 from .kernel import DENSITY_TOL
 from .run import SamplerRun
 
-CHECK_NAMES = ("domain", "density", "pdf_integral",
-               *sorted({f"chi2 uniform {r}×{c}" for r, c in UNIFORM.values()}
-                       | {f"chi2 adapted {r}×{c}" for v in ADAPTED.values() for r, c in v}),
-               "weight", "weight_mean", "albedo")
 MAX_QUADRATURE_BLUR = 0.5      # a cell's quadrature error, in its count's standard deviations, at most
                                # (it joins the cell's variance: beyond this, power is lost unseen)
 DETECT_MASS = 0.1              # the detectable density error is over a tenth of the mass
