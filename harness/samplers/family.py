@@ -70,7 +70,10 @@ class Samplers:
         return case_json(verdict, alpha, family_size)
 
     def null_checks(self, v: SamplerVerdict) -> list[Check]:
-        return null_checks(v)
+        # a sampler that cannot fail, with a pdf integrating to 1, has a ∫pdf p-value of 1 by
+        # construction: not a p-value uniform under the null
+        return [c for c in null_checks(v) if not (c.name == "pdf_integral" and v.run.stats["failed"] == 0
+                                                   and c.p_value == 1.0)]
 
     def block_p_values(self, v: SamplerVerdict) -> list[float]:
         return []
