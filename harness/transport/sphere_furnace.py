@@ -12,6 +12,7 @@ L at any θ interpolates the solution on each panel's nodes (a panel edge at eve
 checked against the Nyström formula L(θ) = Le + Σ w_k k(θ, θ_k) L_k at the panels' midpoints."""
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -93,7 +94,7 @@ class FurnaceSolution:
     theta: np.ndarray           # (N,) nodes, NODES per panel
     weights: np.ndarray         # (N,)
     L: np.ndarray               # (N, channels) the radiance at the nodes
-    error: np.ndarray           # (channels,) estimate of the absolute error of L(θ) anywhere
+    error: np.ndarray           # (channels,) estimate of the absolute error of L(θ) on [0, upto]
     spectral_radius: float      # of the Nyström matrix (largest over channels)
 
     def __call__(self, theta) -> np.ndarray:
@@ -105,29 +106,29 @@ class FurnaceSolution:
         diff = theta[..., None] - nodes
         exact = diff == 0
         # barycentric weights of Gauss–Legendre nodes are the same on every panel up to scale
-        bw = _barycentric()
+        bw = _barycentric(NODES)
         with np.errstate(divide="ignore", invalid="ignore"):
             q = bw / diff
         q = np.where(exact.any(-1, keepdims=True), exact.astype(float), q)
         return np.einsum("...n,...nc->...c", q, values) / q.sum(-1)[..., None]
 
 
-def _barycentric() -> np.ndarray:
-    t, _ = _gauss(NODES)
+@functools.cache
+def _barycentric(n: int) -> np.ndarray:
+    t, _ = _gauss(n)
     d = t[:, None] - t[None, :]
     np.fill_diagonal(d, 1.0)
     w = 1 / d.prod(1)
     return w / np.abs(w).max()
 
 
-def _operator(f: Eval, theta, weights, width, reciprocal: bool) -> np.ndarray:
+def _operator(f: Eval, theta, width, reciprocal: bool) -> np.ndarray:
     """The kernel on the nodes, K[i, j] = k(θ_i, θ_j) (N, N, channels). A reciprocal f has
     k(θ, θ') = sin θ' cos θ' S(θ, θ') with S = ∫ f dΔφ symmetric: half the pairs are computed."""
     n = len(theta)
     if not reciprocal:
         return kernel(f, theta[:, None], theta[None, :], width)
     i, j = np.triu_indices(n)
-    S = np.zeros((n, n, 1))
     k = kernel(f, theta[i], theta[j], width) / (np.sin(theta[j]) * np.cos(theta[j]))[:, None]
     S = np.zeros((n, n, k.shape[-1]))
     S[i, j] = S[j, i] = k
@@ -151,7 +152,7 @@ def _solve(f: Eval, Le: np.ndarray, width, kinks, count: int, terms: int, recipr
     h = np.diff(edges)[:, None]
     theta = (edges[:-1, None] + h * t).ravel()
     weights = (h * w).ravel()
-    K = _operator(f, theta, weights, width, reciprocal)               # (N, N, channels)
+    K = _operator(f, theta, width, reciprocal)               # (N, N, channels)
     A = np.moveaxis(K * weights[None, :, None], -1, 0)               # (channels, N, N)
     n = len(theta)
     rho = _spectral_radius(A)

@@ -37,6 +37,15 @@ methods):
    (exact chords through spheres and boxes), and 0 elsewhere. Pixels by `pixel_quadrature`,
    keyed by the emitter and by the faces each chord enters and leaves by (ℓ has a kink where
    they change).
+5. Rough sphere furnace. The camera inside a closed sphere (normals inward), the only shape,
+   which emits Le and reflects with an isotropic roughconductor. By symmetry the radiance
+   leaving the wall depends only on its angle θ to the normal, and solves a Fredholm equation
+   in θ (sphere_furnace.py, docs/theory.md §14); a camera ray meets the wall at angle θ, with
+   sin θ ≤ d/R for a camera d off the centre, and sees L(θ) per channel. Pixels by
+   `pixel_quadrature`, keyed by the side of each kink of the BSDF in θ (none with Beckmann's
+   exact G1, which the kernels use; Mitsuba's fit has one). Refused: anisotropic
+   roughness (the field then depends on the wall's tangents), a conductor with κ = 0 and
+   η < 1 (its Fresnel term kinks at a critical angle), and solves that do not converge.
 """
 from __future__ import annotations
 
@@ -47,7 +56,9 @@ from typing import Callable
 
 import numpy as np
 
+from . import sphere_furnace
 from .geometry import Primitive, cast, primitives
+from .microfacet import Microfacet, RoughConductor, conductor
 from .scene import Scene, Shape
 
 
@@ -63,7 +74,7 @@ def derive_image_truth(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
     """The per-pixel truth of paths of at most max_depth segments (-1: unbounded), or None.
     Truncated, the enclosures' series stop: D segments carry Le Σ_{k<D} ρ^k (the point light,
     one segment later); one bounce needs two segments, and D = 1 sees only emitters (None)."""
-    for recognise in (_uniform_enclosure, _point_in_sphere, _one_bounce, _absorbing_media):
+    for recognise in (_uniform_enclosure, _point_in_sphere, _one_bounce, _absorbing_media, _rough_sphere_furnace):
         truth = recognise(scene, max_depth)
         if truth is not None:
             return truth
@@ -447,6 +458,64 @@ def _absorbing_media(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
     rel = float(np.max(error / np.maximum(np.abs(mean), 1e-300), initial=0, where=mean > 0))
     return ImageTruth(mean, error, "quadrature",
                       "Le·e^{−τ} on the emitters' fronts, τ = Σ σt·ℓ over exact chords through the media; "
+                      f"adaptive pixel quadrature, relative error ≤ {rel:.1e}")
+
+
+# --- 5: the rough sphere furnace --------------------------------------------------------------
+
+def rough_furnace_radiance(scene: Scene, max_depth: int = -1) -> tuple[Shader, sphere_furnace.FurnaceSolution,
+                                                                       Microfacet] | None:
+    """The radiance along camera rays of a rough sphere furnace (recogniser 5) as
+    shade(x, y, values=True) -> (key, rgb) like one_bounce_radiance, with the solution L(θ) and
+    the wall's microfacet model; None if the scene is not one."""
+    if scene.point_lights or scene.media or scene.spectral or len(scene.shapes) != 1 or max_depth == 0:
+        return None
+    wall, (prim,) = scene.shapes[0], primitives(scene)
+    b = wall.bsdf
+    if wall.type != "sphere" or wall.radiance is None or b.type != "roughconductor" or prim.sign > 0:
+        return None
+    centre, R = prim.o, prim.radius
+    d = float(np.linalg.norm(np.subtract(scene.camera.origin, centre)))
+    if d >= R or b.alpha_u != b.alpha_v or any(k == 0 and 0 < e < 1 for e, k in zip(b.eta, b.k)):
+        return None
+    # Beckmann's G1 exact, as the kernels have it (kernels/transport/microfacet.h), not Mitsuba's fit
+    model = Microfacet(b.distribution, b.alpha_u, b.alpha_v, beckmann_g1="exact")
+    # the scene model keeps roughconductor's specular_reflectance in `reflectance`
+    f = RoughConductor(model, conductor(b.eta, b.k, b.reflectance)).eval
+    try:
+        sol = sphere_furnace.solve(f, np.asarray(wall.radiance, dtype=np.float64), width=model.alpha_u,
+                                   kinks=model.kinks, upto=math.asin(d / R), terms=max_depth)
+    except sphere_furnace.NotConverged:
+        return None
+    kinks = np.array(model.kinks)
+
+    def shade(x, y, values=True):
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        o, v = scene.camera.rays(x.ravel(), y.ravel())
+        oc = o - centre
+        b_ = np.einsum("ij,ij->i", oc, v)
+        t = -b_ + np.sqrt(b_ * b_ - (np.einsum("ij,ij->i", oc, oc) - R * R))
+        theta = np.arccos(np.clip((b_ + t) / R, -1.0, 1.0))       # cos θ = v·(p − centre)/R
+        key = np.searchsorted(kinks, theta).reshape(x.shape)
+        if not values:
+            return key
+        return key, sol(theta).reshape(x.shape + (3,))
+
+    return shade, sol, model
+
+
+def _rough_sphere_furnace(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
+    found = rough_furnace_radiance(scene, max_depth)
+    if found is None:
+        return None
+    shade, sol, model = found
+    mean, error = pixel_quadrature(shade, scene.camera.width, scene.camera.height)
+    error = error + sol.error
+    rel = float(np.max(error / np.maximum(np.abs(mean), 1e-300), initial=0, where=mean > 0))
+    depth = f", paths of at most {max_depth} segments" if max_depth >= 0 else ""
+    return ImageTruth(mean, error, "quadrature",
+                      f"sphere furnace: L(θ) = Le + ∫ k(θ, θ') L(θ') dθ' by Nyström on {len(sol.theta)} nodes "
+                      f"({model.distribution}, α = {model.alpha_u:.6g}, separable Smith G{depth}), L(0) = {_fmt(sol(0.0))}; "
                       f"adaptive pixel quadrature, relative error ≤ {rel:.1e}")
 
 
