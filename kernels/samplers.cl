@@ -41,6 +41,10 @@
 #define S_MAX_WEIGHT_REL 10
 #define S_WORDS 11
 
+/* per work-item sums (doubles): the weights' sum and sum of squares, then the samples' first
+ * moments (x, y, z) and second (xx, xy, xz, yy, yz, zz); z and its products are 0 on the square */
+#define SUMS 11
+
 static inline REAL2 uniforms(ulong i, uint stream, uint case_key, uint k0, uint k1) {
   philox4x32_10_block b = philox4x32_10((uint)i, (uint)(i >> 32), stream, case_key, k0, k1);
 #if REAL_IS_DOUBLE
@@ -73,6 +77,7 @@ static inline point_t from_coords(double a, double b) {
 #endif
 }
 #define MEASURE (2.0 * TWO_PI_D)            /* steradians per unit (a, b)-area */
+static inline double3 point3(point_t x) { return convert_double3(x); }
 #else
 typedef REAL2 point_t;
 static inline int point_finite(point_t x) { return isfinite(x.x) && isfinite(x.y); }
@@ -86,6 +91,7 @@ static inline point_t from_coords(double a, double b) {
 #endif
 }
 #define MEASURE 1.0
+static inline double3 point3(point_t x) { return (double3)(convert_double2(x), 0.0); }
 #endif
 
 static inline point_t draw(REAL2 u, REAL *density, REAL *weight) {
@@ -134,7 +140,8 @@ __kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
                         __global const int *grid_info, __global const int *row_info,
                         __global volatile uint *cells, __global volatile uint *stats, __global double *sums) {
   size_t item = get_global_id(0);
-  double ws = 0.0, ww = 0.0;
+  double sm[SUMS];
+  for (int k = 0; k < SUMS; ++k) sm[k] = 0.0;
   /* the checks' counters are the work-item's own until its end: one atomic each, not one a sample */
   uint n[S_WORDS];
   for (int k = 0; k < S_WORDS; ++k) n[k] = 0;
@@ -159,9 +166,13 @@ __kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
       if (!(as_float(wrel) <= DENSITY_TOL)) { n[S_WEIGHT_MISMATCH]++; n[S_FIRST_WEIGHT] = min(n[S_FIRST_WEIGHT], j); }
       n[S_MAX_WEIGHT_REL] = max(n[S_MAX_WEIGHT_REL], isfinite(as_float(wrel)) ? wrel : as_uint(INFINITY));
     }
-    ws += (double)w;
-    ww += (double)w * (double)w;
+    sm[0] += (double)w;
+    sm[1] += (double)w * (double)w;
 #endif
+    double3 v = point3(x);
+    sm[2] += v.x; sm[3] += v.y; sm[4] += v.z;
+    sm[5] += v.x * v.x; sm[6] += v.x * v.y; sm[7] += v.x * v.z;
+    sm[8] += v.y * v.y; sm[9] += v.y * v.z; sm[10] += v.z * v.z;
     double2 c = cell_coords(x);
     /* grid 0 is uniform: its cell by arithmetic */
     int nr0 = grid_info[2], nc0 = row_info[1];
@@ -183,8 +194,7 @@ __kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
       atomic_add(&stats[k], n[k]);
     }
   }
-  sums[2 * item] = ws;
-  sums[2 * item + 1] = ww;
+  for (int k = 0; k < SUMS; ++k) sums[SUMS * item + k] = sm[k];
 }
 
 /* Gauss–Lobatto rules on [0, 1]: 5 points (rows 0-4) where the pdf is smooth, 3 (Simpson's,
@@ -195,9 +205,12 @@ __constant double GL_X[8] = {0.0, 0.17267316464601143, 0.5, 0.8273268353539886, 
 __constant double GL_W[8] = {0.05, 0.2722222222222222, 0.35555555555555557, 0.2722222222222222, 0.05,
                              0.16666666666666666, 0.6666666666666666, 0.16666666666666666};
 
-static inline double rule(double a0, double a1, double b0, double b1, int which, int order) {
+/* the rule of `order` points on a rectangle, for INTEGRANDS integrands at once: which = 0: pdf
+ * and pdf·x, pdf·y, pdf·z (the means' check); which = 1: eval (and its products, unused) */
+#define INTEGRANDS 4
+static inline void rule(double a0, double a1, double b0, double b1, int which, int order, double *s) {
   int i0 = order == 5 ? 0 : 5, i1 = i0 + order;
-  double s = 0.0;
+  for (int k = 0; k < INTEGRANDS; ++k) s[k] = 0.0;
   for (int i = i0; i < i1; ++i)
     for (int k = i0; k < i1; ++k) {
       point_t x = from_coords(a0 + (a1 - a0) * GL_X[i], b0 + (b1 - b0) * GL_X[k]);
@@ -206,23 +219,34 @@ static inline double rule(double a0, double a1, double b0, double b1, int which,
 #else
       double v = (double)pdf(x);
 #endif
-      s += GL_W[i] * GL_W[k] * v;
+      double wv = GL_W[i] * GL_W[k] * v;
+      double3 c = point3(x);
+      s[0] += wv; s[1] += wv * c.x; s[2] += wv * c.y; s[3] += wv * c.z;
     }
-  return s * (a1 - a0) * (b1 - b0) * MEASURE;
+  double area = (a1 - a0) * (b1 - b0) * MEASURE;
+  for (int k = 0; k < INTEGRANDS; ++k) s[k] *= area;
 }
 
-/* each rectangle (a0, a1, b0, b1)'s integral of pdf (of eval where `which` = 1) by the rule of
- * `order` points on its four quarters into out[5 r + 1 ..], and on the whole into out[5 r]
- * where `whole` (refined rectangles know theirs from their parent) */
+/* each rectangle (a0, a1, b0, b1)'s integrals by the rule of `order` points on the whole (where
+ * `whole`: refined rectangles know theirs from their parent) into out[(5 r) INTEGRANDS ..], and
+ * on its four quarters into the next four groups of INTEGRANDS */
 __kernel void integrate(__global const double4 *rects, int which, int order, int whole, __global double *out) {
   size_t r = get_global_id(0);
   double4 q = rects[r];
   double am = 0.5 * (q.x + q.y), bm = 0.5 * (q.z + q.w);
-  out[5 * r] = whole ? rule(q.x, q.y, q.z, q.w, which, order) : 0.0;
-  out[5 * r + 1] = rule(q.x, am, q.z, bm, which, order);
-  out[5 * r + 2] = rule(am, q.y, q.z, bm, which, order);
-  out[5 * r + 3] = rule(q.x, am, bm, q.w, which, order);
-  out[5 * r + 4] = rule(am, q.y, bm, q.w, which, order);
+  double s[INTEGRANDS];
+  __global double *o = out + 5 * INTEGRANDS * r;
+  if (whole) rule(q.x, q.y, q.z, q.w, which, order, s);
+  else for (int k = 0; k < INTEGRANDS; ++k) s[k] = 0.0;
+  for (int k = 0; k < INTEGRANDS; ++k) o[k] = s[k];
+  rule(q.x, am, q.z, bm, which, order, s);
+  for (int k = 0; k < INTEGRANDS; ++k) o[INTEGRANDS + k] = s[k];
+  rule(am, q.y, q.z, bm, which, order, s);
+  for (int k = 0; k < INTEGRANDS; ++k) o[2 * INTEGRANDS + k] = s[k];
+  rule(q.x, am, bm, q.w, which, order, s);
+  for (int k = 0; k < INTEGRANDS; ++k) o[3 * INTEGRANDS + k] = s[k];
+  rule(am, q.y, bm, q.w, which, order, s);
+  for (int k = 0; k < INTEGRANDS; ++k) o[4 * INTEGRANDS + k] = s[k];
 }
 
 /* the uniforms of sample `index` of the run (for messages naming the first bad sample) */

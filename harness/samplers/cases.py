@@ -23,7 +23,7 @@ DEFAULT_SAMPLES = 100_000_000
 MIN_SAMPLES = 1 << 16
 MAX_SAMPLES = 1 << 40
 # the checks verdicts.py makes, for a broken twin's `fails`
-CHECK_NAMES = ("domain", "density", "pdf_integral",
+CHECK_NAMES = ("domain", "density", "pdf_integral", "mean",
                *sorted({f"chi2 uniform {r}×{c}" for r, c in UNIFORM.values()}
                        | {f"chi2 adapted {r}×{c}" for v in ADAPTED.values() for r, c in v}),
                "weight", "weight_mean", "albedo")

@@ -120,35 +120,39 @@ def common_rectangles(grids: tuple[Grid, ...]) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class Quadrature:
-    values: np.ndarray              # per rectangle
-    errors: np.ndarray              # per rectangle, estimated (the rule against its quarters)
+    values: np.ndarray              # per rectangle and integrand (n, K)
+    errors: np.ndarray              # and their estimated errors (the rule against its quarters)
     evaluations: int
     levels: int
-    unresolved: float               # error estimate of rectangles given up on
+    unresolved: float               # error estimate of the first integrand's rectangles given up on
 
 
 def adaptive(rects: np.ndarray, integrate: Callable[[np.ndarray, int, bool], np.ndarray], samples: int) -> Quadrature:
-    """Each rectangle's integral, refined by quarters where the rule on a rectangle and on its
-    quarters disagree (an edge of the support, a peak), to what `samples` samples can see.
-    `integrate(rects, order, whole)` returns, per rectangle, the rule of `order` points on the
-    whole (where `whole`) and on its four quarters (n, 5)."""
+    """Each rectangle's integrals, refined by quarters where the rule on a rectangle and on its
+    quarters disagree on the first integrand (the pdf: an edge of its support, a peak), to what
+    `samples` samples can see. `integrate(rects, order, whole)` returns, per rectangle, the rule
+    of `order` points on the whole (where `whole`) and on its four quarters, for each integrand:
+    (n, 5, K), or (n, 5) for one."""
     abs_tol = ABS_COUNTS / samples
     n = len(rects)
-    values, errors = np.zeros(n), np.zeros(n)
+    values = errors = None
     active, owner, coarse = rects, np.arange(n), None
     evaluations, level, unresolved = 0, 0, 0.0
     while active.size:
         order = 5 if level < HIGH_ORDER_LEVELS else 3
         out = integrate(active, order, coarse is None)
+        out = out[:, :, None] if out.ndim == 2 else out
+        if values is None:
+            values, errors = np.zeros((n, out.shape[2])), np.zeros((n, out.shape[2]))
         evaluations += (5 if coarse is None else 4) * order * order * len(active)
         whole = out[:, 0] if coarse is None else coarse
         fine = out[:, 1:].sum(axis=1)
         err = np.abs(fine - whole)
         # every rectangle is refined once: two rules agreeing by chance (both missing a peak) is rarer
-        done = ((err <= np.maximum(REL_TOL * np.abs(fine), abs_tol)) & (level > 0)) | ~np.isfinite(err)
+        done = ((err[:, 0] <= np.maximum(REL_TOL * np.abs(fine[:, 0]), abs_tol)) & (level > 0)) | ~np.isfinite(err[:, 0])
         last = level == MAX_LEVELS or 4 * int((~done).sum()) > MAX_ACTIVE
         if last:
-            unresolved = float(err[~done].sum())
+            unresolved = float(err[~done, 0].sum())
             done[:] = True
         np.add.at(values, owner[done], fine[done])
         np.add.at(errors, owner[done], err[done])
@@ -160,7 +164,7 @@ def adaptive(rects: np.ndarray, integrate: Callable[[np.ndarray, int, bool], np.
         kids = np.stack([np.column_stack([q[:, 0], am, q[:, 2], bm]), np.column_stack([am, q[:, 1], q[:, 2], bm]),
                          np.column_stack([q[:, 0], am, bm, q[:, 3]]), np.column_stack([am, q[:, 1], bm, q[:, 3]])], axis=1)
         active = kids.reshape(-1, 4)
-        coarse = out[keep, 1:].reshape(-1)
+        coarse = out[keep, 1:].reshape(-1, out.shape[2])
         owner = np.repeat(owner[keep], 4)
         level += 1
     return Quadrature(values, errors, evaluations, level, unresolved)

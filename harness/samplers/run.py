@@ -14,7 +14,8 @@ from .cases import SamplerCase
 from .kernel import PER_ITEM, spec_for
 from .truth import SamplerTruth
 
-UNIT_SAMPLES = 1 << 24          # about a tenth of a second of a simple sampler on two cores
+UNIT_SAMPLES = 1 << 24
+SUMS = 11                       # samplers.cl's per-work-item sums: w, w², x, y, z, xx, xy, xz, yy, yz, zz          # about a tenth of a second of a simple sampler on two cores
 NONE = 0xFFFFFFFF
 STATS = ("failed", "non_finite", "outside", "pdf_bad", "mismatch", "first_bad", "first_mismatch", "max_rel",
          "weight_mismatch", "first_weight", "max_weight_rel")     # samplers.cl's S_ words, in order
@@ -41,8 +42,7 @@ class UnitCounts:
     samples: int
     cells: np.ndarray
     stats: dict[str, float]
-    weight_sum: float
-    weight_sq: float
+    sums: np.ndarray                # samplers.cl's SUMS, added over work-items in order
     seconds: float
     u_at: dict[str, tuple[float, float]] = field(default_factory=dict)   # the u of each first
 
@@ -63,11 +63,11 @@ def run_unit(device: Device, case: SamplerCase, truth: SamplerTruth, unit: Unit,
     items = count // PER_ITEM
     cb = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=cells)
     sb = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=stats)
-    wb = cl.Buffer(device.context, mf.WRITE_ONLY, size=items * 16)
+    wb = cl.Buffer(device.context, mf.WRITE_ONLY, size=items * SUMS * 8)
     cl.Kernel(prg, "histogram")(device.queue, (items,), None, np.uint64(first), np.uint32(case.key),
                                 np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32 & 0xFFFFFFFF),
                                 *bufs, cb, sb, wb)
-    sums = np.empty(items * 2)
+    sums = np.empty((items, SUMS))
     cl.enqueue_copy(device.queue, cells, cb)
     cl.enqueue_copy(device.queue, stats, sb)
     cl.enqueue_copy(device.queue, sums, wb)
@@ -80,8 +80,16 @@ def run_unit(device: Device, case: SamplerCase, truth: SamplerTruth, unit: Unit,
         else:
             st[k] = v
     u_at = {k: uniforms_of(device, case, int(st[k]), seed) for k in _FIRSTS if st[k] >= 0}
-    return UnitCounts(first, count, cells.astype(np.int64), st, float(sums[0::2].sum()), float(sums[1::2].sum()),
-                      time.perf_counter() - t0, u_at)
+    return UnitCounts(first, count, cells.astype(np.int64), st, _ordered_sum(sums), time.perf_counter() - t0, u_at)
+
+
+def _ordered_sum(rows: np.ndarray) -> np.ndarray:
+    """Rows added one after another (numpy's pairwise sum depends on how many there are: a
+    unit's sums must not depend on how the run was cut)."""
+    out = np.zeros(rows.shape[1])
+    for r in rows:
+        out += r
+    return out
 
 
 def uniforms_of(device: Device, case: SamplerCase, index: int, seed: int) -> tuple[float, float]:
@@ -103,10 +111,22 @@ class SamplerRun:
     samples: int
     cells: np.ndarray               # flat over the grids
     stats: dict[str, float]
-    weight_sum: float
-    weight_sq: float
+    sums: np.ndarray                # as UnitCounts'
     seconds: float
     u_at: dict[str, tuple[float, float]] = field(default_factory=dict)   # the u of each first bad sample
+
+    @property
+    def weight_sum(self) -> float:
+        return float(self.sums[0])
+
+    @property
+    def weight_sq(self) -> float:
+        return float(self.sums[1])
+
+    def moments(self) -> tuple[np.ndarray, np.ndarray]:
+        """The samples' first moments (3,) and second (3, 3), summed."""
+        s = self.sums
+        return s[2:5], np.array([[s[5], s[6], s[7]], [s[6], s[8], s[9]], [s[7], s[9], s[10]]])
 
     def grid_counts(self) -> list[np.ndarray]:
         ends = np.cumsum([g.cells for g in self.truth.grids])
@@ -129,8 +149,5 @@ def join(case: SamplerCase, truth: SamplerTruth, parts: list[UnitCounts]) -> Sam
         else:
             st[k] = int(sum(vals))
     cells = np.sum([p.cells for p in parts], axis=0)
-    ws = wq = 0.0
-    for p in parts:
-        ws += p.weight_sum
-        wq += p.weight_sq
-    return SamplerRun(case, truth, sum(p.samples for p in parts), cells, st, ws, wq, sum(p.seconds for p in parts), u_at)
+    return SamplerRun(case, truth, sum(p.samples for p in parts), cells, st, _ordered_sum(np.array([p.sums for p in parts])),
+                      sum(p.seconds for p in parts), u_at)

@@ -16,6 +16,7 @@ from .cases import SamplerCase
 from .kernel import spec_for
 
 PILOT_SAMPLES = 1 << 21
+INTEGRANDS = 4                 # samplers.cl: pdf, and pdf times each coordinate of the point
 PILOT_KEY = (0x2545F491, 0x4F6CDD1D)     # the pilot's own Philox key: independent of every run's
 
 
@@ -28,6 +29,8 @@ class SamplerTruth:
     quadrature_error: float
     unresolved: float                   # error of rectangles the quadrature gave up on
     evaluations: int
+    mean: np.ndarray                    # ∫x pdf / ∫pdf: the successful samples' mean point (x, y, z)
+    mean_error: np.ndarray
     eval_integral: float | None = None  # ∫eval, with eval
     eval_error: float | None = None
     seconds: float = 0.0
@@ -52,11 +55,11 @@ def _integrator(dev: Device, prg, which: int):
     kern = cl.Kernel(prg, "integrate")
 
     def integrate(rects: np.ndarray, order: int, whole: bool) -> np.ndarray:
-        out = np.empty((len(rects), 5))
+        out = np.empty((len(rects), 5, INTEGRANDS))
         for s in range(0, len(rects), 1 << 18):
             r = np.ascontiguousarray(rects[s:s + (1 << 18)], dtype=np.float64)
             rb = cl.Buffer(dev.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=r)
-            ob = cl.Buffer(dev.context, cl.mem_flags.WRITE_ONLY, size=r.shape[0] * 5 * 8)
+            ob = cl.Buffer(dev.context, cl.mem_flags.WRITE_ONLY, size=r.shape[0] * 5 * INTEGRANDS * 8)
             kern(dev.queue, (r.shape[0],), None, rb, np.int32(which), np.int32(order), np.int32(whole), ob)
             cl.enqueue_copy(dev.queue, out[s:s + len(r)].reshape(-1), ob)
         return out
@@ -86,16 +89,20 @@ def derive(case: SamplerCase, dev: Device | None = None) -> SamplerTruth:
     q = G.adaptive(rects, _integrator(dev, prg, 0), case.samples)
     mass, err = [], []
     for k, g in enumerate(grids):
-        mass.append(np.bincount(owners[:, k], weights=q.values, minlength=g.cells))
-        err.append(np.bincount(owners[:, k], weights=q.errors, minlength=g.cells))
+        mass.append(np.bincount(owners[:, k], weights=q.values[:, 0], minlength=g.cells))
+        err.append(np.bincount(owners[:, k], weights=q.errors[:, 0], minlength=g.cells))
     ev = ee = None
     evals = q.evaluations
     if case.has_eval:
         qe = G.adaptive(rects, _integrator(dev, prg, 1), case.samples)
-        ev, ee, evals = float(qe.values.sum()), float(qe.errors.sum() + qe.unresolved), evals + qe.evaluations
-    return SamplerTruth(tuple(grids), tuple(mass), tuple(err), float(q.values.sum()),
-                        float(q.errors.sum() + q.unresolved), q.unresolved, evals, ev, ee,
-                        time.perf_counter() - t0)
+        ev, ee = float(qe.values[:, 0].sum()), float(qe.errors[:, 0].sum() + qe.unresolved)
+        evals += qe.evaluations
+    total, total_err = q.values.sum(axis=0), q.errors.sum(axis=0)
+    p = total[0]
+    mean = total[1:] / p
+    mean_err = (total_err[1:] + np.abs(mean) * total_err[0]) / p
+    return SamplerTruth(tuple(grids), tuple(mass), tuple(err), float(p), float(total_err[0] + q.unresolved),
+                        q.unresolved, evals, mean, mean_err, ev, ee, time.perf_counter() - t0)
 
 
 def truth_key(case: SamplerCase) -> str:

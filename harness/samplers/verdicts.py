@@ -86,6 +86,7 @@ def examine(run: SamplerRun) -> SamplerVerdict:
         checks.append(Check("density", "pass", None,
                             f"the density of every sample equals pdf there (largest relative difference {s['max_rel']:.2g})"))
     checks.append(_pdf_integral(run, bad))
+    checks.append(_mean(run, n - bad - int(s["failed"])))
     counted = n - bad
     tests: list[PearsonTest | None] = []
     failed_e = counted * max(0.0, 1.0 - t.pdf_integral)
@@ -125,6 +126,32 @@ def _pdf_integral(run: SamplerRun, bad: int) -> Check:
     lo, hi = max(0.0, q - tol), min(1.0, q + tol)
     p = max(binomial_two_sided(ok, n, x) for x in (lo, hi, min(hi, max(lo, ok / n))))
     return Check("pdf_integral", "pending", p, what + f", p = {p:.3g}")
+
+
+def _mean(run: SamplerRun, ok: int) -> Check:
+    """Hotelling's T² of the successful samples' mean point against ∫x pdf / ∫pdf: one test
+    along the direction a smooth distortion moves the mass (a shift, a squeeze), which the χ²'s
+    thousands of cells each see only a little of."""
+    from scipy import stats
+    t = run.truth
+    d = 3 if run.case.domain == "sphere" else 2
+    if ok < 2:
+        return Check("mean", "not_applicable", None, "fewer than two successful samples")
+    s1, s2 = run.moments()
+    m = s1[:d] / ok
+    cov = s2[:d, :d] / ok - np.outer(m, m)
+    v = cov / ok + np.diag(t.mean_error[:d] ** 2)
+    diff = m - t.mean[:d]
+    rank = int(np.linalg.matrix_rank(v, tol=1e-12 * max(1e-300, float(np.abs(v).max()))))
+    if rank == 0:
+        p = 1.0 if np.allclose(diff, 0) else 0.0
+        t2 = 0.0 if p else math.inf
+    else:
+        t2 = float(diff @ np.linalg.pinv(v, rcond=1e-12) @ diff)
+        p = float(stats.chi2.sf(t2, rank))
+    axes = "xyz"[:d]
+    shown = ", ".join(f"{a} {x:.6g} (pdf: {y:.6g})" for a, x, y in zip(axes, m, t.mean[:d]))
+    return Check("mean", "pending", p, f"the samples' mean point {shown}: T² = {t2:.4g} on {rank} dof, p = {p:.3g}")
 
 
 def _weights(run: SamplerRun, tol: float) -> list[Check]:

@@ -111,4 +111,4 @@ def test_adaptive_quadrature_to_what_the_samples_need(name, f, exact):
     assert total_err < 1e-4
     # every grid's cells are unions of the rectangles: the masses add up whichever grid
     for k, g in enumerate(grids):
-        assert np.bincount(owners[:, k], weights=q.values, minlength=g.cells).sum() == pytest.approx(q.values.sum())
+        assert np.bincount(owners[:, k], weights=q.values[:, 0], minlength=g.cells).sum() == pytest.approx(q.values.sum())

@@ -62,7 +62,7 @@ def test_a_correct_sampler_passes_every_check(device, tmp_path):
     for v in vs.values():
         assert v.verdict == "pass", v.failed_reasons
         names = {c.name for c in v.checks}
-        assert {"domain", "density", "pdf_integral"} <= names and sum(n.startswith("chi2") for n in names) == 3
+        assert {"domain", "density", "pdf_integral", "mean"} <= names and sum(n.startswith("chi2") for n in names) == 3
     assert {"weight", "weight_mean", "albedo"} <= {c.name for c in vs["lobe"].checks}
     t = vs["cosine"].run.truth
     assert abs(t.pdf_integral - 1) < 1e-6
@@ -135,6 +135,7 @@ def test_same_seed_same_counts_whatever_the_units(device, tmp_path):
     parts = [fam.run_unit(device, p, (f, N // 4), 3) for f in range(0, N, N // 4)]
     joined = fam.join(p, parts)
     assert np.array_equal(joined.cells, whole.cells) and joined.stats == whole.stats
+    assert np.allclose(joined.sums, whole.sums, rtol=1e-12)     # sums: the same up to their order
     assert not np.array_equal(fam.run_unit(device, p, (0, N), 4).cells, whole.cells)
     v = examine_units(p, parts)
     assert v.run.samples == N
