@@ -541,8 +541,7 @@ def _cell_maps(fig: Any, axes: Any, bars: Any, c: Any, h: Any, compact: bool) ->
     else:
         top = float(np.nanmax(obs, initial=0.0))
         lo, hi = 0.0, top if top > 0 else 1.0
-    # a peaked density on a linear scale is one bright cell and the rest dark: logarithmic then
-    peaked = bool(positive.size) and float(np.median(positive)) < 0.05 * hi
+    peaked = c.peaked()
     norm = LogNorm(float(positive.min()), hi) if peaked else Normalize(lo, hi if hi > lo else lo + 1)
     # beyond the range (samples where the pdf is 0 included) cells take the ends' colours
     zmax = max(MIN_Z_RANGE, float(np.nanmax(c.score, initial=0.0)))
@@ -561,15 +560,19 @@ def _cell_maps(fig: Any, axes: Any, bars: Any, c: Any, h: Any, compact: bool) ->
         if c.domain == "sphere":
             ax.set_xlim(0, 2 * math.pi)
             bottom = c.theta_shown()
-            ax.set_ylim(bottom, 0)
             ax.set_xticks([0, math.pi / 2, math.pi, 3 * math.pi / 2, 2 * math.pi], ["0", "π/2", "π", "3π/2", "2π"])
-            if bottom == math.pi:
+            ax.set_xlabel("φ", labelpad=1)
+            if peaked:
+                _theta_by_mass(ax, c, bottom)
+            elif bottom == math.pi:
+                ax.set_ylim(bottom, 0)
                 ax.set_yticks([0, math.pi / 2, math.pi], ["0", "π/2", "π"])
+                ax.set_ylabel("θ", labelpad=1)
             else:
+                ax.set_ylim(bottom, 0)
                 ax.yaxis.set_major_locator(MaxNLocator(3))
                 ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _p: f"{v:.2g}"))
-            ax.set_xlabel("φ", labelpad=1)
-            ax.set_ylabel("θ" if bottom == math.pi else "θ (rad)", labelpad=1)
+                ax.set_ylabel("θ (rad)", labelpad=1)
         else:
             ax.set_xlim(0, 1)
             ax.set_ylim(0, 1)
@@ -584,7 +587,38 @@ def _cell_maps(fig: Any, axes: Any, bars: Any, c: Any, h: Any, compact: bool) ->
         bar.tick_params(labelsize=6.5)
     if h is not None and not compact:       # a passing map is noise: no cell to point at
         axes[2].plot(*h.centre, marker="o", markersize=11, markerfacecolor="none", markeredgecolor="#000000",
-                     markeredgewidth=1.3, linestyle="")
+                     markeredgewidth=1.3, linestyle="", clip_on=False)    # whole, on a pole's cell too
+
+
+def _theta_by_mass(ax: Any, c: Any, bottom: float) -> None:
+    """θ down a peaked lobe's maps spaced by the expected samples (samplers.theta_by_mass),
+    labelled in radians near the quartiles of that spacing: round angles, or round distances
+    from π (π−0.01) below the equator."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter
+    edges, heights = c.theta_by_mass()
+    top, bottom = float(edges[0]), min(bottom, float(edges[-1]))
+    ax.set_yscale("function", functions=(lambda t: np.interp(t, edges, heights),
+                                         lambda y: np.interp(y, heights, edges)))
+    ax.set_ylim(bottom, top)
+    lo, hi = np.interp([top, bottom], edges, heights)
+    at = lambda t: float(np.interp(t, edges, heights))
+    ticks: list[float] = []
+    for y in np.linspace(lo, hi, 5):
+        t = float(np.interp(y, heights, edges))
+        far = t > math.pi / 2
+        d = math.pi - t if far else t
+        for digits in (1, 2, 3):          # the roundest angle near the quartile
+            r = float(f"{d:.{digits}g}") if d > 0 else 0.0
+            if abs(at(math.pi - r if far else r) - y) <= 0.06 * (hi - lo):
+                break
+        t = math.pi - r if far else r
+        if top <= t <= bottom and all(abs(at(t) - at(u)) > 0.08 * (hi - lo) for u in ticks):
+            ticks.append(t)
+    label = lambda v, _p: ("π" if abs(v - math.pi) < 1e-12 else f"π−{math.pi - v:.3g}") if v > math.pi / 2 else f"{v:.3g}"
+    ax.yaxis.set_major_locator(FixedLocator(ticks))
+    ax.yaxis.set_major_formatter(FuncFormatter(label))
+    ax.yaxis.set_minor_locator(FixedLocator([]))
+    ax.set_ylabel("θ (rad), by mass", labelpad=1)
 
 
 def sampler_maps(case: dict[str, Any], name: str, compact: bool = False) -> str | None:
@@ -609,5 +643,5 @@ def sampler_maps(case: dict[str, Any], name: str, compact: bool = False) -> str 
             x = k * panel + left
             axes.append(fig.add_axes((x / w, bottom / hgt, aw / w, ah / hgt)))
             bars.append(fig.add_axes(((x + aw + gap) / w, bottom / hgt, bar / w, ah / hgt)))
-        _cell_maps(fig, axes, bars, c, samplers.hottest(c), compact)
+        _cell_maps(fig, axes, bars, c, samplers.furthest_off(c), compact)
     return _svg(fig, name)

@@ -159,15 +159,14 @@ def _wavelength_pairs(transport: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def _sampler_section(cases: list[dict[str, Any]]) -> dict[str, Any] | None:
     """The sampling routines' section: failed cases first, then broken twins their checks
     caught, each with its maps at full size and what they show; then the rest with small
-    maps, collapsed. Each check but χ² is a column of the table; the χ² of each grid share one."""
+    maps, collapsed. In the table the χ² of each grid share a column, the other checks another."""
     if not cases:
         return None
     cases = sorted(cases, key=lambda c: (c["verdict"] != "fail", not samplers.caught(c)))
     shown = [c for c in cases if samplers.caught(c)]
     return {"cases": cases, "expanded": shown, "collapsed": [c for c in cases if not samplers.caught(c)],
-            "checks": list(dict.fromkeys(k["name"] for c in cases for k in c["checks"] if not _chi2(k))),
-            "check": {c["id"]: {k["name"]: k for k in c["checks"]} for c in cases},
             "chi2": {c["id"]: [k for k in c["checks"] if _chi2(k)] for c in cases},
+            "others": {c["id"]: [k for k in c["checks"] if not _chi2(k)] for c in cases},
             # plots' names prefix their SVG ids: short ones
             "maps": {c["id"]: plots.sampler_maps(c, f"s{i}", compact=not samplers.caught(c))
                      for i, c in enumerate(cases)},

@@ -53,6 +53,33 @@ class Cells:
     def score(self) -> np.ndarray:
         return np.abs(self.deviation)
 
+    def peaked(self) -> bool:
+        """Whether half the domain's area has under a twentieth of the top expected density: a
+        linear colour scale would show one bright spot and the rest dark. By area, not by cell:
+        adapted cells are small where the density is high."""
+        exp = self.density(self.expected)
+        area = (self.a1 - self.a0) * (self.b1 - self.b0)
+        ok = np.isfinite(exp)
+        if not ok.any() or not (exp[ok] > 0).any():
+            return False
+        order = np.argsort(np.where(ok, exp, 0.0))
+        half = order[min(len(order) - 1, int(np.searchsorted(np.cumsum(area[order]), 0.5 * area.sum())))]
+        return float(np.nan_to_num(exp[half])) < 0.05 * float(exp[ok].max())
+
+    def theta_by_mass(self) -> tuple[np.ndarray, np.ndarray]:
+        """A θ axis on which each row of cells is as tall as its share of the expected samples
+        (a tenth of the height spread by θ, so rows the pdf gives nothing keep some): the rows
+        of a peaked lobe's adapted grid, sub-pixel on a θ axis, become visible. Returns the rows'
+        θ edges and their heights on the axis, both increasing, from 0 to 1."""
+        rows = int(self.row.max()) + 1
+        edges = np.empty(rows + 1)
+        edges[0] = theta(self.a0[self.row == 0][:1])[0]
+        edges[1:] = [theta(self.a1[self.row == r][:1])[0] for r in range(rows)]
+        mass = np.bincount(self.row, weights=np.maximum(self.expected, 0.0), minlength=rows)
+        total = mass.sum()
+        cum = np.concatenate([[0.0], np.cumsum(mass) / total]) if total > 0 else (edges - edges[0]) / np.ptp(edges)
+        return edges, 0.9 * cum + 0.1 * (edges - edges[0]) / np.ptp(edges)
+
     def theta_shown(self) -> float:
         """How far down in θ the sphere's maps go: to π, or to just past the last row that
         holds anything (an expected or observed sample), when that is above the equator: a
@@ -111,7 +138,7 @@ def cells(case: dict[str, Any]) -> Cells | None:
 
 
 @dataclass(frozen=True)
-class Hottest:
+class FurthestOff:
     """The cell furthest off (by Cells.score)."""
     index: int
     row: int
@@ -128,7 +155,7 @@ class Hottest:
         return 0.5 * (self.x[0] + self.x[1]), 0.5 * (self.y[0] + self.y[1])
 
 
-def hottest(c: Cells) -> Hottest | None:
+def furthest_off(c: Cells) -> FurthestOff | None:
     score = c.score
     if not np.isfinite(score).any() or not c.observed.any():
         return None
@@ -136,18 +163,26 @@ def hottest(c: Cells) -> Hottest | None:
     best = np.lexsort((-c.observed, -score))[0]
     z = c.deviation
     x0, x1, y0, y1 = c.quads()
-    return Hottest(int(best), int(c.row[best]), int(c.col[best]), float(z[best]), float(c.observed[best]),
+    return FurthestOff(int(best), int(c.row[best]), int(c.col[best]), float(z[best]), float(c.observed[best]),
                    float(c.expected[best]), (float(x0[best]), float(x1[best])), (float(y0[best]), float(y1[best])),
                    int(np.sum((c.expected <= 0) & (c.observed > 0))))
 
 
+def _pair(lo: float, hi: float) -> str:
+    """lo–hi with the digits that tell them apart (a sliver at a pole is 3.1411–3.1416)."""
+    d = 3
+    while d < 8 and f"{lo:.{d}g}" == f"{hi:.{d}g}":
+        d += 1
+    return f"{lo:.{d}g}–{hi:.{d}g}"
+
+
 def _span(lo: float, hi: float, angle: bool) -> str:
     if angle:
-        return f"{lo:.3g}–{hi:.3g} rad ({math.degrees(lo):.3g}–{math.degrees(hi):.3g}°)"
-    return f"{lo:.3g}–{hi:.3g}"
+        return f"{_pair(lo, hi)} rad ({_pair(math.degrees(lo), math.degrees(hi))}°)"
+    return _pair(lo, hi)
 
 
-def location(c: Cells, h: Hottest) -> str:
+def location(c: Cells, h: FurthestOff) -> str:
     """Where a cell is, in the domain's own coordinates."""
     if c.domain == "sphere":
         return f"θ {_span(*h.y, True)}, φ {_span(*h.x, True)}"
@@ -170,7 +205,7 @@ def where(case: dict[str, Any]) -> str | None:
     if not any(k.get("outcome") == "fail" for k in case.get("checks", [])):
         return None
     c = cells(case)
-    h = hottest(c) if c else None
+    h = furthest_off(c) if c else None
     if h is None:
         return None
     return (f"furthest off at {location(c, h)}: (O − E)/√E {_signed(h.z)}, {_count(h.observed)} samples where "
@@ -184,7 +219,7 @@ def _count(x: float) -> str:
 def explanation(case: dict[str, Any]) -> str | None:
     """What a failed case's map shows, and where it is furthest off."""
     c = cells(case)
-    h = hottest(c) if c else None
+    h = furthest_off(c) if c else None
     if h is None:
         return None
     bottom = c.theta_shown()
@@ -203,6 +238,9 @@ def explanation(case: dict[str, Any]) -> str | None:
         text += " Where the pdf expects less than one sample, E counts as 1."
     if bottom < math.pi:
         text += " Below it the pdf expects nothing and the sampler drew next to nothing."
+    if c.domain == "sphere" and c.peaked():
+        text += (" The density is peaked: colours are logarithmic, and θ is spaced by the samples each row of "
+                 "cells expects, so that the narrow rows about the peak show.")
     failed = (c.failed_observed - c.failed_expected) / math.sqrt(max(c.failed_expected, 1.0))
     if abs(failed) >= 3:
         text += (f" Failed samples (density 0): {_count(c.failed_observed)}, where the pdf's integral expects "

@@ -160,7 +160,7 @@ def test_the_failure_map_puts_its_furthest_cell_where_the_excess_is(result, html
     from reports import plots
     bump = result["cases"][1]
     c = samplers.cells(bump)
-    h = samplers.hottest(c)
+    h = samplers.furthest_off(c)
     assert h.y[0] <= HOT_THETA < h.y[1] and h.x[0] <= HOT_PHI < h.x[1]           # θ down, φ across
     assert h.z > 15 and h.observed > h.expected
     # the text under the maps names it, in θ and φ
@@ -178,7 +178,7 @@ def test_the_failure_map_puts_its_furthest_cell_where_the_excess_is(result, html
 def test_the_square_map_is_x_across_and_y_up(result):
     from reports import plots
     twin = result["cases"][2]
-    h = samplers.hottest(samplers.cells(twin))
+    h = samplers.furthest_off(samplers.cells(twin))
     assert h.x[0] <= HOT_X < h.x[1] and h.y[0] <= HOT_Y < h.y[1]
     assert samplers.where(twin).startswith(f"furthest off at x {h.x[0]:.3g}–{h.x[1]:.3g}, y {h.y[0]:.3g}–{h.y[1]:.3g}")
     fy, fx = _reddest(_z_map_pixels(plots.sampler_maps(twin, "q")))
@@ -265,3 +265,22 @@ def test_other_families_read_as_before_beside_samplers(result):
         assert a[:a.index("</section>\n</main>") if "cases" in start else a.index("</section>")] == \
             m[:m.index("</section>\n</main>") if "cases" in start else m.index("</section>")], start
     assert "samplers.css" not in page_alone and "details.sampler" not in page_alone and "details.sampler" in page_mixed
+
+
+def test_a_peaked_lobe_is_drawn_by_mass_and_in_log_colours(result):
+    """A forward lobe: most rows of a uniform grid are all but empty, so colours go logarithmic
+    and θ is spaced by the samples each row expects; a flat density is drawn plainly."""
+    from reports import plots
+    rng = np.random.default_rng(8)
+    lobe = lambda a0, a1, b0, b1: ((1 - a0) ** 400 - (1 - a1) ** 400) * (b1 - b0)     # density ∝ (1 − a)^399
+    m = _map("uniform 32×64", np.linspace(0, 1, 33), [np.linspace(0, 1, 65)] * 32, lobe, rng)
+    case = _case("lobe", "sphere", "fail", m, [_check("chi2 uniform 32×64", "fail", 1e-9, "X²")])
+    c = samplers.cells(case)
+    assert c.peaked() and not samplers.cells(result["cases"][0]).peaked()
+    edges, heights = c.theta_by_mass()
+    assert np.all(np.diff(heights) > 0) and heights[0] == 0 and heights[-1] == pytest.approx(1)
+    assert heights[1] > 0.5                       # the first row holds most samples, and most of the height
+    svg = plots.sampler_maps(case, "lobe")
+    assert "θ (rad), by mass" in svg
+    assert "by mass" not in plots.sampler_maps(result["cases"][0], "flat")
+    assert "The density is peaked" in samplers.explanation(case)
