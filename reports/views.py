@@ -127,6 +127,7 @@ def _sampler_properties(c: dict[str, Any]) -> list[tuple[str, Any]]:
         ("samples_per_second", c.get("samples_per_second")),
         ("detectable_density_error", c.get("detectable_density_error")),
         ("pdf_integral", c.get("pdf_integral")), ("quadrature_error", c.get("quadrature_error")),
+        ("mean_point", c.get("mean_point")), ("expected_mean_point", c.get("expected_mean_point")),
         ("non_finite", c.get("non_finite")), ("outside", c.get("outside")), ("pdf_bad", c.get("pdf_bad")),
         ("density_mismatches", c.get("density_mismatches")), ("max_density_error", c.get("max_density_error")),
         ("first_bad_u", c.get("first_bad_u"))]
