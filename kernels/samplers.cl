@@ -3,8 +3,8 @@
  * The case's source (before this file) defines, for DOMAIN_SPHERE, REAL3 sample(REAL2 u, REAL
  * *density) and REAL pdf(REAL3 w); for DOMAIN_SQUARE, REAL2 sample(...) and REAL pdf(REAL2 x);
  * with HAS_EVAL also REAL eval(x), and sample then writes its weight through a third pointer.
- * Sample i draws u from Philox block (i_lo, i_hi, STREAM, case_key) under the run's key: a
- * function of (seed, case, i) alone. A point's cell coordinates (a, b) in [0,1)² have uniform
+ * Sample i draws u from Philox block (i_lo, i_hi, STREAM, case_key) under the run's key (i/2
+ * in float, two samples a block): a function of (seed, case, i) alone. A point's cell coordinates (a, b) in [0,1)² have uniform
  * measure: on the sphere a = (1 - cos θ)/2, b = φ/2π (4π (a, b)-area per steradian).
  *
  * Knobs (-D): DOMAIN_SPHERE (1) or 0 for the square, HAS_EVAL (0), PER_ITEM samples per
@@ -45,13 +45,25 @@
  * moments (x, y, z) and second (xx, xy, xz, yy, yz, zz); z and its products are 0 on the square */
 #define SUMS 11
 
-static inline REAL2 uniforms(ulong i, uint stream, uint case_key, uint k0, uint k1) {
-  philox4x32_10_block b = philox4x32_10((uint)i, (uint)(i >> 32), stream, case_key, k0, k1);
+/* In float, samples 2k and 2k + 1 share Philox block k (two words each); in double, sample i
+ * takes block i whole (53-bit uniforms from word pairs). */
+static inline philox4x32_10_block block_of(ulong i, uint stream, uint case_key, uint k0, uint k1) {
+#if !REAL_IS_DOUBLE
+  i >>= 1;
+#endif
+  return philox4x32_10((uint)i, (uint)(i >> 32), stream, case_key, k0, k1);
+}
+
+static inline REAL2 uniforms_in(philox4x32_10_block b, ulong i) {
 #if REAL_IS_DOUBLE
   return (REAL2)(u01_double(b.v[0], b.v[1]), u01_double(b.v[2], b.v[3]));
 #else
-  return (float2)(u01_float(b.v[0]), u01_float(b.v[1]));
+  return (i & 1) ? (float2)(u01_float(b.v[2]), u01_float(b.v[3])) : (float2)(u01_float(b.v[0]), u01_float(b.v[1]));
 #endif
+}
+
+static inline REAL2 uniforms(ulong i, uint stream, uint case_key, uint k0, uint k1) {
+  return uniforms_in(block_of(i, stream, case_key, k0, k1), i);
 }
 
 #if DOMAIN_SPHERE
@@ -146,9 +158,12 @@ __kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
   uint n[S_WORDS];
   for (int k = 0; k < S_WORDS; ++k) n[k] = 0;
   n[S_FIRST_BAD] = n[S_FIRST_MISMATCH] = n[S_FIRST_WEIGHT] = 0xFFFFFFFFu;
+  philox4x32_10_block blk;
   for (uint k = 0; k < PER_ITEM; ++k) {
     uint j = (uint)(item * PER_ITEM + k);
-    REAL2 u = uniforms(first + j, STREAM_RUN, case_key, k0, k1);
+    /* first and PER_ITEM are even: a pair never straddles two work-items */
+    if (REAL_IS_DOUBLE || (k & 1) == 0) blk = block_of(first + j, STREAM_RUN, case_key, k0, k1);
+    REAL2 u = uniforms_in(blk, first + j);
     REAL d, w;
     point_t x = draw(u, &d, &w);
     if (d == 0) { n[S_FAILED]++; continue; }
