@@ -10,7 +10,8 @@ MIS_CODE = {"none": 0, "balance": 1, "power": 2}
 DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_division": 3, "lossy_mirror": 4,
            "pixel_offset": 5, "light_no_cos3": 6, "bdpt_camera_weights_only": 7, "bdpt_no_visibility": 8,
            "free_flight_pdf": 9, "light_medium_no_transmittance": 10, "cmf_no_normalisation": 11, "hero_pdf": 12,
-           "dispersion_keeps_secondaries": 13}
+           "dispersion_keeps_secondaries": 13, "microfacet_height_correlated_g": 14, "rough_jacobian": 15,
+           "rough_fresnel_side": 16}
 DEFECT_NOTES = {
     "nee_no_light_cosine": "the light sample's area-to-solid-angle pdf drops cos at the light",
     "mis_double_count": "both strategies weighted 1",
@@ -25,18 +26,23 @@ DEFECT_NOTES = {
     "cmf_no_normalisation": "the host's matching functions lack 1/∫ȳ (the kernel is unchanged)",
     "hero_pdf": "hero wavelengths weighted NW/Σp: each as if it alone were sampled",
     "dispersion_keeps_secondaries": "after a dispersive refraction the other wavelengths keep their throughput "
-                                    "along the hero's direction"}
+                                    "along the hero's direction",
+    "microfacet_height_correlated_g": "microfacet BSDFs with the height-correlated G2 = 1/(1 + Λi + Λo) where "
+                                      "Mitsuba's is separable (microfacet.h's MICROFACET_G = 1)",
+    "rough_jacobian": "roughdielectric's refraction term without its η² (MICROFACET_JACOBIAN = 1)",
+    "rough_fresnel_side": "roughdielectric's Fresnel term as if seen from outside (MICROFACET_FRESNEL_SIDE = 1)"}
 HOST_DEFECTS = ("cmf_no_normalisation",)     # broken on the host side: no kernel code of their own
 KIND = {"rectangle": 0, "disk": 1, "triangle": 2, "sphere": 3}
-BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2, "null": 3}
+BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2, "null": 3, "roughconductor": 4, "roughdielectric": 5}
 LANES = 16                       # paths per work-item, one per vector lane
 
 # primitive record: o e1 e2 a1 a2 n (a1, a2 the dual basis of e1, e2 in the plane), radius and
 # sign (spheres: +1 normals out), kind, bsdf, reflectance, ior ratio (in/out), two_sided,
-# radiance, light index (-1: none), 1/area. Planar primitives come first.
+# radiance, light index (-1: none), 1/area; microfacet BSDFs: roughness along the frame's two axes,
+# 1 for GGX (0: Beckmann), a conductor's complex index eta + i k per channel. Planar primitives come first.
 PRIM_FIELDS = (("o", 3), ("e1", 3), ("e2", 3), ("a1", 3), ("a2", 3), ("n", 3), ("radius", 1), ("sign", 1),
                ("kind", 1), ("bsdf", 1), ("refl", 3), ("eta", 1), ("two", 1), ("le", 3), ("light", 1),
-               ("inv_area", 1))
+               ("inv_area", 1), ("alpha", 2), ("ggx", 1), ("cond_eta", 3), ("cond_k", 3))
 PRIM_AT, PRIM_WORDS = abi.layout(PRIM_FIELDS)
 PRIM_AT["cauchy_b"] = PRIM_AT["refl"] + 1    # spectral scenes (a one-word reflectance): η(λ) = eta + cauchy_b/λ²
 # light record: its primitive (-1: a point light), a point light's position, intensity and medium (-1: none)
@@ -78,7 +84,7 @@ def header() -> str:
          ("primitive kinds and BSDFs (B_NULL: an index-matched boundary of a medium, rays pass straight through)",
           abi.codes("K_", KIND) + abi.codes("B_", BSDF)),
          ("primitive record (planar primitives first); W_CAUCHY_B: spectral scenes, η(λ) = W_ETA + W_CAUCHY_B/λ² "
-          "(nm), Cauchy's dispersion", abi.offsets("W_", PRIM_FIELDS, "PRIM_WORDS") + [
+          "(nm), Cauchy's dispersion; W_ALPHA (α_u, α_v), W_GGX, W_COND_ETA, W_COND_K: microfacet BSDFs", abi.offsets("W_", PRIM_FIELDS, "PRIM_WORDS") + [
               f"#define W_CAUCHY_B {PRIM_AT['cauchy_b']}"]),
          ("light record: its primitive (-1: a point light), a point light's position, intensity, medium (-1: none)",
           abi.offsets("LW_", LIGHT_FIELDS, "LIGHT_WORDS")),

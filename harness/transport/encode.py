@@ -8,7 +8,7 @@ from ..core.abi import put
 from .abi import (BSDF, KIND, LIGHT_AT, LIGHT_WORDS, MEDIUM_AT, MEDIUM_WORDS, PRIM_AT, PRIM_MEDIUM_AT,
                   PRIM_MEDIUM_WORDS, PRIM_WORDS, SCENE_HEAD_AT, SCENE_HEAD_WORDS)
 from .geometry import primitives
-from .scene import Scene
+from .scene import ROUGH, Scene
 
 
 def ordered_primitives(scene: Scene):
@@ -61,6 +61,9 @@ def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
                 n=p.n)
         put(rec, PRIM_AT, kind=KIND[p.kind], bsdf=BSDF[s.bsdf.type], refl=colour(s.bsdf.reflectance),
             eta=s.bsdf.ior / s.bsdf.ext_ior, two=1.0 if s.bsdf.two_sided else 0.0, light=-1, inv_area=1.0 / p.area)
+        if s.bsdf.type in ROUGH:
+            put(rec, PRIM_AT, alpha=(s.bsdf.alpha_u, s.bsdf.alpha_v), ggx=float(s.bsdf.distribution == "ggx"),
+                cond_eta=s.bsdf.eta, cond_k=s.bsdf.k)
         if s.bsdf.cauchy_b:        # spectral scenes only, whose reflectance is one word
             put(rec, PRIM_AT, cauchy_b=s.bsdf.cauchy_b / s.bsdf.ext_ior)
         if s.radiance is not None:

@@ -46,6 +46,22 @@ def _bsdf(b: Bsdf) -> dict:
         return {"type": "dielectric", "int_ior": b.ior, "ext_ior": b.ext_ior}
     if b.type == "null":
         return {"type": "null"}
+    if b.type == "roughconductor":
+        if b.alpha_u != b.alpha_v:
+            # our α_u runs along bsdf.h's frame(n), Mitsuba's along the shape's dp/du
+            raise ValueError("an anisotropic roughconductor has no Mitsuba counterpart here: the roughness axes "
+                             "differ (bsdf.h's frame(n) against Mitsuba's dp/du)")
+        d = {"type": "roughconductor", "distribution": b.distribution, "alpha": b.alpha_u,
+             "specular_reflectance": _rgb(b.reflectance)}
+        if tuple(b.eta) == (0.0, 0.0, 0.0) and tuple(b.k) == (1.0, 1.0, 1.0):
+            return d | {"material": "none"}
+        return d | {"eta": _rgb(b.eta), "k": _rgb(b.k)}
+    if b.type == "roughdielectric":
+        if b.alpha_u != b.alpha_v:
+            raise ValueError("an anisotropic roughdielectric has no Mitsuba counterpart here: the roughness axes "
+                             "differ (bsdf.h's frame(n) against Mitsuba's dp/du)")
+        return {"type": "roughdielectric", "distribution": b.distribution, "alpha": b.alpha_u,
+                "int_ior": b.ior, "ext_ior": b.ext_ior}
     raise ValueError(f"no Mitsuba counterpart for BSDF {b.type!r}")
 
 

@@ -28,7 +28,9 @@ from .geometry import cast, contains, point_on, primitives
 from .spectral import Spectrum
 
 SHAPES = ("rectangle", "disk", "cube", "sphere", "triangles")
-BSDFS = ("diffuse", "mirror", "dielectric", "null")
+BSDFS = ("diffuse", "mirror", "dielectric", "null", "roughconductor", "roughdielectric")
+ROUGH = {"roughconductor": "rough_conductor", "roughdielectric": "rough_dielectric"}   # microfacet BSDFs, and
+                                                                                      # their kernels' features
 PHASES = ("isotropic", "hg")
 METHODS = ("path", "path_nee", "light", "bdpt")
 UNMEDIATED = ("bdpt",)                # methods without participating media (kernels/transport/bdpt.cl)
@@ -49,16 +51,21 @@ Colour = tuple[float, float, float] | Spectrum   # a Spectrum iterates over its 
 
 @dataclass(frozen=True)
 class Bsdf:
-    type: str                                   # diffuse | mirror | dielectric | null
-    reflectance: Colour = (0.5, 0.5, 0.5)
+    type: str                                   # diffuse | mirror | dielectric | null | roughconductor | roughdielectric
+    reflectance: Colour = (0.5, 0.5, 0.5)       # roughconductor: Mitsuba's specular_reflectance
     two_sided: bool = False
-    ior: float = 1.5                            # dielectric: interior index (Cauchy's A)
+    ior: float = 1.5                            # dielectric: interior index (Cauchy's A); roughdielectric: int_ior
     ext_ior: float = 1.0                        # and exterior
     cauchy_b: float = 0.0                       # spectral scenes: ior(λ) = ior + cauchy_b/λ², λ in nm
+    distribution: str = "beckmann"              # microfacet BSDFs, Mitsuba's names and defaults
+    alpha_u: float = 0.1
+    alpha_v: float = 0.1
+    eta: tuple[float, float, float] = (0.0, 0.0, 0.0)   # roughconductor: complex index eta + i k per
+    k: tuple[float, float, float] = (1.0, 1.0, 1.0)     # channel; (0, 1): the perfect conductor, F = 1
 
     @property
     def black(self) -> bool:
-        return self.type not in ("dielectric", "null") and max(self.reflectance) == 0.0
+        return self.type not in ("dielectric", "null", "roughdielectric") and max(self.reflectance) == 0.0
 
     @property
     def transmits(self) -> bool:
@@ -202,7 +209,7 @@ class Scene:
         for s in self.shapes:
             f.add({"rectangle": "rectangle", "cube": "rectangle", "disk": "disk", "sphere": "sphere",
                    "triangles": "triangle"}[s.type])
-            f.add(s.bsdf.type)
+            f.add(ROUGH.get(s.bsdf.type, s.bsdf.type))
             if s.bsdf.two_sided:
                 f.add("two_sided")
             if s.radiance is not None:

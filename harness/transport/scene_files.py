@@ -30,7 +30,14 @@ _SHAPE_KEYS = {"type", "to_world", "flip_normals", "bsdf", "emitter", "center", 
 _BSDF_KEYS = {"diffuse": {"type", "reflectance", "two_sided"},
               "mirror": {"type", "reflectance"},
               "dielectric": {"type", "ior", "ext_ior"},
-              "null": {"type"}}
+              "null": {"type"},
+              "roughconductor": {"type", "distribution", "alpha", "alpha_u", "alpha_v", "material", "eta", "k",
+                                 "specular_reflectance", "sample_visible"},
+              "roughdielectric": {"type", "distribution", "alpha", "alpha_u", "alpha_v", "int_ior", "ext_ior",
+                                  "sample_visible"}}
+IORS = {"vacuum": 1.0, "air": 1.000277, "water": 1.333, "bk7": 1.5046}   # Mitsuba's names (ior.h), a few
+MICROFACETS = ("beckmann", "ggx")
+MIN_ALPHA = 1e-4                # Mitsuba clamps roughness to this
 _MEDIUM_KEYS = {"sigma_a", "sigma_s", "sigma_t", "albedo", "phase"}
 _POINT_KEYS = {"type", "position", "intensity"}
 
@@ -318,6 +325,10 @@ def _bsdf(v: Any, shape: str, spectral: Spectral | None = None) -> Bsdf:
         return Bsdf("dielectric", (1.0, 1.0, 1.0), False, iors[0], iors[1], cauchy_b)
     if kind == "null":
         return Bsdf("null", (1.0, 1.0, 1.0))
+    if kind == "roughconductor":
+        return _roughconductor(v, at, spectral)
+    if kind == "roughdielectric":
+        return _roughdielectric(v, at, spectral)
     refl = _colour(v.get("reflectance", 0.5 if kind == "diffuse" else 1.0), at("reflectance"), "reflectance", spectral)
     if not all(0.0 <= x <= 1.0 for x in refl):
         raise CaseError(at("reflectance"), f"must be in [0, 1] per channel, got {list(refl)}",
@@ -326,6 +337,78 @@ def _bsdf(v: Any, shape: str, spectral: Spectral | None = None) -> Bsdf:
     if not isinstance(two, bool):
         raise CaseError(at("two_sided"), f"must be true or false, got {two!r}")
     return Bsdf(kind, refl, two)
+
+
+def _microfacet(v: dict, at) -> dict:
+    """distribution and roughness with Mitsuba's names, defaults (Beckmann, α = 0.1) and rules;
+    visible-normal sampling is the only one the kernels have"""
+    dist = v.get("distribution", "beckmann")
+    if not isinstance(dist, str) or dist.lower() not in MICROFACETS:
+        hint = difflib.get_close_matches(str(dist).lower(), MICROFACETS, n=1)
+        raise CaseError(at("distribution"), f"unknown microfacet distribution {dist!r}",
+                        f"did you mean {hint[0]!r}?" if hint else 'use "beckmann" or "ggx"')
+    if "alpha" in v and ("alpha_u" in v or "alpha_v" in v):
+        raise CaseError(at("alpha"), "given with alpha_u/alpha_v", "give either alpha, or both alpha_u and alpha_v")
+    if ("alpha_u" in v) != ("alpha_v" in v):
+        raise CaseError(at("alpha_v" if "alpha_u" in v else "alpha_u"), "required with the other",
+                        "an anisotropic roughness needs both alpha_u and alpha_v")
+    alphas = []
+    for key in ("alpha_u", "alpha_v") if "alpha_u" in v else ("alpha",):
+        a = v.get(key, 0.1)
+        if not _is_num(a) or not 0 < a <= 4:
+            raise CaseError(at(key), f"must be a roughness in (0, 4], got {a!r}",
+                            "0.01 is nearly smooth, 0.3 rough, 1 very rough; a smooth surface is a mirror or dielectric")
+        alphas.append(max(float(a), MIN_ALPHA))
+    if v.get("sample_visible", True) is not True:
+        raise CaseError(at("sample_visible"), f"only true is supported, got {v['sample_visible']!r}",
+                        "remove it: the kernels sample visible normals (Mitsuba's default)")
+    return {"distribution": dist.lower(), "alpha_u": alphas[0], "alpha_v": alphas[-1]}
+
+
+def _roughconductor(v: dict, at, spectral: Spectral | None) -> Bsdf:
+    """Mitsuba's roughconductor: eta and k per channel (eta alone: k = 1, as Mitsuba), or material
+    "none" (its default, the perfect conductor F = 1), scaled by specular_reflectance"""
+    if spectral is not None:
+        raise CaseError(at("type"), "roughconductor is not in the spectral kernels", "render the scene in RGB")
+    mf = _microfacet(v, at)
+    material = v.get("material", "none")
+    if material != "none":
+        raise CaseError(at("material"), f"named materials are not tabulated here, got {material!r}",
+                        'give eta = [r, g, b] and k = [r, g, b] (e.g. copper ≈ eta [0.2, 0.92, 1.1], '
+                        'k [3.9, 2.45, 2.14]), or material = "none" (F = 1)')
+    if "k" in v and "eta" not in v:
+        raise CaseError(at("k"), "given without eta", "give eta = [r, g, b] too")
+    eta, k = (0.0, 0.0, 0.0), (1.0, 1.0, 1.0)
+    if "eta" in v:
+        eta = _rgb(v["eta"], at("eta"))
+        k = _rgb(v.get("k", 1.0), at("k"))
+        for key, x in (("eta", eta), ("k", k)):
+            if min(x) < 0:
+                raise CaseError(at(key), f"must be >= 0 per channel, got {list(x)}")
+    refl = _rgb(v.get("specular_reflectance", 1.0), at("specular_reflectance"))
+    if not all(0.0 <= x <= 1.0 for x in refl):
+        raise CaseError(at("specular_reflectance"), f"must be in [0, 1] per channel, got {list(refl)}",
+                        "a reflectance above 1 creates energy; scale it down")
+    return Bsdf("roughconductor", refl, eta=eta, k=k, **mf)
+
+
+def _roughdielectric(v: dict, at, spectral: Spectral | None) -> Bsdf:
+    """Mitsuba's roughdielectric: int_ior and ext_ior (numbers or a few of Mitsuba's names; its
+    defaults "bk7" and "air"), two-sided, the normal pointing outside"""
+    if spectral is not None:
+        raise CaseError(at("type"), "roughdielectric is not in the spectral kernels", "render the scene in RGB")
+    mf = _microfacet(v, at)
+    iors = []
+    for key, default in (("int_ior", "bk7"), ("ext_ior", "air")):
+        x = v.get(key, default)
+        if isinstance(x, str) and x.lower() in IORS:
+            x = IORS[x.lower()]
+        if not _is_num(x) or not 1.0 <= x <= 4.0:
+            raise CaseError(at(key), f"must be a refractive index in [1, 4] or one of {', '.join(IORS)}, got {x!r}")
+        iors.append(float(x))
+    if iors[0] == iors[1]:
+        raise CaseError(at("int_ior"), "equals ext_ior: the interface would be invisible", "use a different int_ior")
+    return Bsdf("roughdielectric", (1.0, 1.0, 1.0), False, iors[0], iors[1], **mf)
 
 
 def _shape(t: Any, label: str, i: int, spectral: Spectral | None = None) -> Shape:
@@ -364,6 +447,9 @@ def _shape(t: Any, label: str, i: int, spectral: Spectral | None = None) -> Shap
         if kind not in ("sphere", "cube"):
             raise CaseError(at, f"a {kind} is open: it bounds no volume to fill",
                             "put the medium in a sphere or cube, or fill the scene with a top-level [medium]")
+        if bsdf.type == "roughdielectric":
+            raise CaseError(at, "media behind a roughdielectric are not simulated",
+                            'use a smooth dielectric or a null boundary for the medium, or remove it')
         if not bsdf.transmits:
             raise CaseError(at, f"is never reached: light cannot enter a {bsdf.type} shape",
                             'give the shape bsdf = { type = "null" } (an index-matched boundary) or a dielectric')
@@ -461,6 +547,9 @@ def _check_volumes(shapes: tuple[Shape, ...], filled: bool) -> None:
     """A path leaving a medium's shape returns to the scene's medium: volumes with media (and, in
     a filled scene, glass) must be closed and must not nest or overlap (by bounding balls:
     conservative)."""
+    if filled and (rough := next((s for s in shapes if s.bsdf.type == "roughdielectric"), None)):
+        raise CaseError(f"{rough.where}, field 'bsdf'", "a roughdielectric in a scene filled with a medium is not "
+                        "simulated", "remove the [medium], or use a smooth dielectric")
     vols = [s for s in shapes if s.medium or (filled and s.bsdf.type == "dielectric")]
     for i, a in enumerate(vols):
         if a.type not in ("sphere", "cube"):

@@ -15,7 +15,8 @@ from .encode import c_float, c_float3, c_floats, medium_arrays, scene_arrays, sp
 from .scene import Scene
 
 FEATURES = ("rectangle", "disk", "triangle", "sphere", "diffuse", "mirror", "dielectric", "two_sided",
-            "area_light", "sphere_light", "point_light", "null", "medium", "hg")
+            "area_light", "sphere_light", "point_light", "null", "medium", "hg", "rough_conductor",
+            "rough_dielectric")
 # "spectral" is a feature too, but a kernel's colour model rather than an effect to switch on:
 # a generic kernel is spectral exactly when its scene is
 SPLATTING = {"light": "transport/light.cl", "bdpt": "transport/bdpt.cl"}     # methods whose paths add to any pixel
@@ -36,11 +37,13 @@ class TransportSpec:
 
 def compiled_features(scene: Scene, t: TransportSpec) -> tuple[str, ...]:
     """The features the kernel for (scene, t) simulates: the scene's own, or all of them (a
-    spectral scene's generic kernel: all but media, which spectral kernels do not simulate)."""
+    spectral scene's generic kernel: all but media and microfacet BSDFs, which spectral kernels
+    do not simulate)."""
     if not t.generic:
         return scene.features()
     if scene.spectral:
-        return tuple(sorted({f for f in FEATURES if f not in ("medium", "hg")} | {"spectral", "dispersion"}))
+        return tuple(sorted({f for f in FEATURES if f not in ("medium", "hg", "rough_conductor", "rough_dielectric")}
+                            | {"spectral", "dispersion"}))
     return FEATURES
 
 

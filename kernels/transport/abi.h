@@ -28,6 +28,9 @@
 #define TDEFECT_CMF_NO_NORMALISATION 11  /* the host's matching functions lack 1/∫ȳ (the kernel is unchanged) */
 #define TDEFECT_HERO_PDF 12  /* hero wavelengths weighted NW/Σp: each as if it alone were sampled */
 #define TDEFECT_DISPERSION_KEEPS_SECONDARIES 13  /* after a dispersive refraction the other wavelengths keep their throughput along the hero's direction */
+#define TDEFECT_MICROFACET_HEIGHT_CORRELATED_G 14  /* microfacet BSDFs with the height-correlated G2 = 1/(1 + Λi + Λo) where Mitsuba's is separable (microfacet.h's MICROFACET_G = 1) */
+#define TDEFECT_ROUGH_JACOBIAN 15  /* roughdielectric's refraction term without its η² (MICROFACET_JACOBIAN = 1) */
+#define TDEFECT_ROUGH_FRESNEL_SIDE 16  /* roughdielectric's Fresnel term as if seen from outside (MICROFACET_FRESNEL_SIDE = 1) */
 
 /* primitive kinds and BSDFs (B_NULL: an index-matched boundary of a medium, rays pass straight through) */
 #define K_RECTANGLE 0
@@ -38,8 +41,10 @@
 #define B_MIRROR 1
 #define B_DIELECTRIC 2
 #define B_NULL 3
+#define B_ROUGHCONDUCTOR 4
+#define B_ROUGHDIELECTRIC 5
 
-/* primitive record (planar primitives first); W_CAUCHY_B: spectral scenes, η(λ) = W_ETA + W_CAUCHY_B/λ² (nm), Cauchy's dispersion */
+/* primitive record (planar primitives first); W_CAUCHY_B: spectral scenes, η(λ) = W_ETA + W_CAUCHY_B/λ² (nm), Cauchy's dispersion; W_ALPHA (α_u, α_v), W_GGX, W_COND_ETA, W_COND_K: microfacet BSDFs */
 #define W_O 0
 #define W_E1 3
 #define W_E2 6
@@ -56,7 +61,11 @@
 #define W_LE 27
 #define W_LIGHT 30
 #define W_INV_AREA 31
-#define PRIM_WORDS 32
+#define W_ALPHA 32
+#define W_GGX 34
+#define W_COND_ETA 35
+#define W_COND_K 38
+#define PRIM_WORDS 41
 #define W_CAUCHY_B 23
 
 /* light record: its primitive (-1: a point light), a point light's position, intensity, medium (-1: none) */

@@ -53,6 +53,9 @@ typedef struct {
   mv delta;             /* a delta BSDF here (a point light at y0) */
   mv front;             /* arrived on the normal's side: an emitter here shines back along the subpath */
   intv prim;
+#if HAS_ROUGH
+  v3 wi;                /* towards the subpath's previous vertex: a rough BSDF depends on it */
+#endif
 } vertex;
 
 /* a pdf of 0 (a vertex no strategy could generate that way) counts as 1 in the ratios */
@@ -68,6 +71,31 @@ static inline fv to_area(fv pdf_w, v3 p, v3 q, v3 nq) {
 /* the diffuse BSDF's sampling pdf at vertex v towards q (cosine on v's side) */
 static inline fv diffuse_pdf(vertex v, v3 q) {
   return fmax(dot3(normalize3(sub3(q, v.p)), v.n), 0.0f) * INV_PI;
+}
+
+/* the BSDF's sampling pdf at surface vertex v towards q, reached from direction wi (unit, away
+ * from v): the diffuse lobe's, or a rough conductor's */
+static inline fv scatter_pdf(vertex v, v3 wi, v3 q SCENE_PARAM) {
+  fv p = diffuse_pdf(v, q);
+#if HAS_ROUGH
+  fv bsdf;
+  GATHER(bsdf, v.prim, PRIM(j, W_BSDF));
+  mv glossy = (v.prim >= 0) & ((bsdf == (fv)(B_ROUGHCONDUCTOR)) | (bsdf == (fv)(B_ROUGHDIELECTRIC)));
+  if (ANY(glossy)) {
+    rough_t rs = rough_at(v.prim, v.n SCENE_ARG);
+    p = select(p, rough_pdf(&rs, wi, normalize3(sub3(q, v.p))), glossy);
+  }
+#endif
+  return p;
+}
+
+/* the same towards q from `from` (a reverse pdf: v reached from `from` instead) */
+static inline fv scatter_pdf_from(vertex v, v3 from, v3 q SCENE_PARAM) {
+#if HAS_ROUGH
+  return scatter_pdf(v, normalize3(sub3(from, v.p)), q SCENE_ARG);
+#else
+  return diffuse_pdf(v, q);
+#endif
 }
 
 /* extends v[first..] from v[first - 1] along d, with throughput beta and direction pdf pdf_w,
@@ -93,9 +121,13 @@ static inline intv walk(vertex *v, int most, v3 d, v3 beta, fv pdf_w, intv count
     v[k].front = cos_in > 0.0f;
     v[k].delta = (mv)(0);
     v[k].n = n;
+#if HAS_ROUGH
+    v[k].wi = neg3(d);
+#endif
     if (k == most - 1) break;
     philox4x32_10v_block R = philox4x32_10v(sample, (uintv)(batch), 2u * (uint)k + side, (uintv)(case_key), k0, k1);
-    scatter_t sc = scatter_surface(prim, d, n, cos_in, alive, u01_floatv(R.v[0]), u01_floatv(R.v[1]) SCENE_ARG);
+    scatter_t sc = scatter_surface(prim, d, n, cos_in, alive, u01_floatv(R.v[0]), u01_floatv(R.v[1])
+                                   LOBE_ARG(u01_floatv(R.v[2])) SCENE_ARG);
     v[k].n = sel3(sc.n, splat3(0.0f, 0.0f, 0.0f), sc.back);     /* the black back: nothing connects here */
     v[k].delta = sc.delta;
     beta = sel3(beta, mul3(beta, sc.weight), sc.go);
@@ -105,8 +137,15 @@ static inline intv walk(vertex *v, int most, v3 d, v3 beta, fv pdf_w, intv count
      * δ factors are the same in every strategy's path pdf and cancel in the ratios, but the
      * geometry factors do not (pbrt's remap of 0 to 1 drops them, which keeps the weights
      * summing to 1 but misjudges strategies across specular chains, e.g. caustics) */
-    v[k - 1].rev = select((fv)(0.0f), to_area(select(fabs(cos_in) * INV_PI, (fv)(1.0f), sc.delta), p, v[k - 1].p,
-                                              v[k - 1].n), sc.go);
+    fv rev_w = select(fabs(cos_in) * INV_PI, (fv)(1.0f), sc.delta);
+#if HAS_ROUGH
+    /* a rough conductor's reverse pdf: towards v[k - 1] after arriving from the direction it sampled */
+    if (ANY(sc.glossy)) {
+      rough_t rs = rough_at(prim, sc.n SCENE_ARG);
+      rev_w = select(rev_w, rough_pdf(&rs, sc.dn, neg3(d)), sc.glossy);
+    }
+#endif
+    v[k - 1].rev = select((fv)(0.0f), to_area(rev_w, p, v[k - 1].p, v[k - 1].n), sc.go);
     pdf_w = sc.pdf_w;
     mv go = sc.go;
     v3 dn = sc.dn;
@@ -115,6 +154,27 @@ static inline intv walk(vertex *v, int most, v3 d, v3 beta, fv pdf_w, intv count
   }
   return count;
 }
+
+#if HAS_ROUGH_DIELECTRIC && HAS_SPHERE
+/* whether the segment from p (off a's primitive) along unit w meets a's sphere before reaching a
+ * at dist: occluded() leaves a's own primitive out, which a plane meets once but a sphere may
+ * meet on its near side first. Opaque vertices never connect from their far side; a rough
+ * dielectric's do */
+static inline mv behind_own_sphere(vertex a, v3 p, v3 w, fv dist SCENE_PARAM) {
+  fv kind;
+  GATHER(kind, a.prim, PRIM(j, W_KIND));
+  mv sph = (a.prim >= 0) & (kind == (fv)(K_SPHERE));
+  if (!ANY(sph)) return (mv)(0);
+  v3 o;
+  fv r;
+  GATHER3(o, a.prim, PRIM, W_O);
+  GATHER(r, a.prim, PRIM(j, W_RADIUS));
+  v3 oc = sub3(p, o);
+  fv bq = dot3(oc, w), cq = dot3(oc, oc) - r * r, disc = bq * bq - cq;
+  fv t0 = -bq - sqrt(fmax(disc, 0.0f));             /* the near intersection, from outside */
+  return sph & (cq > 0.0f) & (disc > 0.0f) & (t0 > 0.0f) & (t0 < dist * (1.0f - 1e-3f));
+}
+#endif
 
 /* the MIS weight of strategy (s, t) of a path from light subpath y and camera subpath z, given
  * the reverse pdfs the connection changes: zr1, zr2 of z[t-1], z[t-2] and yr1, yr2 of y[s-1],
@@ -152,9 +212,11 @@ static inline fv mis_weight(const vertex *y, const vertex *z, int s, int t, fv z
 #endif
 }
 
-/* the scattering factor at vertex v (s-th light or t-th camera vertex) towards q: the diffuse
- * BSDF on v's side, or at a light's origin its emission side (Le is already in beta) */
-static inline fv vertex_f(vertex v, v3 q, int origin, v3 *refl SCENE_PARAM) {
+/* the scattering factor at vertex v (s-th light or t-th camera vertex) towards q, as a number
+ * times *refl: the diffuse BSDF on v's side (1/π times its reflectance), a rough surface's f
+ * (1 times f: radiance's on the camera subpath, importance's on the light one), or at a light's
+ * origin its emission side (Le is already in beta) */
+static inline fv vertex_f(vertex v, v3 q, int origin, int radiance, v3 *refl SCENE_PARAM) {
   v3 w = sub3(q, v.p);
   mv side = dot3(w, v.n) > 0.0f;
   if (origin) {
@@ -164,14 +226,31 @@ static inline fv vertex_f(vertex v, v3 q, int origin, v3 *refl SCENE_PARAM) {
   GATHER3(*refl, v.prim, PRIM, W_REFL);
   fv bsdf;
   GATHER(bsdf, v.prim, PRIM(j, W_BSDF));
-  return select((fv)(0.0f), (fv)(INV_PI), side & ~v.delta & (bsdf == (fv)(B_DIFFUSE)));
+  fv f = select((fv)(0.0f), (fv)(INV_PI), side & ~v.delta & (bsdf == (fv)(B_DIFFUSE)));
+#if HAS_ROUGH
+  mv glossy = ~v.delta & ((side & (bsdf == (fv)(B_ROUGHCONDUCTOR))) | (bsdf == (fv)(B_ROUGHDIELECTRIC)));
+  if (ANY(glossy)) {
+    rough_t rs = rough_at(v.prim, v.n SCENE_ARG);
+    v3 wo = normalize3(w);
+    v3 fc = rough_eval(&rs, v.wi, wo, radiance);     /* f·|cos θ_o| */
+    fv co = fabs(dot3(wo, v.n));
+    mv some = glossy & (maxc3(fc) > 0.0f);
+    *refl = sel3(*refl, scale3(fc, 1.0f / co), some);
+    f = select(f, (fv)(1.0f), some);
+  }
+#endif
+  return f;
 }
 
-/* the pdf with which vertex v, reached from its own subpath, samples the direction to q: the
- * diffuse lobe, or at a light's origin its emission (cosine, or uniform for a point light) */
-static inline fv vertex_pdf(vertex v, v3 q, int origin) {
+/* the pdf with which vertex v, reached from its own subpath, samples the direction to q: its
+ * BSDF's, or at a light's origin its emission (cosine, or uniform for a point light) */
+static inline fv vertex_pdf(vertex v, v3 q, int origin SCENE_PARAM) {
   if (origin) return select(diffuse_pdf(v, q), (fv)(0.25f * INV_PI), v.delta);
+#if HAS_ROUGH
+  return scatter_pdf(v, v.wi, q SCENE_ARG);
+#else
   return diffuse_pdf(v, q);
+#endif
 }
 
 __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first, uint count,
@@ -198,6 +277,9 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       z[k].fwd = z[k].rev = y[k].fwd = y[k].rev = (fv)(0.0f);
       z[k].delta = z[k].front = y[k].delta = y[k].front = (mv)(0);
       z[k].prim = y[k].prim = (intv)(-1);
+#if HAS_ROUGH
+      z[k].wi = y[k].wi = splat3(0.0f, 0.0f, 0.0f);
+#endif
     }
     /* the camera subpath */
     fv fx = CONVERT(REALV, pixel % (int)WIDTH) + u01_floatv(C0.v[0]);
@@ -268,7 +350,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         mv on = (ny_ >= s) & (nz >= t) & ~b.delta & (s == 1 ? (mv)(-1) : ~a.delta);
         if (!ANY(on)) continue;
         v3 ra, rb;
-        fv fa = vertex_f(a, b.p, s == 1, &ra SCENE_ARG), fb = vertex_f(b, a.p, 0, &rb SCENE_ARG);
+        fv fa = vertex_f(a, b.p, s == 1, 0, &ra SCENE_ARG), fb = vertex_f(b, a.p, 0, 1, &rb SCENE_ARG);
         v3 wv = sub3(a.p, b.p);
         fv d2 = dot3(wv, wv), dist = sqrt(d2);
         wv = scale3(wv, 1.0f / dist);
@@ -277,14 +359,19 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         if (!ANY(on)) continue;
 #if DEFECT != TDEFECT_BDPT_NO_VISIBILITY
         on &= ~occluded(b.p, wv, dist, a.prim, b.prim, on SCENE_ARG);
+#if HAS_ROUGH_DIELECTRIC && HAS_SPHERE
+        on &= ~behind_own_sphere(a, b.p, wv, dist SCENE_ARG);
+#endif
 #endif
         fv G = ca * cb / d2;
         /* the reverse pdfs this connection sets */
-        fv pa = vertex_pdf(a, b.p, s == 1), pb = diffuse_pdf(b, a.p);
+        fv pa = vertex_pdf(a, b.p, s == 1 SCENE_ARG), pb = vertex_pdf(b, a.p, 0 SCENE_ARG);
         fv zr1 = pa * cb / d2;
-        fv zr2 = t >= 3 ? to_area(diffuse_pdf(b, z[t - 2].p), b.p, z[t - 2].p, z[t - 2].n) : (fv)(0.0f);
+        fv zr2 = t >= 3 ? to_area(scatter_pdf_from(b, a.p, z[t - 2].p SCENE_ARG), b.p, z[t - 2].p, z[t - 2].n)
+                        : (fv)(0.0f);
         fv yr1 = pb * ca / d2;
-        fv yr2 = s >= 2 ? to_area(diffuse_pdf(a, y[s - 2].p), a.p, y[s - 2].p, y[s - 2].n) : (fv)(0.0f);
+        fv yr2 = s >= 2 ? to_area(scatter_pdf_from(a, b.p, y[s - 2].p SCENE_ARG), a.p, y[s - 2].p, y[s - 2].n)
+                        : (fv)(0.0f);
         fv wt = mis_weight(y, z, s, t, zr1, zr2, yr1, yr2);
         v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(mul3(a.beta, ra), mul3(rb, b.beta)), fa * fb * G * wt), on);
         L = add3(L, c);
@@ -305,14 +392,23 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       if (!ANY(on)) continue;
       v3 ra;
       const float3 cp = CAM_ORIGIN;
-      fv fa = vertex_f(a, splat3(cp.x, cp.y, cp.z), s == 1, &ra SCENE_ARG);
+      fv fa = vertex_f(a, splat3(cp.x, cp.y, cp.z), s == 1, 0, &ra SCENE_ARG);
       fv g, cx, pc;
-      intv pix = camera_connection(a.p, a.n, a.prim, on & (fa > 0.0f), &g, &cx, &pc SCENE_ARG);
+      v3 an = a.n;
+#if HAS_ROUGH_DIELECTRIC
+      /* a rough dielectric connects to a camera on either side */
+      fv ab;
+      GATHER(ab, a.prim, PRIM(j, W_BSDF));
+      an = sel3(an, neg3(an), (a.prim >= 0) & (ab == (fv)(B_ROUGHDIELECTRIC)) &
+                              (dot3(sub3(splat3(cp.x, cp.y, cp.z), a.p), an) < 0.0f));
+#endif
+      intv pix = camera_connection(a.p, an, a.prim, on & (fa > 0.0f), &g, &cx, &pc SCENE_ARG);
       if (!ANY(pix >= 0)) continue;
       v3 wc = sub3(splat3(cp.x, cp.y, cp.z), a.p);
       fv d2 = dot3(wc, wc);
       fv yr1 = pc * cx / d2;
-      fv yr2 = s >= 2 ? to_area(diffuse_pdf(a, y[s - 2].p), a.p, y[s - 2].p, y[s - 2].n) : (fv)(0.0f);
+      fv yr2 = s >= 2 ? to_area(scatter_pdf_from(a, splat3(cp.x, cp.y, cp.z), y[s - 2].p SCENE_ARG), a.p, y[s - 2].p,
+                                y[s - 2].n) : (fv)(0.0f);
       fv wt = mis_weight(y, z, s, 1, (fv)(0.0f), (fv)(0.0f), yr1, yr2);
       splat(img, pix, scale3(mul3(a.beta, ra), fa * cx * g * wt), &bad);
 #if STRATEGY_IMAGES

@@ -155,7 +155,12 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     go &= ~vol;                                      /* go: the lanes at surface vertices */
 #endif
 
-    scatter_t sc = scatter_surface(prim, d, n, cos_o, go, u01_floatv(B.v[1]), u01_floatv(B.v[2]) SCENE_ARG);
+#if HAS_ROUGH_DIELECTRIC
+    /* the rough dielectric's lobe: word 0 of block 3·2^30 + k, which no other draw reaches */
+    philox4x32_10v_block D = philox4x32_10v(path, (uintv)(batch), 0xC0000000u + k, (uintv)(case_key), k0, k1);
+#endif
+    scatter_t sc = scatter_surface(prim, d, n, cos_o, go, u01_floatv(B.v[1]), u01_floatv(B.v[2])
+                                   LOBE_ARG(u01_floatv(D.v[0])) SCENE_ARG);
     if (ANY(sc.diffuse)) {
       /* t = 1: connect to the camera */
       fv g, cx, pc;
@@ -166,6 +171,23 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
 #endif
       splat(img, pix, c, &bad);
     }
+#if HAS_ROUGH
+    if (ANY(sc.glossy)) {
+      /* t = 1 from a rough surface: f·|cos θ_x| towards the camera (importance's: no η² for a
+       * dielectric's refraction), the camera on either side of a dielectric */
+      fv g, cx, pc;
+      const float3 cp = CAM_ORIGIN;
+      v3 wc = normalize3(sub3(splat3(cp.x, cp.y, cp.z), p));
+      v3 nc = sel3(sc.n, neg3(sc.n), dot3(wc, sc.n) < 0.0f);
+      intv pix = camera_connection(p, nc, prim, sc.glossy, &g, &cx, &pc SCENE_ARG);
+      rough_t rs = rough_at(prim, sc.n SCENE_ARG);
+      v3 c = scale3(mul3(beta, rough_eval(&rs, neg3(d), wc, 0)), g);
+#if HAS_MEDIUM
+      c = mul3(c, camera_transmittance(p, prim, med, sc.glossy & (pix >= 0) SCENE_ARG));
+#endif
+      splat(img, pix, c, &bad);
+    }
+#endif
     go = sc.go;
     beta = sel3(beta, mul3(beta, sc.weight), go);
     v3 dn = sc.dn;                                   /* d where no surface scattered: null crossings */

@@ -59,6 +59,15 @@
 #include "bsdf.h"
 #include "camera.h"
 
+/* next-event estimation at a rough surface: its lanes and parameters (bsdf.h) */
+#if HAS_ROUGH
+#define ROUGH_PARAM , mv glossy, const rough_t *rs
+#define ROUGH_ARG(g, r) , g, r
+#else
+#define ROUGH_PARAM
+#define ROUGH_ARG(g, r)
+#endif
+
 static inline fv mis_weight(fv a, fv b) {
 #if DEFECT == TDEFECT_MIS_DOUBLE_COUNT
   return (fv)(1.0f);
@@ -71,9 +80,11 @@ static inline fv mis_weight(fv a, fv b) {
 
 /* next-event estimation at p (normal n, diffuse reflectance refl) in lanes `on`: each lane's
  * light contribution over the selection, with its MIS weight against cosine sampling; in lanes
- * `vol` p is a medium vertex (ray direction wi, phase asymmetry hg), and med the lane's medium */
+ * `vol` p is a medium vertex (ray direction wi, phase asymmetry hg), and med the lane's medium;
+ * in lanes `glossy` (HAS_ROUGH) a rough surface rs, reached along wi, with its BSDF's eval
+ * (radiance's) and pdf */
 static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv self, mv on, mv vol, v3 wi, fv hg,
-                             intv med WL_PARAM SCENE_PARAM) {
+                             intv med ROUGH_PARAM WL_PARAM SCENE_PARAM) {
   intv l, li = pick_light(us, &l SCENE_ARG);
   col f = cscale(refl, (fv)(INV_PI));
   v3 y, ny;
@@ -144,6 +155,18 @@ static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv sel
 #if MIS != MIS_NONE
   fv bpdf = c * INV_PI;
 #endif
+#if HAS_ROUGH
+  if (ANY(glossy)) {
+    /* f·cos in place of refl/π · cos; a dielectric's light may lie on either side */
+    col fr = rough_eval(rs, neg3(wi), w, 1);
+    f = csel(f, fr, glossy);
+    c = select(c, (fv)(1.0f), glossy);
+    facing = select(facing, cmax(fr) > 0.0f, glossy);
+#if MIS != MIS_NONE
+    bpdf = select(bpdf, rough_pdf(rs, neg3(wi), w), glossy);
+#endif
+  }
+#endif
 #if HAS_MEDIUM
   /* at a medium vertex the phase function takes the place of f·cos, and is its own pdf */
   if (ANY(vol)) {
@@ -191,6 +214,10 @@ typedef struct {
   intv self, depth, crossings;  /* the primitive the ray leaves (-1: none); vertices; null crossings */
   mv specular;                  /* the last vertex was a delta one (or the camera) */
   fv eta2;                      /* Π (η_t/η_i)² of the refractions: roulette weighs radiance without it */
+#if HAS_ROUGH
+  mv prev_glossy;               /* the last surface vertex was a rough one ... */
+  fv prev_bpdf;                 /* ... and sampled its direction with this pdf */
+#endif
 #if HAS_MEDIUM
   intv med;                     /* the medium the ray is in */
   mv prev_vol;                  /* the last vertex scattered in a medium ... */
@@ -242,6 +269,9 @@ static inline void start_paths(path_t *P, mv fresh, philox4x32_10v_block A, uint
   P->crossings = select(P->crossings, (intv)(0), fresh);
   P->specular |= fresh;
   P->eta2 = select(P->eta2, (fv)(1.0f), fresh);
+#if HAS_ROUGH
+  P->prev_glossy &= ~fresh;
+#endif
 #if HAS_MEDIUM
   P->med = select(P->med, (intv)(CAM_MEDIUM), fresh);
   P->prev_vol &= ~fresh;
@@ -293,6 +323,9 @@ static inline void add_emission(path_t *P, const segment_t *s SCENE_PARAM) {
      * points, so that the two strategies' weights sum to 1 */
     v3 w = normalize3(sub3(s->p, P->prev));
     fv bpdf = fmax(dot3(w, P->prev_n), 0.0f) * INV_PI;
+#if HAS_ROUGH
+    bpdf = select(bpdf, P->prev_bpdf, P->prev_glossy);
+#endif
 #if HAS_MEDIUM
     bpdf = select(bpdf, P->prev_pdf, P->prev_vol);
 #endif
@@ -387,14 +420,14 @@ static inline void dielectric_vertex(path_t *P, const segment_t *s, mv diel, phi
 /* next-event estimation from lanes `at` (a surface vertex, or with `vol` a medium one of phase
  * asymmetry hg), words 0-2 of B, unless the light's segment would pass MAX_DEPTH */
 static inline void next_event_at(path_t *P, const segment_t *s, mv at, mv vol, intv self, col refl, fv hg, intv med,
-                                 philox4x32_10v_block B SCENE_PARAM) {
+                                 philox4x32_10v_block B ROUGH_PARAM SCENE_PARAM) {
 #if METHOD == METHOD_PATH_NEE
   PATH_WAVELENGTHS(P);
   mv room = at;
   if (MAX_DEPTH >= 0) room &= P->depth + 1 <= MAX_DEPTH;
   if (ANY(room)) {
     col Ld = next_event(u01_floatv(B.v[0]), u01_floatv(B.v[1]), u01_floatv(B.v[2]), s->p, s->n, refl, self, room,
-                        vol & room, P->d, hg, med WL_ARG SCENE_ARG);
+                        vol & room, P->d, hg, med ROUGH_ARG(glossy & room, rs) WL_ARG SCENE_ARG);
     P->L = cadd(P->L, csel(csplat(0.0f), cmul(P->beta, Ld), room));
   }
 #endif
@@ -402,8 +435,9 @@ static inline void next_event_at(path_t *P, const segment_t *s, mv at, mv vol, i
 
 /* the BSDF at surface vertices *go: glass, the black back of a one-sided BSDF (leaves *go and
  * ends the path; two-sided diffuse turns around), the mirror, or the diffuse lobe with next-event
- * estimation and cosine sampling (words 2, 3 of A). The next direction into *dn; returns the
- * diffuse lanes */
+ * estimation and cosine sampling (words 2, 3 of A), or a rough conductor's with next-event
+ * estimation and its visible-normal sampling (the same words). The next direction into *dn;
+ * returns the non-delta lanes */
 static inline mv surface_vertex(path_t *P, segment_t *s, mv *go, mv *end, v3 *dn, philox4x32_10v_block A,
                                 philox4x32_10v_block B SCENE_PARAM) {
   PATH_WAVELENGTHS(P);
@@ -416,7 +450,11 @@ static inline mv surface_vertex(path_t *P, segment_t *s, mv *go, mv *end, v3 *dn
   diel = *go & (bsdf == (fv)(B_DIELECTRIC));
   if (ANY(diel)) dielectric_vertex(P, s, diel, B, dn SCENE_ARG);
 #endif
-  mv back = *go & ~diel & (s->cos_o <= 0.0f);
+  mv through = diel;                               /* two-sided by nature */
+#if HAS_ROUGH_DIELECTRIC
+  through |= *go & (bsdf == (fv)(B_ROUGHDIELECTRIC));
+#endif
+  mv back = *go & ~through & (s->cos_o <= 0.0f);
 #if HAS_TWO_SIDED
   GATHER(two, s->prim, PRIM(j, W_TWO));
   mv turn = back & (two != 0.0f);
@@ -441,20 +479,49 @@ static inline mv surface_vertex(path_t *P, segment_t *s, mv *go, mv *end, v3 *dn
   mv black = diffuse & (cmax(refl) <= 0.0f);
   *end |= black;
   diffuse &= ~black;
-  if (ANY(diffuse)) {
+  mv glossy = (mv)(0);
+#if HAS_ROUGH
+#if HAS_ROUGH_CONDUCTOR
+  glossy |= *go & (bsdf == (fv)(B_ROUGHCONDUCTOR));
+#endif
+#if HAS_ROUGH_DIELECTRIC
+  glossy |= *go & (bsdf == (fv)(B_ROUGHDIELECTRIC));
+#endif
+  rough_t rs;
+  if (ANY(glossy)) rs = rough_at(s->prim, s->n SCENE_ARG);
+#endif
+  if (ANY(diffuse | glossy)) {
 #if HAS_MEDIUM
     intv lmed = P->med;
 #else
     intv lmed = (intv)(-1);
 #endif
-    next_event_at(P, s, diffuse, (mv)(0), s->prim, refl, (fv)(0.0f), lmed, B SCENE_ARG);
+    next_event_at(P, s, diffuse | glossy, (mv)(0), s->prim, refl, (fv)(0.0f), lmed, B ROUGH_ARG(glossy, &rs)
+                  SCENE_ARG);
     fv c;
     v3 dd = sample_cosine_hemisphere(s->n, u01_floatv(A.v[2]), u01_floatv(A.v[3]), &c);
     *dn = sel3(*dn, dd, diffuse);
     P->beta = csel(P->beta, cmul(P->beta, refl), diffuse);
     P->prev_n = sel3(P->prev_n, s->n, diffuse);
   }
-  return diffuse;
+#if HAS_ROUGH
+  if (ANY(glossy)) {
+    v3 wo;
+    fv pdf, eti;
+    mv refr;
+    /* a dielectric's lobe by word 0 of B, which next-event estimation used for its light: the two
+     * estimates are added, so each stays unbiased */
+    v3 w = rough_sample(&rs, neg3(P->d), u01_floatv(B.v[0]), u01_floatv(A.v[2]), u01_floatv(A.v[3]), 1, &wo, &pdf,
+                        &refr, &eti);
+    *dn = sel3(*dn, wo, glossy);
+    P->beta = csel(P->beta, cmul(P->beta, w), glossy);
+    P->eta2 = select(P->eta2, P->eta2 / (eti * eti), glossy & refr);
+    P->prev_bpdf = select(P->prev_bpdf, pdf, glossy);
+    *end |= glossy & ~(pdf > 0.0f);              /* the sample failed (weight 0) */
+  }
+  P->prev_glossy = select(P->prev_glossy, glossy, diffuse | glossy);
+#endif
+  return diffuse | glossy;
 }
 
 #if HAS_MEDIUM
@@ -466,7 +533,7 @@ static inline mv medium_vertex(path_t *P, const segment_t *s, mv go, v3 *dn, phi
   if (ANY(s->vol)) {
     fv hg;
     GATHER(hg, P->med, MED(j, M_G));
-    next_event_at(P, s, s->vol, s->vol, (intv)(-1), csplat(0.0f), hg, P->med, B SCENE_ARG);
+    next_event_at(P, s, s->vol, s->vol, (intv)(-1), csplat(0.0f), hg, P->med, B ROUGH_ARG((mv)(0), 0) SCENE_ARG);
     fv ppdf;
     v3 dv = sample_phase(P->d, hg, u01_floatv(C.v[2]), u01_floatv(C.v[3]), &ppdf);
     *dn = sel3(*dn, dv, s->vol);
@@ -569,6 +636,10 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
   P.crossings = (intv)(0);
   P.specular = (mv)(-1);
   P.eta2 = (fv)(1.0f);
+#if HAS_ROUGH
+  P.prev_glossy = (mv)(0);
+  P.prev_bpdf = (fv)(0.0f);
+#endif
 #if HAS_MEDIUM
   P.med = (intv)(CAM_MEDIUM);
   P.prev_vol = (mv)(0);
