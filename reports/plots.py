@@ -632,7 +632,7 @@ def sampler_maps(case: dict[str, Any], name: str, compact: bool = False) -> str 
     # fixed places (inches): constrained layout would take most of the time
     scale = 0.62 if compact else 1.0
     aw, ah = (2.8 * scale, 1.4 * scale) if c.domain == "sphere" else (2.0 * scale, 2.0 * scale)
-    left, gap, bar, after, top, bottom = 0.42, 0.07, 0.09, 0.62, 0.28, 0.4
+    left, gap, bar, after, top, bottom = 0.52, 0.07, 0.09, 0.56, 0.28, 0.4
     panel = left + aw + gap + bar + after
     w, hgt = 3 * panel, bottom + ah + top
     with matplotlib.rc_context({**RC, "figure.dpi": MAP_DPI}):

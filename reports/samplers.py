@@ -54,17 +54,19 @@ class Cells:
         return np.abs(self.deviation)
 
     def peaked(self) -> bool:
-        """Whether half the domain's area has under a twentieth of the top expected density: a
-        linear colour scale would show one bright spot and the rest dark. By area, not by cell:
-        adapted cells are small where the density is high."""
+        """Whether half the area of the pdf's support has under a twentieth of its top expected
+        density: a linear colour scale would show one bright spot and the rest dark. By area,
+        not by cell (adapted cells are small where the density is high), and over the support
+        alone (a uniform cone is not peaked)."""
         exp = self.density(self.expected)
-        area = (self.a1 - self.a0) * (self.b1 - self.b0)
-        ok = np.isfinite(exp)
-        if not ok.any() or not (exp[ok] > 0).any():
+        support = np.isfinite(exp) & (exp > 0)
+        if not support.any():
             return False
-        order = np.argsort(np.where(ok, exp, 0.0))
+        exp = exp[support]
+        area = ((self.a1 - self.a0) * (self.b1 - self.b0))[support]
+        order = np.argsort(exp)
         half = order[min(len(order) - 1, int(np.searchsorted(np.cumsum(area[order]), 0.5 * area.sum())))]
-        return float(np.nan_to_num(exp[half])) < 0.05 * float(exp[ok].max())
+        return float(exp[half]) < 0.05 * float(exp.max())
 
     def theta_by_mass(self) -> tuple[np.ndarray, np.ndarray]:
         """A θ axis on which each row of cells is as tall as its share of the expected samples
