@@ -27,23 +27,10 @@
 #define STREAM_PILOT 1u
 #define TWO_PI_D 6.283185307179586
 
-/* stats words (harness/samplers/run.py reads them by these offsets) */
-#define S_FAILED 0
-#define S_NON_FINITE 1
-#define S_OUTSIDE 2
-#define S_PDF_BAD 3
-#define S_MISMATCH 4
-#define S_FIRST_BAD 5
-#define S_FIRST_MISMATCH 6
-#define S_MAX_REL 7
-#define S_WEIGHT_MISMATCH 8
-#define S_FIRST_WEIGHT 9
-#define S_MAX_WEIGHT_REL 10
-#define S_WORDS 11
-
-/* per work-item sums (doubles): the weights' sum and sum of squares, then the samples' first
- * moments (x, y, z) and second (xx, xy, xz, yy, yz, zz); z and its products are 0 on the square */
-#define SUMS 11
+/* The stats words (S_FAILED, S_NON_FINITE, ..., S_WORDS) and SUMS, the per-work-item sums (the
+ * weights' sum and sum of squares, then the samples' first moments x, y, z and second xx, xy,
+ * xz, yy, yz, zz; z and its products 0 on the square), come as -D from harness/samplers/kernel.py,
+ * which reads them back by the same names. */
 
 /* In float, samples 2k and 2k + 1 share Philox block k (two words each); in double, sample i
  * takes block i whole (53-bit uniforms from word pairs). */

@@ -7,6 +7,10 @@ from .cases import SamplerCase
 from .grids import ADAPTED
 
 PER_ITEM = 4096                  # samples per work-item
+# the kernel's counters (uint words, in this order) and per-work-item sums (doubles)
+STATS = ("failed", "non_finite", "outside", "pdf_bad", "mismatch", "first_bad", "first_mismatch", "max_rel",
+         "weight_mismatch", "first_weight", "max_weight_rel")
+SUMS = ("w", "ww", "x", "y", "z", "xx", "xy", "xz", "yy", "yz", "zz")
 DENSITY_TOL = {"float": "1e-3", "double": "1e-9"}    # |density − pdf| / max, beyond rounding
 DOMAIN_TOL = {"float": "1e-4", "double": "1e-10"}    # | |w| − 1 | on the sphere
 
@@ -22,5 +26,7 @@ def spec_for(case: SamplerCase) -> KernelSpec:
          "DOMAIN_SPHERE": "1" if case.domain == "sphere" else "0", "HAS_EVAL": "1" if case.has_eval else "0",
          "PER_ITEM": str(PER_ITEM), "N_GRIDS": str(1 + len(ADAPTED[case.domain])), "DENSITY_TOL": DENSITY_TOL[case.precision],
          "DOMAIN_TOL": DOMAIN_TOL[case.precision]}
+    d.update({f"S_{name.upper()}": str(i) for i, name in enumerate(STATS)})
+    d.update({"S_WORDS": str(len(STATS)), "SUMS": str(len(SUMS))})
     d.update(case.defines)
     return KernelSpec(source, tuple(d.items()), entry="histogram", words=0)

@@ -11,14 +11,11 @@ import numpy as np
 from ..core.device import Device
 from ..core.family import Unit
 from .cases import SamplerCase
-from .kernel import PER_ITEM, spec_for
+from .kernel import PER_ITEM, STATS, SUMS, spec_for
 from .truth import SamplerTruth
 
-UNIT_SAMPLES = 1 << 24
-SUMS = 11                       # samplers.cl's per-work-item sums: w, w², x, y, z, xx, xy, xz, yy, yz, zz          # about a tenth of a second of a simple sampler on two cores
+UNIT_SAMPLES = 1 << 24          # a second or a few of one sampler on two cores: what workers share
 NONE = 0xFFFFFFFF
-STATS = ("failed", "non_finite", "outside", "pdf_bad", "mismatch", "first_bad", "first_mismatch", "max_rel",
-         "weight_mismatch", "first_weight", "max_weight_rel")     # samplers.cl's S_ words, in order
 _FIRSTS = ("first_bad", "first_mismatch", "first_weight")
 _MAXES = ("max_rel", "max_weight_rel")
 
@@ -42,7 +39,7 @@ class UnitCounts:
     samples: int
     cells: np.ndarray
     stats: dict[str, float]
-    sums: np.ndarray                # samplers.cl's SUMS, added over work-items in order
+    sums: np.ndarray                # kernel.SUMS, added over work-items in order
     seconds: float
     u_at: dict[str, tuple[float, float]] = field(default_factory=dict)   # the u of each first
 
@@ -63,11 +60,11 @@ def run_unit(device: Device, case: SamplerCase, truth: SamplerTruth, unit: Unit,
     items = count // PER_ITEM
     cb = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=cells)
     sb = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=stats)
-    wb = cl.Buffer(device.context, mf.WRITE_ONLY, size=items * SUMS * 8)
+    wb = cl.Buffer(device.context, mf.WRITE_ONLY, size=items * len(SUMS) * 8)
     cl.Kernel(prg, "histogram")(device.queue, (items,), None, np.uint64(first), np.uint32(case.key),
                                 np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32 & 0xFFFFFFFF),
                                 *bufs, cb, sb, wb)
-    sums = np.empty((items, SUMS))
+    sums = np.empty((items, len(SUMS)))
     cl.enqueue_copy(device.queue, cells, cb)
     cl.enqueue_copy(device.queue, stats, sb)
     cl.enqueue_copy(device.queue, sums, wb)
