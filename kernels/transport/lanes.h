@@ -27,6 +27,12 @@ static inline v3 neg3(v3 a) { return V3(-a.x, -a.y, -a.z); }
 static inline v3 sel3(v3 a, v3 b, mv m) { return V3(select(a.x, b.x, m), select(a.y, b.y, m), select(a.z, b.z, m)); }
 static inline fv maxc3(v3 a) { return fmax(a.x, fmax(a.y, a.z)); }
 
+#if LANES == 1
+/* one lane's v3 and REAL's OpenCL 3-vector, both ways (the samplers suite's sources) */
+static inline v3 of_real3(MCH_PASTE(REAL, 3) a) { return V3(a.x, a.y, a.z); }
+static inline MCH_PASTE(REAL, 3) to_real3(v3 a) { return (MCH_PASTE(REAL, 3))(a.x, a.y, a.z); }
+#endif
+
 /* per-lane reads of primitive (or light) fields: one read where every lane wants the same
  * record (a scene with one light, say), else a gather through a private array */
 #define UNIFORM(idx) (!MCH_ANY((idx) != (intv)((idx).s0)))

@@ -17,11 +17,8 @@ static inline fv sphere_cone_cos(intv li, v3 p SCENE_PARAM) {
   GATHER(r, li, PRIM(j, W_RADIUS));
   v3 w = sub3(c, p);
   fv d2 = dot3(w, w);
-  return select((fv)(-2.0f), sqrt(fmax(0.0f, 1.0f - r * r / d2)), d2 > r * r * (1.0f + 1e-4f));
+  return select((fv)(-2.0f), sphere_cap_cos(r, d2), d2 > r * r * (1.0f + 1e-4f));
 }
-
-/* uniform directions in a cone of half-angle cosine c */
-static inline fv cone_pdf(fv c) { return 1.0f / (2.0f * PI_F * (1.0f - c)); }
 #endif
 
 /* the solid-angle pdf with which next-event estimation at p picks the point y on light
@@ -48,14 +45,11 @@ static inline v3 sample_light_area(intv li, fv kind, fv u1, fv u2 SCENE_PARAM) {
   fv a = 2.0f * u1 - 1.0f, b = 2.0f * u2 - 1.0f;
 #if HAS_DISK
   mv disk = kind == (fv)(K_DISK);
-  if (ANY(disk)) {               /* concentric map of the square onto the disk */
-    mv wide = fabs(a) > fabs(b);
-    fv r = select(b, a, wide);
-    fv phi = select(PI_F / 2.0f - (PI_F / 4.0f) * (a / b), (PI_F / 4.0f) * (b / a), wide);
-    r = select(r, (fv)(0.0f), (a == 0.0f) & (b == 0.0f));
-    phi = select(phi, (fv)(0.0f), (a == 0.0f) & (b == 0.0f));
-    a = select(a, r * mch_cos(phi), disk);
-    b = select(b, r * mch_sin(phi), disk);
+  if (ANY(disk)) {
+    fv x, y;
+    concentric_disk(a, b, &x, &y);
+    a = select(a, x, disk);
+    b = select(b, y, disk);
   }
 #endif
 #if HAS_TRIANGLE
@@ -74,8 +68,7 @@ static inline v3 sample_light_area(intv li, fv kind, fv u1, fv u2 SCENE_PARAM) {
   if (ANY(sph)) {
     fv r;
     GATHER(r, li, PRIM(j, W_RADIUS));
-    fv z = 1.0f - 2.0f * u1, st = sqrt(fmax(0.0f, 1.0f - z * z)), phi = 2.0f * PI_F * u2;
-    y = sel3(y, madd3(V3(st * mch_cos(phi), st * mch_sin(phi), z), r, o), sph);
+    y = sel3(y, madd3(sample_uniform_sphere(u1, u2), r, o), sph);
   }
 #endif
   return y;
@@ -113,10 +106,9 @@ static inline emission_t sample_emission(fv u0, fv u1, fv u2, fv u3, fv u4 SCENE
     v3 pos, I;
     GATHER3(pos, e.l, LIGHT, LW_POSITION);
     GATHER3(I, e.l, LIGHT, LW_INTENSITY);
-    fv z = 1.0f - 2.0f * u3, st = sqrt(fmax(0.0f, 1.0f - z * z)), phi = 2.0f * PI_F * u4;
     e.y = sel3(e.y, pos, e.point);
     e.ny = sel3(e.ny, splat3(0.0f, 0.0f, 0.0f), e.point);
-    e.w = sel3(e.w, V3(st * mch_cos(phi), st * mch_sin(phi), z), e.point);
+    e.w = sel3(e.w, sample_uniform_sphere(u3, u4), e.point);
     e.Le = sel3(e.Le, I, e.point);
     e.cos_w = select(e.cos_w, (fv)(1.0f), e.point);
     e.pdf_w = select(e.pdf_w, (fv)(0.25f * INV_PI), e.point);

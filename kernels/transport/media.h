@@ -1,5 +1,5 @@
 /* media.h: homogeneous participating media (HAS_MEDIUM): transmittance, free flights,
- * null boundaries and the phase function. */
+ * null boundaries; the phase function is phase.h's. */
 #ifndef MCH_TRANSPORT_MEDIA_H
 #define MCH_TRANSPORT_MEDIA_H
 
@@ -7,6 +7,7 @@
 #include "scene.h"
 #include "intersect.h"
 #include "sampling.h"
+#include "phase.h"
 
 #if HAS_MEDIUM
 
@@ -51,17 +52,6 @@ static inline v3 transmittance(v3 o, v3 d, fv dist, intv self, intv med, mv on S
   }
 #endif
   return mul3(T, tr3(medium_sigma(med, M_SIGMA_T SCENE_ARG), dist - t0));
-}
-
-/* the phase function at cos θ between the incoming and the outgoing direction, which is also
- * the pdf of sample_phase: Henyey–Greenstein with Mitsuba's sign (g > 0 forward), 1/(4π) at g = 0 */
-static inline fv phase_eval(fv cos_t, fv g) {
-#if HAS_HG
-  fv den = 1.0f + g * g - 2.0f * g * cos_t;
-  return (1.0f - g * g) * (0.25f * INV_PI) / (den * sqrt(den));
-#else
-  return (fv)(0.25f * INV_PI);
-#endif
 }
 
 /* a free flight of lanes `inside` (each in its medium med) along a ray whose surface hit is *t
@@ -124,19 +114,6 @@ static inline mv null_crossing(intv prim, mv hit SCENE_PARAM) {
 #endif
 }
 
-/* a direction around d drawn exactly from the phase function (HG by inverting its cdf in cos θ) */
-static inline v3 sample_phase(v3 d, fv g, fv u1, fv u2, fv *pdf) {
-  fv ct = 1.0f - 2.0f * u1;
-#if HAS_HG
-  fv sq = (1.0f - g * g) / (1.0f - g + 2.0f * g * u1);
-  ct = select(ct, clamp((1.0f + g * g - sq * sq) / (2.0f * g), -1.0f, 1.0f), g != 0.0f);
-#endif
-  fv st = sqrt(fmax(0.0f, 1.0f - ct * ct)), phi = 2.0f * PI_F * u2;
-  v3 t, b;
-  frame(d, &t, &b);
-  *pdf = phase_eval(ct, g);
-  return normalize3(add3(add3(scale3(t, st * mch_cos(phi)), scale3(b, st * mch_sin(phi))), scale3(d, ct)));
-}
 #endif
 
 #endif

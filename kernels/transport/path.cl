@@ -108,11 +108,7 @@ static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv sel
         fv r;
         GATHER3(o, li, PRIM, W_O);
         GATHER(r, li, PRIM(j, W_RADIUS));
-        fv phi = 2.0f * PI_F * u2, cphi = mch_cos(phi), sphi = mch_sin(phi);
-        v3 axis = normalize3(sub3(o, p)), t, bb;
-        frame(axis, &t, &bb);
-        fv ct = 1.0f - u1 * (1.0f - cone), sn = sqrt(fmax(0.0f, 1.0f - ct * ct));
-        v3 w = normalize3(add3(add3(scale3(t, sn * cphi), scale3(bb, sn * sphi)), scale3(axis, ct)));
+        v3 w = sample_cone(normalize3(sub3(o, p)), cone, u1, u2);
         v3 oc = sub3(p, o);
         fv b2 = dot3(oc, w), c2 = dot3(oc, oc) - r * r;
         fv dist = -b2 - sqrt(fmax(0.0f, b2 * b2 - c2));
