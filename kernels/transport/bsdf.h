@@ -107,7 +107,10 @@ static inline v3 rough_sample(const rough_t *r, v3 wi, fv ul, fv u0, fv u1, int 
     *eta_ti = select((fv)(1.0f), eti, *refract);
   }
 #endif
-  *wo = rough_world(r, w);
+  /* unit to rounding, which a path's next directions would inherit and compound: the sphere's
+   * chord (intersect.h) takes |d| = 1, and points drifting off it bias next-event estimation
+   * (measured: -0.3 % in a rough furnace of albedo 0.8) */
+  *wo = normalize3(rough_world(r, w));
   return weight;
 }
 #endif
