@@ -585,7 +585,7 @@ def _cell_maps(fig: Any, axes: Any, bars: Any, c: Any, h: Any, compact: bool) ->
         fig.colorbar(coll, cax=bar)
         bar.grid(False)
         bar.tick_params(labelsize=6.5)
-    if h is not None and not compact:       # a passing map is noise: no cell to point at
+    if h is not None:
         axes[2].plot(*h.centre, marker="o", markersize=11, markerfacecolor="none", markeredgecolor="#000000",
                      markeredgewidth=1.3, linestyle="", clip_on=False)    # whole, on a pole's cell too
 
@@ -643,5 +643,6 @@ def sampler_maps(case: dict[str, Any], name: str, compact: bool = False) -> str 
             x = k * panel + left
             axes.append(fig.add_axes((x / w, bottom / hgt, aw / w, ah / hgt)))
             bars.append(fig.add_axes(((x + aw + gap) / w, bottom / hgt, bar / w, ah / hgt)))
-        _cell_maps(fig, axes, bars, c, samplers.furthest_off(c), compact)
+        # a map no χ² rejects is noise: no cell to point at
+        _cell_maps(fig, axes, bars, c, samplers.furthest_off(c) if samplers.chi2_failed(case) else None, compact)
     return _svg(fig, name)

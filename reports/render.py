@@ -165,16 +165,13 @@ def _sampler_section(cases: list[dict[str, Any]]) -> dict[str, Any] | None:
     cases = sorted(cases, key=lambda c: (c["verdict"] != "fail", not samplers.caught(c)))
     shown = [c for c in cases if samplers.caught(c)]
     return {"cases": cases, "expanded": shown, "collapsed": [c for c in cases if not samplers.caught(c)],
-            "chi2": {c["id"]: [k for k in c["checks"] if _chi2(k)] for c in cases},
-            "others": {c["id"]: [k for k in c["checks"] if not _chi2(k)] for c in cases},
+            "chi2": {c["id"]: [k for k in c["checks"] if samplers.is_chi2(k)] for c in cases},
+            "others": {c["id"]: [k for k in c["checks"] if not samplers.is_chi2(k)] for c in cases},
             # plots' names prefix their SVG ids: short ones
             "maps": {c["id"]: plots.sampler_maps(c, f"s{i}", compact=not samplers.caught(c))
                      for i, c in enumerate(cases)},
-            "explain": {c["id"]: samplers.explanation(c) for c in shown}}
-
-
-def _chi2(check: dict[str, Any]) -> bool:
-    return check["name"].startswith("chi2")
+            "explain": {c["id"]: samplers.explanation(c) for c in shown},
+            "located": {c["id"]: samplers.chi2_failed(c) for c in shown}}
 
 
 def render(result: dict[str, Any]) -> str:

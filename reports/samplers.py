@@ -195,6 +195,16 @@ def _signed(z: float) -> str:
     return ("+∞" if z > 0 else "−∞") if math.isinf(z) else f"{z:+.3g}".replace("-", "−")
 
 
+def is_chi2(check: dict[str, Any]) -> bool:
+    """A Pearson χ² check of one grid (the family names them "chi2 <grid>")."""
+    return check["name"].startswith("chi2")
+
+
+def chi2_failed(case: dict[str, Any]) -> bool:
+    """Whether a χ² check rejected: only then does the map show where the sampler is off."""
+    return any(is_chi2(k) and k.get("outcome") == "fail" for k in case.get("checks", []))
+
+
 def caught(case: dict[str, Any]) -> bool:
     """Whether anything is wrong to show: a check failed (a broken twin's, expected to, too),
     or the case failed."""
@@ -202,9 +212,9 @@ def caught(case: dict[str, Any]) -> bool:
 
 
 def where(case: dict[str, Any]) -> str | None:
-    """One line: the map's cell furthest off, where it is and its counts; None when no check
-    failed (a map of noise is off nowhere in particular)."""
-    if not any(k.get("outcome") == "fail" for k in case.get("checks", [])):
+    """One line: the map's cell furthest off, where it is and its counts; None when no χ²
+    check failed (a map of noise is off nowhere in particular)."""
+    if not chi2_failed(case):
         return None
     c = cells(case)
     h = furthest_off(c) if c else None
@@ -219,11 +229,17 @@ def _count(x: float) -> str:
 
 
 def explanation(case: dict[str, Any]) -> str | None:
-    """What a failed case's map shows, and where it is furthest off."""
+    """What a failed case's map shows, and where it is furthest off; for a case no χ² check
+    rejects, that its map shows noise."""
     c = cells(case)
     h = furthest_off(c) if c else None
     if h is None:
         return None
+    if not chi2_failed(case):
+        failed = ", ".join(k["name"] for k in case.get("checks", []) if k.get("outcome") == "fail")
+        return (f"The density of the samples, the density the pdf claims, and (O − E)/√E of each cell of grid "
+                f"{c.grid}: no χ² test rejects, so the counts agree with the pdf"
+                + (f"; what failed is {failed} (the checks' table says why)." if failed else "."))
     bottom = c.theta_shown()
     axes = (f"θ down from 0 to {'π' if bottom == math.pi else f'{bottom:.3g} rad'}, φ across from 0 to 2π"
             if c.domain == "sphere" else "x across, y up")

@@ -24,8 +24,10 @@ def _g(x: Any, digits: int = 7) -> str:
     return f"{x:.{digits}g}"
 
 
-def _pct(x: float | None) -> str:
-    return "—" if x is None else f"{100 * x:.2g} %"
+def _pct(x: float | str | None) -> str:
+    if x is None or isinstance(x, str):      # the JSON's null, or "inf" (nothing counted: no power)
+        return "—" if x is None else "∞" if x == "inf" else x
+    return f"{100 * x:.2g} %"
 
 
 @dataclass(frozen=True)
