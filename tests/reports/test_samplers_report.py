@@ -284,3 +284,20 @@ def test_a_peaked_lobe_is_drawn_by_mass_and_in_log_colours(result):
     assert "θ (rad), by mass" in svg
     assert "by mass" not in plots.sampler_maps(result["cases"][0], "flat")
     assert "The density is peaked" in samplers.explanation(case)
+
+
+def test_a_case_no_chi2_rejects_points_nowhere(result):
+    """A twin caught by another check (its weights, say): its map is noise, and the report says
+    so rather than circle a cell; a run that counted nothing has no power, written ∞."""
+    twin = copy.deepcopy(result["cases"][1])
+    twin["verdict"] = "pass"
+    twin["checks"][3].update(outcome="pass", p_value=0.3)
+    twin["checks"][1].update(outcome="fail", reason="12 samples carry a density unlike pdf")
+    twin["detectable_density_error"] = "inf"
+    assert samplers.caught(twin) and not samplers.chi2_failed(twin) and samplers.where(twin) is None
+    text = samplers.explanation(twin)
+    assert "no χ² test rejects" in text and "what failed is density" in text and "circled" not in text
+    r = _harness([twin])
+    assert "Maps of broken-bump." in render(r) and "Where broken-bump" not in render(r)
+    props = {p.get("name") for p in ET.fromstring(junit_xml(r)).iter("property")}
+    assert "detects ∞ density error" in summary_text(r) and "failed_checks" in props and "map" not in props
