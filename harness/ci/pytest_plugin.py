@@ -107,14 +107,17 @@ def _current_test() -> str:
 
 def _record_and_decide(case: dict[str, Any], alpha: float, what: str) -> dict[str, Any]:
     """Record the case's p-valued checks for the session's Holm, and raise if the case fails
-    (in gate mode, not on p-values alone)."""
+    (in gate mode, not on p-values alone). A case that expects to fail (a broken twin) is
+    decided by its verdict: caught, it passes; its checks are not under the null, so they stay
+    out of the session's Holm."""
     __tracebackhide__ = True
     st = _state()
     test = _current_test()
+    twin = case.get("expect") == "fail"
     for k in case["checks"]:
-        if k.get("p_value") is not None and st.holm:
+        if k.get("p_value") is not None and st.holm and not twin:
             st.records.append(Record(test, f"{case['id']}:{k['name']}", float(k["p_value"]), k.get("reason", "")))
-    failed = [k for k in case["checks"] if k.get("outcome") == "fail"]
+    failed = [] if twin else [k for k in case["checks"] if k.get("outcome") == "fail"]
     if not failed and case["verdict"] == "fail":        # expect = "fail", and nothing caught it
         failed = [{"name": "expect", "reason": case["reasons"][0]}]
     if st.holm == "gate":                                # p-values are decided by Holm at the end

@@ -301,3 +301,18 @@ def test_a_case_no_chi2_rejects_points_nowhere(result):
     assert "Maps of broken-bump." in render(r) and "Where broken-bump" not in render(r)
     props = {p.get("name") for p in ET.fromstring(junit_xml(r)).iter("property")}
     assert "detects ∞ density error" in summary_text(r) and "failed_checks" in props and "map" not in props
+
+
+def test_the_plugin_passes_a_caught_twin_and_fails_an_uncaught_one(result):
+    """A broken twin (expect = "fail") caught by its checks is a pass for run_suite, as for
+    `run`; one nothing caught fails, saying so."""
+    caught = result["cases"][2]
+    assert caught["verdict"] == "pass" and pytest_plugin._record_and_decide(caught, 0.01, "suite case") is caught
+    missed = copy.deepcopy(caught)
+    for k in missed["checks"]:
+        k["outcome"] = "pass"
+    missed.update(verdict="fail", reasons=['expected to fail by chi2 (expect = "fail"), but it was not caught'])
+    with pytest.raises(pytest_plugin.HarnessCheckFailed, match=r"\(10000000 samples\):\n  expect: expected to fail"):
+        pytest_plugin._record_and_decide(missed, 0.01, "suite case")
+    with pytest.raises(pytest_plugin.HarnessCheckFailed, match="chi2 adapted 16×12"):
+        pytest_plugin._record_and_decide(result["cases"][1], 0.01, "suite case")
