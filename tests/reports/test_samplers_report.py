@@ -316,3 +316,14 @@ def test_the_plugin_passes_a_caught_twin_and_fails_an_uncaught_one(result):
         pytest_plugin._record_and_decide(missed, 0.01, "suite case")
     with pytest.raises(pytest_plugin.HarnessCheckFailed, match="chi2 adapted 16×12"):
         pytest_plugin._record_and_decide(result["cases"][1], 0.01, "suite case")
+
+
+def test_the_samplers_page_fits_1280_px_offline(html, tmp_path):
+    from reports import browser
+    pytest.importorskip("playwright.sync_api", reason="playwright (the test extra) is not installed")
+    if browser.find_chromium() is None:
+        pytest.skip("no Chromium binary: install Debian's chromium (./setup.sh test does)")
+    (tmp_path / "s.html").write_text(html, encoding="utf-8")
+    page = browser.open_report(tmp_path / "s.html", width=1280, check_layout=True)
+    assert page.requests == [page.url] and not page.console_errors and not page.page_errors
+    assert not page.overflowing and not page.broken_words, (page.overflowing, page.broken_words)
