@@ -219,3 +219,20 @@ def test_the_mitsuba_comparison_sees_a_wrong_conductor(device, rough_reference, 
     scene, ref = rough_reference
     t = _against(device, load_scene(p), ref, TransportSpec("path_nee", "power"), 8192)
     assert t.p_value < 1e-4 or t.image_p_value < 1e-4, t.summary()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mis", ["none", "power"])
+def test_next_event_estimation_in_the_rough_furnace_meets_its_truth(device, mis):
+    """Long glossy paths (copper, albedo 0.8 in red): next-event estimation evaluates the BSDF at
+    points that rounding in unnormalised directions would move off the sphere (−0.3 %, z ≈ −10
+    here, before rough_sample normalised its directions)"""
+    from harness.transport.launch import render_sums
+    from harness.transport.run import image_truth
+    from harness.transport.source import TransportSpec
+    scene = resolve_scene("rough-sphere-furnace")
+    truth = image_truth(scene).mean.mean(axis=(0, 1))
+    m = render_sums(device, scene, TransportSpec("path_nee", mis), 8192, 3, 1).moments()
+    n = m.mean.shape[0] * m.mean.shape[1]
+    z = (m.mean.mean(axis=(0, 1)) - truth) / (np.sqrt(m.sem2.sum(axis=(0, 1))) / n)
+    assert np.all(np.abs(z) < 4.5), z
