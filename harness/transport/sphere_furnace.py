@@ -156,6 +156,7 @@ def _solve(f: Eval, Le: np.ndarray, width, kinks, count: int, terms: int, recipr
     A = np.moveaxis(K * weights[None, :, None], -1, 0)               # (channels, N, N)
     n = len(theta)
     rho = _spectral_radius(A)
+    Le = np.broadcast_to(Le, (A.shape[0],))
     rhs = np.broadcast_to(Le, (n, len(Le)))
     if terms < 0:
         if rho >= 1:

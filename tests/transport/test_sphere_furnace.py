@@ -134,6 +134,8 @@ def test_lambertian_gives_the_closed_form():
     # truncated: Le Σ_{k<D} ρ^k
     assert np.allclose(sf.solve(lambertian(rho), Le, terms=3)(theta), Le * (1 + rho + rho ** 2), rtol=1e-12)
     assert np.allclose(sf.albedo(lambertian(rho), theta), rho, rtol=1e-12)
+    # one Le for every channel of f
+    assert np.allclose(sf.solve(lambertian(rho), 1.0)(theta), 1 / (1 - rho), rtol=1e-12)
 
 
 def test_the_reciprocal_shortcut_changes_nothing():
