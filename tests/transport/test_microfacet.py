@@ -291,14 +291,14 @@ def test_samples_carry_eval_over_pdf(device, lanes, alpha, ggx):
             assert ok.mean() > 0.5
             assert np.all(s["dw"][~ok] == 0)
             back = probe(device, lanes, np.repeat(wi[None] * side, ok.sum(), 0), wo[ok], alpha=alpha, ggx=ggx)
-            np.testing.assert_allclose(s["dspdf"][ok], back["dpdf"], rtol=2e-3, atol=1e-5)
-            np.testing.assert_allclose(s["dw"][ok] * s["dspdf"][ok], back["de"], rtol=2e-3, atol=1e-5)
+            np.testing.assert_allclose(s["dspdf"][ok], back["dpdf"], rtol=2e-4, atol=1e-6)
+            np.testing.assert_allclose(s["dw"][ok] * s["dspdf"][ok], back["de"], rtol=2e-4, atol=1e-6)
         s = _lanes_sample(device, lanes, wi, alpha, ggx, 4096, 6)
         wo = np.stack([s["cwx"], s["cwy"], s["cwz"]], 1)
         ok = s["cspdf"] > 0
         back = probe(device, lanes, np.repeat(wi[None], ok.sum(), 0), wo[ok], alpha=alpha, ggx=ggx)
-        np.testing.assert_allclose(s["cspdf"][ok], back["cpdf"], rtol=2e-3, atol=1e-5)
-        np.testing.assert_allclose(s["cw1"][ok] * s["cspdf"][ok], back["ce1"], rtol=2e-3, atol=1e-5)
+        np.testing.assert_allclose(s["cspdf"][ok], back["cpdf"], rtol=2e-4, atol=1e-6)
+        np.testing.assert_allclose(s["cw1"][ok] * s["cspdf"][ok], back["ce1"], rtol=2e-4, atol=1e-6)
         np.testing.assert_allclose(s["mpdf"], probe(device, lanes, np.repeat(wi[None], 4096, 0),
                                                     np.stack([s["mx"], s["my"], s["mz"]], 1),
                                                     alpha=alpha, ggx=ggx)["vpdf"], rtol=1e-3, atol=1e-5)
