@@ -61,26 +61,34 @@
 
 #define INV_SQRT_PI 0.56418958354775628f
 
+/* a comparison as a select() mask: scalar comparisons give int, which a double's select (long) refuses */
+#if LANES == 1
+#define MF_MASK(c) ((mv)(c))
+#else
+#define MF_MASK(c) (c)
+#endif
+#define MFC(x) ((fv)(x))     /* a constant in REAL's precision */
+
 /* a distribution per lane: roughness along x and y of the frame (Mitsuba clamps both to ≥ 1e-4;
  * the caller does), GGX in lanes where ggx, Beckmann elsewhere */
 typedef struct { fv alpha_u, alpha_v; mv ggx; } microfacet_t;
 
 static inline fv sqr(fv x) { return x * x; }
-static inline fv safe_sqrt(fv x) { return sqrt(fmax(x, 0.0f)); }
-static inline fv mulsign(fv x, fv s) { return select(x, -x, s < 0.0f); }
+static inline fv safe_sqrt(fv x) { return sqrt(fmax(x, MFC(0.0f))); }
+static inline fv mulsign(fv x, fv s) { return select(x, -x, MF_MASK(s < 0.0f)); }
 static inline v3 mulsign3(v3 a, fv s) { return V3(mulsign(a.x, s), mulsign(a.y, s), mulsign(a.z, s)); }
 static inline v3 reflect_about(v3 wi, v3 m) { return sub3(scale3(m, 2.0f * dot3(wi, m)), wi); }
 
 /* ---- distributions of normals D(m) ---- */
 static inline fv ggx_D(v3 m, fv au, fv av) {
   fv r = 1.0f / (PI_F * au * av * sqr(sqr(m.x / au) + sqr(m.y / av) + sqr(m.z)));
-  return select((fv)(0.0f), r, r * m.z > 1e-20f);
+  return select((fv)(0.0f), r, MF_MASK(r * m.z > 1e-20f));
 }
 
 static inline fv beckmann_D(v3 m, fv au, fv av) {
   fv c2 = sqr(m.z);
   fv r = exp(-(sqr(m.x / au) + sqr(m.y / av)) / c2) / (PI_F * au * av * sqr(c2));
-  return select((fv)(0.0f), r, r * m.z > 1e-20f);
+  return select((fv)(0.0f), r, MF_MASK(r * m.z > 1e-20f));
 }
 
 static inline fv microfacet_D(microfacet_t d, v3 m) {
@@ -106,7 +114,7 @@ static inline fv smith_lambda(microfacet_t d, v3 v) {
   fv t = tan2_alpha(d, v), r = (fv)(0.0f);
   if (ANY(d.ggx)) r = 0.5f * (sqrt(1.0f + t) - 1.0f);
   if (ANY(d.ggx == 0)) r = select(beckmann_lambda(t), r, d.ggx);
-  return select(r, (fv)(0.0f), t == 0.0f);
+  return select(r, (fv)(0.0f), MF_MASK(t == 0.0f));
 }
 
 /* G1(v, m), 0 where v sees the back of m from the front of the surface or the reverse */
@@ -122,8 +130,8 @@ static inline fv smith_G1(microfacet_t d, v3 v, v3 m) {
 #endif
     r = select(b, r, d.ggx);
   }
-  r = select(r, (fv)(1.0f), xy == 0.0f);
-  return select(r, (fv)(0.0f), dot3(v, m) * v.z <= 0.0f);
+  r = select(r, (fv)(1.0f), MF_MASK(xy == 0.0f));
+  return select(r, (fv)(0.0f), MF_MASK(dot3(v, m) * v.z <= 0.0f));
 }
 
 /* G2(wi, wo, m): Mitsuba's separable G1(wi)·G1(wo) (the twin: height-correlated) */
@@ -151,15 +159,15 @@ static inline fv erfinv_f(fv x) {
   fv w = -log((1.0f - x) * (1.0f + x));
   fv a = w - 2.5f;
   fv p = (fv)(2.81022636e-08f);
-  p = fma(p, a, 3.43273939e-07f); p = fma(p, a, -3.5233877e-06f); p = fma(p, a, -4.39150654e-06f);
-  p = fma(p, a, 0.00021858087f); p = fma(p, a, -0.00125372503f); p = fma(p, a, -0.00417768164f);
-  p = fma(p, a, 0.246640727f); p = fma(p, a, 1.50140941f);
+  p = fma(p, a, MFC(3.43273939e-07f)); p = fma(p, a, MFC(-3.5233877e-06f)); p = fma(p, a, MFC(-4.39150654e-06f));
+  p = fma(p, a, MFC(0.00021858087f)); p = fma(p, a, MFC(-0.00125372503f)); p = fma(p, a, MFC(-0.00417768164f));
+  p = fma(p, a, MFC(0.246640727f)); p = fma(p, a, MFC(1.50140941f));
   fv b = sqrt(w) - 3.0f;
   fv q = (fv)(-0.000200214257f);
-  q = fma(q, b, 0.000100950558f); q = fma(q, b, 0.00134934322f); q = fma(q, b, -0.00367342844f);
-  q = fma(q, b, 0.00573950773f); q = fma(q, b, -0.0076224613f); q = fma(q, b, 0.00943887047f);
-  q = fma(q, b, 1.00167406f); q = fma(q, b, 2.83297682f);
-  return select(q, p, w < 5.0f) * x;
+  q = fma(q, b, MFC(0.000100950558f)); q = fma(q, b, MFC(0.00134934322f)); q = fma(q, b, MFC(-0.00367342844f));
+  q = fma(q, b, MFC(0.00573950773f)); q = fma(q, b, MFC(-0.0076224613f)); q = fma(q, b, MFC(0.00943887047f));
+  q = fma(q, b, MFC(1.00167406f)); q = fma(q, b, MFC(2.83297682f));
+  return select(q, p, MF_MASK(w < 5.0f)) * x;
 }
 
 /* Shirley and Chiu's concentric map of [0,1)² onto the unit disk, as Mitsuba writes it */
@@ -192,8 +200,8 @@ static inline void ggx_visible_slopes(fv c, fv u0, fv u1, fv *sx, fv *sy) {
 static inline void beckmann_visible_slopes(fv c, fv u0, fv u1, fv *sx, fv *sy) {
   fv tan_i = safe_sqrt(1.0f - c * c) / c, cot_i = 1.0f / tan_i;
   fv maxval = erf(cot_i);
-  u0 = fmax(fmin(u0, 1.0f - 1e-6f), 1e-6f);
-  u1 = fmax(fmin(u1, 1.0f - 1e-6f), 1e-6f);
+  u0 = fmax(fmin(u0, MFC(1.0f - 1e-6f)), MFC(1e-6f));
+  u1 = fmax(fmin(u1, MFC(1.0f - 1e-6f)), MFC(1e-6f));
   fv x = maxval - (maxval + 1.0f) * erf(sqrt(-log(u0)));
   u0 *= 1.0f + maxval + INV_SQRT_PI * tan_i * exp(-cot_i * cot_i);
   for (int i = 0; i < 3; ++i) {
@@ -215,8 +223,8 @@ static inline v3 sample_visible_normal(microfacet_t d, v3 wi, fv u0, fv u1, fv *
   v3 wp = normalize3(V3(d.alpha_u * wi.x, d.alpha_v * wi.y, wi.z));   /* the stretched wi */
   fv s2 = wp.x * wp.x + wp.y * wp.y, inv = rsqrt(s2);
   mv pole = fabs(s2) <= 4.0f * 0x1p-24f;
-  fv cos_phi = select(clamp(wp.x * inv, -1.0f, 1.0f), (fv)(1.0f), pole);
-  fv sin_phi = select(clamp(wp.y * inv, -1.0f, 1.0f), (fv)(0.0f), pole);
+  fv cos_phi = select(clamp(wp.x * inv, MFC(-1.0f), MFC(1.0f)), (fv)(1.0f), pole);
+  fv sin_phi = select(clamp(wp.y * inv, MFC(-1.0f), MFC(1.0f)), (fv)(0.0f), pole);
   fv sx = (fv)(0.0f), sy = (fv)(0.0f);
   if (ANY(d.ggx)) ggx_visible_slopes(wp.z, u0, u1, &sx, &sy);
   if (ANY(d.ggx == 0)) {
@@ -265,7 +273,7 @@ static inline fv fresnel_interface(fv c, fv eta, fv *cos_t, fv *eta_it, fv *eta_
   fv ap = fma(-*eta_it, ci, ct) / fma(*eta_it, ci, ct);
   fv r = 0.5f * (as * as + ap * ap);
   r = select(r, select((fv)(1.0f), (fv)(0.0f), matched), special);
-  *cos_t = select(-ct, ct, c < 0.0f);
+  *cos_t = select(-ct, ct, MF_MASK(c < 0.0f));
   return r;
 }
 
@@ -314,7 +322,7 @@ static inline v3 roughconductor_sample(microfacet_t d, v3 eta, v3 k, v3 wi, fv u
  * relative index *e = η_wo / η_wi */
 static inline v3 dielectric_half(fv eta, v3 wi, v3 wo, mv *reflect, fv *e) {
   *reflect = wi.z * wo.z > 0.0f;
-  *e = select(1.0f / eta, eta, wi.z > 0.0f);
+  *e = select(1.0f / eta, eta, MF_MASK(wi.z > 0.0f));
   v3 m = normalize3(add3(wi, scale3(wo, select(*e, (fv)(1.0f), *reflect))));
   return mulsign3(m, m.z);
 }
@@ -338,7 +346,7 @@ static inline fv roughdielectric_eval(microfacet_t d, fv eta, v3 wi, v3 wo, int 
 #else
   fv ft = fabs(scale * (1.0f - F) * D * G * e * e * cim * com / (wi.z * sqr(cim + e * com)));
 #endif
-  return select((fv)(0.0f), select(ft, fr, reflect), wi.z != 0.0f);
+  return select((fv)(0.0f), select(ft, fr, reflect), MF_MASK(wi.z != 0.0f));
 }
 
 static inline fv roughdielectric_pdf(microfacet_t d, fv eta, v3 wi, v3 wo) {
@@ -376,7 +384,7 @@ static inline fv roughdielectric_sample(microfacet_t d, fv eta, v3 wi, fv u0, fv
   weight *= sample_G_ratio(d, wi, *wo, m);
   p *= dielectric_jacobian(r, bs_eta, cim, com);
   /* a wo on the wrong side for its lobe has weight 0 (G1); call it failed, as pdf() would */
-  active &= select(wi.z * wo->z < 0.0f, wi.z * wo->z > 0.0f, r) & (weight > 0.0f);
+  active &= select(MF_MASK(wi.z * wo->z < 0.0f), MF_MASK(wi.z * wo->z > 0.0f), r) & (weight > 0.0f);
   *reflect = r;
   *eta_ti = select(eti, (fv)(1.0f), r);
   *pdf = select((fv)(0.0f), p, active);

@@ -372,3 +372,42 @@ def test_the_twins_knobs_break_what_they_name(device):
     side = probe(device, 8, -wi, -wt, defines=("MICROFACET_FRESNEL_SIDE=1",))
     good = probe(device, 8, -wi, -wt)
     assert np.max(np.abs(side["de"] - good["de"])) > 1e-2
+
+
+def test_double_precision_at_one_lane_agrees_with_float(device):
+    """the samplers suite's precision = "double" builds microfacet.h with REAL = double at LANES = 1
+    (scalar comparisons give int there, which a double's select refuses): it must compile and
+    give the float values to float's precision"""
+    import pyopencl as cl
+    src = r'''
+#include "rng.h"
+#include "transport/microfacet.h"
+__kernel void k(__global const double *in, __global double *out) {
+  int i = get_global_id(0);
+  microfacet_t d;
+  d.alpha_u = 0.3; d.alpha_v = 0.2; d.ggx = i % 2;
+  v3 wi = normalize3(V3(in[4 * i], in[4 * i + 1], in[4 * i + 2])), wo;
+  fv p, e;
+  mv r;
+  v3 w = roughconductor_sample(d, V3(0.2, 0.9, 1.1), V3(3.9, 2.4, 2.1), wi, in[4 * i + 3], 0.7, &wo, &p);
+  out[4 * i] = w.y * p - roughconductor_eval(d, V3(0.2, 0.9, 1.1), V3(3.9, 2.4, 2.1), wi, wo).y;
+  fv dw = roughdielectric_sample(d, 1.5, wi, 0.5, in[4 * i + 3], 0.3, 1, &wo, &p, &r, &e);
+  out[4 * i + 1] = dw * p - roughdielectric_eval(d, 1.5, wi, wo, 1);
+  out[4 * i + 2] = p - roughdielectric_pdf(d, 1.5, wi, wo);
+  out[4 * i + 3] = p;
+}
+'''
+    prg = cl.Program(device.context, src).build([f"-I{KERNEL_DIR}", "-DLANES=1", "-DREAL_IS_DOUBLE=1"])
+    rng = np.random.default_rng(8)
+    x = np.concatenate([_dirs(rng, 64) * np.where(rng.random(64) < 0.5, 1, -1)[:, None] * [1, 1, 1],
+                        rng.random((64, 1))], 1).astype(np.float64)
+    x[:32, 2] = np.abs(x[:32, 2])
+    mf = cl.mem_flags
+    bi = cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=x)
+    out = np.empty((64, 4))
+    bo = cl.Buffer(device.context, mf.WRITE_ONLY, out.nbytes)
+    cl.Kernel(prg, "k")(device.queue, (64,), None, bi, bo)
+    cl.enqueue_copy(device.queue, out, bo)
+    ok = out[:, 3] > 0                      # the dielectric's samples that did not fail
+    assert np.all(np.isfinite(out)) and ok.sum() > 32
+    assert np.max(np.abs(out[:, 0])) < 1e-9 and np.max(np.abs(out[ok, 1:3])) < 1e-9
