@@ -77,7 +77,7 @@ class Cells:
         edges = np.empty(rows + 1)
         edges[0] = theta(self.a0[self.row == 0][:1])[0]
         edges[1:] = [theta(self.a1[self.row == r][:1])[0] for r in range(rows)]
-        mass = np.bincount(self.row, weights=np.maximum(self.expected, 0.0), minlength=rows)
+        mass = np.bincount(self.row, weights=np.maximum(np.nan_to_num(self.expected), 0.0), minlength=rows)
         total = mass.sum()
         cum = np.concatenate([[0.0], np.cumsum(mass) / total]) if total > 0 else (edges - edges[0]) / np.ptp(edges)
         return edges, 0.9 * cum + 0.1 * (edges - edges[0]) / np.ptp(edges)
