@@ -8,7 +8,7 @@
  * measure: on the sphere a = (1 - cos θ)/2, b = φ/2π (4π (a, b)-area per steradian).
  *
  * Knobs (-D): DOMAIN_SPHERE (1) or 0 for the square, HAS_EVAL (0), PER_ITEM samples per
- * work-item, N_GRIDS, DENSITY_TOL, DOMAIN_TOL.
+ * work-item, DENSITY_TOL, DOMAIN_TOL.
  */
 #ifndef PER_ITEM
 #define PER_ITEM 4096
@@ -130,14 +130,13 @@ static inline uint rel_bits(REAL x, REAL y) {
   return as_uint(isnan(r) ? INFINITY : r);     /* positive floats order as their bits */
 }
 
-/* PER_ITEM samples per work-item from sample `first`: counts into every grid's cells (grids as
- * rows of row edges, each row its own column edges: grid_info[g] = (first edge, first row,
- * rows); row_info[r] = (first column edge, columns, first cell)) and the checks' counters.
- * Sample indices in stats are relative to `first`. */
+/* PER_ITEM samples per work-item from sample `first`: counts into the cells of one grid (the
+ * refinement of every grid the checks use: rows of row edges, each row its own column edges,
+ * row_info[r] = (first column edge, columns, first cell)) and the checks' counters. Sample
+ * indices in stats are relative to `first`. */
 __kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
                         __global const double *row_edges, __global const double *col_edges,
-                        __global const int *grid_info, __global const int *row_info,
-                        __global volatile uint *cells, __global volatile uint *stats, __global double *sums) {
+                        __global const int *row_info, int rows, __global volatile uint *cells, __global volatile uint *stats, __global double *sums) {
   size_t item = get_global_id(0);
   double sm[SUMS];
   for (int k = 0; k < SUMS; ++k) sm[k] = 0.0;
@@ -176,16 +175,8 @@ __kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
     sm[5] += v.x * v.x; sm[6] += v.x * v.y; sm[7] += v.x * v.z;
     sm[8] += v.y * v.y; sm[9] += v.y * v.z; sm[10] += v.z * v.z;
     double2 c = cell_coords(x);
-    /* grid 0 is uniform: its cell by arithmetic */
-    int nr0 = grid_info[2], nc0 = row_info[1];
-    int r = min((int)(c.x * nr0), nr0 - 1);
-    atomic_inc(&cells[r * nc0 + min((int)(c.y * nc0), nc0 - 1)]);
-    for (int g = 1; g < N_GRIDS; ++g) {
-      int e0 = grid_info[3 * g], r0 = grid_info[3 * g + 1], nr = grid_info[3 * g + 2];
-      r = r0 + bin(row_edges + e0, nr, c.x);
-      int c0 = row_info[3 * r], nc = row_info[3 * r + 1], cell0 = row_info[3 * r + 2];
-      atomic_inc(&cells[cell0 + bin(col_edges + c0, nc, c.y)]);
-    }
+    int r = bin(row_edges, rows, c.x);
+    atomic_inc(&cells[row_info[3 * r + 2] + bin(col_edges + row_info[3 * r], row_info[3 * r + 1], c.y)]);
   }
   for (int k = 0; k < S_WORDS; ++k) {
     if (k == S_FIRST_BAD || k == S_FIRST_MISMATCH || k == S_FIRST_WEIGHT) {

@@ -78,44 +78,45 @@ def grids_for(domain: str, pilot_ab: np.ndarray) -> tuple[Grid, ...]:
     return (uniform_grid(*UNIFORM[domain]),) + tuple(adapted_grid(pilot_ab, r, c) for r, c in ADAPTED[domain])
 
 
-def pack(grids: tuple[Grid, ...]) -> dict[str, np.ndarray]:
-    """The grids as the histogram kernel reads them (samplers.cl)."""
-    row_e, col_e, gi, ri = [], [], [], []
-    n_e = n_c = n_rows = n_cells = 0
-    for g in grids:
-        gi.append((n_e, n_rows, g.rows))
-        row_e.append(g.row_edges)
-        n_e += len(g.row_edges)
-        for c in g.col_edges:
-            ri.append((n_c, len(c) - 1, n_cells))
-            col_e.append(c)
-            n_c += len(c)
-            n_cells += len(c) - 1
-        n_rows += g.rows
-    return {"row_edges": np.concatenate(row_e).astype(np.float64), "col_edges": np.concatenate(col_e).astype(np.float64),
-            "grid_info": np.asarray(gi, dtype=np.int32).ravel(), "row_info": np.asarray(ri, dtype=np.int32).ravel(),
-            "cells": np.int64(n_cells)}
+def pack(g: Grid) -> dict[str, np.ndarray]:
+    """A grid as the histogram kernel reads it (samplers.cl): row edges; every row's column
+    edges, one after another; and per row (first column edge, columns, first cell)."""
+    ri, n_c, n_cells = [], 0, 0
+    for c in g.col_edges:
+        ri.append((n_c, len(c) - 1, n_cells))
+        n_c += len(c)
+        n_cells += len(c) - 1
+    return {"row_edges": np.asarray(g.row_edges, dtype=np.float64),
+            "col_edges": np.concatenate(g.col_edges).astype(np.float64),
+            "row_info": np.asarray(ri, dtype=np.int32).ravel(), "rows": np.int32(g.rows), "cells": np.int64(n_cells)}
 
 
-def common_rectangles(grids: tuple[Grid, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """The coarsest rectangles every grid's cells are unions of: (n, 4) as (a0, a1, b0, b1),
-    and (n, len(grids)) the flat cell of each grid each lies in."""
+def common_refinement(grids: tuple[Grid, ...]) -> tuple[Grid, np.ndarray]:
+    """The coarsest grid whose every cell lies in one cell of each grid (rows at every grid's row
+    edges, each row's columns at the column edges of every grid's row over it), and (n, len(grids))
+    the cell of each grid each of its cells lies in. Samples are counted in it once; each grid's
+    counts and masses are sums over it."""
     bands = np.unique(np.concatenate([g.row_edges for g in grids]))
     offsets = np.cumsum([0] + [g.cells for g in grids])
-    rects, owners = [], []
+    cols, owners = [], []
     for a0, a1 in zip(bands[:-1], bands[1:]):
         mid = 0.5 * (a0 + a1)
         rows = [int(np.clip(np.searchsorted(g.row_edges, mid, side="right") - 1, 0, g.rows - 1)) for g in grids]
         edges = np.unique(np.concatenate([g.col_edges[r] for g, r in zip(grids, rows)]))
-        b0, b1 = edges[:-1], edges[1:]
-        bm = 0.5 * (b0 + b1)
+        bm = 0.5 * (edges[:-1] + edges[1:])
         own = []
         for k, (g, r) in enumerate(zip(grids, rows)):
             first = offsets[k] + sum(len(c) - 1 for c in g.col_edges[:r])
             own.append(first + np.clip(np.searchsorted(g.col_edges[r], bm, side="right") - 1, 0, len(g.col_edges[r]) - 2))
-        rects.append(np.column_stack([np.full_like(b0, a0), np.full_like(b0, a1), b0, b1]))
+        cols.append(edges)
         owners.append(np.column_stack(own) - offsets[:-1])
-    return np.concatenate(rects), np.concatenate(owners).astype(np.int64)
+    return Grid("refinement", "refinement", bands, tuple(cols)), np.concatenate(owners).astype(np.int64)
+
+
+def rectangles(g: Grid) -> np.ndarray:
+    """A grid's cells as (a0, a1, b0, b1), in its cells' order."""
+    return np.concatenate([np.column_stack([np.full(len(c) - 1, a0), np.full(len(c) - 1, a1), c[:-1], c[1:]])
+                           for a0, a1, c in zip(g.row_edges[:-1], g.row_edges[1:], g.col_edges)])
 
 
 @dataclass(frozen=True)

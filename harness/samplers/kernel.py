@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from ..core.device import KernelSpec
 from .cases import SamplerCase
-from .grids import ADAPTED
 
 PER_ITEM = 4096                  # samples per work-item
 # the kernel's counters (uint words, in this order) and per-work-item sums (doubles)
@@ -24,7 +23,7 @@ def spec_for(case: SamplerCase) -> KernelSpec:
               + f'#line 1 "{case.source_name}"\n{case.source}\n#include "samplers.cl"\n')
     d = {"LANES": "1", "REAL_IS_DOUBLE": "1" if case.precision == "double" else "0",
          "DOMAIN_SPHERE": "1" if case.domain == "sphere" else "0", "HAS_EVAL": "1" if case.has_eval else "0",
-         "PER_ITEM": str(PER_ITEM), "N_GRIDS": str(1 + len(ADAPTED[case.domain])), "DENSITY_TOL": DENSITY_TOL[case.precision],
+         "PER_ITEM": str(PER_ITEM), "DENSITY_TOL": DENSITY_TOL[case.precision],
          "DOMAIN_TOL": DOMAIN_TOL[case.precision]}
     d.update({f"S_{name.upper()}": str(i) for i, name in enumerate(STATS)})
     d.update({"S_WORDS": str(len(STATS)), "SUMS": str(len(SUMS))})

@@ -33,7 +33,7 @@ def units(case: SamplerCase, samples: int | None = None) -> list[Unit]:
 
 @dataclass(frozen=True)
 class UnitCounts:
-    """One unit's output: per-cell counts of every grid (flat), the checks' counters (firsts as
+    """One unit's output: counts per cell of the grids' refinement, the checks' counters (firsts as
     absolute sample indices, or -1), and the weights' sum and sum of squares."""
     first: int
     samples: int
@@ -52,7 +52,7 @@ def run_unit(device: Device, case: SamplerCase, truth: SamplerTruth, unit: Unit,
     packed = truth.packed
     mf = cl.mem_flags
     bufs = [cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=packed[k])
-            for k in ("row_edges", "col_edges", "grid_info", "row_info")]
+            for k in ("row_edges", "col_edges", "row_info")]
     cells = np.zeros(int(packed["cells"]), dtype=np.uint32)
     stats = np.zeros(len(STATS), dtype=np.uint32)
     for k in _FIRSTS:
@@ -63,7 +63,7 @@ def run_unit(device: Device, case: SamplerCase, truth: SamplerTruth, unit: Unit,
     wb = cl.Buffer(device.context, mf.WRITE_ONLY, size=items * len(SUMS) * 8)
     cl.Kernel(prg, "histogram")(device.queue, (items,), None, np.uint64(first), np.uint32(case.key),
                                 np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32 & 0xFFFFFFFF),
-                                *bufs, cb, sb, wb)
+                                *bufs, packed["rows"], cb, sb, wb)
     sums = np.empty((items, len(SUMS)))
     cl.enqueue_copy(device.queue, cells, cb)
     cl.enqueue_copy(device.queue, stats, sb)
@@ -106,7 +106,7 @@ class SamplerRun:
     case: SamplerCase
     truth: SamplerTruth
     samples: int
-    cells: np.ndarray               # flat over the grids
+    cells: np.ndarray               # per cell of the truth's refinement
     stats: dict[str, float]
     sums: np.ndarray                # as UnitCounts'
     seconds: float
@@ -126,8 +126,10 @@ class SamplerRun:
         return s[2:5], np.array([[s[5], s[6], s[7]], [s[6], s[8], s[9]], [s[7], s[9], s[10]]])
 
     def grid_counts(self) -> list[np.ndarray]:
-        ends = np.cumsum([g.cells for g in self.truth.grids])
-        return np.split(self.cells, ends[:-1])
+        """Each grid's counts, from those in the refinement of them all."""
+        t = self.truth
+        return [np.bincount(t.owners[:, k], weights=self.cells, minlength=g.cells).astype(np.int64)
+                for k, g in enumerate(t.grids)]
 
 
 def join(case: SamplerCase, truth: SamplerTruth, parts: list[UnitCounts]) -> SamplerRun:

@@ -23,6 +23,8 @@ PILOT_KEY = (0x2545F491, 0x4F6CDD1D)     # the pilot's own Philox key: independe
 @dataclass(frozen=True)
 class SamplerTruth:
     grids: tuple[G.Grid, ...]
+    refinement: G.Grid                  # what the kernel counts in (grids.common_refinement)
+    owners: np.ndarray                  # (refinement cells, grids): each one's cell in each grid
     mass: tuple[np.ndarray, ...]        # per grid, each cell's ∫pdf
     mass_error: tuple[np.ndarray, ...]  # and its estimated quadrature error
     pdf_integral: float
@@ -37,7 +39,7 @@ class SamplerTruth:
 
     @property
     def packed(self) -> dict[str, np.ndarray]:
-        return G.pack(self.grids)
+        return G.pack(self.refinement)
 
 
 _DEVICE: list[Device] = []
@@ -85,7 +87,8 @@ def derive(case: SamplerCase, dev: Device | None = None) -> SamplerTruth:
     dev = dev or device()
     _, prg = dev.program(spec_for(case), case.where)
     grids = G.grids_for(case.domain, pilot_points(dev, prg, case))
-    rects, owners = G.common_rectangles(grids)
+    fine, owners = G.common_refinement(grids)
+    rects = G.rectangles(fine)
     q = G.adaptive(rects, _integrator(dev, prg, 0), case.samples)
     mass, err = [], []
     for k, g in enumerate(grids):
@@ -101,7 +104,7 @@ def derive(case: SamplerCase, dev: Device | None = None) -> SamplerTruth:
     p = total[0]
     mean = total[1:] / p
     mean_err = (total_err[1:] + np.abs(mean) * total_err[0]) / p
-    return SamplerTruth(tuple(grids), tuple(mass), tuple(err), float(p), float(total_err[0] + q.unresolved),
+    return SamplerTruth(tuple(grids), fine, owners, tuple(mass), tuple(err), float(p), float(total_err[0] + q.unresolved),
                         q.unresolved, evals, mean, mean_err, ev, ee, time.perf_counter() - t0)
 
 

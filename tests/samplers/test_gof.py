@@ -104,7 +104,8 @@ def test_adaptive_quadrature_to_what_the_samples_need(name, f, exact):
     rng = np.random.default_rng(4)
     pts = rng.random((200000, 2)) ** np.array([3.0, 1.0])
     grids = (G.uniform_grid(32, 64), G.adapted_grid(pts, 8, 16))
-    rects, owners = G.common_rectangles(grids)
+    fine, owners = G.common_refinement(grids)
+    rects = G.rectangles(fine)
     q = G.adaptive(rects, _numpy_integrator(f), 10 ** 8)
     total_err = q.errors.sum() + q.unresolved
     assert abs(q.values.sum() - exact) <= max(2 * total_err, 1e-12), (q.values.sum(), total_err)
