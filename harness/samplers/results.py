@@ -3,7 +3,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 
 from ..core.jsonio import number
 from .verdicts import SamplerVerdict
@@ -25,8 +24,8 @@ def case_json(v: SamplerVerdict, alpha: float, family_size: int) -> dict[str, An
                           alpha / max(1, family_size), v.counted)) if test else None})
     weight = None
     if c.has_eval:
-        mean = r.weight_sum / n
-        weight = {"mean": number(mean), "std_error": number(np.sqrt(max(0.0, r.weight_sq / n - mean * mean) / max(1, n - 1))),
+        mean, se = r.weight_mean()
+        weight = {"mean": number(mean), "std_error": number(se),
                   "albedo": number(t.eval_integral), "albedo_error": number(t.eval_error),
                   "mismatches": int(s["weight_mismatch"])}
     first = r.u_at.get("first_bad") or r.u_at.get("first_mismatch") or r.u_at.get("first_weight")

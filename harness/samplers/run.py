@@ -3,6 +3,7 @@ counters from the kernel, joined in unit order (integers and per-work-item sums 
 fixed order: the same numbers whatever the work-group size or the number of workers)."""
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -112,13 +113,11 @@ class SamplerRun:
     seconds: float
     u_at: dict[str, tuple[float, float]] = field(default_factory=dict)   # the u of each first bad sample
 
-    @property
-    def weight_sum(self) -> float:
-        return float(self.sums[0])
-
-    @property
-    def weight_sq(self) -> float:
-        return float(self.sums[1])
+    def weight_mean(self) -> tuple[float, float]:
+        """E[weight] over every sample (a failed one weighs 0), and its standard error."""
+        n = self.samples
+        mean = float(self.sums[0]) / n
+        return mean, math.sqrt(max(0.0, float(self.sums[1]) / n - mean * mean) / max(1, n - 1))
 
     def moments(self) -> tuple[np.ndarray, np.ndarray]:
         """The samples' first moments (3,) and second (3, 3), summed."""

@@ -107,7 +107,7 @@ def examine(run: SamplerRun) -> SamplerVerdict:
         tests.append(pt)
         checks.append(Check(name, "pending", pt.p_value,
                             f"X² = {pt.statistic:.6g} on {pt.dof} dof ({g.cells} cells, {pt.pooled} pooled"
-                            f"{', and failed samples' if s['failed'] or failed_e >= 0.5 else ''}), p = {pt.p_value:.3g}"))
+                            f"{', and failed samples' if s['failed'] or failed_e >= 5 else ''}), p = {pt.p_value:.3g}"))
     if run.case.has_eval:
         checks += _weights(run, tol)
     return SamplerVerdict(run, tuple(checks), tuple(tests))
@@ -155,7 +155,7 @@ def _mean(run: SamplerRun, ok: int) -> Check:
 
 
 def _weights(run: SamplerRun, tol: float) -> list[Check]:
-    t, s, n = run.truth, run.stats, run.samples
+    t, s = run.truth, run.stats
     out = []
     if s["weight_mismatch"]:
         out.append(Check("weight", "fail", None,
@@ -165,8 +165,7 @@ def _weights(run: SamplerRun, tol: float) -> list[Check]:
         out.append(Check("weight", "pass", None,
                          f"weight × density = eval at every sample (largest relative difference {s['max_weight_rel']:.2g})"))
     albedo, aerr = t.eval_integral, t.eval_error
-    mean = run.weight_sum / n
-    se = math.sqrt(max(0.0, run.weight_sq / n - mean * mean) / max(1, n - 1))
+    mean, se = run.weight_mean()
     scale = math.hypot(se, aerr)
     z = abs(mean - albedo) / scale if scale > 0 else (0.0 if mean == albedo else math.inf)
     p = float(min(1.0, 2 * norm_sf(z))) if math.isfinite(z) else 0.0

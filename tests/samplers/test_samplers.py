@@ -2,7 +2,6 @@
 one is caught by the check named for it, runs are reproducible however they are cut into
 units, and bad input gets one line and its exit code."""
 import json
-import math
 
 import numpy as np
 import pytest
