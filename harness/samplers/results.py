@@ -3,7 +3,6 @@ from __future__ import annotations
 
 from typing import Any
 
-
 from ..core.jsonio import number
 from .verdicts import SamplerVerdict
 
