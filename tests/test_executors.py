@@ -277,6 +277,34 @@ def test_transport_cases_run_whole_in_workers_with_the_same_numbers(tmp_path, de
     assert [c["images"] for c in a["cases"]] == [c["images"] for c in b["cases"]]
 
 
+SAMPLER = """
+[[case]]
+id = "ex-cosine"
+estimator = "sampler"
+domain = "sphere"
+samples = 50331648
+source = '''
+float3 sample(float2 u, float *density) {
+  float r = sqrt(u.x), phi = 6.2831853f * u.y, z = sqrt(fmax(0.0f, 1.0f - u.x));
+  *density = z / 3.14159265f;
+  return (float3)(r * cos(phi), r * sin(phi), z);
+}
+float pdf(float3 w) { return w.z > 0.0f ? w.z / 3.14159265f : 0.0f; }
+'''
+"""
+
+
+def test_sampler_units_in_workers_give_the_in_process_numbers(tmp_path, device):
+    """A sampler case of three units of 2^24 samples, in two workers: the same JSON."""
+    f = tmp_path / "s.toml"
+    f.write_text(SAMPLER)
+    a = session.run([str(f)], seed=5, device=device)
+    b = session.run([str(f)], seed=5, device=device, executor=LocalPool(2))
+    drop = TIMES | {"samples_per_second"}
+    strip = lambda r: [{k: v for k, v in c.items() if k not in drop} for c in r["cases"]]  # noqa: E731
+    assert strip(a) == strip(b) and a["cases"][0]["samples"] == 50331648
+
+
 @pytest.mark.slow
 def test_a_dask_case_that_hangs_times_out_and_its_worker_is_restarted(tmp_path, monkeypatch):
     """On Dask the hung worker is restarted by its nanny (the test hook sleeps forever, in the
