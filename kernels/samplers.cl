@@ -58,11 +58,29 @@ typedef REAL3 point_t;
 static inline int point_finite(point_t x) { return isfinite(x.x) && isfinite(x.y) && isfinite(x.z); }
 /* in REAL: a sample is checked and binned at the precision it was made in */
 static inline int in_domain(point_t x) { return fabs(dot(x, x) - (REAL)(1)) <= (REAL)(2 * DOMAIN_TOL); }
+/* atan2 in float by Cephes' atanf (relative error under 2e-7, as PoCL's own, at a fifth of its
+ * cost here, where it was a third of a simple sampler's time); builtin in double */
+#if REAL_IS_DOUBLE
+#define azimuth atan2
+#else
+static inline float azimuth(float y, float x) {
+  float ax = fabs(x), ay = fabs(y);
+  float t = fmin(ax, ay) / fmax(fmax(ax, ay), FLT_MIN);     /* in [0, 1] */
+  int big = t > 0.41421356f;                                 /* tan(π/8): reduce by π/4 */
+  float z = big ? (t - 1.0f) / (t + 1.0f) : t, zz = z * z;
+  float a = ((((8.05374449538e-2f * zz - 1.38776856032e-1f) * zz + 1.99777106478e-1f) * zz
+              - 3.33329491539e-1f) * zz) * z + z + (big ? 0.78539816f : 0.0f);
+  a = ay > ax ? 1.57079633f - a : a;
+  a = x < 0 ? 3.14159265f - a : a;
+  return y < 0 ? -a : a;
+}
+#endif
+
 /* a = (1 - z)/2 without cancellation near the pole, b = φ/2π */
 static inline double2 cell_coords(point_t w) {
   REAL r2 = w.x * w.x + w.y * w.y;
   REAL a = w.z >= 0 ? r2 / (2 * (1 + w.z)) : (REAL)(0.5) * (1 - w.z);
-  REAL b = atan2(w.y, w.x) * (REAL)(1.0 / TWO_PI_D);
+  REAL b = azimuth(w.y, w.x) * (REAL)(1.0 / TWO_PI_D);
   b = b < 0 ? b + 1 : b;
   return (double2)(fmin(fmax((double)a, 0.0), 1.0), b >= 1 ? 0.0 : (double)b);
 }
@@ -113,16 +131,28 @@ __kernel void pilot(ulong first, uint case_key, uint k0, uint k1, __global doubl
   ab[j] = good ? cell_coords(x) : (double2)(0.0, 0.0);
 }
 
-/* the k in [0, n) with e[k] <= v < e[k + 1] (e[0] <= v <= e[n] assumed): branch-free halving,
- * whose trip count depends on n alone (a data-dependent branch mispredicts every other step) */
-static inline int bin(__global const double *e, int n, double v) {
-  int lo = 0;
-  for (int len = n; len > 1;) {
+/* the k in [lo, hi] with e[k] <= v < e[k + 1] (e[lo] <= v < e[hi + 1] assumed): branch-free
+ * halving, whose trip count depends on the range alone (a data-dependent branch mispredicts
+ * every other step); the lookup tables make the range a few cells */
+static inline int bin(__global const double *e, int lo, int hi, double v) {
+  for (int len = hi - lo + 1; len > 1;) {
     int step = len >> 1;
     lo = e[lo + step] <= v ? lo + step : lo;
     len -= step;
   }
   return lo;
+}
+
+/* the cell of (a, b): the row between the rows of the float-bits bins around a's (a rounded
+ * to float may cross into the next bin), the column between those of b's two steps */
+static inline int cell_of(double2 c, __global const double *row_edges, __global const double *col_edges,
+                          __global const int *row_info, __global const int *row_table,
+                          __global const int *col_table, int rows) {
+  int i = (int)(as_uint((float)c.x) >> ROW_SHIFT);
+  int r = bin(row_edges, row_table[max(i, 1) - 1], row_table[i + 1], c.x);
+  __global const int *ct = col_table + r * (COL_BINS + 1);
+  int k = min((int)(c.y * COL_BINS), COL_BINS - 1);
+  return row_info[3 * r + 2] + bin(col_edges + row_info[3 * r], ct[k], ct[k + 1], c.y);
 }
 
 static inline uint rel_bits(REAL x, REAL y) {
@@ -136,7 +166,8 @@ static inline uint rel_bits(REAL x, REAL y) {
  * indices in stats are relative to `first`. */
 __kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
                         __global const double *row_edges, __global const double *col_edges,
-                        __global const int *row_info, int rows, __global volatile uint *cells, __global volatile uint *stats, __global double *sums) {
+                        __global const int *row_info, __global const int *row_table,
+                        __global const int *col_table, int rows, __global volatile uint *cells, __global volatile uint *stats, __global double *sums) {
   size_t item = get_global_id(0);
   double sm[SUMS];
   for (int k = 0; k < SUMS; ++k) sm[k] = 0.0;
@@ -175,8 +206,7 @@ __kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
     sm[5] += v.x * v.x; sm[6] += v.x * v.y; sm[7] += v.x * v.z;
     sm[8] += v.y * v.y; sm[9] += v.y * v.z; sm[10] += v.z * v.z;
     double2 c = cell_coords(x);
-    int r = bin(row_edges, rows, c.x);
-    atomic_inc(&cells[row_info[3 * r + 2] + bin(col_edges + row_info[3 * r], row_info[3 * r + 1], c.y)]);
+    atomic_inc(&cells[cell_of(c, row_edges, col_edges, row_info, row_table, col_table, rows)]);
   }
   for (int k = 0; k < S_WORDS; ++k) {
     if (k == S_FIRST_BAD || k == S_FIRST_MISMATCH || k == S_FIRST_WEIGHT) {

@@ -78,17 +78,28 @@ def grids_for(domain: str, pilot_ab: np.ndarray) -> tuple[Grid, ...]:
     return (uniform_grid(*UNIFORM[domain]),) + tuple(adapted_grid(pilot_ab, r, c) for r, c in ADAPTED[domain])
 
 
+ROW_SHIFT = 16             # rows looked up by the float bits of a >> ROW_SHIFT (128 bins an octave)
+COL_BINS = 256             # and columns by 256 equal steps of b, each row's own
+
+
 def pack(g: Grid) -> dict[str, np.ndarray]:
     """A grid as the histogram kernel reads it (samplers.cl): row edges; every row's column
-    edges, one after another; and per row (first column edge, columns, first cell)."""
-    ri, n_c, n_cells = [], 0, 0
+    edges, one after another; per row (first column edge, columns, first cell); and the lookup
+    tables that bound a sample's row and column before a short binary search: the row of each
+    float-bits bin's first value, and per row the column of each b = k / COL_BINS."""
+    ri, n_c, n_cells, ct = [], 0, 0, []
     for c in g.col_edges:
         ri.append((n_c, len(c) - 1, n_cells))
         n_c += len(c)
         n_cells += len(c) - 1
+        ct.append(np.clip(np.searchsorted(c, np.arange(COL_BINS + 1) / COL_BINS, side="right") - 1, 0, len(c) - 2))
+    bins = (np.float32(1).view(np.uint32) >> ROW_SHIFT) + 2
+    starts = (np.arange(bins, dtype=np.uint32) << ROW_SHIFT).view(np.float32).astype(np.float64)
+    rt = np.clip(np.searchsorted(g.row_edges, np.minimum(starts, 1.0), side="right") - 1, 0, g.rows - 1)
     return {"row_edges": np.asarray(g.row_edges, dtype=np.float64),
             "col_edges": np.concatenate(g.col_edges).astype(np.float64),
-            "row_info": np.asarray(ri, dtype=np.int32).ravel(), "rows": np.int32(g.rows), "cells": np.int64(n_cells)}
+            "row_info": np.asarray(ri, dtype=np.int32).ravel(), "rows": np.int32(g.rows), "cells": np.int64(n_cells),
+            "row_table": rt.astype(np.int32), "col_table": np.concatenate(ct).astype(np.int32)}
 
 
 def common_refinement(grids: tuple[Grid, ...]) -> tuple[Grid, np.ndarray]:

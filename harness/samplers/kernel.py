@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from ..core.device import KernelSpec
 from .cases import SamplerCase
+from .grids import COL_BINS, ROW_SHIFT
 
 PER_ITEM = 4096                  # samples per work-item
 # the kernel's counters (uint words, in this order) and per-work-item sums (doubles)
@@ -26,6 +27,6 @@ def spec_for(case: SamplerCase) -> KernelSpec:
          "PER_ITEM": str(PER_ITEM), "DENSITY_TOL": DENSITY_TOL[case.precision],
          "DOMAIN_TOL": DOMAIN_TOL[case.precision]}
     d.update({f"S_{name.upper()}": str(i) for i, name in enumerate(STATS)})
-    d.update({"S_WORDS": str(len(STATS)), "SUMS": str(len(SUMS))})
+    d.update({"S_WORDS": str(len(STATS)), "SUMS": str(len(SUMS)), "ROW_SHIFT": str(ROW_SHIFT), "COL_BINS": str(COL_BINS)})
     d.update(case.defines)
     return KernelSpec(source, tuple(d.items()), entry="histogram", words=0)

@@ -53,7 +53,7 @@ def run_unit(device: Device, case: SamplerCase, truth: SamplerTruth, unit: Unit,
     packed = truth.packed
     mf = cl.mem_flags
     bufs = [cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=packed[k])
-            for k in ("row_edges", "col_edges", "row_info")]
+            for k in ("row_edges", "col_edges", "row_info", "row_table", "col_table")]
     cells = np.zeros(int(packed["cells"]), dtype=np.uint32)
     stats = np.zeros(len(STATS), dtype=np.uint32)
     for k in _FIRSTS:

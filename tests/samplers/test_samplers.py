@@ -172,3 +172,28 @@ def test_bad_input_gets_one_line_and_its_exit_code(tmp_path):
                    'float3 sample(float2 u, float *density) { return oops; }\nfloat pdf(float3 w) { return 1.0f; }\n"""\n')
     r = cli("run", str(bad))
     assert r.returncode == 3 and "x.source:1" in r.stderr and "oops" in r.stderr
+
+
+def test_the_kernels_azimuth_is_atan2_to_float_rounding(device):
+    """samplers.cl's own float atan2 (cells' φ): within 3·10⁻⁷ rad of float64's atan2 over
+    random directions, the axes and tiny vectors; a cell boundary moves no further."""
+    import pyopencl as cl
+    from harness.core.device import KERNEL_DIR
+    text = (KERNEL_DIR / "samplers.cl").read_text()
+    fn = text[text.index("#if REAL_IS_DOUBLE\n#define azimuth"):text.index("/* a = (1 - z)/2 without")]
+    src = '#include "rng.h"\n' + fn + ("__kernel void k(__global const float2 *p, __global float *o) "
+                                       "{ size_t j = get_global_id(0); o[j] = azimuth(p[j].y, p[j].x); }")
+    prg = cl.Program(device.context, src).build(options=[f"-I{KERNEL_DIR}", "-DLANES=1", "-DREAL_IS_DOUBLE=0"])
+    rng = np.random.default_rng(1)
+    pts = rng.normal(size=(1 << 20, 2)).astype(np.float32)
+    pts[:100] = [1, 0]
+    pts[100:200, 1] = 0
+    pts[200:300, 0] = 0
+    pts[300:400] *= np.float32(1e-30)
+    pb = cl.Buffer(device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=pts)
+    ob = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, size=pts.shape[0] * 4)
+    cl.Kernel(prg, "k")(device.queue, (pts.shape[0],), None, pb, ob)
+    out = np.empty(pts.shape[0], np.float32)
+    cl.enqueue_copy(device.queue, out, ob)
+    ref = np.arctan2(pts[:, 1].astype(np.float64), pts[:, 0].astype(np.float64))
+    assert np.abs(out - ref).max() < 3e-7
