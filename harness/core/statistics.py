@@ -312,6 +312,8 @@ class PearsonTest:
         """The smallest relative density error over a region of `mass` (compensated on the rest)
         the test finds with `power` at level alpha: its non-centrality is n·mass·ε²/(1 − mass),
         with the region's edges on the cells' (THEORY §13)."""
+        if n <= 0:
+            return math.inf
         return math.sqrt(chi2_noncentrality(self.dof, alpha, power) * (1 - mass) / (n * mass))
 
 

@@ -26,7 +26,7 @@ MAX_SAMPLES = 1 << 40
 CHECK_NAMES = ("domain", "density", "pdf_integral", "mean",
                *sorted({f"chi2 uniform {r}×{c}" for r, c in UNIFORM.values()}
                        | {f"chi2 adapted {r}×{c}" for v in ADAPTED.values() for r, c in v}),
-               "weight", "weight_mean", "albedo")
+               "quadrature", "weight", "weight_mean", "albedo")
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _SIGNATURES = {   # what each domain's functions look like, for the messages
     "sphere": ("float3 sample(float2 u, float *density)", "float pdf(float3 w)"),

@@ -124,6 +124,32 @@ def common_refinement(grids: tuple[Grid, ...]) -> tuple[Grid, np.ndarray]:
     return Grid("refinement", "refinement", bands, tuple(cols)), np.concatenate(owners).astype(np.int64)
 
 
+def counts(g: Grid, ab: np.ndarray) -> np.ndarray:
+    """Points' counts per cell of g (as the kernel bins them: e[k] <= v < e[k + 1])."""
+    row = np.clip(np.searchsorted(g.row_edges, ab[:, 0], side="right") - 1, 0, g.rows - 1)
+    out = np.zeros(g.cells, dtype=np.int64)
+    first = 0
+    for r, c in enumerate(g.col_edges):
+        b = ab[row == r, 1]
+        col = np.clip(np.searchsorted(c, b, side="right") - 1, 0, len(c) - 2)
+        out[first:first + len(c) - 1] = np.bincount(col, minlength=len(c) - 1)
+        first += len(c) - 1
+    return out
+
+
+def subdivide(rects: np.ndarray, k: int) -> np.ndarray:
+    """Each rectangle as k × k equal ones, in order (rectangle i's are rows i·k² .. (i + 1)·k²)."""
+    t = np.arange(k + 1) / k
+    a = rects[:, :1] + (rects[:, 1:2] - rects[:, :1]) * t
+    b = rects[:, 2:3] + (rects[:, 3:4] - rects[:, 2:3]) * t
+    out = np.empty((len(rects), k, k, 4))
+    out[..., 0] = a[:, :-1, None]
+    out[..., 1] = a[:, 1:, None]
+    out[..., 2] = b[:, None, :-1]
+    out[..., 3] = b[:, None, 1:]
+    return out.reshape(-1, 4)
+
+
 def rectangles(g: Grid) -> np.ndarray:
     """A grid's cells as (a0, a1, b0, b1), in its cells' order."""
     return np.concatenate([np.column_stack([np.full(len(c) - 1, a0), np.full(len(c) - 1, a1), c[:-1], c[1:]])

@@ -16,6 +16,9 @@ from .cases import SamplerCase
 from .kernel import spec_for
 
 PILOT_SAMPLES = 1 << 21
+HIDDEN_P = 1e-9          # a cell whose pilot count this improbable under its quadrature mass hides mass
+HIDDEN_SPLIT = 32        # from its nodes (a sliver of support between them): split k × k, integrate again
+HIDDEN_PASSES = 2
 INTEGRANDS = 4                 # samplers.cl: pdf, and pdf times each coordinate of the point
 PILOT_KEY = (0x2545F491, 0x4F6CDD1D)     # the pilot's own Philox key: independent of every run's
 
@@ -86,10 +89,12 @@ def derive(case: SamplerCase, dev: Device | None = None) -> SamplerTruth:
     t0 = time.perf_counter()
     dev = dev or device()
     _, prg = dev.program(spec_for(case), case.where)
-    grids = G.grids_for(case.domain, pilot_points(dev, prg, case))
+    pilot = pilot_points(dev, prg, case)
+    grids = G.grids_for(case.domain, pilot)
     fine, owners = G.common_refinement(grids)
     rects = G.rectangles(fine)
-    q = G.adaptive(rects, _integrator(dev, prg, 0), case.samples)
+    q = _with_hidden_mass(G.adaptive(rects, _integrator(dev, prg, 0), case.samples), rects, fine, pilot,
+                          _integrator(dev, prg, 0), case.samples)
     mass, err = [], []
     for k, g in enumerate(grids):
         mass.append(np.bincount(owners[:, k], weights=q.values[:, 0], minlength=g.cells))
@@ -106,6 +111,30 @@ def derive(case: SamplerCase, dev: Device | None = None) -> SamplerTruth:
     mean_err = (total_err[1:] + np.abs(mean) * total_err[0]) / p
     return SamplerTruth(tuple(grids), fine, owners, tuple(mass), tuple(err), float(p), float(total_err[0] + q.unresolved),
                         q.unresolved, evals, mean, mean_err, ev, ee, time.perf_counter() - t0)
+
+
+def _with_hidden_mass(q: G.Quadrature, rects: np.ndarray, fine: G.Grid, pilot: np.ndarray, integrate,
+                      samples: int) -> G.Quadrature:
+    """Where the pilot's samples crowd a cell the quadrature gives (almost) no mass, the rules'
+    nodes all missed a sliver of support (a thin spherical triangle seen edge-on): those cells
+    are integrated again from a k × k split, up to HIDDEN_PASSES times. A sampler that really
+    draws where its pdf has no mass keeps its cells' masses, and the checks see it."""
+    from scipy import stats
+    values, errors, evaluations = q.values.copy(), q.errors.copy(), q.evaluations
+    seen = G.counts(fine, pilot)
+    split = HIDDEN_SPLIT
+    for _ in range(HIDDEN_PASSES):
+        lam = PILOT_SAMPLES * np.maximum(values[:, 0] + errors[:, 0], 0.0)
+        hidden = np.nonzero((seen >= 10) & (stats.poisson.sf(seen - 1, lam) < HIDDEN_P))[0]
+        if hidden.size == 0:
+            break
+        sub = G.adaptive(G.subdivide(rects[hidden], split), integrate, samples)
+        k2 = split * split
+        values[hidden] = sub.values.reshape(len(hidden), k2, -1).sum(axis=1)
+        errors[hidden] = sub.errors.reshape(len(hidden), k2, -1).sum(axis=1)
+        evaluations += sub.evaluations
+        split *= 4
+    return G.Quadrature(values, errors, evaluations, q.levels, q.unresolved)
 
 
 def truth_key(case: SamplerCase) -> str:

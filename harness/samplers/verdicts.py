@@ -108,6 +108,12 @@ def examine(run: SamplerRun) -> SamplerVerdict:
         checks.append(Check(name, "pending", pt.p_value,
                             f"X² = {pt.statistic:.6g} on {pt.dof} dof ({g.cells} cells, {pt.pooled} pooled"
                             f"{', and failed samples' if s['failed'] or failed_e >= 5 else ''}), p = {pt.p_value:.3g}"))
+    if all(x is None for x in tests):
+        # a test that cannot be made is not a pass: say why, and fail
+        checks.append(Check("quadrature", "fail", None,
+                            "no grid's χ² could be made: " + next(c.reason for c in checks if c.name.startswith("chi2"))
+                            + f" (∫pdf = {t.pdf_integral:.6g} ± {t.quadrature_error:.2g}); fewer samples need less "
+                            "accuracy, or the pdf's support has edges this quadrature cannot follow"))
     if run.case.has_eval:
         checks += _weights(run, tol)
     return SamplerVerdict(run, tuple(checks), tuple(tests))
