@@ -190,6 +190,7 @@ __kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
     if (word >= 0) { n[word]++; n[S_FIRST_BAD] = min(n[S_FIRST_BAD], j); continue; }
     uint rel = rel_bits(d, p);
     if (as_float(rel) > DENSITY_TOL) { n[S_MISMATCH]++; n[S_FIRST_MISMATCH] = min(n[S_FIRST_MISMATCH], j); }
+    n[S_GROSS] += as_float(rel) > GROSS_TOL;
     n[S_MAX_REL] = max(n[S_MAX_REL], rel);
 #if HAS_EVAL
     REAL f = eval(x);
@@ -223,8 +224,12 @@ __kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
 /* Gauss–Lobatto rules on [0, 1]: 5 points (rows 0-4) where the pdf is smooth, 3 (Simpson's,
  * rows 5-7) where refinement has gone deep (an edge of the support, where order buys nothing).
  * Their nodes include the ends: a sliver of support along a side of a rectangle is seen there,
- * where Gauss–Legendre's inner nodes would all miss it and agree on nothing. */
-__constant double GL_X[8] = {0.0, 0.17267316464601143, 0.5, 0.8273268353539886, 1.0, 0.0, 0.5, 1.0};
+ * where Gauss–Legendre's inner nodes would all miss it and agree on nothing. The end nodes sit
+ * NODE_IN of the side inside it: a support that ends exactly on a side (an octant on the cells'
+ * edges) is then seen by the rectangles on its side of it only, not by both. */
+#define NODE_IN 9.313225746154785e-10            /* 2^-30 */
+__constant double GL_X[8] = {NODE_IN, 0.17267316464601143, 0.5, 0.8273268353539886, 1.0 - NODE_IN,
+                             NODE_IN, 0.5, 1.0 - NODE_IN};
 __constant double GL_W[8] = {0.05, 0.2722222222222222, 0.35555555555555557, 0.2722222222222222, 0.05,
                              0.16666666666666666, 0.6666666666666666, 0.16666666666666666};
 

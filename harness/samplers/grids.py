@@ -55,10 +55,21 @@ def uniform_grid(rows: int, cols: int) -> Grid:
     return Grid(f"uniform {rows}×{cols}", "uniform", np.linspace(0.0, 1.0, rows + 1), tuple(edges for _ in range(rows)))
 
 
+EDGE_SPACINGS = 8          # an edge this many of the extreme pilot points' spacings past them
+
+
 def _quantile_edges(v: np.ndarray, k: int) -> np.ndarray:
-    """k cells at the quantiles of v."""
-    inner = np.quantile(v, np.arange(1, k) / k) if v.size else np.empty(0)
-    e = np.unique(np.concatenate([[0.0], inner, [1.0]]))
+    """k cells at the quantiles of v, and an edge just past each extreme of v (EDGE_SPACINGS of
+    the outer cells' mean spacings beyond them): where the support ends (a small cone's rim), the
+    cell that holds the edge is then thin, and its quadrature converges in a few levels."""
+    if not v.size:
+        return np.array([0.0, 1.0])
+    inner = np.quantile(v, np.arange(1, k) / k)
+    per = max(1.0, v.size / k)
+    lo, hi = v.min(), v.max()
+    below = lo - EDGE_SPACINGS * ((inner[0] if inner.size else hi) - lo) / per
+    above = hi + EDGE_SPACINGS * (hi - (inner[-1] if inner.size else lo)) / per
+    e = np.unique(np.concatenate([[0.0, below, above, 1.0], inner]))
     return e[(e >= 0) & (e <= 1)]
 
 

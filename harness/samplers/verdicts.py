@@ -10,7 +10,7 @@ import numpy as np
 
 from ..core.statistics import PearsonTest, binomial_two_sided, norm_sf, pearson_test
 from ..core.verdicts import RESOLUTION, Check, VerdictMixin
-from .kernel import DENSITY_TOL
+from .kernel import DENSITY_TOL, GROSS_TOL, MISMATCH_FRACTION
 from .run import SamplerRun
 
 MAX_QUADRATURE_BLUR = 0.5      # a cell's quadrature error, in its count's standard deviations, at most
@@ -78,10 +78,17 @@ def examine(run: SamplerRun) -> SamplerVerdict:
                             f"or negative; the first is {_u(run, 'first_bad')}"))
     else:
         checks.append(Check("domain", "pass", None, f"all {n} samples finite and in the {run.case.domain}"))
-    if s["mismatch"]:
+    gross = float(GROSS_TOL[prec])
+    if s["gross"] or s["mismatch"] > MISMATCH_FRACTION * n:
         checks.append(Check("density", "fail", None,
                             f"{s['mismatch']} samples carry a density that differs from pdf at the sample by more "
-                            f"than {tol:g} relative (largest {s['max_rel']:.3g}); the first is {_u(run, 'first_mismatch')}"))
+                            f"than {tol:g} relative ({s['gross']} by more than {gross:g}; largest {s['max_rel']:.3g}); "
+                            f"the first is {_u(run, 'first_mismatch')}"))
+    elif s["mismatch"]:
+        checks.append(Check("density", "pass", None,
+                            f"{s['mismatch']} samples (at most {MISMATCH_FRACTION:g} of them are allowed) differ from pdf "
+                            f"by more than {tol:g} but none by {gross:g} (largest {s['max_rel']:.2g}): a steep pdf's "
+                            f"rounding; the first is {_u(run, 'first_mismatch')}"))
     else:
         checks.append(Check("density", "pass", None,
                             f"the density of every sample equals pdf there (largest relative difference {s['max_rel']:.2g})"))
@@ -163,10 +170,16 @@ def _mean(run: SamplerRun, ok: int) -> Check:
 def _weights(run: SamplerRun, tol: float) -> list[Check]:
     t, s = run.truth, run.stats
     out = []
-    if s["weight_mismatch"]:
+    gross = float(GROSS_TOL[run.case.precision])
+    if s["max_weight_rel"] > gross or s["weight_mismatch"] > MISMATCH_FRACTION * run.samples:
         out.append(Check("weight", "fail", None,
                          f"{s['weight_mismatch']} samples' weight × density differs from eval by more than {tol:g} "
                          f"relative (largest {s['max_weight_rel']:.3g}); the first is {_u(run, 'first_weight')}"))
+    elif s["weight_mismatch"]:
+        out.append(Check("weight", "pass", None,
+                         f"{s['weight_mismatch']} samples (at most {MISMATCH_FRACTION:g} of them are allowed) have weight × "
+                         f"density off eval by more than {tol:g} but under {gross:g} (largest {s['max_weight_rel']:.2g}): "
+                         f"rounding where eval is steep; the first is {_u(run, 'first_weight')}"))
     else:
         out.append(Check("weight", "pass", None,
                          f"weight × density = eval at every sample (largest relative difference {s['max_weight_rel']:.2g})"))

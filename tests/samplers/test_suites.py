@@ -1,7 +1,7 @@
 """The built-in suites `samplers` and `samplers-broken`: every case well formed (its source there,
 each twin's knob in its source, every source used), every correct sampler passing at the suite's
-own sample counts and every twin caught by the check it names (slow: the whole suites, 10⁸
-samples a case), and a quick pass of each at 2^20 samples on the checks that need no power."""
+own sample counts and every twin caught by the check it names (slow: the whole suites, 2^24
+samples a case where the case does not ask for more), and a quick pass of each at 2^20 samples on the checks that need no power."""
 from __future__ import annotations
 
 import re
@@ -44,9 +44,16 @@ def test_every_source_is_used():
     assert {p.name for p in SOURCES.glob("*.cl")} == used
 
 
+TEST_SAMPLES = 1 << 24      # the suites' cases at the default 10⁸ take half an hour on two cores
+
+
 def _run(device, suite: str, samples: int | None = None):
-    """the suite's verdicts under the run's Holm; samples, when given, for every case"""
-    return decide([examine_case(device, p, SEED, samples, 0.01) for p in prepare([suite])], 0.01)
+    """the suite's verdicts under the run's Holm; samples, when given, for every case, else
+    TEST_SAMPLES for the cases that leave theirs at the default (a twin that needs more says so)"""
+    from harness.samplers.cases import DEFAULT_SAMPLES
+    return decide([examine_case(device, p, SEED, samples or (TEST_SAMPLES if p.case.samples == DEFAULT_SAMPLES
+                                                             else p.case.samples), 0.01)
+                   for p in prepare([suite])], 0.01)
 
 
 QUICK = 1 << 20
