@@ -19,6 +19,7 @@ PILOT_SAMPLES = 1 << 21
 HIDDEN_P = 1e-9          # a cell whose pilot count this improbable under its quadrature mass hides mass
 HIDDEN_SPLIT = 32        # from its nodes (a sliver of support between them): split k × k, integrate again
 HIDDEN_PASSES = 2
+HIDDEN_MAX = 1 << 21    # rectangles a pass may add, at most
 INTEGRANDS = 4                 # samplers.cl: pdf, and pdf times each coordinate of the point
 PILOT_KEY = (0x2545F491, 0x4F6CDD1D)     # the pilot's own Philox key: independent of every run's
 
@@ -126,8 +127,8 @@ def _with_hidden_mass(q: G.Quadrature, rects: np.ndarray, fine: G.Grid, pilot: n
     for _ in range(HIDDEN_PASSES):
         lam = PILOT_SAMPLES * np.maximum(values[:, 0] + errors[:, 0], 0.0)
         hidden = np.nonzero((seen >= 10) & (stats.poisson.sf(seen - 1, lam) < HIDDEN_P))[0]
-        if hidden.size == 0:
-            break
+        if hidden.size == 0 or hidden.size * split * split > HIDDEN_MAX:
+            break           # nothing hidden; or hidden so widely that the sampler, not a sliver, is off
         sub = G.adaptive(G.subdivide(rects[hidden], split), integrate, samples)
         k2 = split * split
         values[hidden] = sub.values.reshape(len(hidden), k2, -1).sum(axis=1)
