@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .views import _g, view_of
+from .views import view_of
 
 
 def summary_text(result: dict[str, Any]) -> str:
