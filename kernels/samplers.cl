@@ -190,7 +190,6 @@ __kernel void histogram(ulong first, uint case_key, uint k0, uint k1,
     if (word >= 0) { n[word]++; n[S_FIRST_BAD] = min(n[S_FIRST_BAD], j); continue; }
     uint rel = rel_bits(d, p);
     if (as_float(rel) > DENSITY_TOL) { n[S_MISMATCH]++; n[S_FIRST_MISMATCH] = min(n[S_FIRST_MISMATCH], j); }
-    n[S_GROSS] += as_float(rel) > GROSS_TOL;
     n[S_MAX_REL] = max(n[S_MAX_REL], rel);
 #if HAS_EVAL
     REAL f = eval(x);

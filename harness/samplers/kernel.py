@@ -9,7 +9,7 @@ from .grids import COL_BINS, ROW_SHIFT
 PER_ITEM = 4096                  # samples per work-item
 # the kernel's counters (uint words, in this order) and per-work-item sums (doubles)
 STATS = ("failed", "non_finite", "outside", "pdf_bad", "mismatch", "first_bad", "first_mismatch", "max_rel",
-         "weight_mismatch", "first_weight", "max_weight_rel", "gross")
+         "weight_mismatch", "first_weight", "max_weight_rel")
 SUMS = ("w", "ww", "x", "y", "z", "xx", "xy", "xz", "yy", "yz", "zz")
 DENSITY_TOL = {"float": "1e-3", "double": "1e-9"}    # |density − pdf| / max, beyond rounding
 GROSS_TOL = {"float": "1e-2", "double": "1e-7"}      # beyond any rounding of a float direction
@@ -29,7 +29,7 @@ def spec_for(case: SamplerCase) -> KernelSpec:
               + f'#line 1 "{case.source_name}"\n{case.source}\n#include "samplers.cl"\n')
     d = {"LANES": "1", "REAL_IS_DOUBLE": "1" if case.precision == "double" else "0",
          "DOMAIN_SPHERE": "1" if case.domain == "sphere" else "0", "HAS_EVAL": "1" if case.has_eval else "0",
-         "PER_ITEM": str(PER_ITEM), "DENSITY_TOL": DENSITY_TOL[case.precision], "GROSS_TOL": GROSS_TOL[case.precision],
+         "PER_ITEM": str(PER_ITEM), "DENSITY_TOL": DENSITY_TOL[case.precision],
          "DOMAIN_TOL": DOMAIN_TOL[case.precision]}
     d.update({f"S_{name.upper()}": str(i) for i, name in enumerate(STATS)})
     d.update({"S_WORDS": str(len(STATS)), "SUMS": str(len(SUMS)), "ROW_SHIFT": str(ROW_SHIFT), "COL_BINS": str(COL_BINS)})

@@ -67,8 +67,6 @@ def _u(run: SamplerRun, key: str) -> str:
 
 def examine(run: SamplerRun) -> SamplerVerdict:
     t, s, n = run.truth, run.stats, run.samples
-    prec = run.case.precision
-    tol = float(DENSITY_TOL[prec])
     checks: list[Check] = []
     bad = int(s["non_finite"] + s["outside"] + s["pdf_bad"])
     if bad:
@@ -78,20 +76,8 @@ def examine(run: SamplerRun) -> SamplerVerdict:
                             f"or negative; the first is {_u(run, 'first_bad')}"))
     else:
         checks.append(Check("domain", "pass", None, f"all {n} samples finite and in the {run.case.domain}"))
-    gross = float(GROSS_TOL[prec])
-    if s["gross"] or s["mismatch"] > MISMATCH_FRACTION * n:
-        checks.append(Check("density", "fail", None,
-                            f"{s['mismatch']} samples carry a density that differs from pdf at the sample by more "
-                            f"than {tol:g} relative ({s['gross']} by more than {gross:g}; largest {s['max_rel']:.3g}); "
-                            f"the first is {_u(run, 'first_mismatch')}"))
-    elif s["mismatch"]:
-        checks.append(Check("density", "pass", None,
-                            f"{s['mismatch']} samples (at most {MISMATCH_FRACTION:g} of them are allowed) differ from pdf "
-                            f"by more than {tol:g} but none by {gross:g} (largest {s['max_rel']:.2g}): a steep pdf's "
-                            f"rounding; the first is {_u(run, 'first_mismatch')}"))
-    else:
-        checks.append(Check("density", "pass", None,
-                            f"the density of every sample equals pdf there (largest relative difference {s['max_rel']:.2g})"))
+    checks.append(_agreement(run, "density", "mismatch", "max_rel", "first_mismatch",
+                             "carry a density that differs from pdf at the sample", "the density of every sample equals pdf there"))
     checks.append(_pdf_integral(run, bad))
     checks.append(_mean(run, n - bad - int(s["failed"])))
     counted = n - bad
@@ -122,8 +108,25 @@ def examine(run: SamplerRun) -> SamplerVerdict:
                             + f" (∫pdf = {t.pdf_integral:.6g} ± {t.quadrature_error:.2g}); fewer samples need less "
                             "accuracy, or the pdf's support has edges this quadrature cannot follow"))
     if run.case.has_eval:
-        checks += _weights(run, tol)
+        checks += _weights(run)
     return SamplerVerdict(run, tuple(checks), tuple(tests))
+
+
+def _agreement(run: SamplerRun, name: str, count: str, largest: str, first: str, differ: str, agree: str) -> Check:
+    """Two values every sample carries (density and pdf; weight × density and eval) agree to
+    DENSITY_TOL relative, but in MISMATCH_FRACTION of the samples (a steep function's rounding
+    where a float direction pins it only so well), and in every one to GROSS_TOL."""
+    s, prec = run.stats, run.case.precision
+    tol, gross = float(DENSITY_TOL[prec]), float(GROSS_TOL[prec])
+    k, top = s[count], s[largest]
+    if top > gross or k > MISMATCH_FRACTION * run.samples:
+        return Check(name, "fail", None, f"{k} samples {differ} by more than {tol:g} relative (largest {top:.3g}); "
+                                         f"the first is {_u(run, first)}")
+    if k:
+        return Check(name, "pass", None, f"{k} samples (at most {MISMATCH_FRACTION:g} of them are allowed) {differ} by "
+                                         f"more than {tol:g} but none by {gross:g} (largest {top:.2g}): a steep "
+                                         f"function's rounding; the first is {_u(run, first)}")
+    return Check(name, "pass", None, f"{agree} (largest relative difference {top:.2g})")
 
 
 def _pdf_integral(run: SamplerRun, bad: int) -> Check:
@@ -167,22 +170,11 @@ def _mean(run: SamplerRun, ok: int) -> Check:
     return Check("mean", "pending", p, f"the samples' mean point {shown}: T² = {t2:.4g} on {rank} dof, p = {p:.3g}")
 
 
-def _weights(run: SamplerRun, tol: float) -> list[Check]:
-    t, s = run.truth, run.stats
+def _weights(run: SamplerRun) -> list[Check]:
+    t = run.truth
     out = []
-    gross = float(GROSS_TOL[run.case.precision])
-    if s["max_weight_rel"] > gross or s["weight_mismatch"] > MISMATCH_FRACTION * run.samples:
-        out.append(Check("weight", "fail", None,
-                         f"{s['weight_mismatch']} samples' weight × density differs from eval by more than {tol:g} "
-                         f"relative (largest {s['max_weight_rel']:.3g}); the first is {_u(run, 'first_weight')}"))
-    elif s["weight_mismatch"]:
-        out.append(Check("weight", "pass", None,
-                         f"{s['weight_mismatch']} samples (at most {MISMATCH_FRACTION:g} of them are allowed) have weight × "
-                         f"density off eval by more than {tol:g} but under {gross:g} (largest {s['max_weight_rel']:.2g}): "
-                         f"rounding where eval is steep; the first is {_u(run, 'first_weight')}"))
-    else:
-        out.append(Check("weight", "pass", None,
-                         f"weight × density = eval at every sample (largest relative difference {s['max_weight_rel']:.2g})"))
+    out.append(_agreement(run, "weight", "weight_mismatch", "max_weight_rel", "first_weight",
+                          "have weight × density that differs from eval", "weight × density = eval at every sample"))
     albedo, aerr = t.eval_integral, t.eval_error
     mean, se = run.weight_mean()
     scale = math.hypot(se, aerr)
