@@ -153,6 +153,8 @@ def _mean(run: SamplerRun, ok: int) -> Check:
     d = 3 if run.case.domain == "sphere" else 2
     if ok < 2:
         return Check("mean", "not_applicable", None, "fewer than two successful samples")
+    if not (np.isfinite(t.mean).all() and np.isfinite(t.mean_error).all()):
+        return Check("mean", "not_applicable", None, "pdf is not finite somewhere in the domain: no mean to compare with")
     s1, s2 = run.moments()
     m = s1[:d] / ok
     cov = s2[:d, :d] / ok - np.outer(m, m)

@@ -197,3 +197,14 @@ def test_the_kernels_azimuth_is_atan2_to_float_rounding(device):
     cl.enqueue_copy(device.queue, out, ob)
     ref = np.arctan2(pts[:, 1].astype(np.float64), pts[:, 0].astype(np.float64))
     assert np.abs(out - ref).max() < 3e-7
+
+
+def test_a_case_no_grid_can_test_fails_by_its_quadrature_check(device, tmp_path):
+    """A pdf that is NaN where the sampler never goes (z < −0.5): no cell mass can be integrated,
+    no χ² made, and the case fails by `quadrature` rather than passing on its other checks."""
+    src = COSINE.replace("float pdf(float3 w) { return", "float pdf(float3 w) { return w.z < -0.5f ? NAN :")
+    v = _run(device, tmp_path, [{"id": "nan-pdf", "estimator": "sampler", "domain": "sphere", "samples": N,
+                                 "source": src, "expect": "fail", "fails": ["quadrature"]}])["nan-pdf"]
+    assert v.verdict == "pass", v.failed_reasons
+    assert all(c.outcome == "not_applicable" for c in v.checks if c.name.startswith("chi2"))
+    assert next(c for c in v.checks if c.name == "quadrature").outcome == "fail"
