@@ -1,0 +1,400 @@
+"""A bounding volume hierarchy over triangles, built on the host with numpy by binned SAH
+(Wald 2007, "On fast construction of SAH-based bounding volume hierarchies"), and a host-side
+ray cast through it (the truths' ray cast for meshes; the kernels traverse the same layout).
+
+The build is top-down but works a whole level of the tree at a time: every node of a level is a
+contiguous range of `order`, its items are binned by centroid on all three axes at once
+(scatter-min/max over (node, axis, bin) keys), the best split of every node is found by prefix
+scans, and one stable partition per level moves every item to its child. Only at the end are the
+nodes laid out depth first. The cost is a few dozen numpy passes per level, not per node.
+
+Node layout (the kernels' ABI), `nodes` (M, 8) float32, depth-first, root at 0, an interior
+node's first child at i + 1:
+  words 0-2  the box's min, 3-5 its max: float32 rounded outward from the float64 bounds;
+  word 6     (int32 bits) interior: the second child's index; leaf: its first item in leaf order;
+  word 7     (int32 bits) interior: -(split axis + 1); leaf: its item count (>= 1).
+The first child holds the lower centroids on the split axis: a ray whose direction is positive
+on that axis meets it first.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+DEFECTS = ("", "split_off_by_one")
+SPLITS = ("sah", "median")
+BIN_SLOTS = 1 << 20             # (node, axis, bin) slots binned at once: bounds the build's memory
+INT32_LIMIT = 2**31 - 1
+
+
+@dataclass(frozen=True, eq=False)
+class BVH:
+    nodes: np.ndarray     # (M, 8) float32, layout above
+    order: np.ndarray     # (F,) int64: leaf-order position k holds input triangle order[k]
+    build_seconds: float
+    sah_cost: float       # traversal 1, intersection 1 per triangle, relative to the root's area
+    depth: int = -1       # the deepest node's depth (root 0); -1: unknown, cast_bvh measures it
+
+
+def triangle_bounds(v0: np.ndarray, v1: np.ndarray, v2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each triangle's box, the (lo, hi) that build_bvh takes."""
+    return np.minimum(np.minimum(v0, v1), v2), np.maximum(np.maximum(v0, v1), v2)
+
+
+def build_bvh(lo: np.ndarray, hi: np.ndarray, *, leaf_size: int = 4, bins: int = 16,
+              defect: str = "", split: str = "sah") -> BVH:
+    """The tree over primitives with bounds lo, hi (F, 3). split="median" builds the object-median
+    tree (on the axis of widest centroid spread) that the SAH tree is measured against; defect
+    "split_off_by_one" is the broken twin whose left children's boxes miss their split bin."""
+    started = time.perf_counter()
+    lo = np.ascontiguousarray(lo, dtype=np.float64)
+    hi = np.ascontiguousarray(hi, dtype=np.float64)
+    if lo.ndim != 2 or lo.shape[1] != 3 or lo.shape != hi.shape or len(lo) == 0:
+        raise ValueError(f"build_bvh: lo and hi must be (F, 3) with F >= 1, got {lo.shape} and {hi.shape}")
+    if len(lo) > INT32_LIMIT // 2:
+        raise ValueError(f"build_bvh: {len(lo)} primitives; the node layout's int32 words hold at most {INT32_LIMIT // 2}")
+    if leaf_size < 1 or bins < 2:
+        raise ValueError(f"build_bvh: leaf_size must be >= 1 and bins >= 2, got {leaf_size} and {bins}")
+    if defect not in DEFECTS or split not in SPLITS:
+        raise ValueError(f"build_bvh: defect must be one of {DEFECTS} and split one of {SPLITS}")
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        raise ValueError("build_bvh: bounds must be finite")
+
+    tree = _build_levels(lo, hi, leaf_size, bins, defect, split)
+    nodes, depth = _layout(tree)
+    sah = _sah_cost(tree)
+    return BVH(nodes=nodes, order=tree.order, build_seconds=time.perf_counter() - started,
+               sah_cost=sah, depth=depth)
+
+
+# ---------------------------------------------------------------- the build, level by level
+
+@dataclass
+class _Tree:
+    """The nodes in creation (breadth-first) order, before the depth-first layout."""
+    order: np.ndarray
+    start: np.ndarray       # (M,) first item in `order`
+    count: np.ndarray       # (M,) items below the node
+    box_lo: np.ndarray      # (M, 3) float64
+    box_hi: np.ndarray
+    axis: np.ndarray        # (M,) split axis, -1 for a leaf
+    first: np.ndarray       # (M,) creation id of the first child (the second is first + 1), -1 for a leaf
+    level_sizes: list[int]  # nodes per level, for the layout's level-by-level passes
+
+
+def _ranges(start: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions of the items of nodes (start, count) concatenated, each item's node, each node's offset."""
+    offsets = np.cumsum(count) - count
+    total = int(count.sum())
+    seg = np.repeat(np.arange(len(count)), count)
+    pos = np.arange(total, dtype=np.int64) + np.repeat(start - offsets, count)
+    return pos, seg, offsets
+
+
+def _segment_box(lo_items: np.ndarray, hi_items: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.minimum.reduceat(lo_items, offsets, axis=0), np.maximum.reduceat(hi_items, offsets, axis=0)
+
+
+def _area(lo: np.ndarray, hi: np.ndarray, axis: int = -1) -> np.ndarray:
+    d = np.moveaxis(hi - lo, axis, 0)
+    return 2.0 * (d[0] * d[1] + d[1] * d[2] + d[2] * d[0])
+
+
+def _build_levels(lo, hi, leaf_size, bins, defect, split) -> _Tree:
+    F = len(lo)
+    cen = 0.5 * (lo + hi)
+    cap = 4 * leaf_size
+    order = np.arange(F, dtype=np.int64)
+
+    start = np.zeros(1, np.int64)
+    count = np.full(1, F, np.int64)
+    box_lo, box_hi = lo.min(axis=0, keepdims=True), hi.max(axis=0, keepdims=True)
+    rec_start, rec_count, rec_lo, rec_hi, rec_axis, rec_first, sizes = [], [], [], [], [], [], []
+    created = 1
+    while len(start):
+        n = len(start)
+        axis = np.full(n, -1, np.int64)
+        cut = np.zeros(n, np.int64)              # bin of the split (sah) or rank (median)
+        by_rank = np.zeros(n, bool)              # split by rank within the node, not by bin
+        left_lo = left_hi = None
+        nleft_all = np.zeros(n, np.int64)
+        cand = np.flatnonzero(count > leaf_size)
+        if len(cand):
+            pos, seg, offsets = _ranges(start[cand], count[cand])
+            items = order[pos]
+            c = cen[items]
+            cmin = np.minimum.reduceat(c, offsets, axis=0)
+            cmax = np.maximum.reduceat(c, offsets, axis=0)
+            ext = cmax - cmin
+            if split == "median":
+                a = np.argmax(ext, axis=1)
+                axis[cand], cut[cand], by_rank[cand] = a, count[cand] // 2, True
+            else:
+                a, s, cost, llo, lhi = _best_splits(c, lo[items], hi[items], seg, offsets, cmin, ext,
+                                                    count[cand], _area(box_lo[cand], box_hi[cand]), bins)
+                spread = ext.max(axis=1) > 0
+                sah = spread & ((cost < count[cand]) | (count[cand] > cap))
+                median = ~spread & (count[cand] > cap)     # all centroids equal: halve by index
+                axis[cand[sah]], cut[cand[sah]] = a[sah], s[sah]
+                axis[cand[median]], cut[cand[median]], by_rank[cand[median]] = 0, count[cand[median]] // 2, True
+                if defect == "split_off_by_one":
+                    left_lo, left_hi = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
+                    left_lo[cand], left_hi[cand] = llo, lhi
+                    left_lo[cand[median]], left_hi[cand[median]] = np.inf, -np.inf
+            # the partition: every split node's items, left ones first, each side in its old order
+            node = cand[seg]
+            at = np.arange(len(items))
+            place = at - offsets[seg]                       # position within the node
+            on = axis[node].clip(0)
+            if split == "median":
+                by = np.lexsort((c[at, on], seg))           # stable: ties keep their order
+                rank = np.empty_like(place)
+                rank[by] = place
+                left = rank < cut[node]
+            else:
+                b = _bin_of(c[at, on], cmin[seg, on], ext[seg, on], bins)
+                left = np.where(by_rank[node], place < cut[node], b <= cut[node])
+            left |= axis[node] < 0                          # leaves keep their order
+            L = left.astype(np.int64)
+            before = np.cumsum(L) - L
+            lrank = before - before[offsets][seg]
+            nleft = np.add.reduceat(L, offsets)
+            order[start[cand][seg] + np.where(left, lrank, nleft[seg] + place - lrank)] = items
+            nleft_all[cand] = nleft
+
+        is_split = axis >= 0
+        first = np.full(n, -1, np.int64)
+        first[is_split] = created + 2 * np.arange(int(is_split.sum()))
+        rec_start.append(start), rec_count.append(count), rec_lo.append(box_lo), rec_hi.append(box_hi)
+        rec_axis.append(axis), rec_first.append(first), sizes.append(n)
+        created += 2 * int(is_split.sum())
+
+        # the next level: both children of every split node
+        parents = np.flatnonzero(is_split)
+        nl = nleft_all[parents]
+        start = np.stack([start[parents], start[parents] + nl], axis=1).ravel()
+        count = np.stack([nl, count[parents] - nl], axis=1).ravel()
+        if len(start):
+            pos, seg, offsets = _ranges(start, count)
+            items = order[pos]
+            box_lo, box_hi = _segment_box(lo[items], hi[items], offsets)
+            if left_lo is not None:
+                box_lo[0::2], box_hi[0::2] = left_lo[parents], left_hi[parents]
+    return _Tree(order=order, start=np.concatenate(rec_start), count=np.concatenate(rec_count),
+                 box_lo=np.concatenate(rec_lo), box_hi=np.concatenate(rec_hi),
+                 axis=np.concatenate(rec_axis), first=np.concatenate(rec_first), level_sizes=sizes)
+
+
+def _bin_of(c: np.ndarray, cmin: np.ndarray, ext: np.ndarray, bins: int) -> np.ndarray:
+    """Each centroid's bin on an axis spanning [cmin, cmin + ext] (bin 0 where ext is 0)."""
+    scale = np.divide(bins, ext, out=np.zeros_like(ext), where=ext > 0)
+    return np.minimum(((c - cmin) * scale).astype(np.int64), bins - 1)
+
+
+def _best_splits(c, lo, hi, seg, offsets, cmin, ext, count, area, bins):
+    """For each node (items grouped by seg): the split axis and bin (items in bins <= it go left)
+    of least SAH cost 1 + (N_L A_L + N_R A_R) / A, that cost (inf where no split has both sides
+    non-empty), and the box of the bins strictly before the split bin (for the broken twin)."""
+    n = len(count)
+    out_axis, out_bin = np.zeros(n, np.int64), np.zeros(n, np.int64)
+    out_cost = np.full(n, np.inf)
+    out_lo, out_hi = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
+    per = max(1, BIN_SLOTS // (3 * bins))
+    for a0 in range(0, n, per):
+        a1 = min(n, a0 + per)
+        i0 = offsets[a0]
+        i1 = offsets[a1] if a1 < n else len(seg)
+        m = a1 - a0
+        sg = seg[i0:i1] - a0
+        b = _bin_of(c[i0:i1], cmin[a0 + sg], ext[a0 + sg], bins)                     # (N, 3)
+        key = ((sg[:, None] * 3 + np.arange(3)) * bins + b).ravel()          # (node, axis, bin)
+        slots = m * 3 * bins
+        cnt = np.bincount(key, minlength=slots).reshape(m, 3, bins)
+        bmin, bmax = np.full((3, slots), np.inf), np.full((3, slots), -np.inf)
+        for k in range(3):
+            np.minimum.at(bmin[k], key, np.repeat(lo[i0:i1, k], 3))
+            np.maximum.at(bmax[k], key, np.repeat(hi[i0:i1, k], 3))
+        bmin, bmax = bmin.reshape(3, m, 3, bins), bmax.reshape(3, m, 3, bins)
+        lmin = np.minimum.accumulate(bmin, axis=-1)
+        lmax = np.maximum.accumulate(bmax, axis=-1)
+        rmin = np.minimum.accumulate(bmin[..., ::-1], axis=-1)[..., ::-1]
+        rmax = np.maximum.accumulate(bmax[..., ::-1], axis=-1)[..., ::-1]
+        ncl = np.cumsum(cnt, axis=-1)[..., :-1]                               # (m, 3, bins - 1)
+        ncr = count[a0:a1, None, None] - ncl
+        with np.errstate(invalid="ignore"):
+            al = np.where(ncl > 0, _area(lmin[..., :-1], lmax[..., :-1], axis=0), 0.0)
+            ar = np.where(ncr > 0, _area(rmin[..., 1:], rmax[..., 1:], axis=0), 0.0)
+        whole = area[a0:a1]
+        whole = np.where(whole > 0, whole, 1.0)[:, None, None]
+        cost = 1.0 + (ncl * al + ncr * ar) / whole
+        cost[(ncl == 0) | (ncr == 0) | (ext[a0:a1, :, None] <= 0)] = np.inf
+        flat = cost.reshape(m, -1)
+        best = np.argmin(flat, axis=1)
+        ax, bn = best // (bins - 1), best % (bins - 1)
+        out_axis[a0:a1], out_bin[a0:a1] = ax, bn
+        out_cost[a0:a1] = flat[np.arange(m), best]
+        prev = np.maximum(bn - 1, 0)
+        empty = bn == 0
+        rows = np.arange(m)
+        out_lo[a0:a1] = np.where(empty[:, None], np.inf, lmin[:, rows, ax, prev].T)
+        out_hi[a0:a1] = np.where(empty[:, None], -np.inf, lmax[:, rows, ax, prev].T)
+    return out_axis, out_bin, out_cost, out_lo, out_hi
+
+
+# ---------------------------------------------------------------- layout and cost
+
+def _outward32(x: np.ndarray, toward: float) -> np.ndarray:
+    """x as float32, nudged one float32 step toward `toward` wherever rounding moved it the other way."""
+    f = x.astype(np.float32)
+    moved = (f > x) if toward < 0 else (f < x)
+    return np.where(moved, np.nextafter(f, np.float32(toward)), f)
+
+
+def _layout(tree: _Tree) -> tuple[np.ndarray, int]:
+    M = len(tree.start)
+    leaf = tree.axis < 0
+    bounds = np.cumsum([0] + tree.level_sizes)
+    levels = [np.arange(bounds[i], bounds[i + 1]) for i in range(len(tree.level_sizes))]
+    size = np.ones(M, np.int64)                   # nodes in each subtree
+    for ids in reversed(levels):
+        inner = ids[~leaf[ids]]
+        f = tree.first[inner]
+        size[inner] = 1 + size[f] + size[f + 1]
+    dfs = np.zeros(M, np.int64)
+    for ids in levels:
+        inner = ids[~leaf[ids]]
+        f = tree.first[inner]
+        dfs[f] = dfs[inner] + 1
+        dfs[f + 1] = dfs[inner] + 1 + size[f]
+    nodes = np.zeros((M, 8), np.float32)
+    nodes[dfs, 0:3] = _outward32(tree.box_lo, -np.inf)
+    nodes[dfs, 3:6] = _outward32(tree.box_hi, np.inf)
+    words = nodes.view(np.int32)
+    second = np.where(leaf, 0, dfs[np.maximum(tree.first, 0) + 1])
+    words[dfs, 6] = np.where(leaf, tree.start, second)
+    words[dfs, 7] = np.where(leaf, tree.count, -(tree.axis + 1))
+    return nodes, len(levels) - 1
+
+
+def _sah_cost(tree: _Tree) -> float:
+    with np.errstate(invalid="ignore"):
+        area = np.where(tree.box_hi[:, 0] >= tree.box_lo[:, 0], _area(tree.box_lo, tree.box_hi), 0.0)
+    root = area[0] if area[0] > 0 else 1.0
+    per = np.where(tree.axis < 0, tree.count, 1)
+    return float((per * area).sum() / root)
+
+
+def tree_depth(nodes: np.ndarray) -> int:
+    """The deepest node's depth, read from the layout itself."""
+    words = nodes.view(np.int32)
+    depth, frontier = 0, np.zeros(1, np.int64)
+    while True:
+        inner = frontier[words[frontier, 7] < 0]
+        if not len(inner):
+            return depth
+        frontier = np.concatenate([inner + 1, words[inner, 6].astype(np.int64)])
+        depth += 1
+
+
+# ---------------------------------------------------------------- the host's ray cast
+
+SLACK = 1e-9      # relative: a far box is skipped only when entered clearly beyond the nearest hit
+
+
+def moller_trumbore(v0, e1, e2, o, d) -> np.ndarray:
+    """Distances t along rays o + t d to triangles (v0, v0 + e1, v0 + e2), pairwise over rows;
+    inf where missed (t > 0, u >= 0, v >= 0, u + v <= 1; either side)."""
+    px = d[:, 1] * e2[:, 2] - d[:, 2] * e2[:, 1]
+    py = d[:, 2] * e2[:, 0] - d[:, 0] * e2[:, 2]
+    pz = d[:, 0] * e2[:, 1] - d[:, 1] * e2[:, 0]
+    det = e1[:, 0] * px + e1[:, 1] * py + e1[:, 2] * pz
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv = 1.0 / det
+        tx, ty, tz = o[:, 0] - v0[:, 0], o[:, 1] - v0[:, 1], o[:, 2] - v0[:, 2]
+        u = (tx * px + ty * py + tz * pz) * inv
+        qx = ty * e1[:, 2] - tz * e1[:, 1]
+        qy = tz * e1[:, 0] - tx * e1[:, 2]
+        qz = tx * e1[:, 1] - ty * e1[:, 0]
+        v = (d[:, 0] * qx + d[:, 1] * qy + d[:, 2] * qz) * inv
+        t = (e2[:, 0] * qx + e2[:, 1] * qy + e2[:, 2] * qz) * inv
+        hit = (det != 0) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0) & np.isfinite(t)
+    return np.where(hit, t, np.inf)
+
+
+def _box_entry(box: np.ndarray, o: np.ndarray, inv: np.ndarray) -> np.ndarray:
+    """Where each ray enters its box (rows of `box`, float32 min/max), inf where it misses."""
+    b = box.astype(np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        t0 = (b[:, 0:3] - o) * inv
+        t1 = (b[:, 3:6] - o) * inv
+        near = np.minimum(t0, t1).max(axis=1)
+        far = np.maximum(t0, t1).min(axis=1) * (1 + 1e-15)
+    return np.where((near <= far) & (far >= 0), near, np.inf)
+
+
+def cast_bvh(bvh: BVH, v0, e1, e2, o, d) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest hits of rays (o, d) (R, 3) on triangles v0, e1, e2 (F, 3) in leaf order: t (R,),
+    inf where none, and the leaf-order index k (R,), -1 where none. Ties in t go to the lower k,
+    as a brute-force argmin would. All rays walk the tree in lockstep, each with its own stack."""
+    v0, e1, e2 = (np.asarray(x, dtype=np.float64) for x in (v0, e1, e2))
+    o, d = np.asarray(o, dtype=np.float64), np.asarray(d, dtype=np.float64)
+    R = len(o)
+    nodes = bvh.nodes
+    words = nodes.view(np.int32)
+    w6, w7 = words[:, 6].astype(np.int64), words[:, 7].astype(np.int64)
+    tiny = np.finfo(np.float64).tiny
+    inv = 1.0 / np.where(d == 0, np.copysign(tiny, d), d)      # no 0 * inf in the slab test
+    depth = bvh.depth if bvh.depth >= 0 else tree_depth(nodes)
+    stack = np.zeros((R, depth + 2), np.int64)
+    stack_t = np.zeros((R, depth + 2))
+    best_t, best_k = np.full(R, np.inf), np.full(R, -1, np.int64)
+    entry = _box_entry(nodes[np.zeros(R, np.int64)], o, inv)
+    live = np.flatnonzero(entry < np.inf)
+    sp = np.zeros(R, np.int64)
+    stack[live, 0], stack_t[live, 0], sp[live] = 0, entry[live], 1
+    while len(live):
+        sp[live] -= 1
+        node = stack[live, sp[live]]
+        keep = stack_t[live, sp[live]] <= best_t[live] * (1 + SLACK)
+        rays, node = live[keep], node[keep]
+        at_leaf = w7[node] > 0
+        if at_leaf.any():
+            _leaf_hits(rays[at_leaf], node[at_leaf], w6, w7, v0, e1, e2, o, d, best_t, best_k)
+        rays, node = rays[~at_leaf], node[~at_leaf]
+        if len(rays):
+            first, second = node + 1, w6[node]
+            axis = -w7[node] - 1
+            ahead = d[rays, axis] >= 0                 # the first child is the lower side
+            near = np.where(ahead, first, second)
+            far = np.where(ahead, second, first)
+            tn = _box_entry(nodes[near], o[rays], inv[rays])
+            tf = _box_entry(nodes[far], o[rays], inv[rays])
+            bound = best_t[rays] * (1 + SLACK)
+            push_far, push_near = tf <= bound, tn <= bound
+            for push, child, t in ((push_far, far, tf), (push_near, near, tn)):   # near on top
+                r = rays[push]
+                stack[r, sp[r]], stack_t[r, sp[r]] = child[push], t[push]
+                sp[r] += 1
+        live = live[sp[live] > 0]
+    return best_t, best_k
+
+
+def _leaf_hits(rays, node, w6, w7, v0, e1, e2, o, d, best_t, best_k) -> None:
+    n = w7[node]
+    pair_ray = np.repeat(rays, n)
+    offsets = np.cumsum(n) - n
+    k = np.arange(int(n.sum()), dtype=np.int64) + np.repeat(w6[node] - offsets, n)
+    t = moller_trumbore(v0[k], e1[k], e2[k], o[pair_ray], d[pair_ray])
+    hit = t < np.inf
+    pair_ray, k, t = pair_ray[hit], k[hit], t[hit]
+    if not len(t):
+        return
+    # the lexicographic least (t, k) per ray, over what it had and this leaf's hits
+    old_t, old_k = best_t[rays], best_k[rays]
+    np.minimum.at(best_t, pair_ray, t)
+    none = np.iinfo(np.int64).max
+    best_k[rays] = np.where(old_t == best_t[rays], old_k, none)
+    tied = t == best_t[pair_ray]
+    np.minimum.at(best_k, pair_ray[tied], k[tied])
