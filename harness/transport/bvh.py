@@ -84,19 +84,6 @@ class _Tree:
     level_sizes: list[int]  # nodes per level, for the layout's level-by-level passes
 
 
-def _ranges(start: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Positions of the items of nodes (start, count) concatenated, each item's node, each node's offset."""
-    offsets = np.cumsum(count) - count
-    total = int(count.sum())
-    seg = np.repeat(np.arange(len(count)), count)
-    pos = np.arange(total, dtype=np.int64) + np.repeat(start - offsets, count)
-    return pos, seg, offsets
-
-
-def _segment_box(lo_items: np.ndarray, hi_items: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return np.minimum.reduceat(lo_items, offsets, axis=0), np.maximum.reduceat(hi_items, offsets, axis=0)
-
-
 def _area(lo: np.ndarray, hi: np.ndarray, axis: int = -1) -> np.ndarray:
     d = np.moveaxis(hi - lo, axis, 0)
     return 2.0 * (d[0] * d[1] + d[1] * d[2] + d[2] * d[0])
@@ -104,143 +91,155 @@ def _area(lo: np.ndarray, hi: np.ndarray, axis: int = -1) -> np.ndarray:
 
 def _build_levels(lo, hi, leaf_size, bins, defect, split) -> _Tree:
     F = len(lo)
-    cen = 0.5 * (lo + hi)
     cap = 4 * leaf_size
-    order = np.arange(F, dtype=np.int64)
-
-    start = np.zeros(1, np.int64)
+    order = np.empty(F, np.int64)
+    # the items of the level's nodes, grouped by node, with their bounds as (3, N) rows
+    items = np.arange(F, dtype=np.int64)
+    ilo, ihi = lo.T.copy(), hi.T.copy()
+    start = np.zeros(1, np.int64)                     # each node's first position in `order`
     count = np.full(1, F, np.int64)
     box_lo, box_hi = lo.min(axis=0, keepdims=True), hi.max(axis=0, keepdims=True)
     rec_start, rec_count, rec_lo, rec_hi, rec_axis, rec_first, sizes = [], [], [], [], [], [], []
     created = 1
     while len(start):
         n = len(start)
+        offsets = np.cumsum(count) - count
+        seg = np.repeat(np.arange(n), count)
+        place = np.arange(len(items)) - offsets[seg]           # position within the node
         axis = np.full(n, -1, np.int64)
-        cut = np.zeros(n, np.int64)              # bin of the split (sah) or rank (median)
-        by_rank = np.zeros(n, bool)              # split by rank within the node, not by bin
+        left = np.ones(len(items), bool)
         left_lo = left_hi = None
-        nleft_all = np.zeros(n, np.int64)
         cand = np.flatnonzero(count > leaf_size)
         if len(cand):
-            pos, seg, offsets = _ranges(start[cand], count[cand])
-            items = order[pos]
-            c = cen[items]
-            cmin = np.minimum.reduceat(c, offsets, axis=0)
-            cmax = np.maximum.reduceat(c, offsets, axis=0)
-            ext = cmax - cmin
+            whole = len(cand) == n
+            pick = slice(None) if whole else np.repeat(count > leaf_size, count)
+            c = 0.5 * (ilo[:, pick] + ihi[:, pick])
+            sub_offsets = np.cumsum(count[cand]) - count[cand]
+            sub_seg = np.repeat(np.arange(len(cand)), count[cand])
+            cmin = np.minimum.reduceat(c, sub_offsets, axis=1)
+            ext = np.maximum.reduceat(c, sub_offsets, axis=1) - cmin
+            sub_place = place[pick]
             if split == "median":
-                a = np.argmax(ext, axis=1)
-                axis[cand], cut[cand], by_rank[cand] = a, count[cand] // 2, True
+                on = np.argmax(ext, axis=0)
+                axis[cand] = on
+                by = np.lexsort((c[on[sub_seg], np.arange(len(sub_seg))], sub_seg))   # stable
+                rank = np.empty_like(sub_place)
+                rank[by] = sub_place
+                go_left = rank < (count[cand] // 2)[sub_seg]
             else:
-                a, s, cost, llo, lhi = _best_splits(c, lo[items], hi[items], seg, offsets, cmin, ext,
-                                                    count[cand], _area(box_lo[cand], box_hi[cand]), bins)
-                spread = ext.max(axis=1) > 0
-                sah = spread & ((cost < count[cand]) | (count[cand] > cap))
-                median = ~spread & (count[cand] > cap)     # all centroids equal: halve by index
-                axis[cand[sah]], cut[cand[sah]] = a[sah], s[sah]
-                axis[cand[median]], cut[cand[median]], by_rank[cand[median]] = 0, count[cand[median]] // 2, True
+                on, cut, cost, b = _best_splits(c, ilo[:, pick], ihi[:, pick], sub_seg, cmin, ext,
+                                                count[cand], _area(box_lo[cand], box_hi[cand]), bins)
+                spread = ext.max(axis=0) > 0
+                by_bin = spread & ((cost < count[cand]) | (count[cand] > cap))
+                by_index = ~spread & (count[cand] > cap)     # all centroids equal: halve by index
+                axis[cand[by_bin]], axis[cand[by_index]] = on[by_bin], 0
+                item_bin = b[on[sub_seg], np.arange(len(sub_seg))]
+                go_left = np.where(by_index[sub_seg], sub_place < (count[cand] // 2)[sub_seg],
+                                   item_bin <= cut[sub_seg])
                 if defect == "split_off_by_one":
+                    # the broken twin: the split bin's items go left, but the box is of the bins before it
                     left_lo, left_hi = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
-                    left_lo[cand], left_hi[cand] = llo, lhi
-                    left_lo[cand[median]], left_hi[cand[median]] = np.inf, -np.inf
-            # the partition: every split node's items, left ones first, each side in its old order
-            node = cand[seg]
-            at = np.arange(len(items))
-            place = at - offsets[seg]                       # position within the node
-            on = axis[node].clip(0)
-            if split == "median":
-                by = np.lexsort((c[at, on], seg))           # stable: ties keep their order
-                rank = np.empty_like(place)
-                rank[by] = place
-                left = rank < cut[node]
-            else:
-                b = _bin_of(c[at, on], cmin[seg, on], ext[seg, on], bins)
-                left = np.where(by_rank[node], place < cut[node], b <= cut[node])
-            left |= axis[node] < 0                          # leaves keep their order
-            L = left.astype(np.int64)
-            before = np.cumsum(L) - L
-            lrank = before - before[offsets][seg]
-            nleft = np.add.reduceat(L, offsets)
-            order[start[cand][seg] + np.where(left, lrank, nleft[seg] + place - lrank)] = items
-            nleft_all[cand] = nleft
+                    before = by_bin[sub_seg] & (item_bin < cut[sub_seg])
+                    if before.any():
+                        ids = cand[sub_seg[before]]
+                        for k in range(3):
+                            np.minimum.at(left_lo[:, k], ids, ilo[k, pick][before])
+                            np.maximum.at(left_hi[:, k], ids, ihi[k, pick][before])
+            left[pick] = go_left
+            left |= (axis < 0)[seg]                             # leaves keep their order
 
+        # leaves: their items take their places in `order`
+        done = (axis < 0)[seg]
+        order[start[seg[done]] + place[done]] = items[done]
         is_split = axis >= 0
+        parents = np.flatnonzero(is_split)
         first = np.full(n, -1, np.int64)
-        first[is_split] = created + 2 * np.arange(int(is_split.sum()))
+        first[parents] = created + 2 * np.arange(len(parents))
         rec_start.append(start), rec_count.append(count), rec_lo.append(box_lo), rec_hi.append(box_hi)
         rec_axis.append(axis), rec_first.append(first), sizes.append(n)
-        created += 2 * int(is_split.sum())
+        created += 2 * len(parents)
+        if not len(parents):
+            break
 
-        # the next level: both children of every split node
-        parents = np.flatnonzero(is_split)
-        nl = nleft_all[parents]
+        # the next level: both children of every split node, left items first, each side in its old order
+        L = left.astype(np.int64)
+        ahead = np.cumsum(L) - L
+        lrank = ahead - ahead[offsets][seg]
+        nleft = np.add.reduceat(L, offsets)
+        keep = ~done
+        kseg = seg[keep]
+        new_count = count[parents]
+        new_offsets = np.cumsum(new_count) - new_count
+        slot = np.empty(n, np.int64)
+        slot[parents] = new_offsets
+        dest = slot[kseg] + np.where(left[keep], lrank[keep], nleft[kseg] + place[keep] - lrank[keep])
+        source = np.empty(len(dest), np.int64)
+        source[dest] = np.flatnonzero(keep)
+        items, ilo, ihi = items[source], np.take(ilo, source, axis=1), np.take(ihi, source, axis=1)
+        nl = nleft[parents]
         start = np.stack([start[parents], start[parents] + nl], axis=1).ravel()
         count = np.stack([nl, count[parents] - nl], axis=1).ravel()
-        if len(start):
-            pos, seg, offsets = _ranges(start, count)
-            items = order[pos]
-            box_lo, box_hi = _segment_box(lo[items], hi[items], offsets)
-            if left_lo is not None:
-                box_lo[0::2], box_hi[0::2] = left_lo[parents], left_hi[parents]
+        child_offsets = np.cumsum(count) - count
+        box_lo = np.minimum.reduceat(ilo, child_offsets, axis=1).T.copy()
+        box_hi = np.maximum.reduceat(ihi, child_offsets, axis=1).T.copy()
+        if left_lo is not None:
+            box_lo[0::2], box_hi[0::2] = left_lo[parents], left_hi[parents]
     return _Tree(order=order, start=np.concatenate(rec_start), count=np.concatenate(rec_count),
                  box_lo=np.concatenate(rec_lo), box_hi=np.concatenate(rec_hi),
                  axis=np.concatenate(rec_axis), first=np.concatenate(rec_first), level_sizes=sizes)
 
 
-def _bin_of(c: np.ndarray, cmin: np.ndarray, ext: np.ndarray, bins: int) -> np.ndarray:
-    """Each centroid's bin on an axis spanning [cmin, cmin + ext] (bin 0 where ext is 0)."""
-    scale = np.divide(bins, ext, out=np.zeros_like(ext), where=ext > 0)
-    return np.minimum(((c - cmin) * scale).astype(np.int64), bins - 1)
+def _scan(op, x: np.ndarray) -> np.ndarray:
+    """op.accumulate along axis 1, by a loop over that short axis (ten times faster in numpy 2)."""
+    out = np.empty_like(x)
+    out[:, 0] = x[:, 0]
+    for j in range(1, x.shape[1]):
+        op(out[:, j - 1], x[:, j], out=out[:, j])
+    return out
 
 
-def _best_splits(c, lo, hi, seg, offsets, cmin, ext, count, area, bins):
-    """For each node (items grouped by seg): the split axis and bin (items in bins <= it go left)
-    of least SAH cost 1 + (N_L A_L + N_R A_R) / A, that cost (inf where no split has both sides
-    non-empty), and the box of the bins strictly before the split bin (for the broken twin)."""
+def _best_splits(c, lo, hi, seg, cmin, ext, count, area, bins):
+    """For each node (items grouped by seg; c, lo, hi as (3, N) rows; cmin, ext (3, n)): the split
+    axis and bin (items in bins <= it go left) of least SAH cost 1 + (N_L A_L + N_R A_R) / A,
+    that cost (inf where no split has both sides non-empty), and every item's bin on each axis."""
     n = len(count)
-    out_axis, out_bin = np.zeros(n, np.int64), np.zeros(n, np.int64)
-    out_cost = np.full(n, np.inf)
-    out_lo, out_hi = np.full((n, 3), np.inf), np.full((n, 3), -np.inf)
+    scale = np.divide(bins, ext, out=np.zeros_like(ext), where=ext > 0)
+    b = np.empty(c.shape, np.int64)                                                      # (3, N)
+    for a in range(3):
+        np.minimum(((c[a] - cmin[a, seg]) * scale[a, seg]).astype(np.int64), bins - 1, out=b[a])
+    out_axis, out_bin, out_cost = np.zeros(n, np.int64), np.zeros(n, np.int64), np.full(n, np.inf)
     per = max(1, BIN_SLOTS // (3 * bins))
-    for a0 in range(0, n, per):
+    bounds = np.searchsorted(seg, np.arange(0, n + per, per).clip(max=n))
+    for j, a0 in enumerate(range(0, n, per)):
         a1 = min(n, a0 + per)
-        i0 = offsets[a0]
-        i1 = offsets[a1] if a1 < n else len(seg)
+        i0, i1 = bounds[j], bounds[j + 1]
         m = a1 - a0
-        sg = seg[i0:i1] - a0
-        b = _bin_of(c[i0:i1], cmin[a0 + sg], ext[a0 + sg], bins)                     # (N, 3)
-        key = ((sg[:, None] * 3 + np.arange(3)) * bins + b).ravel()          # (node, axis, bin)
-        slots = m * 3 * bins
-        cnt = np.bincount(key, minlength=slots).reshape(m, 3, bins)
+        slots = bins * 3 * m
+        # slot (bin, axis, node): bins outermost, so the prefix scans run over long rows
+        key = (b[:, i0:i1] * 3 + np.arange(3)[:, None]) * m + (seg[i0:i1] - a0)
+        cnt = np.bincount(key.ravel(), minlength=slots).reshape(bins, 3, m)
         bmin, bmax = np.full((3, slots), np.inf), np.full((3, slots), -np.inf)
         for k in range(3):
-            np.minimum.at(bmin[k], key, np.repeat(lo[i0:i1, k], 3))
-            np.maximum.at(bmax[k], key, np.repeat(hi[i0:i1, k], 3))
-        bmin, bmax = bmin.reshape(3, m, 3, bins), bmax.reshape(3, m, 3, bins)
-        lmin = np.minimum.accumulate(bmin, axis=-1)
-        lmax = np.maximum.accumulate(bmax, axis=-1)
-        rmin = np.minimum.accumulate(bmin[..., ::-1], axis=-1)[..., ::-1]
-        rmax = np.maximum.accumulate(bmax[..., ::-1], axis=-1)[..., ::-1]
-        ncl = np.cumsum(cnt, axis=-1)[..., :-1]                               # (m, 3, bins - 1)
-        ncr = count[a0:a1, None, None] - ncl
+            for a in range(3):
+                np.minimum.at(bmin[k], key[a], lo[k, i0:i1])
+                np.maximum.at(bmax[k], key[a], hi[k, i0:i1])
+        bmin, bmax = bmin.reshape(3, bins, 3, m), bmax.reshape(3, bins, 3, m)
+        lmin, lmax = _scan(np.minimum, bmin)[:, :-1], _scan(np.maximum, bmax)[:, :-1]
+        rmin = _scan(np.minimum, bmin[:, ::-1])[:, -2::-1]
+        rmax = _scan(np.maximum, bmax[:, ::-1])[:, -2::-1]
+        ncl = np.cumsum(cnt, axis=0)[:-1]                                    # (bins - 1, 3, m)
+        ncr = count[a0:a1] - ncl
         with np.errstate(invalid="ignore"):
-            al = np.where(ncl > 0, _area(lmin[..., :-1], lmax[..., :-1], axis=0), 0.0)
-            ar = np.where(ncr > 0, _area(rmin[..., 1:], rmax[..., 1:], axis=0), 0.0)
+            al = np.where(ncl > 0, _area(lmin, lmax, axis=0), 0.0)
+            ar = np.where(ncr > 0, _area(rmin, rmax, axis=0), 0.0)
         whole = area[a0:a1]
-        whole = np.where(whole > 0, whole, 1.0)[:, None, None]
-        cost = 1.0 + (ncl * al + ncr * ar) / whole
-        cost[(ncl == 0) | (ncr == 0) | (ext[a0:a1, :, None] <= 0)] = np.inf
-        flat = cost.reshape(m, -1)
-        best = np.argmin(flat, axis=1)
-        ax, bn = best // (bins - 1), best % (bins - 1)
-        out_axis[a0:a1], out_bin[a0:a1] = ax, bn
-        out_cost[a0:a1] = flat[np.arange(m), best]
-        prev = np.maximum(bn - 1, 0)
-        empty = bn == 0
-        rows = np.arange(m)
-        out_lo[a0:a1] = np.where(empty[:, None], np.inf, lmin[:, rows, ax, prev].T)
-        out_hi[a0:a1] = np.where(empty[:, None], -np.inf, lmax[:, rows, ax, prev].T)
-    return out_axis, out_bin, out_cost, out_lo, out_hi
+        cost = 1.0 + (ncl * al + ncr * ar) / np.where(whole > 0, whole, 1.0)
+        cost[(ncl == 0) | (ncr == 0) | (ext[:, a0:a1] <= 0)[None]] = np.inf
+        flat = cost.reshape(-1, m)
+        best = np.argmin(flat, axis=0)
+        out_bin[a0:a1], out_axis[a0:a1] = best // 3, best % 3
+        out_cost[a0:a1] = flat[best, np.arange(m)]
+    return out_axis, out_bin, out_cost, b
 
 
 # ---------------------------------------------------------------- layout and cost
@@ -372,7 +371,7 @@ def cast_bvh(bvh: BVH, v0, e1, e2, o, d) -> tuple[np.ndarray, np.ndarray]:
             tn = _box_entry(nodes[near], o[rays], inv[rays])
             tf = _box_entry(nodes[far], o[rays], inv[rays])
             bound = best_t[rays] * (1 + SLACK)
-            push_far, push_near = tf <= bound, tn <= bound
+            push_far, push_near = (tf <= bound) & (tf < np.inf), (tn <= bound) & (tn < np.inf)
             for push, child, t in ((push_far, far, tf), (push_near, near, tn)):   # near on top
                 r = rays[push]
                 stack[r, sp[r]], stack_t[r, sp[r]] = child[push], t[push]
