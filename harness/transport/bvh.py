@@ -271,7 +271,8 @@ def _layout(tree: _Tree) -> tuple[np.ndarray, int]:
     nodes[dfs, 0:3] = _outward32(tree.box_lo, -np.inf)
     nodes[dfs, 3:6] = _outward32(tree.box_hi, np.inf)
     words = nodes.view(np.int32)
-    second = np.where(leaf, 0, dfs[np.maximum(tree.first, 0) + 1])
+    second = np.zeros(M, np.int64)
+    second[~leaf] = dfs[tree.first[~leaf] + 1]
     words[dfs, 6] = np.where(leaf, tree.start, second)
     words[dfs, 7] = np.where(leaf, tree.count, -(tree.axis + 1))
     return nodes, len(levels) - 1
@@ -322,14 +323,20 @@ def moller_trumbore(v0, e1, e2, o, d) -> np.ndarray:
     return np.where(hit, t, np.inf)
 
 
-def _box_entry(box: np.ndarray, o: np.ndarray, inv: np.ndarray) -> np.ndarray:
-    """Where each ray enters its box (rows of `box`, float32 min/max), inf where it misses."""
-    b = box.astype(np.float64)
+def _box_entry(box: np.ndarray, o: np.ndarray, inv: np.ndarray, still: np.ndarray | None) -> np.ndarray:
+    """Where each ray enters its box (rows of `box`, float32 min/max), inf where it misses.
+    `still`: where a direction component is 0 (None if nowhere), the slab is all or nothing."""
+    b = box[:, :6].astype(np.float64)
     with np.errstate(over="ignore", invalid="ignore"):
         t0 = (b[:, 0:3] - o) * inv
         t1 = (b[:, 3:6] - o) * inv
-        near = np.minimum(t0, t1).max(axis=1)
-        far = np.maximum(t0, t1).min(axis=1) * (1 + 1e-15)
+        lo, hi = np.minimum(t0, t1), np.maximum(t0, t1)
+        if still is not None:
+            inside = (b[:, 0:3] <= o) & (o <= b[:, 3:6])
+            lo = np.where(still, np.where(inside, -np.inf, np.inf), lo)
+            hi = np.where(still, np.where(inside, np.inf, -np.inf), hi)
+        near = lo.max(axis=1)
+        far = hi.min(axis=1) * (1 + 1e-15)
     return np.where((near <= far) & (far >= 0), near, np.inf)
 
 
@@ -343,13 +350,15 @@ def cast_bvh(bvh: BVH, v0, e1, e2, o, d) -> tuple[np.ndarray, np.ndarray]:
     nodes = bvh.nodes
     words = nodes.view(np.int32)
     w6, w7 = words[:, 6].astype(np.int64), words[:, 7].astype(np.int64)
-    tiny = np.finfo(np.float64).tiny
-    inv = 1.0 / np.where(d == 0, np.copysign(tiny, d), d)      # no 0 * inf in the slab test
+    with np.errstate(divide="ignore"):
+        inv = 1.0 / d
+    still = d == 0
+    any_still = bool(still.any())
     depth = bvh.depth if bvh.depth >= 0 else tree_depth(nodes)
     stack = np.zeros((R, depth + 2), np.int64)
     stack_t = np.zeros((R, depth + 2))
     best_t, best_k = np.full(R, np.inf), np.full(R, -1, np.int64)
-    entry = _box_entry(nodes[np.zeros(R, np.int64)], o, inv)
+    entry = _box_entry(nodes[np.zeros(R, np.int64)], o, inv, still if any_still else None)
     live = np.flatnonzero(entry < np.inf)
     sp = np.zeros(R, np.int64)
     stack[live, 0], stack_t[live, 0], sp[live] = 0, entry[live], 1
@@ -368,8 +377,9 @@ def cast_bvh(bvh: BVH, v0, e1, e2, o, d) -> tuple[np.ndarray, np.ndarray]:
             ahead = d[rays, axis] >= 0                 # the first child is the lower side
             near = np.where(ahead, first, second)
             far = np.where(ahead, second, first)
-            tn = _box_entry(nodes[near], o[rays], inv[rays])
-            tf = _box_entry(nodes[far], o[rays], inv[rays])
+            s = still[rays] if any_still else None
+            tn = _box_entry(nodes[near], o[rays], inv[rays], s)
+            tf = _box_entry(nodes[far], o[rays], inv[rays], s)
             bound = best_t[rays] * (1 + SLACK)
             push_far, push_near = (tf <= bound) & (tf < np.inf), (tn <= bound) & (tn < np.inf)
             for push, child, t in ((push_far, far, tf), (push_near, near, tn)):   # near on top
