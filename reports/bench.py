@@ -24,12 +24,18 @@ def _ratio(x: Any) -> str:
     return "—" if x is None else f"{x:.2f}×"
 
 
+def _us(pps: Any) -> str:
+    """A rate as the time one path costs, in µs."""
+    return "—" if not pps else f"{1e6 / pps:.3g}"
+
+
 def render_bench(b: dict[str, Any]) -> str:
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(TEMPLATES), autoescape=True,
                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
     env.filters["g"] = _fmt
     env.filters["rate"] = _rate
     env.filters["ratio"] = _ratio
+    env.filters["us"] = _us
     table: dict[str, dict[str, Any]] = {}
     for r in b["results"]:
         table.setdefault(r["workload"], {})[r["implementation"]] = r
@@ -38,4 +44,5 @@ def render_bench(b: dict[str, Any]) -> str:
         b=b, table=table, sc=sc, suite=b.get("suite"),
         bars=plots.throughput_bars(b["results"], "throughput"),
         trials_svg=plots.cost_against_trials(sc["trials"], "cost-trials") if "trials" in sc else None,
+        ms=b.get("meshes"), mesh_svg=plots.mesh_cost(b["meshes"], "mesh-cost") if b.get("meshes") else None,
         css=(TEMPLATES / "report.css").read_text(encoding="utf-8"))

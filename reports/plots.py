@@ -514,6 +514,36 @@ def cost_against_trials(sc: dict[str, Any], name: str) -> str | None:
     return _svg(fig, name)
 
 
+def mesh_cost(ms: dict[str, Any], name: str) -> str | None:
+    """Cost per path against triangle count (issue 22's scaling), ours and each Mitsuba variant,
+    with each one's no-mesh box as a level line: how the BVH's cost grows with the mesh."""
+    rows = [r for r in ms.get("rows") or [] if r["triangles"]]
+    base = next((r for r in ms.get("rows") or [] if not r["triangles"]), None)
+    if not rows:
+        return None
+    n = _arr(r["triangles"] for r in rows)
+    series = [("mc-harness " + ms["method"], lambda r: r["paths_per_second"])] + [
+        (f"Mitsuba 3 {v} path", lambda r, v=v: (r["mitsuba"].get(v) or {}).get("paths_per_second"))
+        for v in ms.get("variants_tried", [])]
+    with matplotlib.rc_context(RC):
+        fig = _figure(5.6, 3.4)
+        ax = fig.add_subplot()
+        for i, (label, rate) in enumerate(series):
+            pps = np.array([_num(rate(r)) for r in rows])
+            if not np.isfinite(pps).any():
+                continue
+            st = _style(i)
+            ax.plot(n, 1e6 / pps, label=label, **st)
+            if base is not None and rate(base):
+                ax.axhline(1e6 / _num(rate(base)), color=st["color"], linestyle=":", linewidth=0.9)
+        _log_axes(ax)
+        ax.set_xlabel("triangles")
+        ax.set_ylabel("µs per path")
+        ax.set_title("Cost per path against triangle count (dotted: no mesh)")
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncols=len(series))     # below: the lines cross
+    return _svg(fig, name)
+
+
 # ---------------------------------------------------------------- sampler cases
 
 MAP_DPI = 110                # the cells are drawn as an image inside the SVG: a vector quad each is megabytes

@@ -1,6 +1,7 @@
 """`mc-harness bench`: our kernels against NumPy and a plain C ceiling (estimators, cref), float
-maths' accuracy (mathcost), transport's specialised kernels and Mitsuba 3 (transport), in one
-run, to JSON and a self-contained page (reports/bench.py)."""
+maths' accuracy (mathcost), transport's specialised kernels and Mitsuba 3 (transport), cost per
+path against triangle count, ours and Mitsuba 3's (meshes), in one run, to JSON and a
+self-contained page (reports/bench.py)."""
 from __future__ import annotations
 
 import json
@@ -13,6 +14,7 @@ from ..core.device import Device
 from ..pipeline import prepare
 from . import cref, mathcost
 from .estimators import ROUNDS, scaling, workloads
+from .meshes import mesh_scaling
 from .transport import transport_bench
 
 
@@ -72,6 +74,7 @@ def main(quick: bool = False, json_path: Path | None = None, html_path: Path | N
         for r in result["math"] if r["function"] in ("sin", "tan") and "≤" in r["range"]))
     result["scaling"] = scaling(device, prepared, suite, quick)
     result["transport"] = transport_bench(device, quick)
+    result["meshes"] = mesh_scaling(device, quick)
     if not quick:
         result["suite"] = suite_times()
     if json_path:

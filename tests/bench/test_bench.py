@@ -6,7 +6,7 @@ from harness.bench import cref, main
 from harness.bench.estimators import WORKLOADS
 
 
-@pytest.mark.slow            # 4-5 minutes: every workload against C, and the transport bench against Mitsuba
+@pytest.mark.slow            # 4-5 minutes: every workload against C, the transport and mesh benches against Mitsuba
 def test_bench_quick_writes_ratios(tmp_path):
     """A smoke run: numbers are written and positive, and the page shows them; speed itself
     is not asserted."""
@@ -40,6 +40,9 @@ def test_bench_quick_writes_ratios(tmp_path):
                 {("path", "path"), ("path_nee", "path"), ("light", "ptracer"), ("bdpt", "path")}
             assert {(r["ours"], r["integrator"]) for r in mb["ratios"] if r["mitsuba"] == "scalar_rgb"} == want
             assert all(r["time_to_equal_rmse"] > 0 for r in mb["ratios"])
+    # meshes: the no-mesh box and each quick icosphere, ours at least, and their section
+    assert [r["triangles"] for r in bench["meshes"]["rows"]] == [0, 320, 5120] and "Triangle meshes" in page
+    assert all(r["paths_per_second"] > 0 for r in bench["meshes"]["rows"])
 
 
 @pytest.fixture(scope="module")
