@@ -324,19 +324,19 @@ def moller_trumbore(v0, e1, e2, o, d) -> np.ndarray:
 
 
 def _box_entry(box: np.ndarray, o: np.ndarray, inv: np.ndarray, still: np.ndarray | None) -> np.ndarray:
-    """Where each ray enters its box (rows of `box`, float32 min/max), inf where it misses.
+    """Where each ray enters its box (rows of `box`: min, max as float64), inf where it misses.
     `still`: where a direction component is 0 (None if nowhere), the slab is all or nothing."""
-    b = box[:, :6].astype(np.float64)
     with np.errstate(over="ignore", invalid="ignore"):
-        t0 = (b[:, 0:3] - o) * inv
-        t1 = (b[:, 3:6] - o) * inv
+        t0 = (box[:, 0:3] - o) * inv
+        t1 = (box[:, 3:6] - o) * inv
         lo, hi = np.minimum(t0, t1), np.maximum(t0, t1)
         if still is not None:
-            inside = (b[:, 0:3] <= o) & (o <= b[:, 3:6])
+            inside = (box[:, 0:3] <= o) & (o <= box[:, 3:6])
             lo = np.where(still, np.where(inside, -np.inf, np.inf), lo)
             hi = np.where(still, np.where(inside, np.inf, -np.inf), hi)
-        near = lo.max(axis=1)
-        far = hi.min(axis=1) * (1 + 1e-15)
+        # (column by column: numpy's reductions over a short axis are slow)
+        near = np.maximum(np.maximum(lo[:, 0], lo[:, 1]), lo[:, 2])
+        far = np.minimum(np.minimum(hi[:, 0], hi[:, 1]), hi[:, 2]) * (1 + 1e-15)
     return np.where((near <= far) & (far >= 0), near, np.inf)
 
 
@@ -347,44 +347,46 @@ def cast_bvh(bvh: BVH, v0, e1, e2, o, d) -> tuple[np.ndarray, np.ndarray]:
     v0, e1, e2 = (np.asarray(x, dtype=np.float64) for x in (v0, e1, e2))
     o, d = np.asarray(o, dtype=np.float64), np.asarray(d, dtype=np.float64)
     R = len(o)
-    nodes = bvh.nodes
-    words = nodes.view(np.int32)
+    words = bvh.nodes.view(np.int32)
     w6, w7 = words[:, 6].astype(np.int64), words[:, 7].astype(np.int64)
+    boxes = bvh.nodes[:, :6].astype(np.float64)
     with np.errstate(divide="ignore"):
         inv = 1.0 / d
     still = d == 0
     any_still = bool(still.any())
-    depth = bvh.depth if bvh.depth >= 0 else tree_depth(nodes)
-    stack = np.zeros((R, depth + 2), np.int64)
-    stack_t = np.zeros((R, depth + 2))
-    best_t, best_k = np.full(R, np.inf), np.full(R, -1, np.int64)
-    entry = _box_entry(nodes[np.zeros(R, np.int64)], o, inv, still if any_still else None)
-    live = np.flatnonzero(entry < np.inf)
+    S = (bvh.depth if bvh.depth >= 0 else tree_depth(bvh.nodes)) + 2      # stack slots per ray
+    stack, stack_t = np.zeros(R * S, np.int64), np.zeros(R * S)          # ray r's at r * S ...
     sp = np.zeros(R, np.int64)
-    stack[live, 0], stack_t[live, 0], sp[live] = 0, entry[live], 1
+    best_t, best_k = np.full(R, np.inf), np.full(R, -1, np.int64)
+    entry = _box_entry(np.broadcast_to(boxes[0], (R, 6)), o, inv, still if any_still else None)
+    live = np.flatnonzero(entry < np.inf)
+    stack[live * S], stack_t[live * S], sp[live] = 0, entry[live], 1
     while len(live):
-        sp[live] -= 1
-        node = stack[live, sp[live]]
-        keep = stack_t[live, sp[live]] <= best_t[live] * (1 + SLACK)
+        top = sp[live] - 1
+        sp[live] = top
+        at = live * S + top
+        node = stack[at]
+        keep = stack_t[at] <= best_t[live] * (1 + SLACK)
         rays, node = live[keep], node[keep]
         at_leaf = w7[node] > 0
         if at_leaf.any():
             _leaf_hits(rays[at_leaf], node[at_leaf], w6, w7, v0, e1, e2, o, d, best_t, best_k)
-        rays, node = rays[~at_leaf], node[~at_leaf]
-        if len(rays):
+            rays, node = rays[~at_leaf], node[~at_leaf]
+        n = len(rays)
+        if n:
             first, second = node + 1, w6[node]
-            axis = -w7[node] - 1
-            ahead = d[rays, axis] >= 0                 # the first child is the lower side
+            ahead = d[rays, -w7[node] - 1] >= 0             # the first child is the lower side
             near = np.where(ahead, first, second)
             far = np.where(ahead, second, first)
-            s = still[rays] if any_still else None
-            tn = _box_entry(nodes[near], o[rays], inv[rays], s)
-            tf = _box_entry(nodes[far], o[rays], inv[rays], s)
-            bound = best_t[rays] * (1 + SLACK)
-            push_far, push_near = (tf <= bound) & (tf < np.inf), (tn <= bound) & (tn < np.inf)
-            for push, child, t in ((push_far, far, tf), (push_near, near, tn)):   # near on top
-                r = rays[push]
-                stack[r, sp[r]], stack_t[r, sp[r]] = child[push], t[push]
+            both = np.concatenate([far, near])
+            twice = np.concatenate([rays, rays])
+            t = _box_entry(boxes[both], o[twice], inv[twice], still[twice] if any_still else None)
+            push = (t <= np.tile(best_t[rays] * (1 + SLACK), 2)) & (t < np.inf)
+            for half in (slice(0, n), slice(n, 2 * n)):      # far first, so near is on top
+                p = push[half]
+                r = rays[p]
+                at = r * S + sp[r]
+                stack[at], stack_t[at] = both[half][p], t[half][p]
                 sp[r] += 1
         live = live[sp[live] > 0]
     return best_t, best_k
