@@ -522,8 +522,8 @@ def mesh_cost(ms: dict[str, Any], name: str) -> str | None:
     if not rows:
         return None
     n = _arr(r["triangles"] for r in rows)
-    series = [("mc-harness " + ms["method"], lambda r: r["paths_per_second"])] + [
-        (f"Mitsuba 3 {v} path", lambda r, v=v: (r["mitsuba"].get(v) or {}).get("paths_per_second"))
+    series = [(f"mc-harness {ms['method']}", lambda r: r["paths_per_second"])] + [
+        (f"Mitsuba {v}", lambda r, v=v: (r["mitsuba"].get(v) or {}).get("paths_per_second"))
         for v in ms.get("variants_tried", [])]
     with matplotlib.rc_context(RC):
         fig = _figure(5.6, 3.4)
@@ -537,6 +537,9 @@ def mesh_cost(ms: dict[str, Any], name: str) -> str | None:
             if base is not None and rate(base):
                 ax.axhline(1e6 / _num(rate(base)), color=st["color"], linestyle=":", linewidth=0.9)
         _log_axes(ax)
+        from matplotlib.ticker import FuncFormatter, LogLocator
+        ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0), numticks=12))   # costs span a decade or two
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _p: f"{v:.3g}"))
         ax.set_xlabel("triangles")
         ax.set_ylabel("µs per path")
         ax.set_title("Cost per path against triangle count (dotted: no mesh)")
