@@ -11,7 +11,7 @@ DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_divisi
            "pixel_offset": 5, "light_no_cos3": 6, "bdpt_camera_weights_only": 7, "bdpt_no_visibility": 8,
            "free_flight_pdf": 9, "light_medium_no_transmittance": 10, "cmf_no_normalisation": 11, "hero_pdf": 12,
            "dispersion_keeps_secondaries": 13, "microfacet_height_correlated_g": 14, "rough_jacobian": 15,
-           "rough_fresnel_side": 16}
+           "rough_fresnel_side": 16, "bvh_skips_far_child": 17, "triangle_winding": 18, "bvh_split_off_by_one": 19}
 DEFECT_NOTES = {
     "nee_no_light_cosine": "the light sample's area-to-solid-angle pdf drops cos at the light",
     "mis_double_count": "both strategies weighted 1",
@@ -30,19 +30,24 @@ DEFECT_NOTES = {
     "microfacet_height_correlated_g": "microfacet BSDFs with the height-correlated G2 = 1/(1 + Λi + Λo) where "
                                       "Mitsuba's is separable (microfacet.h's MICROFACET_G = 1)",
     "rough_jacobian": "roughdielectric's refraction term without its η² (MICROFACET_JACOBIAN = 1)",
-    "rough_fresnel_side": "roughdielectric's Fresnel term as if seen from outside (MICROFACET_FRESNEL_SIDE = 1)"}
-HOST_DEFECTS = ("cmf_no_normalisation",)     # broken on the host side: no kernel code of their own
-KIND = {"rectangle": 0, "disk": 1, "triangle": 2, "sphere": 3}
+    "rough_fresnel_side": "roughdielectric's Fresnel term as if seen from outside (MICROFACET_FRESNEL_SIDE = 1)",
+    "bvh_skips_far_child": "BVH traversal drops the far child of a node whose near child was hit",
+    "triangle_winding": "mesh triangles' front taken as cross(e2, e1): every face normal flipped",
+    "bvh_split_off_by_one": "the BVH builder boxes a left child without its split bin's triangles (the kernel is unchanged)"}
+HOST_DEFECTS = ("cmf_no_normalisation", "bvh_split_off_by_one")     # broken on the host side: no kernel code of their own
+KIND = {"rectangle": 0, "disk": 1, "triangle": 2, "sphere": 3, "mesh": 4}
 BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2, "null": 3, "roughconductor": 4, "roughdielectric": 5}
 LANES = 16                       # paths per work-item, one per vector lane
 
 # primitive record: o e1 e2 a1 a2 n (a1, a2 the dual basis of e1, e2 in the plane), radius and
 # sign (spheres: +1 normals out), kind, bsdf, reflectance, ior ratio (in/out), two_sided,
 # radiance, light index (-1: none), 1/area; microfacet BSDFs: roughness along the frame's two axes,
-# 1 for GGX (0: Beckmann), a conductor's complex index eta + i k per channel. Planar primitives come first.
+# 1 for GGX (0: Beckmann), a conductor's complex index eta + i k per channel; an emitting mesh: where its
+# triangles' CDF starts in the mesh_lights buffer, and their count. Planar primitives come first, then
+# spheres, then one record per mesh (its triangles, in the tris buffer, share it).
 PRIM_FIELDS = (("o", 3), ("e1", 3), ("e2", 3), ("a1", 3), ("a2", 3), ("n", 3), ("radius", 1), ("sign", 1),
                ("kind", 1), ("bsdf", 1), ("refl", 3), ("eta", 1), ("two", 1), ("le", 3), ("light", 1),
-               ("inv_area", 1), ("alpha", 2), ("ggx", 1), ("cond_eta", 3), ("cond_k", 3))
+               ("inv_area", 1), ("alpha", 2), ("ggx", 1), ("cond_eta", 3), ("cond_k", 3), ("tris", 2))
 PRIM_AT, PRIM_WORDS = abi.layout(PRIM_FIELDS)
 PRIM_AT["cauchy_b"] = PRIM_AT["refl"] + 1    # spectral scenes (a one-word reflectance): η(λ) = eta + cauchy_b/λ²
 # light record: its primitive (-1: a point light), a point light's position, intensity and medium (-1: none)
@@ -54,8 +59,18 @@ MEDIUM_FIELDS = (("sigma_t", 3), ("sigma_s", 3), ("g", 1), ("pad", 1))
 MEDIUM_AT, MEDIUM_WORDS = abi.layout(MEDIUM_FIELDS)
 PRIM_MEDIUM_FIELDS = (("interior", 1), ("exterior", 1))
 PRIM_MEDIUM_AT, PRIM_MEDIUM_WORDS = abi.layout(PRIM_MEDIUM_FIELDS)
-# the generic kernel's scene buffer starts with the counts, then a pad word
-SCENE_HEAD_FIELDS = (("n_prims", 1), ("n_lights", 1), ("n_planar", 1), ("pad", 1))
+# a mesh triangle (tris buffer, in the BVH's leaf order): v0 and its mesh; e1 = v1 − v0; e2 = v2 − v0 and
+# the area density with which next-event estimation picks a point on it (0: not an emitter's)
+TRI_FIELDS = (("v0", 3), ("mesh", 1), ("e1", 3), ("pad", 1), ("e2", 3), ("pdf", 1))
+TRI_AT, TRI_WORDS = abi.layout(TRI_FIELDS)
+# a BVH node (nodes buffer) holds its two children: per child its box and (int bits) a leaf's first
+# triangle and count (> 0), or an interior child's node and 0, or -1 for no child; node 0's first
+# child is the root (the whole mesh's box), its second none
+NODE_FIELDS = (("lo_a", 3), ("ref_a", 1), ("hi_a", 3), ("count_a", 1), ("lo_b", 3), ("ref_b", 1), ("hi_b", 3),
+               ("count_b", 1))
+NODE_AT, NODE_WORDS = abi.layout(NODE_FIELDS)
+# the generic kernel's scene buffer starts with the counts (primitives, lights, planar, meshes)
+SCENE_HEAD_FIELDS = (("n_prims", 1), ("n_lights", 1), ("n_planar", 1), ("n_meshes", 1))
 SCENE_HEAD_AT, SCENE_HEAD_WORDS = abi.layout(SCENE_HEAD_FIELDS)
 # path.cl's output per pixel: Σ, Σ², Σ³ of each channel over its finite samples, then the counts of
 # non-finite samples, of capped paths and of segments traced
@@ -73,7 +88,8 @@ KNOBS = (("METHOD", "METHOD_PATH_NEE", ""), ("MIS", "MIS_POWER", ""),
          ("HAS_SPECTRAL", "0", ""), ("HAS_DISPERSION", "0", "spectral scenes whose glass has η(λ)"),
          ("NW", "4", "wavelengths per path (spectral scenes)"),
          ("STRATEGY_ON(s, t)", "1", "bdpt: the host writes the chosen set as a macro of (s, t)"),
-         ("STRATEGY_IMAGES", "0", "bdpt, 1: also each strategy's weighted image, after the total"))
+         ("STRATEGY_IMAGES", "0", "bdpt, 1: also each strategy's weighted image, after the total"),
+         ("BVH_STACK", "64", "BVH traversal's stack: the builder keeps trees shallower"))
 
 
 def header() -> str:
@@ -92,7 +108,13 @@ def header() -> str:
           "media against its normal (interior) and on its side (exterior), -1: none",
           abi.offsets("M_", MEDIUM_FIELDS, "MEDIUM_WORDS") + abi.offsets("PM_", PRIM_MEDIUM_FIELDS,
                                                                            "PRIM_MEDIUM_WORDS")),
-         ("the generic kernel's scene buffer: counts, a pad, then the records",
+         ("mesh triangles (HAS_MESH; int bits in TR_MESH): v0 and its mesh, e1 = v1 − v0, e2 = v2 − v0 and "
+          "next-event estimation's area density on it",
+          abi.offsets("TR_", TRI_FIELDS, "TRI_WORDS")),
+         ("BVH nodes (HAS_MESH), each its two children's boxes and (int bits) refs: a leaf's first triangle and "
+          "count (> 0), an interior child's node and 0, or -1 (none); node 0's child a is the root",
+          abi.offsets("ND_", NODE_FIELDS, "NODE_WORDS")),
+         ("the generic kernel's scene buffer: counts (primitives, lights, planar primitives, meshes), then the records",
           abi.offsets("SB_", SCENE_HEAD_FIELDS, "SCENE_HEAD_WORDS")),
          ("path.cl's words per pixel: Σ, Σ², Σ³ per channel, counts of non-finite samples, capped paths, segments",
           abi.offsets("PX_", PIXEL_FIELDS, "PIXEL_WORDS")),

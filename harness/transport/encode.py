@@ -2,12 +2,15 @@
 light and medium records, the generic kernel's scene buffer, and C literals of them."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..core.abi import put
-from .abi import (BSDF, KIND, LIGHT_AT, LIGHT_WORDS, MEDIUM_AT, MEDIUM_WORDS, PRIM_AT, PRIM_MEDIUM_AT,
-                  PRIM_MEDIUM_WORDS, PRIM_WORDS, SCENE_HEAD_AT, SCENE_HEAD_WORDS)
+from .abi import (BSDF, HOST_DEFECTS, KIND, LIGHT_AT, LIGHT_WORDS, MEDIUM_AT, MEDIUM_WORDS, NODE_AT, NODE_WORDS, PRIM_AT,
+                  PRIM_MEDIUM_AT, PRIM_MEDIUM_WORDS, PRIM_WORDS, SCENE_HEAD_AT, SCENE_HEAD_WORDS, TRI_WORDS)
 from .geometry import primitives
+from .meshes import scene_meshes
 from .scene import ROUGH, Scene
 
 
@@ -36,11 +39,38 @@ def spectra(scene: Scene) -> list:
     return rows
 
 
+def record_shapes(scene: Scene) -> list[int]:
+    """The shape of each record, in the kernel's order: the primitives (planar, then spheres),
+    then one record per mesh."""
+    meshes = scene_meshes(scene)
+    return [p.shape for p in ordered_primitives(scene)] + list(meshes.shapes if meshes else ())
+
+
+def mesh_buffers(scene: Scene, defect: str = "") -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """(tris, nodes, mesh_lights, per emitting mesh its table's offset and count) for the kernel's
+    HAS_MESH arguments: one empty leaf (a box nothing enters) for a scene without meshes."""
+    return _mesh_buffers(scene, defect if defect in HOST_DEFECTS else "")
+
+
+@functools.lru_cache(maxsize=8)
+def _mesh_buffers(scene: Scene, defect: str):
+    meshes = scene_meshes(scene, defect)
+    if meshes is None:
+        nodes = np.zeros(NODE_WORDS, np.float32)
+        for c in "ab":
+            nodes[NODE_AT[f"lo_{c}"]:NODE_AT[f"lo_{c}"] + 3], nodes[NODE_AT[f"hi_{c}"]:NODE_AT[f"hi_{c}"] + 3] = np.inf, -np.inf
+            nodes.view(np.int32)[NODE_AT[f"count_{c}"]] = -1
+        return np.zeros(TRI_WORDS, np.float32), nodes, np.zeros(1, np.float32), {}
+    emitting = {m: i for m, i in enumerate(meshes.shapes) if scene.shapes[i].radiance is not None}
+    return meshes.buffers(emitting)
+
+
 def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
-    """(primitive records, light records, planar count) in kernels/transport/scene.h's layout; in a spectral
-    scene the colour words hold the row of the spectrum in `spectra` instead of a triple."""
-    prims, lights = [], []
+    """(records, light records, planar count) in kernels/transport/scene.h's layout: the primitives,
+    then one record per mesh; in a spectral scene the colour words hold the row of the spectrum in
+    `spectra` instead of a triple."""
     order = ordered_primitives(scene)
+    meshes = scene_meshes(scene)
     rows = spectra(scene) if scene.spectral else []
 
     def colour(c) -> list[float]:
@@ -48,19 +78,18 @@ def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
             return list(c)
         from .spectral import as_spectrum
         return [rows.index(as_spectrum(c)), 0.0, 0.0]
-    for p in order:
-        s = scene.shapes[p.shape]
-        rec = np.zeros(PRIM_WORDS)
-        put(rec, PRIM_AT, o=p.o)
-        if p.kind == "sphere":
-            put(rec, PRIM_AT, radius=p.radius, sign=p.sign)
-        else:
-            N = np.cross(p.e1, p.e2)
-            nn = N @ N
-            put(rec, PRIM_AT, e1=p.e1, e2=p.e2, a1=np.cross(p.e2, N) / nn, a2=np.cross(N, p.e1) / nn,  # dual basis
-                n=p.n)
-        put(rec, PRIM_AT, kind=KIND[p.kind], bsdf=BSDF[s.bsdf.type], refl=colour(s.bsdf.reflectance),
-            eta=s.bsdf.ior / s.bsdf.ext_ior, two=1.0 if s.bsdf.two_sided else 0.0, light=-1, inv_area=1.0 / p.area)
+    prims, lights = [], []
+    recs = [(scene.shapes[p.shape], _primitive_record(p)) for p in order]
+    if meshes:
+        table = mesh_buffers(scene)[3]
+        for m, i in enumerate(meshes.shapes):
+            rec = np.zeros(PRIM_WORDS)
+            put(rec, PRIM_AT, kind=KIND["mesh"], sign=meshes.signs[m], inv_area=1.0 / meshes.areas[m],
+                tris=table.get(m, (0, 0)))
+            recs.append((scene.shapes[i], rec))
+    for s, rec in recs:
+        put(rec, PRIM_AT, bsdf=BSDF[s.bsdf.type], refl=colour(s.bsdf.reflectance),
+            eta=s.bsdf.ior / s.bsdf.ext_ior, two=1.0 if s.bsdf.two_sided else 0.0, light=-1)
         if s.bsdf.type in ROUGH:
             put(rec, PRIM_AT, alpha=(s.bsdf.alpha_u, s.bsdf.alpha_v), ggx=float(s.bsdf.distribution == "ggx"),
                 cond_eta=s.bsdf.eta, cond_k=s.bsdf.k)
@@ -81,14 +110,28 @@ def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
             sum(p.kind != "sphere" for p in order))
 
 
+def _primitive_record(p) -> np.ndarray:
+    """A primitive's geometry words: a sphere's centre, radius and sign, or a planar patch's
+    origin, edges, their dual basis in its plane, and its normal."""
+    rec = np.zeros(PRIM_WORDS)
+    put(rec, PRIM_AT, o=p.o, kind=KIND[p.kind], inv_area=1.0 / p.area)
+    if p.kind == "sphere":
+        put(rec, PRIM_AT, radius=p.radius, sign=p.sign)
+    else:
+        N = np.cross(p.e1, p.e2)
+        nn = N @ N
+        put(rec, PRIM_AT, e1=p.e1, e2=p.e2, a1=np.cross(p.e2, N) / nn, a2=np.cross(N, p.e1) / nn, n=p.n)
+    return rec
+
+
 def medium_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     """(per primitive in kernel order its media (interior, exterior), medium records σt, σs, g):
     -1 for no medium; one zero record where the scene has none, so that reads stay in bounds."""
     sides = scene.boundary_media()
-    prims = ordered_primitives(scene)
-    per_prim = np.zeros((len(prims), PRIM_MEDIUM_WORDS))
-    for rec, p in zip(per_prim, prims):
-        interior, exterior = sides[p.shape]
+    shapes = record_shapes(scene)
+    per_prim = np.zeros((len(shapes), PRIM_MEDIUM_WORDS))
+    for rec, i in zip(per_prim, shapes):
+        interior, exterior = sides[i]
         put(rec, PRIM_MEDIUM_AT, interior=interior, exterior=exterior)
     recs = np.zeros((max(1, len(scene.media)), MEDIUM_WORDS))
     for rec, m in zip(recs, scene.media):
@@ -110,11 +153,18 @@ def c_float3(v) -> str:
     return f"((float3)({c_floats(np.asarray(v, dtype=np.float32))}))"
 
 
+def mesh_count(scene: Scene) -> int:
+    meshes = scene_meshes(scene)
+    return len(meshes.shapes) if meshes else 0
+
+
 def scene_buffer(scene: Scene) -> np.ndarray:
-    """The generic kernel's scene argument: primitives, lights, planar primitives, a pad word,
-    then the records: primitives, lights, each primitive's media, media."""
+    """The generic kernel's scene argument: the counts of primitives, lights, planar primitives
+    and meshes, then the records: primitives and meshes, lights, each record's media, media."""
     prims, lights, n_planar = scene_arrays(scene)
     pm, media = medium_arrays(scene)
     head = np.zeros(SCENE_HEAD_WORDS)
-    put(head, SCENE_HEAD_AT, n_prims=len(prims), n_lights=len(lights), n_planar=n_planar)
+    n_meshes = mesh_count(scene)
+    put(head, SCENE_HEAD_AT, n_prims=len(prims) - n_meshes, n_lights=len(lights), n_planar=n_planar,
+        n_meshes=n_meshes)
     return np.concatenate([head, prims.ravel(), lights.ravel(), pm.ravel(), media.ravel()]).astype(np.float32)

@@ -31,6 +31,8 @@ class Placed(Protocol):
     def vertices(self) -> tuple[tuple[float, float, float], ...]: ...   # triangles
     @property
     def indices(self) -> tuple[tuple[int, int, int], ...]: ...
+    @property
+    def mesh(self): ...                                 # mesh: mesh_files.MeshData
 
 
 class HasShapes(Protocol):
@@ -71,9 +73,12 @@ _CUBE_FACES = [  # (centre, e1, e2) with e1 x e2 outward
 
 
 def primitives(scene: HasShapes) -> list[Primitive]:
-    """The scene's shapes as primitives in world space, in shape order (Primitive.shape: the index)."""
+    """The scene's shapes as primitives in world space, in shape order (Primitive.shape: the index);
+    meshes are not among them (meshes.py holds their triangles, `cast` takes them apart)."""
     out: list[Primitive] = []
     for i, s in enumerate(scene.shapes):
+        if s.type == "mesh":
+            continue
         M = s.matrix
         A, t = M[:3, :3], M[:3, 3]
 
@@ -108,9 +113,19 @@ def primitives(scene: HasShapes) -> list[Primitive]:
 @dataclass(frozen=True)
 class Hit:
     t: np.ndarray       # (N,) distance along the unit direction, inf where the ray escapes
-    prim: np.ndarray    # (N,) index into primitives(scene), -1 where the ray escapes
+    prim: np.ndarray    # (N,) index into primitives(scene), len(prims) + k for mesh triangle k, -1 where the ray escapes
     p: np.ndarray       # (N, 3) hit point
     n: np.ndarray       # (N, 3) the primitive's oriented normal (its reflecting, emitting side)
+    shape: np.ndarray   # (N,) the shape hit, -1 where the ray escapes
+
+
+class Meshes(Protocol):
+    """What cast reads of a scene's meshes (meshes.SceneMeshes)."""
+    shapes: tuple[int, ...]
+    mesh: np.ndarray
+    signs: tuple[float, ...]
+    def cast(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def normals(self, k: np.ndarray) -> np.ndarray: ...
 
 
 def intersect(prim: Primitive, o: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -132,20 +147,32 @@ def intersect(prim: Primitive, o: np.ndarray, d: np.ndarray) -> np.ndarray:
         return np.where(inside & (t > 0), t, np.inf)
 
 
-def cast(prims: list[Primitive], o: np.ndarray, d: np.ndarray) -> Hit:
-    """Nearest hit of each ray (o, d: (N, 3), d unit) among the primitives."""
+def cast(prims: list[Primitive], o: np.ndarray, d: np.ndarray, meshes: Meshes | None = None) -> Hit:
+    """Nearest hit of each ray (o, d: (N, 3), d unit) among the primitives and the meshes."""
     t = np.full(len(d), np.inf)
     which = np.full(len(d), -1)
     for i, prim in enumerate(prims):
         ti = intersect(prim, o, d)
         nearer = ti < t
         t[nearer], which[nearer] = ti[nearer], i
+    if meshes is not None:
+        tm, k = meshes.cast(o, d)
+        nearer = tm < t
+        t[nearer], which[nearer] = tm[nearer], len(prims) + k[nearer]
     p = o + np.where(np.isfinite(t), t, 0)[:, None] * d
     n = np.zeros_like(p)
+    shape = np.full(len(d), -1)
     for i, prim in enumerate(prims):
         at = which == i
         n[at] = prim.sign * (p[at] - prim.o) / prim.radius if prim.kind == "sphere" else prim.n
-    return Hit(t, which, p, n)
+        shape[at] = prim.shape
+    tri = which >= len(prims)
+    if tri.any():
+        k = which[tri] - len(prims)
+        m = meshes.mesh[k]
+        n[tri] = meshes.normals(k) * np.asarray(meshes.signs)[m, None]
+        shape[tri] = np.asarray(meshes.shapes)[m]
+    return Hit(t, which, p, n, shape)
 
 
 # --- closed shapes and transforms: media, volumes, to_world --------------------------------------
@@ -154,7 +181,8 @@ def point_on(s: Placed) -> np.ndarray:
     """A point of the shape, on it or inside it (a sphere's or cube's centre): where to ask which
     medium an opaque shape sits in."""
     M = s.matrix
-    local = s.center if s.type == "sphere" else (s.vertices[0] if s.type == "triangles" else (0, 0, 0))
+    local = s.center if s.type == "sphere" else (s.vertices[0] if s.type == "triangles" else
+                                                 s.mesh.vertices[s.mesh.faces[0, 0]] if s.type == "mesh" else (0, 0, 0))
     return M[:3, :3] @ np.asarray(local, float) + M[:3, 3]
 
 

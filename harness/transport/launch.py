@@ -11,7 +11,7 @@ import numpy as np
 
 from ..images.stats import ImageMoments
 from .abi import PIXEL_AT, PIXEL_WORDS, STAT_AT, STAT_WORDS
-from .encode import scene_buffer
+from .encode import mesh_buffers, scene_buffer
 from .scene import Scene
 from .source import SPLATTING, TransportSpec, compiled_features, kernel_spec
 
@@ -50,6 +50,18 @@ class RenderSums:
         return self.paths / self.seconds if self.seconds > 0 else math.inf
 
 
+def scene_args(device, scene: Scene, t: TransportSpec) -> list:
+    """The kernel's scene arguments after its outputs (scene.h's SCENE_PARAM): the generic
+    kernel's scene buffer, then a mesh kernel's triangles, BVH nodes and emitters' tables."""
+    cl = device.cl
+    make = lambda a: cl.Buffer(device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,  # noqa: E731
+                               hostbuf=np.ascontiguousarray(a, dtype=np.float32))
+    out = [make(scene_buffer(scene))] if t.generic else []
+    if "mesh" in compiled_features(scene, t):
+        out += [make(a) for a in mesh_buffers(scene, t.defect)[:3]]
+    return out
+
+
 LOCAL_SIZE = 8
 PATHS_PER_LAUNCH = 1 << 19      # launches of ~0.1 s: progress, and no watchdog-length kernels
 
@@ -72,10 +84,7 @@ def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
     per_launch = min(per_launch, math.ceil(n_pix / local_size) * local_size)
     out = np.empty((n_pix, PIXEL_WORDS), dtype=np.float64)
     buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, per_launch * PIXEL_WORDS * 8)
-    extra = []
-    if t.generic:
-        sb = scene_buffer(scene)
-        extra = [cl.Buffer(device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=sb)]
+    extra = scene_args(device, scene, t)
     args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(first), np.uint32(count),
                                  np.uint32(spp), buf, *extra)
     kernel(device.queue, (local_size,), (local_size,), *args(0, 0))     # PoCL compiles lazily: not render time
@@ -145,9 +154,7 @@ def _splat(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int
     stats = np.zeros((batches, STAT_WORDS))
     ibuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=images)
     sbuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=stats)
-    extra = []
-    if t.generic:
-        extra = [cl.Buffer(device.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=scene_buffer(scene))]
+    extra = scene_args(device, scene, t)
     size = math.ceil(batches / local_size) * local_size
     args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(batches), np.uint32(first),
                                  np.uint32(count), ibuf, sbuf, *extra)

@@ -133,6 +133,10 @@ def to_mitsuba(scene: Scene, spp: int, seed: int = 0, max_depth: int = -1, integ
         if s.type == "triangles":
             d[name] = _mesh(mi, s, name, props)
             continue
+        if s.type == "mesh":        # Mitsuba reads the same file, flat-shaded as we shade it
+            d[name] = {"type": s.mesh.path.suffix.lower().lstrip("."), "filename": str(s.mesh.path),
+                       "face_normals": True, "to_world": T(s.to_world), "flip_normals": s.flip_normals, **props}
+            continue
         shape = {"type": s.type, "to_world": T(s.to_world), "flip_normals": s.flip_normals, **props}
         if s.type == "sphere":
             shape |= {"center": list(s.center), "radius": s.radius}

@@ -87,7 +87,7 @@ def image_truth(scene: Scene, max_depth: int = -1, cache_dir: Path | None = CACH
     from . import truth as T
     here = Path(__file__).parent
     code = b"".join((here / f).read_bytes() for f in ("truth.py", "scene.py", "scene_files.py", "geometry.py",
-                                                      "microfacet.py", "sphere_furnace.py"))
+                                                      "microfacet.py", "sphere_furnace.py", "meshes.py"))
     key = hashlib.sha256(code + json.dumps([_canonical(scene), max_depth], sort_keys=True).encode()).hexdigest()[:32]
     path = cache_dir / "truth" / f"image-{key}.npz" if cache_dir is not None else None
     if path is not None and path.exists():
@@ -110,6 +110,8 @@ def image_truth(scene: Scene, max_depth: int = -1, cache_dir: Path | None = CACH
 
 
 def _canonical(v):
+    if hasattr(v, "sha256") and hasattr(v, "faces"):
+        return v.sha256                           # a mesh file is its bytes
     if dataclasses.is_dataclass(v):
         return {f.name: _canonical(getattr(v, f.name)) for f in dataclasses.fields(v)
                 if f.name not in ("where", "path", "description", "text_hash", "name")}

@@ -20,14 +20,19 @@ import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..core.errors import CaseError
 from .geometry import cast, contains, point_on, primitives
+from .meshes import scene_meshes
+
+if TYPE_CHECKING:
+    from .mesh_files import MeshData
 from .spectral import Spectrum
 
-SHAPES = ("rectangle", "disk", "cube", "sphere", "triangles")
+SHAPES = ("rectangle", "disk", "cube", "sphere", "triangles", "mesh")
 BSDFS = ("diffuse", "mirror", "dielectric", "null", "roughconductor", "roughdielectric")
 ROUGH = {"roughconductor": "rough_conductor", "roughdielectric": "rough_dielectric"}   # microfacet BSDFs, and
                                                                                       # their kernels' features
@@ -107,6 +112,7 @@ class Shape:
     vertices: tuple[tuple[float, float, float], ...] = ()  # triangles
     indices: tuple[tuple[int, int, int], ...] = ()
     medium: Medium | None = None                # interior (sphere, cube with a null or dielectric BSDF)
+    mesh: MeshData | None = None                # mesh: its file's triangles, before to_world
 
     @property
     def matrix(self) -> np.ndarray:
@@ -208,12 +214,14 @@ class Scene:
         f = set()
         for s in self.shapes:
             f.add({"rectangle": "rectangle", "cube": "rectangle", "disk": "disk", "sphere": "sphere",
-                   "triangles": "triangle"}[s.type])
+                   "triangles": "triangle", "mesh": "mesh"}[s.type])
             f.add(ROUGH.get(s.bsdf.type, s.bsdf.type))
             if s.bsdf.two_sided:
                 f.add("two_sided")
             if s.radiance is not None:
                 f.add("sphere_light" if s.type == "sphere" else "area_light")
+                if s.type == "mesh":
+                    f.add("mesh_light")
         if self.point_lights:
             f.add("point_light")
         if self.media:
@@ -287,6 +295,5 @@ def seen_by_camera(scene: Scene, per_side: int = 4) -> frozenset[int]:
     y = (np.arange(cam.height)[:, None] + g).ravel()
     X, Y = np.meshgrid(x, y)
     o, d = cam.rays(X.ravel(), Y.ravel())
-    prims = primitives(scene)
-    hit = cast(prims, np.ascontiguousarray(o), d)
-    return frozenset(prims[i].shape for i in np.unique(hit.prim) if i >= 0)
+    hit = cast(primitives(scene), np.ascontiguousarray(o), d, scene_meshes(scene))
+    return frozenset(int(i) for i in np.unique(hit.shape) if i >= 0)

@@ -6,8 +6,10 @@ Every message names the file, the shape (or camera, emitter) and field, and the 
 from __future__ import annotations
 
 import difflib
+import functools
 import hashlib
 import math
+import sys
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -26,7 +28,8 @@ MIN_HG = 1e-3                   # |g| below this: HG sampling loses precision; s
 _SCENE_KEYS = {"camera", "shape", "emitter", "description", "medium", "spectral"}
 _SPECTRAL_KEYS = {"wavelengths", "upsampling"}
 _CAMERA_KEYS = {"origin", "target", "up", "fov", "width", "height"}
-_SHAPE_KEYS = {"type", "to_world", "flip_normals", "bsdf", "emitter", "center", "radius", "vertices", "indices", "id", "medium"}
+_SHAPE_KEYS = {"type", "to_world", "flip_normals", "bsdf", "emitter", "center", "radius", "vertices", "indices", "id", "medium",
+               "file"}
 _BSDF_KEYS = {"diffuse": {"type", "reflectance", "two_sided"},
               "mirror": {"type", "reflectance"},
               "dielectric": {"type", "ior", "ext_ior"},
@@ -82,7 +85,8 @@ def parse_scene(data: dict[str, Any], label: str, name: str, path: Path | None =
     if not isinstance(shapes_raw, list):
         raise CaseError(label, "'shape' must be a list of tables", "write each shape as [[shape]]")
     spectral = _spectral(data["spectral"], f"{label}: [spectral]") if "spectral" in data else None
-    shapes = tuple(_shape(t, label, i, spectral) for i, t in enumerate(shapes_raw))
+    base = path.parent if path is not None else Path.cwd()
+    shapes = tuple(_shape(t, label, i, spectral, base) for i, t in enumerate(shapes_raw))
     lights_raw = data.get("emitter", [])
     if not isinstance(lights_raw, list):
         raise CaseError(label, "'emitter' must be a list of tables", "write each emitter as [[emitter]]")
@@ -411,7 +415,7 @@ def _roughdielectric(v: dict, at, spectral: Spectral | None) -> Bsdf:
     return Bsdf("roughdielectric", (1.0, 1.0, 1.0), False, iors[0], iors[1], **mf)
 
 
-def _shape(t: Any, label: str, i: int, spectral: Spectral | None = None) -> Shape:
+def _shape(t: Any, label: str, i: int, spectral: Spectral | None = None, base: Path = Path(".")) -> Shape:
     if not isinstance(t, dict):
         raise CaseError(f"{label}: shape #{i + 1}", "is not a table", "write it as [[shape]]")
     kind = t.get("type")
@@ -421,7 +425,7 @@ def _shape(t: Any, label: str, i: int, spectral: Spectral | None = None) -> Shap
         raise CaseError(f"{where}, field 'type'", f"unknown shape type {kind!r}",
                         f"did you mean {hint[0]!r}?" if hint else f"use one of {', '.join(SHAPES)}")
     allowed = _SHAPE_KEYS - ({"center", "radius"} if kind != "sphere" else set()) \
-        - ({"vertices", "indices"} if kind != "triangles" else set())
+        - ({"vertices", "indices"} if kind != "triangles" else set()) - ({"file"} if kind != "mesh" else set())
     _unknown(t, allowed, where, f"fields of a {kind}: {', '.join(sorted(allowed))}")
     M = to_world_matrix(t["to_world"], where) if "to_world" in t else np.eye(4)
     flip = t.get("flip_normals", False)
@@ -444,6 +448,9 @@ def _shape(t: Any, label: str, i: int, spectral: Spectral | None = None) -> Shap
     kw: dict[str, Any] = {}
     if "medium" in t:
         at = f"{where}, field 'medium'"
+        if kind == "mesh":
+            raise CaseError(at, "media inside meshes are not simulated yet",
+                            "put the medium in a sphere or cube, or fill the scene with a top-level [medium]")
         if kind not in ("sphere", "cube"):
             raise CaseError(at, f"a {kind} is open: it bounds no volume to fill",
                             "put the medium in a sphere or cube, or fill the scene with a top-level [medium]")
@@ -492,7 +499,43 @@ def _shape(t: Any, label: str, i: int, spectral: Spectral | None = None) -> Shap
                                 "remove it or fix its vertices")
             ids.append(tuple(tri))
         kw["vertices"], kw["indices"] = vs, tuple(ids)
+    if kind == "mesh":
+        kw["mesh"] = _mesh(t, where, base)
     return Shape(kind, where, tuple(tuple(float(x) for x in r) for r in M), bsdf, radiance, flip, **kw)
+
+
+def _mesh(t: dict, where: str, base: Path):
+    """A mesh's file (PLY or OBJ, relative to the scene file), read once per run; what it holds
+    that we ignore, and the degenerate triangles dropped, are said once on stderr."""
+    f = t.get("file")
+    if not isinstance(f, str) or not f:
+        raise CaseError(f"{where}, field 'file'", "required: the path of a .ply or .obj file",
+                        'e.g. file = "bunny.ply" (relative to the scene file)')
+    path = (base / f).resolve()
+    try:
+        st = path.stat()
+        stamp = (st.st_mtime_ns, st.st_size)
+    except OSError:
+        stamp = (0, 0)           # load_mesh says what is wrong
+    mesh = _load_mesh(path, stamp, f"{where}, field 'file'")
+    if mesh.ignored:
+        _say_once(f"{where}: {f} has {', '.join(mesh.ignored)}: read and ignored (flat shading by face "
+                  "normals, Mitsuba's face_normals = true)")
+    if mesh.dropped:
+        _say_once(f"{where}: {f}: {mesh.dropped} degenerate triangle(s) (zero area) dropped, "
+                  f"{len(mesh.faces)} kept")
+    return mesh
+
+
+@functools.lru_cache(maxsize=8)
+def _load_mesh(path: Path, stamp: tuple[int, int], where: str):
+    from .mesh_files import load_mesh
+    return load_mesh(path, where)
+
+
+@functools.lru_cache(maxsize=None)
+def _say_once(message: str) -> None:
+    print(message, file=sys.stderr)
 
 
 def _medium(v: Any, where: str) -> Medium:

@@ -11,12 +11,12 @@ import numpy as np
 
 from ..core.device import KernelSpec
 from .abi import DEFECTS, LANES, METHOD_CODE, MIS_CODE, PIXEL_WORDS
-from .encode import c_float, c_float3, c_floats, medium_arrays, scene_arrays, spectra
+from .encode import c_float, c_float3, c_floats, medium_arrays, mesh_count, scene_arrays, spectra
 from .scene import Scene
 
 FEATURES = ("rectangle", "disk", "triangle", "sphere", "diffuse", "mirror", "dielectric", "two_sided",
             "area_light", "sphere_light", "point_light", "null", "medium", "hg", "rough_conductor",
-            "rough_dielectric")
+            "rough_dielectric", "mesh", "mesh_light")
 # "spectral" is a feature too, but a kernel's colour model rather than an effect to switch on:
 # a generic kernel is spectral exactly when its scene is
 SPLATTING = {"light": "transport/light.cl", "bdpt": "transport/bdpt.cl"}     # methods whose paths add to any pixel
@@ -88,8 +88,9 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
     if "medium" in feats:
         lines.append(f"#define CAM_MEDIUM {scene.medium_at(cam.origin)}")
     if not t.generic:
-        lines += [f"#define N_PRIMS {len(prims)}", f"#define N_LIGHTS {len(lights)}",
-                  f"#define N_PLANAR {n_planar}",
+        n_meshes = mesh_count(scene)
+        lines += [f"#define N_PRIMS {len(prims) - n_meshes}", f"#define N_MESHES {n_meshes}",
+                  f"#define N_LIGHTS {len(lights)}", f"#define N_PLANAR {n_planar}",
                   f"__constant float PRIMS[{prims.size}] = {{{c_floats(prims)}}};",
                   f"__constant float LIGHTS[{max(1, lights.size)}] = {{{c_floats(lights) or '0.0f'}}};"]
         if "medium" in feats:

@@ -4,7 +4,8 @@ deterministic pixel quadrature for one-bounce scenes in which nothing occludes t
 Recognised, in this order (anything else gets None: it is checked by agreement between
 methods):
 
-1. Uniform enclosure. The camera inside a closed sphere or cube whose normals face inward,
+1. Uniform enclosure. The camera inside a closed sphere, cube or closed convex mesh (any
+   tessellation: every edge shared by two faces, every vertex behind every face) whose normals face inward,
    which emits Le and reflects with a diffuse or mirror reflectance ρ, holding nothing but
    closed dielectrics (spheres, cubes) that the camera is outside of. The field L = Le + ρL
    is uniform and isotropic; a lossless dielectric leaves such a field unchanged (every
@@ -21,7 +22,7 @@ methods):
    B = ρ(I/R² + B), and every pixel is B/π = ρI/(πR²(1 − ρ)).
 3. One bounce without occlusion. Exactly one emitter: a point light, or one black emitting
    shape that is a sphere (normals outward, wholly on one side of the receivers' plane), a
-   rectangle or a planar triangle mesh; every other shape a diffuse planar receiver
+   rectangle or planar triangles (inline, or a mesh file's); every other shape a diffuse planar receiver
    (rectangle, disk, triangles), all coplanar with one oriented normal. Receivers cannot
    see each other and the emitter reflects nothing, so the radiance is Le on the emitter's
    front, ρ/π·E(p) on a receiver's reflecting side with E the exact irradiance (sphere:
@@ -58,6 +59,7 @@ import numpy as np
 
 from . import sphere_furnace
 from .geometry import Primitive, cast, primitives
+from .meshes import convex_enclosure, scene_meshes, world_triangles
 from .microfacet import Microfacet, RoughConductor, conductor
 from .scene import Scene, Shape
 
@@ -134,14 +136,21 @@ def _reach(wall: Shape, wall_prims: list[Primitive], points: np.ndarray, radius:
     if wall.type == "sphere":
         c, R = wall_prims[0].o, wall_prims[0].radius
         return float(np.max(np.linalg.norm(points - c, axis=1)) + radius - R)
+    if wall.type == "mesh":
+        out, c, _ = convex_enclosure(wall)
+        return float(np.max(points @ out.T - c) + radius)
     centre = wall.matrix[:3, 3]
     out = np.array([p.n * np.sign(p.n @ (p.o - centre)) for p in wall_prims])
     return float(np.max(points @ out.T - np.einsum("ij,ij->i", out, [p.o for p in wall_prims])) + radius)
 
 
 def _faces_inward(wall: Shape, wall_prims: list[Primitive]) -> bool:
+    """Whether a closed convex wall reflects and emits inward (a mesh: closed and convex, else False)."""
     if wall.type == "sphere":
         return wall_prims[0].sign < 0
+    if wall.type == "mesh":
+        enclosure = convex_enclosure(wall)
+        return enclosure is not None and enclosure[2]
     centre = wall.matrix[:3, 3]
     return all(p.n @ (centre - p.o) > 0 for p in wall_prims)
 
@@ -155,7 +164,7 @@ def _uniform_enclosure(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
     owned = [[p for p in prims if p.shape == i] for i in range(len(scene.shapes))]
     k = next(i for i, s in enumerate(scene.shapes) if s.radiance is not None)
     wall, eye = scene.shapes[k], np.array([scene.camera.origin])
-    if wall.type not in ("sphere", "cube") or wall.bsdf.type not in ("diffuse", "mirror") \
+    if wall.type not in ("sphere", "cube", "mesh") or wall.bsdf.type not in ("diffuse", "mirror") \
             or not _faces_inward(wall, owned[k]) or _reach(wall, owned[k], eye, 0.0) >= 0:
         return None
     for i, s in enumerate(scene.shapes):
@@ -182,7 +191,7 @@ def _uniform_enclosure(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
 
 
 def _point_in_sphere(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
-    if len(scene.shapes) != 1 or len(scene.point_lights) != 1 or scene.area_lights:
+    if len(scene.shapes) != 1 or len(scene.point_lights) != 1 or scene.area_lights or scene.shapes[0].type != "sphere":
         return None
     wall, (prim,), light = scene.shapes[0], primitives(scene), scene.point_lights[0]
     if wall.type != "sphere" or wall.bsdf.type != "diffuse" or prim.sign > 0:
@@ -299,7 +308,7 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
         emitter = next(i for i, s in enumerate(shapes) if s.radiance is not None)
         s, own = shapes[emitter], [p for p in prims if p.shape == emitter]
         Le = s.radiance
-        if not s.bsdf.black or s.type not in ("sphere", "rectangle", "triangles"):
+        if not s.bsdf.black or s.type not in ("sphere", "rectangle", "triangles", "mesh"):
             return None
         if s.type == "sphere":
             c, r = own[0].o, own[0].radius
@@ -308,13 +317,22 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
                 return None
             irradiance = lambda p, n: sphere_irradiance(p, n, c, r)  # noqa: E731
         else:
-            # a planar emitter cannot shadow itself
-            m, V0 = own[0].n, own[0].o
-            if any(np.abs(p.n - m).max() > 1e-9 or abs(m @ (p.o - V0)) > 1e-9 * scale for p in own):
+            # the emitter's polygons and their normals (a mesh's: its placed triangles, fronts by
+            # their winding); a planar emitter cannot shadow itself
+            if s.type == "mesh":
+                polygons = list(world_triangles(s))
+                normals = [np.cross(V[1] - V[0], V[2] - V[0]) for V in polygons]
+                normals = [n / np.linalg.norm(n) * (-1 if s.flip_normals else 1) for n in normals]
+            else:
+                polygons, normals = [_polygon(p) for p in own], [p.n for p in own]
+            m, V0 = normals[0], polygons[0][0]
+            size = max(scale, float(np.abs(np.concatenate(polygons)).max()))
+            if any(np.abs(n - m).max() > 1e-9 or np.abs((V - V0) @ m).max() > 1e-9 * size
+                   for n, V in zip(normals, polygons)):
                 return None
             # the receivers share one tangent plane, and the camera sees one side of it: clip once
             up = n0 * np.sign(n0 @ (np.array(scene.camera.origin) - o0)) if receivers else np.zeros(3)
-            clipped = [clip_polygon((V - o0)[None], ((V - o0) @ up)[None]) for V in map(_polygon, own)]
+            clipped = [clip_polygon((V - o0)[None], ((V - o0) @ up)[None]) for V in polygons]
 
             def irradiance(p, n):
                 lit = (p - V0) @ m > 0
@@ -325,7 +343,7 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
             # on is part of the key, so the quadrature treats that line as a boundary
             sides = lambda p: ((p - V0) @ m > 0).astype(int)  # noqa: E731
 
-    owner = np.array([p.shape for p in prims] + [-1])
+    meshes = scene_meshes(scene)
     receives = np.array([s.radiance is None for s in shapes] + [False])
     two_sided = np.array([s.bsdf.two_sided for s in shapes] + [False])
     # the radiance leaving the emitter, and a receiver's per unit irradiance: ρ/π times the
@@ -337,8 +355,8 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
     def shade(x, y, values=True):
         x, y = np.asarray(x, float), np.asarray(y, float)
         o, d = scene.camera.rays(x.ravel(), y.ravel())
-        hit = cast(prims, np.ascontiguousarray(o), d)
-        shape = owner[hit.prim]
+        hit = cast(prims, np.ascontiguousarray(o), d, meshes)
+        shape = hit.shape
         front = np.einsum("ij,ij->i", d, hit.n) < 0
         glows = (shape == emitter) & (emitter >= 0) & front
         reflects = receives[shape] & (front | two_sided[shape])
@@ -410,8 +428,9 @@ def absorbing_radiance(scene: Scene) -> Shader | None:
     (recogniser 4), as shade(x, y, values=True) -> (key, rgb) like one_bounce_radiance, or None."""
     if not scene.media or scene.point_lights or any(max(m.sigma_s) > 0 for m in scene.media):
         return None
-    if any(s.bsdf.type != "null" and (s.radiance is None or not s.bsdf.black) for s in scene.shapes):
-        return None
+    if any(s.bsdf.type != "null" and (s.radiance is None or not s.bsdf.black) or s.type == "mesh"
+           for s in scene.shapes):
+        return None                         # (meshes are not among the chords' shapes)
     prims = primitives(scene)
     solid = [p for p in prims if scene.shapes[p.shape].bsdf.type != "null"]
     owner = np.array([p.shape for p in solid] + [-1])
@@ -468,7 +487,8 @@ def rough_furnace_radiance(scene: Scene, max_depth: int = -1) -> tuple[Shader, s
     """The radiance along camera rays of a rough sphere furnace (recogniser 5) as
     shade(x, y, values=True) -> (key, rgb) like one_bounce_radiance, with the solution L(θ) and
     the wall's microfacet model; None if the scene is not one."""
-    if scene.point_lights or scene.media or scene.spectral or len(scene.shapes) != 1 or max_depth == 0:
+    if scene.point_lights or scene.media or scene.spectral or len(scene.shapes) != 1 or max_depth == 0 \
+            or scene.shapes[0].type != "sphere":
         return None
     wall, (prim,) = scene.shapes[0], primitives(scene)
     b = wall.bsdf

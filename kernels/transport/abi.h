@@ -31,12 +31,16 @@
 #define TDEFECT_MICROFACET_HEIGHT_CORRELATED_G 14  /* microfacet BSDFs with the height-correlated G2 = 1/(1 + Λi + Λo) where Mitsuba's is separable (microfacet.h's MICROFACET_G = 1) */
 #define TDEFECT_ROUGH_JACOBIAN 15  /* roughdielectric's refraction term without its η² (MICROFACET_JACOBIAN = 1) */
 #define TDEFECT_ROUGH_FRESNEL_SIDE 16  /* roughdielectric's Fresnel term as if seen from outside (MICROFACET_FRESNEL_SIDE = 1) */
+#define TDEFECT_BVH_SKIPS_FAR_CHILD 17  /* BVH traversal drops the far child of a node whose near child was hit */
+#define TDEFECT_TRIANGLE_WINDING 18  /* mesh triangles' front taken as cross(e2, e1): every face normal flipped */
+#define TDEFECT_BVH_SPLIT_OFF_BY_ONE 19  /* the BVH builder boxes a left child without its split bin's triangles (the kernel is unchanged) */
 
 /* primitive kinds and BSDFs (B_NULL: an index-matched boundary of a medium, rays pass straight through) */
 #define K_RECTANGLE 0
 #define K_DISK 1
 #define K_TRIANGLE 2
 #define K_SPHERE 3
+#define K_MESH 4
 #define B_DIFFUSE 0
 #define B_MIRROR 1
 #define B_DIELECTRIC 2
@@ -65,7 +69,8 @@
 #define W_GGX 34
 #define W_COND_ETA 35
 #define W_COND_K 38
-#define PRIM_WORDS 41
+#define W_TRIS 41
+#define PRIM_WORDS 43
 #define W_CAUCHY_B 23
 
 /* light record: its primitive (-1: a point light), a point light's position, intensity, medium (-1: none) */
@@ -85,11 +90,31 @@
 #define PM_EXTERIOR 1
 #define PRIM_MEDIUM_WORDS 2
 
-/* the generic kernel's scene buffer: counts, a pad, then the records */
+/* mesh triangles (HAS_MESH; int bits in TR_MESH): v0 and its mesh, e1 = v1 − v0, e2 = v2 − v0 and next-event estimation's area density on it */
+#define TR_V0 0
+#define TR_MESH 3
+#define TR_E1 4
+#define TR_PAD 7
+#define TR_E2 8
+#define TR_PDF 11
+#define TRI_WORDS 12
+
+/* BVH nodes (HAS_MESH), each its two children's boxes and (int bits) refs: a leaf's first triangle and count (> 0), an interior child's node and 0, or -1 (none); node 0's child a is the root */
+#define ND_LO_A 0
+#define ND_REF_A 3
+#define ND_HI_A 4
+#define ND_COUNT_A 7
+#define ND_LO_B 8
+#define ND_REF_B 11
+#define ND_HI_B 12
+#define ND_COUNT_B 15
+#define NODE_WORDS 16
+
+/* the generic kernel's scene buffer: counts (primitives, lights, planar primitives, meshes), then the records */
 #define SB_N_PRIMS 0
 #define SB_N_LIGHTS 1
 #define SB_N_PLANAR 2
-#define SB_PAD 3
+#define SB_N_MESHES 3
 #define SCENE_HEAD_WORDS 4
 
 /* path.cl's words per pixel: Σ, Σ², Σ³ per channel, counts of non-finite samples, capped paths, segments */
@@ -143,6 +168,9 @@
 #endif
 #ifndef STRATEGY_IMAGES
 #define STRATEGY_IMAGES 0  /* bdpt, 1: also each strategy's weighted image, after the total */
+#endif
+#ifndef BVH_STACK
+#define BVH_STACK 64  /* BVH traversal's stack: the builder keeps trees shallower */
 #endif
 
 #endif

@@ -324,9 +324,8 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       mv on = (nz >= t) & (lidx >= 0.0f) & e.front;
       if (!ANY(on)) continue;
       v3 Le_e;
-      fv ia;
       GATHER3(Le_e, e.prim, PRIM, W_LE);
-      GATHER(ia, e.prim, PRIM(j, W_INV_AREA));
+      fv ia = area_pdf(e.prim SCENE_ARG);
       /* the emitter's normal as the light sees it (the vertex's n may be turned for a two-sided BSDF) */
       v3 en = normal_at(e.prim, e.p SCENE_ARG);
       vertex ev = e;

@@ -45,6 +45,140 @@ static inline fv sphere_t(int i, v3 o, v3 d, mv self SCENE_PARAM) {
 }
 #endif
 
+#if HAS_MESH
+/* ---- mesh triangles through the BVH: one lane at a time (rays of a bounce go every way, so a
+ * packet would visit the union of their nodes) ---- */
+
+/* Möller–Trumbore: the distance along d to triangle k (a tris index), or INFINITY */
+static inline float triangle_t(int k, float3 o, float3 d SCENE_PARAM) {
+  __global const float *r = tris + k * TRI_WORDS;
+  float3 e1 = vload3(0, r + TR_E1), e2 = vload3(0, r + TR_E2);
+  float3 p = cross(d, e2);
+  float inv = 1.0f / dot(e1, p);
+  float3 s = o - vload3(0, r + TR_V0);
+  float u = dot(s, p) * inv;
+  float3 q = cross(s, e1);
+  float v = dot(d, q) * inv;
+  float t = dot(e2, q) * inv;
+  return (u >= 0.0f && v >= 0.0f && u + v <= 1.0f && t > 0.0f) ? t : INFINITY;
+}
+
+/* where the ray o + t·d, t = (x − o)·inv, enters the box at b (lo, a word, hi; oi = o·inv),
+ * or INFINITY if it misses it or enters beyond tmax */
+static inline float box_t(__global const float *b, float3 oi, float3 inv, float tmax) {
+  float3 t0 = fma(vload3(0, b), inv, -oi), t1 = fma(vload3(0, b + 4), inv, -oi);
+  float3 lo = fmin(t0, t1), hi = fmax(t0, t1);
+  float tin = fmax(fmax(lo.x, lo.y), fmax(lo.z, 0.0f)), tout = fmin(fmin(hi.x, hi.y), hi.z);
+  return (tin <= tout && tin < tmax) ? tin : INFINITY;
+}
+
+/* the nearest mesh triangle along (o, d) closer than *t, skipping the ids skip_a and skip_b
+ * (the triangle the ray leaves, the light it aims at); with any_hit, the first found (a shadow
+ * ray); updates *t and *id, returns whether it hit. A node holds both children's boxes: leaves
+ * met are intersected at once, the nearer interior child is entered and the other stacked with
+ * its entry distance, so a popped node beyond the nearest hit so far is dropped unread. */
+static inline int mesh_trace(float3 o, float3 d, int skip_a, int skip_b, int any_hit, float *t, int *id SCENE_PARAM) {
+  /* a zero direction component would make 0·inf a NaN: a tiny one keeps the slabs finite */
+  float3 dd = select(d, copysign((float3)(1e-30f), d), isless(fabs(d), (float3)(1e-30f)));
+  float3 inv = 1.0f / dd, oi = o * inv;
+  int stack[BVH_STACK];
+  float stack_t[BVH_STACK];
+  int sp = 0, node = 0, found = 0;
+  for (;;) {
+    __global const float *b = nodes + node * NODE_WORDS;
+    int next[2], n_next = 0;
+    float t_next[2];
+    for (int c = 0; c < 2; ++c) {
+      __global const float *cb = b + c * (ND_LO_B - ND_LO_A);
+      int count = as_int(cb[ND_COUNT_A]);
+      if (count < 0) continue;
+      float tc = box_t(cb + ND_LO_A, oi, inv, *t);
+      if (tc == INFINITY) continue;
+      int ref = as_int(cb[ND_REF_A]);
+      if (count == 0) {
+        next[n_next] = ref;
+        t_next[n_next++] = tc;
+        continue;
+      }
+      for (int k = ref; k < ref + count; ++k) {
+        float tk = triangle_t(k, o, d SCENE_ARG);
+        if (tk < *t && k + TRI_BASE_ != skip_a && k + TRI_BASE_ != skip_b) {
+          *t = tk;
+          *id = k + TRI_BASE_;
+          found = 1;
+          if (any_hit) return 1;
+        }
+      }
+    }
+#if DEFECT == TDEFECT_BVH_SKIPS_FAR_CHILD
+    n_next = min(n_next, 1);
+#endif
+    if (n_next == 2) {
+      int near = t_next[1] < t_next[0];
+      stack[sp] = next[1 - near];
+      stack_t[sp++] = t_next[1 - near];
+      node = next[near];
+      continue;
+    }
+    if (n_next == 1) {
+      node = next[0];
+      continue;
+    }
+    /* pop, dropping nodes that now lie beyond the nearest hit */
+    for (;;) {
+      if (sp == 0) return found;
+      --sp;
+      if (stack_t[sp] < *t) break;
+    }
+    node = stack[sp];
+  }
+}
+
+/* the lanes whose ray enters the whole mesh's box before tmax, all lanes at once: most rays of
+ * a scene where a mesh is one object among others never reach the per-lane traversal */
+static inline mv mesh_box_mask(v3 o, v3 d, fv tmax SCENE_PARAM) {
+  fv tin = (fv)(0.0f), tout = tmax;
+#define MCH_SLAB(c, k) { \
+    fv inv = 1.0f / select(d.c, copysign((fv)(1e-30f), d.c), fabs(d.c) < 1e-30f); \
+    fv t0 = (nodes[ND_LO_A + k] - o.c) * inv, t1 = (nodes[ND_HI_A + k] - o.c) * inv; \
+    tin = fmax(tin, fmin(t0, t1)); tout = fmin(tout, fmax(t0, t1)); }
+  MCH_SLAB(x, 0) MCH_SLAB(y, 1) MCH_SLAB(z, 2)
+#undef MCH_SLAB
+  return tin <= tout;
+}
+
+/* per lane: the nearest of *best (at *which) and the mesh's hits, lanes `on` only */
+static inline void mesh_nearest(v3 o, v3 d, intv self, mv on, fv *best, intv *which SCENE_PARAM) {
+  on &= mesh_box_mask(o, d, *best SCENE_ARG);
+  if (!ANY(on)) return;
+  float ox[LANES], oy[LANES], oz[LANES], dx[LANES], dy[LANES], dz[LANES], tb[LANES];
+  int sf[LANES], wh[LANES], act[LANES];
+  VSTORE(o.x, ox); VSTORE(o.y, oy); VSTORE(o.z, oz); VSTORE(d.x, dx); VSTORE(d.y, dy); VSTORE(d.z, dz);
+  VSTORE(*best, tb); VSTORE(self, sf); VSTORE(*which, wh); VSTORE(on, act);
+  for (int l = 0; l < LANES; ++l)
+    if (act[l]) mesh_trace((float3)(ox[l], oy[l], oz[l]), (float3)(dx[l], dy[l], dz[l]), sf[l], -1, 0, &tb[l], &wh[l] SCENE_ARG);
+  *best = VLOAD(tb);
+  *which = VLOAD(wh);
+}
+
+/* per lane `on`: whether a mesh triangle other than `light` and `self` lies closer than tmax */
+static inline mv mesh_occluded(v3 o, v3 d, fv tmax, intv light, intv self, mv on SCENE_PARAM) {
+  on &= mesh_box_mask(o, d, tmax SCENE_ARG);
+  if (!ANY(on)) return (mv)(0);
+  float ox[LANES], oy[LANES], oz[LANES], dx[LANES], dy[LANES], dz[LANES], tm[LANES];
+  int sf[LANES], li[LANES], act[LANES], hit[LANES];
+  VSTORE(o.x, ox); VSTORE(o.y, oy); VSTORE(o.z, oz); VSTORE(d.x, dx); VSTORE(d.y, dy); VSTORE(d.z, dz);
+  VSTORE(tmax, tm); VSTORE(self, sf); VSTORE(light, li); VSTORE(on, act);
+  for (int l = 0; l < LANES; ++l) {
+    float t = tm[l];
+    int id = -1;
+    hit[l] = act[l] && mesh_trace((float3)(ox[l], oy[l], oz[l]), (float3)(dx[l], dy[l], dz[l]), sf[l], li[l], 1, &t,
+                                  &id SCENE_ARG) ? -1 : 0;
+  }
+  return VLOAD(hit);
+}
+#endif
+
 /* the nearest hit in (0, INFINITY) of rays leaving primitive `self` (-1: the camera), among
  * every primitive or (null_only) the null boundaries alone; planes cannot hit themselves, so
  * rays leave from the surface point itself, with no offset */
@@ -70,6 +204,9 @@ static inline fv nearest(v3 o, v3 d, intv self, intv *prim, int null_only SCENE_
     best = select(best, t, closer);
     which = select(which, (intv)(i), closer);
   }
+#endif
+#if HAS_MESH
+  if (!null_only) mesh_nearest(o, d, self, (mv)(-1), &best, &which SCENE_ARG);
 #endif
   *prim = which;
   return best;
@@ -99,6 +236,9 @@ static inline mv occluded(v3 o, v3 d, fv dist, intv light, intv self, mv active 
     hit |= (sphere_t(i, o, d, self == i SCENE_ARG) < tmax) & (light != i);
   }
 #endif
+#if HAS_MESH
+  if (ANY(active & ~hit)) hit |= mesh_occluded(o, d, tmax, light, self, active & ~hit SCENE_ARG);
+#endif
   return hit;
 }
 
@@ -106,6 +246,23 @@ static inline mv occluded(v3 o, v3 d, fv dist, intv light, intv self, mv active 
 static inline v3 normal_at(intv prim, v3 p SCENE_PARAM) {
   v3 n;
   GATHER3(n, prim, PRIM, W_N);
+#if HAS_MESH
+  mv tri = prim >= TRI_BASE_;
+  if (ANY(tri)) {
+    /* flat shading: the face normal, cross(e1, e2), Mitsuba's front */
+    v3 e1, e2;
+    fv sign;
+    GATHER3(e1, prim, TRI, TR_E1);
+    GATHER3(e2, prim, TRI, TR_E2);
+    GATHER(sign, prim, PRIM(j, W_SIGN));
+#if DEFECT == TDEFECT_TRIANGLE_WINDING
+    v3 c = cross3(e2, e1);
+#else
+    v3 c = cross3(e1, e2);
+#endif
+    n = sel3(n, scale3(normalize3(c), sign), tri);
+  }
+#endif
 #if HAS_SPHERE
   fv sign, kind;
   v3 c;

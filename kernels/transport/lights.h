@@ -21,15 +21,29 @@ static inline fv sphere_cone_cos(intv li, v3 p SCENE_PARAM) {
 }
 #endif
 
+/* the area density with which a light's sample lands on primitive li: 1/area, or on a mesh
+ * triangle its mesh's pick of it over its area */
+static inline fv area_pdf(intv li SCENE_PARAM) {
+  fv p;
+  GATHER(p, li, PRIM(j, W_INV_AREA));
+#if HAS_MESH_LIGHT
+  mv tri = li >= TRI_BASE_;
+  if (ANY(tri)) {
+    fv q;
+    GATHER(q, li, TRI(j, TR_PDF));
+    p = select(p, q, tri);
+  }
+#endif
+  return p;
+}
+
 /* the solid-angle pdf with which next-event estimation at p picks the point y on light
  * primitive li (times the light selection probability), for MIS on BSDF-sampled hits */
 static inline fv light_pdf(intv li, v3 p, v3 y, v3 ny SCENE_PARAM) {
   v3 w = sub3(y, p);
   fv d2 = dot3(w, w);
   fv cl = fabs(dot3(ny, w)) * rsqrt(d2);
-  fv inv_area;
-  GATHER(inv_area, li, PRIM(j, W_INV_AREA));
-  fv pdf = inv_area * d2 / cl;
+  fv pdf = area_pdf(li SCENE_ARG) * d2 / cl;
 #if HAS_SPHERE_LIGHT
   fv c = sphere_cone_cos(li, p SCENE_ARG);
   fv kind;
@@ -39,10 +53,37 @@ static inline fv light_pdf(intv li, v3 p, v3 y, v3 ny SCENE_PARAM) {
   return pdf / (float)N_LIGHTS_;
 }
 
-/* a point y on light primitive li (of kind `kind`) uniform by area: the square, disk
- * (concentric map) or triangle of a planar primitive, or the whole sphere */
-static inline v3 sample_light_area(intv li, fv kind, fv u1, fv u2 SCENE_PARAM) {
+#if HAS_MESH_LIGHT
+/* per lane `on`: the triangle (its id) that mesh record rec's CDF puts u in, by bisection: the
+ * triangles' areas decide, so the mesh is sampled by area */
+static inline intv pick_triangle(intv rec, fv u, mv on SCENE_PARAM) {
+  int r[LANES], m[LANES];
+  float us[LANES];
+  VSTORE(rec, r); VSTORE(u, us); VSTORE(on, m);
+  for (int l = 0; l < LANES; ++l) {
+    if (!m[l]) continue;
+    int off = (int)PRIM_RECORD(r[l], W_TRIS), n = (int)PRIM_RECORD(r[l], W_TRIS + 1);
+    __global const float *cdf = mesh_lights + off;
+    int lo = 0, hi = n;            /* cdf[lo] <= u < cdf[hi] */
+    while (hi - lo > 1) {
+      int mid = (lo + hi) >> 1;
+      if (cdf[mid] <= us[l]) lo = mid; else hi = mid;
+    }
+    r[l] = as_int(cdf[n + 1 + lo]) + TRI_BASE_;
+  }
+  return VLOAD(r);
+}
+#endif
+
+/* a point y on light primitive *li (of kind `kind`) uniform by area: the square, disk
+ * (concentric map) or triangle of a planar primitive, or the whole sphere; on a mesh, a
+ * triangle picked by ut in proportion to its area (*li becomes its id), then a point on it */
+static inline v3 sample_light_area(intv *li, fv kind, fv ut, fv u1, fv u2 SCENE_PARAM) {
   fv a = 2.0f * u1 - 1.0f, b = 2.0f * u2 - 1.0f;
+#if HAS_MESH_LIGHT
+  mv mesh = kind == (fv)(K_MESH);
+  if (ANY(mesh)) *li = select(*li, pick_triangle(*li, ut, mesh SCENE_ARG), mesh);
+#endif
 #if HAS_DISK
   mv disk = kind == (fv)(K_DISK);
   if (ANY(disk)) {
@@ -52,31 +93,47 @@ static inline v3 sample_light_area(intv li, fv kind, fv u1, fv u2 SCENE_PARAM) {
     b = select(b, y, disk);
   }
 #endif
-#if HAS_TRIANGLE
+#if HAS_TRIANGLE || HAS_MESH_LIGHT
   mv tri = kind == (fv)(K_TRIANGLE);
+#if HAS_MESH_LIGHT
+  tri |= mesh;
+#endif
   fv s = sqrt(u1);
   a = select(a, 1.0f - s, tri);
   b = select(b, u2 * s, tri);
 #endif
   v3 o, e1, e2;
-  GATHER3(o, li, PRIM, W_O);
-  GATHER3(e1, li, PRIM, W_E1);
-  GATHER3(e2, li, PRIM, W_E2);
+  GATHER3(o, *li, PRIM, W_O);
+  GATHER3(e1, *li, PRIM, W_E1);
+  GATHER3(e2, *li, PRIM, W_E2);
+#if HAS_MESH_LIGHT
+  if (ANY(mesh)) {
+    v3 to, te1, te2;
+    GATHER3(to, *li, TRI, TR_V0);
+    GATHER3(te1, *li, TRI, TR_E1);
+    GATHER3(te2, *li, TRI, TR_E2);
+    o = sel3(o, to, mesh);
+    e1 = sel3(e1, te1, mesh);
+    e2 = sel3(e2, te2, mesh);
+  }
+#endif
   v3 y = madd3(e2, b, madd3(e1, a, o));
 #if HAS_SPHERE_LIGHT
   mv sph = kind == (fv)(K_SPHERE);
   if (ANY(sph)) {
     fv r;
-    GATHER(r, li, PRIM(j, W_RADIUS));
+    GATHER(r, *li, PRIM(j, W_RADIUS));
     y = sel3(y, madd3(sample_uniform_sphere(u1, u2), r, o), sph);
   }
 #endif
   return y;
 }
 
-/* light l of the scene's lights, picked uniformly by us in [0, 1); its primitive (-1: a point light) */
-static inline intv pick_light(fv us, intv *l SCENE_PARAM) {
+/* light l of the scene's lights, picked uniformly by us in [0, 1); its primitive (-1: a point
+ * light); *ut: what is left of us, uniform in [0, 1) given l (a mesh light picks its triangle by it) */
+static inline intv pick_light(fv us, intv *l, fv *ut SCENE_PARAM) {
   *l = min(CONVERT(intv, us * (float)N_LIGHTS_), (intv)(N_LIGHTS_ - 1));
+  *ut = fmin(us * (float)N_LIGHTS_ - CONVERT(REALV, *l), 0x1.fffffep-1f);
   fv lif;
   GATHER(lif, *l, LIGHT(j, LW_PRIM));
   return CONVERT(intv, lif);
@@ -90,12 +147,12 @@ typedef struct { intv l, li; v3 y, ny, Le, w; fv inv_area, cos_w, pdf_w; mv poin
 
 static inline emission_t sample_emission(fv u0, fv u1, fv u2, fv u3, fv u4 SCENE_PARAM) {
   emission_t e;
-  e.li = pick_light(u0, &e.l SCENE_ARG);
-  fv kind;
+  fv ut, kind;
+  e.li = pick_light(u0, &e.l, &ut SCENE_ARG);
   GATHER(kind, e.li, PRIM(j, W_KIND));
-  GATHER(e.inv_area, e.li, PRIM(j, W_INV_AREA));
   GATHER3(e.Le, e.li, PRIM, W_LE);
-  e.y = sample_light_area(e.li, kind, u1, u2 SCENE_ARG);
+  e.y = sample_light_area(&e.li, kind, ut, u1, u2 SCENE_ARG);
+  e.inv_area = area_pdf(e.li SCENE_ARG);
   e.ny = normal_at(e.li, e.y SCENE_ARG);
   e.w = sample_cosine_hemisphere(e.ny, u3, u4, &e.cos_w);
   e.pdf_w = e.cos_w * INV_PI;

@@ -85,7 +85,8 @@ static inline fv mis_weight(fv a, fv b) {
  * (radiance's) and pdf */
 static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv self, mv on, mv vol, v3 wi, fv hg,
                              intv med ROUGH_PARAM WL_PARAM SCENE_PARAM) {
-  intv l, li = pick_light(us, &l SCENE_ARG);
+  fv ut;
+  intv l, li = pick_light(us, &l, &ut SCENE_ARG);
   col f = cscale(refl, (fv)(INV_PI));
   v3 y, ny;
   col Le;
@@ -95,7 +96,7 @@ static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv sel
   GATHER(kind, li, PRIM(j, W_KIND));
   {
     /* planar lights (and spheres from inside) by area */
-    y = sample_light_area(li, kind, u1, u2 SCENE_ARG);
+    y = sample_light_area(&li, kind, ut, u1, u2 SCENE_ARG);
 #if HAS_SPHERE_LIGHT
     mv by_cone = (mv)(0);
     fv cone = (fv)(-2.0f);
@@ -124,9 +125,7 @@ static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv sel
 #else
     fv cl = fabs(dot3(ny, w)) * rsqrt(d2);
 #endif
-    fv inv_area;
-    GATHER(inv_area, li, PRIM(j, W_INV_AREA));
-    pdf = inv_area * d2 / cl;
+    pdf = area_pdf(li SCENE_ARG) * d2 / cl;
 #if HAS_SPHERE_LIGHT
     pdf = select(pdf, cone_pdf(cone), by_cone);
 #endif

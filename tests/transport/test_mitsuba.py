@@ -212,3 +212,42 @@ def fog_reference():
 def test_fog_box_agrees_with_mitsuba_volpath_block_by_block(device, fog_reference, method, spp, defect, agrees):
     from harness.transport.source import TransportSpec
     _check_against_mitsuba(device, fog_reference, TransportSpec(method, "power", defect=defect), spp, agrees)
+
+
+def test_mesh_files_go_to_mitsuba_as_the_same_file():
+    """to_mitsuba hands Mitsuba the file itself (ply / obj, flat-shaded): Mitsuba's render of the
+    closed icosphere furnace meets its closed form, and of the hexagon light (an OBJ polygon it
+    fans as we do) our one-bounce quadrature; an albedo 2 % off must not."""
+    from harness.transport.truth import derive_image_truth
+    s = resolve_scene("mesh-furnace")
+    d = mitsuba_ref.to_mitsuba(s, 4)
+    assert d["shape0"]["type"] == "ply" and d["shape0"]["face_normals"] and d["shape0"]["flip_normals"]
+    mean, sem2 = mitsuba_ref.reference(s, spp=16, renders=4)
+    truth = np.array([1, 1, 1]) / (1 - np.array([0.8, 0.5, 0.2]))
+    assert _stats_agree(mean, sem2, truth)
+    assert not _stats_agree(mean, sem2, truth * 1.02)
+    s = resolve_scene("mesh-light")
+    assert mitsuba_ref.to_mitsuba(s, 4)["shape1"]["type"] == "obj"
+    mean, sem2 = mitsuba_ref.reference(s, spp=64, renders=4)
+    truth = derive_image_truth(s).mean
+    assert _stats_agree(mean, sem2, truth.mean(axis=(0, 1)))
+    assert not _stats_agree(mean, sem2, 1.02 * truth.mean(axis=(0, 1)))
+
+
+@pytest.fixture(scope="module")
+def cornell_mesh_reference():
+    """Mitsuba's path tracer on cornell-box-mesh (a torus PLY through Mitsuba's own BVH): 8
+    renders of 32 spp."""
+    scene = resolve_scene("cornell-box-mesh")
+    mean, sem2 = mitsuba_ref.reference(scene, spp=32, renders=8, seed0=300)
+    return scene, mean, sem2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method, spp, defect, agrees", [
+    ("path_nee", 256, "", True), ("light", 256, "", True),
+    ("path_nee", 256, "bvh_skips_far_child", False),     # rays through the torus's far boxes lost: must fail
+], ids=["path_nee", "light", "bvh-skips-far-child-must-fail"])
+def test_a_mesh_in_the_cornell_box_agrees_with_mitsuba(device, cornell_mesh_reference, method, spp, defect, agrees):
+    from harness.transport.source import TransportSpec
+    _check_against_mitsuba(device, cornell_mesh_reference, TransportSpec(method, "power", defect=defect), spp, agrees)
