@@ -8,6 +8,12 @@ contiguous range of `order`, its items are binned by centroid on all three axes 
 scans, and one stable partition per level moves every item to its child. Only at the end are the
 nodes laid out depth first. The cost is a few dozen numpy passes per level, not per node.
 
+A node is a leaf when it holds at most leaf_size items, or when no split beats its leaf cost (SAH
+with traversal cost 1 and intersection cost 1 per triangle) and it holds at most 4 * leaf_size;
+a larger node is split anyway, by its best binned split (valid whenever its centroids differ:
+the extreme centroids fall in the first and last bins), or in halves by index if its centroids
+all coincide.
+
 Node layout (the kernels' ABI), `nodes` (M, 8) float32, depth-first, root at 0, an interior
 node's first child at i + 1:
   words 0-2  the box's min, 3-5 its max: float32 rounded outward from the float64 bounds;
@@ -53,8 +59,8 @@ def build_bvh(lo: np.ndarray, hi: np.ndarray, *, leaf_size: int = 4, bins: int =
     hi = np.ascontiguousarray(hi, dtype=np.float64)
     if lo.ndim != 2 or lo.shape[1] != 3 or lo.shape != hi.shape or len(lo) == 0:
         raise ValueError(f"build_bvh: lo and hi must be (F, 3) with F >= 1, got {lo.shape} and {hi.shape}")
-    if len(lo) > INT32_LIMIT // 2:
-        raise ValueError(f"build_bvh: {len(lo)} primitives; the node layout's int32 words hold at most {INT32_LIMIT // 2}")
+    if len(lo) > INT32_LIMIT:
+        raise ValueError(f"build_bvh: {len(lo)} primitives; the node layout's int32 words hold at most {INT32_LIMIT}")
     if leaf_size < 1 or bins < 2:
         raise ValueError(f"build_bvh: leaf_size must be >= 1 and bins >= 2, got {leaf_size} and {bins}")
     if defect not in DEFECTS or split not in SPLITS:
@@ -63,6 +69,8 @@ def build_bvh(lo: np.ndarray, hi: np.ndarray, *, leaf_size: int = 4, bins: int =
         raise ValueError("build_bvh: bounds must be finite")
 
     tree = _build_levels(lo, hi, leaf_size, bins, defect, split)
+    if len(tree.start) > INT32_LIMIT:
+        raise ValueError(f"build_bvh: {len(tree.start)} nodes; the node layout's int32 words hold at most {INT32_LIMIT}")
     nodes, depth = _layout(tree)
     sah = _sah_cost(tree)
     return BVH(nodes=nodes, order=tree.order, build_seconds=time.perf_counter() - started,
@@ -336,7 +344,8 @@ def _box_entry(box: np.ndarray, o: np.ndarray, inv: np.ndarray, still: np.ndarra
             hi = np.where(still, np.where(inside, np.inf, -np.inf), hi)
         # (column by column: numpy's reductions over a short axis are slow)
         near = np.maximum(np.maximum(lo[:, 0], lo[:, 1]), lo[:, 2])
-        far = np.minimum(np.minimum(hi[:, 0], hi[:, 1]), hi[:, 2]) * (1 + 1e-15)
+        far = np.minimum(np.minimum(hi[:, 0], hi[:, 1]), hi[:, 2])
+        far = far + np.abs(far) * 4e-16        # a few ulps: rays grazing a box's face still enter it
     return np.where((near <= far) & (far >= 0), near, np.inf)
 
 
@@ -346,7 +355,10 @@ def cast_bvh(bvh: BVH, v0, e1, e2, o, d) -> tuple[np.ndarray, np.ndarray]:
     as a brute-force argmin would. All rays walk the tree in lockstep, each with its own stack."""
     v0, e1, e2 = (np.asarray(x, dtype=np.float64) for x in (v0, e1, e2))
     o, d = np.asarray(o, dtype=np.float64), np.asarray(d, dtype=np.float64)
-    R = len(o)
+    R, F = len(o), len(bvh.order)
+    if any(x.shape != (F, 3) for x in (v0, e1, e2)) or o.shape != (R, 3) or d.shape != (R, 3):
+        raise ValueError(f"cast_bvh: triangles must be ({F}, 3) in leaf order and rays (R, 3), got "
+                         f"{v0.shape}, {e1.shape}, {e2.shape} and {o.shape}, {d.shape}")
     words = bvh.nodes.view(np.int32)
     w6, w7 = words[:, 6].astype(np.int64), words[:, 7].astype(np.int64)
     boxes = bvh.nodes[:, :6].astype(np.float64)

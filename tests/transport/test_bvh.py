@@ -274,3 +274,15 @@ def test_large_scene_equals_brute_force_on_a_sample():
     t, k = cast_bvh(bvh, v0, e1, e2, o, d)
     bt, bk = brute_force(v0, e1, e2, o, d)
     assert np.array_equal(t, bt) and np.array_equal(k, bk)
+
+
+def test_cast_checks_its_arguments():
+    tri = random_triangles(20, 18)
+    lo, hi = bounds(tri)
+    bvh = build_bvh(lo, hi)
+    v0, e1, e2 = leaf_order(bvh, tri)
+    o, d = rays_into_cube(5, 19)
+    with pytest.raises(ValueError, match="leaf order"):
+        cast_bvh(bvh, v0[:-1], e1[:-1], e2[:-1], o, d)
+    with pytest.raises(ValueError, match="leaf order"):
+        cast_bvh(bvh, v0, e1, e2, o, d[:, :2])
