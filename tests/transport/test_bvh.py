@@ -286,3 +286,28 @@ def test_cast_checks_its_arguments():
         cast_bvh(bvh, v0[:-1], e1[:-1], e2[:-1], o, d)
     with pytest.raises(ValueError, match="leaf order"):
         cast_bvh(bvh, v0, e1, e2, o, d[:, :2])
+
+
+@pytest.mark.parametrize("leaf_size, bins", [(1, 2), (2, 3), (8, 32)])
+def test_other_leaf_sizes_and_bin_counts(leaf_size, bins):
+    tri = random_triangles(3000, 21)
+    lo, hi = bounds(tri)
+    check_tree(build_bvh(lo, hi, leaf_size=leaf_size, bins=bins), lo, hi, leaf_cap=4 * leaf_size)
+
+
+def test_ties_go_to_the_lowest_index():
+    """Two stacks of identical triangles (500 and 700 deep): every hit is a tie of hundreds, and
+    the ray cast must report the lowest leaf-order index among them, as brute force does."""
+    stacks = [np.repeat(random_triangles(1, s), n, axis=0) for s, n in ((23, 500), (24, 700))]
+    tri = np.concatenate(stacks)
+    lo, hi = bounds(tri)
+    bvh = build_bvh(lo, hi)
+    check_tree(bvh, lo, hi, leaf_cap=16)
+    v0, e1, e2 = leaf_order(bvh, tri)
+    rng = np.random.default_rng(25)
+    targets = np.concatenate([s[0].mean(axis=0) + 0.01 * rng.standard_normal((100, 3)) for s in stacks])
+    o = targets + rng.standard_normal((200, 3))
+    t, k = cast_bvh(bvh, v0, e1, e2, o, targets - o)
+    bt, bk = brute_force(v0, e1, e2, o, targets - o)
+    assert np.isfinite(t).sum() > 50
+    assert np.array_equal(t, bt) and np.array_equal(k, bk)
