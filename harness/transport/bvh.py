@@ -137,9 +137,9 @@ def _build_levels(lo, hi, leaf_size, bins, defect, split) -> _Tree:
             else:
                 on, cut, cost, b = _best_splits(c, ilo[:, pick], ihi[:, pick], sub_seg, cmin, ext,
                                                 count[cand], _area(box_lo[cand], box_hi[cand]), bins)
-                spread = ext.max(axis=0) > 0
-                by_bin = spread & ((cost < count[cand]) | (count[cand] > cap))
-                by_index = ~spread & (count[cand] > cap)     # all centroids equal: halve by index
+                splits = np.isfinite(cost)                  # some split leaves neither side empty
+                by_bin = splits & ((cost < count[cand]) | (count[cand] > cap))
+                by_index = ~splits & (count[cand] > cap)    # all centroids equal: halve by index
                 axis[cand[by_bin]], axis[cand[by_index]] = on[by_bin], 0
                 item_bin = b[on[sub_seg], np.arange(len(sub_seg))]
                 go_left = np.where(by_index[sub_seg], sub_place < (count[cand] // 2)[sub_seg],
@@ -211,7 +211,10 @@ def _best_splits(c, lo, hi, seg, cmin, ext, count, area, bins):
     axis and bin (items in bins <= it go left) of least SAH cost 1 + (N_L A_L + N_R A_R) / A,
     that cost (inf where no split has both sides non-empty), and every item's bin on each axis."""
     n = len(count)
-    scale = np.divide(bins, ext, out=np.zeros_like(ext), where=ext > 0)
+    with np.errstate(over="ignore"):
+        scale = np.divide(bins, ext, out=np.zeros_like(ext), where=ext > 0)
+    usable = (ext > 0) & np.isfinite(scale)           # (a spread of denormals is no spread)
+    scale[~usable] = 0.0
     b = np.empty(c.shape, np.int64)                                                      # (3, N)
     for a in range(3):
         np.minimum(((c[a] - cmin[a, seg]) * scale[a, seg]).astype(np.int64), bins - 1, out=b[a])
@@ -242,7 +245,7 @@ def _best_splits(c, lo, hi, seg, cmin, ext, count, area, bins):
             ar = np.where(ncr > 0, _area(rmin, rmax, axis=0), 0.0)
         whole = area[a0:a1]
         cost = 1.0 + (ncl * al + ncr * ar) / np.where(whole > 0, whole, 1.0)
-        cost[(ncl == 0) | (ncr == 0) | (ext[:, a0:a1] <= 0)[None]] = np.inf
+        cost[(ncl == 0) | (ncr == 0) | ~usable[:, a0:a1][None]] = np.inf
         flat = cost.reshape(-1, m)
         best = np.argmin(flat, axis=0)
         out_bin[a0:a1], out_axis[a0:a1] = best // 3, best % 3

@@ -128,6 +128,15 @@ def test_equal_centroids_are_halved_by_index():
     assert counts[counts > 0].max() > 2      # leaves larger than leaf_size: splitting gains nothing
 
 
+def test_centroids_spread_by_denormals_only():
+    """bins / spread overflows: no split is found, so the node is halved by index, not looped on."""
+    tri = np.repeat(random_triangles(1, 26), 100, axis=0)
+    tri[:, :, 0] = np.arange(100)[:, None] * 5e-324        # x: 0 to 99 of the least denormal
+    assert np.isinf(16 / (99 * 5e-324))                     # the premise
+    lo, hi = bounds(tri)
+    check_tree(build_bvh(lo, hi), lo, hi, leaf_cap=16)
+
+
 def test_float32_boxes_are_rounded_outward():
     """0.1 and 0.7 round up and down in float32: the box must still contain the float64 bounds."""
     lo = np.array([[0.1, 0.1, 0.1], [0.3, 0.3, 0.3]])
