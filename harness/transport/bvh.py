@@ -12,7 +12,9 @@ A node is a leaf when it holds at most leaf_size items, or when no split beats i
 with traversal cost 1 and intersection cost 1 per triangle) and it holds at most 4 * leaf_size;
 a larger node is split anyway, by its best binned split (valid whenever its centroids differ:
 the extreme centroids fall in the first and last bins), or in halves by index if its centroids
-all coincide.
+all coincide. A node whose binned split would leave no room for a balanced subtree above
+MAX_DEPTH is halved by index too (only for pathological inputs, e.g. exponentially spaced
+triangles, where binned SAH peels off a few triangles per level).
 
 Node layout (the kernels' ABI), `nodes` (M, 8) float32, depth-first, root at 0, an interior
 node's first child at i + 1:
@@ -31,6 +33,7 @@ import numpy as np
 
 DEFECTS = ("", "split_off_by_one")
 SPLITS = ("sah", "median")
+MAX_DEPTH = 64                  # no leaf is deeper (root 0): a traversal stack of 64 entries always suffices
 BIN_SLOTS = 1 << 20             # (node, axis, bin) slots binned at once: bounds the build's memory
 INT32_LIMIT = 2**31 - 1
 
@@ -109,6 +112,7 @@ def _build_levels(lo, hi, leaf_size, bins, defect, split) -> _Tree:
     box_lo, box_hi = lo.min(axis=0, keepdims=True), hi.max(axis=0, keepdims=True)
     rec_start, rec_count, rec_lo, rec_hi, rec_axis, rec_first, sizes = [], [], [], [], [], [], []
     created = 1
+    level = 0                                         # the depth of this level's nodes
     while len(start):
         n = len(start)
         offsets = np.cumsum(count) - count
@@ -140,6 +144,9 @@ def _build_levels(lo, hi, leaf_size, bins, defect, split) -> _Tree:
                 splits = np.isfinite(cost)                  # some split leaves neither side empty
                 by_bin = splits & ((cost < count[cand]) | (count[cand] > cap))
                 by_index = ~splits & (count[cand] > cap)    # all centroids equal: halve by index
+                # near the depth limit, halve by index: the subtree is then balanced below it
+                deep = by_bin & (level + _balanced_depth(count[cand], leaf_size) >= MAX_DEPTH)
+                by_bin, by_index = by_bin & ~deep, by_index | deep
                 axis[cand[by_bin]], axis[cand[by_index]] = on[by_bin], 0
                 item_bin = b[on[sub_seg], np.arange(len(sub_seg))]
                 go_left = np.where(by_index[sub_seg], sub_place < (count[cand] // 2)[sub_seg],
@@ -166,6 +173,7 @@ def _build_levels(lo, hi, leaf_size, bins, defect, split) -> _Tree:
         rec_start.append(start), rec_count.append(count), rec_lo.append(box_lo), rec_hi.append(box_hi)
         rec_axis.append(axis), rec_first.append(first), sizes.append(n)
         created += 2 * len(parents)
+        level += 1
         if not len(parents):
             break
 
@@ -204,6 +212,12 @@ def _scan(op, x: np.ndarray) -> np.ndarray:
     for j in range(1, x.shape[1]):
         op(out[:, j - 1], x[:, j], out=out[:, j])
     return out
+
+
+def _balanced_depth(count: np.ndarray, leaf_size: int) -> np.ndarray:
+    """The depth below a node of `count` items halved down to leaves of at most leaf_size."""
+    leaves = -(-count // leaf_size)
+    return np.ceil(np.log2(np.maximum(leaves, 1))).astype(np.int64)
 
 
 def _best_splits(c, lo, hi, seg, cmin, ext, count, area, bins):
@@ -257,7 +271,8 @@ def _best_splits(c, lo, hi, seg, cmin, ext, count, area, bins):
 
 def _outward32(x: np.ndarray, toward: float) -> np.ndarray:
     """x as float32, nudged one float32 step toward `toward` wherever rounding moved it the other way."""
-    f = x.astype(np.float32)
+    with np.errstate(over="ignore"):             # beyond float32's range: an infinite bound, still outward
+        f = x.astype(np.float32)
     moved = (f > x) if toward < 0 else (f < x)
     return np.where(moved, np.nextafter(f, np.float32(toward)), f)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from harness.transport.bvh import build_bvh, cast_bvh, moller_trumbore, triangle_bounds, tree_depth
+from harness.transport.bvh import MAX_DEPTH, build_bvh, cast_bvh, moller_trumbore, triangle_bounds, tree_depth
 
 
 def random_triangles(n: int, seed: int, size: float = 0.05) -> np.ndarray:
@@ -320,3 +320,22 @@ def test_ties_go_to_the_lowest_index():
     bt, bk = brute_force(v0, e1, e2, o, targets - o)
     assert np.isfinite(t).sum() > 50
     assert np.array_equal(t, bt) and np.array_equal(k, bk)
+
+
+def test_depth_is_bounded():
+    """Tiny triangles at x = 2^k: binned SAH peels a few off per level (depth 112 without the
+    bound); near MAX_DEPTH the builder halves by index instead, so a 64-entry stack suffices."""
+    k = np.arange(400.0)
+    base = np.array([[1, 0, 0], [1.01, 0.01, 0], [1.01, 0, 0.01]])
+    tri = (2.0 ** k)[:, None, None] * base
+    lo, hi = bounds(tri)
+    bvh = build_bvh(lo, hi)
+    assert bvh.depth == MAX_DEPTH
+    check_tree(bvh, lo, hi, leaf_cap=16)
+    v0, e1, e2 = leaf_order(bvh, tri)
+    rng = np.random.default_rng(27)
+    targets = tri[rng.integers(0, 120, 300)].mean(axis=1)      # the ones float32 boxes still hold
+    o = np.zeros((300, 3)) + [0, 0.001, 0.001]
+    t, k_hit = cast_bvh(bvh, v0, e1, e2, o, targets - o)
+    bt, bk = brute_force(v0, e1, e2, o, targets - o)
+    assert np.isfinite(t).sum() > 100 and np.array_equal(t, bt) and np.array_equal(k_hit, bk)
