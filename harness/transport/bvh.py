@@ -33,7 +33,7 @@ import numpy as np
 
 DEFECTS = ("", "split_off_by_one")
 SPLITS = ("sah", "median")
-MAX_DEPTH = 64                  # no leaf is deeper (root 0): a traversal stack of 64 entries always suffices
+MAX_DEPTH = 64                  # no leaf is deeper (root 0): a depth-first stack of MAX_DEPTH + 1 entries suffices
 BIN_SLOTS = 1 << 20             # (node, axis, bin) slots binned at once: bounds the build's memory
 INT32_LIMIT = 2**31 - 1
 

@@ -324,7 +324,7 @@ def test_ties_go_to_the_lowest_index():
 
 def test_depth_is_bounded():
     """Tiny triangles at x = 2^k: binned SAH peels a few off per level (depth 112 without the
-    bound); near MAX_DEPTH the builder halves by index instead, so a 64-entry stack suffices."""
+    bound); near MAX_DEPTH the builder halves by index instead, so kernels can size their stacks."""
     k = np.arange(400.0)
     base = np.array([[1, 0, 0], [1.01, 0.01, 0], [1.01, 0, 0.01]])
     tri = (2.0 ** k)[:, None, None] * base
