@@ -153,12 +153,12 @@ static inline void mesh_nearest(v3 o, v3 d, intv self, mv on, fv *best, intv *wh
   if (!ANY(on)) return;
   float ox[LANES], oy[LANES], oz[LANES], dx[LANES], dy[LANES], dz[LANES], tb[LANES];
   int sf[LANES], wh[LANES], act[LANES];
-  VSTORE(o.x, ox); VSTORE(o.y, oy); VSTORE(o.z, oz); VSTORE(d.x, dx); VSTORE(d.y, dy); VSTORE(d.z, dz);
-  VSTORE(*best, tb); VSTORE(self, sf); VSTORE(*which, wh); VSTORE(on, act);
+  LANE_STORE(o.x, ox); LANE_STORE(o.y, oy); LANE_STORE(o.z, oz); LANE_STORE(d.x, dx); LANE_STORE(d.y, dy); LANE_STORE(d.z, dz);
+  LANE_STORE(*best, tb); LANE_STORE(self, sf); LANE_STORE(*which, wh); LANE_STORE(on, act);
   for (int l = 0; l < LANES; ++l)
     if (act[l]) mesh_trace((float3)(ox[l], oy[l], oz[l]), (float3)(dx[l], dy[l], dz[l]), sf[l], -1, 0, &tb[l], &wh[l] SCENE_ARG);
-  *best = VLOAD(tb);
-  *which = VLOAD(wh);
+  *best = LANE_LOAD(tb);
+  *which = LANE_LOAD(wh);
 }
 
 /* per lane `on`: whether a mesh triangle other than `light` and `self` lies closer than tmax */
@@ -167,15 +167,15 @@ static inline mv mesh_occluded(v3 o, v3 d, fv tmax, intv light, intv self, mv on
   if (!ANY(on)) return (mv)(0);
   float ox[LANES], oy[LANES], oz[LANES], dx[LANES], dy[LANES], dz[LANES], tm[LANES];
   int sf[LANES], li[LANES], act[LANES], hit[LANES];
-  VSTORE(o.x, ox); VSTORE(o.y, oy); VSTORE(o.z, oz); VSTORE(d.x, dx); VSTORE(d.y, dy); VSTORE(d.z, dz);
-  VSTORE(tmax, tm); VSTORE(self, sf); VSTORE(light, li); VSTORE(on, act);
+  LANE_STORE(o.x, ox); LANE_STORE(o.y, oy); LANE_STORE(o.z, oz); LANE_STORE(d.x, dx); LANE_STORE(d.y, dy); LANE_STORE(d.z, dz);
+  LANE_STORE(tmax, tm); LANE_STORE(self, sf); LANE_STORE(light, li); LANE_STORE(on, act);
   for (int l = 0; l < LANES; ++l) {
     float t = tm[l];
     int id = -1;
     hit[l] = act[l] && mesh_trace((float3)(ox[l], oy[l], oz[l]), (float3)(dx[l], dy[l], dz[l]), sf[l], li[l], 1, &t,
                                   &id SCENE_ARG) ? -1 : 0;
   }
-  return VLOAD(hit);
+  return LANE_LOAD(hit);
 }
 #endif
 

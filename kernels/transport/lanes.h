@@ -52,8 +52,8 @@ static inline MCH_PASTE(REAL, 3) to_real3(v3 a) { return (MCH_PASTE(REAL, 3))(a.
 
 #define ANY(m) MCH_ANY(m)
 /* a lane vector to and from a private array, for per-lane loops */
-#define VSTORE(v, p) MCH_PASTE(vstore, LANES)(v, 0, p)
-#define VLOAD(p) MCH_PASTE(vload, LANES)(0, p)
+#define LANE_STORE(v, p) MCH_PASTE(vstore, LANES)(v, 0, p)
+#define LANE_LOAD(p) MCH_PASTE(vload, LANES)(0, p)
 
 /* a frame around unit n: (t, b) */
 static inline void frame(v3 n, v3 *t, v3 *b) {

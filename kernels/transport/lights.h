@@ -59,7 +59,7 @@ static inline fv light_pdf(intv li, v3 p, v3 y, v3 ny SCENE_PARAM) {
 static inline intv pick_triangle(intv rec, fv u, mv on SCENE_PARAM) {
   int r[LANES], m[LANES];
   float us[LANES];
-  VSTORE(rec, r); VSTORE(u, us); VSTORE(on, m);
+  LANE_STORE(rec, r); LANE_STORE(u, us); LANE_STORE(on, m);
   for (int l = 0; l < LANES; ++l) {
     if (!m[l]) continue;
     int off = (int)PRIM_RECORD(r[l], W_TRIS), n = (int)PRIM_RECORD(r[l], W_TRIS + 1);
@@ -71,7 +71,7 @@ static inline intv pick_triangle(intv rec, fv u, mv on SCENE_PARAM) {
     }
     r[l] = as_int(cdf[n + 1 + lo]) + TRI_BASE_;
   }
-  return VLOAD(r);
+  return LANE_LOAD(r);
 }
 #endif
 
