@@ -16,7 +16,7 @@ from ..core.device import CACHE_DIR
 from . import bvh as bvh_
 from .abi import NODE_AT, NODE_WORDS, TRI_AT, TRI_WORDS
 
-BUILD_VERSION = "1"          # bump when the builder's output changes: old caches are then ignored
+BUILD_VERSION = "2"          # bump when the builder's output changes: old caches are then ignored
 
 
 @dataclass(frozen=True, eq=False)
