@@ -89,7 +89,7 @@ KNOBS = (("METHOD", "METHOD_PATH_NEE", ""), ("MIS", "MIS_POWER", ""),
          ("NW", "4", "wavelengths per path (spectral scenes)"),
          ("STRATEGY_ON(s, t)", "1", "bdpt: the host writes the chosen set as a macro of (s, t)"),
          ("STRATEGY_IMAGES", "0", "bdpt, 1: also each strategy's weighted image, after the total"),
-         ("BVH_STACK", "64", "BVH traversal's stack: the builder keeps trees shallower"))
+         ("BVH_STACK", "72", "BVH traversal's stack: bvh.py keeps trees within MAX_DEPTH = 64 levels"))
 
 
 def header() -> str:

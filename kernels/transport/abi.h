@@ -170,7 +170,7 @@
 #define STRATEGY_IMAGES 0  /* bdpt, 1: also each strategy's weighted image, after the total */
 #endif
 #ifndef BVH_STACK
-#define BVH_STACK 64  /* BVH traversal's stack: the builder keeps trees shallower */
+#define BVH_STACK 72  /* BVH traversal's stack: bvh.py keeps trees within MAX_DEPTH = 64 levels */
 #endif
 
 #endif
