@@ -7,11 +7,13 @@ from harness.images.stats import (ImageMoments, block_side, block_sums, compare_
                                       compare_to_truth)
 
 
-def synthetic(rng, truth, spp, bias=0.0, skewed=False):
-    """Per-pixel sums of spp samples per pixel with the given mean per pixel."""
+def synthetic(rng, truth, spp, bias=0.0, skewed=False, shape=1.0):
+    """Per-pixel sums of spp samples per pixel with the given mean per pixel; skewed: gamma
+    samples of the given shape (skewness 2/√shape; 1: exponential, skewness 2)."""
     H, W, _ = truth.shape
-    if skewed:      # exponential samples: skewness 2
-        x = rng.exponential(1.0, size=(H, W, 3, spp)) * (truth + bias)[..., None]
+    if skewed:
+        size = (H, W, 3, spp)
+        x = (rng.exponential(1.0, size) if shape == 1 else rng.gamma(shape, 1.0 / shape, size)) * (truth + bias)[..., None]
     else:
         x = rng.normal((truth + bias)[..., None], 0.5, size=(H, W, 3, spp))
     return ImageMoments.from_sums(x.sum(-1), (x ** 2).sum(-1), (x ** 3).sum(-1), np.full((H, W), spp))
@@ -24,11 +26,14 @@ def test_block_sums_cover_partial_blocks():
 
 
 def test_block_side_grows_with_skewness():
+    """At 1024 samples per pixel, MIN_BLOCK_SAMPLES (4096) alone needs 2×2 blocks; gamma samples of
+    shape 0.05 (skewness 8.9, its 90 % quantile over pixels ≈ 10.5 at this spp) need (γ/SKEW_TARGET)²
+    ≈ 11000 samples, so 4×4 (16384; 8×8 only if the quantile passed 12.6)."""
     rng = np.random.default_rng(1)
     truth = np.ones((16, 16, 3))
-    normal, skewed = synthetic(rng, truth, 64), synthetic(rng, truth, 64, skewed=True)
-    assert block_side(normal) == 8            # 4096 samples per block at least
-    assert block_side(skewed) >= block_side(normal)
+    normal, skewed = synthetic(rng, truth, 1024), synthetic(rng, truth, 1024, skewed=True, shape=0.05)
+    assert block_side(normal) == 2
+    assert block_side(skewed) == 4
 
 
 def test_null_p_values_are_uniform_and_bias_is_found():

@@ -73,7 +73,11 @@ def test_primitives_of_a_cube_face_outward():
 
 @pytest.mark.parametrize("edit, where, words", [
     (lambda t: t.replace('type = "rectangle"', 'type = "rectangel"'), "shape #1", "did you mean 'rectangle'"),
-    (lambda t: t.replace("flip", "x") + "\n", None, None),
+    (lambda t: t.replace('type = "rectangle"', 'type = "rectangle"\nflip_normals = "yes"'),
+     "shape #1 (rectangle), field 'flip_normals'", "true or false"),
+    # valid edits: the scene still loads, and says it took the edit (a no-op edit would not)
+    (lambda t: t.replace('type = "rectangle"', 'type = "rectangle"\nflip_normals = true'), None,
+     lambda s: s.shapes[0].flip_normals),
     (lambda t: t.replace("width = 8", "width = 8\nzoom = 2"), "camera, field 'zoom'", "unknown field"),
     (lambda t: t.replace("[0.8, 0.8, 0.8]", "[1.2, 0.8, 0.8]"), "reflectance", "must be in [0, 1]"),
     (lambda t: t.replace("radiance = [1, 1, 1]", "radiance = [1, -1, 1]"), "emitter.radiance", ">= 0"),
@@ -83,7 +87,8 @@ def test_primitives_of_a_cube_face_outward():
      "to_world", "singular"),
     (lambda t: t.replace('type = "rectangle"', 'type = "sphere"\nto_world = [{ scale = [1, 2, 1] }]'),
      "to_world", "unevenly"),
-    (lambda t: t.replace("fov = 39.3077", "fov = 180"), "camera, field 'fov'", "(0, 180)"),    (lambda t: t + FOG, None, None),
+    (lambda t: t.replace("fov = 39.3077", "fov = 180"), "camera, field 'fov'", "(0, 180)"),
+    (lambda t: t + FOG, None, lambda s: len(s.shapes) == 2 and s.shapes[1].medium is not None),
     (lambda t: (t + FOG).replace("sigma_a = 0.1", "sigma_a = -0.1"), "shape #2 (cube), field 'medium.sigma_a'", ">= 0"),
     (lambda t: (t + FOG).replace("hg = 0.5", "hg = 1.0"), "field 'medium.phase.hg'", "(-1, 1)"),
     (lambda t: (t + FOG).replace("hg = 0.5", "hg = 0.0001"), "field 'medium.phase.hg'", "isotropic"),
@@ -103,8 +108,8 @@ def test_primitives_of_a_cube_face_outward():
 ])
 def test_bad_scenes_are_refused_with_where_and_fix(tmp_path, edit, where, words):
     text = edit(textwrap.dedent(GOOD))
-    if where is None:
-        load_text(tmp_path, text)          # an edit that leaves the scene valid stays valid
+    if where is None:                      # an edit that leaves the scene valid stays valid
+        assert words(load_text(tmp_path, text))
         return
     with pytest.raises(CaseError) as e:
         load_text(tmp_path, text)
