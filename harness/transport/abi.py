@@ -63,11 +63,12 @@ PRIM_MEDIUM_AT, PRIM_MEDIUM_WORDS = abi.layout(PRIM_MEDIUM_FIELDS)
 # the area density with which next-event estimation picks a point on it (0: not an emitter's)
 TRI_FIELDS = (("v0", 3), ("mesh", 1), ("e1", 3), ("pad", 1), ("e2", 3), ("pdf", 1))
 TRI_AT, TRI_WORDS = abi.layout(TRI_FIELDS)
-# a BVH node (nodes buffer) holds its two children: per child its box and (int bits) a leaf's first
-# triangle and count (> 0), or an interior child's node and 0, or -1 for no child; node 0's first
-# child is the root (the whole mesh's box), its second none
-NODE_FIELDS = (("lo_a", 3), ("ref_a", 1), ("hi_a", 3), ("count_a", 1), ("lo_b", 3), ("ref_b", 1), ("hi_b", 3),
-               ("count_b", 1))
+# the BVH (nodes buffer): a head with the whole mesh's box, then 4-wide nodes, each its four children's
+# boxes (lanes of x, y, z) and (int bits) refs: a leaf's first triangle and count (> 0), an interior
+# child's node and 0, or -1 for no child; node 0 is the root
+BVH_HEAD_FIELDS = (("lo", 3), ("pad_lo", 1), ("hi", 3), ("pad_hi", 1))
+BVH_HEAD_AT, BVH_HEAD_WORDS = abi.layout(BVH_HEAD_FIELDS)
+NODE_FIELDS = (("lo_x", 4), ("lo_y", 4), ("lo_z", 4), ("hi_x", 4), ("hi_y", 4), ("hi_z", 4), ("ref", 4), ("count", 4))
 NODE_AT, NODE_WORDS = abi.layout(NODE_FIELDS)
 # the generic kernel's scene buffer starts with the counts (primitives, lights, planar, meshes)
 SCENE_HEAD_FIELDS = (("n_prims", 1), ("n_lights", 1), ("n_planar", 1), ("n_meshes", 1))
@@ -89,7 +90,7 @@ KNOBS = (("METHOD", "METHOD_PATH_NEE", ""), ("MIS", "MIS_POWER", ""),
          ("NW", "4", "wavelengths per path (spectral scenes)"),
          ("STRATEGY_ON(s, t)", "1", "bdpt: the host writes the chosen set as a macro of (s, t)"),
          ("STRATEGY_IMAGES", "0", "bdpt, 1: also each strategy's weighted image, after the total"),
-         ("BVH_STACK", "72", "BVH traversal's stack: bvh.py keeps trees within MAX_DEPTH = 64 levels"))
+         ("BVH_STACK", "192", "BVH traversal's stack: up to 3 entries a level, bvh.py keeps trees within 64 levels"))
 
 
 def header() -> str:
@@ -111,9 +112,10 @@ def header() -> str:
          ("mesh triangles (HAS_MESH; int bits in TR_MESH): v0 and its mesh, e1 = v1 − v0, e2 = v2 − v0 and "
           "next-event estimation's area density on it",
           abi.offsets("TR_", TRI_FIELDS, "TRI_WORDS")),
-         ("BVH nodes (HAS_MESH), each its two children's boxes and (int bits) refs: a leaf's first triangle and "
-          "count (> 0), an interior child's node and 0, or -1 (none); node 0's child a is the root",
-          abi.offsets("ND_", NODE_FIELDS, "NODE_WORDS")),
+         ("the BVH (HAS_MESH): a head (the whole mesh's box), then 4-wide nodes, each its children's boxes as "
+          "lanes of x, y, z and (int bits) refs: a leaf's first triangle and count (> 0), an interior child's node "
+          "and 0, or -1 (none); node 0 is the root",
+          abi.offsets("BH_", BVH_HEAD_FIELDS, "BVH_HEAD_WORDS") + abi.offsets("ND_", NODE_FIELDS, "NODE_WORDS")),
          ("the generic kernel's scene buffer: counts (primitives, lights, planar primitives, meshes), then the records",
           abi.offsets("SB_", SCENE_HEAD_FIELDS, "SCENE_HEAD_WORDS")),
          ("path.cl's words per pixel: Σ, Σ², Σ³ per channel, counts of non-finite samples, capped paths, segments",

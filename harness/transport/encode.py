@@ -7,7 +7,7 @@ import functools
 import numpy as np
 
 from ..core.abi import put
-from .abi import (BSDF, HOST_DEFECTS, KIND, LIGHT_AT, LIGHT_WORDS, MEDIUM_AT, MEDIUM_WORDS, NODE_AT, NODE_WORDS, PRIM_AT,
+from .abi import (BSDF, HOST_DEFECTS, KIND, LIGHT_AT, LIGHT_WORDS, MEDIUM_AT, MEDIUM_WORDS, BVH_HEAD_WORDS, NODE_AT, NODE_WORDS, PRIM_AT,
                   PRIM_MEDIUM_AT, PRIM_MEDIUM_WORDS, PRIM_WORDS, SCENE_HEAD_AT, SCENE_HEAD_WORDS, TRI_WORDS)
 from .geometry import primitives
 from .meshes import scene_meshes
@@ -56,10 +56,9 @@ def mesh_buffers(scene: Scene, defect: str = "") -> tuple[np.ndarray, np.ndarray
 def _mesh_buffers(scene: Scene, defect: str):
     meshes = scene_meshes(scene, defect)
     if meshes is None:
-        nodes = np.zeros(NODE_WORDS, np.float32)
-        for c in "ab":
-            nodes[NODE_AT[f"lo_{c}"]:NODE_AT[f"lo_{c}"] + 3], nodes[NODE_AT[f"hi_{c}"]:NODE_AT[f"hi_{c}"] + 3] = np.inf, -np.inf
-            nodes.view(np.int32)[NODE_AT[f"count_{c}"]] = -1
+        # a box far beyond any ray's reach, so the lanes' first test turns every ray away
+        nodes = np.full(BVH_HEAD_WORDS + NODE_WORDS, 3e38, np.float32)
+        nodes.view(np.int32)[BVH_HEAD_WORDS + NODE_AT["count"]:][:4] = -1
         return np.zeros(TRI_WORDS, np.float32), nodes, np.zeros(1, np.float32), {}
     emitting = {m: i for m, i in enumerate(meshes.shapes) if scene.shapes[i].radiance is not None}
     return meshes.buffers(emitting)

@@ -14,7 +14,7 @@ import numpy as np
 from ..core.atomic import replace_atomic
 from ..core.device import CACHE_DIR
 from . import bvh as bvh_
-from .abi import NODE_AT, NODE_WORDS, TRI_AT, TRI_WORDS
+from .abi import BVH_HEAD_AT, BVH_HEAD_WORDS, NODE_AT, NODE_WORDS, TRI_AT, TRI_WORDS
 
 BUILD_VERSION = "2"          # bump when the builder's output changes: old caches are then ignored
 
@@ -76,28 +76,43 @@ class SceneMeshes:
 
 
 def kernel_nodes(dfs: np.ndarray) -> np.ndarray:
-    """bvh.py's depth-first nodes (box, then a leaf's first and count or an interior node's second
-    child and -(axis + 1)) as the kernel's: one node per interior node holding both children's
-    boxes and refs (a fetch gives both), behind a node 0 whose one child is the root."""
+    """bvh.py's binary tree (depth first: box, then a leaf's first and count or an interior
+    node's second child and -(axis + 1)) as the kernel's: the whole box, then 4-wide nodes, each
+    made by opening its largest interior children until it has four (half the depth, so half the
+    dependent fetches a ray waits for), children as lanes (a fetch of 128 bytes tests all four)."""
     w = dfs.view(np.int32)
-    interior = np.flatnonzero(w[:, 7] < 0)
-    slot = np.zeros(len(dfs), np.int64)
-    slot[interior] = np.arange(1, len(interior) + 1)          # node 0: above the root
-
-    def child(rows: np.ndarray, out: np.ndarray, at: str) -> None:
-        out[:, NODE_AT[f"lo_{at}"]:NODE_AT[f"lo_{at}"] + 3] = dfs[rows, 0:3]
-        out[:, NODE_AT[f"hi_{at}"]:NODE_AT[f"hi_{at}"] + 3] = dfs[rows, 3:6]
-        leaf = w[rows, 7] > 0
-        ints = out.view(np.int32)
-        ints[:, NODE_AT[f"ref_{at}"]] = np.where(leaf, w[rows, 6], slot[rows])
-        ints[:, NODE_AT[f"count_{at}"]] = np.where(leaf, w[rows, 7], 0)
-    nodes = np.zeros((len(interior) + 1, NODE_WORDS), np.float32)
-    child(np.array([0]), nodes[:1], "a")
-    nodes[0, NODE_AT["lo_b"]:NODE_AT["lo_b"] + 3], nodes[0, NODE_AT["hi_b"]:NODE_AT["hi_b"] + 3] = np.inf, -np.inf
-    nodes[:1].view(np.int32)[:, NODE_AT["count_b"]] = -1
-    child(interior + 1, nodes[1:], "a")
-    child(w[interior, 6].astype(np.int64), nodes[1:], "b")
-    return nodes
+    interior = w[:, 7] < 0
+    area = np.einsum("ij,ij->i", *(lambda e: (e[:, [0, 1, 2]], e[:, [1, 2, 0]]))(dfs[:, 3:6] - dfs[:, 0:3]))
+    head = np.zeros(BVH_HEAD_WORDS, np.float32)
+    head[BVH_HEAD_AT["lo"]:BVH_HEAD_AT["lo"] + 3], head[BVH_HEAD_AT["hi"]:BVH_HEAD_AT["hi"] + 3] = dfs[0, 0:3], dfs[0, 3:6]
+    groups, queue, slot = [], [0], {0: 0}
+    while len(groups) < len(queue):
+        n = queue[len(groups)]
+        kids = [n + 1, int(w[n, 6])] if interior[n] else [n]       # a root that is a leaf: one child
+        while len(kids) < 4:
+            open_ = [k for k in kids if interior[k]]
+            if not open_:
+                break
+            k = max(open_, key=lambda k: area[k])
+            i = kids.index(k)
+            kids[i:i + 1] = [k + 1, int(w[k, 6])]
+        for k in kids:
+            if interior[k]:
+                slot[k] = len(queue)
+                queue.append(k)
+        groups.append(kids)
+    nodes = np.zeros((len(groups), NODE_WORDS), np.float32)
+    ints = nodes.view(np.int32)
+    for c in range(4):
+        has = np.array([len(g) > c for g in groups])
+        kid = np.array([g[c] if len(g) > c else 0 for g in groups])
+        leaf = ~interior[kid]
+        for j, axis in enumerate("xyz"):
+            nodes[:, NODE_AT[f"lo_{axis}"] + c] = np.where(has, dfs[kid, j], np.inf)
+            nodes[:, NODE_AT[f"hi_{axis}"] + c] = np.where(has, dfs[kid, 3 + j], -np.inf)
+        ints[:, NODE_AT["ref"] + c] = np.where(leaf, w[kid, 6], [slot.get(k, 0) for k in kid])
+        ints[:, NODE_AT["count"] + c] = np.where(has, np.where(leaf, w[kid, 7], 0), -1)
+    return np.concatenate([head, nodes.ravel()])
 
 
 def triangle_areas(e1: np.ndarray, e2: np.ndarray) -> np.ndarray:

@@ -99,16 +99,21 @@
 #define TR_PDF 11
 #define TRI_WORDS 12
 
-/* BVH nodes (HAS_MESH), each its two children's boxes and (int bits) refs: a leaf's first triangle and count (> 0), an interior child's node and 0, or -1 (none); node 0's child a is the root */
-#define ND_LO_A 0
-#define ND_REF_A 3
-#define ND_HI_A 4
-#define ND_COUNT_A 7
-#define ND_LO_B 8
-#define ND_REF_B 11
-#define ND_HI_B 12
-#define ND_COUNT_B 15
-#define NODE_WORDS 16
+/* the BVH (HAS_MESH): a head (the whole mesh's box), then 4-wide nodes, each its children's boxes as lanes of x, y, z and (int bits) refs: a leaf's first triangle and count (> 0), an interior child's node and 0, or -1 (none); node 0 is the root */
+#define BH_LO 0
+#define BH_PAD_LO 3
+#define BH_HI 4
+#define BH_PAD_HI 7
+#define BVH_HEAD_WORDS 8
+#define ND_LO_X 0
+#define ND_LO_Y 4
+#define ND_LO_Z 8
+#define ND_HI_X 12
+#define ND_HI_Y 16
+#define ND_HI_Z 20
+#define ND_REF 24
+#define ND_COUNT 28
+#define NODE_WORDS 32
 
 /* the generic kernel's scene buffer: counts (primitives, lights, planar primitives, meshes), then the records */
 #define SB_N_PRIMS 0
@@ -170,7 +175,7 @@
 #define STRATEGY_IMAGES 0  /* bdpt, 1: also each strategy's weighted image, after the total */
 #endif
 #ifndef BVH_STACK
-#define BVH_STACK 72  /* BVH traversal's stack: bvh.py keeps trees within MAX_DEPTH = 64 levels */
+#define BVH_STACK 192  /* BVH traversal's stack: up to 3 entries a level, bvh.py keeps trees within 64 levels */
 #endif
 
 #endif

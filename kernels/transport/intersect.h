@@ -63,20 +63,12 @@ static inline float triangle_t(int k, float3 o, float3 d SCENE_PARAM) {
   return (u >= 0.0f && v >= 0.0f && u + v <= 1.0f && t > 0.0f) ? t : INFINITY;
 }
 
-/* where the ray o + t·d, t = (x − o)·inv, enters the box at b (lo, a word, hi; oi = o·inv),
- * or INFINITY if it misses it or enters beyond tmax */
-static inline float box_t(__global const float *b, float3 oi, float3 inv, float tmax) {
-  float3 t0 = fma(vload3(0, b), inv, -oi), t1 = fma(vload3(0, b + 4), inv, -oi);
-  float3 lo = fmin(t0, t1), hi = fmax(t0, t1);
-  float tin = fmax(fmax(lo.x, lo.y), fmax(lo.z, 0.0f)), tout = fmin(fmin(hi.x, hi.y), hi.z);
-  return (tin <= tout && tin < tmax) ? tin : INFINITY;
-}
-
 /* the nearest mesh triangle along (o, d) closer than *t, skipping the ids skip_a and skip_b
  * (the triangle the ray leaves, the light it aims at); with any_hit, the first found (a shadow
- * ray); updates *t and *id, returns whether it hit. A node holds both children's boxes: leaves
- * met are intersected at once, the nearer interior child is entered and the other stacked with
- * its entry distance, so a popped node beyond the nearest hit so far is dropped unread. */
+ * ray); updates *t and *id, returns whether it hit. A node's four children's boxes are tested
+ * at once (lanes of a float4): leaves met are intersected there, the nearest interior child is
+ * entered and the others stacked, nearest on top, with their entry distances, so a popped node
+ * beyond the nearest hit found since is dropped unread. */
 static inline int mesh_trace(float3 o, float3 d, int skip_a, int skip_b, int any_hit, float *t, int *id SCENE_PARAM) {
   /* a zero direction component would make 0·inf a NaN: a tiny one keeps the slabs finite */
   float3 dd = select(d, copysign((float3)(1e-30f), d), isless(fabs(d), (float3)(1e-30f)));
@@ -85,22 +77,35 @@ static inline int mesh_trace(float3 o, float3 d, int skip_a, int skip_b, int any
   float stack_t[BVH_STACK];
   int sp = 0, node = 0, found = 0;
   for (;;) {
-    __global const float *b = nodes + node * NODE_WORDS;
-    int next[2], n_next = 0;
-    float t_next[2];
-    for (int c = 0; c < 2; ++c) {
-      __global const float *cb = b + c * (ND_LO_B - ND_LO_A);
-      int count = as_int(cb[ND_COUNT_A]);
-      if (count < 0) continue;
-      float tc = box_t(cb + ND_LO_A, oi, inv, *t);
-      if (tc == INFINITY) continue;
-      int ref = as_int(cb[ND_REF_A]);
-      if (count == 0) {
-        next[n_next] = ref;
-        t_next[n_next++] = tc;
+    __global const float *b = nodes + BVH_HEAD_WORDS + node * NODE_WORDS;
+    float4 x0 = fma(vload4(0, b + ND_LO_X), inv.x, -oi.x), x1 = fma(vload4(0, b + ND_HI_X), inv.x, -oi.x);
+    float4 y0 = fma(vload4(0, b + ND_LO_Y), inv.y, -oi.y), y1 = fma(vload4(0, b + ND_HI_Y), inv.y, -oi.y);
+    float4 z0 = fma(vload4(0, b + ND_LO_Z), inv.z, -oi.z), z1 = fma(vload4(0, b + ND_HI_Z), inv.z, -oi.z);
+    float4 tin = fmax(fmax(fmin(x0, x1), fmin(y0, y1)), fmax(fmin(z0, z1), (float4)(0.0f)));
+    float4 tout = fmin(fmin(fmax(x0, x1), fmax(y0, y1)), fmax(z0, z1));
+    int4 count = as_int4(vload4(0, b + ND_COUNT));
+    int4 enter = (tin <= tout) & (tin < *t) & (count >= 0);
+    float tc[4];
+    int ec[4];
+    vstore4(tin, 0, tc);
+    vstore4(enter, 0, ec);
+    /* the interior children entered, nearest first (an insertion sort of at most four) */
+    int next[4], n_next = 0;
+    float t_next[4];
+    for (int c = 0; c < 4; ++c) {
+      if (!ec[c]) continue;
+      int ref = as_int(b[ND_REF + c]), n = as_int(b[ND_COUNT + c]);
+      if (n == 0) {
+        int i = n_next++;
+        for (; i > 0 && t_next[i - 1] > tc[c]; --i) {
+          next[i] = next[i - 1];
+          t_next[i] = t_next[i - 1];
+        }
+        next[i] = ref;
+        t_next[i] = tc[c];
         continue;
       }
-      for (int k = ref; k < ref + count; ++k) {
+      for (int k = ref; k < ref + n; ++k) {
         float tk = triangle_t(k, o, d SCENE_ARG);
         if (tk < *t && k + TRI_BASE_ != skip_a && k + TRI_BASE_ != skip_b) {
           *t = tk;
@@ -113,14 +118,11 @@ static inline int mesh_trace(float3 o, float3 d, int skip_a, int skip_b, int any
 #if DEFECT == TDEFECT_BVH_SKIPS_FAR_CHILD
     n_next = min(n_next, 1);
 #endif
-    if (n_next == 2) {
-      int near = t_next[1] < t_next[0];
-      stack[sp] = next[1 - near];
-      stack_t[sp++] = t_next[1 - near];
-      node = next[near];
-      continue;
+    for (int i = n_next - 1; i > 0; --i) {
+      stack[sp] = next[i];
+      stack_t[sp++] = t_next[i];
     }
-    if (n_next == 1) {
+    if (n_next > 0 && t_next[0] < *t) {
       node = next[0];
       continue;
     }
@@ -140,7 +142,7 @@ static inline mv mesh_box_mask(v3 o, v3 d, fv tmax SCENE_PARAM) {
   fv tin = (fv)(0.0f), tout = tmax;
 #define MCH_SLAB(c, k) { \
     fv inv = 1.0f / select(d.c, copysign((fv)(1e-30f), d.c), fabs(d.c) < 1e-30f); \
-    fv t0 = (nodes[ND_LO_A + k] - o.c) * inv, t1 = (nodes[ND_HI_A + k] - o.c) * inv; \
+    fv t0 = (nodes[BH_LO + k] - o.c) * inv, t1 = (nodes[BH_HI + k] - o.c) * inv; \
     tin = fmax(tin, fmin(t0, t1)); tout = fmin(tout, fmax(t0, t1)); }
   MCH_SLAB(x, 0) MCH_SLAB(y, 1) MCH_SLAB(z, 2)
 #undef MCH_SLAB
