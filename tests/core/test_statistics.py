@@ -26,7 +26,8 @@ def test_bias_p_values_uniform_under_null(dist):
     mean = {"normal": 1.0, "lognormal": math.exp(0.5)}[dist]
     p = [bias_test(simulate(draw).batches(BATCHES), mean).p_value for _ in range(400)]
     assert stats.kstest(p, "uniform").pvalue > 1e-3
-    assert 0.0 <= np.mean(np.array(p) < 0.01) < 0.03
+    # alarms at 5 % ~ Binomial(400, 0.05): 7..36 holds with probability 1 - 5e-4
+    assert 7 <= np.sum(np.array(p) < 0.05) <= 36
 
 
 def test_bias_detects_what_it_says_it_can():
@@ -34,11 +35,14 @@ def test_bias_detects_what_it_says_it_can():
     ch = simulate(lambda n: rng.normal(0.0, 1.0, n))
     t = bias_test(ch.batches(BATCHES), 0.0)
     delta = t.detectable_bias(0.01)
-    hits = [bias_test(simulate(lambda n: rng.normal(delta, 1.0, n)).batches(BATCHES), 0.0).p_value < 0.01
-            for _ in range(200)]
-    assert 0.7 < np.mean(hits) < 0.9   # POWER = 0.8
-    lo, hi = t.confidence_interval(0.99)
-    assert lo < t.estimate < hi
+    runs = [bias_test(simulate(lambda n: rng.normal(delta, 1.0, n)).batches(BATCHES), 0.0) for _ in range(200)]
+    hits = [r.p_value < 0.01 for r in runs]
+    assert 0.7 < np.mean(hits) < 0.9   # POWER = 0.8: 200 runs, ±3.5 standard errors
+    # the same runs' intervals cover the true mean delta: misses ~ Binomial(200, 1 - level);
+    # bounds at its 0.05 % tails (false alarm < 1e-3 together)
+    misses = {level: sum(not (lo <= delta <= hi) for lo, hi in (r.confidence_interval(level) for r in runs))
+              for level in (0.8, 0.99)}
+    assert 22 <= misses[0.8] <= 59 and misses[0.99] <= 8, misses
 
 
 def test_resolution_leaves_rounding_untested():
