@@ -2,6 +2,7 @@
 the null, and detection of biases and broken twins at the rates power theory predicts."""
 import numpy as np
 import pytest
+from scipy import stats
 
 from harness.calibrate import calibrate, power
 from harness.estimators.run import run_case
@@ -22,7 +23,15 @@ def test_calibration_of_the_integrals_suite(device):
     bias = next(c for c in cal["checks"] if c["check"] == "bias")
     assert bias["tests"] >= 6 * 22 and len(bias["p_values"]) == bias["tests"]
     lo, hi = bias["rate_interval_95"]
-    assert lo <= cal["alpha"] <= hi or bias["false_alarms"] == 0
+    assert lo <= cal["alpha"] <= hi
+    # ~144 tests cannot tell a rate of 1 % from 0 %, so a check that never rejects (p-values
+    # too large: its spread overstated) is found from below at 10 %: alarms ~ Binomial(n, 0.1),
+    # bounded at its 0.05 % tails; and from the p-values' uniformity (false alarm 1e-3 each)
+    for c in cal["checks"]:
+        if c["check"] in ("bias", "variance"):
+            k = int(np.sum(np.array(c["p_values"]) < 0.1))
+            assert stats.binom.ppf(5e-4, c["tests"], 0.1) <= k <= stats.binom.isf(5e-4, c["tests"], 0.1), c["check"]
+            assert c["uniformity_ks_p_value"] > 1e-3, c["check"]
 
 
 def test_power_curve_is_monotone_and_matches_theory(device):

@@ -103,6 +103,13 @@ def test_bad_arguments_and_missing_file(tmp_path):
     assert r.returncode == EXIT_BAD_INPUT and "--alpha" in r.stderr
     r = cli("run", "integralz")
     assert r.returncode == EXIT_BAD_INPUT and "did you mean the suite 'integrals'" in r.stderr
+    missing = tmp_path / "missing.toml"
+    for args, words in ((["run", str(missing)], "no such suite or case file"),
+                        (["report", str(tmp_path / "missing.json")], "cannot be read")):
+        r = cli(*args)
+        msg = r.stderr.strip()
+        assert r.returncode == EXIT_BAD_INPUT and len(msg.splitlines()) == 1, r.stdout + r.stderr
+        assert str(tmp_path / "missing") in msg and words in msg and "Traceback" not in msg, msg
 
 
 def test_kernel_that_does_not_compile(tmp_path):
