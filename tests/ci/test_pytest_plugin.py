@@ -4,27 +4,17 @@ Statistical user tests use fixed seeds; where a test needs a p-value of a given 
 are shifted so that the batch-means t statistic is exactly what the test needs (the shift moves
 the mean, not the standard error), so the outcome is the same on every machine."""
 import importlib.metadata
-import tomllib
-from pathlib import Path
 
 import pytest
 
 pytest_plugins = ["pytester"]
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _plugin_args() -> list[str]:
-    """-p harness.ci.pytest_plugin, unless the installed package already registers the entry point
-    (loading it twice would be refused)."""
-    eps = importlib.metadata.entry_points(group="pytest11")
-    return [] if any(e.value == "harness.ci.pytest_plugin" for e in eps) else ["-p", "harness.ci.pytest_plugin"]
-
 
 def run(pytester, *args):
     # a subprocess, as a user's pytest is: in process, pytester drops the modules first imported
     # inside the run, and extension modules (numpy's, pyopencl's, Mitsuba's) reloaded crashed it
-    return pytester.runpytest_subprocess(*_plugin_args(), "-p", "no:cacheprovider",
+    # the plugin comes in through the installed entry point only, as a user's does
+    return pytester.runpytest_subprocess("-p", "no:cacheprovider",
                                         "-W", "ignore::pytest.PytestAssertRewriteWarning", *args)
 
 
@@ -40,10 +30,12 @@ def shifted(seed, t, n=1 << 16):
 '''
 
 
-def test_entry_point_is_declared():
-    eps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["entry-points"]["pytest11"]
-    assert eps == {"mc_harness": "harness.ci.pytest_plugin"}
-    import harness.ci.pytest_plugin as p
+def test_entry_point_is_installed():
+    """The installed metadata (the editable install's here; the wheel's in test_wheel) registers the
+    plugin with pytest once, under its name, and the entry point loads the plugin module."""
+    eps = [e for e in importlib.metadata.entry_points(group="pytest11") if e.value == "harness.ci.pytest_plugin"]
+    assert [(e.name, e.dist.name) for e in eps] == [("mc_harness", "mc-harness")], eps
+    p = eps[0].load()
     assert callable(p.pytest_addoption) and callable(p.pytest_terminal_summary)
 
 
