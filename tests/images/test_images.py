@@ -48,9 +48,13 @@ def test_null_p_values_are_uniform_and_bias_is_found():
     assert stats.kstest(image_ps, "uniform").pvalue > 1e-3
     t = compare_to_truth(synthetic(rng, truth, 32), truth, np.zeros_like(truth), 0.0, side=4)
     d_abs, _ = t.detectable_bias(0.01)
-    caught = [compare_to_truth(synthetic(rng, truth, 32, bias=d_abs), truth, np.zeros_like(truth), 0.0,
-                                 side=4).p_value < 0.01 for _ in range(40)]
-    assert 0.6 <= np.mean(caught) <= 1.0      # 80 % power promised (a uniform bias: more blocks see it)
+    # the promise: a bias over one block, in one channel, found with 80 % power at family-wise 1 %
+    # (a bias over every block is found always); hits ~ Binomial(200, 0.8), bounded at its 0.05 % tails
+    bias = np.zeros_like(truth)
+    bias[4:8, 8:12, 1] = d_abs
+    caught = [compare_to_truth(synthetic(rng, truth, 32, bias=bias), truth, np.zeros_like(truth), 0.0,
+                                 side=4).p_value < 0.01 for _ in range(200)]
+    assert 141 <= sum(caught) <= 178, sum(caught)
 
 
 def test_welch_two_renders_null_and_difference():
