@@ -345,7 +345,15 @@ def test_page_and_files(capsys, tmp_path, truth):
     assert html.count('src="data:image/png;base64,') == 7
     assert "http://" not in html and "https://" not in html
     s = summary(tmp_path / "r")
-    assert set(s["delta_e"]) == {"p50", "p90", "p99", "max"} and 0 <= s["delta_e"]["p50"] <= s["delta_e"]["max"]
+    de = s["delta_e"]
+    assert list(de) == ["p50", "p90", "p99", "max"] and de["p50"] <= de["p90"] <= de["p99"] <= de["max"]
+    # the stack's mean (σ = 0.05/√8 per channel) against the truth: its median ΔE00 is that of the
+    # same noise drawn afresh, ≈ 1.05 (±2 % over seeds: a median of 1920 pixels); one render (√8×
+    # the noise) or the truth against itself (0) is far outside ±15 %
+    from harness.images.colour_diff import colour_difference
+    fresh = truth + np.random.default_rng(0).normal(0, 0.05 / math.sqrt(8), truth.shape)
+    expect = colour_difference(fresh, truth).percentiles()["p50"]
+    assert abs(de["p50"] / expect - 1) < 0.15, (de, expect)
 
 
 def test_colour_difference():
