@@ -4,6 +4,7 @@ import tomllib
 
 import numpy as np
 import pytest
+from scipy import stats
 
 pytest.importorskip("mitsuba")
 
@@ -66,7 +67,13 @@ def _stats_agree(mean, sem2, truth, z=5.0):
 def test_reference_matches_closed_form(name, truth):
     mean, sem2 = mitsuba_ref.reference(resolve_scene(name), spp=16, renders=4)
     assert mean.shape == sem2.shape == (32, 32, 3)
-    assert np.all(sem2 >= 0)
+    # the squared standard errors, against a second mean of other seeds: the two differ by noise of
+    # variance sem2 + sem2', so per channel Σ(mean − mean')² / Σ(sem2 + sem2') ~ F(1024, 6144)
+    # (1024 pixels; 3 dof a pixel in each estimate), bounded at its 1e-4 tails
+    mean2, sem2_2 = mitsuba_ref.reference(resolve_scene(name), spp=16, renders=4, seed0=4)
+    ratio = ((mean - mean2) ** 2).sum(axis=(0, 1)) / (sem2 + sem2_2).sum(axis=(0, 1))
+    lo, hi = stats.f.ppf([1e-4, 1 - 1e-4], 1024, 6144)
+    assert np.all((lo < ratio) & (ratio < hi)), (ratio, lo, hi)
     assert _stats_agree(mean, sem2, truth)
 
 
