@@ -1,12 +1,13 @@
 """Our scene conventions against Mitsuba 3's, and the Mitsuba reference renderer."""
-import sys
 import tomllib
 
 import numpy as np
 import pytest
 from scipy import stats
 
-pytest.importorskip("mitsuba")
+# Mitsuba is optional (the [mitsuba] extra); without it these skip, saying so, and
+# test_mitsuba_missing.py checks the message a user gets
+pytest.importorskip("mitsuba", reason="Mitsuba 3 is optional: pip install 'mc-harness[mitsuba]'")
 
 from harness.transport import mitsuba_ref  # noqa: E402
 from harness.transport.scene_files import SCENES_DIR, parse_scene, resolve_scene  # noqa: E402
@@ -121,12 +122,6 @@ def test_llvm_variant_matches_closed_form():
     truth = rho * 10 / (np.pi * 4 * (1 - rho))
     mean, sem2 = mitsuba_ref.reference(resolve_scene("point-in-sphere"), spp=16, renders=4, variant="llvm_ad_rgb")
     assert _stats_agree(mean, sem2, truth)
-
-
-def test_missing_mitsuba_names_the_install(monkeypatch):
-    monkeypatch.setitem(sys.modules, "mitsuba", None)
-    with pytest.raises(ImportError, match="pip install mitsuba"):
-        mitsuba_ref.render(resolve_scene("furnace"), spp=1)
 
 
 @pytest.fixture(scope="module")
