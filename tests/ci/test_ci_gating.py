@@ -142,6 +142,7 @@ def test_junit_from_a_result_dict(tmp_path):
     r = result_of(rng.random(1 << 16) * 1.02, 0.5, 1 / 12 * 1.02 ** 2, case_id="scaled<&>\"", target="dir/v.npy")
     ok = result_of(rng.random(1 << 16), 0.5, 1 / 12, case_id="fine", target="dir/v.npy")
     both = {**r, "cases": r["cases"] + ok["cases"], "summary": {"cases": 2, "passed": 1, "failed": 1}}
+    both["cases"][0]["seconds"], both["cases"][1]["seconds"] = 1.25, 0.5     # the times JUnit must carry
     text = junit_xml(both)
     root = ET.fromstring(text.encode())
     assert root.tag == "testsuites" and root.get("tests") == "2" and root.get("failures") == "1"
@@ -151,7 +152,8 @@ def test_junit_from_a_result_dict(tmp_path):
     assert sprops["alpha"] == "0.01" and sprops["holm_family_size"] == "2" and "check-samples" in sprops["command"]
     cases = suite.findall("testcase")
     assert [c.get("name") for c in cases] == ['scaled<&>"', "fine"]
-    assert all(c.get("classname") == "dir/v.npy" and float(c.get("time")) >= 0 for c in cases)
+    assert all(c.get("classname") == "dir/v.npy" for c in cases)
+    assert [c.get("time") for c in cases] == ["1.250", "0.500"] and suite.get("time") == "1.750"
     f = cases[0].find("failure")
     assert f is not None and f.get("type") == "bias" and "\n" not in f.get("message")
     assert f.get("message") == r["cases"][0]["reasons"][0] and f.text == "\n".join(r["cases"][0]["reasons"])
