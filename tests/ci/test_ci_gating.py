@@ -239,8 +239,10 @@ def test_run_writes_junit_and_step_summary(tmp_path):
     tc = {c.get("name"): c for c in suite.findall("testcase")}
     assert tc["square"].find("failure") is None
     assert tc["square-scaled"].find("failure").get("message").startswith("bias: mean 0.33")
-    assert all(c.get("classname") == str(cases) and float(c.get("time")) > 0 for c in tc.values())
     result = json.loads((tmp_path / "r.json").read_text())
+    seconds = {c["id"]: c["seconds"] for c in result["cases"]}
+    assert all(c.get("classname") == str(cases) and c.get("time") == f"{seconds[k]:.3f}" != "0.000"
+               for k, c in tc.items()), seconds
     assert {c["target"] for c in result["cases"]} == {str(cases)}
     md = summary.read_text()
     assert "✘ mc-harness: 1 of 2 cases failed" in md and "`square-scaled`" in md and "seed 20261214" in md
