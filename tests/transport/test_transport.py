@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from harness.images.stats import compare_renders
 from harness.transport.launch import render_sums
@@ -111,7 +112,7 @@ def test_specialised_and_generic_kernels_agree(device, name):
 
 
 def test_render_writes_exr_png_json(tmp_path):
-    oiio = pytest.importorskip("OpenImageIO")
+    import OpenImageIO as oiio          # a hard dependency: absent, this fails
     r = cli("render", "furnace", "--spp", "8", "--exr", str(tmp_path / "f.exr"), "--png", str(tmp_path / "f.png"),
             "--json", str(tmp_path / "f.json"))
     assert r.returncode == 0, r.stderr
@@ -126,9 +127,14 @@ def test_render_writes_exr_png_json(tmp_path):
     assert j["paths_per_second"] > 0 and j["seconds"] > 0 and "sphere" in j["features"]
     assert np.allclose(px[..., :3], np.array(j["mean"]), rtol=1e-6)
     # every furnace pixel has the same truth, so the spread of pixel means across the image is
-    # the variance of one pixel's mean: what the variance channels must hold (1024 pixels: ±10 %)
+    # the variance of one pixel's mean: what the variance channels must hold. For normal pixel
+    # means the ratio is χ²(1023)/1023 (1024 pixels), sd 4.4 %: bounded at its 1e-4 quantiles,
+    # 0.84..1.17. (R's means are heavier-tailed, but its variance channels move with them: over seeds
+    # 1..8 the ratios lay in 0.94..1.05, sd 3 %, every channel.)
+    n = px.shape[0] * px.shape[1]
     ratio = np.var(px[..., :3], axis=(0, 1), ddof=1) / px[..., 3:].mean(axis=(0, 1))
-    assert np.all((0.75 < ratio) & (ratio < 1.33)), ratio
+    lo, hi = stats.chi2.ppf(1e-4, n - 1) / (n - 1), stats.chi2.isf(1e-4, n - 1) / (n - 1)
+    assert np.all((lo < ratio) & (ratio < hi)), (ratio, lo, hi)
     assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
