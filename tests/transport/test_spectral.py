@@ -4,6 +4,7 @@ sampling agrees with single wavelengths while removing most of their colour nois
 import math
 import tomllib
 
+import colour          # colour-science: a hard dependency, so absent this fails rather than skips
 import numpy as np
 import pytest
 
@@ -14,8 +15,6 @@ from harness.transport.launch import render_sums
 from harness.transport.scene_files import SCENES_DIR, parse_scene, resolve_scene
 from harness.transport.source import TransportSpec, kernel_spec
 from harness.transport.truth import derive_image_truth
-
-colour = pytest.importorskip("colour")
 
 
 def test_white_points_and_matching_functions_come_from_colour_science():
