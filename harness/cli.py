@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
-from .core.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, HarnessError
+from .core.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, CaseError, HarnessError
 
 
 def _checked(convert, expected: str, ok, rule: str):
@@ -161,9 +162,36 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+OUTPUTS = {"json": "--json", "html": "--html", "junit": "--junit", "output": "--output", "exr": "--exr",
+           "png": "--png"}              # the file outputs; images' --out is a directory
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    """Every output path writable, before any work: a render or run is not lost at its end to a
+    path that cannot be written."""
+    for attr, flag in [*OUTPUTS.items(), ("out", "--out")]:
+        path = getattr(args, attr, None)
+        if path is None:
+            continue
+        is_dir = attr == "out"
+        if path.exists() and path.is_dir() != is_dir:
+            raise CaseError(f"{flag} {path}", f"is a {'file' if is_dir else 'directory'}",
+                            f"give {'a directory' if is_dir else 'a file name'}")
+        parent = path if is_dir else path.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        if not parent.is_dir():
+            raise CaseError(f"{flag} {path}", f"cannot be written: {parent} is a file, not a directory",
+                            "choose another path")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise CaseError(f"{flag} {path}", f"cannot be written: no permission to write in {parent}",
+                            "choose another path")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
+        check_outputs(args)
         if args.command == "run":
             return _run(args, argv)
         if args.command == "report":
@@ -191,6 +219,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mc-harness: interrupted; nothing was written", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as e:          # a file that failed after all (a full disk): one line, not a traceback
+        print(f"mc-harness: {e.filename or 'a file'}: {e.strerror or e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     return 0
 
 

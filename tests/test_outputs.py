@@ -1,0 +1,37 @@
+"""Every command's outputs checked before the work: a path that cannot be written is one line and
+exit 2 at once, not a traceback after the render (nothing computed is lost to it)."""
+import time
+
+import pytest
+
+from harness.cli import main
+
+
+@pytest.mark.parametrize("argv", [
+    ["render", "furnace", "--spp", "4", "--exr", "{file}/out.exr"],
+    ["render", "furnace", "--spp", "4", "--png", "{dir}"],
+    ["render", "furnace", "--spp", "4", "--json", "{file}/deeper/r.json"],
+    ["run", "integrals", "--json", "{file}/r.json"],
+    ["run", "integrals", "--html", "{dir}"],
+    ["run", "integrals", "--junit", "{file}/j.xml"],
+    ["images", "a.exr", "b.exr", "--out", "{file}"],
+    ["calibrate", "integrals", "--json", "{file}/c.json"],
+    ["bench", "--quick", "--html", "{file}/b.html"],
+], ids=["render-exr", "render-png-dir", "render-json", "run-json", "run-html-dir", "run-junit", "images-out",
+        "calibrate-json", "bench-html"])
+def test_an_unwritable_output_is_refused_before_the_work(tmp_path, capsys, argv):
+    blocker = tmp_path / "afile"
+    blocker.write_text("a file where a directory is needed")
+    argv = [a.format(file=blocker, dir=tmp_path) for a in argv]
+    t0 = time.perf_counter()
+    assert main(argv) == 2
+    assert time.perf_counter() - t0 < 5            # refused up front: no suite, render or bench ran
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("mc-harness: --")
+    assert "cannot be written" in err[0] or "is a directory" in err[0] or "is a file" in err[0]
+
+
+def test_a_writable_new_directory_is_accepted(tmp_path, capsys):
+    out = tmp_path / "new" / "deeper" / "cb.png"
+    assert main(["render", "furnace", "--spp", "2", "--png", str(out)]) == 0
+    assert out.exists()
