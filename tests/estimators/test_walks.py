@@ -183,11 +183,12 @@ def test_walks_take_the_compress_path_where_the_target_has_one(tmp_path, device)
     spec, _ = device.program(spec_for(c), c.where)
     assert spec.fallback is not None and dict(spec.fallback.defines)["MCH_COMPRESS"] == "0"
     first = spec_for(c)
-    if device.compresses(first):
-        assert spec == first                                  # the first choice built
     assert device.walk_moments(spec) == ("accumulated", "compressed", "compressed in lane order")[
         device.compress_mode(first)]
     assert device.walk_moments(spec.fallback) == "accumulated"
+    if not device.compresses(first):
+        pytest.skip("this target has no compress path (neither AVX-512 nor AVX2): only the fallback was checked")
+    assert spec == first                                      # the first choice built
 
 
 @pytest.mark.parametrize("method,precision", [("roulette", "float"), ("next_event", "float"), ("roulette", "double")])
