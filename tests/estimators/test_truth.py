@@ -8,6 +8,7 @@ import pytest
 from harness.case_files import load
 from harness.core.errors import CaseError
 from harness.estimators.truth import check_theory, derive
+from tests.helpers import variance_with_se
 
 
 def case(tmp_path, body):
@@ -96,7 +97,8 @@ def test_nrooks_variance_against_simulation(tmp_path):
     y = (px + rng.random((n, N))) / N
     est = f(x, y).mean(axis=1)
     assert est.mean() == pytest.approx(t.mean, abs=5 * est.std() / math.sqrt(n))
-    assert est.var() == pytest.approx(t.variance, rel=0.02)
+    var, se = variance_with_se(est)        # se ≈ 0.2 % of it: 4 se, false alarm 6e-5
+    assert abs(var - t.variance) < 4 * se, ((var - t.variance) / se, se)
 
 
 @pytest.mark.parametrize("body, field, words", [

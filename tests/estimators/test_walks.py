@@ -16,7 +16,7 @@ from harness.estimators.run import run_case
 from harness.estimators.truth import check_theory, derive
 from harness.estimators.verdicts import examine
 
-from tests.helpers import cli
+from tests.helpers import cli, variance_with_se
 
 
 def walk(tmp_path, **fields):
@@ -94,8 +94,11 @@ def test_second_moments_against_simulation(tmp_path, method):
     est, steps = numpy_walks(c, np.random.default_rng(3), 400_000)
     mean = t.estimator_mean if t.estimator_mean is not None else t.mean
     assert est.mean() == pytest.approx(mean, abs=5 * est.std() / math.sqrt(est.size))
-    assert est.var() == pytest.approx(t.variance, rel=0.03)
-    assert steps.mean() == pytest.approx(t.mean_steps, rel=0.02)
+    # the variance and the mean walk length to 4 of their standard errors (0.2-0.5 % and 0.2 %;
+    # the truncated walk's length is exactly 3): false alarm 6e-5 each
+    var, se = variance_with_se(est)
+    assert abs(var - t.variance) < 4 * se, ((var - t.variance) / se, se)
+    assert abs(steps.mean() - t.mean_steps) <= 4 * steps.std() / math.sqrt(steps.size), (steps.mean(), t.mean_steps)
 
 
 def test_infinite_second_moment_is_reported(tmp_path):
