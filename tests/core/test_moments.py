@@ -1,4 +1,6 @@
 import numpy as np
+import pytest
+from scipy import stats
 
 from harness.core.moments import Moments
 from tests.helpers import chunk_records
@@ -31,4 +33,6 @@ def test_sample_statistics():
     x = rng.exponential(size=200_000)
     m = Moments.of_values(x)
     assert abs(m.variance - x.var(ddof=1)) < 1e-12
-    assert abs(m.skewness - 2) < 0.1 and abs(m.kurtosis - 9) < 1.5
+    # the same sample's moment ratios as scipy computes them (biased: m3/m2^1.5, m4/m2²), to rounding
+    assert m.skewness == pytest.approx(stats.skew(x, bias=True), rel=1e-10)
+    assert m.kurtosis == pytest.approx(stats.kurtosis(x, fisher=False, bias=True), rel=1e-10)
