@@ -91,8 +91,11 @@ def test_harness_schedule_level_power_and_naive():
     for u in (0.01, 0.05, 0.2):
         assert (p <= u).mean() <= upper(u, SEEDS)
     # power at the target: the PASS rule stops only when this bias would be caught w.p. ≥ 0.8
+    # and not far above it: a run stops as soon as it is resolved, so the power at the target is
+    # near 0.8 (0.826 measured); a rule that stopped late (an overstated detectable bias) shows as
+    # power near 1. 500 runs: sd 0.018, bounds 3.1 sd below 0.8 and 0.9 (4 sd above 0.826)
     caught = [simulate(rng, bias=0.002)[0] == "reject" for _ in range(500)]
-    assert np.mean(caught) >= 0.8 - norm_ppf(0.999) * math.sqrt(0.16 / 500), np.mean(caught)
+    assert 0.8 - norm_ppf(0.999) * math.sqrt(0.16 / 500) <= np.mean(caught) <= 0.9, np.mean(caught)
     big = [simulate(rng, bias=0.006) for _ in range(200)]
     assert all(b[0] == "reject" for b in big)
     # ... and found early: a bias 3× the target stops in well under the correct runs' trials
