@@ -26,3 +26,17 @@ def variance_with_se(x):
     d = x - x.mean()
     m2, m4 = np.mean(d ** 2), np.mean(d ** 4)
     return float(x.var(ddof=1)), float(np.sqrt((m4 - m2 * m2) / x.size))
+
+
+# The check that must catch each broken twin (a twin failed by another check only would pass by
+# luck): by its defect (harness/estimators/abi.py), or by id where the twin has none. The variance
+# defects leave the mean right; every other defect moves it.
+CAUGHT_BY = {"shared_sample": "variance", "independent_control": "variance",
+             "overlapping_strata": "bias", "no_pdf_division": "bias", "weights_above_one": "bias",
+             "no_survival_division": "bias", "scaled": "bias", "source_twice": "bias", "skips_last_vertex": "bias",
+             "broken-walk-truncated": "solution", "broken-kernel-wrong-mean": "bias"}
+
+
+def catching_check(case_id, defect):
+    """The check named for a broken twin (CAUGHT_BY)."""
+    return CAUGHT_BY[defect or case_id]

@@ -9,6 +9,7 @@ from harness.estimators.run import run_case
 from harness.pipeline import prepare
 from harness.core.verdicts import decide
 from harness.estimators.verdicts import examine
+from tests.helpers import catching_check
 
 
 def test_calibration_of_the_integrals_suite(device):
@@ -48,4 +49,7 @@ def test_broken_twins_are_caught_under_every_seed(device):
     cases = prepare(["integrals-broken", "walks-broken"])
     for seed in (1, 2, 3):
         verdicts = decide([examine(run_case(device, p.case, p.truth, 1 << 21, seed)) for p in cases], 0.01)
-        assert all(v.verdict == "fail" for v in verdicts), [v.run.case.id for v in verdicts if v.verdict != "fail"]
+        # each by the check its defect names
+        missed = [(v.run.case.id, seed) for v in verdicts if v.verdict != "fail" or
+                  {c.name: c.outcome for c in v.checks}[catching_check(v.run.case.id, v.run.case.defect)] != "fail"]
+        assert not missed, missed

@@ -7,7 +7,7 @@ import textwrap
 import pytest
 
 from harness.core.errors import EXIT_BAD_INPUT, EXIT_BUILD, EXIT_DEVICE
-from tests.helpers import cli
+from tests.helpers import CAUGHT_BY, catching_check, cli
 
 
 @pytest.fixture(scope="module")
@@ -53,12 +53,18 @@ def test_broken_twins_fail(tmp_path):
     families = {c["estimator"] for c in cases}
     assert families == {"uniform", "stratified", "importance", "mis", "control_variate", "roulette", "kernel"}
     for c in cases:
-        assert c["verdict"] == "fail", c["id"]
+        # each by the check its defect names, not by luck in another
+        outcomes = {k["name"]: k["outcome"] for k in c["checks"]}
+        assert c["verdict"] == "fail" and outcomes[catching_check(c["id"], c["defect"])] == "fail", (c["id"], outcomes)
     by_id = {c["id"]: c for c in cases}
-    # the variance-only defects are caught by the variance check, not by luck in the bias check
+    # the variance-only defects leave the mean right: the bias check passes them
     for cid in ("broken-uniform-shared-sample", "broken-control-independent"):
-        outcomes = {k["name"]: k["outcome"] for k in by_id[cid]["checks"]}
-        assert outcomes["variance"] == "fail" and outcomes["bias"] == "pass", cid
+        assert {k["name"]: k["outcome"] for k in by_id[cid]["checks"]}["bias"] == "pass", cid
+
+
+def test_every_defect_names_the_check_that_catches_it():
+    from harness.estimators.abi import DEFECT, WALK_DEFECT
+    assert (set(DEFECT) | set(WALK_DEFECT)) - {""} <= set(CAUGHT_BY)
 
 
 def write(tmp_path, text, name="cases.toml"):

@@ -16,7 +16,7 @@ from harness.estimators.run import run_case
 from harness.estimators.truth import check_theory, derive
 from harness.estimators.verdicts import examine
 
-from tests.helpers import cli, variance_with_se
+from tests.helpers import catching_check, cli, variance_with_se
 
 
 def walk(tmp_path, **fields):
@@ -254,4 +254,5 @@ def test_broken_walks_fail(tmp_path):
     r = cli("run", "walks-broken", "--json", str(tmp_path / "b.json"))
     assert r.returncode == 1
     for c in json.loads((tmp_path / "b.json").read_text())["cases"]:
-        assert c["verdict"] == "fail", c["id"]
+        outcomes = {k["name"]: k["outcome"] for k in c["checks"]}
+        assert c["verdict"] == "fail" and outcomes[catching_check(c["id"], c["defect"])] == "fail", (c["id"], outcomes)
