@@ -6,14 +6,21 @@ from harness.bench import cref, main
 from harness.bench.estimators import WORKLOADS
 
 
-@pytest.mark.slow            # 4-5 minutes: every workload against C, the transport and mesh benches against Mitsuba
-def test_bench_quick_writes_ratios(tmp_path):
+@pytest.fixture(scope="module")
+def quick_bench(tmp_path_factory):
+    """One quick bench run (4-5 minutes: every workload against C, the transport and mesh benches
+    against Mitsuba), shared by the tests below: its JSON and its page."""
+    d = tmp_path_factory.mktemp("bench")
+    assert main(quick=True, json_path=d / "b.json", html_path=d / "b.html") == 0
+    return json.loads((d / "b.json").read_text()), (d / "b.html").read_text()
+
+
+@pytest.mark.slow
+def test_bench_quick_writes_ratios(quick_bench):
     """A smoke run: numbers are written and positive, and the page shows them; speed itself
     is not asserted."""
-    assert main(quick=True, json_path=tmp_path / "b.json", html_path=tmp_path / "b.html") == 0
-    bench = json.loads((tmp_path / "b.json").read_text())
+    bench, page = quick_bench
     rows = bench["results"]
-    page = (tmp_path / "b.html").read_text()
     assert all(name in page for name in WORKLOADS) and "<svg" in page and "http" not in page.replace("http://www.w3.org", "")
     assert {"trials", "samples", "walk_length", "cases"} <= set(bench["scaling"]) and bench["math"]
     # the machine is named, on the page too
@@ -21,28 +28,41 @@ def test_bench_quick_writes_ratios(tmp_path):
     expected = {"numpy", "mc-harness"} | ({"c"} if cref.compiler() else set())
     assert {r["implementation"] for r in rows} == expected
     assert all(r["throughput"] > 0 and r["ratio_vs_numpy"] > 0 for r in rows)
-    if cref.compiler():
-        # the C ceiling is measured for every workload, and our ratio against it reported
-        ours = [r for r in rows if r["implementation"] == "mc-harness"]
-        assert len(ours) == len(WORKLOADS) and all(r["ratio_vs_c"] is not None and r["ratio_vs_c"] > 0 for r in ours)
     # walks say how they took their moments
     ours = [r for r in rows if r["implementation"] == "mc-harness"]
     assert all(r.get("walk_moments") in ("compressed", "compressed in lane order", "accumulated") for r in ours if r["case"].startswith("walk"))
-    # transport: every built-in scene, specialised against generic, and cornell-box against Mitsuba
+    # transport: every built-in scene, specialised against generic
     from harness.transport.scene_files import builtin_scenes
     tr = bench["transport"]
     assert {r["scene"] for r in tr["specialisation"]} == set(builtin_scenes())
     assert all(r["ratio"] > 0 for r in tr["specialisation"]) and "Light transport" in page
-    if tr["mitsuba"] is not None:
-        assert set(tr["mitsuba"]) == {"cornell-box", "caustic", "fog-box"} and "fog-box" in page
-        for name, mb in tr["mitsuba"].items():
-            want = {("path", "volpath"), ("path_nee", "volpath")} if name == "fog-box" else \
-                {("path", "path"), ("path_nee", "path"), ("light", "ptracer"), ("bdpt", "path")}
-            assert {(r["ours"], r["integrator"]) for r in mb["ratios"] if r["mitsuba"] == "scalar_rgb"} == want
-            assert all(r["time_to_equal_rmse"] > 0 for r in mb["ratios"])
     # meshes: the no-mesh box and each quick icosphere, ours at least, and their section
     assert [r["triangles"] for r in bench["meshes"]["rows"]] == [0, 320, 5120] and "Triangle meshes" in page
     assert all(r["paths_per_second"] > 0 for r in bench["meshes"]["rows"])
+
+
+@pytest.mark.slow
+def test_bench_measures_the_c_ceiling(quick_bench):
+    """The C ceiling is measured for every workload, and our ratio against it reported."""
+    if cref.compiler() is None:
+        pytest.skip("no C compiler on this machine: the bench has no C ceiling")
+    ours = [r for r in quick_bench[0]["results"] if r["implementation"] == "mc-harness"]
+    assert len(ours) == len(WORKLOADS) and all(r["ratio_vs_c"] is not None and r["ratio_vs_c"] > 0 for r in ours)
+
+
+@pytest.mark.slow
+def test_bench_against_mitsuba(quick_bench):
+    """cornell-box, caustic and fog-box against Mitsuba's integrators, on the page too."""
+    bench, page = quick_bench
+    mitsuba = bench["transport"]["mitsuba"]
+    if mitsuba is None:
+        pytest.skip("Mitsuba 3 (optional) is not installed: the bench has no Mitsuba comparison")
+    assert set(mitsuba) == {"cornell-box", "caustic", "fog-box"} and "fog-box" in page
+    for name, mb in mitsuba.items():
+        want = {("path", "volpath"), ("path_nee", "volpath")} if name == "fog-box" else \
+            {("path", "path"), ("path_nee", "path"), ("light", "ptracer"), ("bdpt", "path")}
+        assert {(r["ours"], r["integrator"]) for r in mb["ratios"] if r["mitsuba"] == "scalar_rgb"} == want
+        assert all(r["time_to_equal_rmse"] > 0 for r in mb["ratios"])
 
 
 @pytest.fixture(scope="module")
