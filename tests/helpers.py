@@ -29,12 +29,22 @@ def variance_with_se(x):
 
 
 # The check that must catch each broken twin (a twin failed by another check only would pass by
-# luck): by its defect (harness/estimators/abi.py), or by id where the twin has none. The variance
-# defects leave the mean right; every other defect moves it.
+# luck): by its defect, or by id where the twin has none. Integrals and walks
+# (harness/estimators/abi.py): the variance defects leave the mean right; every other one moves it.
 CAUGHT_BY = {"shared_sample": "variance", "independent_control": "variance",
              "overlapping_strata": "bias", "no_pdf_division": "bias", "weights_above_one": "bias",
              "no_survival_division": "bias", "scaled": "bias", "source_twice": "bias", "skips_last_vertex": "bias",
-             "broken-walk-truncated": "solution", "broken-kernel-wrong-mean": "bias"}
+             "broken-walk-truncated": "solution", "broken-kernel-wrong-mean": "bias",
+             # transport (harness/transport/abi.py): "image" where the whole image's mean moves,
+             # "blocks" where only some pixels do, "agreement" against a reference render
+             "nee_no_light_cosine": "image", "mis_double_count": "image", "rr_no_division": "image",
+             "lossy_mirror": "image", "pixel_offset": "blocks", "light_no_cos3": "blocks",
+             "bdpt_camera_weights_only": "image", "bdpt_no_visibility": "agreement", "free_flight_pdf": "image",
+             "light_medium_no_transmittance": "image", "cmf_no_normalisation": "image", "hero_pdf": "image",
+             "dispersion_keeps_secondaries": "image", "microfacet_height_correlated_g": "image",
+             "rough_jacobian": "agreement", "rough_fresnel_side": "agreement", "bvh_skips_far_child": "image",
+             "bvh_split_off_by_one": "image", "triangle_winding": "image",
+             "broken-truncation-unmarked": "solution"}
 
 
 def catching_check(case_id, defect):

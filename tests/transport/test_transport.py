@@ -14,6 +14,7 @@ from harness.images.stats import compare_renders
 from harness.transport.launch import render_sums
 from harness.transport.scene_files import builtin_scenes, resolve_scene
 from harness.transport.source import TransportSpec, kernel_spec
+from tests.helpers import CAUGHT_BY, catching_check
 
 
 def cli(*args):
@@ -45,9 +46,14 @@ def test_broken_twins_are_caught(tmp_path):
     assert {c["defect"] for c in cases} == {d for d in DEFECTS if d} | {None}
     assert any(c["max_depth"] > 0 and c["expect"] is None and c["defect"] is None and
                not c["id"].startswith("reference-") for c in cases)     # a truncation not marked biased
+    assert {d for d in DEFECTS if d} <= set(CAUGHT_BY), "name the check that catches a new defect in CAUGHT_BY"
     for c in cases:
-        # reference-* are correct renders a twin is compared with
-        assert c["verdict"] == ("pass" if c["id"].startswith("reference-") else "fail"), c["id"]
+        # reference-* are correct renders a twin is compared with; a twin fails the check its defect names
+        if c["id"].startswith("reference-"):
+            assert c["verdict"] == "pass", c["id"]
+            continue
+        outcomes = {k["name"]: k["outcome"] for k in c["checks"]}
+        assert c["verdict"] == "fail" and outcomes[catching_check(c["id"], c["defect"])] == "fail", (c["id"], outcomes)
 
 
 @pytest.fixture(scope="module")
