@@ -254,6 +254,8 @@ class Scene:
 
     def delta_seen(self) -> tuple[str, ...]:
         """The delta-BSDF shapes the camera sees directly (light tracing cannot render them)."""
+        if not any(s.bsdf.delta for s in self.shapes):
+            return ()                                 # no need to cast (a mesh of millions costs seconds)
         return tuple(sorted({self.shapes[i].where.split(": ")[-1] for i in seen_by_camera(self)
                              if self.shapes[i].bsdf.delta}))
 
