@@ -149,34 +149,19 @@ static inline mv mesh_box_mask(v3 o, v3 d, fv tmax SCENE_PARAM) {
   return tin <= tout;
 }
 
-/* per lane: the nearest of *best (at *which) and the mesh's hits, lanes `on` only */
-static inline void mesh_nearest(v3 o, v3 d, intv self, mv on, fv *best, intv *which SCENE_PARAM) {
-  on &= mesh_box_mask(o, d, *best SCENE_ARG);
-  if (!ANY(on)) return;
-  float ox[LANES], oy[LANES], oz[LANES], dx[LANES], dy[LANES], dz[LANES], tb[LANES];
-  int sf[LANES], wh[LANES], act[LANES];
-  LANE_STORE(o.x, ox); LANE_STORE(o.y, oy); LANE_STORE(o.z, oz); LANE_STORE(d.x, dx); LANE_STORE(d.y, dy); LANE_STORE(d.z, dz);
-  LANE_STORE(*best, tb); LANE_STORE(self, sf); LANE_STORE(*which, wh); LANE_STORE(on, act);
-  for (int l = 0; l < LANES; ++l)
-    if (act[l]) mesh_trace((float3)(ox[l], oy[l], oz[l]), (float3)(dx[l], dy[l], dz[l]), sf[l], -1, 0, &tb[l], &wh[l] SCENE_ARG);
-  *best = LANE_LOAD(tb);
-  *which = LANE_LOAD(wh);
-}
-
-/* per lane `on`: whether a mesh triangle other than `light` and `self` lies closer than tmax */
-static inline mv mesh_occluded(v3 o, v3 d, fv tmax, intv light, intv self, mv on SCENE_PARAM) {
-  on &= mesh_box_mask(o, d, tmax SCENE_ARG);
+/* per lane `on`: mesh_trace of the lane's ray, its *t and *id updated; the lanes that hit */
+static inline mv mesh_lanes(v3 o, v3 d, intv skip_a, intv skip_b, int any_hit, mv on, fv *t, intv *id SCENE_PARAM) {
+  on &= mesh_box_mask(o, d, *t SCENE_ARG);
   if (!ANY(on)) return (mv)(0);
-  float ox[LANES], oy[LANES], oz[LANES], dx[LANES], dy[LANES], dz[LANES], tm[LANES];
-  int sf[LANES], li[LANES], act[LANES], hit[LANES];
+  float ox[LANES], oy[LANES], oz[LANES], dx[LANES], dy[LANES], dz[LANES], tl[LANES];
+  int sa[LANES], sb[LANES], il[LANES], act[LANES], hit[LANES];
   LANE_STORE(o.x, ox); LANE_STORE(o.y, oy); LANE_STORE(o.z, oz); LANE_STORE(d.x, dx); LANE_STORE(d.y, dy); LANE_STORE(d.z, dz);
-  LANE_STORE(tmax, tm); LANE_STORE(self, sf); LANE_STORE(light, li); LANE_STORE(on, act);
-  for (int l = 0; l < LANES; ++l) {
-    float t = tm[l];
-    int id = -1;
-    hit[l] = act[l] && mesh_trace((float3)(ox[l], oy[l], oz[l]), (float3)(dx[l], dy[l], dz[l]), sf[l], li[l], 1, &t,
-                                  &id SCENE_ARG) ? -1 : 0;
-  }
+  LANE_STORE(*t, tl); LANE_STORE(*id, il); LANE_STORE(skip_a, sa); LANE_STORE(skip_b, sb); LANE_STORE(on, act);
+  for (int l = 0; l < LANES; ++l)
+    hit[l] = act[l] && mesh_trace((float3)(ox[l], oy[l], oz[l]), (float3)(dx[l], dy[l], dz[l]), sa[l], sb[l], any_hit,
+                                  &tl[l], &il[l] SCENE_ARG) ? -1 : 0;
+  *t = LANE_LOAD(tl);
+  *id = LANE_LOAD(il);
   return LANE_LOAD(hit);
 }
 #endif
@@ -208,7 +193,7 @@ static inline fv nearest(v3 o, v3 d, intv self, intv *prim, int null_only SCENE_
   }
 #endif
 #if HAS_MESH
-  if (!null_only) mesh_nearest(o, d, self, (mv)(-1), &best, &which SCENE_ARG);
+  if (!null_only) mesh_lanes(o, d, self, (intv)(-1), 0, (mv)(-1), &best, &which SCENE_ARG);
 #endif
   *prim = which;
   return best;
@@ -239,7 +224,12 @@ static inline mv occluded(v3 o, v3 d, fv dist, intv light, intv self, mv active 
   }
 #endif
 #if HAS_MESH
-  if (ANY(active & ~hit)) hit |= mesh_occluded(o, d, tmax, light, self, active & ~hit SCENE_ARG);
+  if (ANY(active & ~hit)) {
+    /* the light's triangle and self are skipped; the first hit closer than tmax is enough */
+    fv t = tmax;
+    intv id = (intv)(-1);
+    hit |= mesh_lanes(o, d, self, light, 1, active & ~hit, &t, &id SCENE_ARG);
+  }
 #endif
   return hit;
 }
