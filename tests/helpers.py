@@ -50,3 +50,6 @@ CAUGHT_BY = {"shared_sample": "variance", "independent_control": "variance",
 def catching_check(case_id, defect):
     """The check named for a broken twin (CAUGHT_BY)."""
     return CAUGHT_BY[defect or case_id]
+
+# the skip reason of every test that needs Mitsuba (an optional extra)
+MITSUBA_OPTIONAL = "Mitsuba 3 is optional: pip install 'mc-harness[mitsuba]'"

@@ -14,6 +14,7 @@ from harness.cli import main
 from harness.images.compare import benjamini_hochberg
 from harness.images.io import write_channels, write_exr
 from harness.images.stats import ImageMoments, compare_renders, compare_to_truth
+from tests.helpers import MITSUBA_OPTIONAL
 
 RGB = ("R", "G", "B")
 
@@ -62,7 +63,7 @@ def _mitsuba_stack(folder, seed0, max_depth=-1, rfilter="box", size=SIZE, spp=SP
 
 @pytest.fixture(scope="module")
 def mitsuba_reference(tmp_path_factory):
-    pytest.importorskip("mitsuba")
+    pytest.importorskip("mitsuba", reason=MITSUBA_OPTIONAL)
     return _mitsuba_stack(tmp_path_factory.mktemp("mitsuba-ref"), 100)
 
 
@@ -101,7 +102,7 @@ def test_mitsuba_renders(capsys, tmp_path, mitsuba_reference, name):
 
 def test_mitsuba_small_and_quick(capsys, tmp_path):
     """32×32, 8 renders of 16 spp a stack (a second): other seeds pass, max_depth 3 fails (α = 0.01)."""
-    pytest.importorskip("mitsuba")
+    pytest.importorskip("mitsuba", reason=MITSUBA_OPTIONAL)
     small = {"size": 32, "spp": 16, "renders": 8}
     ref, same, short = (_mitsuba_stack(tmp_path / k, s, **small, **kw) for k, s, kw in
                         (("ref", 1, {}), ("same", 100, {}), ("short", 200, {"max_depth": 3})))

@@ -5,9 +5,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from tests.helpers import MITSUBA_OPTIONAL
+
 # Mitsuba is optional (the [mitsuba] extra); without it these skip, saying so, and
 # test_mitsuba_missing.py checks the message a user gets
-pytest.importorskip("mitsuba", reason="Mitsuba 3 is optional: pip install 'mc-harness[mitsuba]'")
+pytest.importorskip("mitsuba", reason=MITSUBA_OPTIONAL)
 
 from harness.transport import mitsuba_ref  # noqa: E402
 from harness.transport.scene_files import SCENES_DIR, parse_scene, resolve_scene  # noqa: E402

@@ -10,6 +10,7 @@ from harness.core.errors import CaseError
 from harness.transport.abi import BSDF, PRIM_AT
 from harness.transport.encode import scene_arrays
 from harness.transport.scene_files import load_scene, resolve_scene
+from tests.helpers import MITSUBA_OPTIONAL
 
 SCENE = """
 [camera]
@@ -160,7 +161,7 @@ def _against(device, scene, reference, spec, spp):
 
 @pytest.fixture(scope="module")
 def rough_reference():
-    pytest.importorskip("mitsuba")
+    pytest.importorskip("mitsuba", reason=MITSUBA_OPTIONAL)
     scene = resolve_scene("rough-sphere")
     return scene, _mitsuba_reference(scene, 512)
 
@@ -176,7 +177,7 @@ def test_rough_sphere_agrees_with_mitsuba(device, rough_reference, method, spp):
 
 @pytest.fixture(scope="module")
 def rough_glass_reference():
-    pytest.importorskip("mitsuba")
+    pytest.importorskip("mitsuba", reason=MITSUBA_OPTIONAL)
     scene = resolve_scene("rough-glass")
     return scene, _mitsuba_reference(scene, 512)
 
@@ -195,7 +196,7 @@ def test_rough_glass_agrees_with_mitsuba(device, rough_glass_reference):
 def test_bdpt_through_rough_glass_agrees_with_mitsuba(device):
     """BDPT's connections to a rough glass ball's far side must be hidden by the ball (occluded()
     leaves the target's own primitive out): without behind_own_sphere it is 0.5 % bright"""
-    pytest.importorskip("mitsuba")
+    pytest.importorskip("mitsuba", reason=MITSUBA_OPTIONAL)
     from harness.transport import mitsuba_ref
     from harness.transport.source import TransportSpec
     scene = resolve_scene("rough-glass")

@@ -13,6 +13,7 @@ from harness.transport.microfacet import (Microfacet, RoughConductor, RoughDiele
                                           conductor_fresnel, constant_fresnel, dielectric_fresnel)
 from harness.transport.scene_files import parse_scene
 from harness.transport.truth import derive_image_truth, rough_furnace_radiance
+from tests.helpers import MITSUBA_OPTIONAL
 
 COPPER = dict(eta=(0.2, 0.92, 1.1), k=(3.9, 2.45, 2.14))
 
@@ -88,7 +89,7 @@ def test_fresnel_terms():
 
 
 def test_eval_agrees_with_mitsuba():
-    mi = pytest.importorskip("mitsuba")
+    mi = pytest.importorskip("mitsuba", reason=MITSUBA_OPTIONAL)
     mi.set_variant("scalar_rgb")
     rng = np.random.default_rng(5)
     wi, wo = rng.normal(size=(2, 300, 3))
