@@ -87,7 +87,7 @@ def image_truth(scene: Scene, max_depth: int = -1, cache_dir: Path | None = CACH
     from . import truth as T
     here = Path(__file__).parent
     code = b"".join((here / f).read_bytes() for f in ("truth.py", "scene.py", "scene_files.py", "geometry.py",
-                                                      "microfacet.py", "sphere_furnace.py", "meshes.py"))
+                                                      "microfacet.py", "sphere_furnace.py", "meshes.py", "mesh_files.py", "bvh.py"))
     key = hashlib.sha256(code + json.dumps([_canonical(scene), max_depth], sort_keys=True).encode()).hexdigest()[:32]
     path = cache_dir / "truth" / f"image-{key}.npz" if cache_dir is not None else None
     if path is not None and path.exists():
