@@ -74,10 +74,11 @@ _CUBE_FACES = [  # (centre, e1, e2) with e1 x e2 outward
 
 def primitives(scene: HasShapes) -> list[Primitive]:
     """The scene's shapes as primitives in world space, in shape order (Primitive.shape: the index);
-    meshes are not among them (meshes.py holds their triangles, `cast` takes them apart)."""
+    meshes (and large inline triangle sets) are not among them (meshes.py holds their triangles,
+    `cast` takes them apart)."""
     out: list[Primitive] = []
     for i, s in enumerate(scene.shapes):
-        if s.type == "mesh":
+        if s.mesh is not None:
             continue
         M = s.matrix
         A, t = M[:3, :3], M[:3, 3]

@@ -130,7 +130,7 @@ def world_triangles(shape) -> np.ndarray:
 def scene_meshes(scene, defect: str = "") -> SceneMeshes | None:
     """The scene's meshes, or None if it has none; defect "bvh_split_off_by_one" builds the
     broken twin's tree."""
-    shapes = tuple(i for i, s in enumerate(scene.shapes) if s.type == "mesh")
+    shapes = tuple(i for i, s in enumerate(scene.shapes) if s.mesh is not None)
     if not shapes:
         return None
     tri = [world_triangles(scene.shapes[i]) for i in shapes]

@@ -112,7 +112,8 @@ class Shape:
     vertices: tuple[tuple[float, float, float], ...] = ()  # triangles
     indices: tuple[tuple[int, int, int], ...] = ()
     medium: Medium | None = None                # interior (sphere, cube with a null or dielectric BSDF)
-    mesh: MeshData | None = None                # mesh: its file's triangles, before to_world
+    mesh: MeshData | None = None                # mesh (and triangles beyond INLINE_BVH): its triangles, before
+                                                # to_world, which go through the BVH
 
     @property
     def matrix(self) -> np.ndarray:
@@ -213,14 +214,14 @@ class Scene:
         """What the kernel must simulate for this scene, and nothing else."""
         f = set()
         for s in self.shapes:
-            f.add({"rectangle": "rectangle", "cube": "rectangle", "disk": "disk", "sphere": "sphere",
-                   "triangles": "triangle", "mesh": "mesh"}[s.type])
+            f.add("mesh" if s.mesh is not None else {"rectangle": "rectangle", "cube": "rectangle", "disk": "disk",
+                                                     "sphere": "sphere", "triangles": "triangle"}[s.type])
             f.add(ROUGH.get(s.bsdf.type, s.bsdf.type))
             if s.bsdf.two_sided:
                 f.add("two_sided")
             if s.radiance is not None:
                 f.add("sphere_light" if s.type == "sphere" else "area_light")
-                if s.type == "mesh":
+                if s.mesh is not None:
                     f.add("mesh_light")
         if self.point_lights:
             f.add("point_light")

@@ -23,6 +23,7 @@ from .scene import BSDFS, PHASES, SHAPES, Bsdf, Camera, Colour, Medium, PointLig
 SCENES_DIR = Path(__file__).parent / "scenes"
 
 MAX_PIXELS = 4096
+INLINE_BVH = 16                 # inline triangles beyond this many go through the BVH, as a mesh file's do
 MIN_HG = 1e-3                   # |g| below this: HG sampling loses precision; say "isotropic"
 
 _SCENE_KEYS = {"camera", "shape", "emitter", "description", "medium", "spectral"}
@@ -499,6 +500,8 @@ def _shape(t: Any, label: str, i: int, spectral: Spectral | None = None, base: P
                                 "remove it or fix its vertices")
             ids.append(tuple(tri))
         kw["vertices"], kw["indices"] = vs, tuple(ids)
+        if len(ids) > INLINE_BVH:
+            kw["mesh"] = _inline_mesh(vs, ids, label)
     if kind == "mesh":
         kw["mesh"] = _mesh(t, where, base)
     return Shape(kind, where, tuple(tuple(float(x) for x in r) for r in M), bsdf, radiance, flip, **kw)
@@ -525,6 +528,14 @@ def _mesh(t: dict, where: str, base: Path):
         _say_once(f"{where}: {f}: {mesh.dropped} degenerate triangle(s) (zero area) dropped, "
                   f"{len(mesh.faces)} kept")
     return mesh
+
+
+def _inline_mesh(vertices, indices, label: str):
+    """An inline triangle set as mesh data, so that it goes through the BVH (keyed by its numbers)."""
+    from .mesh_files import MeshData
+    V, F = np.array(vertices, float), np.array(indices, np.int64)
+    digest = hashlib.sha256(V.tobytes() + F.tobytes()).hexdigest()
+    return MeshData(Path(label), digest, V, F, 0, ())
 
 
 @functools.lru_cache(maxsize=8)

@@ -136,7 +136,7 @@ def _reach(wall: Shape, wall_prims: list[Primitive], points: np.ndarray, radius:
     if wall.type == "sphere":
         c, R = wall_prims[0].o, wall_prims[0].radius
         return float(np.max(np.linalg.norm(points - c, axis=1)) + radius - R)
-    if wall.type == "mesh":
+    if wall.mesh is not None:
         out, c, _ = convex_enclosure(wall)
         return float(np.max(points @ out.T - c) + radius)
     centre = wall.matrix[:3, 3]
@@ -148,7 +148,7 @@ def _faces_inward(wall: Shape, wall_prims: list[Primitive]) -> bool:
     """Whether a closed convex wall reflects and emits inward (a mesh: closed and convex, else False)."""
     if wall.type == "sphere":
         return wall_prims[0].sign < 0
-    if wall.type == "mesh":
+    if wall.mesh is not None:
         enclosure = convex_enclosure(wall)
         return enclosure is not None and enclosure[2]
     centre = wall.matrix[:3, 3]
@@ -164,7 +164,7 @@ def _uniform_enclosure(scene: Scene, max_depth: int = -1) -> ImageTruth | None:
     owned = [[p for p in prims if p.shape == i] for i in range(len(scene.shapes))]
     k = next(i for i, s in enumerate(scene.shapes) if s.radiance is not None)
     wall, eye = scene.shapes[k], np.array([scene.camera.origin])
-    if wall.type not in ("sphere", "cube", "mesh") or wall.bsdf.type not in ("diffuse", "mirror") \
+    if (wall.type not in ("sphere", "cube") and wall.mesh is None) or wall.bsdf.type not in ("diffuse", "mirror") \
             or not _faces_inward(wall, owned[k]) or _reach(wall, owned[k], eye, 0.0) >= 0:
         return None
     for i, s in enumerate(scene.shapes):
@@ -288,8 +288,8 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
         return None
     prims = primitives(scene)
     receivers = [p for p in prims if shapes[p.shape].radiance is None]
-    if any(s.radiance is None and (s.bsdf.type != "diffuse" or s.type not in ("rectangle", "disk", "triangles"))
-           for s in shapes):
+    if any(s.radiance is None and (s.bsdf.type != "diffuse" or s.type not in ("rectangle", "disk", "triangles")
+                                   or s.mesh is not None) for s in shapes):
         return None
     scale = max([1.0] + [float(np.abs(p.o).max() + np.linalg.norm(p.e1) + np.linalg.norm(p.e2) + p.radius)
                          for p in prims])
@@ -319,7 +319,7 @@ def one_bounce_radiance(scene: Scene) -> Shader | None:
         else:
             # the emitter's polygons and their normals (a mesh's: its placed triangles, fronts by
             # their winding); a planar emitter cannot shadow itself
-            if s.type == "mesh":
+            if s.mesh is not None:
                 polygons = list(world_triangles(s))
                 normals = [np.cross(V[1] - V[0], V[2] - V[0]) for V in polygons]
                 normals = [n / np.linalg.norm(n) * (-1 if s.flip_normals else 1) for n in normals]
@@ -428,7 +428,7 @@ def absorbing_radiance(scene: Scene) -> Shader | None:
     (recogniser 4), as shade(x, y, values=True) -> (key, rgb) like one_bounce_radiance, or None."""
     if not scene.media or scene.point_lights or any(max(m.sigma_s) > 0 for m in scene.media):
         return None
-    if any(s.bsdf.type != "null" and (s.radiance is None or not s.bsdf.black) or s.type == "mesh"
+    if any(s.bsdf.type != "null" and (s.radiance is None or not s.bsdf.black) or s.mesh is not None
            for s in scene.shapes):
         return None                         # (meshes are not among the chords' shapes)
     prims = primitives(scene)

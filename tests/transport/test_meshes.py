@@ -117,3 +117,28 @@ def test_builtin_mesh_scenes_ship_their_files():
         for s in scene.shapes:
             if s.type == "mesh":
                 assert s.mesh.path.is_relative_to(SCENES_DIR / "meshes")
+
+
+def test_large_inline_triangle_sets_go_through_the_bvh(device):
+    """Inline `triangles` beyond INLINE_BVH go through the BVH (the linear loop would cost O(N)): a
+    rectangle emitter tiled by 32 triangles renders, one segment deep and with the same camera
+    samples, as the rectangle does; 16 triangles stay in the analytic loop."""
+    from harness.transport.scene_files import INLINE_BVH
+    n = 4
+    g = np.linspace(-1, 1, n + 1)
+    V = [[float(x), float(y), 0.0] for y in g for x in g]
+    F = [t for j in range(n) for i in range(n) for t in
+         ([j * (n + 1) + i, j * (n + 1) + i + 1, (j + 1) * (n + 1) + i + 1],
+          [j * (n + 1) + i, (j + 1) * (n + 1) + i + 1, (j + 1) * (n + 1) + i])]
+    cam = {"origin": [0.3, 0.2, 3], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 50, "width": 24, "height": 24}
+    common = {"to_world": [{"rotate": {"axis": [1, 1, 0], "angle": 25}}], "emitter": {"type": "area", "radiance": 1}}
+
+    def scene(shape):
+        return parse_scene({"camera": cam, "shape": [{**shape, **common}]}, "t.toml", "t")
+    tiled, rect = scene({"type": "triangles", "vertices": V, "indices": F}), scene({"type": "rectangle"})
+    few = scene({"type": "triangles", "vertices": V, "indices": F[:INLINE_BVH]})
+    assert len(F) > INLINE_BVH and "mesh" in tiled.features() and "triangle" in few.features()
+    t = TransportSpec("path", max_depth=1)
+    a, b = render_sums(device, tiled, t, 16, 3, 1), render_sums(device, rect, t, 16, 3, 1)
+    assert a.s1.sum() > 0 and np.abs(a.s1 - b.s1).max() <= 1.0      # at most one sample of 16 per pixel differs
+    assert np.mean(a.s1 != b.s1) < 0.02                             # (a ray along a shared edge, rounded)
