@@ -60,8 +60,7 @@ def _mesh_buffers(scene: Scene, defect: str):
         nodes = np.full(BVH_HEAD_WORDS + NODE_WORDS, 3e38, np.float32)
         nodes.view(np.int32)[BVH_HEAD_WORDS + NODE_AT["count"]:][:4] = -1
         return np.zeros(TRI_WORDS, np.float32), nodes, np.zeros(1, np.float32), {}
-    emitting = {m: i for m, i in enumerate(meshes.shapes) if scene.shapes[i].radiance is not None}
-    return meshes.buffers(emitting)
+    return meshes.buffers([m for m, i in enumerate(meshes.shapes) if scene.shapes[i].radiance is not None])
 
 
 def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:

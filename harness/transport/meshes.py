@@ -45,9 +45,9 @@ class SceneMeshes:
         step = np.diff(cdf.astype(np.float64))
         return ids, cdf, np.divide(step, a, out=np.zeros_like(a), where=a > 0)
 
-    def buffers(self, emitting: dict[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[int, tuple[int, int]]]:
-        """(tris, nodes, mesh_lights) in abi.h's layouts, and per emitting mesh m (keys of
-        `emitting`) where its table starts in mesh_lights and its triangle count."""
+    def buffers(self, emitting: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[int, tuple[int, int]]]:
+        """(tris, nodes, mesh_lights) in abi.h's layouts, and per emitting mesh m (of `emitting`)
+        where its table starts in mesh_lights and its triangle count."""
         tris = np.zeros((self.count, TRI_WORDS), np.float32)
         tris[:, TRI_AT["v0"]:TRI_AT["v0"] + 3] = self.v0
         tris[:, TRI_AT["e1"]:TRI_AT["e1"] + 3] = self.e1
