@@ -141,6 +141,12 @@ def parser() -> argparse.ArgumentParser:
     rd.add_argument("--exr", type=Path, metavar="FILE", help="write R, G, B and variance.R/G/B here")
     rd.add_argument("--png", type=Path, metavar="FILE", help="write a tone-mapped sRGB PNG here")
     rd.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
+    tr = sub.add_parser("truth", help="a scene's derived per-pixel truth as an EXR (an exact reference for `images`)")
+    tr.add_argument("scene", metavar="SCENE", help="a built-in scene name or a scene file (.toml)")
+    tr.add_argument("--max-depth", type=int, default=-1, help="paths of at most this many segments (default -1: all)")
+    tr.add_argument("--exr", type=Path, metavar="FILE", required=True,
+                    help="write R, G, B (the truth) and error.R/G/B (its estimated absolute error) here")
+    tr.add_argument("--png", type=Path, metavar="FILE", help="write a tone-mapped sRGB PNG here")
     im = sub.add_parser("images", help="do two renders (any renderer) estimate the same image? (exit 1 if not)",
                         formatter_class=argparse.RawDescriptionHelpFormatter, description=IMAGES_HELP)
     im.add_argument("test", metavar="TEST", help="a file, a folder, a quoted glob pattern, or a comma list of these")
@@ -206,6 +212,11 @@ def main(argv: list[str] | None = None) -> int:
             return _scenes()
         if args.command == "render":
             return _render(args)
+        if args.command == "truth":
+            from .transport.render import write_truth
+            t = write_truth(args.scene, args.exr, args.png, args.max_depth)
+            print(f"{args.scene}: {t.source}: {t.formula}; estimated error ≤ {float(t.error.max()):.3g}")
+            return 0
         if args.command == "check-samples":
             return _check_samples(args, argv)
         if args.command == "images":

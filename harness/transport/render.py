@@ -5,6 +5,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..core.errors import CaseError
 from ..core.device import Device
 from ..core.atomic import write_atomic
@@ -12,6 +14,33 @@ from .cases import COMBINING, MAX_SPP, TransportCase, check_options
 from ..images.io import write_exr, write_png
 from .launch import render_sums
 from .scene_files import resolve_scene
+
+
+TRUTH_CHANNELS = ("R", "G", "B", "error.R", "error.G", "error.B")
+
+
+def write_truth(scene_name: str, exr: Path, png: Path | None = None, max_depth: int = -1):
+    """The scene's derived per-pixel truth (truth.py, cached) as an EXR: R, G, B without variance
+    channels, so that `images` takes it as exact, and error.R/G/B, the truth's own estimated
+    absolute error (which `images` ignores); attributes say how it was derived. A scene without
+    a derived truth is refused."""
+    from .run import image_truth
+    scene = resolve_scene(scene_name)
+    if max_depth < -1 or max_depth == 0:
+        raise CaseError("--max-depth", f"must be -1 (unbounded) or at least 1, got {max_depth}")
+    t = image_truth(scene, max_depth)
+    if t is None:
+        raise CaseError(scene.where, "has no derived truth (no closed form or quadrature recognises it): its renders "
+                        "are checked by agreement between methods", "`python -m harness scenes` and docs/scenes.md "
+                        "list the scenes with truths")
+    from ..images.io import write_channels
+    write_channels(exr, np.concatenate([t.mean, t.error], axis=-1), TRUTH_CHANNELS,
+                   {"scene": scene.name, "truth_source": t.source, "truth_formula": t.formula,
+                    "truth_error_max": f"{float(t.error.max()):.6g}", "max_depth": max_depth,
+                    "software": "mc-harness truth"})
+    if png:
+        write_png(png, t.mean)
+    return t
 
 
 def render(scene_name: str, *, method: str, mis: str, spp: int, seed: int, max_depth: int,
