@@ -147,6 +147,11 @@ def parser() -> argparse.ArgumentParser:
     tr.add_argument("--exr", type=Path, metavar="FILE", required=True,
                     help="write R, G, B (the truth) and error.R/G/B (its estimated absolute error) here")
     tr.add_argument("--png", type=Path, metavar="FILE", help="write a tone-mapped sRGB PNG here")
+    ex = sub.add_parser("export", help="a scene as Mitsuba 3's XML scene file (meshes beside it as PLY)")
+    ex.add_argument("scene", metavar="SCENE", help="a built-in scene name or a scene file (.toml)")
+    ex.add_argument("--mitsuba", type=Path, metavar="FILE", required=True, help="the .xml to write")
+    ex.add_argument("--spp", type=_positive_int, default=64, help="the sampler's sample_count (default 64)")
+    ex.add_argument("--max-depth", type=int, default=-1, help="the path integrator's max_depth (default -1)")
     im = sub.add_parser("images", help="do two renders (any renderer) estimate the same image? (exit 1 if not)",
                         formatter_class=argparse.RawDescriptionHelpFormatter, description=IMAGES_HELP)
     im.add_argument("test", metavar="TEST", help="a file, a folder, a quoted glob pattern, or a comma list of these")
@@ -169,7 +174,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 OUTPUTS = {"json": "--json", "html": "--html", "junit": "--junit", "output": "--output", "exr": "--exr",
-           "png": "--png"}              # the file outputs; images' --out is a directory
+           "png": "--png", "mitsuba": "--mitsuba"}              # the file outputs; images' --out is a directory
 
 
 def check_outputs(args: argparse.Namespace) -> None:
@@ -212,6 +217,12 @@ def main(argv: list[str] | None = None) -> int:
             return _scenes()
         if args.command == "render":
             return _render(args)
+        if args.command == "export":
+            from .transport.mitsuba_xml import export
+            from .transport.scene_files import resolve_scene
+            export(resolve_scene(args.scene), args.mitsuba, args.spp, args.max_depth)
+            print(f"{args.scene}: {args.mitsuba} (Mitsuba 3 XML: mitsuba {args.mitsuba}, or mi.load_file)")
+            return 0
         if args.command == "truth":
             from .transport.render import write_truth
             t = write_truth(args.scene, args.exr, args.png, args.max_depth)
