@@ -51,6 +51,9 @@ def scene_xml(scene: Scene, out_dir: Path, spp: int = 64, max_depth: int = -1) -
         raise ValueError(f"{scene.where}: spectral scenes are not written for Mitsuba (its spectral variants use "
                          "their own matching functions)")
     root = ET.Element("scene", {"version": "3.0.0"})
+    # `mitsuba scene.xml -D seed=1 -D spp=256` overrides these: independent renders need seeds
+    ET.SubElement(root, "default", {"name": "spp", "value": str(spp)})
+    ET.SubElement(root, "default", {"name": "seed", "value": "0"})
     integ = ET.SubElement(root, "integrator", {"type": "volpath" if scene.media else "path"})
     ET.SubElement(integ, "integer", {"name": "max_depth", "value": str(max_depth)})
     for i, m in enumerate(scene.media):
@@ -67,7 +70,8 @@ def scene_xml(scene: Scene, out_dir: Path, spp: int = 64, max_depth: int = -1) -
     t = ET.SubElement(sensor, "transform", {"name": "to_world"})
     ET.SubElement(t, "lookat", {"origin": _value(c.origin), "target": _value(c.target), "up": _value(c.up)})
     sampler = ET.SubElement(sensor, "sampler", {"type": "independent"})
-    ET.SubElement(sampler, "integer", {"name": "sample_count", "value": str(spp)})
+    ET.SubElement(sampler, "integer", {"name": "sample_count", "value": "$spp"})
+    ET.SubElement(sampler, "integer", {"name": "seed", "value": "$seed"})
     film = ET.SubElement(sensor, "film", {"type": "hdrfilm"})
     ET.SubElement(film, "integer", {"name": "width", "value": str(c.width)})
     ET.SubElement(film, "integer", {"name": "height", "value": str(c.height)})
