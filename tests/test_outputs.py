@@ -35,3 +35,27 @@ def test_a_writable_new_directory_is_accepted(tmp_path, capsys):
     out = tmp_path / "new" / "deeper" / "cb.png"
     assert main(["render", "furnace", "--spp", "2", "--png", str(out)]) == 0
     assert out.exists()
+
+
+def test_ctrl_c_exits_130_and_writes_nothing(tmp_path, monkeypatch, capsys):
+    """An interrupt in the middle of the work: exit 130, one line, and no output file at all."""
+    from harness import session
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(session, "run", interrupted)
+    out = tmp_path / "r.json"
+    assert main(["run", "integrals", "--json", str(out), "--html", str(tmp_path / "r.html")]) == 130
+    assert "interrupted" in capsys.readouterr().err and not list(tmp_path.iterdir())
+
+
+def test_calibrate_through_the_cli_writes_its_json_and_page(tmp_path):
+    """`calibrate` end to end as a user types it (the calibration tests call the module): rates
+    per check in the JSON, the page beside it, exit 0 without a significant excess."""
+    import json
+    js, page = tmp_path / "c.json", tmp_path / "c.html"
+    assert main(["calibrate", "integrals", "--seeds", "2", "--trials", "20000", "--json", str(js),
+                 "--html", str(page)]) == 0
+    d = json.loads(js.read_text())
+    assert d["seeds"] == 2 and {"bias", "variance"} <= {c["check"] for c in d["checks"]} and d["significant_excess"] is False
+    assert page.read_text(encoding="utf-8").lstrip().lower().startswith("<!doctype html")
