@@ -186,15 +186,20 @@ def test_light_tracing_and_bdpt_agree_with_mitsuba_ptracer(device, cornell_ptrac
 def test_absorbing_slab_reference_matches_our_truth():
     """Media through to_mitsuba: a homogeneous interior behind a null boundary, Mitsuba's volpath,
     against our chord-and-quadrature truth of e^{−τ}."""
-    from harness.transport.truth import derive_image_truth
     s = resolve_scene("absorbing-slab")
     d = mitsuba_ref.to_mitsuba(s, 4)
     assert d["integrator"]["type"] == "volpath" and d["shape0"]["bsdf"]["type"] == "null"
     assert "interior" in d["shape0"] and "medium" not in d["sensor"]
-    mean, sem2 = mitsuba_ref.reference(s, spp=64, renders=4)
-    truth = derive_image_truth(s).mean
-    assert _stats_agree(mean, sem2, truth.mean(axis=(0, 1)))
-    assert not _stats_agree(mean, sem2, 1.02 * truth.mean(axis=(0, 1)))
+    _mitsuba_meets_our_truth(s, spp=64)
+
+
+def _mitsuba_meets_our_truth(scene, spp, renders=4):
+    """Mitsuba's image average against our derived truth's, and not against one 2 % off."""
+    from harness.transport.truth import derive_image_truth
+    mean, sem2 = mitsuba_ref.reference(scene, spp=spp, renders=renders)
+    truth = derive_image_truth(scene).mean.mean(axis=(0, 1))
+    assert _stats_agree(mean, sem2, truth)
+    assert not _stats_agree(mean, sem2, 1.02 * truth)
 
 
 @pytest.fixture(scope="module")
@@ -221,21 +226,14 @@ def test_fog_box_agrees_with_mitsuba_volpath_block_by_block(device, fog_referenc
 def test_mesh_files_go_to_mitsuba_as_the_same_file():
     """to_mitsuba hands Mitsuba the file itself (ply / obj, flat-shaded): Mitsuba's render of the
     closed icosphere furnace meets its closed form, and of the hexagon light (an OBJ polygon it
-    fans as we do) our one-bounce quadrature; an albedo 2 % off must not."""
-    from harness.transport.truth import derive_image_truth
+    fans as we do) our one-bounce quadrature; a truth 2 % off must not."""
     s = resolve_scene("mesh-furnace")
     d = mitsuba_ref.to_mitsuba(s, 4)
     assert d["shape0"]["type"] == "ply" and d["shape0"]["face_normals"] and d["shape0"]["flip_normals"]
-    mean, sem2 = mitsuba_ref.reference(s, spp=16, renders=4)
-    truth = np.array([1, 1, 1]) / (1 - np.array([0.8, 0.5, 0.2]))
-    assert _stats_agree(mean, sem2, truth)
-    assert not _stats_agree(mean, sem2, truth * 1.02)
+    _mitsuba_meets_our_truth(s, spp=16)
     s = resolve_scene("mesh-light")
     assert mitsuba_ref.to_mitsuba(s, 4)["shape1"]["type"] == "obj"
-    mean, sem2 = mitsuba_ref.reference(s, spp=64, renders=4)
-    truth = derive_image_truth(s).mean
-    assert _stats_agree(mean, sem2, truth.mean(axis=(0, 1)))
-    assert not _stats_agree(mean, sem2, 1.02 * truth.mean(axis=(0, 1)))
+    _mitsuba_meets_our_truth(s, spp=64)
 
 
 @pytest.fixture(scope="module")
