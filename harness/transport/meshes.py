@@ -170,6 +170,7 @@ def _cached_bvh(T: np.ndarray, shapes, defect: str) -> bvh_.BVH:
 MAX_CONVEXITY_CHECK = 1 << 25    # vertex × face pairs the convexity test may take (a few seconds)
 
 
+@functools.lru_cache(maxsize=16)        # the recogniser asks for it once per test it makes
 def convex_enclosure(shape) -> tuple[np.ndarray, np.ndarray, bool] | None:
     """A mesh shape that is closed (every edge shared by two faces, once each way round) and
     convex (every vertex behind every face's plane), as (outward unit normals (F, 3), offsets
