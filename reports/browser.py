@@ -38,6 +38,7 @@ class PageLoad:
     summary_visible: bool = False
     overflowing: list[str] = field(default_factory=list)     # tables wider than their box (with check_layout)
     broken_words: list[str] = field(default_factory=list)    # words of table cells split across lines
+    text: str = ""                  # the body as a reader sees it, every <details> open (innerText)
 
 
 # With every <details> open: each table that is wider than the box it sits in (a scrolling
@@ -69,6 +70,8 @@ _LAYOUT_JS = r"""() => {
   }
   return [overflowing, broken];
 }"""
+
+_TEXT_JS = "() => { document.querySelectorAll('details').forEach(d => { d.open = true; }); return document.body.innerText; }"
 
 
 def open_report(path: Path, *, screenshot: Path | None = None, width: int = 1200, height: int = 1500,
@@ -108,6 +111,7 @@ def open_report(path: Path, *, screenshot: Path | None = None, width: int = 1200
                 page.locator(selector).first.screenshot(path=str(screenshot))
             elif screenshot is not None:
                 page.screenshot(path=str(screenshot), full_page=full_page)
+            out.text = page.evaluate(_TEXT_JS)
             if check_layout:
                 out.overflowing, out.broken_words = page.evaluate(_LAYOUT_JS)
         finally:
