@@ -149,3 +149,54 @@ def test_results_are_written_readable_as_the_umask_allows(tmp_path):
         os.umask(old)
         importlib.reload(atomic)
     assert (tmp_path / "r.json").stat().st_mode & 0o777 == 0o644
+
+
+@pytest.mark.parametrize("argv, names", [
+    (["calibrate"], "SUITE"),
+    (["calibrate", "integrals", "--seeds", "0"], "--seeds"),
+    (["calibrate", "integrals", "--trials", "many"], "--trials"),
+    (["calibrate", "integrals", "--alpha", "1.5"], "--alpha"),
+    (["calibrate", "integrals", "--json"], "--json"),
+    (["bench", "--quick", "--seeds", "2"], "--seeds"),
+    (["bench", "--html"], "--html"),
+    (["bench", "integrals"], "integrals"),
+], ids=["calibrate-no-suite", "calibrate-seeds-0", "calibrate-trials-text", "calibrate-alpha", "calibrate-json-no-file",
+        "bench-unknown-option", "bench-html-no-file", "bench-stray-argument"])
+def test_calibrate_and_bench_refuse_bad_arguments_in_one_line(capsys, argv, names):
+    """Bad arguments of calibrate and bench: exit 2 before any work, one error line naming what is
+    wrong (after argparse's usage)."""
+    from harness.cli import main
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == EXIT_BAD_INPUT
+    err = [l for l in capsys.readouterr().err.splitlines() if l.startswith("mc-harness: ")]
+    assert len(err) == 1 and names in err[0], err
+
+
+def test_calibrate_bad_targets_exit_2_in_one_line(tmp_path, capsys):
+    from harness.cli import main
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[case]]\nid = "b"\nestimator = "uniform"\nintegrand = "x"\ntrails = 3\n')
+    for argv, words in ((["calibrate", str(tmp_path / "missing.toml")], ["missing.toml", "no such suite or case file"]),
+                        (["calibrate", "integralz"], ["did you mean the suite 'integrals'"]),
+                        (["calibrate", str(bad), "--seeds", "2"], ["bad.toml", "trails", "did you mean 'trials'"])):
+        assert main(argv) == EXIT_BAD_INPUT, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and all(w in err[0] for w in words), (argv, err)
+
+
+def test_calibrate_exits_1_on_a_significant_excess(tmp_path, capsys):
+    """A check that rejects under every seed (an estimator 20 % off its stated mean) is an excess
+    of false alarms: exit 1, the JSON and the page still written, the summary saying so."""
+    from harness.cli import main
+    cases = tmp_path / "off.toml"
+    cases.write_text('[[case]]\nid = "off"\nestimator = "kernel"\nmean = 0.5\n'
+                     'source = "return next_uniform(rng) * 1.2f;"\n')
+    js, page = tmp_path / "c.json", tmp_path / "c.html"
+    assert main(["calibrate", str(cases), "--seeds", "3", "--trials", "20000", "--json", str(js),
+                 "--html", str(page)]) == 1
+    d = json.loads(js.read_text())
+    bias = next(c for c in d["checks"] if c["check"] == "bias")
+    assert d["significant_excess"] is True and bias["false_alarms"] == bias["tests"] == 3
+    assert "✘ significant excess" in page.read_text(encoding="utf-8")
+    assert "  significant excess of false alarms" in capsys.readouterr().out

@@ -9,10 +9,25 @@ from harness.bench.estimators import WORKLOADS
 @pytest.fixture(scope="module")
 def quick_bench(tmp_path_factory):
     """One quick bench run (4-5 minutes: every workload against C, the transport and mesh benches
-    against Mitsuba), shared by the tests below: its JSON and its page."""
+    against Mitsuba), shared by the tests below: its JSON and its page. Through the command line,
+    as a user types it: exit 0 and both files written."""
+    from harness.cli import main as cli_main
     d = tmp_path_factory.mktemp("bench")
-    assert main(quick=True, json_path=d / "b.json", html_path=d / "b.html") == 0
+    assert cli_main(["bench", "--quick", "--json", str(d / "b.json"), "--html", str(d / "b.html")]) == 0
     return json.loads((d / "b.json").read_text()), (d / "b.html").read_text()
+
+
+def test_bench_command_delegates_its_arguments(tmp_path, monkeypatch):
+    """The CLI hands bench its mode and paths and returns its exit code (the quick run itself,
+    through the same command, is the slow fixture above)."""
+    import harness.bench
+    from harness.cli import main as cli_main
+    seen = []
+    monkeypatch.setattr(harness.bench, "main", lambda **k: seen.append(k) or 3)
+    assert cli_main(["bench", "--quick", "--json", str(tmp_path / "b.json"), "--html", str(tmp_path / "b.html")]) == 3
+    assert cli_main(["bench"]) == 3
+    assert seen == [{"quick": True, "json_path": tmp_path / "b.json", "html_path": tmp_path / "b.html"},
+                    {"quick": False, "json_path": None, "html_path": None}]
 
 
 @pytest.mark.slow
