@@ -1,0 +1,1 @@
+"""Golden fingerprints of kernels' outputs (fingerprints.py, fingerprints.toml, regenerate.py)."""
