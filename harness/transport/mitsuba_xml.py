@@ -17,11 +17,12 @@ NUMBER = {bool: "boolean", int: "integer", float: "float", str: "string"}
 
 
 def _value(v) -> str:
+    # repr: the shortest text that reads back as the same double, so import(export(scene)) is the scene
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (list, tuple, np.ndarray)):
-        return ", ".join(f"{float(x):.9g}" for x in np.ravel(v))
-    return f"{v:.9g}" if isinstance(v, float) else str(v)
+        return ", ".join(repr(float(x)) for x in np.ravel(v))
+    return repr(float(v)) if isinstance(v, float) else str(v)
 
 
 def _plugin(parent: ET.Element, tag: str, d: dict, name: str | None = None) -> ET.Element:
@@ -42,7 +43,7 @@ def _plugin(parent: ET.Element, tag: str, d: dict, name: str | None = None) -> E
 
 def _matrix(parent: ET.Element, M) -> None:
     t = ET.SubElement(parent, "transform", {"name": "to_world"})
-    ET.SubElement(t, "matrix", {"value": " ".join(f"{float(x):.9g}" for x in np.ravel(M))})
+    ET.SubElement(t, "matrix", {"value": " ".join(repr(float(x)) for x in np.ravel(M))})
 
 
 def scene_xml(scene: Scene, out_dir: Path, spp: int = 64, max_depth: int = -1) -> str:

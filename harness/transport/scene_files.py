@@ -65,6 +65,9 @@ def resolve_scene(target: str | Path, where: str = "") -> Scene:
 
 
 def load_scene(path: Path, name: str | None = None) -> Scene:
+    if Path(path).suffix.lower() == ".xml":    # Mitsuba 3's XML: read into the same dict, validated here
+        from .mitsuba_import import read_scene
+        return read_scene(Path(path), name or Path(path).stem, parse_scene)[0]
     label = path.name if path.parent == SCENES_DIR else str(path)
     try:
         raw = path.read_bytes()

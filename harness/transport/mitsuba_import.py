@@ -1,0 +1,814 @@
+"""Mitsuba 3's XML scene files read into our scene model: the subset we simulate (docs/scenes.md),
+as the dict a scene TOML file parses to, so that scene_files.parse_scene validates both alike.
+
+Conventions are Mitsuba's own (src/core/parser.cpp): every attribute has `$name` substituted,
+longest names first, `-D` values beat `<default>`s and an unused one is refused; transform steps
+compose as Mitsuba composes them (each new step acts after the ones above it; a rotation's axis
+is not normalised); an include resolves against the including file, a mesh against the top
+file's folder, then the working directory; `ref`s may point forward. Anything outside the
+subset is refused with one line naming the element, its line and what we would need. Render
+settings that are not the scene (integrator depth, reconstruction filter, clip planes) are read
+and said once on stderr. Needs no Mitsuba, and imports no scene_files (which dispatches here)."""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+from xml.parsers import expat
+
+import numpy as np
+
+from ..core.errors import CaseError
+
+# Mitsuba's named refractive indices (include/mitsuba/render/ior.h), looked up case-insensitively
+MITSUBA_IORS = {"vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277, "carbon dioxide": 1.00045,
+                "water": 1.3330, "acetone": 1.36, "ethanol": 1.361, "carbon tetrachloride": 1.461,
+                "glycerol": 1.4729, "benzene": 1.501, "silicone oil": 1.52045, "bromine": 1.661,
+                "water ice": 1.31, "fused quartz": 1.458, "pyrex": 1.470, "acrylic glass": 1.49,
+                "polypropylene": 1.49, "bk7": 1.5046, "sodium chloride": 1.544, "amber": 1.55, "pet": 1.5750,
+                "diamond": 2.419}
+PROPERTIES = ("float", "integer", "boolean", "string", "rgb", "spectrum", "point", "vector", "transform")
+OBJECTS = ("bsdf", "emitter", "medium", "phase", "shape", "sensor", "film", "sampler", "rfilter", "integrator",
+           "texture", "volume")
+SHAPES = ("rectangle", "disk", "cube", "sphere", "ply", "obj")
+TRANSMITTING = ("null", "dielectric", "roughdielectric")
+SUBSET = ("we read perspective sensors, hdrfilm, rectangle/disk/cube/sphere/ply/obj shapes, diffuse/conductor/"
+          "roughconductor/dielectric/roughdielectric/twosided/null BSDFs, area and point emitters and "
+          "homogeneous media (docs/scenes.md)")
+_NUMBER = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?")
+
+
+@dataclass
+class Element:
+    tag: str
+    attrs: dict[str, str]
+    line: int
+    file: str
+    children: list[Element] = field(default_factory=list)
+
+    @property
+    def where(self) -> str:
+        desc = "".join(f' {k}="{self.attrs[k]}"' for k in ("type", "name", "id") if k in self.attrs)
+        return f"{self.file}, line {self.line}: <{self.tag}{desc}>"
+
+    def refuse(self, problem: str, fix: str = "") -> CaseError:
+        return CaseError(self.where, problem, fix)
+
+
+def _read(path: Path, label: str) -> Element:
+    """The file's element tree, each element with its line. No DOCTYPE: nothing is expanded."""
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise CaseError(label, f"cannot be read ({e.strerror or e})", "check the path") from None
+    p = expat.ParserCreate()
+    stack: list[Element] = []
+    top: list[Element] = []
+
+    def start(tag, attrs):
+        e = Element(tag, dict(attrs), p.CurrentLineNumber, label)
+        (stack[-1].children if stack else top).append(e)
+        stack.append(e)
+
+    def doctype(*_):
+        raise CaseError(f"{label}, line {p.CurrentLineNumber}", "has a DOCTYPE (entities are not expanded here, "
+                        "nor by Mitsuba)", "remove the <!DOCTYPE ...> declaration")
+    p.StartElementHandler, p.EndElementHandler = start, lambda tag: stack.pop()
+    p.StartDoctypeDeclHandler = doctype
+    try:
+        p.Parse(data, True)
+    except expat.ExpatError as e:
+        raise CaseError(f"{label}, line {e.lineno}", f"not well-formed XML ({expat.ErrorString(e.code)}, "
+                        f"column {e.offset + 1})", "fix the XML at that line") from None
+    root = top[0]
+    if "version" not in root.attrs:
+        raise root.refuse("the root element has no version attribute (Mitsuba requires one)",
+                          'write <scene version="3.0.0">')
+    try:
+        major = int(root.attrs["version"].split(".")[0])
+    except ValueError:
+        raise root.refuse(f"invalid version {root.attrs['version']!r}", 'write version="3.0.0"') from None
+    if major < 2:
+        raise root.refuse(f"a Mitsuba {root.attrs['version']} file (its camelCase names are not upgraded here)",
+                          "load and save it with Mitsuba 3 first, or rename its parameters as Mitsuba 3's")
+    return root
+
+
+class _Expander:
+    """Substitution, <default>s and <include>s, in document order as Mitsuba's parser does them."""
+
+    def __init__(self, defines: dict[str, str], top: Path):
+        self.values = dict(defines)
+        self.given, self.used = set(defines), set()
+        self.top = top
+        self.files: list[bytes] = []
+
+    def substitute(self, text: str, e: Element) -> str:
+        for key in sorted(self.values, key=len, reverse=True):
+            k, pos = "$" + key, 0
+            while (pos := text.find(k, pos)) != -1:
+                if pos > 0 and text[pos - 1] == "\\":
+                    pos += len(k)
+                    continue
+                text = text[:pos] + self.values[key] + text[pos + len(k):]
+                self.used.add(key)
+                pos += len(self.values[key])
+        if m := re.search(r"(?<!\\)\$(\w*)", text):
+            raise e.refuse(f"undefined parameter ${m.group(1)}",
+                           f'add <default name="{m.group(1)}" value="..."/> or pass -D {m.group(1)}=...')
+        return text.replace("\\$", "$")
+
+    def expand(self, e: Element, chain: tuple[Path, ...]) -> list[Element]:
+        attrs = {k: self.substitute(v, e) if "$" in v else v for k, v in e.attrs.items()}
+        out = Element(e.tag, attrs, e.line, e.file)
+        if e.tag == "default":
+            if set(attrs) != {"name", "value"} or not attrs["name"]:
+                raise out.refuse("a <default> has a non-empty name and a value, nothing else")
+            self.values.setdefault(attrs["name"], attrs["value"])
+            return []
+        if e.tag == "include":
+            return self.include(out, chain)
+        out.children = [x for c in e.children for x in self.expand(c, chain)]
+        return [out]
+
+    def include(self, e: Element, chain: tuple[Path, ...]) -> list[Element]:
+        if "filename" not in e.attrs or set(e.attrs) - {"filename", "name"}:
+            raise e.refuse("an <include> has a filename (and an optional name)")
+        f = Path(e.attrs["filename"])
+        here = chain[-1].parent
+        found = next((p for p in (here / f, self.top.parent / f, Path.cwd() / f) if p.is_file()), None)
+        if found is None:
+            raise e.refuse(f"included file {str(f)!r} not found (looked beside {chain[-1].name}, then in the "
+                           "working directory)", "check the filename (relative to the including file)")
+        found = found.resolve()
+        if found in chain:
+            cycle = " -> ".join(p.name for p in chain[chain.index(found):] + (found,))
+            raise e.refuse(f"a cycle of includes: {cycle}", "remove the include that closes the cycle")
+        root = _read(found, str(found))
+        self.files.append(found.read_bytes())
+        kids = [x for c in root.children for x in self.expand(c, chain + (found,))]
+        if root.tag == "scene":
+            return kids
+        one = Element(root.tag, {k: self.substitute(v, root) if "$" in v else v for k, v in root.attrs.items()
+                                 if k != "version"}, root.line, root.file, kids)
+        if "name" in e.attrs:
+            one.attrs["name"] = e.attrs["name"]
+        return [one]
+
+
+def _floats(text: str, e: Element, what: str) -> list[float]:
+    tokens = [t for t in re.split(r"[,\s]+", text.strip()) if t]
+    if not all(_NUMBER.fullmatch(t) for t in tokens):
+        raise e.refuse(f"could not parse {what} {text!r}", "write decimal numbers")
+    return [float(t) for t in tokens]
+
+
+def _float(e: Element) -> float:
+    v = _floats(e.attrs.get("value", ""), e, "the value")
+    if len(v) != 1:
+        raise e.refuse(f"needs one number, got {e.attrs.get('value', '')!r}")
+    return v[0]
+
+
+def _xyz(e: Element, default: float) -> np.ndarray:
+    """x/y/z attributes, or value (one number for all, or three), as Mitsuba's expand_value_to_xyz."""
+    if "value" in e.attrs:
+        if {"x", "y", "z"} & set(e.attrs):
+            raise e.refuse('mixes "value" and "x"/"y"/"z"', "give one or the other")
+        v = _floats(e.attrs["value"], e, "the value")
+        if len(v) not in (1, 3):
+            raise e.refuse(f'"value" needs 1 or 3 numbers, got {len(v)}')
+        return np.array(v * 3 if len(v) == 1 else v)
+    return np.array([_float(Element(e.tag, {"value": e.attrs[k]}, e.line, e.file)) if k in e.attrs else default
+                     for k in "xyz"])
+
+
+def _check_attrs(e: Element, allowed: set[str]) -> None:
+    if extra := sorted(set(e.attrs) - allowed):
+        raise e.refuse(f"unexpected attribute {extra[0]!r}", f"<{e.tag}> takes {', '.join(sorted(allowed))}")
+
+
+def _rotate(axis: np.ndarray, degrees: float) -> np.ndarray:
+    """dr::rotate: Rodrigues' form with the axis as given (Mitsuba does not normalise it)."""
+    s, c = math.sin(math.radians(degrees)), math.cos(math.radians(degrees))
+    x, y, z = axis
+    R = np.eye(4)
+    R[:3, :3] = [[x * x * (1 - c) + c, x * y * (1 - c) - z * s, x * z * (1 - c) + y * s],
+                 [x * y * (1 - c) + z * s, y * y * (1 - c) + c, y * z * (1 - c) - x * s],
+                 [x * z * (1 - c) - y * s, y * z * (1 - c) + x * s, z * z * (1 - c) + c]]
+    return R
+
+
+def _coordinate_system(n: np.ndarray) -> np.ndarray:
+    """The first tangent of Mitsuba's coordinate_system(n) (Duff et al. 2017): lookat's up when none is given."""
+    sign = 1.0 if n[2] >= 0 else -1.0
+    a = -1.0 / (sign + n[2])
+    return np.array([sign * n[0] * n[0] * a + 1, sign * n[0] * n[1] * a, -sign * n[0]])
+
+
+def _look_at(origin, target, up) -> np.ndarray:
+    d = target - origin
+    d = d / np.linalg.norm(d)
+    left = np.cross(up, d)
+    left = left / np.linalg.norm(left)
+    M = np.eye(4)
+    M[:3, 0], M[:3, 1], M[:3, 2], M[:3, 3] = left, np.cross(d, left), d, origin
+    return M
+
+
+def transform(e: Element) -> tuple[np.ndarray, tuple | None]:
+    """A <transform>'s matrix (each step applied after those above it: M = step · M) and, when it is
+    one <lookat> alone, its (origin, target, up) as written."""
+    M, lookat = np.eye(4), None
+    for s in e.children:
+        if s.tag == "translate":
+            _check_attrs(s, {"x", "y", "z", "value"})
+            S = np.eye(4)
+            S[:3, 3] = _xyz(s, 0.0)
+        elif s.tag == "scale":
+            _check_attrs(s, {"x", "y", "z", "value"})
+            S = np.diag([*_xyz(s, 1.0), 1.0])
+        elif s.tag == "rotate":
+            _check_attrs(s, {"x", "y", "z", "value", "angle"})
+            axis = _xyz(s, 0.0)
+            if "angle" not in s.attrs:
+                raise s.refuse("needs an angle (degrees)")
+            if not axis.any():
+                raise s.refuse("the rotation axis is zero", 'give x, y or z, e.g. <rotate y="1" angle="30"/>')
+            S = _rotate(axis, _float(Element(s.tag, {"value": s.attrs["angle"]}, s.line, s.file)))
+        elif s.tag == "matrix":
+            _check_attrs(s, {"value"})
+            v = _floats(s.attrs.get("value", ""), s, "the matrix")
+            if len(v) not in (9, 16):
+                raise s.refuse(f"a matrix has 9 or 16 numbers (row by row), got {len(v)}")
+            S = np.eye(4)
+            n = 4 if len(v) == 16 else 3
+            S[:n, :n] = np.reshape(v, (n, n))
+        elif s.tag == "lookat":
+            _check_attrs(s, {"origin", "target", "up"})
+            if "origin" not in s.attrs or "target" not in s.attrs:
+                raise s.refuse("needs origin and target (and up)")
+            vec = {k: np.array(_floats(s.attrs[k], s, k)) for k in ("origin", "target", "up") if k in s.attrs}
+            if any(len(v) != 3 for v in vec.values()):
+                raise s.refuse("origin, target and up need 3 numbers each")
+            up = vec.get("up", np.zeros(3))
+            d = vec["target"] - vec["origin"]
+            if not d.any():
+                raise s.refuse("target equals origin: the camera looks nowhere")
+            if not up.any():
+                up = _coordinate_system(d / np.linalg.norm(d))
+            if np.linalg.norm(np.cross(up, d)) == 0:
+                raise s.refuse("up is parallel to the view direction (an invalid lookat in Mitsuba too)")
+            S = _look_at(vec["origin"], vec["target"], up)
+            if len(e.children) == 1:
+                lookat = (vec["origin"], vec["target"], up)
+        else:
+            raise s.refuse(f"<{s.tag}> is not a transform step", "use translate, rotate, scale, matrix or lookat")
+        M = S @ M
+    return M, lookat
+
+
+class _Obj:
+    """An object element's parameters (properties by name, nested objects and refs resolved), each
+    taken once by what reads it; what is left is refused."""
+
+    def __init__(self, e: Element, ids: dict[str, Element]):
+        self.e, self.props, self.objects = e, {}, []
+        for c in e.children:
+            if c.tag in PROPERTIES:
+                if "name" not in c.attrs:
+                    raise c.refuse("a property needs a name")
+                if c.attrs["name"] in self.props:
+                    raise c.refuse(f"parameter {c.attrs['name']!r} given twice", "remove one")
+                self.props[c.attrs["name"]] = c
+            elif c.tag == "ref":
+                _check_attrs(c, {"id", "name"})
+                if c.attrs.get("id") not in ids:
+                    raise c.refuse(f"no object has id {c.attrs.get('id')!r}", "define it, or fix the id")
+                self.objects.append((c.attrs.get("name"), ids[c.attrs["id"]], c))
+            elif c.tag in OBJECTS:
+                if "type" not in c.attrs:
+                    raise c.refuse("an object needs a type")
+                self.objects.append((c.attrs.get("name"), c, c))
+            else:
+                raise c.refuse(f"<{c.tag}> is not read here (not in the subset)", SUBSET)
+
+    @property
+    def type(self) -> str:
+        return self.e.attrs.get("type", "")
+
+    def take(self, name: str, tags: tuple[str, ...]) -> Element | None:
+        c = self.props.pop(name, None)
+        if c is not None and c.tag not in tags:
+            raise c.refuse(f"{name} must be {' or '.join(f'<{t}>' for t in tags)}")
+        return c
+
+    def number(self, name: str, default: float | None = None) -> float | None:
+        c = self.take(name, ("float", "integer"))
+        return default if c is None else _float(c)
+
+    def integer(self, name: str, default: int) -> int:
+        c = self.take(name, ("integer",))
+        if c is None:
+            return default
+        if not re.fullmatch(r"\s*[+-]?\d+\s*", c.attrs.get("value", "")):
+            raise c.refuse(f"could not parse the integer {c.attrs.get('value', '')!r}")
+        return int(c.attrs["value"])
+
+    def boolean(self, name: str, default: bool) -> bool:
+        c = self.take(name, ("boolean",))
+        if c is None:
+            return default
+        v = c.attrs.get("value", "").lower()
+        if v not in ("true", "false"):
+            raise c.refuse(f"must be true or false, got {c.attrs.get('value', '')!r}")
+        return v == "true"
+
+    def string(self, name: str, default: str | None = None) -> str | None:
+        c = self.take(name, ("string",))
+        return default if c is None else c.attrs.get("value", "")
+
+    def colour(self, name: str, default: Any = None) -> Any:
+        """A float, rgb or constant spectrum as one number or [r, g, b]; textures refused."""
+        c = self.take(name, ("float", "rgb", "spectrum"))
+        if c is None:
+            for i, (n, obj, via) in enumerate(self.objects):
+                if n == name:
+                    raise via.refuse(f"{name} as a <{obj.tag} type=\"{obj.attrs.get('type')}\"> (a texture) is not "
+                                     "simulated", "give a constant: <rgb> or <float>")
+            return default
+        if c.tag == "spectrum":
+            if "filename" in c.attrs or ":" in c.attrs.get("value", ""):
+                raise c.refuse("a sampled spectrum is not read (our RGB scenes take RGB values)",
+                               "give <rgb> (or one number: a constant spectrum)")
+            return _float(c)
+        if c.tag == "float":
+            return _float(c)
+        v = _floats(c.attrs.get("value", ""), c, "the colour")
+        if len(v) not in (1, 3):
+            raise c.refuse(f"<rgb> takes one or three numbers, got {len(v)}")
+        return v[0] if len(v) == 1 else v
+
+    def vector(self, name: str) -> list[float] | None:
+        c = self.take(name, ("point", "vector"))
+        return None if c is None else [float(x) for x in _xyz(c, 0.0)]
+
+    def transform(self, name: str = "to_world") -> tuple[np.ndarray, tuple | None] | None:
+        c = self.take(name, ("transform",))
+        return None if c is None else transform(c)
+
+    def object(self, tag: str, name: str | None = None) -> tuple[Element, Element] | None:
+        """The one nested (or referenced) object of this tag (and name): (object, where it is given)."""
+        found = [(i, o) for i, o in enumerate(self.objects) if o[1].tag == tag and (name is None or o[0] == name)]
+        if len(found) > 1:
+            raise found[1][1][2].refuse(f"a second <{tag}> here", "give one")
+        if not found:
+            return None
+        i, (_, obj, via) = found[0]
+        del self.objects[i]
+        return obj, via
+
+    def ignore(self, *names: str) -> None:
+        for n in names:
+            self.props.pop(n, None)
+
+    def finish(self) -> None:
+        for c in self.props.values():
+            raise c.refuse(f"{self.e.tag} {self.type!r}: parameter {c.attrs['name']!r} is not simulated",
+                           "remove it (" + SUBSET + ")")
+        for n, obj, via in self.objects:
+            raise via.refuse(f"a <{obj.tag} type=\"{obj.attrs.get('type')}\"> inside {self.e.tag} {self.type!r} is "
+                             "not simulated", SUBSET)
+
+
+@dataclass
+class Imported:
+    """What a file imports to: the scene dict, and what the checks after parse_scene need."""
+    data: dict
+    lines: dict[str, int]                       # "camera", "shape #k", "emitter #k", "[medium]" -> line
+    sides: list[tuple]                          # per shape: the media (interior, exterior) it names, as dicts
+    opaque_one_sided: list[bool]
+    sensor_medium: dict | None
+    shape_where: list[Element]
+    notes: list[str]
+    digest: str
+
+
+class _Importer:
+    def __init__(self, root: Element, top: Path):
+        self.top = top
+        self.notes: list[str] = []
+        self.ids: dict[str, Element] = {}
+        self._collect(root)
+
+    def _collect(self, e: Element) -> None:
+        for c in e.children:
+            if c.tag in OBJECTS and "id" in c.attrs:
+                if c.attrs["id"] in self.ids:
+                    raise c.refuse(f"duplicate id {c.attrs['id']!r} (first at line {self.ids[c.attrs['id']].line})",
+                                   "give each object its own id")
+                self.ids[c.attrs["id"]] = c
+            self._collect(c)
+
+    def obj(self, e: Element) -> _Obj:
+        return _Obj(e, self.ids)
+
+    def note(self, e: Element, what: str) -> None:
+        self.notes.append(f"{what} (line {e.line})")
+
+    # ---- the sensor
+    def sensor(self, e: Element) -> tuple[dict, Element | None]:
+        o = self.obj(e)
+        if o.type != "perspective":
+            raise e.refuse(f"sensor {o.type!r} is not simulated", "we render a perspective (pinhole) sensor")
+        film = o.object("film")
+        width, height = 768, 576                                   # Mitsuba's hdrfilm defaults
+        if film:
+            f = self.obj(film[0])
+            if f.type != "hdrfilm":
+                raise film[0].refuse(f"film {f.type!r} is not read", "use an hdrfilm (RGB)")
+            width, height = f.integer("width", 768), f.integer("height", 576)
+            ox, oy = f.integer("crop_offset_x", 0), f.integer("crop_offset_y", 0)
+            cw, ch = f.integer("crop_width", width), f.integer("crop_height", height)
+            if (ox, oy, cw, ch) != (0, 0, width, height):
+                raise film[0].refuse("a crop window is not simulated", "render the whole film and crop the image")
+            f.ignore("pixel_format", "component_format", "file_format", "sample_border", "compensate", "banner")
+            rf = f.object("rfilter")
+            if rf and rf[0].attrs["type"] != "box":
+                self.note(rf[1], f"rfilter {rf[0].attrs['type']!r}: our pixels are box-filtered")
+            f.finish()
+        if sampler := o.object("sampler"):
+            del sampler                                            # render settings: --spp and --seed
+        medium = o.object("medium")
+        fov, axis, focal = o.number("fov"), o.string("fov_axis", "x").lower(), o.string("focal_length")
+        if fov is not None and focal is not None:
+            raise e.refuse("gives both fov and focal_length (Mitsuba refuses it too)", "give one")
+        if fov is None:                                            # Mitsuba's 35 mm equivalent, diagonal
+            mm = (focal or "50mm").removesuffix("mm")
+            if not _NUMBER.fullmatch(mm) or float(mm) <= 0:
+                raise e.refuse(f"could not parse the focal length {focal!r}", 'write e.g. "50mm"')
+            fov, axis = 2 * math.degrees(math.atan(math.hypot(36, 24) / (2 * float(mm)))), "diagonal"
+        if axis not in ("x", "y", "diagonal", "smaller", "larger"):
+            raise e.refuse(f"unknown fov_axis {axis!r}", "use x, y, diagonal, smaller or larger")
+        for k in ("principal_point_offset_x", "principal_point_offset_y"):
+            if o.number(k, 0.0) != 0.0:
+                raise o.e.refuse(f"{k} is not simulated", "remove it (our principal point is the film's centre)")
+        for k in ("near_clip", "far_clip", "focus_distance"):
+            if (c := o.props.get(k)) is not None:
+                self.note(c, f"{k} {c.attrs.get('value')}: our camera does not clip")
+        o.ignore("near_clip", "far_clip", "focus_distance", "shutter_open", "shutter_close")
+        tw = o.transform()
+        o.finish()
+        M, lookat = tw if tw else (np.eye(4), None)
+        camera = {"fov": _fov_smaller(fov, axis, width, height, e), "width": width, "height": height}
+        if lookat is not None:
+            camera |= dict(zip(("origin", "target", "up"), (list(map(float, v)) for v in lookat)))
+        else:
+            A = M[:3, :3]
+            if np.abs(A.T @ A - np.eye(3)).max() > 1e-3:
+                raise e.refuse("its to_world scales (Mitsuba refuses scale factors in a camera's to_world too)",
+                               "use a lookat, or rotations and translations only")
+            if np.linalg.det(A) < 0:
+                raise e.refuse("its to_world mirrors the image (determinant < 0, e.g. a scale by -1): our camera "
+                               "has no mirrored film", "remove the mirroring step")
+            camera |= {"origin": M[:3, 3].tolist(), "target": (M[:3, 3] + M[:3, 2]).tolist(), "up": M[:3, 1].tolist()}
+        return camera, medium
+
+    # ---- shapes and what they hold
+    def shape(self, e: Element) -> tuple[dict, tuple, bool]:
+        o = self.obj(e)
+        kind = o.type
+        if kind == "serialized":
+            raise e.refuse("serialized meshes are not read (Mitsuba's own compressed format)",
+                           'convert it to PLY (e.g. mitsuba\'s Python API: mi.load_dict(...).write_ply) and use '
+                           '<shape type="ply">')
+        if kind not in SHAPES:
+            raise e.refuse(f"shape {kind!r} is not simulated", f"we read {', '.join(SHAPES)}")
+        d: dict[str, Any] = {"type": "mesh" if kind in ("ply", "obj") else kind}
+        if tw := o.transform():
+            d["to_world"] = tw[0].tolist()
+        if o.boolean("flip_normals", False):
+            d["flip_normals"] = True
+        if kind == "sphere":
+            if (c := o.vector("center")) is not None:
+                d["center"] = c
+            if (r := o.number("radius")) is not None:
+                d["radius"] = r
+        if kind in ("ply", "obj"):
+            name = o.string("filename")
+            if not name:
+                raise e.refuse("needs a filename")
+            f = Path(name)
+            found = next((p for p in (self.top.parent / f, Path.cwd() / f) if p.is_file()), None)
+            if found is None:
+                raise e.refuse(f"mesh file {name!r} not found (looked beside {self.top.name}, then in the working "
+                               "directory, as Mitsuba does)", "check the filename")
+            d["file"] = str(found.resolve())
+            if not o.boolean("face_normals", False):
+                raise e.refuse("face_normals is false (Mitsuba's default): Mitsuba shades it by interpolated vertex "
+                               "normals, we shade flat", '<boolean name="face_normals" value="true"/>')
+            o.ignore("flip_tex_coords")
+        if b := o.object("bsdf"):
+            d["bsdf"] = self.bsdf(b[0])
+        if em := o.object("emitter"):
+            d["emitter"] = self.area(em[0])
+        sides = []
+        for side in ("interior", "exterior"):
+            m = o.object("medium", side)
+            sides.append((m[0], self.medium(m[0])) if m else None)
+        o.finish()
+        bsdf = d.get("bsdf", {"type": "diffuse"})
+        opaque_one_sided = bsdf["type"] not in TRANSMITTING and not bsdf.get("two_sided")
+        return d, tuple(sides), opaque_one_sided
+
+    def bsdf(self, e: Element) -> dict:
+        o = self.obj(e)
+        t = o.type
+        if t == "twosided":
+            inner = [x for x in o.objects if x[1].tag == "bsdf"]
+            if len(inner) != 1:
+                raise e.refuse("a twosided with two different BSDFs is not simulated", "give one nested BSDF")
+            b = self.bsdf(o.object("bsdf")[0])
+            o.finish()
+            if b["type"] != "diffuse":
+                raise e.refuse(f"a two-sided {b['type']} is not simulated", "only diffuse BSDFs can be two-sided here")
+            return b | {"two_sided": True}
+        o.ignore("id")
+        if t == "diffuse":
+            d = {"type": "diffuse", "reflectance": o.colour("reflectance", 0.5)}
+        elif t == "conductor":
+            material, eta, k = o.string("material", "none"), o.colour("eta"), o.colour("k")
+            if (material != "none" or eta is not None) and not (material == "none" and _is(eta, 0.0) and _is(k, 1.0)):
+                raise e.refuse("a smooth Fresnel conductor (eta, k or a named material) is not simulated",
+                               'we simulate the perfect one (material "none", a mirror) and roughconductor')
+            d = {"type": "mirror", "reflectance": o.colour("specular_reflectance", 1.0)}
+        elif t in ("roughconductor", "roughdielectric"):
+            d = {"type": t}
+            if (dist := o.string("distribution")) is not None:
+                d["distribution"] = dist
+            if (a := o.colour("alpha")) is not None:
+                d["alpha"] = a
+            au, av = o.colour("alpha_u"), o.colour("alpha_v")
+            if au is not None or av is not None:
+                if au != av:
+                    raise e.refuse("an anisotropic roughness is not simulated as Mitsuba has it (our alpha_u runs "
+                                   "along the kernels' own tangent frame, Mitsuba's along dp/du)", "give one alpha")
+                d["alpha"] = au
+            if not o.boolean("sample_visible", True):
+                raise e.refuse("sample_visible = false is not simulated", "remove it (visible normals: the default)")
+            if t == "roughconductor":
+                material = o.string("material", "none")
+                if material != "none":
+                    raise e.refuse(f"named materials are not tabulated here, got {material!r}",
+                                   "give eta and k as <rgb> (e.g. copper eta 0.2, 0.92, 1.1, k 3.9, 2.45, 2.14)")
+                for key in ("eta", "k", "specular_reflectance"):
+                    if (v := o.colour(key)) is not None:
+                        d[key] = v
+            else:
+                d |= self.iors(o, "int_ior", "ext_ior")
+                self.unit_specular(o)
+        elif t == "dielectric":
+            i = self.iors(o, "int_ior", "ext_ior")
+            self.unit_specular(o)
+            d = {"type": "dielectric", "ior": i["int_ior"], "ext_ior": i["ext_ior"]}
+        elif t == "null":
+            d = {"type": "null"}
+        else:
+            raise e.refuse(f"BSDF {t!r} is not simulated", "we simulate diffuse, conductor (material \"none\": a "
+                           "mirror), roughconductor, dielectric, roughdielectric, twosided (diffuse) and null")
+        o.finish()
+        return d
+
+    def iors(self, o: _Obj, *keys: str) -> dict:
+        out = {}
+        for key, default in zip(keys, ("bk7", "air")):             # Mitsuba's defaults
+            c = o.take(key, ("float", "string"))
+            if c is None or c.tag == "string":
+                name = (c.attrs.get("value", "") if c is not None else default).lower()
+                if name not in MITSUBA_IORS:
+                    raise (c or o.e).refuse(f"unknown refractive index {name!r}", f"Mitsuba's names: "
+                                            f"{', '.join(MITSUBA_IORS)}; or a <float>")
+                out[key] = MITSUBA_IORS[name]
+            else:
+                out[key] = _float(c)
+        return out
+
+    def unit_specular(self, o: _Obj) -> None:
+        for key in ("specular_reflectance", "specular_transmittance"):
+            c = o.props.get(key)
+            if c is not None and not _is(o.colour(key), 1.0):
+                raise c.refuse(f"{key} other than 1 is not simulated for a dielectric", "remove it")
+
+    def area(self, e: Element) -> dict:
+        o = self.obj(e)
+        if o.type != "area":
+            raise e.refuse(f"emitter {o.type!r} on a shape is not simulated", "a shape's emitter is type=\"area\"")
+        radiance = o.colour("radiance")
+        if radiance is None:
+            raise e.refuse("an area emitter needs a radiance (Mitsuba requires one)", '<rgb name="radiance" value="..."/>')
+        o.finish()
+        return {"type": "area", "radiance": radiance}
+
+    def point(self, e: Element) -> dict:
+        o = self.obj(e)
+        if o.type != "point":
+            raise e.refuse(f"emitter {o.type!r} is not simulated",
+                           "we simulate area emitters (on shapes) and point emitters" +
+                           (": an environment needs an enclosing emitting sphere" if o.type in ("constant", "envmap")
+                            else ""))
+        pos, tw = o.vector("position"), o.transform()
+        if pos is not None and tw is not None:
+            raise e.refuse("gives both position and to_world (Mitsuba refuses it too)", "give one")
+        if tw is not None:
+            pos = tw[0][:3, 3].tolist()
+        intensity = o.colour("intensity", 1.0)
+        o.finish()
+        return {"type": "point", "position": pos if pos is not None else [0.0, 0.0, 0.0], "intensity": intensity}
+
+    def medium(self, e: Element) -> dict:
+        o = self.obj(e)
+        if o.type != "homogeneous":
+            raise e.refuse(f"medium {o.type!r} is not simulated", "we simulate homogeneous media")
+        sigma_t, albedo, scale = o.colour("sigma_t", 1.0), o.colour("albedo", 0.75), o.number("scale", 1.0)
+        o.ignore("sample_emitters", "has_spectral_extinction")
+        phase = "isotropic"
+        if p := o.object("phase"):
+            q = self.obj(p[0])
+            if q.type == "hg":
+                g = q.number("g", 0.8)                             # Mitsuba's default
+                phase = {"hg": g} if g != 0 else "isotropic"
+            elif q.type != "isotropic":
+                raise p[0].refuse(f"phase function {q.type!r} is not simulated", "use isotropic or hg")
+            q.finish()
+        o.finish()
+        st = [x * scale for x in sigma_t] if isinstance(sigma_t, list) else sigma_t * scale
+        return {"sigma_t": st, "albedo": albedo, "phase": phase}
+
+
+def _is(v, x: float) -> bool:
+    return v is None or (v == x if not isinstance(v, list) else all(c == x for c in v))
+
+
+def _fov_smaller(fov: float, axis: str, w: int, h: int, e: Element) -> float:
+    """Mitsuba's fov along `axis` as ours, across the smaller image axis (sensor.cpp's parse_fov)."""
+    aspect = w / h
+    axis = {"smaller": "y" if aspect > 1 else "x", "larger": "x" if aspect > 1 else "y"}.get(axis, axis)
+    ours = "y" if aspect > 1 else "x"
+    if axis == ours:
+        return fov
+    t = math.tan(math.radians(fov) / 2)
+    if axis == "y":
+        x = 2 * math.atan(t * aspect)
+    elif axis == "diagonal":
+        x = 2 * math.atan(t / math.sqrt(1 + 1 / aspect ** 2))
+    else:
+        x = math.radians(fov)
+    if not 0 < x < math.pi:
+        raise e.refuse(f"a horizontal field of view of {math.degrees(x):g} degrees (Mitsuba's limit is (0, 180))")
+    return math.degrees(x) if ours == "x" else math.degrees(2 * math.atan(math.tan(x / 2) / aspect))
+
+
+def import_xml(path: Path, defines: dict[str, str] | None = None) -> Imported:
+    """The scene dict of a Mitsuba XML file (and its includes), before our validation."""
+    path = Path(path)
+    label = str(path)
+    root = _read(path, label)
+    if root.tag != "scene":
+        raise root.refuse("the top element is not a <scene>", "import a scene file")
+    ex = _Expander(dict(defines or {}), path.resolve())
+    ex.files.append(path.read_bytes())
+    root = ex.expand(root, (path.resolve(),))[0]
+    if unused := sorted(ex.given - ex.used):
+        raise CaseError(f"-D {unused[0]}={ex.values[unused[0]]}", f"is not used by {label} (Mitsuba refuses unused "
+                        "parameters too)", "check the name against the file's $parameters")
+    imp = _Importer(root, path.resolve())
+    camera, sensor_medium, sensor_el = None, None, None
+    shapes, points, sides, one_sided, shape_el, point_el = [], [], [], [], [], []
+    for c in root.children:
+        if c.tag == "sensor":
+            if sensor_el is not None:
+                raise c.refuse("a second sensor", "we render one sensor: remove the others")
+            sensor_el = c
+            camera, m = imp.sensor(c)
+            sensor_medium = (m[0], imp.medium(m[0])) if m else None
+        elif c.tag == "shape":
+            d, s, one = imp.shape(c)
+            shapes.append(d), sides.append(s), one_sided.append(one), shape_el.append(c)
+        elif c.tag == "emitter":
+            points.append(imp.point(c)), point_el.append(c)
+        elif c.tag == "integrator":
+            _integrator(imp, c)
+        elif c.tag in ("bsdf", "medium", "texture"):
+            if "id" not in c.attrs:
+                raise c.refuse(f"a top-level <{c.tag}> without an id is never used", "give it an id, or remove it")
+        elif c.tag in PROPERTIES or c.tag in OBJECTS:
+            raise c.refuse(f"<{c.tag}> at the top of a scene is not read", SUBSET)
+        else:
+            raise c.refuse(f"<{c.tag}> is not read (not in the subset)", SUBSET)
+    if camera is None:
+        raise root.refuse("has no <sensor>", "add a perspective sensor (our scenes have one camera)")
+    data: dict[str, Any] = {"description": f"Imported from Mitsuba 3 XML {path.name}.", "camera": camera}
+    lines = {"camera": sensor_el.line}
+    # the medium outside the shapes: every exterior (and the sensor's) that is no transmitting shape's interior
+    inner = {id(s[0][0]) for s, d in zip(sides, shapes) if s[0] and d.get("bsdf", {}).get("type") in TRANSMITTING}
+    outside = [(m, el) for s, el in zip(sides, shape_el) for m in (s[1],) if m] + \
+              ([(sensor_medium, sensor_el)] if sensor_medium else [])
+    outside = [(m, el) for m, el in outside if id(m[0]) not in inner]
+    if outside:
+        if any(m[1] != outside[0][0][1] for m, _ in outside):
+            el = next(el for m, el in outside if m[1] != outside[0][0][1])
+            raise el.refuse("a second medium outside the shapes' volumes: our model has one medium filling the "
+                            "space outside closed null or glass volumes", "give every exterior the same medium")
+        data["medium"] = outside[0][0][1]
+        lines["[medium]"] = outside[0][0][0].line
+    for d, s in zip(shapes, sides):
+        if s[0] and d.get("bsdf", {}).get("type") in TRANSMITTING:    # a null or glass shape's own interior
+            d["medium"] = s[0][1]
+    for k, el in enumerate(shape_el):
+        lines[f"shape #{k + 1}"] = el.line
+    for k, el in enumerate(point_el):
+        lines[f"emitter #{k + 1}"] = el.line
+    if shapes:
+        data["shape"] = shapes
+    if points:
+        data["emitter"] = points
+    digest = hashlib.sha256(b"".join(ex.files) + json.dumps(data, sort_keys=True).encode()).hexdigest()[:24]
+    return Imported(data, lines, [tuple(m[1] if m else None for m in s) for s in sides], one_sided,
+                    sensor_medium[1] if sensor_medium else None, shape_el, imp.notes, digest)
+
+
+def _integrator(imp: _Importer, e: Element) -> None:
+    """Render settings, not the scene: said, not simulated (render --max-depth, --method)."""
+    o = imp.obj(e)
+    if o.type not in ("path", "volpath"):
+        imp.note(e, f"integrator {o.type!r}: we simulate full light transport (render --method)")
+    if (d := o.props.get("max_depth")) is not None and d.attrs.get("value") != "-1":
+        imp.note(d, f"max_depth {d.attrs.get('value')}: pass --max-depth {d.attrs.get('value')} to render")
+    if (h := o.props.get("hide_emitters")) is not None and h.attrs.get("value", "").lower() == "true":
+        imp.note(h, "hide_emitters: we show emitters seen directly")
+
+
+_SAID: set[str] = set()
+
+
+def read_scene(path: Path, name: str, parse: Callable, defines: dict[str, str] | None = None):
+    """(Scene, Imported): the file imported and validated by `parse` (scene_files.parse_scene, which
+    dispatches .xml files here); its messages name the XML line of the shape, emitter or sensor, and
+    media that Mitsuba would place where our model does not are refused."""
+    path = Path(path)
+    imp = import_xml(path, defines)
+    label = str(path)
+    try:
+        scene = parse(imp.data, label, name, path, imp.digest)
+    except CaseError as e:
+        where = e.where
+        for key, line in imp.lines.items():
+            head = f"{label}: {key}"
+            if where == head or where.startswith(head + " ") or where.startswith(head + ","):
+                rest = where[len(head):]
+                if rest.startswith(" ("):                  # "shape #2 (rectangle)" -> "(rectangle, line 14)"
+                    rest = rest.replace(")", f", line {line})", 1)
+                else:
+                    rest = f" (line {line})" + rest
+                where = head + rest
+                break
+        raise CaseError(where, e.problem, e.fix) from None
+    if scene.media:
+        _check_media(scene, imp)
+    notes = [n for n in imp.notes if (label, n) not in _SAID]
+    if notes:
+        _SAID.update((label, n) for n in notes)
+        print(f"{label}: read and not simulated (render settings, not the scene): {'; '.join(notes)}", file=sys.stderr)
+    return scene, imp
+
+
+def _check_media(scene, imp: Imported) -> None:
+    """Each shape's media where Mitsuba puts them (its interior and exterior refs, the sensor's)
+    must be where our model puts them (Scene.boundary_media, medium_at), or the images differ."""
+    dicts = ([imp.data["medium"]] if "medium" in imp.data else []) + \
+            [d["medium"] for d in imp.data.get("shape", []) if "medium" in d]
+
+    def name(m) -> str:
+        return "none" if m is None else f"sigma_t {m['sigma_t']}, albedo {m['albedo']}"
+    for i, ((a, b), (xa, xb)) in enumerate(zip(scene.boundary_media(), imp.sides)):
+        want = (dicts[a] if a >= 0 else None, dicts[b] if b >= 0 else None)
+        pairs = [("exterior", want[1], xb)] + ([] if imp.opaque_one_sided[i] else [("interior", want[0], xa)])
+        for side, w, x in pairs:
+            if w != x:
+                raise imp.shape_where[i].refuse(
+                    f"its {side} medium is {name(x)} where our model has {name(w)} (a shape sits in the medium "
+                    "around it; a null or glass shape's interior is its own)",
+                    f"give it <ref name=\"{side}\" id=...> of the medium it sits in" if w is not None else
+                    f"remove its {side} medium")
+    k = scene.medium_at(scene.camera.origin)
+    want = dicts[k] if k >= 0 else None
+    if want != imp.sensor_medium:
+        raise CaseError(f"{scene.where}: camera (line {imp.lines['camera']})",
+                        f"the sensor's medium is {name(imp.sensor_medium)} where the camera sits in {name(want)}",
+                        "give the sensor a <ref id=...> of the medium around it" if want is not None else
+                        "remove the sensor's medium")
