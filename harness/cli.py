@@ -129,7 +129,7 @@ def parser() -> argparse.ArgumentParser:
     sub.add_parser("list", help="list built-in suites and their cases")
     sub.add_parser("scenes", help="list built-in scenes, their features and the methods that can see them")
     rd = sub.add_parser("render", help="render a scene to EXR (means and their variances), PNG and JSON")
-    rd.add_argument("scene", metavar="SCENE", help="a built-in scene name or a scene file (.toml)")
+    rd.add_argument("scene", metavar="SCENE", help="a built-in scene name or a scene file (.toml, or Mitsuba 3 .xml)")
     rd.add_argument("--method", choices=("path", "path_nee", "light", "bdpt"), default="path_nee")
     rd.add_argument("--mis", choices=("none", "balance", "power"), default="power",
                     help="how path_nee and bdpt weigh their strategies (default power)")
@@ -152,6 +152,12 @@ def parser() -> argparse.ArgumentParser:
     ex.add_argument("--mitsuba", type=Path, metavar="FILE", required=True, help="the .xml to write")
     ex.add_argument("--spp", type=_positive_int, default=64, help="the sampler's sample_count (default 64)")
     ex.add_argument("--max-depth", type=int, default=-1, help="the path integrator's max_depth (default -1)")
+    ip = sub.add_parser("import-mitsuba", help="a Mitsuba 3 XML scene file as our scene TOML (render and run "
+                        "also take the .xml directly)")
+    ip.add_argument("xml", type=Path, metavar="SCENE.xml", help="the Mitsuba 3 XML scene file")
+    ip.add_argument("-o", "--output", type=Path, metavar="FILE", required=True, help="the .toml to write")
+    ip.add_argument("-D", dest="define", action="append", default=[], metavar="NAME=VALUE",
+                    help="set a $parameter, as mitsuba -D does (beats the file's <default>)")
     im = sub.add_parser("images", help="do two renders (any renderer) estimate the same image? (exit 1 if not)",
                         formatter_class=argparse.RawDescriptionHelpFormatter, description=IMAGES_HELP)
     im.add_argument("test", metavar="TEST", help="a file, a folder, a quoted glob pattern, or a comma list of these")
@@ -222,6 +228,12 @@ def main(argv: list[str] | None = None) -> int:
             from .transport.scene_files import resolve_scene
             export(resolve_scene(args.scene), args.mitsuba, args.spp, args.max_depth)
             print(f"{args.scene}: {args.mitsuba} (Mitsuba 3 XML: mitsuba {args.mitsuba}, or mi.load_file)")
+            return 0
+        if args.command == "import-mitsuba":
+            from .transport.scene_toml import import_mitsuba
+            sc = import_mitsuba(args.xml, args.output, args.define)
+            print(f"{args.xml}: {args.output} ({len(sc.shapes)} shapes, {len(sc.point_lights)} point lights; "
+                  f"python -m harness render {args.output})")
             return 0
         if args.command == "truth":
             from .transport.render import write_truth

@@ -419,7 +419,7 @@ class _Importer:
         return _Obj(e, self.ids)
 
     def note(self, e: Element, what: str) -> None:
-        self.notes.append(f"{what} (line {e.line})")
+        self.notes.append(f"line {e.line}: {what}")
 
     # ---- the sensor
     def sensor(self, e: Element) -> tuple[dict, Element | None]:
@@ -458,7 +458,7 @@ class _Importer:
         for k in ("principal_point_offset_x", "principal_point_offset_y"):
             if o.number(k, 0.0) != 0.0:
                 raise o.e.refuse(f"{k} is not simulated", "remove it (our principal point is the film's centre)")
-        for k in ("near_clip", "far_clip", "focus_distance"):
+        for k in ("near_clip", "far_clip"):         # focus_distance: a pinhole has none (Mitsuba ignores it too)
             if (c := o.props.get(k)) is not None:
                 self.note(c, f"{k} {c.attrs.get('value')}: our camera does not clip")
         o.ignore("near_clip", "far_clip", "focus_distance", "shutter_open", "shutter_close")
