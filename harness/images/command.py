@@ -15,7 +15,7 @@ import numpy as np
 from ..core.atomic import replace_atomic, write_atomic
 from .colour_diff import colour_difference, delta_e_map
 from .compare import DEFAULT_ALPHA, ImageComparison, compare_images
-from .inputs import Input, read_input
+from .inputs import Input, apply_mask, read_input
 from .io import auto_exposure, blocks_to_pixels, data_uri, p_map, png_bytes, signed_map, srgb, write_channels, z_map
 
 DEFAULT_OUT = Path("images-report")
@@ -65,8 +65,8 @@ def _png(path: Path, rgb8: np.ndarray) -> bytes:
     return data
 
 
-def write_outputs(c: ImageComparison, out: Path, command: list[str] | None = None) -> dict[str, Any]:
-    """Every file of FILES into `out`; the summary dict."""
+def write_outputs(c: ImageComparison, out: Path, command: list[str] | None = None, masked: int = 0) -> dict[str, Any]:
+    """Every file of FILES into `out`; the summary dict (masked: the pixels a mask left out)."""
     from reports.images import render_images
     out = Path(out)
     t = c.result
@@ -75,6 +75,7 @@ def write_outputs(c: ImageComparison, out: Path, command: list[str] | None = Non
     cd = colour_difference(c.test.mean, c.reference.mean, ev)
     s = summarise(c, cd.percentiles(), ev)
     s["command"] = command
+    s["masked_pixels"] = masked
     diff = c.test.mean - c.reference.mean
     var = c.test.moments.sem2 + (c.reference.moments.sem2 if not c.reference.exact else 0.0)
     write_channels(out / "difference.exr", np.concatenate([diff, var], axis=-1),
@@ -112,8 +113,10 @@ def run_images(test: str, reference: str, *, test_variance: Path | None = None,
     t0 = time.perf_counter()
     a = read_input(test, "test", test_variance)
     b = read_input(reference, "reference", reference_variance)
+    a, b, masked = apply_mask(a, b)
     c = compare_images(a, b, alpha=alpha, fdr=fdr, side=block)
-    s = write_outputs(c, out, command)
-    line = f"{s['summary']}; ΔE00 median {s['delta_e']['p50']:.2g}, max {s['delta_e']['max']:.2g} " \
+    s = write_outputs(c, out, command, masked)
+    left_out = f"; {masked} of {s['pixels']} pixels left out by the mask (no truth there)" if masked else ""
+    line = f"{s['summary']}{left_out}; ΔE00 median {s['delta_e']['p50']:.2g}, max {s['delta_e']['max']:.2g} " \
            f"({time.perf_counter() - t0:.1f} s); {Path(out) / 'index.html'}"
     return (0 if c.same else 1), line

@@ -20,14 +20,19 @@ mean from the stack's block means (so pixels correlated within a render, by a re
 filter wider than a pixel, are allowed for), with n − 1 degrees of freedom. Each render's R, G,
 B (or sum/count) is its value; other channels (A, variance.*) are ignored.
 
-Values must be finite and variances non-negative; sizes must agree. Every problem is a
-HarnessError naming the file, the problem and the fix.
+A `mask` channel (1: compare, 0: leave out; `truth --exr` writes one, 0 where a truth covers
+no pixel) in either input leaves those pixels out: apply_mask zeroes them, mean and variance,
+in both inputs, so that every block's and the whole image's statistic is that of its other
+pixels alone (a block with none left tests nothing, p = 1, and still counts in Holm's m).
+
+Values must be finite (where not masked out) and variances non-negative; sizes must agree.
+Every problem is a HarnessError naming the file, the problem and the fix.
 """
 from __future__ import annotations
 
 import glob as globbing
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +44,7 @@ RGB = ("R", "G", "B")
 VARIANCE = tuple(f"variance.{c}" for c in RGB)
 SUM, SUM2, SUM3 = (tuple(f"{k}.{c}" for c in RGB) for k in ("sum", "sum2", "sum3"))
 COUNT = "count"
+MASK = "mask"
 FORMATS = "EXR, HDR, TIFF or PFM"
 # relative rounding of the storage format: block differences below it are not tested
 _ROUNDING = {"half": 2.0 ** -11, "float": 2.0 ** -24, "double": 2.0 ** -53, "uint8": 2.0 ** -8,
@@ -78,6 +84,7 @@ class Input:
     moments: ImageMoments | None     # None: exact
     spp: float | None                # samples per pixel (per render for a stack), if known
     rounding: float                  # relative rounding of the storage format
+    mask: np.ndarray | None = None   # (H, W) bool: the pixels compared; None: all
 
     @property
     def exact(self) -> bool:
@@ -239,6 +246,42 @@ def _from_sums(p: Picture) -> tuple[ImageMoments, float | None]:
     return m, spp
 
 
+def _mask(pics: list[Picture]) -> np.ndarray | None:
+    """The pixels to compare: where every file's `mask` channel (if it has one) is 1."""
+    masks = []
+    for p in pics:
+        if MASK in p.channels:
+            m = p.channels[MASK]
+            if not np.all((m == 0) | (m == 1)):
+                raise HarnessError(f"{p.path}: its `mask` channel must be 0 (leave the pixel out) or 1 (compare "
+                                   "it) in every pixel; write it as 0/1")
+            masks.append(m == 1)
+    return np.logical_and.reduce(masks) if masks else None
+
+
+def apply_mask(test: Input, reference: Input) -> tuple[Input, Input, int]:
+    """Both inputs with the pixels either one masks out zeroed (mean, variance, batches): (test,
+    reference, how many pixels are left out)."""
+    masks = [m for m in (test.mask, reference.mask) if m is not None]
+    if not masks:
+        return test, reference, 0
+    check_sizes(test, reference)
+    keep = np.logical_and.reduce(masks)
+    if not keep.any():
+        raise HarnessError(f"{(reference if reference.mask is not None else test).paths[0]}: its mask leaves out "
+                           "every pixel: nothing to compare; check its `mask` channel (1: compare)")
+    return _zeroed(test, keep), _zeroed(reference, keep), int((~keep).sum())
+
+
+def _zeroed(i: Input, keep: np.ndarray) -> Input:
+    k = keep[..., None]
+    m = i.moments
+    if m is not None:
+        m = ImageMoments(np.where(k, m.mean, 0.0), np.where(k, m.sem2, 0.0), np.where(k, m.skewness, np.nan), m.n,
+                         None if m.batches is None else np.where(k[None], m.batches, 0.0))
+    return replace(i, mean=np.where(k, i.mean, 0.0), moments=m, mask=keep)
+
+
 def _stack(label: str, pics: list[Picture]) -> Input:
     first = pics[0]
     vals = []
@@ -258,7 +301,8 @@ def _stack(label: str, pics: list[Picture]) -> Input:
     moments = ImageMoments(mean, var / n, skew, np.full(mean.shape[:2], n), batches=x)
     spps = {p.spp for p in pics}
     spp = float(spps.pop()) if len(spps) == 1 and None not in spps else None
-    return Input(label, tuple(p.path for p in pics), "stack", mean, moments, spp, max(p.rounding for p in pics))
+    return Input(label, tuple(p.path for p in pics), "stack", mean, moments, spp, max(p.rounding for p in pics),
+                 _mask(pics))
 
 
 def read_input(label: str, role: str, variance: Path | None = None) -> Input:
@@ -276,8 +320,11 @@ def read_input(label: str, role: str, variance: Path | None = None) -> Input:
         if variance is not None:
             raise HarnessError(f"{option} {variance}: {p.path} holds sums, whose variances come from sum2; drop it")
         m, spp = _from_sums(p)
-        return Input(label, (p.path,), "sums", m.mean, m, spp, p.rounding)
+        return Input(label, (p.path,), "sums", m.mean, m, spp, p.rounding, _mask([p]))
+    mask = _mask([p])
     mean = p.need(RGB, "an image")
+    if mask is not None:                  # what is left out need not be finite
+        mean = np.where(mask[..., None], mean, 0.0)
     _finite(p.path, mean, "pixel")
     if variance is not None:
         v = read_picture(variance)
@@ -291,14 +338,14 @@ def read_input(label: str, role: str, variance: Path | None = None) -> Input:
             raise HarnessError(f"{p.path}: an image without variances cannot be tested; give variance.R/G/B "
                                f"channels, {option} FILE, a stack of independent renders (a folder, a glob or a "
                                "comma list), or sums (sum.*, sum2.* and a count)")
-        return Input(label, (p.path,), "exact", mean, None, None, p.rounding)
+        return Input(label, (p.path,), "exact", mean, None, None, p.rounding, mask)
     _finite(v.path, sem2, "variance")
     if np.any(sem2 < 0):
         raise HarnessError(f"{v.path}: {int((sem2 < 0).sum())} negative variance values; variances are squared "
                            "standard errors, >= 0")
     n = np.full(mean.shape[:2], float(p.spp) if p.spp else math.nan)
     m = ImageMoments(mean, sem2, np.full_like(mean, np.nan), n)
-    return Input(label, (p.path,), "mean+variance", mean, m, float(p.spp) if p.spp else None, p.rounding)
+    return Input(label, (p.path,), "mean+variance", mean, m, float(p.spp) if p.spp else None, p.rounding, mask)
 
 
 def check_sizes(test: Input, reference: Input) -> None:

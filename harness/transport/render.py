@@ -16,14 +16,15 @@ from .launch import render_sums
 from .scene_files import resolve_scene
 
 
-TRUTH_CHANNELS = ("R", "G", "B", "error.R", "error.G", "error.B")
+TRUTH_CHANNELS = ("R", "G", "B", "error.R", "error.G", "error.B", "mask")
 
 
 def write_truth(scene_name: str, exr: Path, png: Path | None = None, max_depth: int = -1):
     """The scene's derived per-pixel truth (truth.py, cached) as an EXR: R, G, B without variance
     channels, so that `images` takes it as exact, and error.R/G/B, the truth's own estimated
-    absolute error (which `images` ignores); attributes say how it was derived. A scene without
-    a derived truth is refused."""
+    absolute error (which `images` ignores), and mask: 1 where the truth covers the pixel, 0 where
+    it does not (R, G, B 0 there; `images` leaves those pixels out); attributes say how it was
+    derived. A scene without a derived truth is refused."""
     from .run import image_truth
     scene = resolve_scene(scene_name)
     if max_depth < -1 or max_depth == 0:
@@ -34,12 +35,15 @@ def write_truth(scene_name: str, exr: Path, png: Path | None = None, max_depth: 
                         "are checked by agreement between methods", "`python -m harness scenes` and docs/scenes.md "
                         "list the scenes with truths")
     from ..images.io import write_channels
-    write_channels(exr, np.concatenate([t.mean, t.error], axis=-1), TRUTH_CHANNELS,
+    # a truth may leave pixels without a value (NaN): marked, not written as numbers
+    known = np.all(np.isfinite(t.mean) & np.isfinite(t.error), axis=-1, keepdims=True)
+    write_channels(exr, np.concatenate([np.where(known, t.mean, 0.0), np.where(known, t.error, 0.0),
+                                        known.astype(np.float64)], axis=-1), TRUTH_CHANNELS,
                    {"scene": scene.name, "truth_source": t.source, "truth_formula": t.formula,
-                    "truth_error_max": f"{float(t.error.max()):.6g}", "max_depth": max_depth,
-                    "software": "mc-harness truth"})
+                    "truth_error_max": f"{float(np.nanmax(t.error)):.6g}", "truth_pixels": int(known.sum()),
+                    "max_depth": max_depth, "software": "mc-harness truth"})
     if png:
-        write_png(png, t.mean)
+        write_png(png, np.where(known, t.mean, 0.0))
     return t
 
 

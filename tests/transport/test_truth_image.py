@@ -18,7 +18,8 @@ def test_truth_exr_is_an_exact_reference_that_catches_a_two_percent_error(tmp_pa
     inp = oiio.ImageInput.open(str(truth))
     attrs = {k: inp.spec().getattribute(k) for k in ("truth_source", "scene")}
     inp.close()
-    assert set(channels) == {"R", "G", "B", "error.R", "error.G", "error.B"}
+    assert set(channels) == {"R", "G", "B", "error.R", "error.G", "error.B", "mask"}
+    assert np.all(channels["mask"] == 1)          # this truth covers every pixel
     expected = derive_image_truth(resolve_scene("mesh-light")).mean
     assert np.allclose(np.stack([channels[c] for c in "RGB"], axis=-1), expected, rtol=1e-6)
     assert attrs["truth_source"] == "quadrature" and attrs["scene"] == "mesh-light"
