@@ -343,6 +343,8 @@ class _Obj:
                                      "simulated", "give a constant: <rgb> or <float>")
             return default
         if c.tag == "spectrum":
+            if "type" in c.attrs:
+                raise c.refuse(f"a spectrum plugin ({c.attrs['type']}) is not read", "give <rgb> or one number")
             if "filename" in c.attrs or ":" in c.attrs.get("value", ""):
                 raise c.refuse("a sampled spectrum is not read (our RGB scenes take RGB values)",
                                "give <rgb> (or one number: a constant spectrum)")
@@ -521,6 +523,8 @@ class _Importer:
         for side in ("interior", "exterior"):
             m = o.object("medium", side)
             sides.append((m[0], self.medium(m[0])) if m else None)
+        if m := o.object("medium"):
+            raise m[1].refuse("a shape's medium needs a name", 'name it "interior" or "exterior"')
         o.finish()
         bsdf = d.get("bsdf", {"type": "diffuse"})
         opaque_one_sided = bsdf["type"] not in TRANSMITTING and not bsdf.get("two_sided")
@@ -538,12 +542,12 @@ class _Importer:
             if b["type"] != "diffuse":
                 raise e.refuse(f"a two-sided {b['type']} is not simulated", "only diffuse BSDFs can be two-sided here")
             return b | {"two_sided": True}
-        o.ignore("id")
         if t == "diffuse":
             d = {"type": "diffuse", "reflectance": o.colour("reflectance", 0.5)}
         elif t == "conductor":
+            # Mitsuba: material "none" is eta = 0, k = 1 unless they are given; that alone is F = 1
             material, eta, k = o.string("material", "none"), o.colour("eta"), o.colour("k")
-            if (material != "none" or eta is not None) and not (material == "none" and _is(eta, 0.0) and _is(k, 1.0)):
+            if material != "none" or not (_is(eta, 0.0) and _is(k, 1.0)):
                 raise e.refuse("a smooth Fresnel conductor (eta, k or a named material) is not simulated",
                                'we simulate the perfect one (material "none", a mirror) and roughconductor')
             d = {"type": "mirror", "reflectance": o.colour("specular_reflectance", 1.0)}
@@ -569,6 +573,8 @@ class _Importer:
                 for key in ("eta", "k", "specular_reflectance"):
                     if (v := o.colour(key)) is not None:
                         d[key] = v
+                if "k" in d and "eta" not in d:                    # Mitsuba's eta default with a k
+                    d["eta"] = 0.0
             else:
                 d |= self.iors(o, "int_ior", "ext_ior")
                 self.unit_specular(o)
@@ -687,7 +693,7 @@ def import_xml(path: Path, defines: dict[str, str] | None = None) -> Imported:
         raise CaseError(f"-D {unused[0]}={ex.values[unused[0]]}", f"is not used by {label} (Mitsuba refuses unused "
                         "parameters too)", "check the name against the file's $parameters")
     imp = _Importer(root, path.resolve())
-    camera, sensor_medium, sensor_el = None, None, None
+    camera, sensor_medium, sensor_el, integrator = None, None, None, None
     shapes, points, sides, one_sided, shape_el, point_el = [], [], [], [], [], []
     for c in root.children:
         if c.tag == "sensor":
@@ -702,7 +708,7 @@ def import_xml(path: Path, defines: dict[str, str] | None = None) -> Imported:
         elif c.tag == "emitter":
             points.append(imp.point(c)), point_el.append(c)
         elif c.tag == "integrator":
-            _integrator(imp, c)
+            integrator = (c, _integrator(imp, c))
         elif c.tag in ("bsdf", "medium", "texture"):
             if "id" not in c.attrs:
                 raise c.refuse(f"a top-level <{c.tag}> without an id is never used", "give it an id, or remove it")
@@ -729,6 +735,8 @@ def import_xml(path: Path, defines: dict[str, str] | None = None) -> Imported:
     for d, s in zip(shapes, sides):
         if s[0] and d.get("bsdf", {}).get("type") in TRANSMITTING:    # a null or glass shape's own interior
             d["medium"] = s[0][1]
+    if integrator and integrator[1] == "path" and (outside or any("medium" in d for d in shapes)):
+        imp.note(integrator[0], "integrator 'path': Mitsuba's path ignores media (volpath simulates them, as we do)")
     for k, el in enumerate(shape_el):
         lines[f"shape #{k + 1}"] = el.line
     for k, el in enumerate(point_el):
@@ -742,8 +750,8 @@ def import_xml(path: Path, defines: dict[str, str] | None = None) -> Imported:
                     sensor_medium[1] if sensor_medium else None, shape_el, imp.notes, digest)
 
 
-def _integrator(imp: _Importer, e: Element) -> None:
-    """Render settings, not the scene: said, not simulated (render --max-depth, --method)."""
+def _integrator(imp: _Importer, e: Element) -> str:
+    """Render settings, not the scene: said, not simulated (render --max-depth, --method); its type."""
     o = imp.obj(e)
     if o.type not in ("path", "volpath"):
         imp.note(e, f"integrator {o.type!r}: we simulate full light transport (render --method)")
@@ -751,6 +759,7 @@ def _integrator(imp: _Importer, e: Element) -> None:
         imp.note(d, f"max_depth {d.attrs.get('value')}: pass --max-depth {d.attrs.get('value')} to render")
     if (h := o.props.get("hide_emitters")) is not None and h.attrs.get("value", "").lower() == "true":
         imp.note(h, "hide_emitters: we show emitters seen directly")
+    return o.type
 
 
 _SAID: set[str] = set()

@@ -119,6 +119,30 @@ def test_defaults_substitution_and_overrides(tmp_path):
     assert shape["bsdf"]["reflectance"] == 0.25 and shape["radius"] == 0.9  # -D beats <default>
 
 
+BSDFS = [
+    ('<bsdf type="dielectric"/>', {"type": "dielectric", "ior": 1.5046, "ext_ior": 1.000277}),   # Mitsuba's defaults
+    ('<bsdf type="dielectric"><string name="int_ior" value="Water"/><float name="ext_ior" value="1.1"/></bsdf>',
+     {"type": "dielectric", "ior": 1.333, "ext_ior": 1.1}),
+    ('<bsdf type="conductor"><rgb name="specular_reflectance" value="0.9, 0.8, 0.7"/></bsdf>',
+     {"type": "mirror", "reflectance": [0.9, 0.8, 0.7]}),
+    ('<bsdf type="twosided"><bsdf type="diffuse"><float name="reflectance" value="0.3"/></bsdf></bsdf>',
+     {"type": "diffuse", "reflectance": 0.3, "two_sided": True}),
+    ('<bsdf type="roughconductor"><string name="distribution" value="ggx"/><float name="alpha" value="0.2"/>'
+     '<rgb name="k" value="3, 2, 1"/></bsdf>',
+     {"type": "roughconductor", "distribution": "ggx", "alpha": 0.2, "k": [3.0, 2.0, 1.0], "eta": 0.0}),
+    ('<bsdf type="roughdielectric"><float name="alpha_u" value="0.2"/><float name="alpha_v" value="0.2"/></bsdf>',
+     {"type": "roughdielectric", "alpha": 0.2, "int_ior": 1.5046, "ext_ior": 1.000277}),
+    ('<bsdf type="diffuse"><spectrum name="reflectance" value="0.25"/></bsdf>', {"type": "diffuse", "reflectance": 0.25}),
+]
+
+
+@pytest.mark.parametrize("bsdf, ours", BSDFS)
+def test_bsdfs_take_mitsubas_names_and_defaults(tmp_path, bsdf, ours):
+    xml = _xml(tmp_path / "s.xml", f'<shape type="sphere"><float name="radius" value="0.5"/>{bsdf}</shape>')
+    assert import_xml(xml).data["shape"][1]["bsdf"] == ours
+    load_scene(xml)                                   # and it is a valid scene
+
+
 def test_includes_resolve_against_the_including_file(tmp_path):
     (tmp_path / "parts").mkdir()
     (tmp_path / "parts" / "red.xml").write_text('<bsdf version="3.0.0" type="diffuse" id="red">'
@@ -228,6 +252,12 @@ REFUSED = [
      '</shape>', "1.2", "shape #2 (rectangle, line", "must be in [0, 1]"),
     ('<shape type="rectangle"><bsdf type="diffuse"><spectrum name="reflectance" value="400:0.1, 700:0.5"/>'
      '</bsdf></shape>', "400:", "spectrum", "give <rgb>"),
+    ('<shape type="rectangle"><bsdf type="conductor"><rgb name="k" value="2"/></bsdf></shape>', "conductor",
+     'bsdf type="conductor"', "Fresnel conductor"),
+    ('<shape type="sphere"><bsdf type="null"/><medium type="homogeneous"/></shape>', "homogeneous", "medium",
+     'name it "interior" or "exterior"'),
+    ('<shape type="rectangle"><emitter type="area"><spectrum name="radiance" type="d65"/></emitter></shape>', "d65",
+     "spectrum", "a spectrum plugin (d65)"),
 ]
 
 
