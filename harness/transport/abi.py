@@ -11,7 +11,8 @@ DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_divisi
            "pixel_offset": 5, "light_no_cos3": 6, "bdpt_camera_weights_only": 7, "bdpt_no_visibility": 8,
            "free_flight_pdf": 9, "light_medium_no_transmittance": 10, "cmf_no_normalisation": 11, "hero_pdf": 12,
            "dispersion_keeps_secondaries": 13, "microfacet_height_correlated_g": 14, "rough_jacobian": 15,
-           "rough_fresnel_side": 16, "bvh_skips_far_child": 17, "triangle_winding": 18, "bvh_split_off_by_one": 19}
+           "rough_fresnel_side": 16, "bvh_skips_far_child": 17, "triangle_winding": 18, "bvh_split_off_by_one": 19,
+           "generic_light_count": 30, "mis_area_measure": 31, "point_light_no_transmittance": 32}
 DEFECT_NOTES = {
     "nee_no_light_cosine": "the light sample's area-to-solid-angle pdf drops cos at the light",
     "mis_double_count": "both strategies weighted 1",
@@ -33,7 +34,12 @@ DEFECT_NOTES = {
     "rough_fresnel_side": "roughdielectric's Fresnel term as if seen from outside (MICROFACET_FRESNEL_SIDE = 1)",
     "bvh_skips_far_child": "BVH traversal drops the far child of a node whose near child was hit",
     "triangle_winding": "mesh triangles' front taken as cross(e2, e1): every face normal flipped",
-    "bvh_split_off_by_one": "the BVH builder boxes a left child without its split bin's triangles (the kernel is unchanged)"}
+    "bvh_split_off_by_one": "the BVH builder boxes a left child without its split bin's triangles (the kernel is unchanged)",
+    "generic_light_count": "the generic kernel only (scene in its buffer): next-event estimation's light pick taken "
+                           "as 1/(primitives), not 1/(lights)",
+    "mis_area_measure": "the light pdf in BSDF-sampled hits' MIS weights left per unit area (no d²/cos): the "
+                        "weights mix measures and no longer sum to 1",
+    "point_light_no_transmittance": "next-event estimation to a point light forgets the media's transmittance"}
 HOST_DEFECTS = ("cmf_no_normalisation", "bvh_split_off_by_one")     # broken on the host side: no kernel code of their own
 KIND = {"rectangle": 0, "disk": 1, "triangle": 2, "sphere": 3, "mesh": 4}
 BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2, "null": 3, "roughconductor": 4, "roughdielectric": 5}

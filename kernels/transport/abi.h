@@ -34,6 +34,9 @@
 #define TDEFECT_BVH_SKIPS_FAR_CHILD 17  /* BVH traversal drops the far child of a node whose near child was hit */
 #define TDEFECT_TRIANGLE_WINDING 18  /* mesh triangles' front taken as cross(e2, e1): every face normal flipped */
 #define TDEFECT_BVH_SPLIT_OFF_BY_ONE 19  /* the BVH builder boxes a left child without its split bin's triangles (the kernel is unchanged) */
+#define TDEFECT_GENERIC_LIGHT_COUNT 30  /* the generic kernel only (scene in its buffer): next-event estimation's light pick taken as 1/(primitives), not 1/(lights) */
+#define TDEFECT_MIS_AREA_MEASURE 31  /* the light pdf in BSDF-sampled hits' MIS weights left per unit area (no d²/cos): the weights mix measures and no longer sum to 1 */
+#define TDEFECT_POINT_LIGHT_NO_TRANSMITTANCE 32  /* next-event estimation to a point light forgets the media's transmittance */
 
 /* primitive kinds and BSDFs (B_NULL: an index-matched boundary of a medium, rays pass straight through) */
 #define K_RECTANGLE 0

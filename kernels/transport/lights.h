@@ -44,6 +44,9 @@ static inline fv light_pdf(intv li, v3 p, v3 y, v3 ny SCENE_PARAM) {
   fv d2 = dot3(w, w);
   fv cl = fabs(dot3(ny, w)) * rsqrt(d2);
   fv pdf = area_pdf(li SCENE_ARG) * d2 / cl;
+#if DEFECT == TDEFECT_MIS_AREA_MEASURE
+  pdf = area_pdf(li SCENE_ARG);
+#endif
 #if HAS_SPHERE_LIGHT
   fv c = sphere_cone_cos(li, p SCENE_ARG);
   fv kind;

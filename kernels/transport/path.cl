@@ -179,6 +179,9 @@ static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv sel
   if (!ANY(ok)) return csplat(0.0f);
   ok &= ~occluded(p, w, dist, li, self, ok SCENE_ARG);
   pdf /= (float)N_LIGHTS_;
+#if DEFECT == TDEFECT_GENERIC_LIGHT_COUNT && SCENE_IN_BUFFER
+  pdf *= (float)N_LIGHTS_ / (float)N_PRIMS_;
+#endif
 #if MIS == MIS_NONE
   fv wt = (fv)(1.0f);
 #else
@@ -187,7 +190,11 @@ static inline col next_event(fv us, fv u1, fv u2, v3 p, v3 n, col refl, intv sel
   fv g = select(c * wt / pdf, c / d2 * (float)N_LIGHTS_, delta);    /* a point light: I cos/d² */
   col r = cscale(cmul(f, Le), select((fv)(0.0f), g, ok));
 #if HAS_MEDIUM
-  r = mul3(r, transmittance(p, w, dist, self, med, ok SCENE_ARG));
+  v3 T = transmittance(p, w, dist, self, med, ok SCENE_ARG);
+#if DEFECT == TDEFECT_POINT_LIGHT_NO_TRANSMITTANCE
+  T = sel3(T, splat3(1.0f, 1.0f, 1.0f), delta);
+#endif
+  r = mul3(r, T);
 #endif
   return r;
 }

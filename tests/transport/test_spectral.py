@@ -137,6 +137,11 @@ def test_hero_and_single_wavelengths_agree_and_hero_removes_colour_noise(device)
     assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
     ratio = single.variance_per_spp(single.moments()) / hero.variance_per_spp(hero.moments())
     assert ratio > 4, ratio
+    # the twin: hero wavelengths each weighted as if sampled alone (NW/Σp; at one wavelength, as
+    # single's, that is the right 1/p, so only the hero side breaks)
+    bad = render_sums(device, s, TransportSpec("path_nee", wavelengths="hero", defect="hero_pdf"), 128, 3, 1)
+    t = compare_renders(bad.moments(), single.moments(), "single", 1e-6)
+    assert t.p_value < 1e-6 and t.image_p_value < 1e-6, t.summary()
 
 
 @pytest.mark.parametrize("scene, defect", [("spectral-furnace", "cmf_no_normalisation"),

@@ -106,15 +106,24 @@ def test_specialised_kernel_compiles_only_the_scene_features():
     assert g["SCENE_IN_BUFFER"] == "1" and g["HAS_SPECTRAL"] == g["HAS_DISPERSION"] == "0"
 
 
-@pytest.mark.parametrize("name", ["mirror", "glass", "point-in-sphere"])
-def test_specialised_and_generic_kernels_agree(device, name):
+@pytest.mark.parametrize("name, defect", [("mirror", ""), ("glass", ""), ("point-in-sphere", ""),
+                                          ("mirror", "generic_light_count")],
+                         ids=["mirror", "glass", "point-in-sphere", "broken-generic-mirror"])
+def test_specialised_and_generic_kernels_agree(device, name, defect):
+    """The generic kernel (every feature on, the scene from its buffer) renders what the
+    specialised one does; its twin, a defect compiled into the generic kernel only (its light
+    pick over the primitives: point-in-sphere's one primitive is its one light, so it is shown
+    on the mirror), must disagree."""
     s = resolve_scene(name)
-    spec = TransportSpec("path_nee", "balance")
+    spec = TransportSpec("path_nee", "balance", defect=defect)
     a = render_sums(device, s, spec, 64, 1, 3)
-    b = render_sums(device, s, TransportSpec("path_nee", "balance", generic=True), 64, 2, 3)
+    b = render_sums(device, s, TransportSpec("path_nee", "balance", generic=True, defect=defect), 64, 2, 3)
     t = compare_renders(a.moments(), b.moments(),
                         "generic", 1e-6)
-    assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
+    if defect:
+        assert t.p_value < 1e-6 and t.image_p_value < 1e-6, t.summary()
+    else:
+        assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
 
 
 def test_render_writes_exr_png_json(tmp_path):

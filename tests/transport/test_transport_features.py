@@ -5,6 +5,7 @@ import textwrap
 import numpy as np
 import pytest
 
+from harness.case_files import SUITES_DIR
 from harness.images.stats import compare_renders, compare_to_truth
 from harness.transport.launch import render_sums
 from harness.transport.scene_files import SCENES_DIR, load_scene
@@ -28,8 +29,8 @@ def scene(tmp_path, body, name="s"):
     return load_scene(p)
 
 
-def moments(device, s, method, mis="power", spp=512, seed=1):
-    r = render_sums(device, s, TransportSpec(method, mis), spp, seed, 7)
+def moments(device, s, method, mis="power", spp=512, seed=1, defect=""):
+    r = render_sums(device, s, TransportSpec(method, mis, defect=defect), spp, seed, 7)
     assert r.non_finite == 0 and r.capped == 0
     return r.moments()
 
@@ -123,6 +124,11 @@ def test_disk_emitter_and_mixed_lights_agree_between_strategies(device, tmp_path
     for mis, seed in (("balance", 2), ("power", 3)):
         t = compare_renders(moments(device, s, "path_nee", mis, spp=1024, seed=seed), ref, "none", 2.0 ** -22)
         assert t.p_value > 1e-3 and t.image_p_value > 1e-3, (mis, t.summary())
+    # the twin: MIS weights of BSDF-sampled hits with the disk's pdf per unit area (they no longer
+    # sum to 1 with next-event estimation's); without MIS, the reference is untouched by it
+    bad = moments(device, s, "path_nee", "balance", spp=1024, seed=2, defect="mis_area_measure")
+    t = compare_renders(bad, ref, "none", 2.0 ** -22)
+    assert t.p_value < 1e-6 and t.image_p_value < 1e-6, t.summary()
 
 
 def test_glass_ball_of_scattering_medium_in_the_furnace(device, tmp_path):
@@ -204,35 +210,24 @@ def test_light_tracing_through_media_against_truths(device):
     assert t.image_p_value < 1e-6 and (r.moments().mean.mean(axis=(0, 1)) > truth.mean.mean(axis=(0, 1))).all()
 
 
-POINT_IN_ABSORBER = """
-[[shape]]
-type = "rectangle"
-to_world = [{ scale = 2 }]
-bsdf = { type = "diffuse", reflectance = [0.7, 0.6, 0.5] }
-
-[[shape]]
-type = "cube"
-to_world = [{ translate = [0, 0, 0.7] }, { scale = [0.8, 0.8, 0.6] }]
-bsdf = { type = "null" }
-medium = { sigma_a = [1.5, 0.8, 0.3], sigma_s = 0 }
-
-[[emitter]]
-type = "point"
-position = [0.2, -0.1, 0.8]
-intensity = [2, 2, 2]
-"""
+POINT_IN_ABSORBER = SUITES_DIR / "scenes" / "point-in-absorber.toml"
 
 
-def test_point_light_in_a_medium_light_tracing_agrees_with_path_nee(device, tmp_path):
-    """A point light inside a null box of absorbing medium: light paths start in the medium the
-    light sits in (its light record's medium) and leave it through the null boundary. The medium
-    only absorbs: a point light among scattering vertices gives next-event estimation infinite
-    variance (I/d² at vertices near it), as a scattering medium around the camera does light tracing."""
-    s = scene(tmp_path, POINT_IN_ABSORBER)
+def test_point_light_in_a_medium_light_tracing_agrees_with_path_nee(device):
+    """A point light inside a null box of absorbing medium (the scene of transport-broken's twin):
+    light paths start in the medium the light sits in (its light record's medium) and leave it
+    through the null boundary. The medium only absorbs: a point light among scattering vertices
+    gives next-event estimation infinite variance (I/d² at vertices near it), as a scattering
+    medium around the camera does light tracing. The twin, next-event rays to the point light
+    without the transmittance, must disagree."""
+    s = load_scene(POINT_IN_ABSORBER)
     assert s.medium_at([0.2, -0.1, 0.8]) == 0 and "light" in s.methods()
     light = moments(device, s, "light", "none", spp=1024, seed=2)
     t = compare_renders(light, moments(device, s, "path_nee", spp=512, seed=3), "path_nee", 2.0 ** -22)
     assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
+    bad = moments(device, s, "path_nee", spp=512, seed=3, defect="point_light_no_transmittance")
+    t = compare_renders(light, bad, "path_nee", 2.0 ** -22)
+    assert t.p_value < 1e-6 and t.image_p_value < 1e-6, t.summary()
 
 
 def test_a_ray_on_an_edge_of_null_faces_steps_past_it(device):
