@@ -9,10 +9,14 @@ mathf.h) and moments.h's compress path (AVX-512 or AVX2) follow the target too. 
 (scene encoding, the sampler's grid from its pilot, the integrals' truth that records are
 shifted by) is float64 NumPy and SciPy, whose SIMD loops are chosen by the CPU's features. So a
 fingerprint holds for one platform: this PoCL and LLVM build, target CPU, NumPy with its CPU
-features, and SciPy. The table records that platform; on another the test skips, saying which of
-them differs, rather than failing falsely. On the same platform every bit must match.
+features, and SciPy. The table keeps one set per platform it was made on; on a platform it does
+not have the test skips, saying how the nearest one differs, rather than failing falsely. On a
+platform it has, every bit must match.
 
-Regenerate after an intended change (say why in the commit):  python -m tests.golden.regenerate
+Regenerate after an intended change (say why in the commit), or to add this machine's set:
+    python -m tests.golden.regenerate          (this platform's set; the others kept)
+    python -m tests.golden.regenerate --only   (this platform's set alone: after a change that
+                                                alters the bits, the others' sets are stale)
 """
 from __future__ import annotations
 
@@ -107,8 +111,14 @@ def compute(device, names=None) -> dict[str, dict[str, str]]:
     return out
 
 
-def load_table(path: Path = TABLE) -> dict:
-    return tomllib.loads(path.read_text(encoding="utf-8"))
+def load_table(path: Path = TABLE) -> list[dict]:
+    """The table's platforms, each {"platform": {...}, "fingerprints": {name: {part: sha256}}}."""
+    return [{"platform": {k: v for k, v in e.items() if k != "fingerprints"}, "fingerprints": e["fingerprints"]}
+            for e in tomllib.loads(path.read_text(encoding="utf-8")).get("platform", [])]
+
+
+def entry_for(table: list[dict], plat: dict[str, str]) -> dict | None:
+    return next((e for e in table if e["platform"] == plat), None)
 
 
 def changes(stored: dict[str, dict[str, str]], now: dict[str, dict[str, str]]) -> list[str]:
@@ -125,17 +135,17 @@ def changes(stored: dict[str, dict[str, str]], now: dict[str, dict[str, str]]) -
     return lines
 
 
-def table_text(plat: dict[str, str], fingerprints: dict[str, dict[str, str]]) -> str:
+def table_text(table: list[dict]) -> str:
     def q(s: str) -> str:
         return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    lines = ["# Golden fingerprints: sha256 of the exact bytes of a few kernels' outputs (tests/golden/fingerprints.py).",
-             "# Written by `python -m tests.golden.regenerate` after an intended change; do not edit by hand.",
-             "# They hold on the platform below only (PoCL/LLVM and its target CPU, NumPy and its CPU features,",
-             "# SciPy): elsewhere tests/golden/test_fingerprints.py skips, naming what differs.", "",
-             "[platform]"]
-    lines += [f"{k} = {q(v)}" for k, v in plat.items()]
     what = {name: w for name, (w, _) in goldens().items()}
-    for name, parts in fingerprints.items():
-        lines += ["", f"# {what[name]}", f"[fingerprints.{name}]"]
-        lines += [f"{k} = {q(v)}" for k, v in parts.items()]
+    lines = ["# Golden fingerprints: sha256 of the exact bytes of a few kernels' outputs (tests/golden/fingerprints.py),",
+             "# one [[platform]] per machine they were made on (PoCL/LLVM and its target CPU, NumPy and its CPU",
+             "# features, SciPy): tests/golden/test_fingerprints.py compares with this machine's and skips, naming",
+             "# what differs, where none matches. Written by `python -m tests.golden.regenerate`; not by hand."]
+    for e in table:
+        lines += ["", "[[platform]]"] + [f"{k} = {q(v)}" for k, v in e["platform"].items()]
+        for name, parts in e["fingerprints"].items():
+            lines += [f"# {what.get(name, name)}", f"[platform.fingerprints.{name}]"]
+            lines += [f"{k} = {q(v)}" for k, v in parts.items()]
     return "\n".join(lines) + "\n"

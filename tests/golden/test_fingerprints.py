@@ -13,18 +13,21 @@ def table():
 
 
 def test_the_table_names_every_golden(table):
-    assert set(table["fingerprints"]) == set(F.goldens())
-    assert set(table["platform"]) == {"opencl_platform", "opencl_device", "numpy", "numpy_cpu_features", "scipy"}
+    assert table
+    for e in table:
+        assert set(e["fingerprints"]) == set(F.goldens())
+        assert set(e["platform"]) == {"opencl_platform", "opencl_device", "numpy", "numpy_cpu_features", "scipy"}
 
 
 def test_outputs_match_their_golden_fingerprints(device, table):
     here = F.platform(device)
-    differs = [f"{k}: table {table['platform'].get(k)!r}, here {v!r}" for k, v in here.items()
-               if table["platform"].get(k) != v]
-    if differs:
-        pytest.skip("golden fingerprints are per platform and these were made on another one (" + "; ".join(differs)
-                    + "): regenerate them here with `python -m tests.golden.regenerate` to compare across versions")
-    changed = F.changes(table["fingerprints"], F.compute(device))
+    mine = F.entry_for(table, here)
+    if mine is None:
+        nearest = min(table, key=lambda e: sum(e["platform"].get(k) != v for k, v in here.items()))["platform"]
+        differs = [f"{k}: table {nearest.get(k)!r}, here {v!r}" for k, v in here.items() if nearest.get(k) != v]
+        pytest.skip("golden fingerprints are per platform and none was made on this one (" + "; ".join(differs)
+                    + "): add this one's with `python -m tests.golden.regenerate` to compare across versions")
+    changed = F.changes(mine["fingerprints"], F.compute(device))
     assert not changed, ("outputs differ from their golden fingerprints on the same platform:\n  " + "\n  ".join(changed)
                          + "\nif the change is intended, run `python -m tests.golden.regenerate` and say why in the commit")
 
@@ -34,10 +37,13 @@ def test_a_changed_kernel_is_named(device, table):
     right) is reported as that golden's sums changing, and nothing else."""
     from harness.transport.source import TransportSpec
     name = "sphere-over-plane-path-nee"
+    stored = F.entry_for(table, F.platform(device))
+    if stored is None:
+        pytest.skip("no golden fingerprints for this platform (see test_outputs_match_their_golden_fingerprints)")
+    stored = stored["fingerprints"]
     broken = {k: F.digest(v) for k, v in F._render(device, "sphere-over-plane",
                                                      TransportSpec("path_nee", "power", defect="pixel_offset"), 8).items()}
-    now = {**table["fingerprints"], name: broken}
-    changed = F.changes(table["fingerprints"], now)
+    changed = F.changes(stored, {**stored, name: broken})
     assert len(changed) == 1 and changed[0].startswith(f"{name}: ") and "s1" in changed[0], changed
 
 
@@ -53,5 +59,7 @@ def test_digests_see_one_ulp_a_dtype_and_a_shape():
 def test_the_table_round_trips(tmp_path, device, table):
     """What regenerate writes reads back as the same table."""
     p = tmp_path / "t.toml"
-    p.write_text(F.table_text(table["platform"], table["fingerprints"]), encoding="utf-8")
-    assert F.load_table(p) == table
+    two = [table[0], {"platform": {**table[0]["platform"], "opencl_device": "another <CPU> & é"},
+                      "fingerprints": table[0]["fingerprints"]}]
+    p.write_text(F.table_text(two), encoding="utf-8")
+    assert F.load_table(p) == two
