@@ -12,6 +12,7 @@ from harness.estimators.verdicts import examine
 from tests.helpers import catching_check
 
 
+@pytest.mark.slow      # 6 seeds of the integrals suite and a power curve: 23 s here
 def test_calibration_of_the_integrals_suite(device):
     from reports.calibration import render_calibration
     cal = calibrate(["integrals"], seeds=6, trials=1 << 18, device=device)
@@ -45,6 +46,7 @@ def test_power_curve_is_monotone_and_matches_theory(device):
         assert r["rate_interval_95"][0] - 0.05 <= r["theory"] <= r["rate_interval_95"][1] + 0.05, r
 
 
+@pytest.mark.slow      # both broken suites under three seeds: 48 s here
 def test_broken_twins_are_caught_under_every_seed(device):
     cases = prepare(["integrals-broken", "walks-broken"])
     for seed in (1, 2, 3):

@@ -212,6 +212,7 @@ def fog_reference():
 
 # Mitsuba 3's ptracer does not support media (its plugin documentation says so), so our light
 # tracer meets volpath: the same image by camera paths, an independent renderer all the same
+@pytest.mark.slow      # Mitsuba's reference and five renders: about 45 s together
 @pytest.mark.parametrize("method, spp, defect, agrees", [
     ("path", 8192, "", True), ("path_nee", 1024, "", True),
     ("path_nee", 1024, "free_flight_pdf", False),   # free-flight pdf and transmittance disagree: must fail

@@ -38,6 +38,7 @@ def test_transport_suite_passes(tmp_path):
     assert 'id="transport"' in html and "data:image/png;base64," in html and "https://" not in html
 
 
+@pytest.mark.slow      # the transport-broken suite: about 2 minutes
 def test_broken_twins_are_caught(tmp_path):
     r = cli("run", "transport-broken", "--json", str(tmp_path / "b.json"))
     assert r.returncode == 1, r.stdout + r.stderr
