@@ -4,9 +4,17 @@ truth and Welch tests against another render, with Holm over blocks and channels
 
 A block's mean is the average of its pixels' means; its variance, the sum of their squared
 standard errors over B² (B pixels), or, for a render that splats, the variance of the block's
-mean over independent batch images. With N samples in a block, the block mean's skewness is the
-samples' γ/√N, so the block side is the smallest power of two with |γ|/√N <= SKEW_TARGET
-and at least MIN_BLOCK_SAMPLES samples (so its variance estimate is itself accurate).
+mean over independent batch images. The block side is the smallest power of two whose block
+means are normal enough for the test's most extreme quantile: a studentized mean of skewness
+γ_m (the block mean's own skewness, γ/√N for N samples of skewness γ) has a two-sided tail at x
+too heavy by the relative amount x²(x⁴ + 2x² − 3)·γ_m²/18 (Hall's Edgeworth expansion of the
+t statistic; theory.md §16), which at the Bonferroni quantile over the blocks, x ≈ 4.4 for 256
+blocks, is ~1000·γ_m²: γ_m = 0.1 would double the false alarms there, so the rule keeps the
+excess below TAIL_EXCESS. Without batches, a block also holds at least MIN_BLOCK_SAMPLES
+samples, so that its variance estimate is itself accurate. From there blocks double while the
+bias they would find (uniform over a block, with power POWER at family-wise 1 %) exceeds
+BLOCK_TARGET of the image's mean: the finest blocks that are both valid and able to see a 5 %
+error, where the samples allow.
 
 With `student=True` the tests allow for variances that are themselves estimated from few
 independent renders (batches): a block's variance from B batches has B − 1 degrees of freedom, a
@@ -24,8 +32,11 @@ import numpy as np
 from ..core.statistics import POWER, holm, norm_ppf
 from scipy import special
 
-SKEW_TARGET = 0.1          # skewness of a block mean: the normal approximation's error is ~γ/6 in p
+TAIL_EXCESS = 0.2          # the most the t test's two-sided tail may exceed nominal, at the blocks' quantile
+MIN_SKEW_BATCHES = 64      # batches enough to read the block means' skewness from them
+DESIGN_ALPHA = 0.01        # the level at which that quantile is taken (Bonferroni over blocks and channels)
 MIN_BLOCK_SAMPLES = 4096   # samples per block: the block variance to ±2 %
+BLOCK_TARGET = 0.05        # blocks grow until a bias of this fraction, uniform over a block, is found (module doc)
 CHANNELS = ("R", "G", "B")
 
 
@@ -81,15 +92,68 @@ class ImageMoments:
         return self.mean.shape[:2]
 
 
-def block_side(m: ImageMoments, min_samples: float = MIN_BLOCK_SAMPLES) -> int:
-    """The smallest power-of-two block side whose block means are near-normal (module doc);
-    the skewness is a high quantile over pixels, so most blocks are better than the target."""
+def tail_excess(x: float, skew: float) -> float:
+    """The relative excess of P(|T| > x) over the normal's for the studentized mean of skewness
+    `skew`: Hall's (1987) n⁻¹ term for the skewness (the kurtosis term lowers it; left out, so
+    the rule errs towards larger blocks), with γ²/n written as the mean's own skewness squared."""
+    return x * x * (x ** 4 + 2 * x * x - 3) * skew * skew / 18
+
+
+def block_skewness(m: ImageMoments, side: int) -> np.ndarray:
+    """(by, bx, 3): the skewness of each side×side block's mean estimate. From the pixels' third
+    cumulants (κ3 of a pixel mean is κ3/n²), exact for a sum of independent pixel means; for a
+    render that splats into MIN_SKEW_BATCHES batches or more (its pixels correlated within a
+    batch), from the sample skewness of the block's batch means over √B, its squared sampling
+    noise under normality (6/B) removed and pooled over blocks (64 values are too few to read
+    one block's). A stack of a few renders has independent pixels, and too few batches."""
+    if m.batches is None or m.batches.shape[0] < MIN_SKEW_BATCHES:
+        n = np.maximum(m.n, 1)[..., None]
+        k3 = np.nan_to_num(m.skewness) * m.sem2 ** 1.5 / np.sqrt(n)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            g = block_sums(k3, side)[0] / block_sums(m.sem2, side)[0] ** 1.5
+        return np.nan_to_num(g)
+    B = m.batches.shape[0]
+    means = np.stack([block_sums(b, side)[0] for b in m.batches])
+    c = means - means.mean(axis=0)
+    m2, m3 = (c ** 2).mean(axis=0), (c ** 3).mean(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g2 = np.nan_to_num(m3 * m3 / m2 ** 3)
+    noise = 6.0 * (B - 2) / ((B + 1) * (B + 3))
+    pooled = max(0.0, float(g2.mean()) - noise)
+    return np.full(g2.shape, math.sqrt(pooled / B))
+
+
+def detectable(se: np.ndarray, ref: float, tests: int, alpha: float, dof: float = math.inf,
+               power: float = POWER) -> tuple[float, float]:
+    """The bias found with `power` by a two-sided test at level alpha/tests (Bonferroni) whose
+    statistic has standard error `se` (the median over blocks), absolute and relative to `ref`."""
+    if math.isinf(dof):
+        q = norm_ppf(1 - alpha / (2 * tests)) + norm_ppf(power)
+    else:   # Student's t: the noncentral t's quantile shifted by the central one's (close for ν ≥ 5)
+        q = float(special.stdtrit(dof, 1 - alpha / (2 * tests)) + special.stdtrit(dof, power))
+    d = float(np.median(q * se))
+    return d, d / ref if ref > 0 else math.nan
+
+
+def block_side(m: ImageMoments, min_samples: float = MIN_BLOCK_SAMPLES, target: float = BLOCK_TARGET) -> int:
+    """The smallest power-of-two block side whose block means are normal enough, grown while its
+    blocks could not find a bias of `target` (module doc). The normality is judged at the 90 %
+    quantile of the blocks' skewness, so most blocks are better."""
     spp = float(np.median(m.n))
-    sk = np.abs(m.skewness[np.isfinite(m.skewness)])
-    gamma = float(np.quantile(sk, 0.9)) if sk.size else 0.0
-    need = max(min_samples, (gamma / SKEW_TARGET) ** 2)
     side, top = 1, max(m.shape)
-    while side * side * spp < need and side < top:
+    ref = float(np.mean(np.abs(m.mean)))
+    valid = False
+    while side < top:
+        if valid or m.batches is not None or side * side * spp >= min_samples:
+            if not valid:
+                g = np.abs(block_skewness(m, side))
+                x = norm_ppf(1 - DESIGN_ALPHA / (2 * g.size))
+                valid = tail_excess(x, float(np.quantile(g, 0.9))) <= TAIL_EXCESS
+            if valid:
+                var = m.block_variance(side)
+                _, rel = detectable(np.sqrt(var), ref, var.size, DESIGN_ALPHA, m.block_dof())
+                if not rel > target:        # NaN (a black image) stops too
+                    break
         side *= 2
     return side
 
@@ -139,6 +203,7 @@ class ImageTest:
     image_p: np.ndarray
     dof: np.ndarray | float = math.inf        # (by, bx, 3) degrees of freedom of each block's t (inf: z)
     image_dof: np.ndarray | float = math.inf  # (3,)
+    image_se2: np.ndarray | None = None       # (3,) the whole image mean's squared standard error
 
     @property
     def blocks(self) -> int:
@@ -161,14 +226,14 @@ class ImageTest:
         power at family-wise alpha (Bonferroni over blocks and channels): the median over blocks,
         absolute and relative to the reference image's mean (dark blocks would make a
         block-by-block ratio meaningless)."""
-        nu = float(np.median(self.dof))
-        if math.isinf(nu):
-            q = norm_ppf(1 - alpha / (2 * self.p.size)) + norm_ppf(power)
-        else:   # Student's t: the noncentral t's quantile shifted by the central one's (close for ν ≥ 5)
-            q = float(special.stdtrit(nu, 1 - alpha / (2 * self.p.size)) + special.stdtrit(nu, power))
-        d = float(np.median(q * self.block_se))
-        ref = float(np.mean(np.abs(self.block_reference)))
-        return d, d / ref if ref > 0 else math.nan
+        return detectable(self.block_se, float(np.mean(np.abs(self.block_reference))), self.p.size, alpha,
+                          float(np.median(self.dof)), power)
+
+    def image_detectable_bias(self, alpha: float, power: float = POWER) -> tuple[float, float]:
+        """As detectable_bias, for the whole image's mean (Bonferroni over its channels)."""
+        se = np.sqrt(self.image_se2)
+        return detectable(se, float(np.mean(np.abs(self.block_reference))), se.size, alpha,
+                          float(np.median(self.image_dof)), power)
 
     def summary(self) -> str:
         worst = np.unravel_index(int(np.argmin(self.p)), self.p.shape)
@@ -197,7 +262,8 @@ def _compare(against: str, side: int, diff: np.ndarray, var: np.ndarray, image_v
     P = diff[..., 0].size
     iz, ip = z_p(diff.sum(axis=(0, 1)) / P, image_var, error.sum(axis=(0, 1)) / P, ref.sum(axis=(0, 1)) / P,
                  image_dof)
-    return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(var), r, iz, ip, dof, image_dof)
+    return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(var), r, iz, ip, dof, image_dof,
+                     image_var)
 
 
 def compare_to_truth(m: ImageMoments, truth: np.ndarray, truth_error: np.ndarray, resolution: float,

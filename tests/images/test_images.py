@@ -1,5 +1,6 @@
 """Statistics on images, without OpenCL: block tests hold their level under the null (p-values
 uniform), find a bias of the size they promise, and size blocks by the samples' skewness."""
+import math
 import numpy as np
 from scipy import stats
 
@@ -26,14 +27,28 @@ def test_block_sums_cover_partial_blocks():
 
 
 def test_block_side_grows_with_skewness():
-    """At 1024 samples per pixel, MIN_BLOCK_SAMPLES (4096) alone needs 2×2 blocks; gamma samples of
-    shape 0.05 (skewness 8.9, its 90 % quantile over pixels ≈ 10.5 at this spp) need (γ/SKEW_TARGET)²
-    ≈ 11000 samples, so 4×4 (16384; 8×8 only if the quantile passed 12.6)."""
+    """16×16 pixels at 1024 samples. Normal samples: MIN_BLOCK_SAMPLES (4096) alone needs 2×2.
+    Gamma samples of shape 0.05 (skewness 2/√0.05 = 8.9): a block mean of N samples has skewness
+    8.9/√N, and the t test's tail excess x²(x⁴ + 2x² − 3)γ²/18 at the Bonferroni quantile x over
+    the blocks' 3·(16/side)² tests must stay below TAIL_EXCESS = 0.2: γ_m = 0.28, 0.14, 0.070,
+    0.035 for sides 1, 2, 4, 8 against limits 0.022, 0.027, 0.036, 0.047, so 8×8. The power
+    target left out (target = inf), as it would grow both."""
     rng = np.random.default_rng(1)
     truth = np.ones((16, 16, 3))
     normal, skewed = synthetic(rng, truth, 1024), synthetic(rng, truth, 1024, skewed=True, shape=0.05)
-    assert block_side(normal) == 2
-    assert block_side(skewed) == 4
+    assert block_side(normal, target=math.inf) == 2
+    assert block_side(skewed, target=math.inf) == 8
+
+
+def test_block_side_grows_until_blocks_see_the_target_bias():
+    """Normal samples of mean 0.25 and standard deviation 0.5 (synthetic's) at 1024 spp: relative
+    standard error 2/√N. 2×2 blocks (4096 samples, 192 tests, x = 4.04) find (4.04 + 0.84)·2/64 =
+    15 %, 4×4 (48 tests, x = 3.69) 7.1 %, 8×8 (12 tests, x = 3.34) 3.3 % ≤ BLOCK_TARGET."""
+    rng = np.random.default_rng(2)
+    m = synthetic(rng, np.full((16, 16, 3), 0.25), 1024)
+    assert block_side(m) == 8
+    assert block_side(m, target=0.08) == 4
+    assert block_side(m, target=0.2) == 2
 
 
 def test_null_p_values_are_uniform_and_bias_is_found():

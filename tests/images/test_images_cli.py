@@ -190,8 +190,10 @@ def test_sums_and_sums_of_squares(capsys, tmp_path, truth):
         s = summary(tmp_path / name)
         assert code == expect, (name, err, s["summary"])
         assert s["test"]["kind"] == "sums" and s["test"]["spp"] == 32
-    # skewness 2 from sum3: blocks of >= (2 / 0.1)² = 400 samples and >= 4096: 128 px, side 16
-    assert summary(tmp_path / "count")["block_side"] == 16
+    # 4096 samples a block (128 px) first: side 16, 27 tests (x = 3.56), whose block means' skewness
+    # (90 % quantile 0.037) is within the tail rule's 0.040; but they would find 5.2 % of the mean
+    # (over BLOCK_TARGET; the exponential's variance grows with the pixel's mean), so side 32: 4.2 %
+    assert summary(tmp_path / "count")["block_side"] == 32
 
 
 def test_stack_by_glob_and_comma_list(capsys, tmp_path, truth):
