@@ -1,8 +1,9 @@
 """The `images` command's statistics: TEST against REFERENCE block by block and as a whole.
 
 Blocks: side×side pixels, the same for both images; the smallest power of two whose block means
-are near-normal (stats.block_side): for sums or an `spp` attribute, from the samples (at least
-4096 a block, and |γ|/√N <= 0.1 with γ the samples' skewness where sum3 gives it); for a stack,
+are near-normal (stats.block_side: the t test's tail at the blocks' Bonferroni quantile within
+20 % of nominal, from the block means' skewness where sum3 gives it), grown until a block finds
+a 5 % bias: for sums or an `spp` attribute, from the samples (at least 4096 a block); for a stack,
 from the renders, each render's pixel one sample with the skewness measured over the stack (at
 least STACK_MIN_SAMPLES render-pixels a block); for means with variances and no sample count,
 UNKNOWN_SPP_SIDE. --block overrides.
@@ -26,7 +27,7 @@ import numpy as np
 from scipy import special
 
 from .inputs import Input, check_sizes
-from .stats import CHANNELS, ImageTest, block_side, compare_renders, compare_to_truth
+from .stats import BLOCK_TARGET, CHANNELS, MIN_BLOCK_SAMPLES, ImageTest, block_side, compare_renders, compare_to_truth
 
 STACK_MIN_SAMPLES = 64      # render-pixels a block, for a stack (its variance's accuracy is the t's business)
 UNKNOWN_SPP_SIDE = 8        # block side for means with variances and no sample count
@@ -119,11 +120,14 @@ def _side_of(inp: Input) -> tuple[int | None, str]:
     if inp.kind == "stack":
         return block_side(m, STACK_MIN_SAMPLES), (
             f"{inp.renders} renders: each render's pixel a sample, skewness from the stack, "
-            f"at least {STACK_MIN_SAMPLES} render-pixels a block and |γ|/√N ≤ 0.1")
+            f"at least {STACK_MIN_SAMPLES} render-pixels a block, block means normal enough for the "
+            f"blocks' Bonferroni quantile, grown until a block finds a {BLOCK_TARGET:.0%} bias")
     if not np.all(np.isfinite(m.n)):
         return UNKNOWN_SPP_SIDE, f"no sample count (no spp attribute): {UNKNOWN_SPP_SIDE} px"
     skew = "skewness from sum3" if np.isfinite(m.skewness).any() else "no skewness given"
-    return block_side(m), f"{np.median(m.n):g} spp, {skew}: at least 4096 samples a block and |γ|/√N ≤ 0.1"
+    return block_side(m), (f"{np.median(m.n):g} spp, {skew}: at least {MIN_BLOCK_SAMPLES} samples a block, "
+                           "block means normal enough for the blocks' Bonferroni quantile, grown until a block finds "
+                           f"a {BLOCK_TARGET:.0%} bias")
 
 
 def compare_images(test: Input, reference: Input, alpha: float = DEFAULT_ALPHA, fdr: float | None = None,

@@ -110,3 +110,19 @@ def test_batch_variances_keep_the_level_where_pixels_are_correlated():
         plain = ImageMoments(m.mean, m.sem2, m.skewness, m.n)
         naive += int(compare_to_truth(plain, np.zeros((H, W, 3)), np.zeros((H, W, 3)), 0.0, side=8).image_p_value <= 0.01)
     assert hits <= 3 and naive >= 30, (hits, naive)
+
+
+def test_studentized_tail_excess_is_halls():
+    """The rule's tail excess against simulation: studentized means of 200 exponential samples
+    (γ = 2, so γ_m = 0.141), 10⁶ of them, beyond |t| = 3.5: Hall's skewness term predicts 3.3×
+    the normal tail (the kurtosis and t terms nearly cancel here), measured ~3.7× (higher
+    orders). Within 25 %; the rule of γ_m ≤ 0.1 it replaces assumed ~1×."""
+    from harness.images.stats import tail_excess
+    rng = np.random.default_rng(5)
+    n, x, hits, total = 200, 3.5, 0, 0
+    for _ in range(20):
+        a = rng.exponential(size=(50_000, n))
+        t = (a.mean(1) - 1) / (a.std(1, ddof=1) / math.sqrt(n))
+        hits, total = hits + int((np.abs(t) > x).sum()), total + t.size
+    ratio = hits / total / (2 * stats.norm.sf(x))
+    assert 0.8 < ratio / (1 + tail_excess(x, 2 / math.sqrt(n))) < 1.25, ratio
