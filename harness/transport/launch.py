@@ -104,16 +104,29 @@ def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
                       int(img[..., PIXEL_AT["segments"]].sum()), spp, seconds, compiled_features(scene, t), n_pix * spp)
 
 
-BATCHES = 64                    # independent images of a splatting render: per-pixel errors from 63 dof
+BATCHES = (64, 256)             # independent images of a splatting render: at least 63 dof, at most 255
+BATCH_BYTES = 128 << 20         # the batch images' memory beyond which fewer batches are taken
+
+
+def splat_batches(width: int, height: int, spp: int) -> int:
+    """Batches of a splatting render: as many as memory and spp allow (more dof for the block tests,
+    and blocks down to 1 px: stats.block_side), a power of two in BATCHES, a function of the case
+    alone so that a render's bytes are too."""
+    fit = min(BATCH_BYTES // (width * height * 3 * 8), spp)
+    b = BATCHES[0]
+    while 2 * b <= min(fit, BATCHES[1]):
+        b *= 2
+    return b
 SPLAT_CHUNK = 2048              # paths per batch per launch: fixed, so the bytes never depend on launches
 
 
 def render_splats(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, label: str = "",
-                  progress=None, local_size: int = LOCAL_SIZE, batches: int = BATCHES) -> RenderSums:
+                  progress=None, local_size: int = LOCAL_SIZE, batches: int | None = None) -> RenderSums:
     """A render whose paths add to any pixel (light tracing, BDPT): spp × pixels samples (spp
     rounded up to whole batches) in `batches` independent batch images. Work-item b alone adds
     to image b, in a fixed order, so the result depends on neither the work-group size nor the
     launches; the host sums the batches in order."""
+    batches = batches or splat_batches(scene.camera.width, scene.camera.height, spp)
     images, stats, seconds, per_batch = _splat(device, scene, t, spp, seed, key, label, progress, local_size,
                                                batches, 1)
     images = images[:, 0]

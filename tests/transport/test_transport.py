@@ -85,6 +85,16 @@ def test_splatting_same_bytes_whatever_the_work_group(device, furnace, method):
     assert not np.array_equal(a.s1, render_sums(device, furnace, t, 8, 6, 11).s1)
 
 
+def test_splat_batches_as_memory_and_spp_allow():
+    """256 batches where 128 MiB of float64 RGB images hold them and spp reaches them; never
+    fewer than 64 (spp then rounds up), a power of two."""
+    from harness.transport.launch import splat_batches
+    assert splat_batches(32, 32, 1024) == 256 and splat_batches(32, 32, 128) == 128
+    assert splat_batches(32, 32, 8) == 64 and splat_batches(48, 48, 100) == 64
+    assert splat_batches(256, 256, 4096) == 64          # 1.5 MiB an image: 85 fit
+    assert splat_batches(160, 160, 4096) == 128         # 0.59 MiB: 218 fit
+
+
 def test_light_tracing_refuses_scenes_whose_camera_sees_a_delta_surface():
     from harness.core.errors import CaseError
     from harness.transport.cases import transport_case
