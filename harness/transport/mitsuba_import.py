@@ -337,7 +337,7 @@ class _Obj:
         """A float, rgb or constant spectrum as one number or [r, g, b]; textures refused."""
         c = self.take(name, ("float", "rgb", "spectrum"))
         if c is None:
-            for i, (n, obj, via) in enumerate(self.objects):
+            for n, obj, via in self.objects:
                 if n == name:
                     raise via.refuse(f"{name} as a <{obj.tag} type=\"{obj.attrs.get('type')}\"> (a texture) is not "
                                      "simulated", "give a constant: <rgb> or <float>")
@@ -444,8 +444,7 @@ class _Importer:
             if rf and rf[0].attrs["type"] != "box":
                 self.note(rf[1], f"rfilter {rf[0].attrs['type']!r}: our pixels are box-filtered")
             f.finish()
-        if sampler := o.object("sampler"):
-            del sampler                                            # render settings: --spp and --seed
+        o.object("sampler")                                        # render settings: --spp and --seed
         medium = o.object("medium")
         fov, axis, focal = o.number("fov"), o.string("fov_axis", "x").lower(), o.string("focal_length")
         if fov is not None and focal is not None:

@@ -16,7 +16,6 @@ from harness.transport.launch import render_sums
 from harness.transport.mitsuba_import import import_xml
 from harness.transport.mitsuba_xml import export
 from harness.transport.scene_files import builtin_scenes, load_scene, resolve_scene
-from harness.transport.scene_toml import import_mitsuba
 from tests.helpers import MITSUBA_OPTIONAL
 
 RGB_SCENES = [n for n in builtin_scenes() if not n.startswith("spectral-")]
