@@ -59,15 +59,18 @@ def test_import_of_the_export_renders_bit_identically(tmp_path, device):
     assert a.mean.max() > 0
 
 
-def test_import_mitsuba_writes_toml_that_loads_to_the_same_scene(tmp_path, capsys):
-    export(resolve_scene("cornell-box-mesh"), tmp_path / "cbm.xml")
-    out = tmp_path / "elsewhere" / "cornell-box-mesh.toml"
-    assert main(["import-mitsuba", str(tmp_path / "cbm.xml"), "-o", str(out)]) == 0
+@pytest.mark.parametrize("name", ["cornell-box-mesh", "fog-box", "medium-furnace-bubble", "rough-glass",
+                                  "point-in-sphere"])
+def test_import_mitsuba_writes_toml_that_loads_to_the_same_scene(tmp_path, capsys, name):
+    scene = resolve_scene(name)
+    export(scene, tmp_path / "s.xml")
+    out = tmp_path / "elsewhere" / f"{name}.toml"
+    assert main(["import-mitsuba", str(tmp_path / "s.xml"), "-o", str(out)]) == 0
     data = tomllib.loads(out.read_text())
-    mesh = next(s for s in data["shape"] if s["type"] == "mesh")
-    assert not Path(mesh["file"]).is_absolute() and (out.parent / mesh["file"]).resolve().is_file()
-    assert _records(load_scene(out)) == _records(resolve_scene("cornell-box-mesh"))
-    assert "8 shapes" in capsys.readouterr().out
+    for mesh in (s for s in data["shape"] if s["type"] == "mesh"):
+        assert not Path(mesh["file"]).is_absolute() and (out.parent / mesh["file"]).resolve().is_file()
+    assert _records(load_scene(out)) == _records(scene)
+    assert f"{len(scene.shapes)} shapes, {len(scene.point_lights)} point lights" in capsys.readouterr().out
 
 
 def test_render_takes_the_xml(tmp_path, capsys):
