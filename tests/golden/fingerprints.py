@@ -13,6 +13,11 @@ features, and SciPy. The table keeps one set per platform it was made on; on a p
 not have the test skips, saying how the nearest one differs, rather than failing falsely. On a
 platform it has, every bit must match.
 
+Measured on one AVX-512 machine by retargeting PoCL (POCL_LLVM_CPU_NAME with POCL_KERNELLIB_NAME,
+2026-12-25): for haswell (AVX2 and FMA) every golden but the walk's was the same, the walk's records
+differed (moments.h compresses ended walks in the order they end with AVX-512, in lane order with
+AVX2); for x86-64 (SSE2, no FMA) every golden differed, the sampler's pilot-fitted grid included.
+
 Regenerate after an intended change (say why in the commit), or to add this machine's set:
     python -m tests.golden.regenerate          (this platform's set; the others kept)
     python -m tests.golden.regenerate --only   (this platform's set alone: after a change that
