@@ -277,8 +277,9 @@ def _zeroed(i: Input, keep: np.ndarray) -> Input:
     k = keep[..., None]
     m = i.moments
     if m is not None:
-        m = ImageMoments(np.where(k, m.mean, 0.0), np.where(k, m.sem2, 0.0), np.where(k, m.skewness, np.nan), m.n,
-                         None if m.batches is None else np.where(k[None], m.batches, 0.0))
+        m = replace(m, mean=np.where(k, m.mean, 0.0), sem2=np.where(k, m.sem2, 0.0),
+                    skewness=np.where(k, m.skewness, np.nan),
+                    batches=None if m.batches is None else np.where(k[None], m.batches, 0.0))
     return replace(i, mean=np.where(k, i.mean, 0.0), moments=m, mask=keep)
 
 

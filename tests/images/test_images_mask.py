@@ -11,9 +11,10 @@ from harness.images.io import write_channels, write_exr
 H, W, SEM = 64, 64, 0.01
 
 
-def _files(tmp_path, wrong: str, masked: bool = True):
+def _files(tmp_path, wrong: str, masked: bool = True, stack: bool = False):
     """A truth whose left half is masked out (its values there garbage: NaN), and a render, noisy
-    about the truth, 5 % (5 standard errors a pixel) too bright in one half."""
+    about the truth, 5 % (5 standard errors a pixel) too bright in one half: one file with its
+    variances, or a stack of 8 renders whose mean has that standard error."""
     rng = np.random.default_rng(7)
     truth = np.full((H, W, 3), 0.5)
     mask = np.ones((H, W, 1))
@@ -21,16 +22,24 @@ def _files(tmp_path, wrong: str, masked: bool = True):
         mask[:, : W // 2] = 0
     values = np.where(mask > 0, truth, np.nan)
     write_channels(tmp_path / "truth.exr", np.concatenate([values, mask], axis=-1), ("R", "G", "B", "mask"))
-    render = truth + rng.normal(0, SEM, truth.shape)
     half = (slice(None), slice(0, W // 2)) if wrong == "left" else (slice(None), slice(W // 2, None))
+    if stack:
+        (tmp_path / "renders").mkdir()
+        for k in range(8):
+            r = truth + rng.normal(0, SEM * np.sqrt(8), truth.shape)
+            r[half] *= 1.05
+            write_channels(tmp_path / "renders" / f"r{k}.exr", r, ("R", "G", "B"))
+        return str(tmp_path / "renders"), str(tmp_path / "truth.exr")
+    render = truth + rng.normal(0, SEM, truth.shape)
     render[half] *= 1.05
     write_exr(tmp_path / "render.exr", render, np.full(truth.shape, SEM ** 2), {"spp": 64})
     return str(tmp_path / "render.exr"), str(tmp_path / "truth.exr")
 
 
+@pytest.mark.parametrize("stack", [False, True], ids=["file", "stack"])
 @pytest.mark.parametrize("wrong, verdict", [("left", 0), ("right", 1)])
-def test_pixels_without_truth_are_left_out(tmp_path, capsys, wrong, verdict):
-    render, truth = _files(tmp_path, wrong)
+def test_pixels_without_truth_are_left_out(tmp_path, capsys, wrong, verdict, stack):
+    render, truth = _files(tmp_path, wrong, stack=stack)
     assert main(["images", render, truth, "--out", str(tmp_path / "page")]) == verdict
     out = capsys.readouterr().out
     assert f"{H * W // 2} of {H * W} pixels left out by the mask" in out
