@@ -183,19 +183,25 @@ def rough_glass_reference():
 
 
 @pytest.mark.slow
-def test_rough_glass_agrees_with_mitsuba(device, rough_glass_reference):
+@pytest.mark.parametrize("defect", ["", "rough_jacobian"], ids=["ours", "no-jacobian-must-fail"])
+def test_rough_glass_agrees_with_mitsuba(device, rough_glass_reference, defect):
     """roughdielectric: reflection and refraction through rough interfaces (GGX and Beckmann),
-    next-event estimation through them, radiance's η² on refraction"""
+    next-event estimation through them, radiance's η² on refraction; the twin without that η²
+    must disagree with Mitsuba"""
     from harness.transport.source import TransportSpec
     scene, ref = rough_glass_reference
-    t = _against(device, scene, ref, TransportSpec("path_nee", "power"), 8192)
-    assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
+    t = _against(device, scene, ref, TransportSpec("path_nee", "power", defect=defect), 8192)
+    if defect:
+        assert t.p_value < 1e-6 and t.image_p_value < 1e-6, t.summary()
+    else:
+        assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
 
 
 @pytest.mark.slow
 def test_bdpt_through_rough_glass_agrees_with_mitsuba(device):
     """BDPT's connections to a rough glass ball's far side must be hidden by the ball (occluded()
-    leaves the target's own primitive out): without behind_own_sphere it is 0.5 % bright"""
+    leaves the target's own primitive out): without behind_own_sphere it is 0.5 % bright. The
+    twin, connections without their shadow ray, must disagree."""
     pytest.importorskip("mitsuba", reason=MITSUBA_OPTIONAL)
     from harness.transport import mitsuba_ref
     from harness.transport.source import TransportSpec
@@ -204,6 +210,8 @@ def test_bdpt_through_rough_glass_agrees_with_mitsuba(device):
     ref = mitsuba_ref.reference(scene, spp=512, renders=8, seed0=400, max_depth=4, variant=variant)
     t = _against(device, scene, ref, TransportSpec("bdpt", "power", 4), 2048)
     assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
+    t = _against(device, scene, ref, TransportSpec("bdpt", "power", 4, defect="bdpt_no_visibility"), 2048)
+    assert t.p_value < 1e-6 and t.image_p_value < 1e-6, t.summary()
 
 
 @pytest.mark.slow
