@@ -6,13 +6,12 @@ import signal
 import threading
 import time
 
-import numpy as np
 import pytest
 
 from harness import executors, pipeline, session
 from harness.estimators import family as estimators_family
 from harness.estimators.family import batch_chunks
-from harness.executors import LocalPool, Task
+from harness.executors import LocalPool
 
 CASES = """
 [[case]]
@@ -248,33 +247,85 @@ def test_a_dask_cluster_gives_the_in_process_numbers(case_file, in_process, smal
     assert r["harness"]["opencl"]["executor"].startswith("Dask scheduler")
 
 
-TRANSPORT = """
+TRANSPORT = "".join(f"""
 [[case]]
-id = "ex-furnace-path"
+id = "ex-sop-{m}"
 estimator = "transport"
-scene = "furnace"
-method = "path"
+scene = "sphere-over-plane"
+method = "{m.split('-')[0]}"
 spp = 64
-
-[[case]]
-id = "ex-furnace-light"
-estimator = "transport"
-scene = "furnace"
-method = "light"
-spp = 64
-agrees_with = "ex-furnace-path"
-"""
+{'max_depth = 3' if m == 'bdpt' else ''}
+""" for m in ("path", "path_nee", "light", "bdpt"))
 
 
-def test_transport_cases_run_whole_in_workers_with_the_same_numbers(tmp_path, device):
+@pytest.fixture
+def small_units(monkeypatch):
+    """Units of 2^16 paths (the host computes the units; workers render what they are given):
+    three pixel ranges for path and path_nee, three batch ranges for light and bdpt, plus bdpt's
+    strategy pictures."""
+    from harness.transport import launch
+    monkeypatch.setattr(launch, "PATHS_PER_UNIT", 1 << 16)
+
+
+@pytest.fixture
+def transport_file(tmp_path):
     f = tmp_path / "t.toml"
     f.write_text(TRANSPORT)
-    a = session.run([str(f)], seed=5, device=device)
-    b = session.run([str(f)], seed=5, device=device, executor=LocalPool(2))
-    drop = TIMES | {"paths_per_second", "images"}
+    return str(f)
+
+
+@pytest.fixture
+def transport_in_process(transport_file, device):
+    return session.run([transport_file], seed=5, device=device)
+
+
+def _same_render(a, b):
+    drop = TIMES | {"paths_per_second", "trials_per_second", "efficiency"}
     strip = lambda r: [{k: v for k, v in c.items() if k not in drop} for c in r["cases"]]  # noqa: E731
     assert strip(a) == strip(b)
-    assert [c["images"] for c in a["cases"]] == [c["images"] for c in b["cases"]]
+
+
+def test_renders_split_into_units_give_the_in_process_bytes(transport_file, transport_in_process, small_units):
+    """Every method's render in pixel or batch ranges on two local workers: the same JSON as
+    whole in this process (its image means, z maps and pictures included)."""
+    from harness.pipeline import prepare
+    from harness.transport.family import FAMILY
+    units = {p.case.id: FAMILY.units(p, None, 0.01) for p in prepare([transport_file])}
+    assert all(len(u) >= 3 for u in units.values()), units
+    _same_render(transport_in_process, session.run([transport_file], seed=5, executor=LocalPool(2)))
+
+
+def test_renders_split_on_a_dask_cluster_give_the_in_process_bytes(transport_file, transport_in_process,
+                                                                   small_units):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=None) as cluster:
+        r = session.run([transport_file], seed=5, executor=executors.DaskPool(cluster.scheduler_address))
+    _same_render(transport_in_process, r)
+
+
+def test_a_worker_killed_mid_render_has_its_range_rerun(transport_file, transport_in_process, small_units,
+                                                       monkeypatch, tmp_path):
+    """SIGKILL a worker while it renders a range of the light tracer's batches: the range runs
+    again on the replacement, and the render is the in-process one."""
+    monkeypatch.setenv(executors.SLEEP_ENV, "ex-sop-light=0.7")
+    monkeypatch.setenv(executors.PID_DIR_ENV, str(tmp_path / "pids"))
+    (tmp_path / "pids").mkdir()
+    pool = LocalPool(2)
+    out, killed = {}, []
+    th = threading.Thread(target=lambda: out.setdefault("r", session.run([transport_file], seed=5, executor=pool)))
+    th.start()
+    deadline = time.monotonic() + 60
+    while not killed and time.monotonic() < deadline and th.is_alive():
+        for f in os.listdir(tmp_path / "pids"):
+            os.kill(int(f), signal.SIGKILL)
+            killed.append(int(f))
+            break
+        time.sleep(0.05)
+    th.join(180)
+    assert killed, "the hook never ran"
+    assert pool.spawned == 3
+    _same_render(transport_in_process, out["r"])
 
 
 SAMPLER = """

@@ -11,8 +11,12 @@ from ..core.verdicts import Check, null_checks
 from .cases import TransportCase, transport_case
 from .source import kernel_spec
 from .results import case_json
-from .run import TransportRun, TransportTruth, case_truth, run_transport_case
+from .launch import join_parts, render_part, render_units
+from .run import TransportRun, TransportTruth, case_pictures, case_truth, run_transport_case
 from .verdicts import TransportVerdict, agree, examine_transport
+
+
+PICTURES = 1 << 30              # the unit of a bdpt case's strategy pictures: after every range
 
 
 class Transport:
@@ -44,15 +48,23 @@ class Transport:
         return [kernel_spec(case.scene, case.spec)]
 
     def units(self, p: Prepared, trials: int | None, case_alpha: float) -> list[Unit]:
-        return [(0, 0)]             # a render is one unit: its spp, whole
+        """Ranges of pixels (of batches, for a splatting method) at the case's spp, whatever
+        `trials` says; a bdpt case's strategy pictures last."""
+        c = p.case
+        return render_units(c.scene, c.spec, c.spp) + ([(PICTURES, 0)] if c.method == "bdpt" and not c.strategies
+                                                       else [])
 
     def run_unit(self, device: Device, p: Prepared, unit: Unit, seed: int):
-        r = run_transport_case(device, p.case, seed, truth=p.truth)
-        return (r.sums, r.strategy_images)
+        c = p.case
+        if unit[0] == PICTURES:
+            return case_pictures(device, c, seed)
+        return render_part(device, c.scene, c.spec, c.spp, seed, c.key, unit, c.where)
 
     def join(self, p: Prepared, parts: list) -> TransportRun:
-        sums, pictures = parts[0]
-        return TransportRun(p.case, sums, sums.moments(), p.truth, pictures)
+        c = p.case
+        pictures = c.method == "bdpt" and not c.strategies
+        sums = join_parts(c.scene, c.spec, c.spp, parts[:-1] if pictures else parts)
+        return TransportRun(c, sums, sums.moments(), p.truth, parts[-1] if pictures else None)
 
     def examine(self, p: Prepared, run: TransportRun) -> TransportVerdict:
         return examine_transport(run)

@@ -64,44 +64,104 @@ def scene_args(device, scene: Scene, t: TransportSpec) -> list:
 
 LOCAL_SIZE = 8
 PATHS_PER_LAUNCH = 1 << 19      # launches of ~0.1 s: progress, and no watchdog-length kernels
+PATHS_PER_UNIT = 1 << 19        # a split render's units (pixel or batch ranges): ~0.1 s each
+
+
+@dataclass(frozen=True)
+class RenderPart:
+    """One unit of a render: pixels [first, first + count) of a per-pixel render (`words`, its
+    PIXEL_WORDS per pixel), or batch images [first, first + count) of a splatting render
+    (`images`, `stats` and the paths of a batch)."""
+    first: int
+    count: int
+    seconds: float
+    words: np.ndarray | None = None      # (count, PIXEL_WORDS)
+    images: np.ndarray | None = None     # (count, H, W, 3)
+    stats: np.ndarray | None = None      # (count, STAT_WORDS)
+    per_batch: int = 0
+
+
+def render_units(scene: Scene, t: TransportSpec, spp: int) -> list[tuple[int, int]]:
+    """A render's units, from the case alone: ranges of pixels, or of batches for a splatting
+    method, of about PATHS_PER_UNIT paths (whole work-groups, so no unit pads its launch)."""
+    W, H = scene.camera.width, scene.camera.height
+    if t.method in SPLATTING:
+        n = splat_batches(W, H, spp)
+        per_batch = W * H * math.ceil(spp / n)
+        step = max(LOCAL_SIZE, PATHS_PER_UNIT // per_batch // LOCAL_SIZE * LOCAL_SIZE)
+    else:
+        n = W * H
+        step = max(LOCAL_SIZE, PATHS_PER_UNIT // max(1, spp) // LOCAL_SIZE * LOCAL_SIZE)
+    return [(f, min(step, n - f)) for f in range(0, n, step)]
 
 
 def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int,
                 label: str = "", progress=None, local_size: int = LOCAL_SIZE,
                 paths_per_launch: int = PATHS_PER_LAUNCH) -> RenderSums:
-    """Render `spp` samples per pixel. A work-item renders one pixel, each lane summing its own
-    samples in order and the lanes summed in lane order, so the result does not depend on the
-    work-group size or on how pixels are split into launches."""
+    """Render `spp` samples per pixel, in this process: the join of one part that is the whole."""
     if t.method in SPLATTING:
-        return render_splats(device, scene, t, spp, seed, key, label, progress, local_size)
+        whole = (0, splat_batches(scene.camera.width, scene.camera.height, spp))
+    else:
+        whole = (0, scene.camera.width * scene.camera.height)
+    part = render_part(device, scene, t, spp, seed, key, whole, label, progress, local_size, paths_per_launch)
+    return join_parts(scene, t, spp, [part])
+
+
+def render_part(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, unit: tuple[int, int],
+                label: str = "", progress=None, local_size: int = LOCAL_SIZE,
+                paths_per_launch: int = PATHS_PER_LAUNCH) -> RenderPart:
+    """One unit (render_units). A work-item renders one pixel, each lane summing its own samples
+    in order and the lanes summed in lane order; a splatting work-item alone adds to its batch
+    image, in a fixed order. So a pixel's or a batch's bytes depend on neither the work-group
+    size, nor the launches, nor the unit it was rendered in."""
+    if t.method in SPLATTING:
+        n = splat_batches(scene.camera.width, scene.camera.height, spp)
+        images, stats, seconds, per_batch = _splat(device, scene, t, spp, seed, key, label, progress, local_size,
+                                                   n, 1, unit)
+        return RenderPart(unit[0], unit[1], seconds, images=images[:, 0], stats=stats, per_batch=per_batch)
     cl = device.cl
     spec = kernel_spec(scene, t)
     prg = device.build(spec, label or scene.where)
     kernel = cl.Kernel(prg, "render")
-    W, H = scene.camera.width, scene.camera.height
-    n_pix = W * H
+    p0, n_pix = unit
     per_launch = max(local_size, (paths_per_launch // max(1, spp)) // local_size * local_size)
     per_launch = min(per_launch, math.ceil(n_pix / local_size) * local_size)
     out = np.empty((n_pix, PIXEL_WORDS), dtype=np.float64)
     buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, per_launch * PIXEL_WORDS * 8)
     extra = scene_args(device, scene, t)
-    args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(first), np.uint32(count),
+    args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(first), np.uint32(count),  # noqa: E731
                                  np.uint32(spp), buf, *extra)
     kernel(device.queue, (local_size,), (local_size,), *args(0, 0))     # PoCL compiles lazily: not render time
     device.queue.finish()
     t0 = time.perf_counter()
     for first in range(0, n_pix, per_launch):
         count = min(per_launch, n_pix - first)
-        kernel(device.queue, (math.ceil(count / local_size) * local_size,), (local_size,), *args(first, count))
+        kernel(device.queue, (math.ceil(count / local_size) * local_size,), (local_size,),
+               *args(p0 + first, count))
         cl.enqueue_copy(device.queue, out[first:first + count], buf, is_blocking=True)
         if progress:
             progress((first + count) / n_pix)
-    seconds = time.perf_counter() - t0
-    img = out.reshape(H, W, PIXEL_WORDS)
+    return RenderPart(p0, n_pix, time.perf_counter() - t0, words=out)
+
+
+def join_parts(scene: Scene, t: TransportSpec, spp: int, parts: list[RenderPart]) -> RenderSums:
+    """The render from its parts, in unit order (the same bytes as one part that is the whole)."""
+    W, H = scene.camera.width, scene.camera.height
+    seconds = sum(p.seconds for p in parts)
+    features = compiled_features(scene, t)
+    if t.method in SPLATTING:
+        images = np.concatenate([p.images for p in parts])
+        stats = np.concatenate([p.stats for p in parts])
+        batches = images.shape[0]
+        count = {w: int(stats[:, STAT_AT[w]].sum()) for w in ("non_finite", "capped", "segments")}
+        return RenderSums(images.sum(axis=0), (images ** 2).sum(axis=0), (images ** 3).sum(axis=0),
+                          np.full((H, W), batches), count["non_finite"], count["capped"], count["segments"], spp,
+                          seconds, features, parts[0].per_batch * batches, images)
+    img = np.concatenate([p.words for p in parts]).reshape(H, W, PIXEL_WORDS)
     bad = img[..., PIXEL_AT["non_finite"]]
     sums = [img[..., PIXEL_AT[w]:PIXEL_AT[w] + 3].copy() for w in ("s1", "s2", "s3")]
     return RenderSums(*sums, spp - bad, int(bad.sum()), int(img[..., PIXEL_AT["capped"]].sum()),
-                      int(img[..., PIXEL_AT["segments"]].sum()), spp, seconds, compiled_features(scene, t), n_pix * spp)
+                      int(img[..., PIXEL_AT["segments"]].sum()), spp, seconds, features, W * H * spp)
 
 
 BATCHES = (64, 256)             # independent images of a splatting render: at least 63 dof, at most 255
@@ -117,24 +177,9 @@ def splat_batches(width: int, height: int, spp: int) -> int:
     while 2 * b <= min(fit, BATCHES[1]):
         b *= 2
     return b
+
+
 SPLAT_CHUNK = 2048              # paths per batch per launch: fixed, so the bytes never depend on launches
-
-
-def render_splats(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, label: str = "",
-                  progress=None, local_size: int = LOCAL_SIZE, batches: int | None = None) -> RenderSums:
-    """A render whose paths add to any pixel (light tracing, BDPT): spp × pixels samples (spp
-    rounded up to whole batches) in `batches` independent batch images. Work-item b alone adds
-    to image b, in a fixed order, so the result depends on neither the work-group size nor the
-    launches; the host sums the batches in order."""
-    batches = batches or splat_batches(scene.camera.width, scene.camera.height, spp)
-    images, stats, seconds, per_batch = _splat(device, scene, t, spp, seed, key, label, progress, local_size,
-                                               batches, 1)
-    images = images[:, 0]
-    H, W = images.shape[1:3]
-    count = {w: int(stats[:, STAT_AT[w]].sum()) for w in ("non_finite", "capped", "segments")}
-    return RenderSums(images.sum(axis=0), (images ** 2).sum(axis=0), (images ** 3).sum(axis=0),
-                      np.full((H, W), batches), count["non_finite"], count["capped"], count["segments"], spp, seconds,
-                      compiled_features(scene, t), per_batch * batches, images)
 
 
 def strategies_of(max_depth: int) -> list[tuple[int, int]]:
@@ -153,34 +198,42 @@ def strategy_images(device, scene: Scene, t: TransportSpec, spp: int, seed: int,
 
 
 def _splat(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, label: str, progress,
-           local_size: int, batches: int, slots: int):
-    """Launch a splatting kernel over `batches` work-items, each adding to its own `slots`
-    images; returns the images (batches, slots, H, W, 3) divided by the samples of a batch,
-    the per-batch counts, the seconds, and the samples per batch."""
+           local_size: int, batches: int, slots: int, unit: tuple[int, int] | None = None):
+    """Launch a splatting kernel over the work-items of batches [first, first + count) (`unit`;
+    all of `batches` by default), each adding to its own `slots` images; returns those images
+    (count, slots, H, W, 3) divided by the samples of a batch, their per-batch counts, the seconds,
+    and the samples per batch. A batch's paths depend on `batches` and its index only, so a unit
+    renders the same bytes as the whole render does for its batches."""
     cl = device.cl
     prg = device.build(kernel_spec(scene, t), label or scene.where)
     kernel = cl.Kernel(prg, "splat_paths")
     W, H = scene.camera.width, scene.camera.height
+    b0, nb = unit or (0, batches)
     per_batch = W * H * math.ceil(spp / batches)     # every batch covers every pixel alike
     mf = cl.mem_flags
-    images = np.zeros((batches, slots, H, W, 3))
-    stats = np.zeros((batches, STAT_WORDS))
+    # the kernel indexes images by its global id: a unit's buffer spans batches [0, b0 + nb)
+    # and only its own are read back (units are whole work-groups: no padding work-items)
+    local_size = math.gcd(local_size, nb) if b0 or nb < batches else local_size
+    images = np.zeros((b0 + nb, slots, H, W, 3))
+    stats = np.zeros((b0 + nb, STAT_WORDS))
     ibuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=images)
     sbuf = cl.Buffer(device.context, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=stats)
     extra = scene_args(device, scene, t)
-    size = math.ceil(batches / local_size) * local_size
-    args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(batches), np.uint32(first),
+    size = math.ceil(nb / local_size) * local_size
+    args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(b0 + nb), np.uint32(first),  # noqa: E731
                                  np.uint32(count), ibuf, sbuf, *extra)
-    kernel(device.queue, (size,), (local_size,), *args(0, 0))            # compile outside the timing
+    launch = lambda first, count: kernel(device.queue, (size,), (local_size,), *args(first, count),  # noqa: E731
+                                         global_offset=(b0,))
+    launch(0, 0)                                                         # compile outside the timing
     device.queue.finish()
     t0 = time.perf_counter()
     for first in range(0, per_batch, SPLAT_CHUNK):
-        kernel(device.queue, (size,), (local_size,), *args(first, min(SPLAT_CHUNK, per_batch - first)))
+        launch(first, min(SPLAT_CHUNK, per_batch - first))
         device.queue.finish()
         if progress:
             progress(min(1.0, (first + SPLAT_CHUNK) / per_batch))
     cl.enqueue_copy(device.queue, images, ibuf)
     cl.enqueue_copy(device.queue, stats, sbuf, is_blocking=True)
     seconds = time.perf_counter() - t0
-    images /= per_batch
-    return images, stats, seconds, per_batch
+    images = images[b0:] / per_batch
+    return images, stats[b0:], seconds, per_batch

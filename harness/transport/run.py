@@ -124,14 +124,17 @@ def run_transport_case(device, case: TransportCase, seed: int, spp: int | None =
                        truth: TransportTruth | None = None) -> TransportRun:
     """Render the case; its truth derived (cached) unless given."""
     sums = render_sums(device, case.scene, case.spec, spp or case.spp, seed, case.key, case.where, progress)
-    m = sums.moments()
-    pictures = None
-    if case.method == "bdpt" and not case.strategies:
-        # one work-item renders these, so keep them to about a million samples
-        n_pix = case.scene.camera.width * case.scene.camera.height
-        pictures = strategy_images(device, case.scene, case.spec, max(1, min(case.spp, STRATEGY_SAMPLES // n_pix)),
-                                   seed, case.key ^ 0x5EED, case.where)
-    return TransportRun(case, sums, m, truth or case_truth(case), pictures)
+    return TransportRun(case, sums, sums.moments(), truth or case_truth(case), case_pictures(device, case, seed))
+
+
+def case_pictures(device, case: TransportCase, seed: int) -> dict | None:
+    """A bdpt case's per-strategy pictures (what each strategy carries, for the report), else None."""
+    if case.method != "bdpt" or case.strategies:
+        return None
+    # one work-item renders these, so keep them to about a million samples
+    n_pix = case.scene.camera.width * case.scene.camera.height
+    return strategy_images(device, case.scene, case.spec, max(1, min(case.spp, STRATEGY_SAMPLES // n_pix)),
+                           seed, case.key ^ 0x5EED, case.where)
 
 
 STRATEGY_SAMPLES = 1 << 20      # per bdpt case's strategy pictures
