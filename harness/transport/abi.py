@@ -12,7 +12,8 @@ DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_divisi
            "free_flight_pdf": 9, "light_medium_no_transmittance": 10, "cmf_no_normalisation": 11, "hero_pdf": 12,
            "dispersion_keeps_secondaries": 13, "microfacet_height_correlated_g": 14, "rough_jacobian": 15,
            "rough_fresnel_side": 16, "bvh_skips_far_child": 17, "triangle_winding": 18, "bvh_split_off_by_one": 19,
-           "generic_light_count": 30, "mis_area_measure": 31, "point_light_no_transmittance": 32}
+           "generic_light_count": 30, "mis_area_measure": 31, "point_light_no_transmittance": 32,
+           "bdpt_rr_no_division": 40}
 DEFECT_NOTES = {
     "nee_no_light_cosine": "the light sample's area-to-solid-angle pdf drops cos at the light",
     "mis_double_count": "both strategies weighted 1",
@@ -39,7 +40,8 @@ DEFECT_NOTES = {
                            "as 1/(primitives), not 1/(lights)",
     "mis_area_measure": "the light pdf in BSDF-sampled hits' MIS weights left per unit area (no d²/cos): the "
                         "weights mix measures and no longer sum to 1",
-    "point_light_no_transmittance": "next-event estimation to a point light forgets the media's transmittance"}
+    "point_light_no_transmittance": "next-event estimation to a point light forgets the media's transmittance",
+    "bdpt_rr_no_division": "BDPT's roulette (both subpaths) does not divide survivors by the survival probability"}
 HOST_DEFECTS = ("cmf_no_normalisation", "bvh_split_off_by_one")     # broken on the host side: no kernel code of their own
 KIND = {"rectangle": 0, "disk": 1, "triangle": 2, "sphere": 3, "mesh": 4}
 BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2, "null": 3, "roughconductor": 4, "roughdielectric": 5}
@@ -96,6 +98,7 @@ KNOBS = (("METHOD", "METHOD_PATH_NEE", ""), ("MIS", "MIS_POWER", ""),
          ("NW", "4", "wavelengths per path (spectral scenes)"),
          ("STRATEGY_ON(s, t)", "1", "bdpt: the host writes the chosen set as a macro of (s, t)"),
          ("STRATEGY_IMAGES", "0", "bdpt, 1: also each strategy's weighted image, after the total"),
+         ("BDPT_LIGHT_CAP", "8", "bdpt: light vertices stored per lane at unbounded depth; strategies with more have none"),
          ("BVH_STACK", "192", "BVH traversal's stack: up to 3 entries a level, bvh.py keeps trees within 64 levels"))
 
 

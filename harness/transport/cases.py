@@ -15,7 +15,6 @@ from .source import TransportSpec
 
 FIELDS = {"id", "estimator", "description", "scene", "method", "mis", "spp", "max_depth", "agrees_with", "defect",
           "expect", "kernel", "strategies", "wavelengths"}
-BDPT_MAX_DEPTH = 8              # bdpt stores each lane's subpaths: its depth is bounded and compiled in
 DEFAULT_SPP = 256
 MAX_SPP = 1 << 20
 
@@ -114,9 +113,6 @@ def check_options(method: str, mis: Any, depth: Any, strategies: Any, at) -> tup
     case files and the render command alike."""
     if isinstance(depth, bool) or not isinstance(depth, int) or not (depth == -1 or 1 <= depth <= 4096):
         raise CaseError(at("max_depth"), f"must be -1 (unbounded) or a depth in [1, 4096], got {depth!r}")
-    if method == "bdpt" and not 1 <= depth <= BDPT_MAX_DEPTH:
-        raise CaseError(at("max_depth"), f"method 'bdpt' needs a max_depth in [1, {BDPT_MAX_DEPTH}] (its subpaths "
-                        f"are stored per lane), got {depth!r}", "add max_depth = 5, say")
     if mis is not None and method not in COMBINING:
         raise CaseError(at("mis"), f"only methods {' and '.join(map(repr, COMBINING))} combine strategies "
                         f"(method is {method!r})")
@@ -130,6 +126,9 @@ def check_options(method: str, mis: Any, depth: Any, strategies: Any, at) -> tup
         return mis, ()
     if method != "bdpt":
         raise CaseError(at("strategies"), f"only method 'bdpt' has strategies (method is {method!r})")
+    if depth == -1:
+        raise CaseError(at("strategies"), "strategies are chosen among the paths up to a max_depth",
+                        "add max_depth = 3, say")
     ok = isinstance(strategies, list) and strategies and all(
         isinstance(x, list) and len(x) == 2 and all(isinstance(v, int) and not isinstance(v, bool) for v in x)
         for x in strategies)

@@ -37,6 +37,7 @@
 #define TDEFECT_GENERIC_LIGHT_COUNT 30  /* the generic kernel only (scene in its buffer): next-event estimation's light pick taken as 1/(primitives), not 1/(lights) */
 #define TDEFECT_MIS_AREA_MEASURE 31  /* the light pdf in BSDF-sampled hits' MIS weights left per unit area (no d²/cos): the weights mix measures and no longer sum to 1 */
 #define TDEFECT_POINT_LIGHT_NO_TRANSMITTANCE 32  /* next-event estimation to a point light forgets the media's transmittance */
+#define TDEFECT_BDPT_RR_NO_DIVISION 40  /* BDPT's roulette (both subpaths) does not divide survivors by the survival probability */
 
 /* primitive kinds and BSDFs (B_NULL: an index-matched boundary of a medium, rays pass straight through) */
 #define K_RECTANGLE 0
@@ -176,6 +177,9 @@
 #endif
 #ifndef STRATEGY_IMAGES
 #define STRATEGY_IMAGES 0  /* bdpt, 1: also each strategy's weighted image, after the total */
+#endif
+#ifndef BDPT_LIGHT_CAP
+#define BDPT_LIGHT_CAP 8  /* bdpt: light vertices stored per lane at unbounded depth; strategies with more have none */
 #endif
 #ifndef BVH_STACK
 #define BVH_STACK 192  /* BVH traversal's stack: up to 3 entries a level, bvh.py keeps trees within 64 levels */

@@ -1,7 +1,7 @@
 /* bdpt.cl: bidirectional path tracing (Veach and Guibas 1995; Veach 1997, chapter 10; docs/theory.md
  * §9). Each sample traces a camera subpath z0 (the pinhole) z1 ... and a light subpath
  * y0 (on an emitter) y1 ..., and combines every strategy (s, t) of s light and t camera vertices
- * with s + t - 1 <= MAX_DEPTH segments: s = 0 (the camera path hits an emitter), s = 1 (the
+ * (with s + t - 1 <= MAX_DEPTH segments if the depth is bounded): s = 0 (the camera path hits an emitter), s = 1 (the
  * camera vertex connected to the light subpath's origin), t = 1 (a light vertex connected to
  * the camera, splatted), and every connection between. MIS weights (balance or power) come
  * from Veach's ratio recurrence over the vertices' forward and reverse area pdfs, as pbrt's
@@ -9,9 +9,14 @@
  * skipped in the sum. STRATEGY_ON(s, t) scores a chosen set of strategies alone, weighted or
  * not (MIS_NONE).
  *
- * Subpaths are stored per lane (structure of arrays) up to MAX_DEPTH + 1 vertices, so
- * MAX_DEPTH is required and small; there is no roulette. The camera subpath carries radiance
- * (refraction scales by (η_i/η_t)²), the light subpath importance (it does not).
+ * Depth is unbounded (MAX_DEPTH = -1) or bounded; both subpaths end by Russian roulette from
+ * RR_DEPTH vertices on (Mitsuba's rule, as path.cl and light.cl). The light subpath is stored
+ * per lane up to NL vertices (a bounded depth's all; else BDPT_LIGHT_CAP, where it stops); the
+ * camera subpath is connected vertex by vertex as it is traced and keeps only its last two
+ * vertices, so the private memory does not grow with depth. The MIS weights are kept as running
+ * sums (O(1) per strategy) and sum to 1 over the strategies that exist: those with at most NL
+ * light vertices (docs/theory.md §9). The camera subpath carries radiance (refraction scales by
+ * (η_i/η_t)²), the light subpath importance (it does not).
  *
  * Work-item b owns batch image b, as in light.cl: its sample i is sample i / (pixels) of pixel
  * i mod (pixels), one lane each, so every batch covers every pixel alike and each pixel's
@@ -22,18 +27,20 @@
  * camera side at vertex k (k = 0: words 0, 1 the film position, 2 the emitted direction's
  * second number; k >= 1: words 0, 1 the BSDF sample, 0 the dielectric's choice), block 2k + 1
  * the light side at vertex k (k = 0: words 0 the light, 1, 2 the point on it, 3 the emitted
- * direction's first number; k >= 1 as the camera's).
+ * direction's first number; k >= 1 as the camera's); word 3 of block 2k (2k + 1) is the camera
+ * (light) side's roulette at vertex k >= 1.
  *
  * With STRATEGY_IMAGES each strategy's weighted contribution also goes to an image of its own
  * (Veach's triangle of images: which strategy carries which light).
  *
- * Knobs (-D, defaults in abi.h): MAX_DEPTH, MIS, STRATEGY_ON, STRATEGY_IMAGES, DEFECT, the HAS_* features, SCENE_IN_BUFFER.
+ * Knobs (-D, defaults in abi.h): MAX_DEPTH (-1: unbounded), RR_DEPTH, BDPT_LIGHT_CAP, SAFETY_DEPTH, MIS, STRATEGY_ON, STRATEGY_IMAGES, DEFECT, the HAS_* features, SCENE_IN_BUFFER.
  */
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 
 /* strategy (s, t) of a path of k = s + t - 1 segments: its image's index, k by k, s by s */
 #define STRATEGY_INDEX(s, t) (((s) + (t) - 2) * ((s) + (t) + 1) / 2 + (s))
-#define SLOTS (1 + STRATEGY_IMAGES * (MAX_DEPTH * (MAX_DEPTH + 3) / 2))
+#define IMAGE_DEPTH (MAX_DEPTH > 0 ? MAX_DEPTH : 0)     /* strategy images: a bounded depth's triangle */
+#define SLOTS (1 + STRATEGY_IMAGES * (IMAGE_DEPTH * (IMAGE_DEPTH + 3) / 2))
 
 #include "lanes.h"
 #include "scene.h"
@@ -45,11 +52,13 @@
 #include "bsdf.h"
 #include "camera.h"
 
-#define NV (MAX_DEPTH + 1)          /* vertices of the longest path, the camera's included */
+/* light vertices stored per lane: a bounded depth's all, else BDPT_LIGHT_CAP (the subpath stops there) */
+#define NL (MAX_DEPTH >= 1 && MAX_DEPTH < BDPT_LIGHT_CAP ? MAX_DEPTH : BDPT_LIGHT_CAP)
 
 typedef struct {
   v3 p, n, beta;        /* n: the normal on the side the subpath arrived from (emitters: their emitting side) */
   fv fwd, rev;          /* area pdfs of this vertex from its subpath's predecessor, and from its successor */
+  fv acc;               /* light vertices: the MIS sum over y[0..k-2] (light_side) */
   mv delta;             /* a delta BSDF here (a point light at y0) */
   mv front;             /* arrived on the normal's side: an emitter here shines back along the subpath */
   intv prim;
@@ -98,61 +107,77 @@ static inline fv scatter_pdf_from(vertex v, v3 from, v3 q SCENE_PARAM) {
 #endif
 }
 
-/* extends v[first..] from v[first - 1] along d, with throughput beta and direction pdf pdf_w,
- * until the subpath leaves the scene, ends on a surface it cannot leave, or has NV vertices;
- * `block` draws the randomness of vertex k. Returns each lane's vertex count. */
-static inline intv walk(vertex *v, int most, v3 d, v3 beta, fv pdf_w, intv count, int radiance,
-                        uintv sample, uint batch, uint side, uint case_key, uint k0, uint k1 SCENE_PARAM) {
-  mv alive = count > 0;
-  for (int k = 1; k < most; ++k) {
-    if (!ANY(alive)) break;
-    intv prim;
-    fv t = intersect(v[k - 1].p, d, v[k - 1].prim, &prim SCENE_ARG);
-    alive &= prim >= 0;
-    v3 p = madd3(d, t, v[k - 1].p);
-    v3 n = normal_at(prim, p SCENE_ARG);
-    fv cos_in = -dot3(d, n);
-    count += CONVERT(intv, alive) & 1;
-    v[k].p = p;
-    v[k].beta = beta;
-    v[k].prim = prim;
-    v[k].fwd = pdf_w * fabs(cos_in) / (t * t);
-    v[k].rev = (fv)(0.0f);
-    v[k].front = cos_in > 0.0f;
-    v[k].delta = (mv)(0);
-    v[k].n = n;
+/* a subpath's next ray: direction, throughput, the direction's pdf; eta2 = Π (η_t/η_i)² of its
+ * refractions (roulette weighs radiance without them) */
+typedef struct { v3 d, beta; fv pdf_w, eta2; mv alive; } ray_t;
+
+/* the vertex the subpath's ray r reaches from `from`; lanes whose ray leaves the scene drop out
+ * of r->alive. The normal is the surface's until scatter() turns it */
+static inline vertex extend(vertex from, ray_t *r SCENE_PARAM) {
+  vertex v;
+  intv prim;
+  fv t = intersect(from.p, r->d, from.prim, &prim SCENE_ARG);
+  r->alive &= prim >= 0;
+  v.p = madd3(r->d, t, from.p);
+  v.n = normal_at(prim, v.p SCENE_ARG);
+  fv cos_in = -dot3(r->d, v.n);
+  v.beta = r->beta;
+  v.prim = select((intv)(-1), prim, r->alive);
+  v.fwd = r->pdf_w * fabs(cos_in) / (t * t);
+  v.rev = (fv)(0.0f);
+  v.acc = (fv)(0.0f);
+  v.front = cos_in > 0.0f;
+  v.delta = (mv)(0);
 #if HAS_ROUGH
-    v[k].wi = neg3(d);
+  v.wi = neg3(r->d);
 #endif
-    if (k == most - 1) break;
-    philox4x32_10v_block R = philox4x32_10v(sample, (uintv)(batch), 2u * (uint)k + side, (uintv)(case_key), k0, k1);
-    scatter_t sc = scatter_surface(prim, d, n, cos_in, alive, u01_floatv(R.v[0]), u01_floatv(R.v[1])
-                                   LOBE_ARG(u01_floatv(R.v[2])) SCENE_ARG);
-    v[k].n = sel3(sc.n, splat3(0.0f, 0.0f, 0.0f), sc.back);     /* the black back: nothing connects here */
-    v[k].delta = sc.delta;
-    beta = sel3(beta, mul3(beta, sc.weight), sc.go);
-    if (radiance) beta = sel3(beta, scale3(beta, sc.e * sc.e), sc.refract);
-    /* the reverse pdf of the vertex before: sampled from here, cosine about n. A delta BSDF's
-     * pdf counts as 1 per steradian, and still converts to area at the vertex it reaches: the
-     * δ factors are the same in every strategy's path pdf and cancel in the ratios, but the
-     * geometry factors do not (pbrt's remap of 0 to 1 drops them, which keeps the weights
-     * summing to 1 but misjudges strategies across specular chains, e.g. caustics) */
-    fv rev_w = select(fabs(cos_in) * INV_PI, (fv)(1.0f), sc.delta);
-#if HAS_ROUGH
-    /* a rough conductor's reverse pdf: towards v[k - 1] after arriving from the direction it sampled */
-    if (ANY(sc.glossy)) {
-      rough_t rs = rough_at(prim, sc.n SCENE_ARG);
-      rev_w = select(rev_w, rough_pdf(&rs, sc.dn, neg3(d)), sc.glossy);
-    }
-#endif
-    v[k - 1].rev = select((fv)(0.0f), to_area(rev_w, p, v[k - 1].p, v[k - 1].n), sc.go);
-    pdf_w = sc.pdf_w;
-    mv go = sc.go;
-    v3 dn = sc.dn;
-    alive = go;
-    d = dn;
+  return v;
+}
+
+/* samples the direction on from vertex k (v, reached along r->d from prev): v's BSDF side
+ * (its normal turned, or zeroed on a black back) and delta flag, prev's reverse pdf, the next
+ * ray; from RR_DEPTH vertices on, Russian roulette by the throughput relative to beta0 (word 3
+ * of the vertex's block), survivors divided by the survival probability (Mitsuba's rule, as
+ * path.cl). `block` is 2k + side. */
+static inline void scatter(vertex *v, vertex *prev, ray_t *r, int k, int radiance, fv beta0, uintv sample,
+                           uint batch, uint side, uint case_key, uint k0, uint k1 SCENE_PARAM) {
+  philox4x32_10v_block R = philox4x32_10v(sample, (uintv)(batch), 2u * (uint)k + side, (uintv)(case_key), k0, k1);
+  v3 d = r->d;
+  fv cos_in = -dot3(d, v->n);
+  scatter_t sc = scatter_surface(v->prim, d, v->n, cos_in, r->alive, u01_floatv(R.v[0]), u01_floatv(R.v[1])
+                                 LOBE_ARG(u01_floatv(R.v[2])) SCENE_ARG);
+  v->n = sel3(sc.n, splat3(0.0f, 0.0f, 0.0f), sc.back);     /* the black back: nothing connects here */
+  v->delta = sc.delta;
+  r->beta = sel3(r->beta, mul3(r->beta, sc.weight), sc.go);
+  if (radiance) {
+    r->beta = sel3(r->beta, scale3(r->beta, sc.e * sc.e), sc.refract);
+    r->eta2 = select(r->eta2, r->eta2 / (sc.e * sc.e), sc.refract);
   }
-  return count;
+  /* the reverse pdf of the vertex before: sampled from here, cosine about n. A delta BSDF's
+   * pdf counts as 1 per steradian, and still converts to area at the vertex it reaches: the
+   * δ factors are the same in every strategy's path pdf and cancel in the ratios, but the
+   * geometry factors do not (pbrt's remap of 0 to 1 drops them, which keeps the weights
+   * summing to 1 but misjudges strategies across specular chains, e.g. caustics) */
+  fv rev_w = select(fabs(cos_in) * INV_PI, (fv)(1.0f), sc.delta);
+#if HAS_ROUGH
+  /* a rough conductor's reverse pdf: towards prev after arriving from the direction it sampled */
+  if (ANY(sc.glossy)) {
+    rough_t rs = rough_at(v->prim, sc.n SCENE_ARG);
+    rev_w = select(rev_w, rough_pdf(&rs, sc.dn, neg3(d)), sc.glossy);
+  }
+#endif
+  prev->rev = select((fv)(0.0f), to_area(rev_w, v->p, prev->p, prev->n), sc.go);
+  r->pdf_w = sc.pdf_w;
+  r->d = sc.dn;
+  r->alive = sc.go;
+  if (k >= RR_DEPTH) {
+    fv q = fmin(maxc3(r->beta) * r->eta2 / beta0, 0.95f);
+    mv die = r->alive & ~(u01_floatv(R.v[3]) < q);
+#if DEFECT != TDEFECT_BDPT_RR_NO_DIVISION
+    r->beta = sel3(r->beta, scale3(r->beta, 1.0f / q), r->alive & ~die);
+#endif
+    r->alive &= ~die;
+  }
 }
 
 #if HAS_ROUGH_DIELECTRIC && HAS_SPHERE
@@ -176,39 +201,61 @@ static inline mv behind_own_sphere(vertex a, v3 p, v3 w, fv dist SCENE_PARAM) {
 }
 #endif
 
-/* the MIS weight of strategy (s, t) of a path from light subpath y and camera subpath z, given
- * the reverse pdfs the connection changes: zr1, zr2 of z[t-1], z[t-2] and yr1, yr2 of y[s-1],
- * y[s-2]. The connection's two endpoints count as non-delta. */
-static inline fv mis_weight(const vertex *y, const vertex *z, int s, int t, fv zr1, fv zr2, fv yr1, fv yr2) {
+/* MIS (docs/theory.md §9): strategy (s, t)'s weight is 1 / (1 + Σ over the other strategies of
+ * (p_other / p_this)^β), each ratio a running product of reverse over forward area pdfs along one
+ * subpath (Veach's recurrence, pbrt's MISWeight). The products are kept as they are made, so a
+ * weight costs O(1), not O(depth): each light vertex y[k] carries in `acc` its light side's sum
+ * over i <= k - 2 (fixed once y[k] exists), and the camera walk carries W[j], the sum over the
+ * last j camera vertices before the two a connection changes. Strategies with more than NL
+ * light vertices do not exist (the light subpath stops there): the camera side sums only the
+ * strategies that move at most NL - s vertices over, so the weights sum to 1 over the strategies
+ * that can make the path. Roulette is left out of every pdf (as pbrt-v3/v4's BDPT, which has
+ * none): the weights are still a partition of unity over the strategies with nonzero density. */
+
+/* one step of the ratio product, as the heuristic weighs it */
+static inline fv ratio(fv rev, fv fwd) {
+  fv r = remap0(rev) / remap0(fwd);
+#if MIS == MIS_POWER
+  return r * r;
+#else
+  return r;
+#endif
+}
+
+static inline fv one_if(mv m) { return select((fv)(0.0f), (fv)(1.0f), m); }
+
+/* the light side's sum for strategy (s, ·), given the reverse pdfs yr1 of y[s-1] and yr2 of y[s-2]
+ * the connection sets. y[0].delta is a point light: it rules out s = 0 but not a connection to y[0] */
+static inline fv light_side(const vertex *y, int s, fv yr1, fv yr2) {
+#if DEFECT == TDEFECT_BDPT_CAMERA_WEIGHTS_ONLY
+  return (fv)(0.0f);
+#else
+  fv p1 = ratio(yr1, y[s - 1].fwd);
+  fv sum = s == 2 ? p1 : select((fv)(0.0f), p1, s == 1 ? ~y[0].delta : ~y[s - 2].delta);
+  if (s >= 2) {
+    mv ok = s == 2 ? ~y[0].delta : s == 3 ? ~y[1].delta : ~y[s - 2].delta & ~y[s - 3].delta;
+    sum += p1 * ratio(yr2, y[s - 2].fwd) * (one_if(ok) + y[s - 1].acc);
+  }
+  return sum;
+#endif
+}
+
+/* the camera side's sum for strategy (s, t) at cur = z[t-1], prev = z[t-2] (pdelta: z[t-3] is
+ * delta), given the reverse pdfs zr1 of cur and zr2 of prev; W[j]: the camera walk's window sums */
+static inline fv camera_side(vertex cur, vertex prev, mv pdelta, const fv *W, int s, int t, fv zr1, fv zr2) {
+  int m = min(t - 1, NL - s);          /* the strategies (s + j, t - j), j = 1..m, that exist */
+  if (m < 1) return (fv)(0.0f);
+  fv r1 = ratio(zr1, cur.fwd);
+  fv sum = select((fv)(0.0f), r1, ~prev.delta);
+  if (m >= 2) sum += r1 * ratio(zr2, prev.fwd) * (one_if(~prev.delta & ~pdelta) + (m >= 3 ? W[m - 2] : (fv)(0.0f)));
+  return sum;
+}
+
+static inline fv mis_weight(fv camera_sum, fv light_sum) {
 #if MIS == MIS_NONE
   return (fv)(1.0f);
 #else
-  fv sum = (fv)(0.0f), r = (fv)(1.0f);
-  for (int i = t - 1; i >= 1; --i) {
-    fv rev = i == t - 1 ? zr1 : i == t - 2 ? zr2 : z[i].rev;
-    r *= remap0(rev) / remap0(z[i].fwd);
-    mv ok = (i == t - 1 ? (mv)(-1) : ~z[i].delta) & ~z[i - 1].delta;
-#if MIS == MIS_POWER
-    sum += select((fv)(0.0f), r * r, ok);
-#else
-    sum += select((fv)(0.0f), r, ok);
-#endif
-  }
-#if DEFECT != TDEFECT_BDPT_CAMERA_WEIGHTS_ONLY
-  r = (fv)(1.0f);
-  for (int i = s - 1; i >= 0; --i) {
-    fv rev = i == s - 1 ? yr1 : i == s - 2 ? yr2 : y[i].rev;
-    r *= remap0(rev) / remap0(y[i].fwd);
-    /* y[0].delta is a point light: it rules out s = 0 (i = 0) but not a connection to y[0] (i = 1) */
-    mv ok = (i == s - 1 ? (mv)(-1) : ~y[i].delta) & (i > 1 ? ~y[i - 1].delta : i == 1 ? (mv)(-1) : ~y[0].delta);
-#if MIS == MIS_POWER
-    sum += select((fv)(0.0f), r * r, ok);
-#else
-    sum += select((fv)(0.0f), r, ok);
-#endif
-  }
-#endif
-  return 1.0f / (1.0f + sum);
+  return 1.0f / (1.0f + camera_sum + light_sum);
 #endif
 }
 
@@ -261,8 +308,8 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
   __global double *img = images + (size_t)batch * (SLOTS * 3 * n_pix);
   const uint k0 = (uint)seed, k1 = (uint)(seed >> 32);
   const float3 cam = CAM_ORIGIN;
-  uintv bad = (uintv)(0), segments = (uintv)(0);
-  vertex z[NV], y[NV];
+  uintv bad = (uintv)(0), segments = (uintv)(0), capped = (uintv)(0);
+  vertex y[NL];
 
   for (uint base = first; base < first + count; base += LANES) {
     uintv sample = (uintv)(base) + CONVERT(uintv, LANE_IOTA);
@@ -271,34 +318,18 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     philox4x32_10v_block C0 = philox4x32_10v(sample, (uintv)(batch), 0u, (uintv)(case_key), k0, k1);
     philox4x32_10v_block L0 = philox4x32_10v(sample, (uintv)(batch), 1u, (uintv)(case_key), k0, k1);
 
-    /* vertices a lane's subpaths do not reach are read (masked) by every strategy: keep them harmless */
-    for (int k = 0; k < NV; ++k) {
-      z[k].p = z[k].n = z[k].beta = y[k].p = y[k].n = y[k].beta = splat3(0.0f, 0.0f, 0.0f);
-      z[k].fwd = z[k].rev = y[k].fwd = y[k].rev = (fv)(0.0f);
-      z[k].delta = z[k].front = y[k].delta = y[k].front = (mv)(0);
-      z[k].prim = y[k].prim = (intv)(-1);
+    /* light vertices a lane's subpath does not reach are read (masked) by every strategy: keep them harmless */
+    for (int k = 0; k < NL; ++k) {
+      y[k].p = y[k].n = y[k].beta = splat3(0.0f, 0.0f, 0.0f);
+      y[k].fwd = y[k].rev = y[k].acc = (fv)(0.0f);
+      y[k].delta = y[k].front = (mv)(0);
+      y[k].prim = (intv)(-1);
 #if HAS_ROUGH
-      z[k].wi = y[k].wi = splat3(0.0f, 0.0f, 0.0f);
+      y[k].wi = splat3(0.0f, 0.0f, 0.0f);
 #endif
     }
-    /* the camera subpath */
-    fv fx = CONVERT(REALV, pixel % (int)WIDTH) + u01_floatv(C0.v[0]);
-    fv fy = CONVERT(REALV, pixel / (int)WIDTH) + u01_floatv(C0.v[1]);
-    v3 dc = camera_ray(fx, fy);
-    const float3 fw = CAM_FORWARD;
-    fv ct = dc.x * fw.x + dc.y * fw.y + dc.z * fw.z;
-    z[0].p = splat3(cam.x, cam.y, cam.z);
-    z[0].n = splat3(fw.x, fw.y, fw.z);
-    z[0].beta = splat3(1.0f, 1.0f, 1.0f);
-    z[0].fwd = (fv)(1.0f);
-    z[0].rev = (fv)(0.0f);
-    z[0].delta = (mv)(0);
-    z[0].front = (mv)(-1);
-    z[0].prim = (intv)(-1);
-    intv nz = walk(z, NV, dc, z[0].beta, 1.0f / (FILM_AREA * ct * ct * ct), select((intv)(0), (intv)(1), live), 1,
-                   sample, batch, 0u, case_key, k0, k1 SCENE_ARG);
 
-    /* the light subpath */
+    /* the light subpath, stored: up to NL vertices */
     emission_t e = sample_emission(u01_floatv(L0.v[0]), u01_floatv(L0.v[1]), u01_floatv(L0.v[2]), u01_floatv(L0.v[3]),
                                    u01_floatv(C0.v[2]) SCENE_ARG);
     y[0].p = e.y;
@@ -306,88 +337,39 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     y[0].fwd = select(e.inv_area, (fv)(1.0f), e.point) / (float)N_LIGHTS_;    /* a point light: by selection alone */
     y[0].delta = e.point;
     y[0].beta = scale3(e.Le, 1.0f / y[0].fwd);
-    y[0].rev = (fv)(0.0f);
     y[0].front = (mv)(-1);
     y[0].prim = e.li;
-    intv ny_ = walk(y, MAX_DEPTH, e.w, scale3(y[0].beta, e.cos_w / e.pdf_w), e.pdf_w,
-                    select((intv)(0), (intv)(1), live), 0, sample, batch, 1u, case_key, k0, k1 SCENE_ARG);
-    segments += CONVERT(uintv, max(nz - 1, (intv)(0)) + max(ny_ - 1, (intv)(0)));
-
-    v3 L = splat3(0.0f, 0.0f, 0.0f);
-    /* s = 0: camera vertices on an emitter, seen from their front */
-#if HAS_AREA_LIGHT || HAS_SPHERE_LIGHT
-    for (int t = 2; t <= NV; ++t) {
-      if (!STRATEGY_ON(0, t)) continue;
-      vertex e = z[t - 1];
-      fv lidx;
-      GATHER(lidx, e.prim, PRIM(j, W_LIGHT));
-      mv on = (nz >= t) & (lidx >= 0.0f) & e.front;
-      if (!ANY(on)) continue;
-      v3 Le_e;
-      GATHER3(Le_e, e.prim, PRIM, W_LE);
-      fv ia = area_pdf(e.prim SCENE_ARG);
-      /* the emitter's normal as the light sees it (the vertex's n may be turned for a two-sided BSDF) */
-      v3 en = normal_at(e.prim, e.p SCENE_ARG);
-      vertex ev = e;
-      ev.n = en;
-      fv zr1 = ia / (float)N_LIGHTS_;
-      fv zr2 = t >= 3 ? to_area(diffuse_pdf(ev, z[t - 2].p), e.p, z[t - 2].p, z[t - 2].n) : (fv)(0.0f);
-      fv wt = mis_weight(y, z, 0, t, zr1, zr2, (fv)(0.0f), (fv)(0.0f));
-      v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(e.beta, Le_e), wt), on);
-      L = add3(L, c);
-#if STRATEGY_IMAGES
-      splat(img + (size_t)(1 + STRATEGY_INDEX(0, t)) * 3 * n_pix, select((intv)(-1), pixel, on), scale3(c, (float)n_pix),
-            &bad);
-#endif
+    ray_t rl;
+    rl.d = e.w;
+    rl.beta = scale3(y[0].beta, e.cos_w / e.pdf_w);
+    rl.pdf_w = e.pdf_w;
+    rl.eta2 = (fv)(1.0f);
+    rl.alive = live;
+    const fv beta0 = maxc3(rl.beta);       /* roulette compares the importance with its start, as light.cl */
+    intv ny = select((intv)(0), (intv)(1), live);
+    for (int k = 1; k < NL; ++k) {
+      if (!ANY(rl.alive)) break;
+      y[k] = extend(y[k - 1], &rl SCENE_ARG);
+      ny += CONVERT(intv, rl.alive) & 1;
+      segments += CONVERT(uintv, rl.alive) & 1u;
+      scatter(&y[k], &y[k - 1], &rl, k, 0, beta0, sample, batch, 1u, case_key, k0, k1 SCENE_ARG);
     }
-#endif
-    /* s >= 1, t >= 2: connect light vertex y[s-1] and camera vertex z[t-1] */
-    for (int t = 2; t <= NV; ++t)
-      for (int s = 1; s + t - 1 <= MAX_DEPTH; ++s) {
-        if (!STRATEGY_ON(s, t)) continue;
-        vertex a = y[s - 1], b = z[t - 1];
-        mv on = (ny_ >= s) & (nz >= t) & ~b.delta & (s == 1 ? (mv)(-1) : ~a.delta);
-        if (!ANY(on)) continue;
-        v3 ra, rb;
-        fv fa = vertex_f(a, b.p, s == 1, 0, &ra SCENE_ARG), fb = vertex_f(b, a.p, 0, 1, &rb SCENE_ARG);
-        v3 wv = sub3(a.p, b.p);
-        fv d2 = dot3(wv, wv), dist = sqrt(d2);
-        wv = scale3(wv, 1.0f / dist);
-        fv ca = select(fabs(dot3(wv, a.n)), (fv)(1.0f), s == 1 ? a.delta : (mv)(0)), cb = fabs(dot3(wv, b.n));
-        on &= (fa > 0.0f) & (fb > 0.0f);
-        if (!ANY(on)) continue;
-#if DEFECT != TDEFECT_BDPT_NO_VISIBILITY
-        on &= ~occluded(b.p, wv, dist, a.prim, b.prim, on SCENE_ARG);
-#if HAS_ROUGH_DIELECTRIC && HAS_SPHERE
-        on &= ~behind_own_sphere(a, b.p, wv, dist SCENE_ARG);
-#endif
-#endif
-        fv G = ca * cb / d2;
-        /* the reverse pdfs this connection sets */
-        fv pa = vertex_pdf(a, b.p, s == 1 SCENE_ARG), pb = vertex_pdf(b, a.p, 0 SCENE_ARG);
-        fv zr1 = pa * cb / d2;
-        fv zr2 = t >= 3 ? to_area(scatter_pdf_from(b, a.p, z[t - 2].p SCENE_ARG), b.p, z[t - 2].p, z[t - 2].n)
-                        : (fv)(0.0f);
-        fv yr1 = pb * ca / d2;
-        fv yr2 = s >= 2 ? to_area(scatter_pdf_from(a, b.p, y[s - 2].p SCENE_ARG), a.p, y[s - 2].p, y[s - 2].n)
-                        : (fv)(0.0f);
-        fv wt = mis_weight(y, z, s, t, zr1, zr2, yr1, yr2);
-        v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(mul3(a.beta, ra), mul3(rb, b.beta)), fa * fb * G * wt), on);
-        L = add3(L, c);
-#if STRATEGY_IMAGES
-        splat(img + (size_t)(1 + STRATEGY_INDEX(s, t)) * 3 * n_pix, select((intv)(-1), pixel, on),
-              scale3(c, (float)n_pix), &bad);
-#endif
+    /* each light vertex's share of the MIS sums that no connection changes (y[k - 2].rev is set) */
+    {
+      fv acc = (fv)(0.0f);
+      for (int k = 2; k < NL; ++k) {
+        int i = k - 2;
+        mv ok = i == 0 ? ~y[0].delta : i == 1 ? ~y[1].delta : ~y[i].delta & ~y[i - 1].delta;
+        acc = ratio(y[i].rev, y[i].fwd) * (one_if(ok) + acc);
+        y[k].acc = acc;
       }
-    /* camera contributions: this sample's pixel; the host divides by the batch's samples, of
-     * which each pixel has 1 / n_pix */
-    splat(img, select((intv)(-1), pixel, live), scale3(L, (float)n_pix), &bad);
+    }
 
     /* t = 1: light vertex y[s-1] connected to the camera, splatted where it lands */
-    for (int s = 1; s <= MAX_DEPTH; ++s) {
+    for (int s = 1; s <= NL; ++s) {
       if (!STRATEGY_ON(s, 1)) continue;
       vertex a = y[s - 1];
-      mv on = (ny_ >= s) & ~a.delta;          /* a point light is never seen; delta vertices cannot connect */
+      mv on = (ny >= s) & ~a.delta;          /* a point light is never seen; delta vertices cannot connect */
       if (!ANY(on)) continue;
       v3 ra;
       const float3 cp = CAM_ORIGIN;
@@ -408,13 +390,132 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       fv yr1 = pc * cx / d2;
       fv yr2 = s >= 2 ? to_area(scatter_pdf_from(a, splat3(cp.x, cp.y, cp.z), y[s - 2].p SCENE_ARG), a.p, y[s - 2].p,
                                 y[s - 2].n) : (fv)(0.0f);
-      fv wt = mis_weight(y, z, s, 1, (fv)(0.0f), (fv)(0.0f), yr1, yr2);
-      splat(img, pix, scale3(mul3(a.beta, ra), fa * cx * g * wt), &bad);
+      fv wt = mis_weight((fv)(0.0f), light_side(y, s, yr1, yr2));
+      v3 c = scale3(mul3(a.beta, ra), fa * cx * g * wt);
+      splat(img, pix, c, &bad);
 #if STRATEGY_IMAGES
-      splat(img + (size_t)(1 + STRATEGY_INDEX(s, 1)) * 3 * n_pix, pix, scale3(mul3(a.beta, ra), fa * cx * g * wt), &bad);
+      if (s <= IMAGE_DEPTH) splat(img + (size_t)(1 + STRATEGY_INDEX(s, 1)) * 3 * n_pix, pix, c, &bad);
 #endif
     }
+
+    /* the camera subpath, connected vertex by vertex as it goes: only its last two vertices
+     * and the window sums are kept */
+    fv fx = CONVERT(REALV, pixel % (int)WIDTH) + u01_floatv(C0.v[0]);
+    fv fy = CONVERT(REALV, pixel / (int)WIDTH) + u01_floatv(C0.v[1]);
+    const float3 fw = CAM_FORWARD;
+    ray_t rc;
+    rc.d = camera_ray(fx, fy);
+    fv ct = dot3(rc.d, splat3(fw.x, fw.y, fw.z));
+    rc.beta = splat3(1.0f, 1.0f, 1.0f);
+    rc.pdf_w = 1.0f / (FILM_AREA * ct * ct * ct);
+    rc.eta2 = (fv)(1.0f);
+    rc.alive = live;
+    vertex prev, cur;                      /* z[t-2] and z[t-1] */
+    prev.p = splat3(cam.x, cam.y, cam.z);
+    prev.n = splat3(fw.x, fw.y, fw.z);
+    prev.beta = rc.beta;
+    prev.fwd = (fv)(1.0f);
+    prev.rev = prev.acc = (fv)(0.0f);
+    prev.delta = (mv)(0);
+    prev.front = (mv)(-1);
+    prev.prim = (intv)(-1);
+#if HAS_ROUGH
+    prev.wi = splat3(0.0f, 0.0f, 0.0f);
+#endif
+    mv pdelta = (mv)(0);                   /* z[t-3] is a delta vertex */
+    fv W[NL > 2 ? NL - 1 : 1];             /* W[j]: the camera side's sum over z[t-2-j] .. z[t-3] */
+    for (int j = 0; j < (NL > 2 ? NL - 1 : 1); ++j) W[j] = (fv)(0.0f);
+    v3 L = splat3(0.0f, 0.0f, 0.0f);
+    for (int t = 2; MAX_DEPTH < 0 || t - 1 <= MAX_DEPTH; ++t) {
+      if (!ANY(rc.alive)) break;
+      cur = extend(prev, &rc SCENE_ARG);
+      mv here = rc.alive;
+      segments += CONVERT(uintv, here) & 1u;
+      scatter(&cur, &prev, &rc, t - 1, 1, (fv)(1.0f), sample, batch, 0u, case_key, k0, k1 SCENE_ARG);
+      if (MAX_DEPTH < 0 && t - 1 >= SAFETY_DEPTH) {      /* cut, counted: the case fails */
+        capped += CONVERT(uintv, rc.alive) & 1u;
+        rc.alive = (mv)(0);
+      }
+
+      /* s = 0: the camera vertex on an emitter, seen from its front */
+#if HAS_AREA_LIGHT || HAS_SPHERE_LIGHT
+      if (STRATEGY_ON(0, t)) {
+        fv lidx;
+        GATHER(lidx, cur.prim, PRIM(j, W_LIGHT));
+        mv on = here & (lidx >= 0.0f) & cur.front;
+        if (ANY(on)) {
+          v3 Le_e;
+          GATHER3(Le_e, cur.prim, PRIM, W_LE);
+          fv ia = area_pdf(cur.prim SCENE_ARG);
+          /* the emitter's normal as the light sees it (the vertex's n may be turned for a two-sided BSDF) */
+          vertex ev = cur;
+          ev.n = normal_at(cur.prim, cur.p SCENE_ARG);
+          fv zr1 = ia / (float)N_LIGHTS_;
+          fv zr2 = t >= 3 ? to_area(diffuse_pdf(ev, prev.p), cur.p, prev.p, prev.n) : (fv)(0.0f);
+          fv wt = mis_weight(camera_side(cur, prev, pdelta, W, 0, t, zr1, zr2), (fv)(0.0f));
+          v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(cur.beta, Le_e), wt), on);
+          L = add3(L, c);
+#if STRATEGY_IMAGES
+          if (t - 1 <= IMAGE_DEPTH)
+            splat(img + (size_t)(1 + STRATEGY_INDEX(0, t)) * 3 * n_pix, select((intv)(-1), pixel, on),
+                  scale3(c, (float)n_pix), &bad);
+#endif
+        }
+      }
+#endif
+      /* s >= 1: connect light vertex y[s-1] and camera vertex z[t-1] */
+      mv cam_ok = here & ~cur.delta;
+      for (int s = 1; s <= NL && ANY(cam_ok); ++s) {
+        if (MAX_DEPTH >= 0 && s + t - 1 > MAX_DEPTH) break;
+        if (!STRATEGY_ON(s, t)) continue;
+        vertex a = y[s - 1], b = cur;
+        mv on = cam_ok & (ny >= s) & (s == 1 ? (mv)(-1) : ~a.delta);
+        if (!ANY(on)) continue;
+        v3 ra, rb;
+        fv fa = vertex_f(a, b.p, s == 1, 0, &ra SCENE_ARG), fb = vertex_f(b, a.p, 0, 1, &rb SCENE_ARG);
+        v3 wv = sub3(a.p, b.p);
+        fv d2 = dot3(wv, wv), dist = sqrt(d2);
+        wv = scale3(wv, 1.0f / dist);
+        fv ca = select(fabs(dot3(wv, a.n)), (fv)(1.0f), s == 1 ? a.delta : (mv)(0)), cb = fabs(dot3(wv, b.n));
+        on &= (fa > 0.0f) & (fb > 0.0f);
+        if (!ANY(on)) continue;
+#if DEFECT != TDEFECT_BDPT_NO_VISIBILITY
+        on &= ~occluded(b.p, wv, dist, a.prim, b.prim, on SCENE_ARG);
+#if HAS_ROUGH_DIELECTRIC && HAS_SPHERE
+        on &= ~behind_own_sphere(a, b.p, wv, dist SCENE_ARG);
+#endif
+#endif
+        fv G = ca * cb / d2;
+        /* the reverse pdfs this connection sets */
+        fv pa = vertex_pdf(a, b.p, s == 1 SCENE_ARG), pb = vertex_pdf(b, a.p, 0 SCENE_ARG);
+        fv zr1 = pa * cb / d2;
+        fv zr2 = t >= 3 ? to_area(scatter_pdf_from(b, a.p, prev.p SCENE_ARG), b.p, prev.p, prev.n) : (fv)(0.0f);
+        fv yr1 = pb * ca / d2;
+        fv yr2 = s >= 2 ? to_area(scatter_pdf_from(a, b.p, y[s - 2].p SCENE_ARG), a.p, y[s - 2].p, y[s - 2].n)
+                        : (fv)(0.0f);
+        fv wt = mis_weight(camera_side(b, prev, pdelta, W, s, t, zr1, zr2), light_side(y, s, yr1, yr2));
+        v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(mul3(a.beta, ra), mul3(rb, b.beta)), fa * fb * G * wt), on);
+        L = add3(L, c);
+#if STRATEGY_IMAGES
+        if (s + t - 1 <= IMAGE_DEPTH)
+          splat(img + (size_t)(1 + STRATEGY_INDEX(s, t)) * 3 * n_pix, select((intv)(-1), pixel, on),
+                scale3(c, (float)n_pix), &bad);
+#endif
+      }
+
+      /* the window sums move on by z[t-2], whose reverse pdf scatter() has just set */
+      if (t >= 3) {
+        fv rho = ratio(prev.rev, prev.fwd), ok = one_if(~prev.delta & ~pdelta);
+        for (int j = NL - 2; j >= 1; --j) W[j] = rho * (ok + (j >= 2 ? W[j - 1] : (fv)(0.0f)));
+      }
+      pdelta = prev.delta;
+      prev = cur;
+    }
+    /* camera contributions: this sample's pixel; the host divides by the batch's samples, of
+     * which each pixel has 1 / n_pix */
+    splat(img, select((intv)(-1), pixel, live), scale3(L, (float)n_pix), &bad);
   }
   __global double *st = stats + (size_t)batch * STAT_WORDS;
-  st[ST_NON_FINITE] += (double)HSUM(bad); st[ST_SEGMENTS] += (double)HSUM(segments);
+  st[ST_NON_FINITE] += (double)HSUM(bad); st[ST_CAPPED] += (double)HSUM(capped);
+  st[ST_SEGMENTS] += (double)HSUM(segments);
 }

@@ -184,8 +184,8 @@ def test_agreement_across_scenes_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("fields, where, words", [
-    ({"method": "bdpt"}, "max_depth", "needs a max_depth in [1, 8]"),
-    ({"method": "bdpt", "max_depth": 9}, "max_depth", "needs a max_depth in [1, 8]"),
+    ({"method": "bdpt", "max_depth": 0}, "max_depth", "must be -1 (unbounded) or a depth in [1, 4096]"),
+    ({"method": "bdpt", "strategies": [[1, 1]]}, "strategies", "chosen among the paths up to a max_depth"),
     ({"method": "bdpt", "max_depth": 3, "mis": "none"}, "mis", "counts every path once per strategy"),
     ({"method": "bdpt", "max_depth": 3, "strategies": [[2, 3]]}, "strategies", "no strategy of paths up to"),
     ({"method": "bdpt", "max_depth": 3, "strategies": [[0, 0]]}, "strategies", "no strategy"),
