@@ -45,6 +45,7 @@ CAUGHT_BY = {"shared_sample": "variance", "independent_control": "variance",
              "rough_jacobian": "agreement", "rough_fresnel_side": "agreement", "bvh_skips_far_child": "image",
              "bvh_split_off_by_one": "image", "triangle_winding": "image",
              "generic_light_count": "image", "mis_area_measure": "image", "point_light_no_transmittance": "agreement",
+             "bdpt_rr_no_division": "image", "bdpt_cap_not_renormalised": "image",
              "broken-truncation-unmarked": "solution"}
 
 

@@ -33,6 +33,7 @@ class TransportSpec:
     strategies: tuple[tuple[int, int], ...] = ()     # bdpt: score only these (s, t); () for all
     strategy_images: bool = False                    # bdpt: each strategy's weighted image too
     wavelengths: str = ""                            # spectral scenes: a key of spectral.WAVELENGTHS ("": the scene's)
+    light_cap: int = 0                               # bdpt: light vertices stored at unbounded depth (0: abi.h's)
 
 
 def compiled_features(scene: Scene, t: TransportSpec) -> tuple[str, ...]:
@@ -110,6 +111,8 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
          "NW": str(wavelength_sampling(scene, t)[0]), "HAS_SPECTRAL": "1" if "spectral" in feats else "0",
          "HAS_DISPERSION": "1" if "dispersion" in feats else "0",
          **{f"HAS_{f.upper()}": "1" if f in feats else "0" for f in FEATURES}}
+    if t.light_cap:
+        d["BDPT_LIGHT_CAP"] = str(t.light_cap)
     entry = "splat_paths" if t.method in SPLATTING else "render"
     return KernelSpec("\n".join(lines) + "\n", tuple(d.items()), entry=entry, words=PIXEL_WORDS)
 

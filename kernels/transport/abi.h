@@ -38,6 +38,7 @@
 #define TDEFECT_MIS_AREA_MEASURE 31  /* the light pdf in BSDF-sampled hits' MIS weights left per unit area (no d²/cos): the weights mix measures and no longer sum to 1 */
 #define TDEFECT_POINT_LIGHT_NO_TRANSMITTANCE 32  /* next-event estimation to a point light forgets the media's transmittance */
 #define TDEFECT_BDPT_RR_NO_DIVISION 40  /* BDPT's roulette (both subpaths) does not divide survivors by the survival probability */
+#define TDEFECT_BDPT_CAP_NOT_RENORMALISED 41  /* BDPT's camera-side MIS sums count strategies with more light vertices than are stored: long paths' weights sum to less than 1 */
 
 /* primitive kinds and BSDFs (B_NULL: an index-matched boundary of a medium, rays pass straight through) */
 #define K_RECTANGLE 0

@@ -243,7 +243,11 @@ static inline fv light_side(const vertex *y, int s, fv yr1, fv yr2) {
 /* the camera side's sum for strategy (s, t) at cur = z[t-1], prev = z[t-2] (pdelta: z[t-3] is
  * delta), given the reverse pdfs zr1 of cur and zr2 of prev; W[j]: the camera walk's window sums */
 static inline fv camera_side(vertex cur, vertex prev, mv pdelta, const fv *W, int s, int t, fv zr1, fv zr2) {
+#if DEFECT == TDEFECT_BDPT_CAP_NOT_RENORMALISED
+  int m = min(t - 1, NL);              /* strategies with more than NL light vertices counted too */
+#else
   int m = min(t - 1, NL - s);          /* the strategies (s + j, t - j), j = 1..m, that exist */
+#endif
   if (m < 1) return (fv)(0.0f);
   fv r1 = ratio(zr1, cur.fwd);
   fv sum = select((fv)(0.0f), r1, ~prev.delta);
