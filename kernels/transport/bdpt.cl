@@ -308,6 +308,9 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
                           __global double *images, __global double *stats SCENE_PARAM) {
   const uint batch = get_global_id(0);
   if (batch >= n_batches) return;
+#if STRATEGY_IMAGES && IMAGE_DEPTH == 0
+  return;          /* unbounded: no triangle of strategy images to draw (the host asks for none) */
+#endif
   const uint n_pix = WIDTH * HEIGHT;
   __global double *img = images + (size_t)batch * (SLOTS * 3 * n_pix);
   const uint k0 = (uint)seed, k1 = (uint)(seed >> 32);
