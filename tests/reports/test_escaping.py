@@ -3,6 +3,7 @@ images page and the calibration page escaped: `<`, `&` and non-ASCII shown as te
 markup, in the HTML and as headless Chromium shows it."""
 import xml.dom.minidom
 
+import markupsafe
 import numpy as np
 import pytest
 
@@ -64,13 +65,18 @@ def test_the_calibration_escaping_check_can_fail(tmp_path, monkeypatch):
 
 @pytest.fixture(scope="module")
 def nasty_pages(tmp_path_factory):
-    """The report, the images page and the calibration page, each showing user text with `<`, `&`
-    and non-ASCII: what a reader's browser is given."""
+    """The report (a case id, a description, and an agreement's reason naming the other case), the
+    images page (a file name) and the calibration page (a case id, a case file's name), each with
+    `<`, `&` and non-ASCII: what a reader's browser is given."""
     d = tmp_path_factory.mktemp("nasty")
     cases = d / "c.toml"
     cases.write_text(f'[[case]]\nid = "{NASTY}"\nestimator = "uniform"\nintegrand = "x"\n'
-                     'description = "a <script>alert(1)</script> & ü"\n', encoding="utf-8")
+                     'description = "a <script>alert(1)</script> & ü"\n'
+                     f'[[case]]\nid = "twin"\nestimator = "stratified"\nstrata = 16\nintegrand = "x"\n'
+                     f'agrees_with = "{NASTY}"\n', encoding="utf-8")
     assert main(["run", str(cases), "--trials", "100000", "--html", str(d / "r.html")]) == 0
+    # the agreement's reason names the other case
+    assert str(markupsafe.escape(f"against {NASTY}'s")) in (d / "r.html").read_text(encoding="utf-8")
     rng = np.random.default_rng(1)
     a, b = d / "ours <1> & é.exr", d / "ref.exr"
     mean = rng.uniform(0.4, 0.6, (16, 16, 3))
@@ -78,7 +84,7 @@ def nasty_pages(tmp_path_factory):
     write_exr(b, mean, np.full_like(mean, 1e-4), {"spp": 16})
     assert main(["images", str(a), str(b), "--out", str(d / "page")]) == 0
     _calibration_page(d)
-    return {"report": (d / "r.html", [NASTY, "a <script>alert(1)</script> & ü"]),
+    return {"report": (d / "r.html", [NASTY, "a <script>alert(1)</script> & ü", f"against {NASTY}'s"]),
             "images": (d / "page" / "index.html", ["ours <1> & é.exr"]),
             "calibration": (d / "cal.html", [NASTY, "cal <1> & é.toml"])}
 
