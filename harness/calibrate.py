@@ -42,6 +42,23 @@ def _block_rates(ps: np.ndarray, alpha: float) -> dict[str, Any]:
             "uniformity_ks_p_value": float(stats.kstest(ps, "uniform").pvalue)}
 
 
+def _group_rates(grouped: dict[tuple[str, str], list[float]], alpha: float) -> list[dict[str, Any]]:
+    """False alarms per group (a scene's cases) and check: the count against Binomial(n, α),
+    with the central 95 % band of counts and the one-sided excess p-value, Holm-adjusted over
+    the rows (so that 'outside' is not one row in twenty by chance)."""
+    rows = []
+    for (group, check), ps in sorted(grouped.items()):
+        k, n = int(sum(p < alpha for p in ps)), len(ps)
+        rows.append({"group": group, "check": check, "tests": n, "false_alarms": k, "rate": k / n,
+                     "band_95": [int(stats.binom.ppf(0.025, n, alpha)), int(stats.binom.ppf(0.975, n, alpha))],
+                     "excess_p_value": float(stats.binomtest(k, n, alpha, alternative="greater").pvalue)})
+    _, adjusted = holm([r["excess_p_value"] for r in rows], 0.01)
+    for r, a in zip(rows, adjusted):
+        r["excess_adjusted_p_value"] = a
+        r["inside"] = a >= 0.01
+    return rows
+
+
 def _null_checks(p: Prepared) -> bool:
     """Cases whose checks are all under the null (no planted or expected failure)."""
     return not p.case.defect and p.case.expect != "fail"
@@ -56,6 +73,7 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
     raw: dict[str, list[float]] = {}           # check name -> raw p-values over cases and seeds
     family_alarms = 0
     blocks: list[float] = []                   # transport: every block's raw p-value against its truth
+    grouped: dict[tuple[str, str], list[float]] = {}   # (group, check) -> raw p-values
     for s in range(seeds):
         seed = 1 + s
         if progress:
@@ -70,6 +88,7 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
             blocks.extend(fam.block_p_values(v))   # raw block p-values: is each block's z normal?
             for c in fam.null_checks(v):
                 raw.setdefault(c.name, []).append(c.p_value)
+                grouped.setdefault((fam.calibration_group(v.run.case), c.name), []).append(c.p_value)
                 alarm |= c.outcome == "fail"
         family_alarms += alarm
     checks = []
@@ -83,6 +102,7 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
             "p_values": [round(float(x), 6) for x in ps_a],
         })
     fw_lo, fw_hi = _clopper_pearson(family_alarms, seeds)
+    groups = _group_rates(grouped, alpha)
     excess = [c["excess_p_value"] for c in checks] + [
         float(stats.binomtest(family_alarms, seeds, alpha, alternative="greater").pvalue)]
     return {
@@ -92,8 +112,9 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
         "family_wise": {"runs": seeds, "runs_with_a_false_alarm": family_alarms, "rate": family_alarms / seeds,
                         "rate_interval_95": [fw_lo, fw_hi]},
         **({"transport_blocks": _block_rates(np.array(blocks), alpha)} if blocks else {}),
+        "groups": groups,
         # significant excess of false alarms anywhere (Holm over the rates tested, at 1 %)
-        "significant_excess": any(holm(excess, 0.01)[0]),
+        "significant_excess": any(holm(excess, 0.01)[0]) or not all(r["inside"] for r in groups),
         "seconds": time.perf_counter() - t0,
     }
 
@@ -140,6 +161,13 @@ def summary(cal: dict[str, Any]) -> str:
         lines.append(f"  blocks (raw, each block and channel against its truth) {b['false_alarms']} / {b['tests']}: "
                      f"rate {b['rate']:.4f} [{lo:.4f}, {hi:.4f}], at 5 %: {b['rate_at_5_percent']:.4f}, KS uniform p = "
                      f"{b['uniformity_ks_p_value']:.3g}")
+    out = [g for g in cal.get("groups", []) if not g["inside"]]
+    groups = {g["group"] for g in cal.get("groups", [])}
+    if len(groups) > 1:
+        lines.append(f"  per group ({len(groups)}): " + ("every group's alarms inside Binomial(n, α) (Holm over "
+                     f"{len(cal['groups'])} rows at 1 %)" if not out else ", ".join(
+                         f"{g['group']} {g['check']} {g['false_alarms']}/{g['tests']} outside (adjusted excess p = "
+                         f"{g['excess_adjusted_p_value']:.3g})" for g in out)))
     fw = cal["family_wise"]
     lines.append(f"  family-wise (Holm): {fw['runs_with_a_false_alarm']} of {fw['runs']} runs had a false alarm, "
                  f"rate {fw['rate']:.3f} [{fw['rate_interval_95'][0]:.3f}, {fw['rate_interval_95'][1]:.3f}]")

@@ -82,3 +82,7 @@ class Family(Protocol):
 
     def block_p_values(self, verdict: Any) -> list[float]:
         """Raw per-block p-values against a truth (image families); [] for the others."""
+
+    def calibration_group(self, case: Any) -> str:
+        """What calibration pools a case's false alarms under: cases that share a weakness (a
+        transport case's scene), else the case itself."""

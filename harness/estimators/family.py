@@ -96,5 +96,8 @@ class Estimators:
     def block_p_values(self, v: CaseVerdict) -> list[float]:
         return []
 
+    def calibration_group(self, case) -> str:
+        return case.id
+
 
 FAMILY = Estimators()

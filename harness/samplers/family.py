@@ -78,5 +78,8 @@ class Samplers:
     def block_p_values(self, v: SamplerVerdict) -> list[float]:
         return []
 
+    def calibration_group(self, case) -> str:
+        return case.id
+
 
 FAMILY = Samplers()

@@ -83,6 +83,9 @@ class Transport:
     def null_checks(self, v: TransportVerdict) -> list[Check]:
         return null_checks(v)
 
+    def calibration_group(self, case: TransportCase) -> str:
+        return f"scene {case.scene.name}"       # its cases share the scene's tails
+
     def block_p_values(self, v: TransportVerdict) -> list[float]:
         # raw block p-values against the truth (black blocks equal their truth exactly)
         return [float(x) for t in v.tests if t.against == "truth" for x in t.p[t.block_se > 0]]
