@@ -84,7 +84,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=_seed, default=DEFAULT_SEED, help=f"RNG seed (default {DEFAULT_SEED})")
     r.add_argument("--alpha", type=_alpha, default=DEFAULT_ALPHA,
                    help=f"family-wise false-alarm rate of the run (default {DEFAULT_ALPHA})")
-    r.add_argument("--json", type=Path, metavar="FILE", help="write the JSON result here")
+    r.add_argument("--json", type=Path, metavar="FILE", help="write the JSON result here (-: to stdout, "
+                   "the summary to stderr, no progress bar)")
     r.add_argument("--html", type=Path, metavar="FILE", help="write the HTML report here")
     r.add_argument("--workers", type=_positive_int, metavar="N",
                    help="run the cases' batches in N local worker processes (default: in this process)")
@@ -179,6 +180,7 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+STDOUT = Path("-")                  # run --json -: the JSON on stdout
 OUTPUTS = {"json": "--json", "html": "--html", "junit": "--junit", "output": "--output", "exr": "--exr",
            "png": "--png", "mitsuba": "--mitsuba"}              # the file outputs; images' --out is a directory
 
@@ -188,7 +190,7 @@ def check_outputs(args: argparse.Namespace) -> None:
     path that cannot be written."""
     for attr, flag in [*OUTPUTS.items(), ("out", "--out")]:
         path = getattr(args, attr, None)
-        if path is None:
+        if path is None or (attr == "json" and path == STDOUT and args.command in ("run", "check-samples")):
             continue
         is_dir = attr == "out"
         if path.exists() and path.is_dir() != is_dir:
@@ -262,22 +264,19 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
     from . import session
     from reports.summary import summary_text
-    progress = None
-    if sys.stderr.isatty():
-        def progress(msg: str) -> None:
-            print(f"\r\033[K{msg}", end="", file=sys.stderr, flush=True)
+    from .progress import bar
     command = ["python", "-m", "harness", *(argv if argv is not None else sys.argv[1:])]
     from .executors import make
     executor = make(args.workers, args.scheduler, args.case_timeout)
     if args.case_timeout is not None and not (args.workers or args.scheduler):
         print(f"mc-harness: --case-timeout {args.case_timeout:g} without --workers: the cases run in 1 worker "
               "process, so that one whose kernel hangs can be ended", file=sys.stderr)
-    result = session.run(args.targets, trials=args.trials, seed=args.seed, alpha=args.alpha,
-                         progress=progress, command=command, executor=executor, sequential=args.sequential)
-    if progress:
-        print("\r\033[K", end="", file=sys.stderr)
+    with bar("run", "case", json_path=args.json) as progress:
+        result = session.run(args.targets, trials=args.trials, seed=args.seed, alpha=args.alpha,
+                             progress=progress or None, command=command, executor=executor,
+                             sequential=args.sequential)
     _write_outputs(result, args)
-    print(summary_text(result))
+    print(summary_text(result), file=sys.stderr if args.json == STDOUT else sys.stdout)
     return 1 if result["summary"]["failed"] else 0
 
 
@@ -287,7 +286,9 @@ def _write_outputs(result: dict, args: argparse.Namespace) -> None:
     import os
     from .core.atomic import write_atomic
     from .core.jsonio import dumps
-    if args.json:
+    if args.json == STDOUT:
+        sys.stdout.write(dumps(result))           # for a program reading it: the summary goes to stderr
+    elif args.json:
         write_atomic(args.json, dumps(result))
     if args.html:
         from reports.render import write_report
@@ -312,7 +313,7 @@ def _check_samples(args: argparse.Namespace, argv: list[str] | None) -> int:
                                case_id=args.id or args.file.stem, where=str(args.file))
     result = samples.values_result(v, alpha=args.alpha, command=command, target=str(args.file))
     _write_outputs(result, args)
-    print(summary_text(result))
+    print(summary_text(result), file=sys.stderr if args.json == STDOUT else sys.stdout)
     return 1 if result["summary"]["failed"] else 0
 
 
@@ -320,13 +321,15 @@ def _calibrate(args: argparse.Namespace) -> int:
     import json
     from . import calibrate
     from .core.atomic import write_atomic
-    progress = (lambda m: print(f"\r\033[K{m}", end="", file=sys.stderr, flush=True)) if sys.stderr.isatty() else None
-    cal = calibrate.calibrate(args.targets, args.seeds, trials=args.trials, alpha=args.alpha, progress=progress)
-    if progress:
-        print("\r\033[K", end="", file=sys.stderr)
+    from .progress import bar
+    # calibrate announces each seed, power each point of its curves: the bars count those
+    with bar("calibrate", "step", args.seeds) as progress:
+        cal = calibrate.calibrate(args.targets, args.seeds, trials=args.trials, alpha=args.alpha,
+                                  progress=progress.step if progress else None)
     print(calibrate.summary(cal))
     if args.power:
-        cal["power"] = calibrate.power(alpha=args.alpha, progress=progress)
+        with bar("power", "step", len(calibrate.POWER_BIASES) * len(calibrate.POWER_TRIALS)) as progress:
+            cal["power"] = calibrate.power(alpha=args.alpha, progress=progress.step if progress else None)
         print(calibrate.power_summary(cal["power"]))
     if args.json:
         write_atomic(args.json, json.dumps(cal, indent=1) + "\n")
@@ -383,8 +386,11 @@ def _scenes() -> int:
 
 def _render(args: argparse.Namespace) -> int:
     from .transport.render import render
-    out = render(args.scene, method=args.method, mis=args.mis, spp=args.spp, seed=args.seed,
-                 max_depth=args.max_depth, exr=args.exr, png=args.png, json_path=args.json, generic=args.generic)
+    from .progress import bar
+    with bar("render", "path") as progress:
+        out = render(args.scene, method=args.method, mis=args.mis, spp=args.spp, seed=args.seed,
+                     max_depth=args.max_depth, exr=args.exr, png=args.png, json_path=args.json,
+                     generic=args.generic, progress=progress or None)
     print(f"{out['scene']}: {out['width']}x{out['height']} at {out['spp']} spp, {out['method']}"
           f" ({out['mis']}), {out['seconds']:.2f} s, {out['paths_per_second'] / 1e6:.2f} M paths/s; mean "
           + " ".join(f"{x:.6g}" for x in out["image_mean"]))

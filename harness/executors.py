@@ -149,9 +149,11 @@ class InProcess:
     def verdicts(self, device, prepared, targets, seed, trials, case_alpha, progress=None) -> list:
         out = []
         for i, p in enumerate(prepared):
-            label = f"[{i + 1}/{len(prepared)}] {p.case.id}"
-            cb = (lambda f, label=label: progress(f"{label} {100 * f:3.0f}%")) if progress else None
+            # progress (harness/progress.py): cases done, fractional within the running one
+            cb = (lambda f, i=i, label=p.case.id: progress(i + f, len(prepared), label)) if progress else None
             out.append(examine_case(device, p, seed, trials, case_alpha, cb, sequential=self.sequential))
+            if progress:
+                progress(i + 1, len(prepared), p.case.id)
         return out
 
 
@@ -193,8 +195,13 @@ class _Distributed:
             st.done = True
             out[st.index] = verdict
             finished += 1
+            report(f"{st.prepared.case.id} {verdict.verdict}")
+
+        def report(label: str) -> None:
+            # progress (harness/progress.py): cases done, and the running cases' units done
             if progress:
-                progress(f"[{finished}/{len(prepared)}] {st.prepared.case.id} {verdict.verdict}")
+                partial = sum(len(s.parts) / len(s.tasks) for s in states.values() if not s.done and s.tasks)
+                progress(finished + partial, len(prepared), label)
 
         while finished < len(prepared):
             while queue and not states[queue[0].case_id].done:
@@ -240,6 +247,8 @@ class _Distributed:
                 st.parts[task.first] = payload
                 if len(st.parts) == len(st.tasks):
                     finish(st, examine_units(st.prepared, [st.parts[f] for f in sorted(st.parts)]))
+                else:
+                    report(task.case_id)
             if self.case_timeout is not None:
                 now = time.monotonic()
                 for st in states.values():

@@ -20,12 +20,13 @@ from .pipeline import DEFAULT_ALPHA, build_all, decide_all, load, with_truths
 
 
 def run(targets: list[str], *, trials: int | None = None, seed: int = DEFAULT_SEED, alpha: float = DEFAULT_ALPHA,
-        device: Device | None = None, progress: Callable[[str], None] | None = None,
+        device: Device | None = None, progress: Callable[..., None] | None = None,
         command: list[str] | None = None, executor=None,
         sequential: bool = False) -> dict[str, Any]:
     """`executor` (harness.executors: InProcess, LocalPool, DaskPool) says where the cases run;
     by default in this process, one after the other. Any executor gives the same numbers.
-    `sequential` (in-process only) stops each case whose family allows it once its decision is clear."""
+    `sequential` (in-process only) stops each case whose family allows it once its decision is clear.
+    `progress(done, total, label)` hears the cases done (harness/progress.py's Bar takes it)."""
     if executor is None or isinstance(executor, InProcess):
         executor = InProcess(sequential)
     elif sequential:

@@ -10,6 +10,7 @@ import numpy as np
 from ..core.errors import CaseError
 from ..core.device import Device
 from ..core.atomic import write_atomic
+from ..progress import fraction
 from .cases import COMBINING, MAX_SPP, TransportCase, check_options
 from ..images.io import write_exr, write_png
 from .launch import render_sums
@@ -59,7 +60,9 @@ def render(scene_name: str, *, method: str, mis: str, spp: int, seed: int, max_d
     case = TransportCase(f"render-{scene.name}", scene.where, scene, method, mis, spp, max_depth,
                          kernel="generic" if generic else "specialised")
     device = device or Device()
-    sums = render_sums(device, scene, case.spec, spp, seed, case.key, scene.where, progress)
+    # progress (harness/progress.py) in paths: the launches report the fraction done
+    paths = spp * scene.camera.width * scene.camera.height
+    sums = render_sums(device, scene, case.spec, spp, seed, case.key, scene.where, fraction(progress, paths))
     m = sums.moments()
     out = {"scene": scene.name, "method": method, "mis": case.spec.mis, "spp": spp, "seed": seed,
            "max_depth": max_depth, "width": scene.camera.width, "height": scene.camera.height,
