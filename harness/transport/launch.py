@@ -109,16 +109,21 @@ def render_sums(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
 
 def render_part(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, unit: tuple[int, int],
                 label: str = "", progress=None, local_size: int = LOCAL_SIZE,
-                paths_per_launch: int = PATHS_PER_LAUNCH) -> RenderPart:
+                paths_per_launch: int = PATHS_PER_LAUNCH, sample0: int = 0,
+                case_spp: int | None = None) -> RenderPart:
     """One unit (render_units). A work-item renders one pixel, each lane summing its own samples
     in order and the lanes summed in lane order; a splatting work-item alone adds to its batch
     image, in a fixed order. So a pixel's or a batch's bytes depend on neither the work-group
-    size, nor the launches, nor the unit it was rendered in."""
+    size, nor the launches, nor the unit it was rendered in. The samples are those of spp
+    [sample0, sample0 + spp) of a case of `case_spp` (default spp) samples per pixel: a
+    sequential run's next look (extend_part adds it to the looks before)."""
     if t.method in SPLATTING:
-        n = splat_batches(scene.camera.width, scene.camera.height, spp)
-        images, stats, seconds, per_batch = _splat(device, scene, t, spp, seed, key, label, progress, local_size,
-                                                   n, 1, unit)
-        return RenderPart(unit[0], unit[1], seconds, images=images[:, 0], stats=stats, per_batch=per_batch)
+        W, H = scene.camera.width, scene.camera.height
+        n = splat_batches(W, H, case_spp or spp)
+        paths = (W * H * math.ceil(sample0 / n), W * H * math.ceil((sample0 + spp) / n))
+        images, stats, seconds = _splat(device, scene, t, seed, key, label, progress, local_size, n, 1, unit, paths)
+        return RenderPart(unit[0], unit[1], seconds, images=images[:, 0], stats=stats,
+                          per_batch=paths[1] - paths[0])
     cl = device.cl
     spec = kernel_spec(scene, t)
     prg = device.build(spec, label or scene.where)
@@ -130,7 +135,7 @@ def render_part(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
     buf = cl.Buffer(device.context, cl.mem_flags.WRITE_ONLY, per_launch * PIXEL_WORDS * 8)
     extra = scene_args(device, scene, t)
     args = lambda first, count: (np.uint64(seed), np.uint32(key), np.uint32(first), np.uint32(count),  # noqa: E731
-                                 np.uint32(spp), buf, *extra)
+                                 np.uint32(sample0), np.uint32(spp), buf, *extra)
     kernel(device.queue, (local_size,), (local_size,), *args(0, 0))     # PoCL compiles lazily: not render time
     device.queue.finish()
     t0 = time.perf_counter()
@@ -142,6 +147,16 @@ def render_part(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
         if progress:
             progress((first + count) / n_pix)
     return RenderPart(p0, n_pix, time.perf_counter() - t0, words=out)
+
+
+def extend_part(a: RenderPart, b: RenderPart) -> RenderPart:
+    """A unit's samples a, then b (the next range of samples of the same pixels or batches)."""
+    assert (a.first, a.count) == (b.first, b.count)
+    if a.words is not None:
+        return replace(a, seconds=a.seconds + b.seconds, words=a.words + b.words)
+    n = a.per_batch + b.per_batch
+    return replace(a, seconds=a.seconds + b.seconds, stats=a.stats + b.stats, per_batch=n,
+                   images=(a.images * a.per_batch + b.images * b.per_batch) / n)
 
 
 def join_parts(scene: Scene, t: TransportSpec, spp: int, parts: list[RenderPart]) -> RenderSums:
@@ -192,24 +207,24 @@ def strategy_images(device, scene: Scene, t: TransportSpec, spp: int, seed: int,
     """Each BDPT strategy's MIS-weighted image, (H, W, 3) per (s, t): what each carries, for the
     report. One batch: these are pictures, not tested."""
     strategies = strategies_of(t.max_depth)
-    images, *_ = _splat(device, scene, replace(t, strategy_images=True), spp, seed, key, label, None, 1, 1,
-                        1 + len(strategies))
+    W, H = scene.camera.width, scene.camera.height
+    images, *_ = _splat(device, scene, replace(t, strategy_images=True), seed, key, label, None, 1, 1,
+                        1 + len(strategies), None, (0, W * H * spp))
     return {st: images[0, 1 + i] for i, st in enumerate(strategies)}
 
 
-def _splat(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int, label: str, progress,
-           local_size: int, batches: int, slots: int, unit: tuple[int, int] | None = None):
+def _splat(device, scene: Scene, t: TransportSpec, seed: int, key: int, label: str, progress,
+           local_size: int, batches: int, slots: int, unit: tuple[int, int] | None, paths: tuple[int, int]):
     """Launch a splatting kernel over the work-items of batches [first, first + count) (`unit`;
-    all of `batches` by default), each adding to its own `slots` images; returns those images
-    (count, slots, H, W, 3) divided by the samples of a batch, their per-batch counts, the seconds,
-    and the samples per batch. A batch's paths depend on `batches` and its index only, so a unit
-    renders the same bytes as the whole render does for its batches."""
+    all of `batches` if None), each adding paths [paths[0], paths[1]) of its batch to its own
+    `slots` images; returns those images (count, slots, H, W, 3) divided by the paths of a batch,
+    their per-batch counts and the seconds. A batch's paths depend on `batches` and its index
+    only, so a unit renders the same bytes as the whole render does for its batches."""
     cl = device.cl
     prg = device.build(kernel_spec(scene, t), label or scene.where)
     kernel = cl.Kernel(prg, "splat_paths")
     W, H = scene.camera.width, scene.camera.height
     b0, nb = unit or (0, batches)
-    per_batch = W * H * math.ceil(spp / batches)     # every batch covers every pixel alike
     mf = cl.mem_flags
     # the kernel indexes images by its global id: a unit's buffer spans batches [0, b0 + nb)
     # and only its own are read back (units are whole work-groups: no padding work-items)
@@ -227,13 +242,13 @@ def _splat(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key: int
     launch(0, 0)                                                         # compile outside the timing
     device.queue.finish()
     t0 = time.perf_counter()
-    for first in range(0, per_batch, SPLAT_CHUNK):
-        launch(first, min(SPLAT_CHUNK, per_batch - first))
+    p0, p1 = paths
+    for first in range(p0, p1, SPLAT_CHUNK):
+        launch(first, min(SPLAT_CHUNK, p1 - first))
         device.queue.finish()
         if progress:
-            progress(min(1.0, (first + SPLAT_CHUNK) / per_batch))
+            progress(min(1.0, (first + SPLAT_CHUNK - p0) / max(1, p1 - p0)))
     cl.enqueue_copy(device.queue, images, ibuf)
     cl.enqueue_copy(device.queue, stats, sbuf, is_blocking=True)
     seconds = time.perf_counter() - t0
-    images = images[b0:] / per_batch
-    return images, stats[b0:], seconds, per_batch
+    return images[b0:] / max(1, p1 - p0), stats[b0:], seconds

@@ -603,7 +603,7 @@ static inline void score(pixel_sums *S, const path_t *P, mv done, uintv *bad) {
 
 /* output per pixel (abi.h's PX_ words): Σ, Σ², Σ³ of each channel over its finite samples,
  * then the counts of non-finite samples, of capped paths, and of segments traced */
-__kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels, uint spp,
+__kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels, uint sample0, uint spp,
                      __global double *out SCENE_PARAM) {
   uint gid = get_global_id(0);
   if (gid >= n_pixels) return;
@@ -616,8 +616,11 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
   S.s1r = S.s1g = S.s1b = S.s2r = S.s2g = S.s2b = S.s3r = S.s3g = S.s3b = 0.0;
   uintv bad = (uintv)(0), capped = (uintv)(0), segments = (uintv)(0);
 
-  uintv sample = CONVERT(uintv, LANE_IOTA);         /* lane l: samples l, l + LANES, ... */
-  mv active = CONVERT(MASKV, sample < spp);
+  /* samples [sample0, sample0 + spp): lane l takes sample0 + l, + LANES, ... (a sequential run's
+     looks render the next range) */
+  const uint sample_end = sample0 + spp;
+  uintv sample = (uintv)(sample0) + CONVERT(uintv, LANE_IOTA);
+  mv active = CONVERT(MASKV, sample < sample_end);
   uintv k = (uintv)(0);                             /* iteration of each lane's path */
   path_t P;
   P.o = splat3(cam.x, cam.y, cam.z);
@@ -685,7 +688,7 @@ __kernel void render(ulong seed, uint case_key, uint first_pixel, uint n_pixels,
       score(&S, &P, done, &bad);
       sample = select(sample, sample + (uint)LANES, CONVERT(uintv, done));
       k = select(k, (uintv)(0u), CONVERT(uintv, done));
-      active &= ~(done & CONVERT(MASKV, sample >= spp));
+      active &= ~(done & CONVERT(MASKV, sample >= sample_end));
     }
   }
   __global double *w = out + (size_t)gid * PIXEL_WORDS;

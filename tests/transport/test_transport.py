@@ -85,6 +85,23 @@ def test_splatting_same_bytes_whatever_the_work_group(device, furnace, method):
     assert not np.array_equal(a.s1, render_sums(device, furnace, t, 8, 6, 11).s1)
 
 
+@pytest.mark.parametrize("method, spp, split", [("path_nee", 64, 24), ("light", 512, 256)])
+def test_a_render_in_two_sample_ranges_is_the_render_of_all(device, furnace, method, spp, split):
+    """A sequential run's looks: samples [0, split) then [split, spp) hold the samples of the one
+    render of spp (the same counts; sums equal to float64 rounding: partial sums added in another
+    order). A splatting render's ranges are whole paths per batch: 256 batches here, so 256 spp."""
+    from harness.transport.launch import extend_part, join_parts, render_part
+    t = TransportSpec(method, "power" if method == "path_nee" else "none")
+    whole = render_sums(device, furnace, t, spp, 5, 11)
+    unit = (0, whole.batches.shape[0]) if whole.batches is not None else (0, whole.n.size)
+    a = render_part(device, furnace, t, split, 5, 11, unit, case_spp=spp)
+    b = render_part(device, furnace, t, spp - split, 5, 11, unit, sample0=split, case_spp=spp)
+    both = join_parts(furnace, t, spp, [extend_part(a, b)])
+    assert np.array_equal(both.n, whole.n) and both.paths == whole.paths and both.segments == whole.segments
+    assert np.allclose(both.s1, whole.s1, rtol=1e-12, atol=0) and np.allclose(both.s2, whole.s2, rtol=1e-12, atol=0)
+    assert not np.allclose(join_parts(furnace, t, split, [a]).s1, whole.s1, rtol=1e-6)
+
+
 def test_splat_batches_as_memory_and_spp_allow():
     """256 batches where 128 MiB of float64 RGB images hold them and spp reaches them; never
     fewer than 64 (spp then rounds up), a power of two."""
@@ -200,7 +217,8 @@ def test_bdpt_strategy_images_partition_the_render(device):
     from harness.transport.launch import _splat, strategies_of
     s = resolve_scene("box-furnace")
     t = TransportSpec("bdpt", "power", 3, strategy_images=True)
-    images, *_ = _splat(device, s, t, 8, 1, 2, "", None, 1, 1, 1 + len(strategies_of(3)))
+    images, *_ = _splat(device, s, t, 1, 2, "", None, 1, 1, 1 + len(strategies_of(3)), None,
+                        (0, 8 * s.camera.width * s.camera.height))
     assert len(strategies_of(3)) == 9 and images.shape[1] == 10
     assert np.allclose(images[0, 0], images[0, 1:].sum(axis=0), rtol=1e-5, atol=1e-9)
     assert all(images[0, i].mean() > 0 for i in range(1, 10))       # every strategy carries light here
