@@ -6,11 +6,14 @@ from __future__ import annotations
 
 import atexit
 import hashlib
+import logging
 import os
 import re
 import shutil
+import sys
 import tempfile
 import threading
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -88,33 +91,123 @@ class KernelSpec:
                 *(f"-D{k}={v}" for k, v in self.defines)]
 
 
-_QUIET_LOCK = threading.Lock()
-_quiet = {"depth": 0, "saved": -1}
+_FD2_LOCK = threading.Lock()
+_fd2 = {"depth": 0, "saved": -1, "file": None}
+_COUNTS = re.compile(rb"^\d+ (warning|error)s? generated\.$")      # clang's tally, on fd 2
 
 
 @contextmanager
-def _quiet_stderr(quiet: bool):
-    """PoCL's compiler prints its error count to fd 2; an attempt that may fail by design
-    (its log is in the exception anyway) should not alarm the user. fd 2 is the process's, so
-    overlapping attempts (build_all's threads) share one redirection, counted."""
-    if not quiet:
-        yield
-        return
-    with _QUIET_LOCK:
-        if _quiet["depth"] == 0:
-            _quiet["saved"] = os.dup(2)
-            null = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(null, 2)
-            os.close(null)
-        _quiet["depth"] += 1
+def _compiler_stderr():
+    """PoCL's compiler prints its tally ("1 warning generated.") straight to fd 2: noise, as
+    the build log holds the diagnostics themselves (build() shows what matters). While builds
+    run, fd 2 goes to a temporary file; when the last ends, whatever else was written there
+    meanwhile (another thread's message) is written to the real fd 2, less the tallies. fd 2
+    is the process's, so overlapping builds (build_all's threads) share one redirection, counted."""
+    with _FD2_LOCK:
+        if _fd2["depth"] == 0:
+            sys.stderr.flush()
+            _fd2["saved"] = os.dup(2)
+            _fd2["file"] = tempfile.TemporaryFile()
+            os.dup2(_fd2["file"].fileno(), 2)
+        _fd2["depth"] += 1
     try:
         yield
     finally:
-        with _QUIET_LOCK:
-            _quiet["depth"] -= 1
-            if _quiet["depth"] == 0:
-                os.dup2(_quiet["saved"], 2)
-                os.close(_quiet["saved"])
+        with _FD2_LOCK:
+            _fd2["depth"] -= 1
+            if _fd2["depth"] == 0:
+                sys.stderr.flush()
+                os.dup2(_fd2["saved"], 2)
+                os.close(_fd2["saved"])
+                f = _fd2["file"]
+                f.seek(0)
+                kept = b"".join(ln for ln in f.read().splitlines(keepends=True) if not _COUNTS.match(ln.strip()))
+                f.close()
+                if kept:
+                    os.write(2, kept)
+
+
+_WARN_LOCK = threading.Lock()
+_muted = {"depth": 0, "entry": None}
+
+
+@contextmanager
+def _no_compiler_warning(cl):
+    """pyopencl turns a non-empty build log into a CompilerWarning pointing at its own source
+    line ("Non-empty compiler output encountered"); build() reads the log itself. A filter is
+    process-wide and catch_warnings is not thread-safe (builds overlap), so one filter is put in
+    front while any build runs, counted, and taken out after the last."""
+    with _WARN_LOCK:
+        if _muted["depth"] == 0:
+            warnings.filterwarnings("ignore", category=cl.CompilerWarning)
+            _muted["entry"] = warnings.filters[0]
+        _muted["depth"] += 1
+    try:
+        yield
+    finally:
+        with _WARN_LOCK:
+            _muted["depth"] -= 1
+            if _muted["depth"] == 0:
+                try:
+                    warnings.filters.remove(_muted["entry"])
+                    getattr(warnings, "_filters_mutated", lambda: None)()
+                except ValueError:      # someone reset the filters meanwhile (pytest does)
+                    pass
+
+
+# "warning: FILE:LINE:COL: message", as PoCL's build log has it
+_DIAGNOSTIC = re.compile(r"^(?:(warning|error|note): )?(.+?):(\d+):(\d+): (?:(warning|error|note): )?(.*)$")
+_LINE_FILE = re.compile(r'^\s*#\s*line\s+\d+\s+"([^"]+)"', re.M)
+_PACKAGE = Path(__file__).resolve().parent.parent          # harness/: our suites' sources, our kernels
+_shown: set[str] = set()
+_log = logging.getLogger("harness.build")
+BUILD_LOGS = CACHE_DIR / "build-logs"
+
+
+def user_files(source: str) -> set[str]:
+    """The files of a user's own code in a generated source: those its #line directives name
+    (the samplers and kernel estimators mark the user's text so), less our own suites' files."""
+    out = set()
+    for name in _LINE_FILE.findall(source):
+        try:
+            if Path(name).resolve().is_relative_to(_PACKAGE):
+                continue
+        except (OSError, ValueError):
+            pass
+        out.add(name)
+    return out
+
+
+def report_build_log(spec: "KernelSpec", log: str, label: str, stream=None) -> list[str]:
+    """What a successful build's compiler said: the diagnostics in the user's own files are
+    shown (once a process, in the compiler's words: file:line:col: warning: ...); everything
+    else, our kernels' warnings included, goes to the debug log (logger "harness.build") and to
+    BUILD_LOGS/<hash>.log beside the build caches, for a developer. The lines shown."""
+    log = log.strip()
+    if not log:
+        return []
+    digest = hashlib.sha256((spec.source + "\0" + " ".join(spec.options())).encode()).hexdigest()[:16]
+    _log.debug("%s: the compiler said (kept in %s):\n%s", label, BUILD_LOGS / f"{digest}.log", log)
+    try:
+        BUILD_LOGS.mkdir(parents=True, exist_ok=True)
+        (BUILD_LOGS / f"{digest}.log").write_text(f"{label}\n{log}\n", encoding="utf-8")
+    except OSError:
+        pass                               # a cache: its loss costs a developer a rebuild's look, no more
+    mine = user_files(spec.source)
+    shown = []
+    for line in log.splitlines():
+        m = _DIAGNOSTIC.match(line.strip())
+        if not m or m.group(2) not in mine:
+            continue
+        kind = m.group(1) or m.group(5) or "warning"
+        where = f"{m.group(2)}:{m.group(3)}:{m.group(4)}"
+        text = f"{where}: {kind}: {m.group(6)}" if Path(m.group(2)).is_file() else f"{label}: {where}: {kind}: {m.group(6)}"
+        if text not in _shown:
+            _shown.add(text)
+            shown.append(text)
+    for text in shown:
+        print(f"mc-harness: {text}", file=stream or sys.stderr)
+    return shown
 
 
 class Device:
@@ -171,7 +264,7 @@ class Device:
                 src = ('#include "rng.h"\n#include "moments.h"\n'
                        f'#if MCH_COMPRESS != {mode}\n#error no\n#endif\n__kernel void k(void) {{}}\n')
                 try:
-                    with _quiet_stderr(True):
+                    with _compiler_stderr(), _no_compiler_warning(self.cl):
                         self.cl.Program(self.context, src).build(options=opts)
                     self._compresses[key] = mode
                     break
@@ -196,12 +289,14 @@ class Device:
                 return self._programs[key]
         cl = self.cl
         try:
-            prg = cl.Program(self.context, spec.source).build(options=list(key[1]))
+            with _compiler_stderr(), _no_compiler_warning(cl):
+                prg = cl.Program(self.context, spec.source).build(options=list(key[1]))
         except cl.RuntimeError as e:
             log = str(e)
             lines = [ln for ln in log.splitlines() if "error" in ln.lower() or "warning" in ln.lower()]
             raise BuildError(f"{label}: kernel failed to compile; the compiler said:\n  "
                              + "\n  ".join(lines[:20] or log.splitlines()[:20])) from None
+        report_build_log(spec, prg.get_build_info(self.device, cl.program_build_info.LOG), label)
         with self._lock:
             self._programs[key] = prg
         return prg
@@ -213,8 +308,7 @@ class Device:
             key = (spec.source, tuple(spec.options()))
             if spec.fallback is None or key not in self._failed:
                 try:
-                    with _quiet_stderr(spec.fallback is not None):
-                        return spec, self.build(spec, label)
+                    return spec, self.build(spec, label)
                 except BuildError:
                     if spec.fallback is None:
                         raise
