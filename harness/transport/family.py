@@ -2,6 +2,7 @@
 kernel, per-pixel truths, and block tests against a truth or another render."""
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -13,6 +14,7 @@ from .source import kernel_spec
 from .results import case_json
 from .launch import join_parts, render_part, render_units
 from .run import TransportRun, TransportTruth, case_pictures, case_truth, run_transport_case
+from .sequential import run_sequential, why_not
 from .verdicts import TransportVerdict, agree, examine_transport
 
 
@@ -22,7 +24,7 @@ PICTURES = 1 << 30              # the unit of a bdpt case's strategy pictures: a
 class Transport:
     name = "transport"
     estimators = ("transport",)
-    not_sequential = "fixed-n: renders are not run sequentially"
+    not_sequential = None                   # renders with a truth stop by alpha-spending (sequential.py)
 
     def parse(self, table: dict[str, Any], where: str, base: Path | None) -> TransportCase:
         return transport_case(table, where, base)
@@ -71,8 +73,14 @@ class Transport:
 
     def examine_case(self, device: Device, p: Prepared, seed: int, trials: int | None, case_alpha: float,
                      progress: Callable[[float], None] | None = None, sequential: bool = False) -> TransportVerdict:
-        """The case's spp, whatever `trials` says (renders are fixed-n)."""
-        return examine_transport(run_transport_case(device, p.case, seed, progress=progress, truth=p.truth))
+        """The case's spp, whatever `trials` says; with `sequential`, in looks that stop once the
+        block and image tests decide (sequential.py)."""
+        if sequential:
+            why = why_not(p.case, p.truth)
+            if why is None:
+                return run_sequential(device, p.case, p.truth, seed, case_alpha, progress)
+        v = examine_transport(run_transport_case(device, p.case, seed, progress=progress, truth=p.truth))
+        return replace(v, sequential={"on": False, "reason": why}) if sequential else v
 
     def agree(self, verdict: TransportVerdict, other: TransportVerdict) -> TransportVerdict:
         return agree(verdict, other)

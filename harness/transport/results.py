@@ -89,4 +89,5 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
         "efficiency": _num(1.0 / (var * sec_per_spp) if var > 0 and sec_per_spp > 0 else math.inf),
         **({"convergence": {"blocks": {"trials": [s.spp], "rmse": [_num(rmse)]}}} if rmse is not None else {}),
         "tests": tests, "images": images, "strategies": strategies,
+        **({"sequential": v.sequential} if v.sequential is not None else {}),
     }

@@ -16,6 +16,7 @@ class TransportVerdict(VerdictMixin):
     run: TransportRun
     checks: tuple[Check, ...] = field(default_factory=tuple)
     tests: tuple[ImageTest, ...] = ()
+    sequential: dict | None = None       # a sequential render's looks (sequential.py), or why it ran fixed-n
 
 
 def _zs(z) -> str:
