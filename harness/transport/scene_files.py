@@ -18,6 +18,7 @@ import numpy as np
 
 from ..core.errors import CaseError
 from .geometry import bounding_ball, rotation
+from .scale import check_scale
 from .scene import BSDFS, PHASES, SHAPES, Bsdf, Camera, Colour, Medium, PointLight, Scene, Shape, Spectral
 
 SCENES_DIR = Path(__file__).parent / "scenes"
@@ -102,6 +103,7 @@ def parse_scene(data: dict[str, Any], label: str, name: str, path: Path | None =
         raise CaseError(f"{label}: [spectral]", "spectral scenes cannot hold participating media yet",
                         "remove the media, or render the scene in RGB (remove [spectral])")
     _check_volumes(shapes, medium is not None)
+    check_scale(camera, shapes, lights, label)      # lengths float32 holds (scale.py)
     if not lights and not any(s.radiance is not None for s in shapes):
         raise CaseError(label, "the scene has no emitter: every pixel would be black",
                         "add emitter = { type = \"area\", radiance = [...] } to a shape, or an [[emitter]] point light")
@@ -283,7 +285,9 @@ def to_world_matrix(v: Any, where: str, name: str = "to_world") -> np.ndarray:
                         "e.g. to_world = [{ translate = [0, 1, 0] }, { scale = 0.5 }]")
     if not np.all(np.isfinite(M)) or not np.allclose(M[3], [0, 0, 0, 1]):
         raise CaseError(at(), f"last row must be [0, 0, 0, 1] (an affine map), got {M[3].tolist()}")
-    if abs(np.linalg.det(M[:3, :3])) < 1e-12:
+    # flatness relative to the axes' lengths: a uniform scale of 1e-6 is no singular map (scale.py
+    # says which sizes float32 holds)
+    if abs(np.linalg.det(M[:3, :3])) <= 1e-12 * np.prod(np.linalg.norm(M[:3, :3], axis=0)):
         raise CaseError(at(), "is singular (its 3x3 part has determinant 0): it flattens the shape",
                         "use a transform with non-zero scale along every axis")
     return M
