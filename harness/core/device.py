@@ -86,9 +86,14 @@ class KernelSpec:
         return "vector" if self.lanes > 1 else "scalar"
 
     def options(self) -> list[str]:
-        # The headers' hash makes any edit of kernels/ a different build for every cache.
+        # The headers' hash makes any edit of kernels/ a different build for every cache. PoCL's
+        # cache ignores #line's file names, and would hand back another file's build log: the
+        # names of a user's files (user_files) make their builds theirs.
+        names = sorted(user_files(self.source))
         return [f"-I{KERNEL_DIR}", f"-DMCH_HEADERS={_headers_hash()}",
-                *(f"-D{k}={v}" for k, v in self.defines)]
+                *(f"-D{k}={v}" for k, v in self.defines),
+                *([f"-DMCH_USER_FILES={hashlib.sha256(chr(0).join(names).encode()).hexdigest()[:16]}"]
+                  if names else [])]
 
 
 _FD2_LOCK = threading.Lock()
@@ -105,17 +110,21 @@ def _compiler_stderr():
     is the process's, so overlapping builds (build_all's threads) share one redirection, counted."""
     with _FD2_LOCK:
         if _fd2["depth"] == 0:
-            sys.stderr.flush()
-            _fd2["saved"] = os.dup(2)
-            _fd2["file"] = tempfile.TemporaryFile()
-            os.dup2(_fd2["file"].fileno(), 2)
+            try:
+                sys.stderr.flush()
+                _fd2["saved"] = os.dup(2)
+            except (OSError, ValueError, AttributeError):   # no fd 2 (a daemon): nothing to keep clean
+                _fd2["saved"] = -1
+            if _fd2["saved"] >= 0:
+                _fd2["file"] = tempfile.TemporaryFile()
+                os.dup2(_fd2["file"].fileno(), 2)
         _fd2["depth"] += 1
     try:
         yield
     finally:
         with _FD2_LOCK:
             _fd2["depth"] -= 1
-            if _fd2["depth"] == 0:
+            if _fd2["depth"] == 0 and _fd2["saved"] >= 0:
                 sys.stderr.flush()
                 os.dup2(_fd2["saved"], 2)
                 os.close(_fd2["saved"])
