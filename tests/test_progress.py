@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from harness import progress
+from harness import progress, session
+from harness.executors import LocalPool
 
 TWO_CASES = '''
 [[case]]
@@ -108,3 +109,28 @@ def test_no_bar_in_ci_or_without_a_terminal_or_with_json_on_stdout(tmp_path):
     assert "2 passed" in err                       # the summary moves to stderr; stdout is the JSON alone
     assert json.loads(out)["summary"]["failed"] == 0
     assert not (Path.cwd() / "-").exists()
+
+
+def _monotone_to(calls, total):
+    dones = [d for d, _, _ in calls]
+    assert all(t == total for _, t, _ in calls), calls
+    assert dones == sorted(dones) and dones[-1] == total and 0 <= dones[0], calls
+
+
+def test_run_reports_cases_done_fractional_within_a_case(tmp_path, device):
+    (tmp_path / "two.toml").write_text(TWO_CASES)
+    calls = []
+    # 2^26 trials: several launches of 2^25 draws per case, each reporting its fraction
+    session.run([str(tmp_path / "two.toml")], trials=1 << 26, device=device,
+                progress=lambda d, t, label: calls.append((d, t, label)))
+    _monotone_to(calls, 2)
+    assert any(0 < d < 1 for d, _, _ in calls) and any(1 < d < 2 for d, _, _ in calls), calls
+    assert {label for _, _, label in calls} == {"uniform-smooth", "uniform-peaked"}
+
+
+def test_workers_report_cases_and_their_batches(tmp_path):
+    (tmp_path / "two.toml").write_text(TWO_CASES)
+    calls = []
+    session.run([str(tmp_path / "two.toml")], trials=1 << 24, executor=LocalPool(2),
+                progress=lambda d, t, label: calls.append((d, t, label)))
+    _monotone_to(calls, 2)
