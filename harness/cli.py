@@ -325,11 +325,11 @@ def _calibrate(args: argparse.Namespace) -> int:
     # calibrate announces each seed, power each point of its curves: the bars count those
     with bar("calibrate", "step", args.seeds) as progress:
         cal = calibrate.calibrate(args.targets, args.seeds, trials=args.trials, alpha=args.alpha,
-                                  progress=progress.step if progress else None)
+                                  progress=progress or None)
     print(calibrate.summary(cal))
     if args.power:
         with bar("power", "step", len(calibrate.POWER_BIASES) * len(calibrate.POWER_TRIALS)) as progress:
-            cal["power"] = calibrate.power(alpha=args.alpha, progress=progress.step if progress else None)
+            cal["power"] = calibrate.power(alpha=args.alpha, progress=progress or None)
         print(calibrate.power_summary(cal["power"]))
     if args.json:
         write_atomic(args.json, json.dumps(cal, indent=1) + "\n")

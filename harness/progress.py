@@ -3,7 +3,8 @@
 One tqdm bar on stderr, and only for a person watching: never when stderr is not a terminal
 (a pipe, a file, CI's log) or when $CI is set, nor when the JSON goes to stdout (`--json -`).
 The work reports through a plain callback, `progress(done, total=None, label=None)`, so the
-modules doing the work never import tqdm and stay quiet when they are given none.
+modules doing the work never import tqdm and stay quiet when they are given none; a callback
+given a line alone (`progress("seed 3/50")`) counts it as the start of the next step.
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from typing import Callable, TextIO
 FORMATS = {
     "case": "{desc}{percentage:3.0f}%|{bar}| {n:.1f}/{total_fmt} cases [{elapsed}<{remaining}{postfix}]",
     "path": "{desc}{percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} paths [{elapsed}<{remaining}, {rate_fmt}]",
-    "step": "{desc}{percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]",
+    "step": "{desc}{percentage:3.0f}%|{bar}| {n:.0f}/{total_fmt} [{elapsed}<{remaining}{postfix}]",
 }
 
 
@@ -55,7 +56,10 @@ class Bar:
                     unit_scale=self.unit == "path", dynamic_ncols=sized, ncols=None if sized else 100,
                     nrows=None if sized else 20, leave=False, bar_format=FORMATS[self.unit])
 
-    def __call__(self, done: float, total: float | None = None, label: str | None = None) -> None:
+    def __call__(self, done: float | str, total: float | None = None, label: str | None = None) -> None:
+        if isinstance(done, str):          # a step announced as a line ("seed 3/50"): see step
+            self.step(done)
+            return
         if total is not None:
             self.total = total
         t = self._t = self._t or self._open()

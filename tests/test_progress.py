@@ -134,3 +134,13 @@ def test_workers_report_cases_and_their_batches(tmp_path):
     session.run([str(tmp_path / "two.toml")], trials=1 << 24, executor=LocalPool(2),
                 progress=lambda d, t, label: calls.append((d, t, label)))
     _monotone_to(calls, 2)
+
+
+def test_calibrate_on_a_terminal_counts_seeds(tmp_path):
+    (tmp_path / "two.toml").write_text(TWO_CASES)
+    out, err, code = _with_tty_stderr(["calibrate", str(tmp_path / "two.toml"), "--seeds", "3", "--trials", str(1 << 26)],
+                                      _env())
+    assert code in (0, 1), err
+    frames = [f for f in err.split("\r") if f.startswith("calibrate:")]
+    assert frames and all("/3 [" in f for f in frames), err
+    assert "seed 2/3" in err or "seed 3/3" in err, err
