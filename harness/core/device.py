@@ -21,6 +21,7 @@ from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
+from .atomic import write_atomic
 from .errors import BuildError, DeviceError
 
 CACHE_DIR = Path(os.environ.get("MC_HARNESS_CACHE", Path.home() / ".cache" / "mc-harness"))
@@ -198,8 +199,7 @@ def report_build_log(spec: "KernelSpec", log: str, label: str, stream=None) -> l
     digest = hashlib.sha256((spec.source + "\0" + " ".join(spec.options())).encode()).hexdigest()[:16]
     _log.debug("%s: the compiler said (kept in %s):\n%s", label, BUILD_LOGS / f"{digest}.log", log)
     try:
-        BUILD_LOGS.mkdir(parents=True, exist_ok=True)
-        (BUILD_LOGS / f"{digest}.log").write_text(f"{label}\n{log}\n", encoding="utf-8")
+        write_atomic(BUILD_LOGS / f"{digest}.log", f"{label}\n{log}\n")
     except OSError:
         pass                               # a cache: its loss costs a developer a rebuild's look, no more
     mine = user_files(spec.source)
