@@ -204,6 +204,7 @@ class ImageTest:
     dof: np.ndarray | float = math.inf        # (by, bx, 3) degrees of freedom of each block's t (inf: z)
     image_dof: np.ndarray | float = math.inf  # (3,)
     image_se2: np.ndarray | None = None       # (3,) the whole image mean's squared standard error
+    untested: int = 0                         # blocks × channels without variance whose mean differs (_compare)
 
     @property
     def blocks(self) -> int:
@@ -239,7 +240,9 @@ class ImageTest:
         worst = np.unravel_index(int(np.argmin(self.p)), self.p.shape)
         return (f"{self.blocks} blocks of {self.side}×{self.side} px against {self.against}: worst block "
                 f"(row {worst[0]}, col {worst[1]}, {CHANNELS[worst[2]]}) z = {self.z[worst]:+.2f}, "
-                f"Holm p = {self.p_value:.3g}; whole image z = " + "/".join(f"{x:+.2f}" for x in self.image_z))
+                f"Holm p = {self.p_value:.3g}; whole image z = " + "/".join(f"{x:+.2f}" for x in self.image_z)
+                + (f"; {self.untested} block channels without variance differ from {self.against} and are not tested"
+                   if self.untested else ""))
 
 
 def _compare(against: str, side: int, diff: np.ndarray, var: np.ndarray, image_var: np.ndarray, ref: np.ndarray,
@@ -258,12 +261,18 @@ def _compare(against: str, side: int, diff: np.ndarray, var: np.ndarray, image_v
 
     d, r = block_mean(diff), block_mean(ref)
     z, p = z_p(d, var, block_mean(error), r, dof)
+    # a block whose samples were all equal (no variance) but whose mean is not its reference's:
+    # a sliver of light that no sample hit, or a constant wrong value; its samples cannot say
+    # which (the chance of missing a rare value is unbounded without a bound on the values), so
+    # it is not tested; a wrong constant shows in the whole image's test (and in its neighbours)
+    silent = ~np.isfinite(z)
+    z, p = np.where(silent, 0.0, z), np.where(silent, 1.0, p)
     _, adj = holm(p.ravel().tolist(), 0.05)
     P = diff[..., 0].size
     iz, ip = z_p(diff.sum(axis=(0, 1)) / P, image_var, error.sum(axis=(0, 1)) / P, ref.sum(axis=(0, 1)) / P,
                  image_dof)
     return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(var), r, iz, ip, dof, image_dof,
-                     image_var)
+                     image_var, int(silent.sum()))
 
 
 def compare_to_truth(m: ImageMoments, truth: np.ndarray, truth_error: np.ndarray, resolution: float,

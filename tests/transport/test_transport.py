@@ -192,7 +192,9 @@ def test_block_tests_hold_their_level_over_seeds(tmp_path):
                         ("sn", "sphere-over-plane", "path_nee")]))
     cal = calibrate([str(cases)], 20, alpha=0.01)
     b = cal["transport_blocks"]
-    assert b["tests"] > 10000 and 0.005 < b["rate"] < 0.016 and 0.04 < b["rate_at_5_percent"] < 0.06, b
+    # ~8000 block tests (blocks sized by stats.block_side): a 1 % rate's sd is 0.11 %, so the band is
+    # −4.5 to +5.5 sd, and 4–6 % at 5 % is ±4 sd
+    assert b["tests"] > 6000 and 0.005 < b["rate"] < 0.016 and 0.04 < b["rate_at_5_percent"] < 0.06, b
     assert b["uniformity_ks_p_value"] > 1e-3, b
     assert cal["family_wise"]["runs_with_a_false_alarm"] <= 2 and not cal["significant_excess"]
 
