@@ -60,6 +60,8 @@ def test_the_check_is_what_keeps_an_overflowing_scene_out(tmp_path, device, monk
 SPHERE = "[[shape]]\ntype = \"sphere\"\ncenter = {c}\nradius = {r}\nbsdf = {{ type = \"diffuse\", reflectance = 0.5 }}\n"
 BUBBLE = ("[[shape]]\ntype = \"cube\"\nto_world = [{{ translate = [0.3, -0.2, 0.6] }}, {{ scale = {r} }}]\n"
           "bsdf = {{ type = \"null\" }}\nmedium = {{ sigma_a = 0, sigma_s = 1 }}\n")
+TRIANGLE = ("[[shape]]\ntype = \"triangles\"\nvertices = [[1, 0, 0], [0, 1, 0], {v}]\nindices = [[0, 1, 2]]\n"
+            "bsdf = {{ type = \"diffuse\", reflectance = 0.5 }}\n")
 POINT = "[[emitter]]\ntype = \"point\"\nposition = [{p}, 0, 0]\nintensity = 1\n"
 
 
@@ -72,8 +74,12 @@ POINT = "[[emitter]]\ntype = \"point\"\nposition = [{p}, 0, 0]\nintensity = 1\n"
     (scaled_furnace(1, translate=1e5), "shape #1 (sphere), field 'to_world'"),    # 1 across at 1e5: 7 digits
     (FURNACE + SPHERE.format(c="[0.3, -0.2, 0.6]", r=1e-3), "shape #2 (sphere), field 'radius'"),  # b² − c
     (FURNACE + BUBBLE.format(r=5e-4), "shape #2 (cube), field 'to_world'"),        # NULL_EDGE_STEP
+    (FURNACE + SPHERE.format(c="[2e17, 0, 0]", r=1), "shape #2 (sphere), field 'center'"),
+    (FURNACE + TRIANGLE.format(v="[2e17, 0, 0]"), "shape #2 (triangles), field 'vertices'"),
+    (FURNACE + TRIANGLE.format(v="[0, 1e-18, 0]").replace("[1, 0, 0], [0, 1, 0]", "[1e-18, 0, 0], [0, 0, 0]"),
+     "shape #2 (triangles), field 'vertices'"),
 ], ids=["radius-1e30", "scale-2e17", "scale-5e-18", "camera-far", "point-light-far", "far-from-origin",
-        "small-sphere", "null-bubble"])
+        "small-sphere", "null-bubble", "sphere-far", "triangle-far", "triangle-tiny"])
 def test_just_outside_the_limits_is_refused(tmp_path, text, where):
     path = tmp_path / "scene.toml"
     path.write_text(text)
