@@ -55,3 +55,18 @@ def test_broken_twins_are_caught_under_every_seed(device):
         missed = [(v.run.case.id, seed) for v in verdicts if v.verdict != "fail" or
                   {c.name: c.outcome for c in v.checks}[catching_check(v.run.case.id, v.run.case.defect)] != "fail"]
         assert not missed, missed
+
+
+def test_group_rates_flag_a_group_over_its_binomial_band():
+    """Per-group false alarms: 40 seeds × 2 checks per group at α = 0.01. Uniform p-values stay
+    inside; a group alarming 6 times in 40 (P = 5e-6 under Binomial(40, 0.01)) is outside even
+    after Holm over the rows, and makes the run's excess significant in calibrate()."""
+    import numpy as np
+    from harness.calibrate import _group_rates
+    rng = np.random.default_rng(3)
+    grouped = {(f"scene s{i}", c): list(rng.uniform(size=40)) for i in range(10) for c in ("blocks", "image")}
+    grouped[("scene s3", "blocks")] = [0.001] * 6 + list(rng.uniform(0.02, 1, size=34))
+    rows = {(r["group"], r["check"]): r for r in _group_rates(grouped, 0.01)}
+    bad = rows[("scene s3", "blocks")]
+    assert bad["false_alarms"] == 6 and not bad["inside"] and bad["band_95"] == [0, 2]
+    assert all(r["inside"] for k, r in rows.items() if k != ("scene s3", "blocks"))
