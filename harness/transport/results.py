@@ -9,6 +9,7 @@ import numpy as np
 
 from ..core.jsonio import number as _num
 from ..images.io import auto_exposure, data_uri, png_bytes, srgb, z_map
+from ..images.stats import DESIGN_ALPHA
 from .verdicts import TransportVerdict
 
 
@@ -45,12 +46,16 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
     for t in v.tests:
         d_abs, d_rel = t.detectable_bias(alpha / max(1, m))
         i_abs, i_rel = t.image_detectable_bias(alpha / max(1, m))
+        alone = (t.detectable_bias(DESIGN_ALPHA)[1], t.image_detectable_bias(DESIGN_ALPHA)[1])
         tests.append({"against": t.against, "block_side": t.side, "blocks": t.blocks,
                       "p_value": _num(t.p_value), "image_p_value": _num(t.image_p_value),
                       "image_z": [_num(x) for x in t.image_z],
                       "rejected_fraction": t.rejected_fraction(alpha),
                       "detectable_bias": _num(d_abs), "detectable_relative_bias": _num(d_rel),
                       "image_detectable_bias": _num(i_abs), "image_detectable_relative_bias": _num(i_rel),
+                      # the same at 1 %, as if the case ran alone: what the suite's power promise is about
+                      "detectable_relative_bias_alone": _num(alone[0]),
+                      "image_detectable_relative_bias_alone": _num(alone[1]),
                       "max_abs_z": _num(float(np.max(np.abs(t.z)))),
                       # raw block p-values in 20 bins (blocks with zero variance equal their reference)
                       "p_histogram": np.histogram(t.p[t.block_se > 0], bins=20, range=(0, 1))[0].tolist(),
