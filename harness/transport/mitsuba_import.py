@@ -24,14 +24,8 @@ from xml.parsers import expat
 import numpy as np
 
 from ..core.errors import CaseError
+from .scene import IORS
 
-# Mitsuba's named refractive indices (include/mitsuba/render/ior.h), looked up case-insensitively
-MITSUBA_IORS = {"vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277, "carbon dioxide": 1.00045,
-                "water": 1.3330, "acetone": 1.36, "ethanol": 1.361, "carbon tetrachloride": 1.461,
-                "glycerol": 1.4729, "benzene": 1.501, "silicone oil": 1.52045, "bromine": 1.661,
-                "water ice": 1.31, "fused quartz": 1.458, "pyrex": 1.470, "acrylic glass": 1.49,
-                "polypropylene": 1.49, "bk7": 1.5046, "sodium chloride": 1.544, "amber": 1.55, "pet": 1.5750,
-                "diamond": 2.419}
 PROPERTIES = ("float", "integer", "boolean", "string", "rgb", "spectrum", "point", "vector", "transform")
 OBJECTS = ("bsdf", "emitter", "medium", "phase", "shape", "sensor", "film", "sampler", "rfilter", "integrator",
            "texture", "volume")
@@ -595,10 +589,10 @@ class _Importer:
             c = o.take(key, ("float", "string"))
             if c is None or c.tag == "string":
                 name = (c.attrs.get("value", "") if c is not None else default).lower()
-                if name not in MITSUBA_IORS:
+                if name not in IORS:
                     raise (c or o.e).refuse(f"unknown refractive index {name!r}", f"Mitsuba's names: "
-                                            f"{', '.join(MITSUBA_IORS)}; or a <float>")
-                out[key] = MITSUBA_IORS[name]
+                                            f"{', '.join(IORS)}; or a <float>")
+                out[key] = IORS[name]
             else:
                 out[key] = _float(c)
         return out

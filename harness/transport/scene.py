@@ -32,6 +32,14 @@ if TYPE_CHECKING:
     from .mesh_files import MeshData
 from .spectral import Spectrum
 
+# refractive indices by name: Mitsuba 3's table (src/render/ior.h), for `ior = "bk7"` in TOML or XML
+IORS = {"vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277, "carbon dioxide": 1.00045,
+        "water": 1.3330, "acetone": 1.36, "ethanol": 1.361, "carbon tetrachloride": 1.461,
+        "glycerol": 1.4729, "benzene": 1.501, "silicone oil": 1.52045, "bromine": 1.661,
+        "water ice": 1.31, "fused quartz": 1.458, "pyrex": 1.470, "acrylic glass": 1.49,
+        "polypropylene": 1.49, "bk7": 1.5046, "sodium chloride": 1.544, "amber": 1.55, "pet": 1.5750,
+        "diamond": 2.419}
+
 SHAPES = ("rectangle", "disk", "cube", "sphere", "triangles", "mesh")
 BSDFS = ("diffuse", "mirror", "dielectric", "null", "roughconductor", "roughdielectric")
 ROUGH = {"roughconductor": "rough_conductor", "roughdielectric": "rough_dielectric"}   # microfacet BSDFs, and

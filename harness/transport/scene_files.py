@@ -19,7 +19,7 @@ import numpy as np
 from ..core.errors import CaseError
 from .geometry import bounding_ball, rotation
 from .scale import check_scale
-from .scene import BSDFS, PHASES, SHAPES, Bsdf, Camera, Colour, Medium, PointLight, Scene, Shape, Spectral
+from .scene import BSDFS, IORS, PHASES, SHAPES, Bsdf, Camera, Colour, Medium, PointLight, Scene, Shape, Spectral
 
 SCENES_DIR = Path(__file__).parent / "scenes"
 
@@ -40,7 +40,6 @@ _BSDF_KEYS = {"diffuse": {"type", "reflectance", "two_sided"},
                                  "specular_reflectance", "sample_visible"},
               "roughdielectric": {"type", "distribution", "alpha", "alpha_u", "alpha_v", "int_ior", "ext_ior",
                                   "sample_visible"}}
-IORS = {"vacuum": 1.0, "air": 1.000277, "water": 1.333, "bk7": 1.5046}   # Mitsuba's names (ior.h), a few
 MICROFACETS = ("beckmann", "ggx")
 MIN_ALPHA = 1e-4                # Mitsuba clamps roughness to this
 _MEDIUM_KEYS = {"sigma_a", "sigma_s", "sigma_t", "albedo", "phase"}
