@@ -13,7 +13,7 @@ from .cases import TransportCase, transport_case
 from .source import kernel_spec
 from .results import case_json
 from .launch import join_parts, render_part, render_units
-from .run import TransportRun, TransportTruth, case_pictures, case_truth, run_transport_case
+from .run import TransportRun, TransportTruth, case_pictures, case_truth, has_pictures, run_transport_case
 from .sequential import run_sequential, why_not
 from .verdicts import TransportVerdict, agree, examine_transport
 
@@ -53,8 +53,7 @@ class Transport:
         """Ranges of pixels (of batches, for a splatting method) at the case's spp, whatever
         `trials` says; a bdpt case's strategy pictures last."""
         c = p.case
-        return render_units(c.scene, c.spec, c.spp) + ([(PICTURES, 0)] if c.method == "bdpt" and not c.strategies
-                                                       else [])
+        return render_units(c.scene, c.spec, c.spp) + ([(PICTURES, 0)] if has_pictures(c) else [])
 
     def run_unit(self, device: Device, p: Prepared, unit: Unit, seed: int):
         c = p.case
@@ -64,7 +63,7 @@ class Transport:
 
     def join(self, p: Prepared, parts: list) -> TransportRun:
         c = p.case
-        pictures = c.method == "bdpt" and not c.strategies
+        pictures = has_pictures(c)
         sums = join_parts(c.scene, c.spec, c.spp, parts[:-1] if pictures else parts)
         return TransportRun(c, sums, sums.moments(), p.truth, parts[-1] if pictures else None)
 

@@ -87,7 +87,7 @@ def render_units(scene: Scene, t: TransportSpec, spp: int) -> list[tuple[int, in
     W, H = scene.camera.width, scene.camera.height
     if t.method in SPLATTING:
         n = splat_batches(W, H, spp)
-        per_batch = W * H * math.ceil(spp / n)
+        per_batch = batch_paths(W, H, spp, n)
         step = max(LOCAL_SIZE, PATHS_PER_UNIT // per_batch // LOCAL_SIZE * LOCAL_SIZE)
     else:
         n = W * H
@@ -120,7 +120,7 @@ def render_part(device, scene: Scene, t: TransportSpec, spp: int, seed: int, key
     if t.method in SPLATTING:
         W, H = scene.camera.width, scene.camera.height
         n = splat_batches(W, H, case_spp or spp)
-        paths = (W * H * math.ceil(sample0 / n), W * H * math.ceil((sample0 + spp) / n))
+        paths = (batch_paths(W, H, sample0, n), batch_paths(W, H, sample0 + spp, n))
         images, stats, seconds = _splat(device, scene, t, seed, key, label, progress, local_size, n, 1, unit, paths)
         return RenderPart(unit[0], unit[1], seconds, images=images[:, 0], stats=stats,
                           per_batch=paths[1] - paths[0])
@@ -181,6 +181,21 @@ def join_parts(scene: Scene, t: TransportSpec, spp: int, parts: list[RenderPart]
 
 BATCHES = (64, 256)             # independent images of a splatting render: at least 63 dof, at most 255
 BATCH_BYTES = 128 << 20         # the batch images' memory beyond which fewer batches are taken
+
+
+def batch_paths(width: int, height: int, spp: int, batches: int) -> int:
+    """Paths a batch traces for the first `spp` samples per pixel: whole rounds of the pixels, so
+    that every batch covers every pixel alike (spp rounds up to whole batches)."""
+    return width * height * math.ceil(spp / batches)
+
+
+def render_paths(scene: Scene, t: TransportSpec, spp: int) -> int:
+    """The paths a render of spp traces (a splatting one's rounded up to whole batches)."""
+    W, H = scene.camera.width, scene.camera.height
+    if t.method in SPLATTING:
+        n = splat_batches(W, H, spp)
+        return batch_paths(W, H, spp, n) * n
+    return W * H * spp
 
 
 def splat_batches(width: int, height: int, spp: int) -> int:

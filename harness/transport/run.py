@@ -127,9 +127,15 @@ def run_transport_case(device, case: TransportCase, seed: int, spp: int | None =
     return TransportRun(case, sums, sums.moments(), truth or case_truth(case), case_pictures(device, case, seed))
 
 
+def has_pictures(case: TransportCase) -> bool:
+    """Whether the report shows the case's per-strategy pictures: bdpt of a bounded depth (the
+    strategies are a triangle of (s, t) up to it), not restricted to chosen strategies."""
+    return case.method == "bdpt" and not case.strategies and case.max_depth > 0
+
+
 def case_pictures(device, case: TransportCase, seed: int) -> dict | None:
     """A bdpt case's per-strategy pictures (what each strategy carries, for the report), else None."""
-    if case.method != "bdpt" or case.strategies:
+    if not has_pictures(case):
         return None
     # one work-item renders these, so keep them to about a million samples
     n_pix = case.scene.camera.width * case.scene.camera.height

@@ -24,7 +24,7 @@ from typing import Any
 
 from ..core.statistics import POWER
 from ..images.stats import BLOCK_TARGET
-from .launch import RenderPart, extend_part, join_parts, render_part, render_units, splat_batches
+from .launch import RenderPart, extend_part, join_parts, render_part, render_paths, render_units, splat_batches
 from .run import TransportRun, TransportTruth, case_pictures
 from .source import SPLATTING
 from .verdicts import TransportVerdict, examine_transport
@@ -88,7 +88,7 @@ def run_sequential(device, case, truth: TransportTruth, seed: int, alpha: float,
         else:
             continue
         break
-    fixed_paths = _fixed_paths(case)
+    fixed_paths = render_paths(case.scene, case.spec, case.spp)
     info: dict[str, Any] = {
         "on": True, "method": "alpha-spending", "stop": stop, "stop_text": STOP_TEXT[stop],
         "trials": sums.paths, "fixed_trials": fixed_paths, "budget": fixed_paths, "batches": len(history),
@@ -104,10 +104,3 @@ def run_sequential(device, case, truth: TransportTruth, seed: int, alpha: float,
     run = TransportRun(case, sums, sums.moments(), truth, case_pictures(device, case, seed))
     return TransportVerdict(run, spent, v.tests, info)
 
-
-def _fixed_paths(case) -> int:
-    W, H = case.scene.camera.width, case.scene.camera.height
-    if case.method in SPLATTING:
-        n = splat_batches(W, H, case.spp)
-        return W * H * math.ceil(case.spp / n) * n
-    return W * H * case.spp
