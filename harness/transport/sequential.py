@@ -9,9 +9,11 @@ holds whatever the dependence between looks, and a check's p-value is min(1, K·
 Stopping rules at a look:
   - FAIL ("reject"): a block or image test rejects the truth at α_c/K, or a sample is not
     finite, or a path reached the safety depth;
-  - PASS ("resolved"): the tests now have the power the suite promises: a bias uniform over a
-    block of BLOCK_TARGET of the image's mean, and of IMAGE_TARGET over the whole image, is found
-    with probability POWER at α_c/K;
+  - PASS ("resolved"): the tests now have the power the suite promises for a case alone: a bias
+    uniform over a block of BLOCK_TARGET of the image's mean, and of IMAGE_TARGET over the whole
+    image, is found with probability POWER at DESIGN_ALPHA/K (the promise's 1 %, spent over the
+    looks; at the run's α_c/K few renders could ever stop early, as the suite's spp are chosen
+    for the promise). Stopping to pass spends no α: only the p-values decide a failure;
   - "budget": the case's spp is spent: a sequential render never traces more than a fixed one.
 Not sequential (fixed-n, and the JSON says why): cases without a truth (their agreement checks
 compare two whole renders) and truncated cases checked against the untruncated truth.
@@ -23,7 +25,7 @@ from dataclasses import replace
 from typing import Any
 
 from ..core.statistics import POWER
-from ..images.stats import BLOCK_TARGET
+from ..images.stats import BLOCK_TARGET, DESIGN_ALPHA
 from .launch import RenderPart, extend_part, join_parts, render_part, render_paths, render_units, splat_batches
 from .run import TransportRun, TransportTruth, case_pictures
 from .source import SPLATTING
@@ -72,7 +74,7 @@ def run_sequential(device, case, truth: TransportTruth, seed: int, alpha: float,
         for name in SPENT:
             seen[name] = min(seen.get(name, 1.0), checks[name].p_value)
         t = v.tests[0]
-        block_bias, image_bias = t.detectable_bias(level)[1], t.image_detectable_bias(level)[1]
+        block_bias, image_bias = t.detectable_bias(DESIGN_ALPHA / K)[1], t.image_detectable_bias(DESIGN_ALPHA / K)[1]
         history.append({"spp": done, "paths": sums.paths, "block_detectable": block_bias,
                         "image_detectable": image_bias, **{n: checks[n].p_value for n in SPENT}})
         if checks["finite"].outcome == "fail":
