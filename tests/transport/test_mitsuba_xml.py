@@ -79,7 +79,9 @@ MITSUBA_SCENES = [
     ("rough-sphere-furnace-beckmann", 64, DIFFER),
     ("rough-sphere-furnace-off-centre", 256, DIFFER),
     # the triangle icosphere furnace: Mitsuba low, whole image G/B −0.015/−0.007 %, z −9.6/−5.8
-    # (R +0.018 ± 0.034 %) at 8 × 128
+    # (R +0.018 ± 0.034 %) at 8 × 128. At max_depth 2 its first bounce is 0.035 % low in every
+    # channel (z −12, scalar_rgb and llvm_ad_rgb alike), where ours is within 0.0001 % (z +0.1)
+    # of the truth; the mesh is closed (no ray of 8 M escapes it) and consistently wound
     ("mesh-furnace", 128, DIFFER),
 ]
 # built-in scenes with a truth that Mitsuba does not represent, and why
