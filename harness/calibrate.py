@@ -65,7 +65,7 @@ def _null_checks(p: Prepared) -> bool:
 
 
 def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alpha: float = DEFAULT_ALPHA,
-              device: Device | None = None, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+              device: Device | None = None, progress: Callable[..., None] | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
     prepared = [p for p in prepare(targets) if _null_checks(p)]
     device = device or Device()
@@ -76,11 +76,13 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
     grouped: dict[tuple[str, str], list[float]] = {}   # (group, check) -> raw p-values
     for s in range(seeds):
         seed = 1 + s
-        if progress:
-            progress(f"seed {s + 1}/{seeds}")
         verdicts = []
-        for p in prepared:
-            verdicts.append(examine_case(device, p, seed, trials, alpha / max(1, 2 * len(prepared))))
+        n = len(prepared)
+        for j, p in enumerate(prepared):
+            # progress in cases: seeds × cases, fractional within a case
+            cb = (lambda f, k=s * n + j, label=f"seed {s + 1}/{seeds} {p.case.id}": progress(k + f, seeds * n, label)) \
+                if progress else None
+            verdicts.append(examine_case(device, p, seed, trials, alpha / max(1, 2 * n), cb))
         verdicts = decide_all(verdicts, alpha)
         alarm = False
         for v in verdicts:

@@ -136,11 +136,11 @@ def test_workers_report_cases_and_their_batches(tmp_path):
     _monotone_to(calls, 2)
 
 
-def test_calibrate_on_a_terminal_counts_seeds(tmp_path):
+def test_calibrate_on_a_terminal_counts_seeds_by_cases(tmp_path):
     (tmp_path / "two.toml").write_text(TWO_CASES)
     out, err, code = _with_tty_stderr(["calibrate", str(tmp_path / "two.toml"), "--seeds", "3", "--trials", str(1 << 26)],
                                       _env())
     assert code in (0, 1), err
     frames = [f for f in err.split("\r") if f.startswith("calibrate:")]
-    assert frames and all("/3 [" in f for f in frames), err
+    assert frames and all("/6 [" in f for f in frames), err           # 3 seeds × 2 cases
     assert "seed 2/3" in err or "seed 3/3" in err, err
