@@ -46,7 +46,6 @@ ROUGH = {"roughconductor": "rough_conductor", "roughdielectric": "rough_dielectr
                                                                                       # their kernels' features
 PHASES = ("isotropic", "hg")
 METHODS = ("path", "path_nee", "light", "bdpt")
-UNMEDIATED = ("bdpt",)                # methods without participating media (kernels/transport/bdpt.cl)
 SPECTRAL_METHODS = ("path", "path_nee")   # methods with spectral rendering (kernels/transport/path.cl)
 MIS = ("none", "balance", "power")
 
@@ -250,7 +249,6 @@ class Scene:
         only from medium vertices that keep away from it."""
         return tuple(m for m in METHODS if not (m == "path" and not self.area_lights)
                      and not (m == "light" and (self.delta_seen() or self.camera_scatters()))
-                     and not (m in UNMEDIATED and self.media)
                      and not (self.spectral and m not in SPECTRAL_METHODS))
 
     def camera_scatters(self) -> bool:
@@ -280,9 +278,6 @@ class Scene:
         if self.spectral and method not in SPECTRAL_METHODS:
             raise CaseError(where, f"method {method!r} does not render spectrally yet, and scene {self.name!r} is "
                             "spectral", f"use method = {' or '.join(map(repr, SPECTRAL_METHODS))}")
-        if method in UNMEDIATED and self.media:
-            raise CaseError(where, f"method {method!r} does not simulate participating media yet, and scene "
-                            f"{self.name!r} has them", "use method = \"path_nee\", \"path\" or \"light\"")
         if method == "light" and self.delta_seen():
             raise CaseError(where, f"method 'light' cannot render scene {self.name!r}: the camera sees "
                             f"the delta surface(s) {', '.join(self.delta_seen())} directly, and light paths "

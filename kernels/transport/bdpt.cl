@@ -62,8 +62,14 @@ typedef struct {
   mv delta;             /* a delta BSDF here (a point light at y0) */
   mv front;             /* arrived on the normal's side: an emitter here shines back along the subpath */
   intv prim;
-#if HAS_ROUGH
-  v3 wi;                /* towards the subpath's previous vertex: a rough BSDF depends on it */
+#if HAS_ROUGH || HAS_MEDIUM
+  v3 wi;                /* towards the subpath's previous vertex: a rough BSDF and the phase function depend on it */
+#endif
+#if HAS_MEDIUM
+  mv vol;               /* a medium vertex: the phase function scatters, n is 0 */
+  intv med;             /* the medium the subpath's ray was in on arrival (a point light: its own) */
+  fv sig;               /* a medium vertex's σt, the channels' mean: its area pdfs' factor in place of |cos| */
+  fv tseg;              /* the channels' mean transmittance of the segment from the subpath's predecessor */
 #endif
 } vertex;
 
@@ -76,6 +82,43 @@ static inline fv to_area(fv pdf_w, v3 p, v3 q, v3 nq) {
   fv d2 = dot3(w, w);
   return pdf_w * fabs(dot3(w, nq)) * rsqrt(d2) / d2;
 }
+
+/* the area pdf at vertex q of a direction from p sampled with solid-angle pdf pdf_w across a
+ * segment of (mean) transmittance T: Veach's volumetric measure, |cos| at a surface and σt at a
+ * medium vertex (pbrt-v3's ConvertDensity leaves both σt and T out; here T stays in, so the
+ * strategies that sample a segment and the one that connects it are told apart) */
+static inline fv to_area_at(fv pdf_w, v3 p, vertex q, fv T) {
+#if HAS_MEDIUM
+  v3 w = sub3(q.p, p);
+  fv d2 = dot3(w, w);
+  return pdf_w * T * select(fabs(dot3(w, q.n)) * rsqrt(d2), q.sig, q.vol) / d2;
+#else
+  return to_area(pdf_w, p, q.p, q.n);
+#endif
+}
+
+#if HAS_MEDIUM
+#define TSEG(v) ((v).tseg)
+#else
+#define TSEG(v) ((fv)(1.0f))
+#endif
+
+#if HAS_MEDIUM
+static inline fv mean3(v3 a) { return (a.x + a.y + a.z) * (1.0f / 3.0f); }
+
+/* the phase function at medium vertex v (reached along -v.wi) towards q, which is also its pdf */
+static inline fv vertex_phase(vertex v, v3 q SCENE_PARAM) {
+  fv hg;
+  GATHER(hg, v.med, MED(j, M_G));
+  return phase_eval(dot3(neg3(v.wi), normalize3(sub3(q, v.p))), hg);
+}
+
+/* the medium a connection from vertex v along w starts in: a medium vertex's (or a point
+ * light's) own, else the one on w's side of the surface */
+static inline intv connection_medium(vertex v, v3 w SCENE_PARAM) {
+  return select(medium_beyond(v.prim, normal_at(v.prim, v.p SCENE_ARG), w SCENE_ARG), v.med, v.vol | (v.prim < 0));
+}
+#endif
 
 /* the diffuse BSDF's sampling pdf at vertex v towards q (cosine on v's side) */
 static inline fv diffuse_pdf(vertex v, v3 q) {
@@ -101,34 +144,103 @@ static inline fv scatter_pdf(vertex v, v3 wi, v3 q SCENE_PARAM) {
 /* the same towards q from `from` (a reverse pdf: v reached from `from` instead) */
 static inline fv scatter_pdf_from(vertex v, v3 from, v3 q SCENE_PARAM) {
 #if HAS_ROUGH
-  return scatter_pdf(v, normalize3(sub3(from, v.p)), q SCENE_ARG);
+  fv p = scatter_pdf(v, normalize3(sub3(from, v.p)), q SCENE_ARG);
 #else
-  return diffuse_pdf(v, q);
+  fv p = diffuse_pdf(v, q);
 #endif
+#if HAS_MEDIUM
+  if (ANY(v.vol)) {
+    vertex u = v;
+    u.wi = normalize3(sub3(from, v.p));
+    p = select(p, vertex_phase(u, q SCENE_ARG), v.vol);
+  }
+#endif
+  return p;
 }
 
 /* a subpath's next ray: direction, throughput, the direction's pdf; eta2 = Π (η_t/η_i)² of its
  * refractions (roulette weighs radiance without them) */
-typedef struct { v3 d, beta; fv pdf_w, eta2; mv alive; } ray_t;
+typedef struct {
+  v3 d, beta;
+  fv pdf_w, eta2;
+  mv alive;
+#if HAS_MEDIUM
+  intv med, hero;       /* the medium the ray is in; the channel its free flights are drawn with */
+  v3 rel;               /* the channels' path pdfs, over their largest (media.h's free_flight) */
+  uintv flights;        /* free flights so far: flight n of side `side` draws medium block 2n + side */
+#endif
+} ray_t;
 
 /* the vertex the subpath's ray r reaches from `from`; lanes whose ray leaves the scene drop out
- * of r->alive. The normal is the surface's until scatter() turns it */
-static inline vertex extend(vertex from, ray_t *r SCENE_PARAM) {
+ * of r->alive. The normal is the surface's until scatter() turns it. In media (HAS_MEDIUM) the
+ * ray flies freely (media.h's free_flight, as path.cl and light.cl: the hero channel and the
+ * balance over channels in r) and may stop at a medium vertex; null boundaries pass it on, with
+ * their own cap (lanes past SAFETY_DEPTH crossings are counted in *capped and dropped) */
+static inline vertex extend(vertex from, ray_t *r, uint side, uintv sample, uint batch, uint case_key, uint k0,
+                            uint k1, uintv *capped SCENE_PARAM) {
   vertex v;
   intv prim;
+#if HAS_MEDIUM
+  v3 o = from.p, p = o, T = splat3(1.0f, 1.0f, 1.0f);
+  intv self = from.prim;
+  fv t = (fv)(0.0f), run = (fv)(0.0f);
+  mv going = r->alive, vol = (mv)(0);
+  prim = (intv)(-1);
+  for (int c = 0; ANY(going); ++c) {
+    intv pr;
+    fv tt = intersect(o, r->d, self, &pr SCENE_ARG);
+    mv hit = going & (pr >= 0);
+    philox4x32_10v_block C;
+    mv vv = medium_flight(sample, (uintv)(batch), 2u * r->flights + side, case_key, k0, k1, r->med, going, &tt, &hit,
+                          &r->hero, &r->beta, &r->rel, &C SCENE_ARG);
+    r->flights += CONVERT(uintv, going) & 1u;
+    T = sel3(T, mul3(T, tr3(medium_sigma(r->med, M_SIGMA_T SCENE_ARG), tt)), going & (hit | vv));
+    mv pass = null_crossing(pr, hit SCENE_ARG);
+    mv stop = going & ~pass;
+    v3 x = madd3(r->d, tt, o);
+    p = sel3(p, x, stop);
+    t = select(t, run + tt, stop);
+    prim = select(prim, select(pr, (intv)(-1), vv), stop);
+    vol |= stop & vv;
+    r->alive &= ~stop | hit | vv;
+    /* a null boundary: the medium beyond it, and on */
+    v3 nn = normal_at(pr, x SCENE_ARG);
+    r->med = select(r->med, medium_beyond(pr, nn, r->d SCENE_ARG), pass);
+    self = select(self, pr, pass);
+    /* a null face met again at (almost) no distance: an edge between two null faces (light.cl) */
+    o = sel3(o, sel3(x, madd3(r->d, (fv)(NULL_EDGE_STEP), x), tt < NULL_EDGE_STEP), pass);
+    run = select(run, run + tt, pass);
+    going = pass;
+    if (c + 1 >= SAFETY_DEPTH) {            /* cut, counted: the case fails */
+      *capped += CONVERT(uintv, going) & 1u;
+      r->alive &= ~going;
+      break;
+    }
+  }
+  v.p = p;
+  v.vol = vol & r->alive;
+  v.n = sel3(normal_at(prim, p SCENE_ARG), splat3(0.0f, 0.0f, 0.0f), vol);
+  fv cos_in = -dot3(r->d, v.n);
+  v.med = r->med;
+  v3 st = medium_sigma(r->med, M_SIGMA_T SCENE_ARG);
+  v.sig = select((fv)(0.0f), mean3(st), vol);
+  v.tseg = mean3(T);
+  v.fwd = r->pdf_w * v.tseg * select(fabs(cos_in), v.sig, vol) / (t * t);
+#else
   fv t = intersect(from.p, r->d, from.prim, &prim SCENE_ARG);
   r->alive &= prim >= 0;
   v.p = madd3(r->d, t, from.p);
   v.n = normal_at(prim, v.p SCENE_ARG);
   fv cos_in = -dot3(r->d, v.n);
+  v.fwd = r->pdf_w * fabs(cos_in) / (t * t);
+#endif
   v.beta = r->beta;
   v.prim = select((intv)(-1), prim, r->alive);
-  v.fwd = r->pdf_w * fabs(cos_in) / (t * t);
   v.rev = (fv)(0.0f);
   v.acc = (fv)(0.0f);
   v.front = cos_in > 0.0f;
   v.delta = (mv)(0);
-#if HAS_ROUGH
+#if HAS_ROUGH || HAS_MEDIUM
   v.wi = neg3(r->d);
 #endif
   return v;
@@ -144,9 +256,35 @@ static inline void scatter(vertex *v, vertex *prev, ray_t *r, int k, int radianc
   philox4x32_10v_block R = philox4x32_10v(sample, (uintv)(batch), 2u * (uint)k + side, (uintv)(case_key), k0, k1);
   v3 d = r->d;
   fv cos_in = -dot3(d, v->n);
-  scatter_t sc = scatter_surface(v->prim, d, v->n, cos_in, r->alive, u01_floatv(R.v[0]), u01_floatv(R.v[1])
+#if HAS_MEDIUM
+  mv surf = r->alive & ~v->vol;
+  v3 ng = v->n;
+#else
+  mv surf = r->alive;
+#endif
+  scatter_t sc = scatter_surface(v->prim, d, v->n, cos_in, surf, u01_floatv(R.v[0]), u01_floatv(R.v[1])
                                  LOBE_ARG(u01_floatv(R.v[2])) SCENE_ARG);
   v->n = sel3(sc.n, splat3(0.0f, 0.0f, 0.0f), sc.back);     /* the black back: nothing connects here */
+#if HAS_MEDIUM
+  /* refraction enters the medium on the far side */
+  r->med = select(r->med, medium_beyond(v->prim, ng, sc.dn SCENE_ARG), sc.go & sc.refract);
+  mv vol = r->alive & v->vol;
+  fv ppdf = (fv)(1.0f);
+  if (ANY(vol)) {
+    /* a medium vertex: a direction drawn exactly from the phase function (words 0, 1), whose
+     * weight is 1 (σs came with the free flight); its reverse pdf is the same phase value */
+    fv hg;
+    GATHER(hg, v->med, MED(j, M_G));
+    v3 dv = sample_phase(d, hg, u01_floatv(R.v[0]), u01_floatv(R.v[1]), &ppdf);
+    sc.dn = sel3(sc.dn, dv, vol);
+    sc.pdf_w = select(sc.pdf_w, ppdf, vol);
+    sc.weight = sel3(sc.weight, splat3(1.0f, 1.0f, 1.0f), vol);
+    sc.go |= vol;
+    sc.delta &= ~vol;
+    sc.refract &= ~vol;
+    v->n = sel3(v->n, splat3(0.0f, 0.0f, 0.0f), vol);
+  }
+#endif
   v->delta = sc.delta;
   r->beta = sel3(r->beta, mul3(r->beta, sc.weight), sc.go);
   if (radiance) {
@@ -166,7 +304,12 @@ static inline void scatter(vertex *v, vertex *prev, ray_t *r, int k, int radianc
     rev_w = select(rev_w, rough_pdf(&rs, sc.dn, neg3(d)), sc.glossy);
   }
 #endif
+#if HAS_MEDIUM
+  rev_w = select(rev_w, ppdf, vol);
+  prev->rev = select((fv)(0.0f), to_area_at(rev_w, v->p, *prev, v->tseg), sc.go);
+#else
   prev->rev = select((fv)(0.0f), to_area(rev_w, v->p, prev->p, prev->n), sc.go);
+#endif
   r->pdf_w = sc.pdf_w;
   r->d = sc.dn;
   r->alive = sc.go;
@@ -290,6 +433,12 @@ static inline fv vertex_f(vertex v, v3 q, int origin, int radiance, v3 *refl SCE
     f = select(f, (fv)(1.0f), some);
   }
 #endif
+#if HAS_MEDIUM
+  if (ANY(v.vol)) {          /* a medium vertex: the phase function (times 1) */
+    *refl = sel3(*refl, splat3(1.0f, 1.0f, 1.0f), v.vol);
+    f = select(f, vertex_phase(v, q SCENE_ARG), v.vol);
+  }
+#endif
   return f;
 }
 
@@ -298,10 +447,14 @@ static inline fv vertex_f(vertex v, v3 q, int origin, int radiance, v3 *refl SCE
 static inline fv vertex_pdf(vertex v, v3 q, int origin SCENE_PARAM) {
   if (origin) return select(diffuse_pdf(v, q), (fv)(0.25f * INV_PI), v.delta);
 #if HAS_ROUGH
-  return scatter_pdf(v, v.wi, q SCENE_ARG);
+  fv p = scatter_pdf(v, v.wi, q SCENE_ARG);
 #else
-  return diffuse_pdf(v, q);
+  fv p = diffuse_pdf(v, q);
 #endif
+#if HAS_MEDIUM
+  if (ANY(v.vol)) p = select(p, vertex_phase(v, q SCENE_ARG), v.vol);
+#endif
+  return p;
 }
 
 __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first, uint count,
@@ -331,8 +484,14 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       y[k].fwd = y[k].rev = y[k].acc = (fv)(0.0f);
       y[k].delta = y[k].front = (mv)(0);
       y[k].prim = (intv)(-1);
-#if HAS_ROUGH
+#if HAS_ROUGH || HAS_MEDIUM
       y[k].wi = splat3(0.0f, 0.0f, 0.0f);
+#endif
+#if HAS_MEDIUM
+      y[k].vol = (mv)(0);
+      y[k].med = (intv)(-1);
+      y[k].sig = (fv)(0.0f);
+      y[k].tseg = (fv)(1.0f);
 #endif
     }
 
@@ -352,11 +511,29 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     rl.pdf_w = e.pdf_w;
     rl.eta2 = (fv)(1.0f);
     rl.alive = live;
+#if HAS_MEDIUM
+    {
+      /* light leaves into an area emitter's exterior (emitters are opaque), a point light's own medium (light.cl) */
+      fv ex;
+      GATHER(ex, e.li, PMED(j, PM_EXTERIOR));
+      intv m0 = CONVERT(intv, ex);
+#if HAS_POINT_LIGHT
+      fv lm;
+      GATHER(lm, e.l, LIGHT(j, LW_MEDIUM));
+      m0 = select(m0, CONVERT(intv, lm), e.point);
+#endif
+      y[0].med = m0;
+      rl.med = m0;
+    }
+    rl.hero = (intv)(-1);
+    rl.rel = splat3(1.0f, 1.0f, 1.0f);
+    rl.flights = (uintv)(0u);
+#endif
     const fv beta0 = maxc3(rl.beta);       /* roulette compares the importance with its start, as light.cl */
     intv ny = select((intv)(0), (intv)(1), live);
     for (int k = 1; k < NL; ++k) {
       if (!ANY(rl.alive)) break;
-      y[k] = extend(y[k - 1], &rl SCENE_ARG);
+      y[k] = extend(y[k - 1], &rl, 1u, sample, batch, case_key, k0, k1, &capped SCENE_ARG);
       ny += CONVERT(intv, rl.alive) & 1;
       segments += CONVERT(uintv, rl.alive) & 1u;
       scatter(&y[k], &y[k - 1], &rl, k, 0, beta0, sample, batch, 1u, case_key, k0, k1 SCENE_ARG);
@@ -383,6 +560,10 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       fv fa = vertex_f(a, splat3(cp.x, cp.y, cp.z), s == 1, 0, &ra SCENE_ARG);
       fv g, cx, pc;
       v3 an = a.n;
+#if HAS_MEDIUM
+      /* a medium vertex: the connection's normal is the camera's direction, so its cosine is 1 (light.cl) */
+      an = sel3(an, normalize3(sub3(splat3(cp.x, cp.y, cp.z), a.p)), a.vol);
+#endif
 #if HAS_ROUGH_DIELECTRIC
       /* a rough dielectric connects to a camera on either side */
       fv ab;
@@ -394,11 +575,24 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       if (!ANY(pix >= 0)) continue;
       v3 wc = sub3(splat3(cp.x, cp.y, cp.z), a.p);
       fv d2 = dot3(wc, wc);
+#if HAS_MEDIUM
+      /* the transmittance to the camera, and its mean in the pdf the camera would have sampled a with */
+      v3 T = camera_transmittance(a.p, a.prim, connection_medium(a, scale3(wc, rsqrt(d2)) SCENE_ARG), pix >= 0
+                                  SCENE_ARG);
+#if DEFECT == TDEFECT_BDPT_MEDIUM_NO_TRANSMITTANCE
+      T = splat3(1.0f, 1.0f, 1.0f);
+#endif
+      fv yr1 = pc * mean3(T) * select(cx, a.sig, a.vol) / d2;
+#else
       fv yr1 = pc * cx / d2;
-      fv yr2 = s >= 2 ? to_area(scatter_pdf_from(a, splat3(cp.x, cp.y, cp.z), y[s - 2].p SCENE_ARG), a.p, y[s - 2].p,
-                                y[s - 2].n) : (fv)(0.0f);
+#endif
+      fv yr2 = s >= 2 ? to_area_at(scatter_pdf_from(a, splat3(cp.x, cp.y, cp.z), y[s - 2].p SCENE_ARG), a.p, y[s - 2],
+                                   TSEG(a)) : (fv)(0.0f);
       fv wt = mis_weight((fv)(0.0f), light_side(y, s, yr1, yr2));
       v3 c = scale3(mul3(a.beta, ra), fa * cx * g * wt);
+#if HAS_MEDIUM
+      c = mul3(c, T);
+#endif
       splat(img, pix, c, &bad);
 #if STRATEGY_IMAGES
       if (s <= IMAGE_DEPTH) splat(img + (size_t)(1 + STRATEGY_INDEX(s, 1)) * 3 * n_pix, pix, c, &bad);
@@ -417,6 +611,12 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     rc.pdf_w = 1.0f / (FILM_AREA * ct * ct * ct);
     rc.eta2 = (fv)(1.0f);
     rc.alive = live;
+#if HAS_MEDIUM
+    rc.med = (intv)(CAM_MEDIUM);
+    rc.hero = (intv)(-1);
+    rc.rel = splat3(1.0f, 1.0f, 1.0f);
+    rc.flights = (uintv)(0u);
+#endif
     vertex prev, cur;                      /* z[t-2] and z[t-1] */
     prev.p = splat3(cam.x, cam.y, cam.z);
     prev.n = splat3(fw.x, fw.y, fw.z);
@@ -426,8 +626,14 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     prev.delta = (mv)(0);
     prev.front = (mv)(-1);
     prev.prim = (intv)(-1);
-#if HAS_ROUGH
+#if HAS_ROUGH || HAS_MEDIUM
     prev.wi = splat3(0.0f, 0.0f, 0.0f);
+#endif
+#if HAS_MEDIUM
+    prev.vol = (mv)(0);
+    prev.med = (intv)(CAM_MEDIUM);
+    prev.sig = (fv)(0.0f);
+    prev.tseg = (fv)(1.0f);
 #endif
     mv pdelta = (mv)(0);                   /* z[t-3] is a delta vertex */
     fv W[NL > 2 ? NL - 1 : 1];             /* W[j]: the camera side's sum over z[t-2-j] .. z[t-3] */
@@ -435,7 +641,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     v3 L = splat3(0.0f, 0.0f, 0.0f);
     for (int t = 2; MAX_DEPTH < 0 || t - 1 <= MAX_DEPTH; ++t) {
       if (!ANY(rc.alive)) break;
-      cur = extend(prev, &rc SCENE_ARG);
+      cur = extend(prev, &rc, 0u, sample, batch, case_key, k0, k1, &capped SCENE_ARG);
       mv here = rc.alive;
       segments += CONVERT(uintv, here) & 1u;
       scatter(&cur, &prev, &rc, t - 1, 1, (fv)(1.0f), sample, batch, 0u, case_key, k0, k1 SCENE_ARG);
@@ -450,6 +656,9 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         fv lidx;
         GATHER(lidx, cur.prim, PRIM(j, W_LIGHT));
         mv on = here & (lidx >= 0.0f) & cur.front;
+#if HAS_MEDIUM
+        on &= ~cur.vol;                  /* a medium vertex's prim (-1) reads record 0 */
+#endif
         if (ANY(on)) {
           v3 Le_e;
           GATHER3(Le_e, cur.prim, PRIM, W_LE);
@@ -458,7 +667,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
           vertex ev = cur;
           ev.n = normal_at(cur.prim, cur.p SCENE_ARG);
           fv zr1 = ia / (float)N_LIGHTS_;
-          fv zr2 = t >= 3 ? to_area(diffuse_pdf(ev, prev.p), cur.p, prev.p, prev.n) : (fv)(0.0f);
+          fv zr2 = t >= 3 ? to_area_at(diffuse_pdf(ev, prev.p), cur.p, prev, TSEG(cur)) : (fv)(0.0f);
           fv wt = mis_weight(camera_side(cur, prev, pdelta, W, 0, t, zr1, zr2), (fv)(0.0f));
           v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(cur.beta, Le_e), wt), on);
           L = add3(L, c);
@@ -484,6 +693,10 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         fv d2 = dot3(wv, wv), dist = sqrt(d2);
         wv = scale3(wv, 1.0f / dist);
         fv ca = select(fabs(dot3(wv, a.n)), (fv)(1.0f), s == 1 ? a.delta : (mv)(0)), cb = fabs(dot3(wv, b.n));
+#if HAS_MEDIUM
+        ca = select(ca, (fv)(1.0f), a.vol);       /* a medium vertex has no cosine */
+        cb = select(cb, (fv)(1.0f), b.vol);
+#endif
         on &= (fa > 0.0f) & (fb > 0.0f);
         if (!ANY(on)) continue;
 #if DEFECT != TDEFECT_BDPT_NO_VISIBILITY
@@ -495,13 +708,28 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         fv G = ca * cb / d2;
         /* the reverse pdfs this connection sets */
         fv pa = vertex_pdf(a, b.p, s == 1 SCENE_ARG), pb = vertex_pdf(b, a.p, 0 SCENE_ARG);
+#if HAS_MEDIUM
+        /* the transmittance along the connection (through null boundaries), and the reverse
+         * pdfs across it in the volumetric measure: T times σt at a medium end, |cos| at a surface */
+        v3 T = transmittance(b.p, wv, dist, b.prim, connection_medium(b, wv SCENE_ARG), on SCENE_ARG);
+#if DEFECT == TDEFECT_BDPT_MEDIUM_NO_TRANSMITTANCE
+        T = splat3(1.0f, 1.0f, 1.0f);
+#endif
+        fv Tm = mean3(T);
+        fv zr1 = pa * Tm * select(cb, b.sig, b.vol) / d2;
+        fv yr1 = pb * Tm * select(ca, a.sig, a.vol) / d2;
+#else
         fv zr1 = pa * cb / d2;
-        fv zr2 = t >= 3 ? to_area(scatter_pdf_from(b, a.p, prev.p SCENE_ARG), b.p, prev.p, prev.n) : (fv)(0.0f);
         fv yr1 = pb * ca / d2;
-        fv yr2 = s >= 2 ? to_area(scatter_pdf_from(a, b.p, y[s - 2].p SCENE_ARG), a.p, y[s - 2].p, y[s - 2].n)
+#endif
+        fv zr2 = t >= 3 ? to_area_at(scatter_pdf_from(b, a.p, prev.p SCENE_ARG), b.p, prev, TSEG(b)) : (fv)(0.0f);
+        fv yr2 = s >= 2 ? to_area_at(scatter_pdf_from(a, b.p, y[s - 2].p SCENE_ARG), a.p, y[s - 2], TSEG(a))
                         : (fv)(0.0f);
         fv wt = mis_weight(camera_side(b, prev, pdelta, W, s, t, zr1, zr2), light_side(y, s, yr1, yr2));
         v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(mul3(a.beta, ra), mul3(rb, b.beta)), fa * fb * G * wt), on);
+#if HAS_MEDIUM
+        c = mul3(c, T);
+#endif
         L = add3(L, c);
 #if STRATEGY_IMAGES
         if (s + t - 1 <= IMAGE_DEPTH)
