@@ -201,15 +201,16 @@ def test_bad_transport_options_are_refused_with_the_field(fields, where, words):
 
 
 def test_media_refusals_name_what_is_missing():
-    """bdpt has no media; light tracing has them, but not with the camera in a scattering medium
-    (infinite variance); a clear bubble around the camera lets it in."""
+    """Light tracing has media, but not with the camera in a scattering medium (infinite
+    variance); a clear bubble around the camera lets it in. bdpt takes both (MIS tames the
+    connections near the pinhole)."""
     fog, furnace, bubble = (load_scene(builtin_scenes()[n]) for n in ("fog-box", "medium-furnace", "medium-furnace-bubble"))
-    with pytest.raises(CaseError, match="'bdpt' does not simulate participating media") as e:
-        fog.check_method("bdpt", "here")
-    assert '"light"' in str(e.value)
+    fog.check_method("bdpt", "here")
+    furnace.check_method("bdpt", "here")
     fog.check_method("light", "here")
     bubble.check_method("light", "here")
     assert not fog.camera_scatters() and not bubble.camera_scatters() and furnace.camera_scatters()
     with pytest.raises(CaseError, match="infinite variance|finite variance"):
         furnace.check_method("light", "here")
-    assert furnace.methods() == ("path", "path_nee") and bubble.methods() == ("path", "path_nee", "light")
+    assert furnace.methods() == ("path", "path_nee", "bdpt")
+    assert bubble.methods() == ("path", "path_nee", "light", "bdpt")
