@@ -30,6 +30,16 @@
  * direction's first number; k >= 1 as the camera's); word 3 of block 2k (2k + 1) is the camera
  * (light) side's roulette at vertex k >= 1.
  *
+ * Media (HAS_MEDIUM): both subpaths fly freely as path.cl's and light.cl's (media.h's
+ * free_flight: the hero channel, the balance over channels), the camera's from CAM_MEDIUM, the
+ * light's from its emitter's exterior (a point light: its own); null boundaries pass them on
+ * without a vertex (their own cap). A medium vertex scatters by the phase function (words 0, 1
+ * of its block) and connects with it in place of f·|cos|; every connection, t = 1 and s = 1
+ * included, multiplies by the transmittance along it. MIS works in Veach's volumetric measure:
+ * an area pdf carries the segment's transmittance and σt at a medium vertex in place of |cos|,
+ * both as the channels' mean (any function of the path keeps the weights summing to 1). Flight
+ * n of the camera (light) side draws medium block 2^31 + 2n (2n + 1): 0 the channel, 1 the distance.
+ *
  * With STRATEGY_IMAGES each strategy's weighted contribution also goes to an image of its own
  * (Veach's triangle of images: which strategy carries which light).
  *
