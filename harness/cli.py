@@ -87,13 +87,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--json", type=Path, metavar="FILE", help="write the JSON result here (-: to stdout, "
                    "the summary to stderr, no progress bar)")
     r.add_argument("--html", type=Path, metavar="FILE", help="write the HTML report here")
-    r.add_argument("--workers", type=_positive_int, metavar="N",
-                   help="run the cases' batches in N local worker processes (default: in this process)")
-    r.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run them on a Dask distributed cluster (tcp://host:8786; needs mc-harness[dask])")
-    r.add_argument("--case-timeout", type=_seconds, metavar="SECONDS",
-                   help="fail a case whose work has not returned after SECONDS and go on (default 900 with "
-                        "--workers or --scheduler, none in-process; alone, it runs 1 worker process to enforce it)")
+    _executor_arguments(r, "the cases' batches")
     r.add_argument("--junit", type=Path, metavar="FILE",
                    help="write JUnit XML here (one testcase per case; with $GITHUB_STEP_SUMMARY set, "
                         "a Markdown summary is appended there too)")
@@ -142,6 +136,8 @@ def parser() -> argparse.ArgumentParser:
     rd.add_argument("--exr", type=Path, metavar="FILE", help="write R, G, B and variance.R/G/B here")
     rd.add_argument("--png", type=Path, metavar="FILE", help="write a tone-mapped sRGB PNG here")
     rd.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
+    _executor_arguments(rd, "the render's ranges of samples (the same bytes as in-process; a reference "
+                            "at 32768 spp: --spp 32768 --scheduler ADDRESS)")
     tr = sub.add_parser("truth", help="a scene's derived per-pixel truth as an EXR (an exact reference for `images`)")
     tr.add_argument("scene", metavar="SCENE", help="a built-in scene name or a scene file (.toml)")
     tr.add_argument("--max-depth", type=int, default=-1, help="paths of at most this many segments (default -1: all)")
@@ -384,13 +380,27 @@ def _scenes() -> int:
     return 0
 
 
+def _executor_arguments(p: argparse.ArgumentParser, what: str) -> None:
+    """--workers, --scheduler, --case-timeout: the same for run and render (harness/executors.py)."""
+    p.add_argument("--workers", type=_positive_int, metavar="N",
+                   help=f"run {what} in N local worker processes (default: in this process)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run them on a Dask distributed cluster (tcp://host:8786; needs mc-harness[dask])")
+    p.add_argument("--case-timeout", type=_seconds, metavar="SECONDS",
+                   help="fail a case whose work has not returned after SECONDS and go on (default 900 with "
+                        "--workers or --scheduler, none in-process; alone, it runs 1 worker process to enforce it)")
+
+
 def _render(args: argparse.Namespace) -> int:
     from .transport.render import render
     from .progress import bar
+    from .executors import InProcess, make
+    executor = make(args.workers, args.scheduler, args.case_timeout)
     with bar("render", "path") as progress:
         out = render(args.scene, method=args.method, mis=args.mis, spp=args.spp, seed=args.seed,
                      max_depth=args.max_depth, exr=args.exr, png=args.png, json_path=args.json,
-                     generic=args.generic, progress=progress or None)
+                     generic=args.generic, progress=progress or None,
+                     executor=None if isinstance(executor, InProcess) else executor)
     print(f"{out['scene']}: {out['width']}x{out['height']} at {out['spp']} spp, {out['method']}"
           f" ({out['mis']}), {out['seconds']:.2f} s, {out['paths_per_second'] / 1e6:.2f} M paths/s; mean "
           + " ".join(f"{x:.6g}" for x in out["image_mean"]))

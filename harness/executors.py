@@ -3,7 +3,7 @@
 The unit of work is a `Task`: one of a case's units (its family's `units`: chunks
 [first, first + n) of an integral or walk case, or a whole render). A task is small and
 picklable (the targets, a case id, a unit, the seed); the worker loads and caches the cases and
-truths itself (pipeline.prepare) and its own OpenCL device, and sends back the unit's output. A
+truths itself (pipeline.load, with_truths) and its own OpenCL device, and sends back the unit's output. A
 unit's output is a function of (seed, case, unit) alone (counter-based streams), so the host,
 joining a case's outputs in unit order, examines exactly the numbers an in-process run would:
 the split into units, the number of workers and which worker ran what do not change a bit.
@@ -29,7 +29,7 @@ from .core.device import Device
 from .core.errors import EXIT_BAD_INPUT, HarnessError
 from .core.verdicts import lost
 from .families import family_of
-from .pipeline import examine_case, examine_units, prepare
+from .pipeline import examine_case, examine_units, join_units, load, with_truths
 
 DEFAULT_CASE_TIMEOUT = 900.0     # seconds; with --workers / --scheduler, or asked for explicitly
 MAX_LOSSES = 3                   # a batch whose worker died this often fails its case
@@ -71,7 +71,8 @@ def _device():
 def _prepared(targets: tuple[str, ...]) -> dict:
     got = _STATE["prepared"].get(targets)
     if got is None:
-        got = _STATE["prepared"][targets] = {p.case.id: p for p in prepare(list(targets))}
+        # the host validated the run: rebuild its cases and truths, refuse nothing new
+        got = _STATE["prepared"][targets] = {p.case.id: p for p in with_truths(load(list(targets)), False)}
     return got
 
 
@@ -179,6 +180,13 @@ class _Distributed:
     def capacity(self) -> int: ...
 
     def verdicts(self, device, prepared, targets, seed, trials, case_alpha, progress=None) -> list:
+        return self._gather(prepared, targets, seed, trials, case_alpha, progress, examine_units)
+
+    def runs(self, prepared, targets, seed, progress=None) -> list:
+        """Each case's joined run, not examined (a render made on workers), or its LostCase."""
+        return self._gather(prepared, targets, seed, None, 0.0, progress, join_units)
+
+    def _gather(self, prepared, targets, seed, trials, case_alpha, progress, conclude) -> list:
         targets = tuple(_portable_target(t) for t in targets)
         states: dict[str, _CaseState] = {}
         queue: deque[Task] = deque()
@@ -195,7 +203,7 @@ class _Distributed:
             st.done = True
             out[st.index] = verdict
             finished += 1
-            report(f"{st.prepared.case.id} {verdict.verdict}")
+            report(f"{st.prepared.case.id} {getattr(verdict, 'verdict', 'done')}")
 
         def report(label: str) -> None:
             # progress (harness/progress.py): cases done, and the running cases' units done
@@ -246,7 +254,7 @@ class _Distributed:
                     continue            # counted once
                 st.parts[task.first] = payload
                 if len(st.parts) == len(st.tasks):
-                    finish(st, examine_units(st.prepared, [st.parts[f] for f in sorted(st.parts)]))
+                    finish(st, conclude(st.prepared, [st.parts[f] for f in sorted(st.parts)]))
                 else:
                     report(task.case_id)
             if self.case_timeout is not None:

@@ -47,16 +47,17 @@ def load(targets: list[str]) -> list[Prepared]:
     return out
 
 
-def with_truths(loaded: list[Prepared]) -> list[Prepared]:
+def with_truths(loaded: list[Prepared], require_checks: bool = True) -> list[Prepared]:
     """The cases with their truths (cached across runs under the harness cache directory). A
-    case whose truth is unknown must be checked by an agreement."""
+    case whose truth is unknown must be checked by an agreement (unless `require_checks` is off:
+    a worker rebuilding what its host validated, or a render that checks nothing)."""
     cases = [p.case for p in loaded]
     checked = {c.agrees_with for c in cases if c.agrees_with} | {c.id for c in cases if c.agrees_with}
     out = []
     for p in loaded:
         p = replace(p, truth=family_of(p.case).truth(p.case))
         why = family_of(p.case).unchecked(p)
-        if why and p.case.id not in checked:
+        if why and p.case.id not in checked and require_checks:
             raise CaseError(p.case.where, f"{why}, and no case agrees with this one: nothing would check it",
                             "add agrees_with = \"<another case of the same scene>\" (a different method, say)")
         out.append(p)
@@ -78,10 +79,14 @@ def examine_case(device: Device, p: Prepared, seed: int, trials: int | None, cas
     return family_of(p.case).examine_case(device, p, seed, trials, case_alpha, progress, sequential)
 
 
+def join_units(p: Prepared, parts: list):
+    """A case's run from its units' outputs (computed anywhere), in unit order."""
+    return family_of(p.case).join(p, parts)
+
+
 def examine_units(p: Prepared, parts: list):
-    """A case's verdict from its units' outputs (computed anywhere), in unit order."""
-    fam = family_of(p.case)
-    return fam.examine(p, fam.join(p, parts))
+    """A case's verdict from its units' outputs, in unit order."""
+    return family_of(p.case).examine(p, join_units(p, parts))
 
 
 def decide_all(verdicts: list, alpha: float) -> list:

@@ -6,6 +6,7 @@ import signal
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from harness import executors, pipeline, session
@@ -371,3 +372,24 @@ def test_a_dask_case_that_hangs_times_out_and_its_worker_is_restarted(tmp_path, 
     verdicts = {c["id"]: (c["verdict"], c["reasons"]) for c in r["cases"]}
     assert verdicts["ex-before"] == ("pass", []) and verdicts["ex-after"] == ("pass", [])
     assert verdicts["ex-hangs"][1][0].startswith("timed out after 5 s (0 of 1 batches done")
+
+
+@pytest.mark.parametrize("method", ["path_nee", "light"])
+def test_render_on_local_workers_writes_the_in_process_bytes(method, small_units, tmp_path, monkeypatch):
+    """`render --workers 2` (how a user makes a long reference): the EXR's pixels and the JSON's
+    means are those of the render in this process, in pixel ranges (path_nee) or batch ranges
+    (light) of several units; the working directory is left clean."""
+    import OpenImageIO as oiio
+    from harness.cli import main
+    monkeypatch.chdir(tmp_path)
+    outs = {}
+    for how, extra in (("here", []), ("workers", ["--workers", "2"])):
+        assert main(["render", "sphere-over-plane", "--method", method, "--spp", "8", "--seed", "3",
+                     "--exr", f"{how}.exr", "--json", f"{how}.json"] + extra) == 0
+        exr = oiio.ImageInput.open(str(tmp_path / f"{how}.exr"))
+        outs[how] = (exr.read_image("float"), json.loads((tmp_path / f"{how}.json").read_text()))
+        exr.close()
+    (a, ja), (b, jb) = outs["here"], outs["workers"]
+    assert a.shape == (48, 48, 6) and np.array_equal(a, b)      # R, G, B and their variances
+    assert ja["mean"] == jb["mean"] and ja["image_mean"] == jb["image_mean"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["here.exr", "here.json", "workers.exr", "workers.json"]

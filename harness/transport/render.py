@@ -2,22 +2,56 @@
 from __future__ import annotations
 
 import json
+import tempfile
+import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..core.errors import CaseError
+from ..core.errors import CaseError, HarnessError
+from ..core.verdicts import LostCase
 from ..core.device import Device
 from ..core.atomic import write_atomic
 from ..progress import fraction
 from .cases import COMBINING, MAX_SPP, TransportCase, check_options
 from ..images.io import write_exr, write_png
-from .launch import render_sums
-from .scene_files import resolve_scene
+from .launch import RenderSums, render_sums
+from .scene_files import builtin_scenes, resolve_scene
+
+
+class RenderLost(HarnessError):
+    """A split render whose range could not be computed (its workers died, or it timed out)."""
+    exit_code = 1      # the work failed, as a failed case does; the input was fine
 
 
 TRUTH_CHANNELS = ("R", "G", "B", "error.R", "error.G", "error.B", "mask")
+
+
+def _render_on(executor, scene_name: str, case: TransportCase, seed: int, progress) -> RenderSums:
+    """The render as a one-case run on `executor`: its workers read the case from a file (beside
+    the working directory, which a cluster's workers share as they share the scene file)."""
+    from ..pipeline import load
+    scene = Path(scene_name).resolve() if Path(scene_name).exists() and scene_name not in builtin_scenes() \
+        else scene_name
+    fields = {"id": case.id, "estimator": "transport", "scene": str(scene), "method": case.method,
+              "spp": case.spp, "max_depth": case.max_depth, "kernel": case.kernel}
+    if case.method in COMBINING:
+        fields["mis"] = case.mis
+    with tempfile.TemporaryDirectory(prefix=".mc-harness-render-", dir=".") as d:
+        path = Path(d, "render.toml").resolve()
+        path.write_text("[[case]]\n" + "".join(f"{k} = {json.dumps(v, ensure_ascii=False)}\n"
+                                               for k, v in fields.items()))
+        cb = (lambda done, total, label: progress(done / total)) if progress else None
+        start = time.perf_counter()
+        with executor:
+            (run,) = executor.runs(load([str(path)]), [str(path)], seed, cb)
+        wall = time.perf_counter() - start
+    if isinstance(run, LostCase):
+        raise RenderLost(f"render of {case.scene.where} on {executor.name}: {run.reason}")
+    # the workers' launch times overlap: the rate a user sees is the wall clock's (builds included)
+    return replace(run.sums, seconds=wall)
 
 
 def write_truth(scene_name: str, exr: Path, png: Path | None = None, max_depth: int = -1):
@@ -50,7 +84,9 @@ def write_truth(scene_name: str, exr: Path, png: Path | None = None, max_depth: 
 
 def render(scene_name: str, *, method: str, mis: str, spp: int, seed: int, max_depth: int,
            exr: Path | None, png: Path | None, json_path: Path | None, device: Device | None = None,
-           generic: bool = False, progress=None) -> dict[str, Any]:
+           generic: bool = False, progress=None, executor=None) -> dict[str, Any]:
+    """`executor` (harness.executors: LocalPool, DaskPool) splits the render into the ranges a
+    run splits a case into; the sums are the same bytes as in this process."""
     scene = resolve_scene(scene_name)
     scene.check_method(method, f"{scene.where}: --method")
     mis, _ = check_options(method, mis if method in COMBINING else None, max_depth, None,
@@ -59,10 +95,13 @@ def render(scene_name: str, *, method: str, mis: str, spp: int, seed: int, max_d
         raise CaseError("--spp", f"must be in [1, {MAX_SPP}], got {spp}")
     case = TransportCase(f"render-{scene.name}", scene.where, scene, method, mis, spp, max_depth,
                          kernel="generic" if generic else "specialised")
-    device = device or Device()
     # progress (harness/progress.py) in paths: the launches report the fraction done
     paths = spp * scene.camera.width * scene.camera.height
-    sums = render_sums(device, scene, case.spec, spp, seed, case.key, scene.where, fraction(progress, paths))
+    if executor is None:
+        sums = render_sums(device or Device(), scene, case.spec, spp, seed, case.key, scene.where,
+                           fraction(progress, paths))
+    else:
+        sums = _render_on(executor, scene_name, case, seed, fraction(progress, paths))
     m = sums.moments()
     out = {"scene": scene.name, "method": method, "mis": case.spec.mis, "spp": spp, "seed": seed,
            "max_depth": max_depth, "width": scene.camera.width, "height": scene.camera.height,
