@@ -33,6 +33,7 @@ from ..core.statistics import POWER, holm, norm_ppf
 from scipy import special
 
 TAIL_EXCESS = 0.2          # the most the t test's two-sided tail may exceed nominal, at the blocks' quantile
+BLOCK_EXCESS = 10.0        # a block whose own excess is larger is not tested (too few samples hit it: _compare)
 MIN_SKEW_BATCHES = 64      # batches enough to read the block means' skewness from them
 DESIGN_ALPHA = 0.01        # the level at which that quantile is taken (Bonferroni over blocks and channels)
 MIN_BLOCK_SAMPLES = 4096   # samples per block: the block variance to ±2 %
@@ -108,9 +109,9 @@ def block_skewness(m: ImageMoments, side: int) -> np.ndarray:
     one block's). A stack of a few renders has independent pixels, and too few batches."""
     if m.batches is None or m.batches.shape[0] < MIN_SKEW_BATCHES:
         n = np.maximum(m.n, 1)[..., None]
-        k3 = np.nan_to_num(m.skewness) * m.sem2 ** 1.5 / np.sqrt(n)
+        k3 = block_sums(np.nan_to_num(m.skewness) * m.sem2 ** 1.5 / np.sqrt(n), side)[0]
         with np.errstate(invalid="ignore", divide="ignore"):
-            g = block_sums(k3, side)[0] / block_sums(m.sem2, side)[0] ** 1.5
+            g = k3 / block_sums(m.sem2, side)[0] ** 1.5
         return np.nan_to_num(g)
     B = m.batches.shape[0]
     means = np.stack([block_sums(b, side)[0] for b in m.batches])
@@ -121,6 +122,16 @@ def block_skewness(m: ImageMoments, side: int) -> np.ndarray:
     noise = 6.0 * (B - 2) / ((B + 1) * (B + 3))
     pooled = max(0.0, float(g2.mean()) - noise)
     return np.full(g2.shape, math.sqrt(pooled / B))
+
+
+def block_third_cumulant(m: ImageMoments, side: int) -> np.ndarray | None:
+    """(by, bx, 3): the third cumulant of each side×side block's summed pixel means, from the
+    pixels' own (κ3 of a pixel mean is κ3/n²); None with batches: a render that splats has
+    pixels correlated within a batch, and a stack of a few renders' skewness is mostly noise."""
+    if m.batches is not None:
+        return None
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return block_skewness(m, side) * block_sums(m.sem2, side)[0] ** 1.5
 
 
 def detectable(se: np.ndarray, ref: float, tests: int, alpha: float, dof: float = math.inf,
@@ -205,6 +216,7 @@ class ImageTest:
     image_dof: np.ndarray | float = math.inf  # (3,)
     image_se2: np.ndarray | None = None       # (3,) the whole image mean's squared standard error
     untested: int = 0                         # blocks × channels without variance whose mean differs (_compare)
+    skewed: int = 0                           # blocks × channels too skewed to test (_compare)
 
     @property
     def blocks(self) -> int:
@@ -242,15 +254,20 @@ class ImageTest:
                 f"(row {worst[0]}, col {worst[1]}, {CHANNELS[worst[2]]}) z = {self.z[worst]:+.2f}, "
                 f"Holm p = {self.p_value:.3g}; whole image z = " + "/".join(f"{x:+.2f}" for x in self.image_z)
                 + (f"; {self.untested} block channels without variance differ from {self.against} and are not tested"
-                   if self.untested else ""))
+                   if self.untested else "")
+                + (f"; {self.skewed} block channels too skewed to test (few samples hit them: edges of small lights)"
+                   if self.skewed else ""))
 
 
 def _compare(against: str, side: int, diff: np.ndarray, var: np.ndarray, image_var: np.ndarray, ref: np.ndarray,
-             error: np.ndarray, resolution: float, dof=math.inf, image_dof=math.inf) -> ImageTest:
+             error: np.ndarray, resolution: float, dof=math.inf, image_dof=math.inf,
+             k3: np.ndarray | None = None) -> ImageTest:
     """Per-pixel differences `diff` whose side×side block means have variances `var` (and the
     whole image's mean `image_var`), against a reference `ref` known to within `error`: z of
     every block and of the whole image. Differences within the error plus `resolution`
-    (relative to the reference) are not tested."""
+    (relative to the reference) are not tested, nor are blocks whose own skewness (from `k3`,
+    the third cumulant of the blocks' summed differences) puts their tail excess above
+    BLOCK_EXCESS."""
     cnt = block_sums(diff[..., :1], side)[1][..., None]
 
     def block_mean(a: np.ndarray) -> np.ndarray:
@@ -266,13 +283,23 @@ def _compare(against: str, side: int, diff: np.ndarray, var: np.ndarray, image_v
     # which (the chance of missing a rare value is unbounded without a bound on the values), so
     # it is not tested; a wrong constant shows in the whole image's test (and in its neighbours)
     silent = ~np.isfinite(z)
-    z, p = np.where(silent, 0.0, z), np.where(silent, 1.0, p)
+    # a block that few samples hit (a pixel that one path of thousands found the edge of a small
+    # light through): its mean is far from normal and its variance estimate says little (one
+    # hit: the block mean's skewness ~1, a tail excess in the hundreds); the block side is chosen
+    # for the image's blocks at large, so these are left to the whole image's test
+    skewed = np.zeros(z.shape, bool)
+    if k3 is not None:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            g = np.nan_to_num(k3 / (cnt * cnt * cnt) / var ** 1.5)
+        skewed = ~silent & (tail_excess(norm_ppf(1 - DESIGN_ALPHA / (2 * z.size)), g) > BLOCK_EXCESS)
+    off = silent | skewed
+    z, p = np.where(off, 0.0, z), np.where(off, 1.0, p)
     _, adj = holm(p.ravel().tolist(), 0.05)
     P = diff[..., 0].size
     iz, ip = z_p(diff.sum(axis=(0, 1)) / P, image_var, error.sum(axis=(0, 1)) / P, ref.sum(axis=(0, 1)) / P,
                  image_dof)
     return ImageTest(against, side, z, p, np.array(adj).reshape(p.shape), np.sqrt(var), r, iz, ip, dof, image_dof,
-                     image_var, int(silent.sum()))
+                     image_var, int(silent.sum()), int(skewed.sum()))
 
 
 def compare_to_truth(m: ImageMoments, truth: np.ndarray, truth_error: np.ndarray, resolution: float,
@@ -283,7 +310,7 @@ def compare_to_truth(m: ImageMoments, truth: np.ndarray, truth_error: np.ndarray
     side = side or block_side(m)
     nu = m.block_dof() if student else math.inf
     return _compare("truth", side, m.mean - truth, m.block_variance(side), m.image_variance, truth, truth_error,
-                    resolution, nu, nu)
+                    resolution, nu, nu, block_third_cumulant(m, side))
 
 
 def compare_renders(a: ImageMoments, b: ImageMoments, other: str, resolution: float,
@@ -300,5 +327,7 @@ def compare_renders(a: ImageMoments, b: ImageMoments, other: str, resolution: fl
     if student:
         nu = welch_dof(va, a.block_dof(), vb, b.block_dof())
         inu = welch_dof(ia, a.block_dof(), ib, b.block_dof())
+    ka, kb = block_third_cumulant(a, side), block_third_cumulant(b, side)
+    k3 = None if ka is None or kb is None else ka - kb      # κ3 of a difference of independent means
     return _compare(other, side, a.mean - b.mean, va + vb, ia + ib, b.mean, np.zeros_like(b.mean), resolution,
-                    nu, inu)
+                    nu, inu, k3)

@@ -126,3 +126,35 @@ def test_studentized_tail_excess_is_halls():
         hits, total = hits + int((np.abs(t) > x).sum()), total + t.size
     ratio = hits / total / (2 * stats.norm.sf(x))
     assert 0.8 < ratio / (1 + tail_excess(x, 2 / math.sqrt(n))) < 1.25, ratio
+
+
+def test_a_block_few_samples_hit_is_left_to_the_image_test(monkeypatch):
+    """The edge of a small light that one path in 1024 found: a pixel whose truth is 0.8/1024
+    (rare bright hits) saw one dim hit of 0.1, beside black pixels. Its 2×2 block's z is −7 (the
+    variance estimate from one hit says nothing of the hits it missed), which without the rule
+    fails the image at Holm p ~ 1e-9 (the twin: BLOCK_EXCESS = inf); its own skewness (~1, a
+    tail excess in the hundreds) keeps it out, and a 5 % bias in the normal blocks is still found."""
+    from harness.images import stats as image_stats
+    rng = np.random.default_rng(3)
+    truth = np.ones((16, 16, 3))
+    truth[:4, :4] = 0.0
+    truth[1, 1] = 0.8 / 1024
+    spp = 1024
+
+    def render(bias):
+        x = rng.normal((truth * (1 + bias))[..., None], 0.5, size=(16, 16, 3, spp))
+        x[:4, :4] = 0.0
+        x[1, 1, :, 0] = 0.1
+        return ImageMoments.from_sums(x.sum(-1), (x ** 2).sum(-1), (x ** 3).sum(-1), np.full((16, 16), spp))
+
+    m = render(0.0)
+    t = compare_to_truth(m, truth, np.zeros_like(truth), 0.0, side=2)
+    assert t.skewed == 3 and t.untested == 0
+    assert t.p_value > 0.01 and np.all(np.abs(t.z) < 5)
+    assert "3 block channels too skewed to test" in t.summary()
+    monkeypatch.setattr(image_stats, "BLOCK_EXCESS", math.inf)
+    twin = compare_to_truth(m, truth, np.zeros_like(truth), 0.0, side=2)
+    assert twin.skewed == 0 and twin.p_value < 1e-6 and twin.z[0, 0].min() < -6.5
+    monkeypatch.undo()
+    biased = compare_to_truth(render(0.05), truth, np.zeros_like(truth), 0.0, side=2)
+    assert biased.skewed == 3 and biased.p_value < 1e-6
