@@ -34,10 +34,11 @@ def test_transport_suite_passes(tmp_path):
     for c in cases:
         assert c["verdict"] == "pass", c["reasons"]
         assert c["tests"] or c["id"] in references, f"{c['id']} has no statistical check"
-    # the suite's power promise: against a truth, each case alone (at 1 %) finds a 5 % bias uniform
-    # over a block and 0.5 % over the image, or its description says why not ("resolves only")
+    # the suite's power promise: each case alone (at 1 %), against its truth or the render it
+    # agrees with, finds a 5 % bias uniform over a block and 0.5 % over the image, or its
+    # description says why not ("resolves only")
     weak = [(c["id"], t["detectable_relative_bias_alone"], t["image_detectable_relative_bias_alone"])
-            for c in cases for t in c["tests"] if t["against"] == "truth" and "resolves only" not in c["description"]
+            for c in cases for t in c["tests"] if "resolves only" not in c["description"]
             and not (t["detectable_relative_bias_alone"] <= 0.05 and t["image_detectable_relative_bias_alone"] <= 0.005)]
     assert not weak, weak
     html = (tmp_path / "t.html").read_text()
