@@ -14,6 +14,8 @@ from harness.estimators import family as estimators_family
 from harness.estimators.family import batch_chunks
 from harness.executors import LocalPool
 
+DASK_OPTIONAL = "Dask is optional: pip install 'mc-harness[dask]'"
+
 CASES = """
 [[case]]
 id = "ex-uniform"
@@ -240,7 +242,7 @@ def test_workers_and_scheduler_together_are_refused(capsys, case_file):
 
 
 def test_a_dask_cluster_gives_the_in_process_numbers(case_file, in_process, small_batches):
-    distributed = pytest.importorskip("distributed")
+    distributed = pytest.importorskip("distributed", reason=DASK_OPTIONAL)
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
                                   dashboard_address=None) as cluster:
         r = session.run([case_file], seed=7, executor=executors.DaskPool(cluster.scheduler_address))
@@ -298,7 +300,7 @@ def test_renders_split_into_units_give_the_in_process_bytes(transport_file, tran
 
 def test_renders_split_on_a_dask_cluster_give_the_in_process_bytes(transport_file, transport_in_process,
                                                                    small_units):
-    distributed = pytest.importorskip("distributed")
+    distributed = pytest.importorskip("distributed", reason=DASK_OPTIONAL)
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
                                   dashboard_address=None) as cluster:
         r = session.run([transport_file], seed=5, executor=executors.DaskPool(cluster.scheduler_address))
@@ -361,7 +363,7 @@ def test_sampler_units_in_workers_give_the_in_process_numbers(tmp_path, device):
 def test_a_dask_case_that_hangs_times_out_and_its_worker_is_restarted(tmp_path, monkeypatch):
     """On Dask the hung worker is restarted by its nanny (the test hook sleeps forever, in the
     worker process, as a kernel that never returns would)."""
-    distributed = pytest.importorskip("distributed")
+    distributed = pytest.importorskip("distributed", reason=DASK_OPTIONAL)
     monkeypatch.setenv(executors.SLEEP_ENV, "ex-hangs=-1")
     f = tmp_path / "d.toml"
     f.write_text("".join(f'[[case]]\nid = "{i}"\nestimator = "uniform"\nintegrand = "{g}"\ntrials = 262144\n\n'

@@ -15,7 +15,6 @@ import pytest
 
 from harness import cli
 from harness.ci import samples
-from harness.core.statistics import t_sf
 from reports import step_summary
 from reports.junit import junit_xml
 
@@ -168,7 +167,7 @@ def test_junit_from_a_result_dict(tmp_path):
 
 def test_junit_parses_with_junitparser(tmp_path):
     """junitparser (PyPI) is how many CI tools read JUnit; optional."""
-    junitparser = pytest.importorskip("junitparser")
+    import junitparser      # the test extra: a broken install fails, never skips
     r = result_of(np.random.default_rng(1).random(1 << 14) + 0.01, 0.5)
     (tmp_path / "j.xml").write_text(junit_xml(r))
     xml = junitparser.JUnitXml.fromfile(str(tmp_path / "j.xml"))

@@ -126,8 +126,10 @@ def test_infinite_variance_bias_test_holds_its_level_where_student_does_not(sign
     batches = [m.batches(BATCHES) for m in runs]
     student = np.array([bias_test(b, sign * mean).p_value for b in batches])
     stable = np.array([bias_test(b, sign * mean, stable_alpha=1.5, heavy_side=sign).p_value for b in batches])
-    assert np.mean(student < 0.01) > 0.05
-    assert np.mean(stable < 0.01) <= 0.025 and np.mean(stable < 0.05) <= 0.075
+    # measured 10.5 % for Student's t and 1.25 % / 2.75 % for stable at 1 % / 5 %; bounds on both
+    # sides (Binomial(400, ·) spreads ±1.5 % at 10 %), so a check that never rejects fails too
+    assert 0.06 < np.mean(student < 0.01) < 0.15
+    assert np.mean(stable < 0.01) <= 0.025 and 0.015 <= np.mean(stable < 0.05) <= 0.075
 
 
 @pytest.mark.parametrize("off", [-0.05, 0.15])

@@ -14,6 +14,8 @@ import sys
 import numpy as np
 import pytest
 
+from tests.helpers import catching_check
+
 from harness.estimators.sequential import (MixtureSequence, SpendingSequence, boundary, detectable, log_e, trials_needed,
                                 tune_rho)
 from harness.core.statistics import norm_ppf, norm_sf
@@ -227,7 +229,8 @@ def test_broken_twins_still_caught(tmp_path, suite):
     assert r.returncode == 1, r.stdout + r.stderr
     by_id = {c["id"]: c for c in json.loads((tmp_path / "b.json").read_text())["cases"]}
     for c in by_id.values():
-        assert c["verdict"] == "fail", c["id"]
+        outcomes = {k["name"]: k["outcome"] for k in c["checks"]}
+        assert c["verdict"] == "fail" and outcomes[catching_check(c["id"], c["defect"])] == "fail", (c["id"], outcomes)
     if suite == "integrals-broken":
         # as in the fixed-n run, the variance-only defects are the variance check's, not the bias's
         for cid in ("broken-uniform-shared-sample", "broken-control-independent"):

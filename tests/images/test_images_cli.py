@@ -149,7 +149,11 @@ def test_one_sample_against_an_exact_reference(capsys, tmp_path, truth):
     s = summary(tmp_path / "r1")
     assert code == 0, err
     assert s["one_sample"] and s["reference"]["kind"] == "exact" and s["distribution"] == "normal"
-    assert s["detectable_relative_bias"] < 0.01
+    # derived: 8×8 blocks (4096 samples at 64 spp) of standard error sem/8, 90 tests at α/2 (the
+    # other half is the image's), power 0.8: (z(1 − 0.005/180) + z(0.8))·sem/8 = 0.51 % of the mean
+    assert s["block_side"] == 8 and s["blocks"] == 30
+    q = stats.norm.isf(0.005 / 180) + stats.norm.ppf(0.8)
+    assert math.isclose(s["detectable_relative_bias"], q * sem / 8 / truth.mean(), rel_tol=1e-3)
     code, _, _ = images(capsys, tmp_path / "b.exr", tmp_path / "truth.exr", "--out", tmp_path / "r2")
     assert code == 1 and summary(tmp_path / "r2")["image_p"] < 1e-6
 

@@ -93,7 +93,7 @@ def nasty_pages(tmp_path_factory):
 def test_user_text_reads_as_text_in_headless_chromium(nasty_pages, which):
     """In the browser the user's text is shown as typed: had `<b>` or `<script>` been markup, the
     reader would see neither them nor a script's text, and the page would run it."""
-    pytest.importorskip("playwright.sync_api", reason="playwright (the test extra) is not installed")
+    import playwright.sync_api  # noqa: F401  (the test extra: a broken install fails, never skips)
     from reports import browser
     if browser.find_chromium() is None:
         pytest.skip("no Chromium binary: install Debian's chromium (./setup.sh test does)")
@@ -108,7 +108,7 @@ def test_user_text_reads_as_text_in_headless_chromium(nasty_pages, which):
 def test_the_browser_check_can_fail(tmp_path, monkeypatch):
     """Its twin: the calibration page with autoescape off. The browser reads `<b>` as markup, so
     the id the reader sees is not the one typed."""
-    pytest.importorskip("playwright.sync_api", reason="playwright (the test extra) is not installed")
+    import playwright.sync_api  # noqa: F401  (the test extra: a broken install fails, never skips)
     import jinja2
 
     from reports import browser, calibration

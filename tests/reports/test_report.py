@@ -152,7 +152,7 @@ def test_older_json_and_walk_cases_render(run):
 
 
 def test_report_loads_in_headless_chromium_offline(run, tmp_path):
-    pytest.importorskip("playwright.sync_api", reason="playwright (the test extra) is not installed")
+    import playwright.sync_api  # noqa: F401  (the test extra: a broken install fails, never skips)
     if browser.find_chromium() is None:
         pytest.skip("no Chromium binary: install Debian's chromium (./setup.sh test does)")
     d, result, _ = run
@@ -165,7 +165,7 @@ def test_report_loads_in_headless_chromium_offline(run, tmp_path):
 
 
 def _chromium():
-    pytest.importorskip("playwright.sync_api", reason="playwright (the test extra) is not installed")
+    import playwright.sync_api  # noqa: F401  (the test extra: a broken install fails, never skips)
     if browser.find_chromium() is None:
         pytest.skip("no Chromium binary: install Debian's chromium (./setup.sh test does)")
 

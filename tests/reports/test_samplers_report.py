@@ -320,7 +320,7 @@ def test_the_plugin_passes_a_caught_twin_and_fails_an_uncaught_one(result):
 
 def test_the_samplers_page_fits_1280_px_offline(html, tmp_path):
     from reports import browser
-    pytest.importorskip("playwright.sync_api", reason="playwright (the test extra) is not installed")
+    import playwright.sync_api  # noqa: F401  (the test extra: a broken install fails, never skips)
     if browser.find_chromium() is None:
         pytest.skip("no Chromium binary: install Debian's chromium (./setup.sh test does)")
     (tmp_path / "s.html").write_text(html, encoding="utf-8")
