@@ -63,15 +63,20 @@ intensity = [3, 3, 3]
 """
 
 
-@pytest.mark.parametrize("body, methods", [(TRIANGLES, ("path", "path_nee")), (DISK_POINT, ("path_nee",))],
+@pytest.mark.parametrize("body, methods, twin", [(TRIANGLES, ("path", "path_nee"), "nee_no_light_cosine"),
+                                                  (DISK_POINT, ("path_nee",), "pixel_offset")],
                          ids=["triangle-emitter-over-two-sided-triangles", "point-light-over-disk"])
-def test_features_against_derived_truths(device, tmp_path, body, methods):
+def test_features_against_derived_truths(device, tmp_path, body, methods, twin):
+    """Each method meets the quadrature truth; the twin (NEE without the light's cosine, or the
+    film read a pixel off) fails the same comparison."""
     s = scene(tmp_path, body)
     truth = derive_image_truth(s)
     assert truth is not None and truth.source == "quadrature"
     for m in methods:
         t = compare_to_truth(moments(device, s, m), truth.mean, truth.error, 2.0 ** -22)
         assert t.p_value > 1e-3 and t.image_p_value > 1e-3, (m, t.summary())
+    t = compare_to_truth(moments(device, s, "path_nee", defect=twin), truth.mean, truth.error, 2.0 ** -22)
+    assert t.p_value < 1e-6, (twin, t.summary())
 
 
 def test_two_sided_is_seen_from_below(device, tmp_path):
@@ -85,7 +90,8 @@ def test_two_sided_is_seen_from_below(device, tmp_path):
     p1, p2 = tmp_path / "one.toml", tmp_path / "two.toml"
     p1.write_text(textwrap.dedent(below + light_below(one)))
     p2.write_text(textwrap.dedent(below + light_below(TRIANGLES)))
-    black = moments(device, load_scene(p1), "path_nee", spp=64).mean
+    one_sided = moments(device, load_scene(p1), "path_nee", spp=64)
+    black = one_sided.mean
     lit = moments(device, load_scene(p2), "path_nee", spp=64)
     floor = black.sum(axis=-1) == 0
     assert floor.mean() > 0.5                                  # most of the view is the black back
@@ -93,6 +99,10 @@ def test_two_sided_is_seen_from_below(device, tmp_path):
     truth = derive_image_truth(load_scene(p2))
     t = compare_to_truth(lit, truth.mean, truth.error, 2.0 ** -22)
     assert t.p_value > 1e-3, t.summary()
+    # the twin: the one-sided floor, judged by the two-sided scene's truth, fails; its black
+    # blocks have no variance, so the whole image's test is the one that sees it
+    bad = compare_to_truth(one_sided, truth.mean, truth.error, 2.0 ** -22)
+    assert bad.image_p_value < 1e-6 and bad.untested > 0, bad.summary()
 
 
 def test_disk_emitter_and_mixed_lights_agree_between_strategies(device, tmp_path):
@@ -186,6 +196,9 @@ def test_camera_inside_a_medium_in_a_filled_scene(device, tmp_path):
         r = render_sums(device, s, TransportSpec(m, "power", generic=kernel), 256, 3, 7)
         t = compare_to_truth(r.moments(), truth.mean, truth.error, 2.0 ** -22)
         assert t.p_value > 1e-3 and t.image_p_value > 1e-3, (m, t.summary())
+    # the twin: free flights drawn with σt but weighted as if with 0.9·σt, by the same test
+    r = render_sums(device, s, TransportSpec("path", "power", defect="free_flight_pdf"), 256, 3, 7)
+    assert compare_to_truth(r.moments(), truth.mean, truth.error, 2.0 ** -22).p_value < 1e-6
 
 
 def test_light_tracing_through_media_against_truths(device):
