@@ -17,8 +17,14 @@ from harness.cli import main
     ["images", "a.exr", "b.exr", "--out", "{file}"],
     ["calibrate", "integrals", "--json", "{file}/c.json"],
     ["bench", "--quick", "--html", "{file}/b.html"],
+    ["check-samples", "v.npy", "--mean", "1", "--json", "{file}/c.json"],
+    ["truth", "furnace", "--exr", "{file}/t.exr"],
+    ["export", "furnace", "--mitsuba", "{file}/f.xml"],
+    ["import-mitsuba", "s.xml", "-o", "{file}/s.toml"],
+    ["report", "r.json", "-o", "{dir}"],
 ], ids=["render-exr", "render-png-dir", "render-json", "run-json", "run-html-dir", "run-junit", "images-out",
-        "calibrate-json", "bench-html"])
+        "calibrate-json", "bench-html", "check-samples-json", "truth-exr", "export-mitsuba", "import-mitsuba-o",
+        "report-o-dir"])
 def test_an_unwritable_output_is_refused_before_the_work(tmp_path, capsys, argv):
     blocker = tmp_path / "afile"
     blocker.write_text("a file where a directory is needed")
@@ -37,15 +43,19 @@ def test_a_writable_new_directory_is_accepted(tmp_path, capsys):
     assert out.exists()
 
 
-def test_ctrl_c_exits_130_and_writes_nothing(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("argv, module, name", [
+    (["run", "integrals", "--json", "{d}/r.json", "--html", "{d}/r.html"], "harness.session", "run"),
+    (["render", "furnace", "--exr", "{d}/f.exr", "--json", "{d}/f.json"], "harness.transport.render", "render"),
+    (["calibrate", "integrals", "--json", "{d}/c.json", "--html", "{d}/c.html"], "harness.calibrate", "calibrate"),
+], ids=["run", "render", "calibrate"])
+def test_ctrl_c_exits_130_and_writes_nothing(tmp_path, monkeypatch, capsys, argv, module, name):
     """An interrupt in the middle of the work: exit 130, one line, and no output file at all."""
-    from harness import session
+    import importlib
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
-    monkeypatch.setattr(session, "run", interrupted)
-    out = tmp_path / "r.json"
-    assert main(["run", "integrals", "--json", str(out), "--html", str(tmp_path / "r.html")]) == 130
+    monkeypatch.setattr(importlib.import_module(module), name, interrupted)
+    assert main([a.format(d=tmp_path) for a in argv]) == 130
     assert "interrupted" in capsys.readouterr().err and not list(tmp_path.iterdir())
 
 
