@@ -69,3 +69,20 @@ def test_calibrate_through_the_cli_writes_its_json_and_page(tmp_path):
     d = json.loads(js.read_text())
     assert d["seeds"] == 2 and {"bias", "variance"} <= {c["check"] for c in d["checks"]} and d["significant_excess"] is False
     assert page.read_text(encoding="utf-8").lstrip().lower().startswith("<!doctype html")
+
+
+def test_a_disk_that_fills_during_the_write_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
+    """An OSError after the work (the disk full as the JSON is written): one line naming the
+    file, exit 2 (bad output, not a failed case), no traceback, and no partial file."""
+    import errno
+    from harness.core import atomic
+    case = tmp_path / "c.toml"
+    case.write_text('[[case]]\nid = "tiny"\nestimator = "uniform"\nintegrand = "x"\ntrials = 65536\n')
+    out = tmp_path / "r.json"
+
+    def full(path, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+    monkeypatch.setattr(atomic, "write_atomic", full)
+    assert main(["run", str(case), "--json", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"mc-harness: {out}: No space left on device"] and not out.exists()
