@@ -131,7 +131,7 @@ def parser() -> argparse.ArgumentParser:
     rd.add_argument("--spp", type=_positive_int, default=64, help="samples per pixel (default 64)")
     rd.add_argument("--seed", type=_seed, default=DEFAULT_SEED, help=f"RNG seed (default {DEFAULT_SEED})")
     rd.add_argument("--max-depth", type=int, default=-1,
-                    help="longest path in segments (default -1: unbounded; bdpt needs 1 to 8)")
+                    help="longest path in segments (default -1: unbounded, Russian roulette ending the paths)")
     rd.add_argument("--generic", action="store_true", help="the kernel with every feature on (for comparison)")
     rd.add_argument("--exr", type=Path, metavar="FILE", help="write R, G, B and variance.R/G/B here")
     rd.add_argument("--png", type=Path, metavar="FILE", help="write a tone-mapped sRGB PNG here")
