@@ -72,6 +72,8 @@ typedef struct {
   mv delta;             /* a delta BSDF here (a point light at y0) */
   mv front;             /* arrived on the normal's side: an emitter here shines back along the subpath */
   intv prim;
+  v3 refl;              /* prim's reflectance and BSDF kind, read once here rather than at every connection */
+  fv bsdf;
 #if HAS_ROUGH || HAS_MEDIUM
   v3 wi;                /* towards the subpath's previous vertex: a rough BSDF and the phase function depend on it */
 #endif
@@ -140,9 +142,7 @@ static inline fv diffuse_pdf(vertex v, v3 q) {
 static inline fv scatter_pdf(vertex v, v3 wi, v3 q SCENE_PARAM) {
   fv p = diffuse_pdf(v, q);
 #if HAS_ROUGH
-  fv bsdf;
-  GATHER(bsdf, v.prim, PRIM(j, W_BSDF));
-  mv glossy = (v.prim >= 0) & ((bsdf == (fv)(B_ROUGHCONDUCTOR)) | (bsdf == (fv)(B_ROUGHDIELECTRIC)));
+  mv glossy = (v.prim >= 0) & ((v.bsdf == (fv)(B_ROUGHCONDUCTOR)) | (v.bsdf == (fv)(B_ROUGHDIELECTRIC)));
   if (ANY(glossy)) {
     rough_t rs = rough_at(v.prim, v.n SCENE_ARG);
     p = select(p, rough_pdf(&rs, wi, normalize3(sub3(q, v.p))), glossy);
@@ -246,6 +246,8 @@ static inline vertex extend(vertex from, ray_t *r, uint side, uintv sample, uint
 #endif
   v.beta = r->beta;
   v.prim = select((intv)(-1), prim, r->alive);
+  GATHER3(v.refl, v.prim, PRIM, W_REFL);
+  GATHER(v.bsdf, v.prim, PRIM(j, W_BSDF));
   v.rev = (fv)(0.0f);
   v.acc = (fv)(0.0f);
   v.front = cos_in > 0.0f;
@@ -427,12 +429,10 @@ static inline fv vertex_f(vertex v, v3 q, int origin, int radiance, v3 *refl SCE
     *refl = splat3(1.0f, 1.0f, 1.0f);
     return select((fv)(0.0f), (fv)(1.0f), side | v.delta);     /* a point light shines every way */
   }
-  GATHER3(*refl, v.prim, PRIM, W_REFL);
-  fv bsdf;
-  GATHER(bsdf, v.prim, PRIM(j, W_BSDF));
-  fv f = select((fv)(0.0f), (fv)(INV_PI), side & ~v.delta & (bsdf == (fv)(B_DIFFUSE)));
+  *refl = v.refl;
+  fv f = select((fv)(0.0f), (fv)(INV_PI), side & ~v.delta & (v.bsdf == (fv)(B_DIFFUSE)));
 #if HAS_ROUGH
-  mv glossy = ~v.delta & ((side & (bsdf == (fv)(B_ROUGHCONDUCTOR))) | (bsdf == (fv)(B_ROUGHDIELECTRIC)));
+  mv glossy = ~v.delta & ((side & (v.bsdf == (fv)(B_ROUGHCONDUCTOR))) | (v.bsdf == (fv)(B_ROUGHDIELECTRIC)));
   if (ANY(glossy)) {
     rough_t rs = rough_at(v.prim, v.n SCENE_ARG);
     v3 wo = normalize3(w);
@@ -494,6 +494,8 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       y[k].fwd = y[k].rev = y[k].acc = (fv)(0.0f);
       y[k].delta = y[k].front = (mv)(0);
       y[k].prim = (intv)(-1);
+      y[k].refl = splat3(0.0f, 0.0f, 0.0f);
+      y[k].bsdf = (fv)(0.0f);
 #if HAS_ROUGH || HAS_MEDIUM
       y[k].wi = splat3(0.0f, 0.0f, 0.0f);
 #endif
@@ -576,9 +578,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
 #endif
 #if HAS_ROUGH_DIELECTRIC
       /* a rough dielectric connects to a camera on either side */
-      fv ab;
-      GATHER(ab, a.prim, PRIM(j, W_BSDF));
-      an = sel3(an, neg3(an), (a.prim >= 0) & (ab == (fv)(B_ROUGHDIELECTRIC)) &
+      an = sel3(an, neg3(an), (a.prim >= 0) & (a.bsdf == (fv)(B_ROUGHDIELECTRIC)) &
                               (dot3(sub3(splat3(cp.x, cp.y, cp.z), a.p), an) < 0.0f));
 #endif
       intv pix = camera_connection(a.p, an, a.prim, on & (fa > 0.0f), &g, &cx, &pc SCENE_ARG);
@@ -636,6 +636,8 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     prev.delta = (mv)(0);
     prev.front = (mv)(-1);
     prev.prim = (intv)(-1);
+    prev.refl = splat3(0.0f, 0.0f, 0.0f);
+    prev.bsdf = (fv)(0.0f);
 #if HAS_ROUGH || HAS_MEDIUM
     prev.wi = splat3(0.0f, 0.0f, 0.0f);
 #endif
