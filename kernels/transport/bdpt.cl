@@ -13,7 +13,9 @@
  * RR_DEPTH vertices on (Mitsuba's rule, as path.cl and light.cl). The light subpath is stored
  * per lane up to NL vertices (a bounded depth's all; else BDPT_LIGHT_CAP, where it stops); the
  * camera subpath is connected vertex by vertex as it is traced and keeps only its last two
- * vertices, so the private memory does not grow with depth. The MIS weights are kept as running
+ * vertices, so the private memory does not grow with depth. The lanes' subpaths end at different
+ * lengths, so at each camera vertex the connections of all lanes are packed LANES to a vector
+ * (lane_permute moves each slot's vertices in) rather than looped over s with most lanes idle. The MIS weights are kept as running
  * sums (O(1) per strategy) and sum to 1 over the strategies that exist: those with at most NL
  * light vertices (docs/theory.md §9). The camera subpath carries radiance (refraction scales by
  * (η_i/η_t)²), the light subpath importance (it does not).
@@ -65,12 +67,18 @@
 /* light vertices stored per lane: a bounded depth's all, else BDPT_LIGHT_CAP (the subpath stops there) */
 #define NL (MAX_DEPTH >= 1 && MAX_DEPTH < BDPT_LIGHT_CAP ? MAX_DEPTH : BDPT_LIGHT_CAP)
 
+/* in the order a packed connection reads them (HEAD_ROWS, END_ROWS): what it needs of the
+ * vertices next to its ends first, then what it needs of its ends */
 typedef struct {
-  v3 p, n, beta;        /* n: the normal on the side the subpath arrived from (emitters: their emitting side) */
-  fv fwd, rev;          /* area pdfs of this vertex from its subpath's predecessor, and from its successor */
-  fv acc;               /* light vertices: the MIS sum over y[0..k-2] (light_side) */
+  v3 p, n;              /* n: the normal on the side the subpath arrived from (emitters: their emitting side) */
+  fv fwd;               /* the area pdf of this vertex from its subpath's predecessor */
   mv delta;             /* a delta BSDF here (a point light at y0) */
-  mv front;             /* arrived on the normal's side: an emitter here shines back along the subpath */
+#if HAS_MEDIUM
+  mv vol;               /* a medium vertex: the phase function scatters, n is 0 */
+  fv sig;               /* a medium vertex's σt, the channels' mean: its area pdfs' factor in place of |cos| */
+#endif
+  v3 beta;
+  fv acc;               /* light vertices: the MIS sum over y[0..k-2] (light_side) */
   intv prim;
   v3 refl;              /* prim's reflectance and BSDF kind, read once here rather than at every connection */
   fv bsdf;
@@ -78,11 +86,11 @@ typedef struct {
   v3 wi;                /* towards the subpath's previous vertex: a rough BSDF and the phase function depend on it */
 #endif
 #if HAS_MEDIUM
-  mv vol;               /* a medium vertex: the phase function scatters, n is 0 */
   intv med;             /* the medium the subpath's ray was in on arrival (a point light: its own) */
-  fv sig;               /* a medium vertex's σt, the channels' mean: its area pdfs' factor in place of |cos| */
   fv tseg;              /* the channels' mean transmittance of the segment from the subpath's predecessor */
 #endif
+  fv rev;               /* the area pdf of this vertex from its successor */
+  mv front;             /* arrived on the normal's side: an emitter here shines back along the subpath */
 } vertex;
 
 /* a pdf of 0 (a vertex no strategy could generate that way) counts as 1 in the ratios */
@@ -379,35 +387,38 @@ static inline fv ratio(fv rev, fv fwd) {
 
 static inline fv one_if(mv m) { return select((fv)(0.0f), (fv)(1.0f), m); }
 
-/* the light side's sum for strategy (s, ·), given the reverse pdfs yr1 of y[s-1] and yr2 of y[s-2]
- * the connection sets. y[0].delta is a point light: it rules out s = 0 but not a connection to y[0] */
-static inline fv light_side(const vertex *y, int s, fv yr1, fv yr2) {
+/* the light side's sum for strategy (s, ·), s per lane: a = y[s-1], a2 = y[s-2] (s >= 2) and d3,
+ * y[s-3] is delta (s >= 4), given the reverse pdfs yr1 of a and yr2 of a2 the connection sets.
+ * y[0].delta is a point light: it rules out s = 0 but not a connection to y[0]. The terms a lane's
+ * s leaves out are added as exact zeros (fma(0, 0, x) is x), so the sums are those of a uniform s */
+static inline fv light_side(vertex a, vertex a2, mv d3, intv s, fv yr1, fv yr2) {
 #if DEFECT == TDEFECT_BDPT_CAMERA_WEIGHTS_ONLY
   return (fv)(0.0f);
 #else
-  fv p1 = ratio(yr1, y[s - 1].fwd);
-  fv sum = s == 2 ? p1 : select((fv)(0.0f), p1, s == 1 ? ~y[0].delta : ~y[s - 2].delta);
-  if (s >= 2) {
-    mv ok = s == 2 ? ~y[0].delta : s == 3 ? ~y[1].delta : ~y[s - 2].delta & ~y[s - 3].delta;
-    sum += p1 * ratio(yr2, y[s - 2].fwd) * (one_if(ok) + y[s - 1].acc);
-  }
-  return sum;
+  fv p1 = ratio(yr1, a.fwd);
+  fv sum = select((fv)(0.0f), p1, (s == 2) | select(~a2.delta, ~a.delta, s == 1));
+  mv two = s >= 2, ok = ~a2.delta & ((s <= 3) | ~d3);
+  return fma(select((fv)(0.0f), p1 * ratio(yr2, a2.fwd), two), select((fv)(0.0f), one_if(ok) + a.acc, two), sum);
 #endif
 }
 
-/* the camera side's sum for strategy (s, t) at cur = z[t-1], prev = z[t-2] (pdelta: z[t-3] is
- * delta), given the reverse pdfs zr1 of cur and zr2 of prev; W[j]: the camera walk's window sums */
-static inline fv camera_side(vertex cur, vertex prev, mv pdelta, const fv *W, int s, int t, fv zr1, fv zr2) {
+/* the camera side's strategies (s + j, t - j), j = 1..m, that exist, for a path of t camera vertices */
 #if DEFECT == TDEFECT_BDPT_CAP_NOT_RENORMALISED
-  int m = min(t - 1, NL);              /* strategies with more than NL light vertices counted too */
+#define CAMERA_WINDOW(s, t) min((t) - 1, NL)          /* strategies with more than NL light vertices counted too */
 #else
-  int m = min(t - 1, NL - s);          /* the strategies (s + j, t - j), j = 1..m, that exist */
+#define CAMERA_WINDOW(s, t) min(NL - (s), (t) - 1)
 #endif
-  if (m < 1) return (fv)(0.0f);
+
+/* the camera side's sum for strategy (s, t) at cur = z[t-1], prev = z[t-2] (pdelta: z[t-3] is
+ * delta), m = CAMERA_WINDOW(s, t) per lane, given the reverse pdfs zr1 of cur and zr2 of prev;
+ * Wm: the camera walk's window sum W[m - 2] (m >= 3) */
+static inline fv camera_side(vertex cur, vertex prev, mv pdelta, fv Wm, intv m, fv zr1, fv zr2) {
   fv r1 = ratio(zr1, cur.fwd);
   fv sum = select((fv)(0.0f), r1, ~prev.delta);
-  if (m >= 2) sum += r1 * ratio(zr2, prev.fwd) * (one_if(~prev.delta & ~pdelta) + (m >= 3 ? W[m - 2] : (fv)(0.0f)));
-  return sum;
+  mv two = m >= 2;
+  sum = fma(select((fv)(0.0f), r1 * ratio(zr2, prev.fwd), two),
+            select((fv)(0.0f), one_if(~prev.delta & ~pdelta) + select((fv)(0.0f), Wm, m >= 3), two), sum);
+  return select(sum, (fv)(0.0f), m < 1);
 }
 
 static inline fv mis_weight(fv camera_sum, fv light_sum) {
@@ -422,17 +433,13 @@ static inline fv mis_weight(fv camera_sum, fv light_sum) {
  * times *refl: the diffuse BSDF on v's side (1/π times its reflectance), a rough surface's f
  * (1 times f: radiance's on the camera subpath, importance's on the light one), or at a light's
  * origin its emission side (Le is already in beta) */
-static inline fv vertex_f(vertex v, v3 q, int origin, int radiance, v3 *refl SCENE_PARAM) {
+static inline fv vertex_f(vertex v, v3 q, mv origin, int radiance, v3 *refl SCENE_PARAM) {
   v3 w = sub3(q, v.p);
   mv side = dot3(w, v.n) > 0.0f;
-  if (origin) {
-    *refl = splat3(1.0f, 1.0f, 1.0f);
-    return select((fv)(0.0f), (fv)(1.0f), side | v.delta);     /* a point light shines every way */
-  }
   *refl = v.refl;
   fv f = select((fv)(0.0f), (fv)(INV_PI), side & ~v.delta & (v.bsdf == (fv)(B_DIFFUSE)));
 #if HAS_ROUGH
-  mv glossy = ~v.delta & ((side & (v.bsdf == (fv)(B_ROUGHCONDUCTOR))) | (v.bsdf == (fv)(B_ROUGHDIELECTRIC)));
+  mv glossy = ~origin & ~v.delta & ((side & (v.bsdf == (fv)(B_ROUGHCONDUCTOR))) | (v.bsdf == (fv)(B_ROUGHDIELECTRIC)));
   if (ANY(glossy)) {
     rough_t rs = rough_at(v.prim, v.n SCENE_ARG);
     v3 wo = normalize3(w);
@@ -449,13 +456,13 @@ static inline fv vertex_f(vertex v, v3 q, int origin, int radiance, v3 *refl SCE
     f = select(f, vertex_phase(v, q SCENE_ARG), v.vol);
   }
 #endif
-  return f;
+  *refl = sel3(*refl, splat3(1.0f, 1.0f, 1.0f), origin);
+  return select(f, select((fv)(0.0f), (fv)(1.0f), side | v.delta), origin);     /* a point light shines every way */
 }
 
 /* the pdf with which vertex v, reached from its own subpath, samples the direction to q: its
  * BSDF's, or at a light's origin its emission (cosine, or uniform for a point light) */
-static inline fv vertex_pdf(vertex v, v3 q, int origin SCENE_PARAM) {
-  if (origin) return select(diffuse_pdf(v, q), (fv)(0.25f * INV_PI), v.delta);
+static inline fv vertex_pdf(vertex v, v3 q, mv origin SCENE_PARAM) {
 #if HAS_ROUGH
   fv p = scatter_pdf(v, v.wi, q SCENE_ARG);
 #else
@@ -464,7 +471,20 @@ static inline fv vertex_pdf(vertex v, v3 q, int origin SCENE_PARAM) {
 #if HAS_MEDIUM
   if (ANY(v.vol)) p = select(p, vertex_phase(v, q SCENE_ARG), v.vol);
 #endif
-  return p;
+  return select(p, select(diffuse_pdf(v, q), (fv)(0.25f * INV_PI), v.delta), origin);
+}
+
+/* lanes moved between lanes: lanes `take` of the n rows at dst take their rows from lane
+ * lane[k] of src's (a struct of lane vectors is ROWS_OF(it) rows of LANES 32-bit words) */
+#define ROWS_OF(T) ((int)(sizeof(T) / sizeof(fv)))
+#define ROW_OF(field) ((int)(__builtin_offsetof(vertex, field) / sizeof(fv)))
+#define HEAD_ROWS ROW_OF(beta)
+#define END_ROWS ROW_OF(rev)
+typedef char permute_rows_needs_32_bit_lanes[sizeof(fv) == 4 * LANES && sizeof(mv) == sizeof(fv) ? 1 : -1];
+static inline void permute_rows(void *dst, const void *src, uintv lane, mv take, int n) {
+  uintv *o = (uintv *)dst;
+  const uintv *x = (const uintv *)src;
+  for (int r = 0; r < n; ++r) o[r] = select(o[r], lane_permute(x[r], lane), take);
 }
 
 __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first, uint count,
@@ -569,7 +589,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       if (!ANY(on)) continue;
       v3 ra;
       const float3 cp = CAM_ORIGIN;
-      fv fa = vertex_f(a, splat3(cp.x, cp.y, cp.z), s == 1, 0, &ra SCENE_ARG);
+      fv fa = vertex_f(a, splat3(cp.x, cp.y, cp.z), (mv)(s == 1 ? -1 : 0), 0, &ra SCENE_ARG);
       fv g, cx, pc;
       v3 an = a.n;
 #if HAS_MEDIUM
@@ -598,7 +618,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
 #endif
       fv yr2 = s >= 2 ? to_area_at(scatter_pdf_from(a, splat3(cp.x, cp.y, cp.z), y[s - 2].p SCENE_ARG), a.p, y[s - 2],
                                    TSEG(a)) : (fv)(0.0f);
-      fv wt = mis_weight((fv)(0.0f), light_side(y, s, yr1, yr2));
+      fv wt = mis_weight((fv)(0.0f), light_side(a, y[max(s - 2, 0)], y[max(s - 3, 0)].delta, (intv)(s), yr1, yr2));
       v3 c = scale3(mul3(a.beta, ra), fa * cx * g * wt);
 #if HAS_MEDIUM
       c = mul3(c, T);
@@ -680,7 +700,8 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
           ev.n = normal_at(cur.prim, cur.p SCENE_ARG);
           fv zr1 = ia / (float)N_LIGHTS_;
           fv zr2 = t >= 3 ? to_area_at(diffuse_pdf(ev, prev.p), cur.p, prev, TSEG(cur)) : (fv)(0.0f);
-          fv wt = mis_weight(camera_side(cur, prev, pdelta, W, 0, t, zr1, zr2), (fv)(0.0f));
+          int m = CAMERA_WINDOW(0, t);
+          fv wt = mis_weight(camera_side(cur, prev, pdelta, W[max(m - 2, 0)], (intv)(m), zr1, zr2), (fv)(0.0f));
           v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(cur.beta, Le_e), wt), on);
           L = add3(L, c);
 #if STRATEGY_IMAGES
@@ -691,63 +712,119 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         }
       }
 #endif
-      /* s >= 1: connect light vertex y[s-1] and camera vertex z[t-1] */
+      /* s >= 1: connect light vertex y[s-1] and camera vertex z[t-1]. The lanes' subpaths end
+       * at different lengths, so a loop over s would leave most lanes idle: the pairs (s, lane)
+       * are packed LANES to a vector, s by s, each slot reading its lane's vertices and adding to
+       * its lane's sum, a lane's in order of s (the same sums as that loop) */
       mv cam_ok = here & ~cur.delta;
-      for (int s = 1; s <= NL && ANY(cam_ok); ++s) {
-        if (MAX_DEPTH >= 0 && s + t - 1 > MAX_DEPTH) break;
-        if (!STRATEGY_ON(s, t)) continue;
-        vertex a = y[s - 1], b = cur;
-        mv on = cam_ok & (ny >= s) & (s == 1 ? (mv)(-1) : ~a.delta);
-        if (!ANY(on)) continue;
-        v3 ra, rb;
-        fv fa = vertex_f(a, b.p, s == 1, 0, &ra SCENE_ARG), fb = vertex_f(b, a.p, 0, 1, &rb SCENE_ARG);
-        v3 wv = sub3(a.p, b.p);
-        fv d2 = dot3(wv, wv), dist = sqrt(d2);
-        wv = scale3(wv, 1.0f / dist);
-        fv ca = select(fabs(dot3(wv, a.n)), (fv)(1.0f), s == 1 ? a.delta : (mv)(0)), cb = fabs(dot3(wv, b.n));
+      if (ANY(cam_ok)) {
+        int pairs_[LANES * NL + LANES], n_pairs = 0;
+        for (int s = 1; s <= NL; ++s) {
+          if (MAX_DEPTH >= 0 && s + t - 1 > MAX_DEPTH) break;
+          mv reach = cam_ok & (ny >= s);
+          if (!ANY(reach)) break;
+          if (!STRATEGY_ON(s, t)) continue;
+          int on_[LANES];
+          LANE_STORE(reach & (s == 1 ? (mv)(-1) : ~y[s - 1].delta), on_);    /* delta light vertices cannot connect */
+          for (int l = 0; l < LANES; ++l) {
+            pairs_[n_pairs] = s * LANES + l;
+            n_pairs -= on_[l];
+          }
+        }
+        float Lx[LANES], Ly[LANES], Lz[LANES];
+        LANE_STORE(L.x, Lx);
+        LANE_STORE(L.y, Ly);
+        LANE_STORE(L.z, Lz);
+        for (int first_pair = 0; first_pair < n_pairs; first_pair += LANES) {
+          int s_[LANES], l_[LANES], in_[LANES];
+          for (int k = 0; k < LANES; ++k) {
+            int q = first_pair + k < n_pairs ? pairs_[first_pair + k] : LANES;     /* spare slots: (1, lane 0), off */
+            s_[k] = q / LANES;
+            l_[k] = q % LANES;
+            in_[k] = first_pair + k < n_pairs ? -1 : 0;
+          }
+          intv s = LANE_LOAD(s_);
+          uintv lane = CONVERT(uintv, LANE_LOAD(l_));
+          mv on = LANE_LOAD(in_), s1 = s == 1, all = (mv)(-1);
+          vertex a = cur, a2 = prev, b = cur, pv = prev;     /* y[s-1], y[s-2], z[t-1], z[t-2] */
+          mv d3 = pdelta, pd = pdelta;                       /* y[s-3] and z[t-3] are delta */
+          intv m = CAMERA_WINDOW(s, t);
+          fv Wm = (fv)(0.0f);
+          permute_rows(&b, &cur, lane, all, END_ROWS);
+          permute_rows(&pv, &prev, lane, all, HEAD_ROWS);
+          permute_rows(&pd, &pdelta, lane, all, 1);
+          /* a vector's pairs are in order of s: it holds few values of s */
+          for (int sv = s_[0]; sv <= s_[min(LANES, n_pairs - first_pair) - 1]; ++sv) {
+            mv this_s = s == sv;
+            permute_rows(&a, &y[sv - 1], lane, this_s, END_ROWS);
+            permute_rows(&a2, &y[max(sv - 2, 0)], lane, this_s, HEAD_ROWS);
+            permute_rows(&d3, &y[max(sv - 3, 0)].delta, lane, this_s, 1);
+            permute_rows(&Wm, &W[max(CAMERA_WINDOW(sv, t) - 2, 0)], lane, this_s, 1);
+          }
+          v3 ra, rb;
+          fv fa = vertex_f(a, b.p, s1, 0, &ra SCENE_ARG), fb = vertex_f(b, a.p, (mv)(0), 1, &rb SCENE_ARG);
+          v3 wv = sub3(a.p, b.p);
+          fv d2 = dot3(wv, wv), dist = sqrt(d2);
+          wv = scale3(wv, 1.0f / dist);
+          fv ca = select(fabs(dot3(wv, a.n)), (fv)(1.0f), s1 & a.delta), cb = fabs(dot3(wv, b.n));
 #if HAS_MEDIUM
-        ca = select(ca, (fv)(1.0f), a.vol);       /* a medium vertex has no cosine */
-        cb = select(cb, (fv)(1.0f), b.vol);
+          ca = select(ca, (fv)(1.0f), a.vol);       /* a medium vertex has no cosine */
+          cb = select(cb, (fv)(1.0f), b.vol);
 #endif
-        on &= (fa > 0.0f) & (fb > 0.0f);
-        if (!ANY(on)) continue;
+          on &= (fa > 0.0f) & (fb > 0.0f);
+          if (!ANY(on)) continue;
 #if DEFECT != TDEFECT_BDPT_NO_VISIBILITY
-        on &= ~occluded(b.p, wv, dist, a.prim, b.prim, on SCENE_ARG);
+          on &= ~occluded(b.p, wv, dist, a.prim, b.prim, on SCENE_ARG);
 #if HAS_ROUGH_DIELECTRIC && HAS_SPHERE
-        on &= ~behind_own_sphere(a, b.p, wv, dist SCENE_ARG);
+          on &= ~behind_own_sphere(a, b.p, wv, dist SCENE_ARG);
 #endif
 #endif
-        fv G = ca * cb / d2;
-        /* the reverse pdfs this connection sets */
-        fv pa = vertex_pdf(a, b.p, s == 1 SCENE_ARG), pb = vertex_pdf(b, a.p, 0 SCENE_ARG);
+          fv G = ca * cb / d2;
+          /* the reverse pdfs this connection sets */
+          fv pa = vertex_pdf(a, b.p, s1 SCENE_ARG), pb = vertex_pdf(b, a.p, (mv)(0) SCENE_ARG);
 #if HAS_MEDIUM
-        /* the transmittance along the connection (through null boundaries), and the reverse
-         * pdfs across it in the volumetric measure: T times σt at a medium end, |cos| at a surface */
-        v3 T = transmittance(b.p, wv, dist, b.prim, connection_medium(b, wv SCENE_ARG), on SCENE_ARG);
+          /* the transmittance along the connection (through null boundaries), and the reverse
+           * pdfs across it in the volumetric measure: T times σt at a medium end, |cos| at a surface */
+          v3 T = transmittance(b.p, wv, dist, b.prim, connection_medium(b, wv SCENE_ARG), on SCENE_ARG);
 #if DEFECT == TDEFECT_BDPT_MEDIUM_NO_TRANSMITTANCE
-        T = splat3(1.0f, 1.0f, 1.0f);
+          T = splat3(1.0f, 1.0f, 1.0f);
 #endif
-        fv Tm = mean3(T);
-        fv zr1 = pa * Tm * select(cb, b.sig, b.vol) / d2;
-        fv yr1 = pb * Tm * select(ca, a.sig, a.vol) / d2;
+          fv Tm = mean3(T);
+          fv zr1 = pa * Tm * select(cb, b.sig, b.vol) / d2;
+          fv yr1 = pb * Tm * select(ca, a.sig, a.vol) / d2;
 #else
-        fv zr1 = pa * cb / d2;
-        fv yr1 = pb * ca / d2;
+          fv zr1 = pa * cb / d2;
+          fv yr1 = pb * ca / d2;
 #endif
-        fv zr2 = t >= 3 ? to_area_at(scatter_pdf_from(b, a.p, prev.p SCENE_ARG), b.p, prev, TSEG(b)) : (fv)(0.0f);
-        fv yr2 = s >= 2 ? to_area_at(scatter_pdf_from(a, b.p, y[s - 2].p SCENE_ARG), a.p, y[s - 2], TSEG(a))
-                        : (fv)(0.0f);
-        fv wt = mis_weight(camera_side(b, prev, pdelta, W, s, t, zr1, zr2), light_side(y, s, yr1, yr2));
-        v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(mul3(a.beta, ra), mul3(rb, b.beta)), fa * fb * G * wt), on);
+          fv zr2 = t >= 3 ? to_area_at(scatter_pdf_from(b, a.p, pv.p SCENE_ARG), b.p, pv, TSEG(b)) : (fv)(0.0f);
+          fv yr2 = select((fv)(0.0f), to_area_at(scatter_pdf_from(a, b.p, a2.p SCENE_ARG), a.p, a2, TSEG(a)), s >= 2);
+          fv wt = mis_weight(camera_side(b, pv, pd, Wm, m, zr1, zr2), light_side(a, a2, d3, s, yr1, yr2));
+          v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(mul3(a.beta, ra), mul3(rb, b.beta)), fa * fb * G * wt), on);
 #if HAS_MEDIUM
-        c = mul3(c, T);
+          c = mul3(c, T);
 #endif
-        L = add3(L, c);
+          float cx_[LANES], cy_[LANES], cz_[LANES];
+          LANE_STORE(c.x, cx_);
+          LANE_STORE(c.y, cy_);
+          LANE_STORE(c.z, cz_);
+          for (int k = 0; k < LANES; ++k) {      /* c is 0 where off: L += c for every lane, as a loop over s */
+            Lx[l_[k]] += cx_[k];
+            Ly[l_[k]] += cy_[k];
+            Lz[l_[k]] += cz_[k];
+          }
 #if STRATEGY_IMAGES
-        if (s + t - 1 <= IMAGE_DEPTH)
-          splat(img + (size_t)(1 + STRATEGY_INDEX(s, t)) * 3 * n_pix, select((intv)(-1), pixel, on),
-                scale3(c, (float)n_pix), &bad);
+          {
+            /* the slot's lane's pixel in strategy (s, t)'s image */
+            int px_[LANES], sp_[LANES];
+            LANE_STORE(pixel, px_);
+            for (int k = 0; k < LANES; ++k) sp_[k] = px_[l_[k]];
+            intv where = LANE_LOAD(sp_) + STRATEGY_INDEX(s, t) * (int)n_pix;
+            splat(img + 3 * (size_t)n_pix, select((intv)(-1), where, on & (s + t - 1 <= IMAGE_DEPTH)),
+                  scale3(c, (float)n_pix), &bad);
+          }
 #endif
+        }
+        L = V3(LANE_LOAD(Lx), LANE_LOAD(Ly), LANE_LOAD(Lz));
       }
 
       /* the window sums move on by z[t-2], whose reverse pdf scatter() has just set */

@@ -55,6 +55,22 @@ static inline MCH_PASTE(REAL, 3) to_real3(v3 a) { return (MCH_PASTE(REAL, 3))(a.
 #define LANE_STORE(v, p) MCH_PASTE(vstore, LANES)(v, 0, p)
 #define LANE_LOAD(p) MCH_PASTE(vload, LANES)(0, p)
 
+/* lane k of the result is lane idx[k] of x (idx < LANES): OpenCL's shuffle, which PoCL lowers
+ * lane by lane; on AVX2, vpermps on each half (about 6 instructions for 16 lanes) */
+static inline uintv lane_permute(uintv x, uintv idx) {
+#if LANES == 16 && defined(__AVX2__)
+  int8 il = as_int8(idx.lo), ih = as_int8(idx.hi);
+  float8 lo = as_float8(x.lo), hi = as_float8(x.hi);
+  float8 a = __builtin_ia32_permvarsf256(lo, il), b = __builtin_ia32_permvarsf256(hi, il);
+  float8 c = __builtin_ia32_permvarsf256(lo, ih), d = __builtin_ia32_permvarsf256(hi, ih);
+  return (uintv)(as_uint8(select(a, b, il >= 8)), as_uint8(select(c, d, ih >= 8)));
+#elif LANES == 1
+  return x;
+#else
+  return shuffle(x, idx);
+#endif
+}
+
 /* a frame around unit n: (t, b) */
 static inline void frame(v3 n, v3 *t, v3 *b) {
   mv big = fabs(n.x) > 0.5f;
