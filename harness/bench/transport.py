@@ -67,7 +67,7 @@ def specialisation(device, quick: bool) -> list[dict]:
 # (our method, its max_depth, Mitsuba's integrator): Mitsuba 3 has no BDPT, so ours meets its path
 # tracer at the same depth; a scene with media takes volpath for path (mitsuba_ref.to_mitsuba)
 PAIRS = [("path", -1, "path"), ("path_nee", -1, "path"), ("light", -1, "ptracer"), ("bdpt", -1, "path")]
-MEDIA_PAIRS = [("path", -1, "path"), ("path_nee", -1, "path")]      # Mitsuba's ptracer has no media, our bdpt neither
+MEDIA_PAIRS = [("path", -1, "path"), ("path_nee", -1, "path"), ("bdpt", -1, "path")]   # Mitsuba's ptracer has no media
 BENCH_SCENES = {"cornell-box": "path_nee", "caustic": "light", "fog-box": "path_nee"}   # and their references
 
 

@@ -74,7 +74,7 @@ def test_bench_against_mitsuba(quick_bench):
         pytest.skip("Mitsuba 3 (optional) is not installed: the bench has no Mitsuba comparison")
     assert set(mitsuba) == {"cornell-box", "caustic", "fog-box"} and "fog-box" in page
     for name, mb in mitsuba.items():
-        want = {("path", "volpath"), ("path_nee", "volpath")} if name == "fog-box" else \
+        want = {("path", "volpath"), ("path_nee", "volpath"), ("bdpt", "volpath")} if name == "fog-box" else \
             {("path", "path"), ("path_nee", "path"), ("light", "ptracer"), ("bdpt", "path")}
         assert {(r["ours"], r["integrator"]) for r in mb["ratios"] if r["mitsuba"] == "scalar_rgb"} == want
         assert all(r["time_to_equal_rmse"] > 0 for r in mb["ratios"])
