@@ -581,7 +581,12 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       }
     }
 
-    /* t = 1: light vertex y[s-1] connected to the camera, splatted where it lands */
+    /* t = 1: light vertex y[s-1] connected to the camera, splatted where it lands. The splats
+     * wait (in order) until the camera subpath is done, their pixels fetched meanwhile: random
+     * pixels of a batch image are cache misses */
+    int t1_pix[NL][LANES];
+    float t1_c[NL][3][LANES];
+    for (int s = 1; s <= NL; ++s) LANE_STORE((intv)(-1), t1_pix[s - 1]);
     for (int s = 1; s <= NL; ++s) {
       if (!STRATEGY_ON(s, 1)) continue;
       vertex a = y[s - 1];
@@ -623,7 +628,12 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
 #if HAS_MEDIUM
       c = mul3(c, T);
 #endif
-      splat(img, pix, c, &bad);
+      LANE_STORE(pix, t1_pix[s - 1]);
+      LANE_STORE(c.x, t1_c[s - 1][0]);
+      LANE_STORE(c.y, t1_c[s - 1][1]);
+      LANE_STORE(c.z, t1_c[s - 1][2]);
+      for (int l = 0; l < LANES; ++l)
+        if (t1_pix[s - 1][l] >= 0) __builtin_prefetch(img + 3 * (size_t)t1_pix[s - 1][l], 1, 3);
 #if STRATEGY_IMAGES
       if (s <= IMAGE_DEPTH) splat(img + (size_t)(1 + STRATEGY_INDEX(s, 1)) * 3 * n_pix, pix, c, &bad);
 #endif
@@ -835,6 +845,9 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       pdelta = prev.delta;
       prev = cur;
     }
+    for (int s = 1; s <= NL; ++s)
+      splat(img, LANE_LOAD(t1_pix[s - 1]), V3(LANE_LOAD(t1_c[s - 1][0]), LANE_LOAD(t1_c[s - 1][1]),
+                                             LANE_LOAD(t1_c[s - 1][2])), &bad);
     /* camera contributions: this sample's pixel; the host divides by the batch's samples, of
      * which each pixel has 1 / n_pix */
     splat(img, select((intv)(-1), pixel, live), scale3(L, (float)n_pix), &bad);
