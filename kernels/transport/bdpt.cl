@@ -484,7 +484,59 @@ typedef char permute_rows_needs_32_bit_lanes[sizeof(fv) == 4 * LANES && sizeof(m
 static inline void permute_rows(void *dst, const void *src, uintv lane, mv take, int n) {
   uintv *o = (uintv *)dst;
   const uintv *x = (const uintv *)src;
-  for (int r = 0; r < n; ++r) o[r] = select(o[r], lane_permute(x[r], lane), take);
+  uintv m = CONVERT(uintv, take);        /* as bits: no mask conversions per row */
+  if (!MCH_ANY(~take))
+    for (int r = 0; r < n; ++r) o[r] = lane_permute(x[r], lane);
+  else
+    for (int r = 0; r < n; ++r) o[r] = (o[r] & ~m) | (lane_permute(x[r], lane) & m);
+}
+
+/* the connections to camera vertex z[t-1] (t = 1: the camera) of lanes `cam`, as pairs s · LANES
+ * + lane in order of s, then of lanes; their number. Delta light vertices do not connect, nor
+ * (t = 1) a point light's origin, which no camera ray sees */
+static inline int connection_pairs(const vertex *y, intv ny, mv cam, int t, int *pairs) {
+  int n = 0;
+  for (int s = 1; s <= NL; ++s) {
+    if (MAX_DEPTH >= 0 && s + t - 1 > MAX_DEPTH) break;
+    mv reach = cam & (ny >= s);
+    if (!ANY(reach)) break;
+    if (!STRATEGY_ON(s, t)) continue;
+    int on_[LANES];
+    LANE_STORE(reach & (s == 1 && t >= 2 ? (mv)(-1) : ~y[s - 1].delta), on_);
+    for (int l = 0; l < LANES; ++l) {
+      pairs[n] = s * LANES + l;
+      n -= on_[l];
+    }
+  }
+  return n;
+}
+
+/* pairs [first, first + LANES) of n, one a slot (spare slots: off, as (1, lane 0)): their s,
+ * lanes and slots on; and what the connections read of the light subpath: a = y[s-1], the head
+ * of a2 = y[s-2] and d3 = y[s-3].delta (s >= 2, 3), each slot its lane's */
+static inline void light_pair(const vertex *y, const int *pairs, int first, int n, int *s_, int *l_, intv *s,
+                              uintv *lane, mv *on, vertex *a, vertex *a2, mv *d3) {
+  int in_[LANES];
+  for (int k = 0; k < LANES; ++k) {
+    int q = first + k < n ? pairs[first + k] : LANES;
+    s_[k] = q / LANES;
+    l_[k] = q % LANES;
+    in_[k] = first + k < n ? -1 : 0;
+  }
+  *s = LANE_LOAD(s_);
+  *lane = CONVERT(uintv, LANE_LOAD(l_));
+  *on = LANE_LOAD(in_);
+  /* a vector's pairs are in order of s: it holds few values of s. The first value to read each
+   * fills every slot; a2 and d3 are read where they count (light_side: s >= 2, s >= 4) */
+  int lo = s_[0], hi = s_[min(LANES, n - first) - 1];
+  for (int sv = lo; sv <= hi; ++sv) {
+    mv this_s = *s == sv, all = (mv)(-1);
+    permute_rows(a, &y[sv - 1], *lane, sv == lo ? all : this_s, END_ROWS);
+    if (sv >= 2) permute_rows(a2, &y[sv - 2], *lane, sv == max(lo, 2) ? all : this_s, HEAD_ROWS);
+    if (sv >= 4) permute_rows(d3, &y[sv - 3].delta, *lane, sv == max(lo, 4) ? all : this_s, 1);
+  }
+  if (hi < 2) *a2 = *a;          /* read by no slot: defined all the same */
+  if (hi < 4) *d3 = (mv)(0);
 }
 
 __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first, uint count,
@@ -586,57 +638,66 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
      * pixels of a batch image are cache misses */
     int t1_pix[NL][LANES];
     float t1_c[NL][3][LANES];
-    for (int s = 1; s <= NL; ++s) LANE_STORE((intv)(-1), t1_pix[s - 1]);
-    for (int s = 1; s <= NL; ++s) {
-      if (!STRATEGY_ON(s, 1)) continue;
-      vertex a = y[s - 1];
-      mv on = (ny >= s) & ~a.delta;          /* a point light is never seen; delta vertices cannot connect */
-      if (!ANY(on)) continue;
-      v3 ra;
-      const float3 cp = CAM_ORIGIN;
-      fv fa = vertex_f(a, splat3(cp.x, cp.y, cp.z), (mv)(s == 1 ? -1 : 0), 0, &ra SCENE_ARG);
-      fv g, cx, pc;
-      v3 an = a.n;
+    int n_t1 = 0;
+    {
+      int pairs_[LANES * NL + LANES];
+      int n_pairs = connection_pairs(y, ny, (mv)(-1), 1, pairs_);
+      for (int first_pair = 0; first_pair < n_pairs; first_pair += LANES, ++n_t1) {
+        int s_[LANES], l_[LANES];
+        intv s;
+        uintv lane;
+        mv on, d3;
+        vertex a, a2;
+        light_pair(y, pairs_, first_pair, n_pairs, s_, l_, &s, &lane, &on, &a, &a2, &d3);
+        LANE_STORE((intv)(-1), t1_pix[n_t1]);
+        v3 ra;
+        const float3 cp = CAM_ORIGIN;
+        fv fa = vertex_f(a, splat3(cp.x, cp.y, cp.z), s == 1, 0, &ra SCENE_ARG);
+        fv g, cx, pc;
+        v3 an = a.n;
 #if HAS_MEDIUM
-      /* a medium vertex: the connection's normal is the camera's direction, so its cosine is 1 (light.cl) */
-      an = sel3(an, normalize3(sub3(splat3(cp.x, cp.y, cp.z), a.p)), a.vol);
+        /* a medium vertex: the connection's normal is the camera's direction, so its cosine is 1 (light.cl) */
+        an = sel3(an, normalize3(sub3(splat3(cp.x, cp.y, cp.z), a.p)), a.vol);
 #endif
 #if HAS_ROUGH_DIELECTRIC
-      /* a rough dielectric connects to a camera on either side */
-      an = sel3(an, neg3(an), (a.prim >= 0) & (a.bsdf == (fv)(B_ROUGHDIELECTRIC)) &
-                              (dot3(sub3(splat3(cp.x, cp.y, cp.z), a.p), an) < 0.0f));
+        /* a rough dielectric connects to a camera on either side */
+        an = sel3(an, neg3(an), (a.prim >= 0) & (a.bsdf == (fv)(B_ROUGHDIELECTRIC)) &
+                                (dot3(sub3(splat3(cp.x, cp.y, cp.z), a.p), an) < 0.0f));
 #endif
-      intv pix = camera_connection(a.p, an, a.prim, on & (fa > 0.0f), &g, &cx, &pc SCENE_ARG);
-      if (!ANY(pix >= 0)) continue;
-      v3 wc = sub3(splat3(cp.x, cp.y, cp.z), a.p);
-      fv d2 = dot3(wc, wc);
+        intv pix = camera_connection(a.p, an, a.prim, on & (fa > 0.0f), &g, &cx, &pc SCENE_ARG);
+        if (!ANY(pix >= 0)) continue;
+        v3 wc = sub3(splat3(cp.x, cp.y, cp.z), a.p);
+        fv d2 = dot3(wc, wc);
 #if HAS_MEDIUM
-      /* the transmittance to the camera, and its mean in the pdf the camera would have sampled a with */
-      v3 T = camera_transmittance(a.p, a.prim, connection_medium(a, scale3(wc, rsqrt(d2)) SCENE_ARG), pix >= 0
-                                  SCENE_ARG);
+        /* the transmittance to the camera, and its mean in the pdf the camera would have sampled a with */
+        v3 T = camera_transmittance(a.p, a.prim, connection_medium(a, scale3(wc, rsqrt(d2)) SCENE_ARG), pix >= 0
+                                    SCENE_ARG);
 #if DEFECT == TDEFECT_BDPT_MEDIUM_NO_TRANSMITTANCE
-      T = splat3(1.0f, 1.0f, 1.0f);
+        T = splat3(1.0f, 1.0f, 1.0f);
 #endif
-      fv yr1 = pc * mean3(T) * select(cx, a.sig, a.vol) / d2;
+        fv yr1 = pc * mean3(T) * select(cx, a.sig, a.vol) / d2;
 #else
-      fv yr1 = pc * cx / d2;
+        fv yr1 = pc * cx / d2;
 #endif
-      fv yr2 = s >= 2 ? to_area_at(scatter_pdf_from(a, splat3(cp.x, cp.y, cp.z), y[s - 2].p SCENE_ARG), a.p, y[s - 2],
-                                   TSEG(a)) : (fv)(0.0f);
-      fv wt = mis_weight((fv)(0.0f), light_side(a, y[max(s - 2, 0)], y[max(s - 3, 0)].delta, (intv)(s), yr1, yr2));
-      v3 c = scale3(mul3(a.beta, ra), fa * cx * g * wt);
+        fv yr2 = select((fv)(0.0f), to_area_at(scatter_pdf_from(a, splat3(cp.x, cp.y, cp.z), a2.p SCENE_ARG), a.p, a2,
+                                               TSEG(a)), s >= 2);
+        fv wt = mis_weight((fv)(0.0f), light_side(a, a2, d3, s, yr1, yr2));
+        v3 c = scale3(mul3(a.beta, ra), fa * cx * g * wt);
 #if HAS_MEDIUM
-      c = mul3(c, T);
+        c = mul3(c, T);
 #endif
-      LANE_STORE(pix, t1_pix[s - 1]);
-      LANE_STORE(c.x, t1_c[s - 1][0]);
-      LANE_STORE(c.y, t1_c[s - 1][1]);
-      LANE_STORE(c.z, t1_c[s - 1][2]);
-      for (int l = 0; l < LANES; ++l)
-        if (t1_pix[s - 1][l] >= 0) __builtin_prefetch(img + 3 * (size_t)t1_pix[s - 1][l], 1, 3);
+        LANE_STORE(pix, t1_pix[n_t1]);
+        LANE_STORE(c.x, t1_c[n_t1][0]);
+        LANE_STORE(c.y, t1_c[n_t1][1]);
+        LANE_STORE(c.z, t1_c[n_t1][2]);
+        for (int k = 0; k < LANES; ++k)
+          if (t1_pix[n_t1][k] >= 0) __builtin_prefetch(img + 3 * (size_t)t1_pix[n_t1][k], 1, 3);
 #if STRATEGY_IMAGES
-      if (s <= IMAGE_DEPTH) splat(img + (size_t)(1 + STRATEGY_INDEX(s, 1)) * 3 * n_pix, pix, c, &bad);
+        splat(img + 3 * (size_t)n_pix, select((intv)(-1), pix + STRATEGY_INDEX(s, 1) * (int)n_pix,
+                                                  (pix >= 0) & (s <= IMAGE_DEPTH)),
+              c, &bad);
 #endif
+      }
     }
 
     /* the camera subpath, connected vertex by vertex as it goes: only its last two vertices
@@ -728,49 +789,28 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
        * its lane's sum, a lane's in order of s (the same sums as that loop) */
       mv cam_ok = here & ~cur.delta;
       if (ANY(cam_ok)) {
-        int pairs_[LANES * NL + LANES], n_pairs = 0;
-        for (int s = 1; s <= NL; ++s) {
-          if (MAX_DEPTH >= 0 && s + t - 1 > MAX_DEPTH) break;
-          mv reach = cam_ok & (ny >= s);
-          if (!ANY(reach)) break;
-          if (!STRATEGY_ON(s, t)) continue;
-          int on_[LANES];
-          LANE_STORE(reach & (s == 1 ? (mv)(-1) : ~y[s - 1].delta), on_);    /* delta light vertices cannot connect */
-          for (int l = 0; l < LANES; ++l) {
-            pairs_[n_pairs] = s * LANES + l;
-            n_pairs -= on_[l];
-          }
-        }
+        int pairs_[LANES * NL + LANES];
+        int n_pairs = connection_pairs(y, ny, cam_ok, t, pairs_);
         float Lx[LANES], Ly[LANES], Lz[LANES];
         LANE_STORE(L.x, Lx);
         LANE_STORE(L.y, Ly);
         LANE_STORE(L.z, Lz);
         for (int first_pair = 0; first_pair < n_pairs; first_pair += LANES) {
-          int s_[LANES], l_[LANES], in_[LANES];
-          for (int k = 0; k < LANES; ++k) {
-            int q = first_pair + k < n_pairs ? pairs_[first_pair + k] : LANES;     /* spare slots: (1, lane 0), off */
-            s_[k] = q / LANES;
-            l_[k] = q % LANES;
-            in_[k] = first_pair + k < n_pairs ? -1 : 0;
-          }
-          intv s = LANE_LOAD(s_);
-          uintv lane = CONVERT(uintv, LANE_LOAD(l_));
-          mv on = LANE_LOAD(in_), s1 = s == 1, all = (mv)(-1);
-          vertex a = cur, a2 = prev, b = cur, pv = prev;     /* y[s-1], y[s-2], z[t-1], z[t-2] */
-          mv d3 = pdelta, pd = pdelta;                       /* y[s-3] and z[t-3] are delta */
+          int s_[LANES], l_[LANES];
+          intv s;
+          uintv lane;
+          mv on, all = (mv)(-1);
+          vertex a, a2, b, pv;                 /* y[s-1], y[s-2], z[t-1], z[t-2] */
+          mv d3, pd;                           /* y[s-3] and z[t-3] are delta */
+          light_pair(y, pairs_, first_pair, n_pairs, s_, l_, &s, &lane, &on, &a, &a2, &d3);
+          mv s1 = s == 1;
           intv m = CAMERA_WINDOW(s, t);
-          fv Wm = (fv)(0.0f);
+          fv Wm;
           permute_rows(&b, &cur, lane, all, END_ROWS);
           permute_rows(&pv, &prev, lane, all, HEAD_ROWS);
           permute_rows(&pd, &pdelta, lane, all, 1);
-          /* a vector's pairs are in order of s: it holds few values of s */
-          for (int sv = s_[0]; sv <= s_[min(LANES, n_pairs - first_pair) - 1]; ++sv) {
-            mv this_s = s == sv;
-            permute_rows(&a, &y[sv - 1], lane, this_s, END_ROWS);
-            permute_rows(&a2, &y[max(sv - 2, 0)], lane, this_s, HEAD_ROWS);
-            permute_rows(&d3, &y[max(sv - 3, 0)].delta, lane, this_s, 1);
-            permute_rows(&Wm, &W[max(CAMERA_WINDOW(sv, t) - 2, 0)], lane, this_s, 1);
-          }
+          for (int sv = s_[0]; sv <= s_[min(LANES, n_pairs - first_pair) - 1]; ++sv)
+            permute_rows(&Wm, &W[max(CAMERA_WINDOW(sv, t) - 2, 0)], lane, sv == s_[0] ? all : s == sv, 1);
           v3 ra, rb;
           fv fa = vertex_f(a, b.p, s1, 0, &ra SCENE_ARG), fb = vertex_f(b, a.p, (mv)(0), 1, &rb SCENE_ARG);
           v3 wv = sub3(a.p, b.p);
@@ -845,9 +885,8 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       pdelta = prev.delta;
       prev = cur;
     }
-    for (int s = 1; s <= NL; ++s)
-      splat(img, LANE_LOAD(t1_pix[s - 1]), V3(LANE_LOAD(t1_c[s - 1][0]), LANE_LOAD(t1_c[s - 1][1]),
-                                             LANE_LOAD(t1_c[s - 1][2])), &bad);
+    for (int i = 0; i < n_t1; ++i)
+      splat(img, LANE_LOAD(t1_pix[i]), V3(LANE_LOAD(t1_c[i][0]), LANE_LOAD(t1_c[i][1]), LANE_LOAD(t1_c[i][2])), &bad);
     /* camera contributions: this sample's pixel; the host divides by the batch's samples, of
      * which each pixel has 1 / n_pix */
     splat(img, select((intv)(-1), pixel, live), scale3(L, (float)n_pix), &bad);
