@@ -64,6 +64,10 @@
 #include "bsdf.h"
 #include "camera.h"
 
+#ifndef BDPT_PACK_GAIN
+#define BDPT_PACK_GAIN 1.5f  /* connections are packed across lanes where that makes this many times fewer vectors */
+#endif
+
 /* light vertices stored per lane: a bounded depth's all, else BDPT_LIGHT_CAP (the subpath stops there) */
 #define NL (MAX_DEPTH >= 1 && MAX_DEPTH < BDPT_LIGHT_CAP ? MAX_DEPTH : BDPT_LIGHT_CAP)
 
@@ -481,6 +485,10 @@ static inline fv vertex_pdf(vertex v, v3 q, mv origin SCENE_PARAM) {
 #define HEAD_ROWS ROW_OF(beta)
 #define END_ROWS ROW_OF(rev)
 typedef char permute_rows_needs_32_bit_lanes[sizeof(fv) == 4 * LANES && sizeof(mv) == sizeof(fv) ? 1 : -1];
+static inline void copy_rows(void *dst, const void *src, int n) {
+  for (int r = 0; r < n; ++r) ((uintv *)dst)[r] = ((const uintv *)src)[r];
+}
+
 static inline void permute_rows(void *dst, const void *src, uintv lane, mv take, int n) {
   uintv *o = (uintv *)dst;
   const uintv *x = (const uintv *)src;
@@ -491,32 +499,67 @@ static inline void permute_rows(void *dst, const void *src, uintv lane, mv take,
     for (int r = 0; r < n; ++r) o[r] = (o[r] & ~m) | (lane_permute(x[r], lane) & m);
 }
 
-/* the connections to camera vertex z[t-1] (t = 1: the camera) of lanes `cam`, as pairs s · LANES
- * + lane in order of s, then of lanes; their number. Delta light vertices do not connect, nor
- * (t = 1) a point light's origin, which no camera ray sees */
-static inline int connection_pairs(const vertex *y, intv ny, mv cam, int t, int *pairs) {
+/* the connections to camera vertex z[t-1] (t = 1: the camera) of lanes `cam`: per value of s that
+ * has any (*n_s of them, in s_list), the lanes that connect (masks); their number. Delta light
+ * vertices do not connect, nor (t = 1) a point light's origin, which no camera ray sees */
+static inline int connection_masks(const vertex *y, intv ny, mv cam, int t, mv *masks, int *s_list, int *n_s) {
   int n = 0;
+  *n_s = 0;
   for (int s = 1; s <= NL; ++s) {
     if (MAX_DEPTH >= 0 && s + t - 1 > MAX_DEPTH) break;
     mv reach = cam & (ny >= s);
     if (!ANY(reach)) break;
     if (!STRATEGY_ON(s, t)) continue;
-    int on_[LANES];
-    LANE_STORE(reach & (s == 1 && t >= 2 ? (mv)(-1) : ~y[s - 1].delta), on_);
-    for (int l = 0; l < LANES; ++l) {
-      pairs[n] = s * LANES + l;
-      n -= on_[l];
-    }
+    mv on = reach & (s == 1 && t >= 2 ? (mv)(-1) : ~y[s - 1].delta);
+    int k = -HSUM(on);
+    masks[*n_s] = on;
+    s_list[*n_s] = s;
+    *n_s += k > 0;
+    n += k;
   }
   return n;
 }
 
-/* pairs [first, first + LANES) of n, one a slot (spare slots: off, as (1, lane 0)): their s,
- * lanes and slots on; and what the connections read of the light subpath: a = y[s-1], the head
- * of a2 = y[s-2] and d3 = y[s-3].delta (s >= 2, 3), each slot its lane's */
-static inline void light_pair(const vertex *y, const int *pairs, int first, int n, int *s_, int *l_, intv *s,
-                              uintv *lane, mv *on, vertex *a, vertex *a2, mv *d3) {
-  int in_[LANES];
+/* the connections as pairs s · LANES + lane, in order of s, then of lanes */
+static inline void connection_pairs(const mv *masks, const int *s_list, int n_s, int *pairs) {
+  int n = 0;
+  for (int i = 0; i < n_s; ++i) {
+    int on_[LANES];
+    LANE_STORE(masks[i], on_);
+    for (int l = 0; l < LANES; ++l) {
+      pairs[n] = s_list[i] * LANES + l;
+      n -= on_[l];
+    }
+  }
+}
+
+/* whether the n connections of connection_masks, n_s values of s, are packed: where that saves
+ * enough vectors to pay for the lane moves; else a vector per value of s, each lane in its own slot */
+static inline int packs(int n, int n_s) { return (float)((n + LANES - 1) / LANES) * BDPT_PACK_GAIN <= (float)n_s; }
+static inline int vectors_of(int packed, int n, int n_s) { return packed ? (n + LANES - 1) / LANES : n_s; }
+
+/* vector `chunk` of the connections to z[t-1] (connection_masks: n of them, their values of s in
+ * s_list, their lanes in masks; packed, as connection_pairs, or not): the slots' s, lanes and whether they are on (spare slots: off, as
+ * (1, lane 0)); and what the connections read of the light subpath: a = y[s-1], the head of
+ * a2 = y[s-2] and d3 = y[s-3].delta (s >= 2, 3), each slot its lane's */
+static inline void light_pair(const vertex *y, const mv *masks, const int *pairs, const int *s_list,
+                              int packed, int chunk, int n, int *s_, int *l_, intv *s, uintv *lane, mv *on,
+                              vertex *a, vertex *a2, mv *d3) {
+  if (!packed) {
+    int sv = s_list[chunk];
+    for (int k = 0; k < LANES; ++k) {
+      s_[k] = sv;
+      l_[k] = k;
+    }
+    *s = (intv)(sv);
+    *lane = CONVERT(uintv, LANE_LOAD(l_));
+    *on = masks[chunk];
+    copy_rows(a, &y[sv - 1], END_ROWS);
+    copy_rows(a2, &y[max(sv - 2, 0)], HEAD_ROWS);
+    *d3 = y[max(sv - 3, 0)].delta;
+    return;
+  }
+  int first = chunk * LANES, in_[LANES];
   for (int k = 0; k < LANES; ++k) {
     int q = first + k < n ? pairs[first + k] : LANES;
     s_[k] = q / LANES;
@@ -535,7 +578,7 @@ static inline void light_pair(const vertex *y, const int *pairs, int first, int 
     if (sv >= 2) permute_rows(a2, &y[sv - 2], *lane, sv == max(lo, 2) ? all : this_s, HEAD_ROWS);
     if (sv >= 4) permute_rows(d3, &y[sv - 3].delta, *lane, sv == max(lo, 4) ? all : this_s, 1);
   }
-  if (hi < 2) *a2 = *a;          /* read by no slot: defined all the same */
+  if (hi < 2) copy_rows(a2, a, HEAD_ROWS);     /* read by no slot: defined all the same */
   if (hi < 4) *d3 = (mv)(0);
 }
 
@@ -641,14 +684,18 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     int n_t1 = 0;
     {
       int pairs_[LANES * NL + LANES];
-      int n_pairs = connection_pairs(y, ny, (mv)(-1), 1, pairs_);
-      for (int first_pair = 0; first_pair < n_pairs; first_pair += LANES, ++n_t1) {
+      int s_list[NL], n_s;
+      mv masks[NL];
+      int n_pairs = connection_masks(y, ny, (mv)(-1), 1, masks, s_list, &n_s);
+      const int packed = packs(n_pairs, n_s);
+      if (packed) connection_pairs(masks, s_list, n_s, pairs_);
+      for (int chunk = 0; chunk < vectors_of(packed, n_pairs, n_s); ++chunk, ++n_t1) {
         int s_[LANES], l_[LANES];
         intv s;
         uintv lane;
         mv on, d3;
         vertex a, a2;
-        light_pair(y, pairs_, first_pair, n_pairs, s_, l_, &s, &lane, &on, &a, &a2, &d3);
+        light_pair(y, masks, pairs_, s_list, packed, chunk, n_pairs, s_, l_, &s, &lane, &on, &a, &a2, &d3);
         LANE_STORE((intv)(-1), t1_pix[n_t1]);
         v3 ra;
         const float3 cp = CAM_ORIGIN;
@@ -789,28 +836,42 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
        * its lane's sum, a lane's in order of s (the same sums as that loop) */
       mv cam_ok = here & ~cur.delta;
       if (ANY(cam_ok)) {
-        int pairs_[LANES * NL + LANES];
-        int n_pairs = connection_pairs(y, ny, cam_ok, t, pairs_);
+        int pairs_[LANES * NL + LANES], s_list[NL], n_s;
+        mv masks[NL];
+        int n_pairs = connection_masks(y, ny, cam_ok, t, masks, s_list, &n_s);
+        const int packed = packs(n_pairs, n_s);
+        if (packed) connection_pairs(masks, s_list, n_s, pairs_);
         float Lx[LANES], Ly[LANES], Lz[LANES];
-        LANE_STORE(L.x, Lx);
-        LANE_STORE(L.y, Ly);
-        LANE_STORE(L.z, Lz);
-        for (int first_pair = 0; first_pair < n_pairs; first_pair += LANES) {
+        if (packed) {
+          LANE_STORE(L.x, Lx);
+          LANE_STORE(L.y, Ly);
+          LANE_STORE(L.z, Lz);
+        }
+        for (int chunk = 0; chunk < vectors_of(packed, n_pairs, n_s); ++chunk) {
           int s_[LANES], l_[LANES];
-          intv s;
+          intv s, m;
           uintv lane;
           mv on, all = (mv)(-1);
           vertex a, a2, b, pv;                 /* y[s-1], y[s-2], z[t-1], z[t-2] */
           mv d3, pd;                           /* y[s-3] and z[t-3] are delta */
-          light_pair(y, pairs_, first_pair, n_pairs, s_, l_, &s, &lane, &on, &a, &a2, &d3);
-          mv s1 = s == 1;
-          intv m = CAMERA_WINDOW(s, t);
           fv Wm;
-          permute_rows(&b, &cur, lane, all, END_ROWS);
-          permute_rows(&pv, &prev, lane, all, HEAD_ROWS);
-          permute_rows(&pd, &pdelta, lane, all, 1);
-          for (int sv = s_[0]; sv <= s_[min(LANES, n_pairs - first_pair) - 1]; ++sv)
-            permute_rows(&Wm, &W[max(CAMERA_WINDOW(sv, t) - 2, 0)], lane, sv == s_[0] ? all : s == sv, 1);
+          light_pair(y, masks, pairs_, s_list, packed, chunk, n_pairs, s_, l_, &s, &lane, &on, &a, &a2, &d3);
+          if (packed) {
+            m = CAMERA_WINDOW(s, t);
+            permute_rows(&b, &cur, lane, all, END_ROWS);
+            permute_rows(&pv, &prev, lane, all, HEAD_ROWS);
+            permute_rows(&pd, &pdelta, lane, all, 1);
+            for (int sv = s_[0]; sv <= s_[min(LANES, n_pairs - chunk * LANES) - 1]; ++sv)
+              permute_rows(&Wm, &W[max(CAMERA_WINDOW(sv, t) - 2, 0)], lane, sv == s_[0] ? all : s == sv, 1);
+          } else {
+            int sv = s_[0];
+            copy_rows(&b, &cur, END_ROWS);
+            copy_rows(&pv, &prev, HEAD_ROWS);
+            pd = pdelta;
+            m = (intv)(CAMERA_WINDOW(sv, t));
+            Wm = W[max(CAMERA_WINDOW(sv, t) - 2, 0)];
+          }
+          mv s1 = s == 1;
           v3 ra, rb;
           fv fa = vertex_f(a, b.p, s1, 0, &ra SCENE_ARG), fb = vertex_f(b, a.p, (mv)(0), 1, &rb SCENE_ARG);
           v3 wv = sub3(a.p, b.p);
@@ -853,14 +914,18 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
 #if HAS_MEDIUM
           c = mul3(c, T);
 #endif
-          float cx_[LANES], cy_[LANES], cz_[LANES];
-          LANE_STORE(c.x, cx_);
-          LANE_STORE(c.y, cy_);
-          LANE_STORE(c.z, cz_);
-          for (int k = 0; k < LANES; ++k) {      /* c is 0 where off: L += c for every lane, as a loop over s */
-            Lx[l_[k]] += cx_[k];
-            Ly[l_[k]] += cy_[k];
-            Lz[l_[k]] += cz_[k];
+          if (packed) {
+            float cx_[LANES], cy_[LANES], cz_[LANES];
+            LANE_STORE(c.x, cx_);
+            LANE_STORE(c.y, cy_);
+            LANE_STORE(c.z, cz_);
+            for (int k = 0; k < LANES; ++k) {      /* c is 0 where off: L += c for every lane, as a loop over s */
+              Lx[l_[k]] += cx_[k];
+              Ly[l_[k]] += cy_[k];
+              Lz[l_[k]] += cz_[k];
+            }
+          } else {
+            L = add3(L, c);
           }
 #if STRATEGY_IMAGES
           {
@@ -874,7 +939,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
           }
 #endif
         }
-        L = V3(LANE_LOAD(Lx), LANE_LOAD(Ly), LANE_LOAD(Lz));
+        if (packed) L = V3(LANE_LOAD(Lx), LANE_LOAD(Ly), LANE_LOAD(Lz));
       }
 
       /* the window sums move on by z[t-2], whose reverse pdf scatter() has just set */
