@@ -14,8 +14,9 @@
  * per lane up to NL vertices (a bounded depth's all; else BDPT_LIGHT_CAP, where it stops); the
  * camera subpath is connected vertex by vertex as it is traced and keeps only its last two
  * vertices, so the private memory does not grow with depth. The lanes' subpaths end at different
- * lengths, so at each camera vertex the connections of all lanes are packed LANES to a vector
- * (lane_permute moves each slot's vertices in) rather than looped over s with most lanes idle. The MIS weights are kept as running
+ * lengths, so at each camera vertex (and the camera itself, t = 1) the connections of all lanes
+ * are packed LANES to a vector (lane_permute moves each slot's vertices in) rather than looped
+ * over s with most lanes idle, where that saves BDPT_PACK_GAIN times the vectors. The MIS weights are kept as running
  * sums (O(1) per strategy) and sum to 1 over the strategies that exist: those with at most NL
  * light vertices (docs/theory.md §9). The camera subpath carries radiance (refraction scales by
  * (η_i/η_t)²), the light subpath importance (it does not).
@@ -492,7 +493,7 @@ static inline void copy_rows(void *dst, const void *src, int n) {
 static inline void permute_rows(void *dst, const void *src, uintv lane, mv take, int n) {
   uintv *o = (uintv *)dst;
   const uintv *x = (const uintv *)src;
-  uintv m = CONVERT(uintv, take);        /* as bits: no mask conversions per row */
+  uintv m = CONVERT(uintv, take);        /* blended as bits */
   if (!MCH_ANY(~take))
     for (int r = 0; r < n; ++r) o[r] = lane_permute(x[r], lane);
   else
@@ -539,9 +540,10 @@ static inline int packs(int n, int n_s) { return (float)((n + LANES - 1) / LANES
 static inline int vectors_of(int packed, int n, int n_s) { return packed ? (n + LANES - 1) / LANES : n_s; }
 
 /* vector `chunk` of the connections to z[t-1] (connection_masks: n of them, their values of s in
- * s_list, their lanes in masks; packed, as connection_pairs, or not): the slots' s, lanes and whether they are on (spare slots: off, as
- * (1, lane 0)); and what the connections read of the light subpath: a = y[s-1], the head of
- * a2 = y[s-2] and d3 = y[s-3].delta (s >= 2, 3), each slot its lane's */
+ * s_list, their lanes in masks; packed, as connection_pairs, or not): the slots' s, lanes and
+ * whether they are on (spare slots: off, as (1, lane 0)); and what the connections read of the
+ * light subpath: a = y[s-1], the head of a2 = y[s-2] and d3 = y[s-3].delta (s >= 2, 4), each
+ * slot its lane's */
 static inline void light_pair(const vertex *y, const mv *masks, const int *pairs, const int *s_list,
                               int packed, int chunk, int n, int *s_, int *l_, intv *s, uintv *lane, mv *on,
                               vertex *a, vertex *a2, mv *d3) {

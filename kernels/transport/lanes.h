@@ -55,8 +55,8 @@ static inline MCH_PASTE(REAL, 3) to_real3(v3 a) { return (MCH_PASTE(REAL, 3))(a.
 #define LANE_STORE(v, p) MCH_PASTE(vstore, LANES)(v, 0, p)
 #define LANE_LOAD(p) MCH_PASTE(vload, LANES)(0, p)
 
-/* lane k of the result is lane idx[k] of x (idx < LANES): OpenCL's shuffle, which PoCL lowers
- * lane by lane; on AVX2, vpermps on each half (about 6 instructions for 16 lanes) */
+/* lane k of the result is lane idx[k] of x (idx < LANES): OpenCL's shuffle (slower than copying
+ * lane by lane under PoCL here); on AVX2, vpermps on each half (6 instructions for 16 lanes) */
 static inline uintv lane_permute(uintv x, uintv idx) {
 #if LANES == 16 && defined(__AVX2__)
   int8 il = as_int8(idx.lo), ih = as_int8(idx.hi);
