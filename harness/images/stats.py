@@ -108,10 +108,8 @@ def block_skewness(m: ImageMoments, side: int) -> np.ndarray:
     noise under normality (6/B) removed and pooled over blocks (64 values are too few to read
     one block's). A stack of a few renders has independent pixels, and too few batches."""
     if m.batches is None or m.batches.shape[0] < MIN_SKEW_BATCHES:
-        n = np.maximum(m.n, 1)[..., None]
-        k3 = block_sums(np.nan_to_num(m.skewness) * m.sem2 ** 1.5 / np.sqrt(n), side)[0]
         with np.errstate(invalid="ignore", divide="ignore"):
-            g = k3 / block_sums(m.sem2, side)[0] ** 1.5
+            g = _pixel_cumulant_sums(m, side) / block_sums(m.sem2, side)[0] ** 1.5
         return np.nan_to_num(g)
     B = m.batches.shape[0]
     means = np.stack([block_sums(b, side)[0] for b in m.batches])
@@ -124,14 +122,18 @@ def block_skewness(m: ImageMoments, side: int) -> np.ndarray:
     return np.full(g2.shape, math.sqrt(pooled / B))
 
 
-def block_third_cumulant(m: ImageMoments, side: int) -> np.ndarray | None:
+def _pixel_cumulant_sums(m: ImageMoments, side: int) -> np.ndarray:
     """(by, bx, 3): the third cumulant of each side×side block's summed pixel means, from the
-    pixels' own (κ3 of a pixel mean is κ3/n²); None with batches: a render that splats has
-    pixels correlated within a batch, and a stack of a few renders' skewness is mostly noise."""
-    if m.batches is not None:
-        return None
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return block_skewness(m, side) * block_sums(m.sem2, side)[0] ** 1.5
+    pixels' own (κ3 of a pixel mean is κ3/n²)."""
+    n = np.maximum(m.n, 1)[..., None]
+    return block_sums(np.nan_to_num(m.skewness) * m.sem2 ** 1.5 / np.sqrt(n), side)[0]
+
+
+def block_third_cumulant(m: ImageMoments, side: int) -> np.ndarray | None:
+    """As _pixel_cumulant_sums, for _compare's per-block rule; None with batches: a render that
+    splats has pixels correlated within a batch, and a stack of a few renders' skewness is
+    mostly noise."""
+    return None if m.batches is not None else _pixel_cumulant_sums(m, side)
 
 
 def detectable(se: np.ndarray, ref: float, tests: int, alpha: float, dof: float = math.inf,

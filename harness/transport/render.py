@@ -30,8 +30,8 @@ TRUTH_CHANNELS = ("R", "G", "B", "error.R", "error.G", "error.B", "mask")
 
 
 def _render_on(executor, scene_name: str, case: TransportCase, seed: int, progress) -> RenderSums:
-    """The render as a one-case run on `executor`: its workers read the case from a file (beside
-    the working directory, which a cluster's workers share as they share the scene file)."""
+    """The render as a one-case run on `executor`: its workers read the case from a file in the
+    working directory, which a cluster's workers share as they share the scene file."""
     from ..pipeline import load
     scene = Path(scene_name).resolve() if Path(scene_name).exists() and scene_name not in builtin_scenes() \
         else scene_name
