@@ -352,11 +352,12 @@ static inline void scatter(vertex *v, vertex *prev, ray_t *r, int k, int radianc
 /* whether the segment from p (off a's primitive) along unit w meets a's sphere before reaching a
  * at dist: occluded() leaves a's own primitive out, which a plane meets once but a sphere may
  * meet on its near side first. Opaque vertices never connect from their far side; a rough
- * dielectric's do */
-static inline mv behind_own_sphere(vertex a, v3 p, v3 w, fv dist SCENE_PARAM) {
+ * dielectric's do. A chord (p on a's own sphere, p_prim) meets it nowhere between: p's own
+ * |p − o|² − r² rounds either way, and taken as outside it hid ~1 % of rough-glass's light */
+static inline mv behind_own_sphere(vertex a, v3 p, intv p_prim, v3 w, fv dist SCENE_PARAM) {
   fv kind;
   GATHER(kind, a.prim, PRIM(j, W_KIND));
-  mv sph = (a.prim >= 0) & (kind == (fv)(K_SPHERE));
+  mv sph = (a.prim >= 0) & (kind == (fv)(K_SPHERE)) & (p_prim != a.prim);
   if (!ANY(sph)) return (mv)(0);
   v3 o;
   fv r;
@@ -889,7 +890,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
 #if DEFECT != TDEFECT_BDPT_NO_VISIBILITY
           on &= ~occluded(b.p, wv, dist, a.prim, b.prim, on SCENE_ARG);
 #if HAS_ROUGH_DIELECTRIC && HAS_SPHERE
-          on &= ~behind_own_sphere(a, b.p, wv, dist SCENE_ARG);
+          on &= ~behind_own_sphere(a, b.p, b.prim, wv, dist SCENE_ARG);
 #endif
 #endif
           fv G = ca * cb / d2;

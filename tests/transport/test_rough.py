@@ -214,6 +214,23 @@ def test_bdpt_through_rough_glass_agrees_with_mitsuba(device):
     assert t.p_value < 1e-6 and t.image_p_value < 1e-6, t.summary()
 
 
+@pytest.mark.slow          # two renders of 8 M paths, about 25 s
+def test_bdpt_through_rough_glass_agrees_with_path_nee_on_long_paths(device):
+    """Connections along a chord of the rough glass ball (both ends on it) must not be hidden
+    by the ball: behind_own_sphere once took a vertex on the sphere for one outside it when
+    |p − o|² − r² rounded up, and BDPT was 0.58 % dark at depth 8 (z = −4.6 here) and 1.25 %
+    unbounded, where long paths bounce inside the ball; the depth-4 comparisons were too short
+    to see it (calibrate found it: 14 of 20 seeds). At α = 1e-3."""
+    from harness.images.stats import compare_renders
+    from harness.transport.launch import render_sums
+    from harness.transport.source import TransportSpec
+    scene = resolve_scene("rough-glass")
+    nee = render_sums(device, scene, TransportSpec("path_nee", "power", 8), 16384, 1, 11).moments()
+    bdpt = render_sums(device, scene, TransportSpec("bdpt", "balance", 8), 8192, 2, 11).moments()
+    t = compare_renders(bdpt, nee, "path_nee", 2.0 ** -22)
+    assert t.image_p_value > 1e-3 and t.p_value > 1e-3, t.summary()
+
+
 @pytest.mark.slow
 def test_the_mitsuba_comparison_sees_a_wrong_conductor(device, rough_reference, tmp_path):
     """the same scene with a 5 % darker specular_reflectance on the sphere must fail against
