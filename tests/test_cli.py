@@ -79,6 +79,7 @@ BAD = {
     "unknown-estimator": ('[[case]]\nid = "a"\nestimator = "uniformm"\nintegrand = "x"', "did you mean 'uniform'"),
     "expression": ('[[case]]\nid = "a"\nestimator = "uniform"\nintegrand = "x^2"', "field 'integrand'"),
     "eval-attempt": ('[[case]]\nid = "a"\nestimator = "uniform"\nintegrand = "__import__(os)"', "field 'integrand'"),
+    "float-range": ('[[case]]\nid = "a"\nestimator = "uniform"\nintegrand = "1e50*x"', "precision = \"double\""),
     "pdf-zero": ('[[case]]\nid = "a"\nestimator = "importance"\nintegrand = "1"\npdf = "8*max(0, x - 0.5)"\n'
                  'sample = "0.5 + sqrt(u)/2"', "is zero at"),
     "pdf-norm": ('[[case]]\nid = "a"\nestimator = "importance"\nintegrand = "x"\npdf = "x"\nsample = "sqrt(2*u)"',

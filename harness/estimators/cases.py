@@ -159,11 +159,16 @@ def parse_case(t: dict[str, Any], where: str, base: Path | None = None) -> Case:
         if not isinstance(value, str):
             raise CaseError(w, f"must be an expression string, got {value!r}", 'write it in quotes, e.g. "x**2"')
         try:
-            return parse(value, variables)
+            parsed = parse(value, variables)
         except ExprError as e:
             raise CaseError(w, f"cannot parse {value!r}: {e.message}",
                             f"expressions use {', '.join(variables)}, numbers, pi, + - * / **, "
                             "exp log sqrt sin cos tan abs pow min max") from None
+        try:
+            parsed.to_c(precision)       # a constant the precision cannot hold: here, not at the build
+        except ExprError as err:
+            raise CaseError(w, err.message, "set precision = \"double\", or rescale the expression") from None
+        return parsed
 
     def integer(name: str, default: int, lo: int, hi: int) -> int:
         v = t.get(name, default)
