@@ -643,15 +643,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     rl.alive = live;
 #if HAS_MEDIUM
     {
-      /* light leaves into an area emitter's exterior (emitters are opaque), a point light's own medium (light.cl) */
-      fv ex;
-      GATHER(ex, e.li, PMED(j, PM_EXTERIOR));
-      intv m0 = CONVERT(intv, ex);
-#if HAS_POINT_LIGHT
-      fv lm;
-      GATHER(lm, e.l, LIGHT(j, LW_MEDIUM));
-      m0 = select(m0, CONVERT(intv, lm), e.point);
-#endif
+      intv m0 = emission_medium(e SCENE_ARG);
       y[0].med = m0;
       rl.med = m0;
     }

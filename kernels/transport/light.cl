@@ -84,16 +84,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
                    e.point);
       mv surface = fresh & ~e.point;
 #if HAS_MEDIUM
-      /* the medium light leaves into: an area emitter's exterior (emitters are opaque), a point
-       * light's own (its light record's last word) */
-      fv ex;
-      GATHER(ex, e.li, PMED(j, PM_EXTERIOR));
-      intv m0 = CONVERT(intv, ex);
-#if HAS_POINT_LIGHT
-      fv lm;
-      GATHER(lm, e.l, LIGHT(j, LW_MEDIUM));
-      m0 = select(m0, CONVERT(intv, lm), e.point);
-#endif
+      intv m0 = emission_medium(e SCENE_ARG);
       med = select(med, m0, fresh);
       hero = select(hero, (intv)(-1), fresh);
       rel = sel3(rel, splat3(1.0f, 1.0f, 1.0f), fresh);

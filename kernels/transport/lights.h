@@ -177,4 +177,20 @@ static inline emission_t sample_emission(fv u0, fv u1, fv u2, fv u3, fv u4 SCENE
   return e;
 }
 
+#if HAS_MEDIUM
+/* the medium light leaves into: an area emitter's exterior (emitters are opaque), a point
+ * light's own (its light record's last word) */
+static inline intv emission_medium(emission_t e SCENE_PARAM) {
+  fv ex;
+  GATHER(ex, e.li, PMED(j, PM_EXTERIOR));
+  intv m0 = CONVERT(intv, ex);
+#if HAS_POINT_LIGHT
+  fv lm;
+  GATHER(lm, e.l, LIGHT(j, LW_MEDIUM));
+  m0 = select(m0, CONVERT(intv, lm), e.point);
+#endif
+  return m0;
+}
+#endif
+
 #endif
