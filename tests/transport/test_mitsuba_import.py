@@ -157,7 +157,7 @@ def test_includes_resolve_against_the_including_file(tmp_path):
 
 
 def test_a_camera_matrix_is_the_lookat_it_came_from(tmp_path):
-    from harness.transport.mitsuba_import import _look_at
+    from harness.transport.mitsuba_tree import _look_at
     o, t, u = np.array([1.0, 2, 3]), np.array([0.2, -0.1, 0.4]), np.array([0.1, 1, 0.2])
     M = _look_at(o, t, u)
     cams = []
