@@ -12,13 +12,15 @@ import numpy as np
 from scipy import stats
 
 from .core.device import Device
+from .core.errors import HarnessError
 from .core.family import Prepared
 from .core.statistics import holm
-from .core.verdicts import decide
+from .core.verdicts import LostCase, decide
 from .estimators.run import round_trials, run_case
 from .estimators.verdicts import examine
 from .families import family_of
-from .pipeline import DEFAULT_ALPHA, build_all, decide_all, examine_case, prepare
+from .executors import InProcess
+from .pipeline import DEFAULT_ALPHA, build_all, decide_all, prepare
 
 # the bias family of the power study: a correct estimator whose every trial is scaled by (1 + b)
 POWER_BASE = "uniform-smooth"
@@ -65,7 +67,10 @@ def _null_checks(p: Prepared) -> bool:
 
 
 def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alpha: float = DEFAULT_ALPHA,
-              device: Device | None = None, progress: Callable[..., None] | None = None) -> dict[str, Any]:
+              device: Device | None = None, progress: Callable[..., None] | None = None,
+              executor=None) -> dict[str, Any]:
+    """`executor` (harness.executors) runs each seed's cases, here or on workers; any gives the
+    same numbers, so a calibration splits as a run does."""
     t0 = time.perf_counter()
     prepared = [p for p in prepare(targets) if _null_checks(p)]
     device = device or Device()
@@ -74,25 +79,29 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
     family_alarms = 0
     blocks: list[float] = []                   # transport: every block's raw p-value against its truth
     grouped: dict[tuple[str, str], list[float]] = {}   # (group, check) -> raw p-values
-    for s in range(seeds):
-        seed = 1 + s
-        verdicts = []
-        n = len(prepared)
-        for j, p in enumerate(prepared):
+    n = len(prepared)
+    with executor or InProcess() as ex:
+        for s in range(seeds):
+            seed = 1 + s
             # progress in cases: seeds × cases, fractional within a case
-            cb = (lambda f, k=s * n + j, label=f"seed {s + 1}/{seeds} {p.case.id}": progress(k + f, seeds * n, label)) \
+            cb = (lambda done, _, label, s=s: progress(s * n + done, seeds * n, f"seed {s + 1}/{seeds} {label}")) \
                 if progress else None
-            verdicts.append(examine_case(device, p, seed, trials, alpha / max(1, 2 * n), cb))
-        verdicts = decide_all(verdicts, alpha)
-        alarm = False
-        for v in verdicts:
-            fam = family_of(v.run.case)
-            blocks.extend(fam.block_p_values(v))   # raw block p-values: is each block's z normal?
-            for c in fam.null_checks(v):
-                raw.setdefault(c.name, []).append(c.p_value)
-                grouped.setdefault((fam.calibration_group(v.run.case), c.name), []).append(c.p_value)
-                alarm |= c.outcome == "fail"
-        family_alarms += alarm
+            verdicts = ex.verdicts(device, prepared, targets, seed, trials, alpha / max(1, 2 * n), cb)
+            gone = [v for v in verdicts if isinstance(v, LostCase)]
+            if gone:
+                # a missing case would bias every rate below: nothing to report but why
+                raise HarnessError(f"calibration stopped: under seed {seed}, case {gone[0].case.id!r} did not finish "
+                                   f"({gone[0].reason}); give a longer --case-timeout")
+            verdicts = decide_all(verdicts, alpha)
+            alarm = False
+            for v in verdicts:
+                fam = family_of(v.run.case)
+                blocks.extend(fam.block_p_values(v))   # raw block p-values: is each block's z normal?
+                for c in fam.null_checks(v):
+                    raw.setdefault(c.name, []).append(c.p_value)
+                    grouped.setdefault((fam.calibration_group(v.run.case), c.name), []).append(c.p_value)
+                    alarm |= c.outcome == "fail"
+            family_alarms += alarm
     checks = []
     for name, ps in sorted(raw.items()):
         ps_a = np.array(ps)

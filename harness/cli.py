@@ -121,6 +121,7 @@ def parser() -> argparse.ArgumentParser:
                     help="also measure detection rates of slightly biased estimators against trials")
     ca.add_argument("--json", type=Path, metavar="FILE", help="write the numbers here")
     ca.add_argument("--html", type=Path, metavar="FILE", help="write the calibration report (and power curves) here")
+    _executor_arguments(ca, "each seed's cases")
     sub.add_parser("list", help="list built-in suites and their cases")
     sub.add_parser("scenes", help="list built-in scenes, their features and the methods that can see them")
     rd = sub.add_parser("render", help="render a scene to EXR (means and their variances), PNG and JSON")
@@ -318,10 +319,12 @@ def _calibrate(args: argparse.Namespace) -> int:
     from . import calibrate
     from .core.atomic import write_atomic
     from .progress import bar
+    from .executors import make
+    executor = make(args.workers, args.scheduler, args.case_timeout)
     # calibrate announces each seed, power each point of its curves: the bars count those
     with bar("calibrate", "step", args.seeds) as progress:
         cal = calibrate.calibrate(args.targets, args.seeds, trials=args.trials, alpha=args.alpha,
-                                  progress=progress or None)
+                                  progress=progress or None, executor=executor)
     print(calibrate.summary(cal))
     if args.power:
         with bar("power", "step", len(calibrate.POWER_BIASES) * len(calibrate.POWER_TRIALS)) as progress:
@@ -381,7 +384,7 @@ def _scenes() -> int:
 
 
 def _executor_arguments(p: argparse.ArgumentParser, what: str) -> None:
-    """--workers, --scheduler, --case-timeout: the same for run and render (harness/executors.py)."""
+    """--workers, --scheduler, --case-timeout: the same for run, render and calibrate (harness/executors.py)."""
     p.add_argument("--workers", type=_positive_int, metavar="N",
                    help=f"run {what} in N local worker processes (default: in this process)")
     p.add_argument("--scheduler", metavar="ADDRESS",

@@ -298,6 +298,17 @@ def test_renders_split_into_units_give_the_in_process_bytes(transport_file, tran
     _same_render(transport_in_process, session.run([transport_file], seed=5, executor=LocalPool(2)))
 
 
+def test_a_calibration_on_two_workers_gives_the_in_process_numbers(case_file, transport_file, device,
+                                                                   small_batches, small_units):
+    """Each seed's cases split across workers, integrals, walks and renders together: every rate,
+    p-value and group row as in this process (only the time differs)."""
+    from harness.calibrate import calibrate
+    a = calibrate([case_file, transport_file], 2, device=device)
+    b = calibrate([case_file, transport_file], 2, device=device, executor=LocalPool(2))
+    assert a["checks"] and a["groups"] and a["transport_blocks"]["tests"] > 0
+    assert {k: v for k, v in a.items() if k != "seconds"} == {k: v for k, v in b.items() if k != "seconds"}
+
+
 def test_renders_split_on_a_dask_cluster_give_the_in_process_bytes(transport_file, transport_in_process,
                                                                    small_units):
     distributed = pytest.importorskip("distributed", reason=DASK_OPTIONAL)
