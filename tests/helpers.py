@@ -46,7 +46,7 @@ CAUGHT_BY = {"shared_sample": "variance", "independent_control": "variance",
              "bvh_split_off_by_one": "image", "triangle_winding": "image",
              "generic_light_count": "image", "mis_area_measure": "image", "point_light_no_transmittance": "agreement",
              "bdpt_rr_no_division": "image", "bdpt_cap_not_renormalised": "image",
-             "bdpt_medium_no_transmittance": "image",
+             "bdpt_medium_no_transmittance": "image", "bdpt_dispersion_no_balance": "image",
              "broken-truncation-unmarked": "solution"}
 
 

@@ -14,7 +14,7 @@ DEFECTS = {"": 0, "nee_no_light_cosine": 1, "mis_double_count": 2, "rr_no_divisi
            "rough_fresnel_side": 16, "bvh_skips_far_child": 17, "triangle_winding": 18, "bvh_split_off_by_one": 19,
            "generic_light_count": 30, "mis_area_measure": 31, "point_light_no_transmittance": 32,
            "bdpt_rr_no_division": 40, "bdpt_cap_not_renormalised": 41,
-           "bdpt_medium_no_transmittance": 42}
+           "bdpt_medium_no_transmittance": 42, "bdpt_dispersion_no_balance": 43}
 DEFECT_NOTES = {
     "nee_no_light_cosine": "the light sample's area-to-solid-angle pdf drops cos at the light",
     "mis_double_count": "both strategies weighted 1",
@@ -46,7 +46,9 @@ DEFECT_NOTES = {
     "bdpt_cap_not_renormalised": "BDPT's camera-side MIS sums count strategies with more light vertices than are stored: "
                                  "long paths' weights sum to less than 1",
     "bdpt_medium_no_transmittance": "BDPT's connections through media (the t = 1 ones to the camera included) without "
-                                    "the transmittance along the connecting segment"}
+                                    "the transmittance along the connecting segment",
+    "bdpt_dispersion_no_balance": "BDPT's paths through dispersive glass without the balance over the wavelengths' "
+                                  "pdf ratios (spectral_balance): the hero weighted as if all NW wavelengths had come along"}
 HOST_DEFECTS = ("cmf_no_normalisation", "bvh_split_off_by_one")     # broken on the host side: no kernel code of their own
 KIND = {"rectangle": 0, "disk": 1, "triangle": 2, "sphere": 3, "mesh": 4}
 BSDF = {"diffuse": 0, "mirror": 1, "dielectric": 2, "null": 3, "roughconductor": 4, "roughdielectric": 5}

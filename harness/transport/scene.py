@@ -46,7 +46,6 @@ ROUGH = {"roughconductor": "rough_conductor", "roughdielectric": "rough_dielectr
                                                                                       # their kernels' features
 PHASES = ("isotropic", "hg")
 METHODS = ("path", "path_nee", "light", "bdpt")
-SPECTRAL_METHODS = ("path", "path_nee")   # methods with spectral rendering (kernels/transport/path.cl)
 MIS = ("none", "balance", "power")
 
 
@@ -248,8 +247,7 @@ class Scene:
         lights; `light` reaches the camera only from non-delta vertices, and with finite variance
         only from medium vertices that keep away from it."""
         return tuple(m for m in METHODS if not (m == "path" and not self.area_lights)
-                     and not (m == "light" and (self.delta_seen() or self.camera_scatters()))
-                     and not (self.spectral and m not in SPECTRAL_METHODS))
+                     and not (m == "light" and (self.delta_seen() or self.camera_scatters())))
 
     def camera_scatters(self) -> bool:
         """Whether the camera sits in a medium that scatters. Light tracing connects every medium
@@ -275,9 +273,6 @@ class Scene:
             raise CaseError(where, f"method {method!r} cannot see the lights of scene {self.name!r} (only point "
                             "lights: BSDF sampling never hits them, so it estimates zero)",
                             "use method = \"path_nee\", or give the scene an area emitter")
-        if self.spectral and method not in SPECTRAL_METHODS:
-            raise CaseError(where, f"method {method!r} does not render spectrally yet, and scene {self.name!r} is "
-                            "spectral", f"use method = {' or '.join(map(repr, SPECTRAL_METHODS))}")
         if method == "light" and self.delta_seen():
             raise CaseError(where, f"method 'light' cannot render scene {self.name!r}: the camera sees "
                             f"the delta surface(s) {', '.join(self.delta_seen())} directly, and light paths "

@@ -40,6 +40,7 @@
 #define TDEFECT_BDPT_RR_NO_DIVISION 40  /* BDPT's roulette (both subpaths) does not divide survivors by the survival probability */
 #define TDEFECT_BDPT_CAP_NOT_RENORMALISED 41  /* BDPT's camera-side MIS sums count strategies with more light vertices than are stored: long paths' weights sum to less than 1 */
 #define TDEFECT_BDPT_MEDIUM_NO_TRANSMITTANCE 42  /* BDPT's connections through media (the t = 1 ones to the camera included) without the transmittance along the connecting segment */
+#define TDEFECT_BDPT_DISPERSION_NO_BALANCE 43  /* BDPT's paths through dispersive glass without the balance over the wavelengths' pdf ratios (spectral_balance): the hero weighted as if all NW wavelengths had come along */
 
 /* primitive kinds and BSDFs (B_NULL: an index-matched boundary of a medium, rays pass straight through) */
 #define K_RECTANGLE 0

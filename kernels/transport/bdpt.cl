@@ -43,6 +43,15 @@
  * both as the channels' mean (any function of the path keeps the weights summing to 1). Flight
  * n of the camera (light) side draws medium block 2^31 + 2n (2n + 1): 0 the channel, 1 the distance.
  *
+ * Spectral scenes (HAS_SPECTRAL): a sample draws NW wavelengths (spectrum.h, as path.cl's) that
+ * both subpaths carry; reflectances and emission are read at them, and contributions become
+ * linear sRGB where they are splatted. Sampling does not depend on the wavelength but at a
+ * dispersive dielectric, which the hero's η decides: each vertex carries its subpath's pdf
+ * ratios over the hero's (rw), and a path joined from both subpaths takes the balance heuristic
+ * over the wavelengths from their product (spectral_balance). The strategies' weights are the
+ * hero's: a dispersive vertex is a delta one, which every strategy samples alike, so the
+ * strategies' pdf ratios are the same at every wavelength.
+ *
  * With STRATEGY_IMAGES each strategy's weighted contribution also goes to an image of its own
  * (Veach's triangle of images: which strategy carries which light).
  *
@@ -82,10 +91,13 @@ typedef struct {
   mv vol;               /* a medium vertex: the phase function scatters, n is 0 */
   fv sig;               /* a medium vertex's σt, the channels' mean: its area pdfs' factor in place of |cos| */
 #endif
-  v3 beta;
+  col beta;
+#if HAS_DISPERSION
+  col rw;               /* each wavelength's pdf of the subpath to here over the hero's (spectrum.h) */
+#endif
   fv acc;               /* light vertices: the MIS sum over y[0..k-2] (light_side) */
   intv prim;
-  v3 refl;              /* prim's reflectance and BSDF kind, read once here rather than at every connection */
+  col refl;             /* prim's reflectance and BSDF kind, read once here rather than at every connection */
   fv bsdf;
 #if HAS_ROUGH || HAS_MEDIUM
   v3 wi;                /* towards the subpath's previous vertex: a rough BSDF and the phase function depend on it */
@@ -184,7 +196,11 @@ static inline fv scatter_pdf_from(vertex v, v3 from, v3 q SCENE_PARAM) {
 /* a subpath's next ray: direction, throughput, the direction's pdf; eta2 = Π (η_t/η_i)² of its
  * refractions (roulette weighs radiance without them) */
 typedef struct {
-  v3 d, beta;
+  v3 d;
+  col beta;
+#if HAS_DISPERSION
+  col rw;
+#endif
   fv pdf_w, eta2;
   mv alive;
 #if HAS_MEDIUM
@@ -200,7 +216,7 @@ typedef struct {
  * balance over channels in r) and may stop at a medium vertex; null boundaries pass it on, with
  * their own cap (lanes past SAFETY_DEPTH crossings are counted in *capped and dropped) */
 static inline vertex extend(vertex from, ray_t *r, uint side, uintv sample, uint batch, uint case_key, uint k0,
-                            uint k1, uintv *capped SCENE_PARAM) {
+                            uint k1, uintv *capped WL_PARAM SCENE_PARAM) {
   vertex v;
   intv prim;
 #if HAS_MEDIUM
@@ -258,8 +274,11 @@ static inline vertex extend(vertex from, ray_t *r, uint side, uintv sample, uint
   v.fwd = r->pdf_w * fabs(cos_in) / (t * t);
 #endif
   v.beta = r->beta;
+#if HAS_DISPERSION
+  v.rw = r->rw;
+#endif
   v.prim = select((intv)(-1), prim, r->alive);
-  GATHER3(v.refl, v.prim, PRIM, W_REFL);
+  COLOUR_AT(v.refl, v.prim, PRIM, W_REFL);
   GATHER(v.bsdf, v.prim, PRIM(j, W_BSDF));
   v.rev = (fv)(0.0f);
   v.acc = (fv)(0.0f);
@@ -277,7 +296,7 @@ static inline vertex extend(vertex from, ray_t *r, uint side, uintv sample, uint
  * of the vertex's block), survivors divided by the survival probability (Mitsuba's rule, as
  * path.cl). `block` is 2k + side. */
 static inline void scatter(vertex *v, vertex *prev, ray_t *r, int k, int radiance, fv beta0, uintv sample,
-                           uint batch, uint side, uint case_key, uint k0, uint k1 SCENE_PARAM) {
+                           uint batch, uint side, uint case_key, uint k0, uint k1 WL_PARAM SCENE_PARAM) {
   philox4x32_10v_block R = philox4x32_10v(sample, (uintv)(batch), 2u * (uint)k + side, (uintv)(case_key), k0, k1);
   v3 d = r->d;
   fv cos_in = -dot3(d, v->n);
@@ -288,7 +307,7 @@ static inline void scatter(vertex *v, vertex *prev, ray_t *r, int k, int radianc
   mv surf = r->alive;
 #endif
   scatter_t sc = scatter_surface(v->prim, d, v->n, cos_in, surf, u01_floatv(R.v[0]), u01_floatv(R.v[1])
-                                 LOBE_ARG(u01_floatv(R.v[2])) SCENE_ARG);
+                                 LOBE_ARG(u01_floatv(R.v[2])) WL_ARG SCENE_ARG);
   v->n = sel3(sc.n, splat3(0.0f, 0.0f, 0.0f), sc.back);     /* the black back: nothing connects here */
 #if HAS_MEDIUM
   /* refraction enters the medium on the far side */
@@ -311,9 +330,12 @@ static inline void scatter(vertex *v, vertex *prev, ray_t *r, int k, int radianc
   }
 #endif
   v->delta = sc.delta;
-  r->beta = sel3(r->beta, mul3(r->beta, sc.weight), sc.go);
+  r->beta = csel(r->beta, cmul(r->beta, sc.weight), sc.go);
+#if HAS_DISPERSION
+  r->rw = csel(r->rw, cmul(r->rw, sc.rw), sc.go);
+#endif
   if (radiance) {
-    r->beta = sel3(r->beta, scale3(r->beta, sc.e * sc.e), sc.refract);
+    r->beta = csel(r->beta, cscale(r->beta, sc.e * sc.e), sc.refract);
     r->eta2 = select(r->eta2, r->eta2 / (sc.e * sc.e), sc.refract);
   }
   /* the reverse pdf of the vertex before: sampled from here, cosine about n. A delta BSDF's
@@ -339,10 +361,10 @@ static inline void scatter(vertex *v, vertex *prev, ray_t *r, int k, int radianc
   r->d = sc.dn;
   r->alive = sc.go;
   if (k >= RR_DEPTH) {
-    fv q = fmin(maxc3(r->beta) * r->eta2 / beta0, 0.95f);
+    fv q = fmin(cmax(r->beta) * r->eta2 / beta0, 0.95f);
     mv die = r->alive & ~(u01_floatv(R.v[3]) < q);
 #if DEFECT != TDEFECT_BDPT_RR_NO_DIVISION
-    r->beta = sel3(r->beta, scale3(r->beta, 1.0f / q), r->alive & ~die);
+    r->beta = csel(r->beta, cscale(r->beta, 1.0f / q), r->alive & ~die);
 #endif
     r->alive &= ~die;
   }
@@ -439,7 +461,7 @@ static inline fv mis_weight(fv camera_sum, fv light_sum) {
  * times *refl: the diffuse BSDF on v's side (1/π times its reflectance), a rough surface's f
  * (1 times f: radiance's on the camera subpath, importance's on the light one), or at a light's
  * origin its emission side (Le is already in beta) */
-static inline fv vertex_f(vertex v, v3 q, mv origin, int radiance, v3 *refl SCENE_PARAM) {
+static inline fv vertex_f(vertex v, v3 q, mv origin, int radiance, col *refl SCENE_PARAM) {
   v3 w = sub3(q, v.p);
   mv side = dot3(w, v.n) > 0.0f;
   *refl = v.refl;
@@ -462,7 +484,7 @@ static inline fv vertex_f(vertex v, v3 q, mv origin, int radiance, v3 *refl SCEN
     f = select(f, vertex_phase(v, q SCENE_ARG), v.vol);
   }
 #endif
-  *refl = sel3(*refl, splat3(1.0f, 1.0f, 1.0f), origin);
+  *refl = csel(*refl, csplat(1.0f), origin);
   return select(f, select((fv)(0.0f), (fv)(1.0f), side | v.delta), origin);     /* a point light shines every way */
 }
 
@@ -585,6 +607,18 @@ static inline void light_pair(const vertex *y, const mv *masks, const int *pairs
   if (hi < 4) *d3 = (mv)(0);
 }
 
+#if HAS_SPECTRAL
+/* the wavelengths of a vector's slots (light_pair: packed, each its own lane's) and 1/Σ of their pdfs */
+static inline void slot_wavelengths(col wl, fv wnorm, uintv lane, int packed, col *swl, fv *snorm) {
+  *swl = wl;
+  *snorm = wnorm;
+  if (packed) {
+    permute_rows(swl, &wl, lane, (mv)(-1), ROWS_OF(col));
+    permute_rows(snorm, &wnorm, lane, (mv)(-1), 1);
+  }
+}
+#endif
+
 __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first, uint count,
                           __global double *images, __global double *stats SCENE_PARAM) {
   const uint batch = get_global_id(0);
@@ -608,11 +642,14 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
 
     /* light vertices a lane's subpath does not reach are read (masked) by every strategy: keep them harmless */
     for (int k = 0; k < NL; ++k) {
-      y[k].p = y[k].n = y[k].beta = splat3(0.0f, 0.0f, 0.0f);
+      y[k].p = y[k].n = splat3(0.0f, 0.0f, 0.0f);
+      y[k].beta = y[k].refl = csplat(0.0f);
+#if HAS_DISPERSION
+      y[k].rw = csplat(1.0f);
+#endif
       y[k].fwd = y[k].rev = y[k].acc = (fv)(0.0f);
       y[k].delta = y[k].front = (mv)(0);
       y[k].prim = (intv)(-1);
-      y[k].refl = splat3(0.0f, 0.0f, 0.0f);
       y[k].bsdf = (fv)(0.0f);
 #if HAS_ROUGH || HAS_MEDIUM
       y[k].wi = splat3(0.0f, 0.0f, 0.0f);
@@ -625,19 +662,29 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
 #endif
     }
 
+#if HAS_SPECTRAL
+    /* the sample's wavelengths, shared by both subpaths */
+    col wl = csplat(0.0f);
+    fv wnorm = (fv)(1.0f);
+    start_wavelengths(&wl, &wnorm, (mv)(-1), sample, (uintv)(batch), case_key, k0, k1);
+#endif
+
     /* the light subpath, stored: up to NL vertices */
     emission_t e = sample_emission(u01_floatv(L0.v[0]), u01_floatv(L0.v[1]), u01_floatv(L0.v[2]), u01_floatv(L0.v[3]),
-                                   u01_floatv(C0.v[2]) SCENE_ARG);
+                                   u01_floatv(C0.v[2]) WL_ARG SCENE_ARG);
     y[0].p = e.y;
     y[0].n = e.ny;
     y[0].fwd = select(e.inv_area, (fv)(1.0f), e.point) / (float)N_LIGHTS_;    /* a point light: by selection alone */
     y[0].delta = e.point;
-    y[0].beta = scale3(e.Le, 1.0f / y[0].fwd);
+    y[0].beta = cscale(e.Le, 1.0f / y[0].fwd);
     y[0].front = (mv)(-1);
     y[0].prim = e.li;
     ray_t rl;
     rl.d = e.w;
-    rl.beta = scale3(y[0].beta, e.cos_w / e.pdf_w);
+    rl.beta = cscale(y[0].beta, e.cos_w / e.pdf_w);
+#if HAS_DISPERSION
+    rl.rw = csplat(1.0f);
+#endif
     rl.pdf_w = e.pdf_w;
     rl.eta2 = (fv)(1.0f);
     rl.alive = live;
@@ -651,14 +698,14 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     rl.rel = splat3(1.0f, 1.0f, 1.0f);
     rl.flights = (uintv)(0u);
 #endif
-    const fv beta0 = maxc3(rl.beta);       /* roulette compares the importance with its start, as light.cl */
+    const fv beta0 = cmax(rl.beta);       /* roulette compares the importance with its start, as light.cl */
     intv ny = select((intv)(0), (intv)(1), live);
     for (int k = 1; k < NL; ++k) {
       if (!ANY(rl.alive)) break;
-      y[k] = extend(y[k - 1], &rl, 1u, sample, batch, case_key, k0, k1, &capped SCENE_ARG);
+      y[k] = extend(y[k - 1], &rl, 1u, sample, batch, case_key, k0, k1, &capped WL_ARG SCENE_ARG);
       ny += CONVERT(intv, rl.alive) & 1;
       segments += CONVERT(uintv, rl.alive) & 1u;
-      scatter(&y[k], &y[k - 1], &rl, k, 0, beta0, sample, batch, 1u, case_key, k0, k1 SCENE_ARG);
+      scatter(&y[k], &y[k - 1], &rl, k, 0, beta0, sample, batch, 1u, case_key, k0, k1 WL_ARG SCENE_ARG);
     }
     /* each light vertex's share of the MIS sums that no connection changes (y[k - 2].rev is set) */
     {
@@ -692,7 +739,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         vertex a, a2;
         light_pair(y, masks, pairs_, s_list, packed, chunk, n_pairs, s_, l_, &s, &lane, &on, &a, &a2, &d3);
         LANE_STORE((intv)(-1), t1_pix[n_t1]);
-        v3 ra;
+        col ra;
         const float3 cp = CAM_ORIGIN;
         fv fa = vertex_f(a, splat3(cp.x, cp.y, cp.z), s == 1, 0, &ra SCENE_ARG);
         fv g, cx, pc;
@@ -724,9 +771,21 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         fv yr2 = select((fv)(0.0f), to_area_at(scatter_pdf_from(a, splat3(cp.x, cp.y, cp.z), a2.p SCENE_ARG), a.p, a2,
                                                TSEG(a)), s >= 2);
         fv wt = mis_weight((fv)(0.0f), light_side(a, a2, d3, s, yr1, yr2));
-        v3 c = scale3(mul3(a.beta, ra), fa * cx * g * wt);
+        col ca = cscale(cmul(a.beta, ra), fa * cx * g * wt);
 #if HAS_MEDIUM
-        c = mul3(c, T);
+        ca = mul3(ca, T);
+#endif
+#if HAS_SPECTRAL
+        /* linear sRGB at the slot's own lane's wavelengths */
+        col swl;
+        fv snorm;
+        slot_wavelengths(wl, wnorm, lane, packed, &swl, &snorm);
+#if HAS_DISPERSION && DEFECT != TDEFECT_BDPT_DISPERSION_NO_BALANCE
+        ca = cscale(ca, spectral_balance(swl, a.rw));
+#endif
+        v3 c = to_rgb(ca, swl, snorm);
+#else
+        v3 c = ca;
 #endif
         LANE_STORE(pix, t1_pix[n_t1]);
         LANE_STORE(c.x, t1_c[n_t1][0]);
@@ -750,7 +809,10 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     ray_t rc;
     rc.d = camera_ray(fx, fy);
     fv ct = dot3(rc.d, splat3(fw.x, fw.y, fw.z));
-    rc.beta = splat3(1.0f, 1.0f, 1.0f);
+    rc.beta = csplat(1.0f);
+#if HAS_DISPERSION
+    rc.rw = csplat(1.0f);
+#endif
     rc.pdf_w = 1.0f / (FILM_AREA * ct * ct * ct);
     rc.eta2 = (fv)(1.0f);
     rc.alive = live;
@@ -764,12 +826,15 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     prev.p = splat3(cam.x, cam.y, cam.z);
     prev.n = splat3(fw.x, fw.y, fw.z);
     prev.beta = rc.beta;
+#if HAS_DISPERSION
+    prev.rw = rc.rw;
+#endif
     prev.fwd = (fv)(1.0f);
     prev.rev = prev.acc = (fv)(0.0f);
     prev.delta = (mv)(0);
     prev.front = (mv)(-1);
     prev.prim = (intv)(-1);
-    prev.refl = splat3(0.0f, 0.0f, 0.0f);
+    prev.refl = csplat(0.0f);
     prev.bsdf = (fv)(0.0f);
 #if HAS_ROUGH || HAS_MEDIUM
     prev.wi = splat3(0.0f, 0.0f, 0.0f);
@@ -783,13 +848,13 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     mv pdelta = (mv)(0);                   /* z[t-3] is a delta vertex */
     fv W[NL > 2 ? NL - 1 : 1];             /* W[j]: the camera side's sum over z[t-2-j] .. z[t-3] */
     for (int j = 0; j < (NL > 2 ? NL - 1 : 1); ++j) W[j] = (fv)(0.0f);
-    v3 L = splat3(0.0f, 0.0f, 0.0f);
+    col L = csplat(0.0f);
     for (int t = 2; MAX_DEPTH < 0 || t - 1 <= MAX_DEPTH; ++t) {
       if (!ANY(rc.alive)) break;
-      cur = extend(prev, &rc, 0u, sample, batch, case_key, k0, k1, &capped SCENE_ARG);
+      cur = extend(prev, &rc, 0u, sample, batch, case_key, k0, k1, &capped WL_ARG SCENE_ARG);
       mv here = rc.alive;
       segments += CONVERT(uintv, here) & 1u;
-      scatter(&cur, &prev, &rc, t - 1, 1, (fv)(1.0f), sample, batch, 0u, case_key, k0, k1 SCENE_ARG);
+      scatter(&cur, &prev, &rc, t - 1, 1, (fv)(1.0f), sample, batch, 0u, case_key, k0, k1 WL_ARG SCENE_ARG);
       if (MAX_DEPTH < 0 && t - 1 >= SAFETY_DEPTH) {      /* cut, counted: the case fails */
         capped += CONVERT(uintv, rc.alive) & 1u;
         rc.alive = (mv)(0);
@@ -805,8 +870,8 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         on &= ~cur.vol;                  /* a medium vertex's prim (-1) reads record 0 */
 #endif
         if (ANY(on)) {
-          v3 Le_e;
-          GATHER3(Le_e, cur.prim, PRIM, W_LE);
+          col Le_e;
+          COLOUR_AT(Le_e, cur.prim, PRIM, W_LE);
           fv ia = area_pdf(cur.prim SCENE_ARG);
           /* the emitter's normal as the light sees it (the vertex's n may be turned for a two-sided BSDF) */
           vertex ev = cur;
@@ -815,12 +880,15 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
           fv zr2 = t >= 3 ? to_area_at(diffuse_pdf(ev, prev.p), cur.p, prev, TSEG(cur)) : (fv)(0.0f);
           int m = CAMERA_WINDOW(0, t);
           fv wt = mis_weight(camera_side(cur, prev, pdelta, W[max(m - 2, 0)], (intv)(m), zr1, zr2), (fv)(0.0f));
-          v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(cur.beta, Le_e), wt), on);
-          L = add3(L, c);
+          col c = csel(csplat(0.0f), cscale(cmul(cur.beta, Le_e), wt), on);
+#if HAS_DISPERSION && DEFECT != TDEFECT_BDPT_DISPERSION_NO_BALANCE
+          c = cscale(c, spectral_balance(wl, cur.rw));
+#endif
+          L = cadd(L, c);
 #if STRATEGY_IMAGES
           if (t - 1 <= IMAGE_DEPTH)
             splat(img + (size_t)(1 + STRATEGY_INDEX(0, t)) * 3 * n_pix, select((intv)(-1), pixel, on),
-                  scale3(c, (float)n_pix), &bad);
+                  to_rgb(cscale(c, (float)n_pix), wl, wnorm), &bad);
 #endif
         }
       }
@@ -836,12 +904,9 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         int n_pairs = connection_masks(y, ny, cam_ok, t, masks, s_list, &n_s);
         const int packed = packs(n_pairs, n_s);
         if (packed) connection_pairs(masks, s_list, n_s, pairs_);
-        float Lx[LANES], Ly[LANES], Lz[LANES];
-        if (packed) {
-          LANE_STORE(L.x, Lx);
-          LANE_STORE(L.y, Ly);
-          LANE_STORE(L.z, Lz);
-        }
+        float Lc[CHANNELS][LANES];
+        if (packed)
+          for (int i = 0; i < CHANNELS; ++i) LANE_STORE(CHANNEL(L, i), Lc[i]);
         for (int chunk = 0; chunk < vectors_of(packed, n_pairs, n_s); ++chunk) {
           int s_[LANES], l_[LANES];
           intv s, m;
@@ -867,7 +932,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
             Wm = W[max(CAMERA_WINDOW(sv, t) - 2, 0)];
           }
           mv s1 = s == 1;
-          v3 ra, rb;
+          col ra, rb;
           fv fa = vertex_f(a, b.p, s1, 0, &ra SCENE_ARG), fb = vertex_f(b, a.p, (mv)(0), 1, &rb SCENE_ARG);
           v3 wv = sub3(a.p, b.p);
           fv d2 = dot3(wv, wv), dist = sqrt(d2);
@@ -905,22 +970,26 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
           fv zr2 = t >= 3 ? to_area_at(scatter_pdf_from(b, a.p, pv.p SCENE_ARG), b.p, pv, TSEG(b)) : (fv)(0.0f);
           fv yr2 = select((fv)(0.0f), to_area_at(scatter_pdf_from(a, b.p, a2.p SCENE_ARG), a.p, a2, TSEG(a)), s >= 2);
           fv wt = mis_weight(camera_side(b, pv, pd, Wm, m, zr1, zr2), light_side(a, a2, d3, s, yr1, yr2));
-          v3 c = sel3(splat3(0.0f, 0.0f, 0.0f), scale3(mul3(mul3(a.beta, ra), mul3(rb, b.beta)), fa * fb * G * wt), on);
+          col c = csel(csplat(0.0f), cscale(cmul(cmul(a.beta, ra), cmul(rb, b.beta)), fa * fb * G * wt), on);
 #if HAS_MEDIUM
           c = mul3(c, T);
 #endif
+#if HAS_SPECTRAL
+          col swl;                             /* the slot's lane's wavelengths */
+          fv snorm;
+          slot_wavelengths(wl, wnorm, lane, packed, &swl, &snorm);
+#if HAS_DISPERSION && DEFECT != TDEFECT_BDPT_DISPERSION_NO_BALANCE
+          c = cscale(c, spectral_balance(swl, cmul(a.rw, b.rw)));
+#endif
+#endif
           if (packed) {
-            float cx_[LANES], cy_[LANES], cz_[LANES];
-            LANE_STORE(c.x, cx_);
-            LANE_STORE(c.y, cy_);
-            LANE_STORE(c.z, cz_);
-            for (int k = 0; k < LANES; ++k) {      /* c is 0 where off: L += c for every lane, as a loop over s */
-              Lx[l_[k]] += cx_[k];
-              Ly[l_[k]] += cy_[k];
-              Lz[l_[k]] += cz_[k];
+            for (int i = 0; i < CHANNELS; ++i) {
+              float c_[LANES];
+              LANE_STORE(CHANNEL(c, i), c_);
+              for (int k = 0; k < LANES; ++k) Lc[i][l_[k]] += c_[k];   /* c is 0 where off: L += c for every lane, as a loop over s */
             }
           } else {
-            L = add3(L, c);
+            L = cadd(L, c);
           }
 #if STRATEGY_IMAGES
           {
@@ -930,11 +999,12 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
             for (int k = 0; k < LANES; ++k) sp_[k] = px_[l_[k]];
             intv where = LANE_LOAD(sp_) + STRATEGY_INDEX(s, t) * (int)n_pix;
             splat(img + 3 * (size_t)n_pix, select((intv)(-1), where, on & (s + t - 1 <= IMAGE_DEPTH)),
-                  scale3(c, (float)n_pix), &bad);
+                  to_rgb(cscale(c, (float)n_pix), swl, snorm), &bad);
           }
 #endif
         }
-        if (packed) L = V3(LANE_LOAD(Lx), LANE_LOAD(Ly), LANE_LOAD(Lz));
+        if (packed)
+          for (int i = 0; i < CHANNELS; ++i) CHANNEL(L, i) = LANE_LOAD(Lc[i]);
       }
 
       /* the window sums move on by z[t-2], whose reverse pdf scatter() has just set */
@@ -949,7 +1019,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       splat(img, LANE_LOAD(t1_pix[i]), V3(LANE_LOAD(t1_c[i][0]), LANE_LOAD(t1_c[i][1]), LANE_LOAD(t1_c[i][2])), &bad);
     /* camera contributions: this sample's pixel; the host divides by the batch's samples, of
      * which each pixel has 1 / n_pix */
-    splat(img, select((intv)(-1), pixel, live), scale3(L, (float)n_pix), &bad);
+    splat(img, select((intv)(-1), pixel, live), to_rgb(cscale(L, (float)n_pix), wl, wnorm), &bad);
   }
   __global double *st = stats + (size_t)batch * STAT_WORDS;
   st[ST_NON_FINITE] += (double)HSUM(bad); st[ST_CAPPED] += (double)HSUM(capped);

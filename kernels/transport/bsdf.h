@@ -5,6 +5,7 @@
 
 #include "lanes.h"
 #include "scene.h"
+#include "spectrum.h"
 #include "sampling.h"
 
 #if HAS_ROUGH_CONDUCTOR || HAS_ROUGH_DIELECTRIC
@@ -149,6 +150,25 @@ static inline v3 sample_dielectric(v3 d, v3 n, fv cos_o, fv eta, fv u, mv *refle
   v3 dt = normalize3(add3(scale3(d, *e), scale3(nf, *e * ci - ct)));
   return sel3(dt, dr, *reflect);
 }
+
+#if HAS_DISPERSION
+/* lanes `diel` at a dispersive dielectric (η = a0 + cb/λ², η0 the hero's) made their Fresnel
+ * choice by the hero: each wavelength's pdf of that choice over the hero's, which is also its
+ * throughput's factor. A reflection goes the same way at every wavelength, chosen with
+ * probability F(λ0): λk's ratio is F(λk)/F(λ0). A refraction bends every other wavelength
+ * elsewhere: their ratio is 0, and λ0 carries the path alone */
+static inline col dispersion_ratios(fv cos_o, fv a0, fv cb, fv eta0, col wl, mv diel, mv reflect) {
+  fv ed, ci, ct;
+  fv F0 = fresnel_dielectric(cos_o, eta0, &ed, &ci, &ct);
+  mv bends = diel & ~reflect & (cb != 0.0f);
+  col r = csplat(1.0f);
+  for (int i = 1; i < NW; ++i) {
+    fv Fi = fresnel_dielectric(cos_o, cauchy_eta(a0, cb, wl.c[i]), &ed, &ci, &ct);
+    r.c[i] = select(select((fv)(1.0f), Fi / F0, diel & reflect & (cb != 0.0f)), (fv)(0.0f), bends);
+  }
+  return r;
+}
+#endif
 #endif
 
 /* the BSDF's sampled continuation at a surface hit, for lanes `go` (path.cl interleaves NEE
@@ -157,16 +177,28 @@ static inline v3 sample_dielectric(v3 d, v3 n, fv cos_o, fv eta, fv u, mv *refle
  * two-sided BSDF is seen from behind; lanes that cannot go on (a black BSDF, the back of a
  * one-sided one) leave go. weight is the throughput factor (refraction's (η_i/η_t)² left to the
  * caller: radiance has it, importance not), pdf_w the direction's pdf (1 for delta lobes). */
-typedef struct { v3 dn, weight, n; fv pdf_w, e; mv go, diffuse, glossy, delta, refract, back; } scatter_t;
+typedef struct {
+  v3 dn, n;
+  col weight;
+#if HAS_DISPERSION
+  col rw;               /* each wavelength's pdf of this choice over the hero's (dispersion_ratios) */
+#endif
+  fv pdf_w, e;
+  mv go, diffuse, glossy, delta, refract, back;
+} scatter_t;
 
-static inline scatter_t scatter_surface(intv prim, v3 d, v3 n, fv cos_in, mv go, fv u0, fv u1 LOBE_PARAM SCENE_PARAM) {
+static inline scatter_t scatter_surface(intv prim, v3 d, v3 n, fv cos_in, mv go, fv u0, fv u1 LOBE_PARAM WL_PARAM
+                                        SCENE_PARAM) {
   scatter_t r;
   fv bsdf;
-  v3 refl;
+  col refl;
   GATHER(bsdf, prim, PRIM(j, W_BSDF));
-  GATHER3(refl, prim, PRIM, W_REFL);
+  COLOUR_AT(refl, prim, PRIM, W_REFL);
   r.dn = d;
-  r.weight = splat3(1.0f, 1.0f, 1.0f);
+  r.weight = csplat(1.0f);
+#if HAS_DISPERSION
+  r.rw = csplat(1.0f);
+#endif
   r.e = (fv)(1.0f);
   r.refract = (mv)(0);
   mv diel = (mv)(0);
@@ -175,9 +207,18 @@ static inline scatter_t scatter_surface(intv prim, v3 d, v3 n, fv cos_in, mv go,
   if (ANY(diel)) {
     fv eta;
     GATHER(eta, prim, PRIM(j, W_ETA));
+#if HAS_DISPERSION
+    fv cb, a0 = eta;
+    GATHER(cb, prim, PRIM(j, W_CAUCHY_B));
+    eta = cauchy_eta(a0, cb, wl.c[0]);             /* the hero's η picks the direction */
+#endif
     mv reflect;
     r.dn = sel3(r.dn, sample_dielectric(d, n, cos_in, eta, u0, &reflect, &r.e), diel);
     r.refract = diel & ~reflect;
+#if HAS_DISPERSION
+    r.rw = dispersion_ratios(cos_in, a0, cb, eta, wl, diel, reflect);
+    r.weight = r.rw;
+#endif
   }
 #endif
   mv through = diel;                               /* two-sided by nature */
@@ -198,13 +239,13 @@ static inline scatter_t scatter_surface(intv prim, v3 d, v3 n, fv cos_in, mv go,
 #if HAS_MIRROR
   mirror = go & (bsdf == (fv)(B_MIRROR));
   r.dn = sel3(r.dn, madd3(n, 2.0f * fabs(cos_in), d), mirror);
-  r.weight = sel3(r.weight, refl, mirror);
+  r.weight = csel(r.weight, refl, mirror);
 #endif
-  mv diffuse = go & (bsdf == (fv)(B_DIFFUSE)) & (maxc3(refl) > 0.0f);
+  mv diffuse = go & (bsdf == (fv)(B_DIFFUSE)) & (cmax(refl) > 0.0f);
   fv c;
   v3 dd = sample_cosine_hemisphere(n, u0, u1, &c);
   r.dn = sel3(r.dn, dd, diffuse);
-  r.weight = sel3(r.weight, refl, diffuse);
+  r.weight = csel(r.weight, refl, diffuse);
   r.pdf_w = select(select((fv)(0.0f), c * INV_PI, diffuse), (fv)(1.0f), mirror | diel);
   mv glossy = (mv)(0), sampled = (mv)(0);
 #if HAS_ROUGH

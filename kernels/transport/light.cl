@@ -36,6 +36,11 @@
  * in a scattering medium is refused on the host: connections from vertices d from the pinhole
  * weigh 1/d², and the pixels' variance diverges (scene.camera_scatters).
  *
+ * Spectral scenes (HAS_SPECTRAL): a path carries its importance at the NW wavelengths a sample
+ * draws (spectrum.h, as path.cl's), and each connection becomes linear sRGB as it is splatted;
+ * a dispersive refraction leaves the hero wavelength alone, and the balance heuristic over the
+ * wavelengths weighs each connection by spectral_balance of the pdf ratios the path carries.
+ *
  * Knobs (-D, defaults in abi.h): MAX_DEPTH (-1: unbounded; segments, the camera connection included), RR_DEPTH,
  * DEFECT, SAFETY_DEPTH, the HAS_* features, SCENE_IN_BUFFER.
  */
@@ -62,8 +67,16 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
   uintv path = (uintv)(first) + CONVERT(uintv, LANE_IOTA);
   mv active = CONVERT(MASKV, path < end);
   uintv k = (uintv)(0);
-  v3 o = splat3(0.0f, 0.0f, 0.0f), d = o, beta = o;
+  v3 o = splat3(0.0f, 0.0f, 0.0f), d = o;
+  col beta = csplat(0.0f);
   fv beta0 = (fv)(1.0f);                            /* roulette compares the weight with its start */
+#if HAS_SPECTRAL
+  col wl = csplat(0.0f);                            /* the path's wavelengths (spectrum.h) ... */
+  fv wnorm = (fv)(1.0f);                            /* ... and 1/Σ of their pdfs */
+#if HAS_DISPERSION
+  col rw = csplat(1.0f);                            /* each wavelength's path pdf over the hero's */
+#endif
+#endif
   intv self = (intv)(-1), depth = (intv)(0), crossings = (intv)(0);
 #if HAS_MEDIUM
   intv med = (intv)(-1);                            /* the medium each lane's ray is in */
@@ -77,11 +90,17 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     philox4x32_10v_block B = philox4x32_10v(path, (uintv)(batch), 2u * k + 1u, (uintv)(case_key), k0, k1);
     mv fresh = active & CONVERT(MASKV, k == 0u);
     if (ANY(fresh)) {
+#if HAS_SPECTRAL
+      start_wavelengths(&wl, &wnorm, fresh, path, (uintv)(batch), case_key, k0, k1);
+#if HAS_DISPERSION
+      rw = csel(rw, csplat(1.0f), fresh);
+#endif
+#endif
       /* the light, the point on it and the emitted direction */
       emission_t e = sample_emission(u01_floatv(A.v[0]), u01_floatv(A.v[1]), u01_floatv(A.v[2]), u01_floatv(A.v[3]),
-                                     u01_floatv(B.v[0]) SCENE_ARG);
-      v3 b0 = sel3(scale3(e.Le, (float)N_LIGHTS_ * PI_F / e.inv_area), scale3(e.Le, 4.0f * PI_F * (float)N_LIGHTS_),
-                   e.point);
+                                     u01_floatv(B.v[0]) WL_ARG SCENE_ARG);
+      col b0 = csel(cscale(e.Le, (float)N_LIGHTS_ * PI_F / e.inv_area), cscale(e.Le, 4.0f * PI_F * (float)N_LIGHTS_),
+                    e.point);
       mv surface = fresh & ~e.point;
 #if HAS_MEDIUM
       intv m0 = emission_medium(e SCENE_ARG);
@@ -94,16 +113,16 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         fv g, cy;
         fv pc;
         intv pix = camera_connection(e.y, e.ny, e.li, surface, &g, &cy, &pc SCENE_ARG);
-        v3 c = scale3(e.Le, (float)N_LIGHTS_ / e.inv_area * g * cy);
+        col c = cscale(e.Le, (float)N_LIGHTS_ / e.inv_area * g * cy);
 #if HAS_MEDIUM
         c = mul3(c, camera_transmittance(e.y, e.li, m0, surface & (pix >= 0) SCENE_ARG));
 #endif
-        splat(img, pix, c, &bad);
+        splat(img, pix, to_rgb(c, wl, wnorm), &bad);
       }
       o = sel3(o, e.y, fresh);
       d = sel3(d, e.w, fresh);
-      beta = sel3(beta, b0, fresh);
-      beta0 = select(beta0, maxc3(b0), fresh);
+      beta = csel(beta, b0, fresh);
+      beta0 = select(beta0, cmax(b0), fresh);
       self = select(self, e.li, fresh);
       depth = select(depth, (intv)(0), fresh);
       crossings = select(crossings, (intv)(0), fresh);
@@ -151,16 +170,19 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     philox4x32_10v_block D = philox4x32_10v(path, (uintv)(batch), 0xC0000000u + k, (uintv)(case_key), k0, k1);
 #endif
     scatter_t sc = scatter_surface(prim, d, n, cos_o, go, u01_floatv(B.v[1]), u01_floatv(B.v[2])
-                                   LOBE_ARG(u01_floatv(D.v[0])) SCENE_ARG);
+                                   LOBE_ARG(u01_floatv(D.v[0])) WL_ARG SCENE_ARG);
     if (ANY(sc.diffuse)) {
       /* t = 1: connect to the camera */
       fv g, cx, pc;
       intv pix = camera_connection(p, sc.n, prim, sc.diffuse, &g, &cx, &pc SCENE_ARG);
-      v3 c = scale3(mul3(beta, sc.weight), INV_PI * g * cx);
+      col c = cscale(cmul(beta, sc.weight), INV_PI * g * cx);
 #if HAS_MEDIUM
       c = mul3(c, camera_transmittance(p, prim, med, sc.diffuse & (pix >= 0) SCENE_ARG));
 #endif
-      splat(img, pix, c, &bad);
+#if HAS_DISPERSION
+      c = cscale(c, spectral_balance(wl, rw));
+#endif
+      splat(img, pix, to_rgb(c, wl, wnorm), &bad);
     }
 #if HAS_ROUGH
     if (ANY(sc.glossy)) {
@@ -180,7 +202,10 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
     }
 #endif
     go = sc.go;
-    beta = sel3(beta, mul3(beta, sc.weight), go);
+    beta = csel(beta, cmul(beta, sc.weight), go);
+#if HAS_DISPERSION
+    rw = csel(rw, cmul(rw, sc.rw), go);
+#endif
     v3 dn = sc.dn;                                   /* d where no surface scattered: null crossings */
 #if HAS_MEDIUM
     med = select(med, medium_beyond(prim, n, dn SCENE_ARG), go & sc.refract);
@@ -205,9 +230,9 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
 #endif
     mv rr = go & (depth >= RR_DEPTH);
     if (ANY(rr)) {
-      fv q = fmin(maxc3(beta) / beta0, 0.95f);
+      fv q = fmin(cmax(beta) / beta0, 0.95f);
       mv die = rr & ~(u01_floatv(B.v[3]) < q);
-      beta = sel3(beta, scale3(beta, 1.0f / q), rr & ~die);
+      beta = csel(beta, cscale(beta, 1.0f / q), rr & ~die);
       go &= ~die;
     }
 #if HAS_MEDIUM

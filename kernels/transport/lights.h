@@ -4,6 +4,7 @@
 
 #include "lanes.h"
 #include "scene.h"
+#include "spectrum.h"
 #include "intersect.h"
 #include "sampling.h"
 
@@ -146,14 +147,14 @@ static inline intv pick_light(fv us, intv *l, fv *ut SCENE_PARAM) {
  * (u1, u2) and a direction leaving it (u3, u4), cosine-distributed about its emitting normal,
  * or uniform over the sphere for a point light (whose ny is 0 and cos_w 1). Le is the
  * radiance, or a point light's intensity. */
-typedef struct { intv l, li; v3 y, ny, Le, w; fv inv_area, cos_w, pdf_w; mv point; } emission_t;
+typedef struct { intv l, li; v3 y, ny, w; col Le; fv inv_area, cos_w, pdf_w; mv point; } emission_t;
 
-static inline emission_t sample_emission(fv u0, fv u1, fv u2, fv u3, fv u4 SCENE_PARAM) {
+static inline emission_t sample_emission(fv u0, fv u1, fv u2, fv u3, fv u4 WL_PARAM SCENE_PARAM) {
   emission_t e;
   fv ut, kind;
   e.li = pick_light(u0, &e.l, &ut SCENE_ARG);
   GATHER(kind, e.li, PRIM(j, W_KIND));
-  GATHER3(e.Le, e.li, PRIM, W_LE);
+  COLOUR_AT(e.Le, e.li, PRIM, W_LE);
   e.y = sample_light_area(&e.li, kind, ut, u1, u2 SCENE_ARG);
   e.inv_area = area_pdf(e.li SCENE_ARG);
   e.ny = normal_at(e.li, e.y SCENE_ARG);
@@ -163,13 +164,14 @@ static inline emission_t sample_emission(fv u0, fv u1, fv u2, fv u3, fv u4 SCENE
 #if HAS_POINT_LIGHT
   e.point = e.li < 0;
   if (ANY(e.point)) {
-    v3 pos, I;
+    v3 pos;
+    col I;
     GATHER3(pos, e.l, LIGHT, LW_POSITION);
-    GATHER3(I, e.l, LIGHT, LW_INTENSITY);
+    COLOUR_AT(I, e.l, LIGHT, LW_INTENSITY);
     e.y = sel3(e.y, pos, e.point);
     e.ny = sel3(e.ny, splat3(0.0f, 0.0f, 0.0f), e.point);
     e.w = sel3(e.w, sample_uniform_sphere(u3, u4), e.point);
-    e.Le = sel3(e.Le, I, e.point);
+    e.Le = csel(e.Le, I, e.point);
     e.cos_w = select(e.cos_w, (fv)(1.0f), e.point);
     e.pdf_w = select(e.pdf_w, (fv)(0.25f * INV_PI), e.point);
   }

@@ -47,8 +47,6 @@
  */
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 
-#define WAVELENGTH_BLOCK 0xffffffffu     /* above every block a path's iterations or media draw */
-
 #include "lanes.h"
 #include "scene.h"
 #include "spectrum.h"
@@ -256,11 +254,7 @@ static inline void start_paths(path_t *P, mv fresh, philox4x32_10v_block A, uint
   P->beta = csel(P->beta, csplat(1.0f), fresh);
   P->L = csel(P->L, csplat(0.0f), fresh);
 #if HAS_SPECTRAL
-  philox4x32_10v_block W = philox4x32_10v(sample, (uintv)(pixel), (uintv)(WAVELENGTH_BLOCK), (uintv)(case_key),
-                                          k0, k1);
-  fv wn;
-  P->wl = csel(P->wl, wavelengths(u01_floatv(W.v[0]), &wn), fresh);
-  P->wnorm = select(P->wnorm, wn, fresh);
+  start_wavelengths(&P->wl, &P->wnorm, fresh, sample, (uintv)(pixel), case_key, k0, k1);
 #if HAS_DISPERSION
   P->rw = csel(P->rw, csplat(1.0f), fresh);
 #endif
@@ -378,33 +372,27 @@ static inline void dielectric_vertex(path_t *P, const segment_t *s, mv diel, phi
   fv eta, e;
   GATHER(eta, s->prim, PRIM(j, W_ETA));             /* η_inside / η_outside */
 #if HAS_DISPERSION
-  /* the hero wavelength's η picks the direction. Reflection is the same direction at every
-   * wavelength, chosen with probability F(λ0): λk's throughput and path pdf (relative to
-   * λ0's) take F(λk)/F(λ0). A dispersive refraction bends every other wavelength elsewhere:
-   * their throughput and pdf of this path are 0, and λ0 carries the path alone */
+  /* the hero wavelength's η picks the direction; the others' throughput and path pdf (relative
+   * to λ0's) take dispersion_ratios (bsdf.h) */
   fv cb, a0 = eta;
   GATHER(cb, s->prim, PRIM(j, W_CAUCHY_B));
   eta = cauchy_eta(a0, cb, P->wl.c[0]);
-  fv ed, ci, ct;
-  fv F0 = fresnel_dielectric(s->cos_o, eta, &ed, &ci, &ct);
 #endif
   mv reflect;
   *dn = sel3(*dn, sample_dielectric(P->d, s->n, s->cos_o, eta, u01_floatv(B.v[0]), &reflect, &e), diel);
   mv refract = diel & ~reflect;
 #if HAS_DISPERSION
+  col ratio = dispersion_ratios(s->cos_o, a0, cb, eta, P->wl, diel, reflect);
   mv bends = refract & (cb != 0.0f);
   fv before = wavelength_pdf(P->wl.c[0]), after = before;
   for (int i = 1; i < NW; ++i) {
-    fv Fi = fresnel_dielectric(s->cos_o, cauchy_eta(a0, cb, P->wl.c[i]), &ed, &ci, &ct);
-    fv ratio = select((fv)(1.0f), Fi / F0, diel & reflect & (cb != 0.0f));
-    ratio = select(ratio, (fv)(0.0f), bends);
     before += wavelength_pdf(P->wl.c[i]) * P->rw.c[i];
-    P->rw.c[i] *= ratio;
+    P->rw.c[i] *= ratio.c[i];
     after += wavelength_pdf(P->wl.c[i]) * P->rw.c[i];
 #if DEFECT == TDEFECT_DISPERSION_KEEPS_SECONDARIES
-    P->beta.c[i] *= select(ratio, (fv)(1.0f), bends);
+    P->beta.c[i] *= select(ratio.c[i], (fv)(1.0f), bends);
 #else
-    P->beta.c[i] *= ratio;
+    P->beta.c[i] *= ratio.c[i];
 #endif
   }
   /* the balance heuristic over the wavelengths' path pdfs is 1/Σ_j p(λj)·rw_j, and to_rgb

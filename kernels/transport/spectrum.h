@@ -13,6 +13,10 @@
  * wavelengths are kept as grid positions x = (λ − 360 nm)/1 nm. Wavelength-independent
  * sampling throughout (no dispersion, no spectral media): the NW wavelengths' path pdfs are
  * equal, so the balance heuristic over them weighs each by 1/NW. */
+/* a sample's wavelengths: word 0 of this block of its stream, above every block a path's
+ * iterations, media or lobes draw */
+#define WAVELENGTH_BLOCK 0xffffffffu
+
 #if HAS_SPECTRAL
 #define SPECTRUM_SPAN ((float)(SPECTRUM_KNOTS - 1))
 typedef struct { fv c[NW]; } col;
@@ -63,6 +67,16 @@ static inline col wavelengths(fv u, fv *norm) {
   return x;
 }
 
+/* lanes `fresh` start a sample of stream (sample, stream): its wavelengths from word 0 of
+ * WAVELENGTH_BLOCK, and 1/Σ_j p(λj) */
+static inline void start_wavelengths(col *wl, fv *norm, mv fresh, uintv sample, uintv stream, uint case_key, uint k0,
+                                     uint k1) {
+  philox4x32_10v_block W = philox4x32_10v(sample, stream, (uintv)(WAVELENGTH_BLOCK), (uintv)(case_key), k0, k1);
+  fv wn;
+  *wl = csel(*wl, wavelengths(u01_floatv(W.v[0]), &wn), fresh);
+  *norm = select(*norm, wn, fresh);
+}
+
 /* each lane's spectrum (its row of SPECTRA) at its NW grid positions, linearly; one pass over
  * the lanes for all wavelengths */
 static inline col spectrum_at(fv row, col wl) {
@@ -111,8 +125,25 @@ static inline v3 to_rgb(col L, col wl, fv norm) {
   return scale3(V3(MCH_PASTE(vload, LANES)(0, o_[0]), MCH_PASTE(vload, LANES)(0, o_[1]),
                    MCH_PASTE(vload, LANES)(0, o_[2])), norm);
 }
+#if HAS_DISPERSION
+/* a path whose wavelengths' pdfs relative to the hero's are rw (a product over both subpaths'
+ * dispersive choices, bdpt.cl): Σ_j p(λj) / Σ_j p(λj)·rw_j, what its radiance takes besides
+ * to_rgb's 1/Σ_j p(λj) for the balance heuristic over the wavelengths (path.cl folds the same
+ * ratio into the throughput vertex by vertex; a joined path's cannot be folded per side) */
+static inline fv spectral_balance(col wl, col rw) {
+  fv all = (fv)(0.0f), kept = (fv)(0.0f);
+  for (int i = 0; i < NW; ++i) {
+    fv p = wavelength_pdf(wl.c[i]);
+    all += p;
+    kept += p * rw.c[i];
+  }
+  return all / kept;
+}
+#endif
+#define CHANNELS NW
 #else
 typedef v3 col;
+#define CHANNELS 3
 #define csplat(x) splat3(x, x, x)
 #define cmul mul3
 #define cscale scale3
@@ -125,5 +156,8 @@ typedef v3 col;
 #define COLOUR_AT(out, idx, REC, w) GATHER3(out, idx, REC, w)
 #define to_rgb(L, wl, norm) (L)
 #endif
+
+/* channel i of a colour (RGB's x, y, z; a spectrum's wavelengths), for loops over them */
+#define CHANNEL(c, i) (((fv *)&(c))[i])
 
 #endif

@@ -98,15 +98,13 @@ def test_dispersion_needs_a_spectral_scene_and_a_sane_cauchy_law():
     assert "dispersion" in s.features() and s.shapes[1].bsdf.cauchy_b == 4200
 
 
-def test_spectral_scenes_refuse_media_and_methods_that_are_not_spectral():
+def test_spectral_scenes_refuse_media_and_every_method_renders_them():
     with pytest.raises(CaseError, match="media"):
         _scene("[spectral]\n[medium]\nsigma_a = 0.1\nsigma_s = 0.1\n" + BASE +
                'emitter = { type = "area", radiance = 1 }')
-    s = resolve_scene("spectral-cornell-box")
-    assert s.methods() == ("path", "path_nee")
-    for m in ("light", "bdpt"):
-        with pytest.raises(CaseError, match="spectrally"):
-            s.check_method(m, "c.toml: x, field 'method'")
+    assert resolve_scene("spectral-cornell-box").methods() == ("path", "path_nee", "light", "bdpt")
+    # light tracing is refused where the camera sees the glass, as in RGB; BDPT is not
+    assert resolve_scene("spectral-glass-furnace").methods() == ("path", "path_nee", "bdpt")
 
 
 def test_spectral_furnace_truth_is_the_quadrature_of_le_over_one_minus_rho():
