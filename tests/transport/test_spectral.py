@@ -1,7 +1,6 @@
 """Spectral rendering: the colour science is colour-science's (derived, not typed in), spectral
 scene files are validated, truths integrate the spectra the kernel sees, and hero wavelength
 sampling agrees with single wavelengths while removing most of their colour noise."""
-import math
 import tomllib
 
 import colour          # colour-science: a hard dependency, so absent this fails rather than skips
@@ -12,7 +11,7 @@ from harness.core.errors import CaseError
 from harness.transport import spectral as sp
 from harness.images.stats import compare_renders, compare_to_truth
 from harness.transport.launch import render_sums
-from harness.transport.scene_files import SCENES_DIR, parse_scene, resolve_scene
+from harness.transport.scene_files import parse_scene, resolve_scene
 from harness.transport.source import TransportSpec, kernel_spec
 from harness.transport.truth import derive_image_truth
 
