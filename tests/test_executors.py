@@ -258,7 +258,14 @@ scene = "sphere-over-plane"
 method = "{m.split('-')[0]}"
 spp = 64
 {'max_depth = 3' if m == 'bdpt' else ''}
-""" for m in ("path", "path_nee", "light", "bdpt"))
+""" for m in ("path", "path_nee", "light", "bdpt")) + "".join(f"""
+[[case]]
+id = "ex-spectral-sop-{m}"
+estimator = "transport"
+scene = "spectral-sphere-over-plane"
+method = "{m}"
+spp = 64
+""" for m in ("light", "bdpt"))     # wavelengths drawn per sample: a split must not move them
 
 
 @pytest.fixture
