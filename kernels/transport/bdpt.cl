@@ -389,8 +389,7 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
             permute_rows(&b, &cur, lane, all, END_ROWS);
             permute_rows(&pv, &prev, lane, all, HEAD_ROWS);
             permute_rows(&pd, &pdelta, lane, all, 1);
-            for (int sv = s_[0]; sv <= s_[min(LANES, n_pairs - chunk * LANES) - 1]; ++sv)
-              permute_rows(&Wm, &W[max(CAMERA_WINDOW(sv, t) - 2, 0)], lane, sv == s_[0] ? all : s == sv, 1);
+            gather_rows(&Wm, W, max(m - 2, 0) * LANES + CONVERT(intv, lane), 1);
           } else {
             int sv = s_[0];
             copy_rows(&b, &cur, END_ROWS);

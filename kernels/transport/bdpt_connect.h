@@ -90,6 +90,30 @@ static inline void permute_rows(void *dst, const void *src, uintv lane, mv take,
     for (int r = 0; r < n; ++r) o[r] = (o[r] & ~m) | (lane_permute(x[r], lane) & m);
 }
 
+/* rows gathered across lanes: row r of lane k of dst is word word[k] + r · LANES of src (src a
+ * struct or array of lane vectors, word[k] picking each slot's struct and lane) */
+static inline void gather_rows(void *dst, const void *src, intv word, int n) {
+  uintv *o = (uintv *)dst;
+#if LANES == 16 && defined(__AVX2__)
+  const float *x = (const float *)src;
+  const float8 all = as_float8((int8)(-1));
+  for (int r = 0; r < n; ++r) {
+    float8 lo = __builtin_ia32_gatherd_ps256((float8)(0.0f), x + r * LANES, word.lo, all, 4);
+    float8 hi = __builtin_ia32_gatherd_ps256((float8)(0.0f), x + r * LANES, word.hi, all, 4);
+    o[r] = (uintv)(as_uint8(lo), as_uint8(hi));
+  }
+#else
+  const uint *x = (const uint *)src;
+  int w_[LANES];
+  LANE_STORE(word, w_);
+  for (int r = 0; r < n; ++r) {
+    uint t_[LANES];
+    for (int k = 0; k < LANES; ++k) t_[k] = x[w_[k] + r * LANES];
+    o[r] = LANE_LOAD(t_);
+  }
+#endif
+}
+
 /* the connections to camera vertex z[t-1] (t = 1: the camera) of lanes `cam`: per value of s that
  * has any (*n_s of them, in s_list), the lanes that connect (masks); their number. Delta light
  * vertices do not connect, nor (t = 1) a point light's origin, which no camera ray sees */
@@ -161,17 +185,12 @@ static inline void light_pair(const vertex *y, const mv *masks, const int *pairs
   *s = LANE_LOAD(s_);
   *lane = CONVERT(uintv, LANE_LOAD(l_));
   *on = LANE_LOAD(in_);
-  /* a vector's pairs are in order of s: it holds few values of s. The first value to read each
-   * fills every slot; a2 and d3 are read where they count (light_side: s >= 2, s >= 4) */
-  int lo = s_[0], hi = s_[min(LANES, n - first) - 1];
-  for (int sv = lo; sv <= hi; ++sv) {
-    mv this_s = *s == sv, all = (mv)(-1);
-    permute_rows(a, &y[sv - 1], *lane, sv == lo ? all : this_s, END_ROWS);
-    if (sv >= 2) permute_rows(a2, &y[sv - 2], *lane, sv == max(lo, 2) ? all : this_s, HEAD_ROWS);
-    if (sv >= 4) permute_rows(d3, &y[sv - 3].delta, *lane, sv == max(lo, 4) ? all : this_s, 1);
-  }
-  if (hi < 2) copy_rows(a2, a, HEAD_ROWS);     /* read by no slot: defined all the same */
-  if (hi < 4) *d3 = (mv)(0);
+  /* each slot's rows gathered from its lane of y[s-1] (and y[s-2], y[s-3]: a2 and d3 count only
+   * where s >= 2, s >= 4, light_side; elsewhere they read y[0]) */
+  intv l = CONVERT(intv, *lane), rows = (intv)(ROWS_OF(vertex) * LANES);
+  gather_rows(a, y, (*s - 1) * rows + l, END_ROWS);
+  gather_rows(a2, y, max(*s - 2, 0) * rows + l, HEAD_ROWS);
+  gather_rows(d3, y, max(*s - 3, 0) * rows + l + ROW_OF(delta) * LANES, 1);
 }
 
 #if HAS_SPECTRAL

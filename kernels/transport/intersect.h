@@ -207,14 +207,19 @@ static inline fv intersect(v3 o, v3 d, intv self, intv *prim SCENE_PARAM) {
  * and o + dist·d */
 static inline mv occluded(v3 o, v3 d, fv dist, intv light, intv self, mv active SCENE_PARAM) {
   fv tmax = dist * (1.0f - SHADOW_EPS);
-  mv hit = (mv)(0);
+  /* the nearest planar occluder's distance, the light and self left out: one blend and a min a
+   * primitive (masks combined per primitive cost more than the test); done once every active
+   * lane is occluded, checked every 4 */
+  fv near = (fv)(INFINITY);
   for (int i = 0; i < N_PLANAR_; ++i) {
 #if HAS_NULL
     if (PRIM(i, W_BSDF) == (float)B_NULL) continue;
 #endif
-    hit |= (planar_t(i, o, d SCENE_ARG) < tmax) & (light != i) & (self != i);
-    if (!ANY(active & ~hit)) return hit;
+    fv t = planar_t(i, o, d SCENE_ARG);
+    near = fmin(near, select(t, (fv)(INFINITY), (light == i) | (self == i)));
+    if ((i & 3) == 3 && !ANY(active & ~(near < tmax))) return near < tmax;
   }
+  mv hit = near < tmax;
 #if HAS_SPHERE
   for (int i = N_PLANAR_; i < N_PRIMS_; ++i) {
 #if HAS_NULL
