@@ -119,6 +119,10 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
       y[k].delta = y[k].front = (mv)(0);
       y[k].prim = (intv)(-1);
       y[k].bsdf = (fv)(0.0f);
+#if REV_FIXED
+      y[k].tail.q = y[k].tail.ok = (fv)(0.0f);
+      y[k].tail.delta = (mv)(0);
+#endif
 #if HAS_ROUGH || HAS_MEDIUM
       y[k].wi = splat3(0.0f, 0.0f, 0.0f);
 #endif
@@ -184,6 +188,11 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         acc = ratio(y[i].rev, y[i].fwd) * (one_if(ok) + acc);
         y[k].acc = acc;
       }
+#if REV_FIXED
+      /* each light vertex's tail (from anywhere: diffuse pdfs do not depend on it) */
+      for (int k = 1; k < NL; ++k)
+        y[k].tail = light_tail(y[k], y[k - 1], y[max(k - 2, 0)].delta, (intv)(k + 1), y[k].p SCENE_ARG);
+#endif
     }
 
     /* t = 1: light vertex y[s-1] connected to the camera, splatted where it lands. The splats
@@ -236,9 +245,12 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
 #else
         fv yr1 = pc * cx / d2;
 #endif
-        fv yr2 = select((fv)(0.0f), to_area_at(scatter_pdf_from(a, splat3(cp.x, cp.y, cp.z), a2.p SCENE_ARG), a.p, a2,
-                                               TSEG(a)), s >= 2);
-        fv wt = mis_weight((fv)(0.0f), light_side(a, a2, d3, s, yr1, yr2));
+#if REV_FIXED
+        tail_t tl = a.tail;
+#else
+        tail_t tl = light_tail(a, a2, d3, s, splat3(cp.x, cp.y, cp.z) SCENE_ARG);
+#endif
+        fv wt = mis_weight((fv)(0.0f), light_side(a, tl, s, yr1));
         col ca = cscale(cmul(a.beta, ra), fa * cx * g * wt);
 #if HAS_MEDIUM
         ca = mul3(ca, T);
@@ -347,7 +359,8 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
           fv zr1 = ia / (float)N_LIGHTS_;
           fv zr2 = t >= 3 ? to_area_at(diffuse_pdf(ev, prev.p), cur.p, prev, TSEG(cur)) : (fv)(0.0f);
           int m = CAMERA_WINDOW(0, t);
-          fv wt = mis_weight(camera_side(cur, prev, pdelta, W[max(m - 2, 0)], (intv)(m), zr1, zr2), (fv)(0.0f));
+          fv wt = mis_weight(camera_side(cur, camera_tail_of(zr2, prev, pdelta), W[max(m - 2, 0)], (intv)(m), zr1),
+                             (fv)(0.0f));
           col c = csel(csplat(0.0f), cscale(cmul(cur.beta, Le_e), wt), on);
 #if HAS_DISPERSION && DEFECT != TDEFECT_BDPT_DISPERSION_NO_BALANCE
           c = cscale(c, spectral_balance(wl, cur.rw));
@@ -372,6 +385,9 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
         int n_pairs = connection_masks(y, ny, cam_ok, t, masks, s_list, &n_s);
         const int packed = packs(n_pairs, n_s);
         if (packed) connection_pairs(masks, s_list, n_s, pairs_);
+#if REV_FIXED
+        const tail_t ct = camera_tail(cur, prev, pdelta, t, cur.p SCENE_ARG);    /* from anywhere */
+#endif
         float Lc[CHANNELS][LANES];
         if (packed)
           for (int i = 0; i < CHANNELS; ++i) LANE_STORE(CHANNEL(L, i), Lc[i]);
@@ -383,18 +399,27 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
           vertex a, a2, b, pv;                 /* y[s-1], y[s-2], z[t-1], z[t-2] */
           mv d3, pd;                           /* y[s-3] and z[t-3] are delta */
           fv Wm;
+          tail_t tc;
           light_pair(y, masks, pairs_, s_list, packed, chunk, n_pairs, s_, l_, &s, &lane, &on, &a, &a2, &d3);
           if (packed) {
             m = CAMERA_WINDOW(s, t);
             permute_rows(&b, &cur, lane, all, END_ROWS);
+#if REV_FIXED
+            permute_rows(&tc, &ct, lane, all, ROWS_OF(tail_t));
+#else
             permute_rows(&pv, &prev, lane, all, HEAD_ROWS);
             permute_rows(&pd, &pdelta, lane, all, 1);
+#endif
             gather_rows(&Wm, W, max(m - 2, 0) * LANES + CONVERT(intv, lane), 1);
           } else {
             int sv = s_[0];
             copy_rows(&b, &cur, END_ROWS);
+#if REV_FIXED
+            tc = ct;
+#else
             copy_rows(&pv, &prev, HEAD_ROWS);
             pd = pdelta;
+#endif
             m = (intv)(CAMERA_WINDOW(sv, t));
             Wm = W[max(CAMERA_WINDOW(sv, t) - 2, 0)];
           }
@@ -434,9 +459,13 @@ __kernel void splat_paths(ulong seed, uint case_key, uint n_batches, uint first,
           fv zr1 = pa * cb / d2;
           fv yr1 = pb * ca / d2;
 #endif
-          fv zr2 = t >= 3 ? to_area_at(scatter_pdf_from(b, a.p, pv.p SCENE_ARG), b.p, pv, TSEG(b)) : (fv)(0.0f);
-          fv yr2 = select((fv)(0.0f), to_area_at(scatter_pdf_from(a, b.p, a2.p SCENE_ARG), a.p, a2, TSEG(a)), s >= 2);
-          fv wt = mis_weight(camera_side(b, pv, pd, Wm, m, zr1, zr2), light_side(a, a2, d3, s, yr1, yr2));
+#if REV_FIXED
+          tail_t tl = a.tail;
+#else
+          tc = camera_tail(b, pv, pd, t, a.p SCENE_ARG);
+          tail_t tl = light_tail(a, a2, d3, s, b.p SCENE_ARG);
+#endif
+          fv wt = mis_weight(camera_side(b, tc, Wm, m, zr1), light_side(a, tl, s, yr1));
           col c = csel(csplat(0.0f), cscale(cmul(cmul(a.beta, ra), cmul(rb, b.beta)), fa * fb * G * wt), on);
 #if HAS_MEDIUM
           c = mul3(c, T);

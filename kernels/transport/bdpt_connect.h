@@ -27,18 +27,50 @@ static inline fv ratio(fv rev, fv fwd) {
 
 static inline fv one_if(mv m) { return select((fv)(0.0f), (fv)(1.0f), m); }
 
-/* the light side's sum for strategy (s, ·), s per lane: a = y[s-1], a2 = y[s-2] (s >= 2) and d3,
- * y[s-3] is delta (s >= 4), given the reverse pdfs yr1 of a and yr2 of a2 the connection sets.
- * y[0].delta is a point light: it rules out s = 0 but not a connection to y[0]. The terms a lane's
- * s leaves out are added as exact zeros (fma(0, 0, x) is x), so the sums are those of a uniform s */
-static inline fv light_side(vertex a, vertex a2, mv d3, intv s, fv yr1, fv yr2) {
+/* what a strategy's MIS sum reads of the vertex before a connection's end and the one before
+ * that (y[s-2], y[s-3]; z[t-2], z[t-3]): q, the ratio of the first's reverse pdf (from the end,
+ * which the connection reaches from elsewhere) over its forward pdf; ok, 1 where neither is delta
+ * (a light end: plus the end's acc); delta, the first's flag. Where every BSDF is diffuse or delta
+ * (REV_FIXED) the end's pdf towards its predecessor does not depend on the connection: each
+ * vertex's tail is found once, as it is traced, not at every connection */
+
+/* light vertex a = y[s-1]'s tail (a2 = y[s-2] and d3, y[s-3] is delta; s >= 2, 4), a connected to q */
+static inline tail_t light_tail(vertex a, vertex a2, mv d3, intv s, v3 q SCENE_PARAM) {
+  tail_t r;
+  fv yr2 = select((fv)(0.0f), to_area_at(scatter_pdf_from(a, q, a2.p SCENE_ARG), a.p, a2, TSEG(a)), s >= 2);
+  r.q = ratio(yr2, a2.fwd);
+  r.ok = one_if(~a2.delta & ((s <= 3) | ~d3)) + a.acc;
+  r.delta = a2.delta;
+  return r;
+}
+
+/* a camera vertex's tail, given the reverse pdf zr2 of pv = z[t-2] (pd: z[t-3] is delta) */
+static inline tail_t camera_tail_of(fv zr2, vertex pv, mv pd) {
+  tail_t r;
+  r.q = ratio(zr2, pv.fwd);
+  r.ok = one_if(~pv.delta & ~pd);
+  r.delta = pv.delta;
+  return r;
+}
+
+/* camera vertex b = z[t-1]'s tail, b connected to q */
+static inline tail_t camera_tail(vertex b, vertex pv, mv pd, int t, v3 q SCENE_PARAM) {
+  fv zr2 = t >= 3 ? to_area_at(scatter_pdf_from(b, q, pv.p SCENE_ARG), b.p, pv, TSEG(b)) : (fv)(0.0f);
+  return camera_tail_of(zr2, pv, pd);
+}
+
+/* the light side's sum for strategy (s, ·), s per lane: a = y[s-1] and its tail, given the
+ * reverse pdf yr1 of a the connection sets. y[0].delta is a point light: it rules out s = 0 but
+ * not a connection to y[0]. The terms a lane's s leaves out are added as exact zeros (fma(0, 0, x)
+ * is x), so the sums are those of a uniform s */
+static inline fv light_side(vertex a, tail_t tl, intv s, fv yr1) {
 #if DEFECT == TDEFECT_BDPT_CAMERA_WEIGHTS_ONLY
   return (fv)(0.0f);
 #else
   fv p1 = ratio(yr1, a.fwd);
-  fv sum = select((fv)(0.0f), p1, (s == 2) | select(~a2.delta, ~a.delta, s == 1));
-  mv two = s >= 2, ok = ~a2.delta & ((s <= 3) | ~d3);
-  return fma(select((fv)(0.0f), p1 * ratio(yr2, a2.fwd), two), select((fv)(0.0f), one_if(ok) + a.acc, two), sum);
+  fv sum = select((fv)(0.0f), p1, (s == 2) | select(~tl.delta, ~a.delta, s == 1));
+  mv two = s >= 2;
+  return fma(select((fv)(0.0f), p1 * tl.q, two), select((fv)(0.0f), tl.ok, two), sum);
 #endif
 }
 
@@ -49,15 +81,13 @@ static inline fv light_side(vertex a, vertex a2, mv d3, intv s, fv yr1, fv yr2) 
 #define CAMERA_WINDOW(s, t) min(NL - (s), (t) - 1)
 #endif
 
-/* the camera side's sum for strategy (s, t) at cur = z[t-1], prev = z[t-2] (pdelta: z[t-3] is
- * delta), m = CAMERA_WINDOW(s, t) per lane, given the reverse pdfs zr1 of cur and zr2 of prev;
- * Wm: the camera walk's window sum W[m - 2] (m >= 3) */
-static inline fv camera_side(vertex cur, vertex prev, mv pdelta, fv Wm, intv m, fv zr1, fv zr2) {
+/* the camera side's sum for strategy (s, t) at cur = z[t-1] and its tail, m = CAMERA_WINDOW(s, t)
+ * per lane, given the reverse pdf zr1 of cur; Wm: the camera walk's window sum W[m - 2] (m >= 3) */
+static inline fv camera_side(vertex cur, tail_t tc, fv Wm, intv m, fv zr1) {
   fv r1 = ratio(zr1, cur.fwd);
-  fv sum = select((fv)(0.0f), r1, ~prev.delta);
+  fv sum = select((fv)(0.0f), r1, ~tc.delta);
   mv two = m >= 2;
-  sum = fma(select((fv)(0.0f), r1 * ratio(zr2, prev.fwd), two),
-            select((fv)(0.0f), one_if(~prev.delta & ~pdelta) + select((fv)(0.0f), Wm, m >= 3), two), sum);
+  sum = fma(select((fv)(0.0f), r1 * tc.q, two), select((fv)(0.0f), tc.ok + select((fv)(0.0f), Wm, m >= 3), two), sum);
   return select(sum, (fv)(0.0f), m < 1);
 }
 
@@ -171,8 +201,12 @@ static inline void light_pair(const vertex *y, const mv *masks, const int *pairs
     *lane = CONVERT(uintv, LANE_LOAD(l_));
     *on = masks[chunk];
     copy_rows(a, &y[sv - 1], END_ROWS);
+#if REV_FIXED
+    a->tail = y[sv - 1].tail;
+#else
     copy_rows(a2, &y[max(sv - 2, 0)], HEAD_ROWS);
     *d3 = y[max(sv - 3, 0)].delta;
+#endif
     return;
   }
   int first = chunk * LANES, in_[LANES];
@@ -189,8 +223,12 @@ static inline void light_pair(const vertex *y, const mv *masks, const int *pairs
    * where s >= 2, s >= 4, light_side; elsewhere they read y[0]) */
   intv l = CONVERT(intv, *lane), rows = (intv)(ROWS_OF(vertex) * LANES);
   gather_rows(a, y, (*s - 1) * rows + l, END_ROWS);
+#if REV_FIXED
+  gather_rows(&a->tail, y, (*s - 1) * rows + l + ROW_OF(tail) * LANES, ROWS_OF(tail_t));
+#else
   gather_rows(a2, y, max(*s - 2, 0) * rows + l, HEAD_ROWS);
   gather_rows(d3, y, max(*s - 3, 0) * rows + l + ROW_OF(delta) * LANES, 1);
+#endif
 }
 
 #if HAS_SPECTRAL

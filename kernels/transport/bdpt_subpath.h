@@ -4,6 +4,12 @@
 #ifndef MCH_TRANSPORT_BDPT_SUBPATH_H
 #define MCH_TRANSPORT_BDPT_SUBPATH_H
 
+/* what a connection's MIS sum reads of the vertices behind its end (bdpt_connect.h's light_tail,
+ * camera_tail): where every BSDF is diffuse or delta (REV_FIXED) it does not depend on the
+ * connection, and light vertices carry it */
+typedef struct { fv q, ok; mv delta; } tail_t;
+#define REV_FIXED (!(HAS_ROUGH || HAS_MEDIUM))
+
 /* in the order a packed connection reads them (HEAD_ROWS, END_ROWS): what it needs of the
  * vertices next to its ends first, then what it needs of its ends */
 typedef struct {
@@ -31,6 +37,9 @@ typedef struct {
 #endif
   fv rev;               /* the area pdf of this vertex from its successor */
   mv front;             /* arrived on the normal's side: an emitter here shines back along the subpath */
+#if REV_FIXED
+  tail_t tail;          /* light vertices: light_tail, found once the subpath is traced */
+#endif
 } vertex;
 
 /* a pdf of 0 (a vertex no strategy could generate that way) counts as 1 in the ratios */
