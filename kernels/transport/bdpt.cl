@@ -15,10 +15,12 @@
  * camera subpath is connected vertex by vertex as it is traced and keeps only its last two
  * vertices, so the private memory does not grow with depth. The lanes' subpaths end at different
  * lengths, so at each camera vertex (and the camera itself, t = 1) the connections of all lanes
- * are packed LANES to a vector (lane_permute moves each slot's vertices in) rather than looped
- * over s with most lanes idle, where that saves BDPT_PACK_GAIN times the vectors. The MIS weights are kept as running
- * sums (O(1) per strategy) and sum to 1 over the strategies that exist: those with at most NL
- * light vertices (docs/theory.md §9). The camera subpath carries radiance (refraction scales by
+ * are packed LANES to a vector (each slot gathers its lane's light vertex, a lane move brings the
+ * camera vertex) rather than looped over s with most lanes idle, where that saves BDPT_PACK_GAIN
+ * times the vectors. The MIS weights are kept as running sums (O(1) per strategy) and sum to 1
+ * over the strategies that exist: those with at most NL light vertices (docs/theory.md §9); where
+ * every BSDF is diffuse or delta, what they read behind a connection's ends is found once per
+ * vertex (REV_FIXED, bdpt_connect.h's tails). The camera subpath carries radiance (refraction scales by
  * (η_i/η_t)²), the light subpath importance (it does not).
  *
  * bdpt_subpath.h holds the vertices and how a subpath grows them, bdpt_connect.h the MIS sums and
