@@ -161,6 +161,17 @@ def test_specialised_and_generic_kernels_agree(device, name, defect):
         assert t.p_value > 1e-3 and t.image_p_value > 1e-3, t.summary()
 
 
+def test_bdpt_tails_found_once_give_the_per_connection_numbers(device):
+    """Where every BSDF is diffuse or delta BDPT finds what a connection's MIS sum reads behind its
+    ends once per vertex (bdpt_connect.h, REV_FIXED); the generic kernel, microfacets compiled in,
+    finds it at every connection. The same seed must give the same image but for float rounding
+    (measured: 1e-7 relative at most), so a tail read from the wrong vertex cannot hide."""
+    s = resolve_scene("cornell-box")
+    a = render_sums(device, s, TransportSpec("bdpt"), 2, 5, 1).moments().mean
+    b = render_sums(device, s, TransportSpec("bdpt", generic=True), 2, 5, 1).moments().mean
+    assert np.allclose(a, b, rtol=1e-5, atol=1e-9), float(np.max(np.abs(a - b)))
+
+
 def test_render_writes_exr_png_json(tmp_path):
     import OpenImageIO as oiio          # a hard dependency: absent, this fails
     r = cli("render", "furnace", "--spp", "8", "--exr", str(tmp_path / "f.exr"), "--png", str(tmp_path / "f.png"),
