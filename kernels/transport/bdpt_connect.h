@@ -27,13 +27,6 @@ static inline fv ratio(fv rev, fv fwd) {
 
 static inline fv one_if(mv m) { return select((fv)(0.0f), (fv)(1.0f), m); }
 
-/* what a strategy's MIS sum reads of the vertex before a connection's end and the one before
- * that (y[s-2], y[s-3]; z[t-2], z[t-3]): q, the ratio of the first's reverse pdf (from the end,
- * which the connection reaches from elsewhere) over its forward pdf; ok, 1 where neither is delta
- * (a light end: plus the end's acc); delta, the first's flag. Where every BSDF is diffuse or delta
- * (REV_FIXED) the end's pdf towards its predecessor does not depend on the connection: each
- * vertex's tail is found once, as it is traced, not at every connection */
-
 /* light vertex a = y[s-1]'s tail (a2 = y[s-2] and d3, y[s-3] is delta; s >= 2, 4), a connected to q */
 static inline tail_t light_tail(vertex a, vertex a2, mv d3, intv s, v3 q SCENE_PARAM) {
   tail_t r;

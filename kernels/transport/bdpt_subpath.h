@@ -4,9 +4,12 @@
 #ifndef MCH_TRANSPORT_BDPT_SUBPATH_H
 #define MCH_TRANSPORT_BDPT_SUBPATH_H
 
-/* what a connection's MIS sum reads of the vertices behind its end (bdpt_connect.h's light_tail,
- * camera_tail): where every BSDF is diffuse or delta (REV_FIXED) it does not depend on the
- * connection, and light vertices carry it */
+/* what a connection's MIS sum reads of the two vertices behind its end (y[s-2], y[s-3]; z[t-2],
+ * z[t-3]; bdpt_connect.h's light_tail, camera_tail): q, the first's reverse pdf (sampled from the
+ * end) over its forward pdf; ok, 1 where neither is delta (a light end: plus its acc); delta, the
+ * first's flag. Where every BSDF is diffuse or delta (REV_FIXED) the end's pdf towards the first
+ * does not depend on where the connection arrives from: light vertices carry their tail, found
+ * once as the subpath is traced, and a camera vertex's is found once for all its connections */
 typedef struct { fv q, ok; mv delta; } tail_t;
 #define REV_FIXED (!(HAS_ROUGH || HAS_MEDIUM))
 
