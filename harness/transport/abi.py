@@ -58,11 +58,13 @@ LANES = 16                       # paths per work-item, one per vector lane
 # sign (spheres: +1 normals out), kind, bsdf, reflectance, ior ratio (in/out), two_sided,
 # radiance, light index (-1: none), 1/area; microfacet BSDFs: roughness along the frame's two axes,
 # 1 for GGX (0: Beckmann), a conductor's complex index eta + i k per channel; an emitting mesh: where its
-# triangles' CDF starts in the mesh_lights buffer, and their count. Planar primitives come first, then
+# triangles' CDF starts in the mesh_lights buffer, and their count; hull: 1 for a planar primitive with
+# the whole scene and the camera on one side of its plane (no shadow ray can cross it: encode.hull_faces).
+# Planar primitives come first, then
 # spheres, then one record per mesh (its triangles, in the tris buffer, share it).
 PRIM_FIELDS = (("o", 3), ("e1", 3), ("e2", 3), ("a1", 3), ("a2", 3), ("n", 3), ("radius", 1), ("sign", 1),
                ("kind", 1), ("bsdf", 1), ("refl", 3), ("eta", 1), ("two", 1), ("le", 3), ("light", 1),
-               ("inv_area", 1), ("alpha", 2), ("ggx", 1), ("cond_eta", 3), ("cond_k", 3), ("tris", 2))
+               ("inv_area", 1), ("alpha", 2), ("ggx", 1), ("cond_eta", 3), ("cond_k", 3), ("tris", 2), ("hull", 1))
 PRIM_AT, PRIM_WORDS = abi.layout(PRIM_FIELDS)
 PRIM_AT["cauchy_b"] = PRIM_AT["refl"] + 1    # spectral scenes (a one-word reflectance): η(λ) = eta + cauchy_b/λ²
 # light record: its primitive (-1: a point light), a point light's position, intensity and medium (-1: none)

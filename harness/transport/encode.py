@@ -7,7 +7,7 @@ import functools
 import numpy as np
 
 from ..core.abi import put
-from .abi import (BSDF, HOST_DEFECTS, KIND, LIGHT_AT, LIGHT_WORDS, MEDIUM_AT, MEDIUM_WORDS, BVH_HEAD_WORDS, NODE_AT, NODE_WORDS, PRIM_AT,
+from .abi import (BSDF, BVH_HEAD_AT, HOST_DEFECTS, KIND, LIGHT_AT, LIGHT_WORDS, MEDIUM_AT, MEDIUM_WORDS, BVH_HEAD_WORDS, NODE_AT, NODE_WORDS, PRIM_AT,
                   PRIM_MEDIUM_AT, PRIM_MEDIUM_WORDS, PRIM_WORDS, SCENE_HEAD_AT, SCENE_HEAD_WORDS, TRI_WORDS)
 from .geometry import primitives
 from .meshes import scene_meshes
@@ -99,6 +99,8 @@ def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
             put(light, LIGHT_AT, prim=len(prims))
             lights.append(light)
         prims.append(rec)
+    for i in hull_faces(scene):
+        put(prims[i], PRIM_AT, hull=1.0)
     for pl in scene.point_lights:
         light = np.zeros(LIGHT_WORDS)
         put(light, LIGHT_AT, prim=-1, position=pl.position, intensity=colour(pl.intensity),
@@ -106,6 +108,43 @@ def scene_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, int]:
         lights.append(light)
     return (np.array(prims, dtype=np.float32), np.array(lights, dtype=np.float32).reshape(-1, LIGHT_WORDS),
             sum(p.kind != "sphere" for p in order))
+
+
+def hull_faces(scene: Scene) -> list[int]:
+    """The planar records (kernel order) whose plane has every primitive, mesh, point light and the
+    camera on one side: a shadow ray runs between points of those, so it can only touch such a
+    plane, never cross it, and occluded() skips them (a closed room's walls). None in a scene with
+    media, whose vertices may lie anywhere in a medium, beyond every surface."""
+    if scene.media:
+        return []
+    order = ordered_primitives(scene)
+    pts, spheres = [np.asarray(scene.camera.origin, float)], []
+    for p in order:
+        if p.kind == "sphere":
+            spheres.append((np.asarray(p.o, float), float(p.radius)))
+        else:                # o ± e1 ± e2 bound a rectangle, a disk and a triangle alike
+            o, e1, e2 = (np.asarray(v, float) for v in (p.o, p.e1, p.e2))
+            pts += [o + a * e1 + b * e2 for a in (-1, 1) for b in (-1, 1)]
+    pts += [np.asarray(pl.position, float) for pl in scene.point_lights]
+    meshes = scene_meshes(scene)
+    if meshes:
+        nodes = mesh_buffers(scene)[1]
+        lo = nodes[BVH_HEAD_AT["lo"]:BVH_HEAD_AT["lo"] + 3].astype(float)
+        hi = nodes[BVH_HEAD_AT["hi"]:BVH_HEAD_AT["hi"] + 3].astype(float)
+        pts += [np.where([a, b, c], hi, lo) for a in (0, 1) for b in (0, 1) for c in (0, 1)]
+    P = np.array(pts)
+    tol = 1e-6 * max(1.0, float(np.abs(P).max()), *(np.abs(c).max() + r for c, r in spheres))
+    out = []
+    for i, p in enumerate(order):
+        if p.kind == "sphere":
+            continue
+        n = np.asarray(p.n, float) / np.linalg.norm(p.n)
+        d = (P - np.asarray(p.o, float)) @ n
+        ds = np.array([(c - np.asarray(p.o, float)) @ n for c, _ in spheres] or [0.0])
+        rs = np.array([r for _, r in spheres] or [0.0])
+        if (d.min() >= -tol and (ds - rs).min() >= -tol) or (d.max() <= tol and (ds + rs).max() <= tol):
+            out.append(i)
+    return out
 
 
 def _primitive_record(p) -> np.ndarray:

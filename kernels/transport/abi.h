@@ -77,7 +77,8 @@
 #define W_COND_ETA 35
 #define W_COND_K 38
 #define W_TRIS 41
-#define PRIM_WORDS 43
+#define W_HULL 43
+#define PRIM_WORDS 44
 #define W_CAUCHY_B 23
 
 /* light record: its primitive (-1: a point light), a point light's position, intensity, medium (-1: none) */

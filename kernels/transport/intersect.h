@@ -215,6 +215,7 @@ static inline mv occluded(v3 o, v3 d, fv dist, intv light, intv self, mv active 
 #if HAS_NULL
     if (PRIM(i, W_BSDF) == (float)B_NULL) continue;
 #endif
+    if (PRIM(i, W_HULL) != 0.0f) continue;      /* the scene lies on one side: nothing crosses it */
     fv t = planar_t(i, o, d SCENE_ARG);
     near = fmin(near, select(t, (fv)(INFINITY), (light == i) | (self == i)));
     if ((i & 3) == 3 && !ANY(active & ~(near < tmax))) return near < tmax;

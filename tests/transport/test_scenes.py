@@ -214,3 +214,45 @@ def test_media_refusals_name_what_is_missing():
         furnace.check_method("light", "here")
     assert furnace.methods() == ("path", "path_nee", "bdpt")
     assert bubble.methods() == ("path", "path_nee", "light", "bdpt")
+
+
+def test_hull_faces_are_the_planes_with_the_scene_on_one_side():
+    """occluded() skips hull faces (encode.hull_faces): cornell-box's ceiling, back and side walls
+    and the large box's bottom, not the floor (the large box reaches 1 cm below it) nor the light
+    under the ceiling; none where media could put vertices anywhere. Checked against points drawn
+    on every primitive of every built-in scene (edges and sphere surfaces included), independently
+    of the corners and radii the flags were found from."""
+    from harness.transport.encode import hull_faces, ordered_primitives, record_shapes
+    from harness.transport.meshes import world_triangles
+    from harness.transport.scene_files import resolve_scene
+    cornell = resolve_scene("cornell-box")
+    h = hull_faces(cornell)
+    shapes = record_shapes(cornell)
+    assert sorted({shapes[i] for i in h}) == [2, 3, 4, 5, 7]
+    large_box_faces = [i for i in h if shapes[i] == 7]
+    assert len(large_box_faces) == 1 and ordered_primitives(cornell)[large_box_faces[0]].n[1] < -0.99
+    assert hull_faces(resolve_scene("fog-box")) == [] and len(hull_faces(resolve_scene("box-furnace"))) == 6
+    rng = np.random.default_rng(3)
+    for name in builtin_scenes():
+        scene = resolve_scene(name)
+        order = ordered_primitives(scene)
+        pts = [np.asarray(scene.camera.origin, float)[None]]
+        for p in order:
+            if p.kind == "sphere":
+                w = rng.normal(size=(400, 3))
+                pts.append(np.asarray(p.o) + p.radius * w / np.linalg.norm(w, axis=1)[:, None])
+            else:
+                uv = rng.uniform(-1, 1, size=(400, 2))
+                uv[:4] = [[-1, -1], [-1, 1], [1, -1], [1, 1]]
+                if p.kind == "triangle":
+                    uv = np.abs(uv) / np.maximum(1, np.abs(uv).sum(axis=1))[:, None]
+                elif p.kind == "disk":
+                    uv /= np.maximum(1, np.linalg.norm(uv, axis=1))[:, None]
+                pts.append(np.asarray(p.o) + uv[:, :1] * np.asarray(p.e1) + uv[:, 1:] * np.asarray(p.e2))
+        pts += [world_triangles(s).reshape(-1, 3) for s in scene.shapes if s.type == "mesh"]
+        pts += [np.asarray(pl.position, float)[None] for pl in scene.point_lights]
+        P = np.concatenate(pts)
+        tol = 1e-5 * max(1.0, float(np.abs(P).max()))
+        for i in hull_faces(scene):
+            d = (P - np.asarray(order[i].o)) @ (np.asarray(order[i].n) / np.linalg.norm(order[i].n))
+            assert d.min() >= -tol or d.max() <= tol, (name, i, d.min(), d.max())
