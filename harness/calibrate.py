@@ -35,13 +35,22 @@ def _clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]
     return float(lo), float(hi)
 
 
+def _ks(ps: np.ndarray) -> dict[str, float]:
+    """KS tests of null p-values against uniform: two-sided (are they uniform?), and one-sided for
+    small p-values coming too often (the sample's CDF above the diagonal), all a level needs. A
+    check Holm- or Bonferroni-adjusted inside a case has atoms at 1 and fails the first by design,
+    being conservative; the second holds it to what it promises."""
+    return {"uniformity_ks_p_value": float(stats.kstest(ps, "uniform").pvalue),
+            "anticonservative_ks_p_value": float(stats.kstest(ps, "uniform", alternative="greater").pvalue)}
+
+
 def _block_rates(ps: np.ndarray, alpha: float) -> dict[str, Any]:
     """Raw per-block, per-channel p-values of transport cases against their truths (blocks of
     one image are independent, so these test the normal approximation of block means)."""
     k, n = int((ps < alpha).sum()), ps.size
     return {"tests": n, "false_alarms": k, "rate": k / n, "rate_interval_95": _clopper_pearson(k, n),
             "rate_at_5_percent": float((ps < 0.05).mean()),
-            "uniformity_ks_p_value": float(stats.kstest(ps, "uniform").pvalue)}
+            **_ks(ps)}
 
 
 def _group_rates(grouped: dict[tuple[str, str], list[float]], alpha: float) -> list[dict[str, Any]]:
@@ -109,7 +118,7 @@ def calibrate(targets: list[str], seeds: int, *, trials: int | None = None, alph
         checks.append({
             "check": name, "tests": n, "false_alarms": k, "rate": k / n, "rate_interval_95": _clopper_pearson(k, n),
             "excess_p_value": float(stats.binomtest(k, n, alpha, alternative="greater").pvalue),
-            "uniformity_ks_p_value": float(stats.kstest(ps_a, "uniform").pvalue),
+            **_ks(ps_a),
             "p_values": [round(float(x), 6) for x in ps_a],
         })
     fw_lo, fw_hi = _clopper_pearson(family_alarms, seeds)
@@ -165,13 +174,13 @@ def summary(cal: dict[str, Any]) -> str:
         lo, hi = c["rate_interval_95"]
         lines.append(f"  {c['check']:10s} {c['false_alarms']:4d} / {c['tests']:5d} raw p < α: rate {c['rate']:.4f} "
                      f"[{lo:.4f}, {hi:.4f}], excess p = {c['excess_p_value']:.3g}, KS uniform p = "
-                     f"{c['uniformity_ks_p_value']:.3g}")
+                     f"{c['uniformity_ks_p_value']:.3g}, too small {c['anticonservative_ks_p_value']:.3g}")
     if "transport_blocks" in cal:
         b = cal["transport_blocks"]
         lo, hi = b["rate_interval_95"]
         lines.append(f"  blocks (raw, each block and channel against its truth) {b['false_alarms']} / {b['tests']}: "
                      f"rate {b['rate']:.4f} [{lo:.4f}, {hi:.4f}], at 5 %: {b['rate_at_5_percent']:.4f}, KS uniform p = "
-                     f"{b['uniformity_ks_p_value']:.3g}")
+                     f"{b['uniformity_ks_p_value']:.3g}, too small {b['anticonservative_ks_p_value']:.3g}")
     out = [g for g in cal.get("groups", []) if not g["inside"]]
     groups = {g["group"] for g in cal.get("groups", [])}
     if len(groups) > 1:

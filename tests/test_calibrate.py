@@ -33,7 +33,19 @@ def test_calibration_of_the_integrals_suite(device):
         if c["check"] in ("bias", "variance"):
             k = int(np.sum(np.array(c["p_values"]) < 0.1))
             assert stats.binom.ppf(5e-4, c["tests"], 0.1) <= k <= stats.binom.isf(5e-4, c["tests"], 0.1), c["check"]
-            assert c["uniformity_ks_p_value"] > 1e-3, c["check"]
+            assert c["uniformity_ks_p_value"] > 1e-3 and c["anticonservative_ks_p_value"] > 1e-3, c["check"]
+
+
+def test_the_one_sided_ks_tells_a_conservative_check_from_one_that_alarms_too_often():
+    """A check adjusted inside a case (Holm, Bonferroni) is conservative: its null p-values pile
+    up at 1, which the two-sided KS rejects though the level holds; the one-sided KS passes it and
+    rejects p-values that come too small (fixed seed; each test at 1e-3)."""
+    from harness.calibrate import _ks
+    u = np.random.default_rng(5).uniform(size=2000)
+    exact, conservative, anticonservative = _ks(u), _ks(np.minimum(1.0, 3.0 * u)), _ks(u ** 1.3)
+    assert exact["uniformity_ks_p_value"] > 1e-3 and exact["anticonservative_ks_p_value"] > 1e-3
+    assert conservative["uniformity_ks_p_value"] < 1e-3 < conservative["anticonservative_ks_p_value"]
+    assert anticonservative["anticonservative_ks_p_value"] < 1e-3
 
 
 def test_power_curve_is_monotone_and_matches_theory(device):
