@@ -118,13 +118,13 @@ def hull_faces(scene: Scene) -> list[int]:
     if scene.media:
         return []
     order = ordered_primitives(scene)
-    pts, spheres = [np.asarray(scene.camera.origin, float)], []
+    pts = [np.asarray(scene.camera.origin, float)]
     for p in order:
-        if p.kind == "sphere":
-            spheres.append((np.asarray(p.o, float), float(p.radius)))
-        else:                # o ± e1 ± e2 bound a rectangle, a disk and a triangle alike
+        if p.kind != "sphere":   # o ± e1 ± e2 bound a rectangle, a disk and a triangle alike
             o, e1, e2 = (np.asarray(v, float) for v in (p.o, p.e1, p.e2))
             pts += [o + a * e1 + b * e2 for a in (-1, 1) for b in (-1, 1)]
+    C = np.array([p.o for p in order if p.kind == "sphere"], float).reshape(-1, 3)
+    R = np.array([p.radius for p in order if p.kind == "sphere"], float)
     pts += [np.asarray(pl.position, float) for pl in scene.point_lights]
     meshes = scene_meshes(scene)
     if meshes:
@@ -133,16 +133,14 @@ def hull_faces(scene: Scene) -> list[int]:
         hi = nodes[BVH_HEAD_AT["hi"]:BVH_HEAD_AT["hi"] + 3].astype(float)
         pts += [np.where([a, b, c], hi, lo) for a in (0, 1) for b in (0, 1) for c in (0, 1)]
     P = np.array(pts)
-    tol = 1e-6 * max(1.0, float(np.abs(P).max()), *(np.abs(c).max() + r for c, r in spheres))
+    tol = 1e-6 * max(1.0, float(np.abs(P).max()), float((np.abs(C).max(axis=1) + R).max(initial=0.0)))
     out = []
     for i, p in enumerate(order):
         if p.kind == "sphere":
             continue
         n = np.asarray(p.n, float) / np.linalg.norm(p.n)
-        d = (P - np.asarray(p.o, float)) @ n
-        ds = np.array([(c - np.asarray(p.o, float)) @ n for c, _ in spheres] or [0.0])
-        rs = np.array([r for _, r in spheres] or [0.0])
-        if (d.min() >= -tol and (ds - rs).min() >= -tol) or (d.max() <= tol and (ds + rs).max() <= tol):
+        d, ds = (P - np.asarray(p.o, float)) @ n, (C - np.asarray(p.o, float)) @ n    # a sphere spans ds ± R
+        if np.concatenate([d, ds - R]).min() >= -tol or np.concatenate([d, ds + R]).max() <= tol:
             out.append(i)
     return out
 
