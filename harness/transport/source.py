@@ -75,6 +75,27 @@ def spectral_lines(scene: Scene, t: TransportSpec) -> list[str]:
             f"__constant float CMF_RGB[{rgb.size}] = {{{c_floats(rgb.astype(np.float32))}}};"]
 
 
+# what a scene may hold for BDPT's light subpath to stop at DIFFUSE_LIGHT_CAP vertices: diffuse
+# surfaces, any shape, any emitter, no medium
+DIFFUSE_ONLY = frozenset({"rectangle", "disk", "triangle", "sphere", "mesh", "diffuse", "two_sided", "area_light",
+                          "sphere_light", "point_light", "mesh_light", "spectral"})
+DIFFUSE_LIGHT_CAP = 2
+
+
+def light_cap(scene: Scene, t: TransportSpec) -> int:
+    """BDPT's light vertices per sample at unbounded depth (0: abi.h's BDPT_LIGHT_CAP): t's own,
+    else DIFFUSE_LIGHT_CAP where every surface is diffuse and there is no medium. There the
+    camera subpath carries the long paths about as well, and a light vertex past y1 costs more
+    (a longer lockstep light loop, a connection from every camera vertex) than the variance it
+    takes away (docs/results.md: 1.5x the efficiency on the Cornell box). The weights still sum
+    to 1 over the strategies that remain, and s = 0 or s = 1 samples every path there, so the
+    estimate stays unbiased; specular chains, glossy transmission and media keep the long light
+    subpaths that their caustics need. Bounded depths keep every light vertex (their strategy images)."""
+    if t.light_cap or t.method != "bdpt" or t.max_depth >= 0:
+        return t.light_cap
+    return DIFFUSE_LIGHT_CAP if set(scene.features()) <= DIFFUSE_ONLY else 0
+
+
 def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
     cam = scene.camera
     right, up, fwd = cam.frame()
@@ -111,8 +132,9 @@ def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:
          "NW": str(wavelength_sampling(scene, t)[0]), "HAS_SPECTRAL": "1" if "spectral" in feats else "0",
          "HAS_DISPERSION": "1" if "dispersion" in feats else "0",
          **{f"HAS_{f.upper()}": "1" if f in feats else "0" for f in FEATURES}}
-    if t.light_cap:
-        d["BDPT_LIGHT_CAP"] = str(t.light_cap)
+    cap = light_cap(scene, t)
+    if cap:
+        d["BDPT_LIGHT_CAP"] = str(cap)
     entry = "splat_paths" if t.method in SPLATTING else "render"
     return KernelSpec("\n".join(lines) + "\n", tuple(d.items()), entry=entry, words=PIXEL_WORDS)
 

@@ -11,7 +11,8 @@
  *
  * Depth is unbounded (MAX_DEPTH = -1) or bounded; both subpaths end by Russian roulette from
  * RR_DEPTH vertices on (Mitsuba's rule, as path.cl and light.cl). The light subpath is stored
- * per lane up to NL vertices (a bounded depth's all; else BDPT_LIGHT_CAP, where it stops); the
+ * per lane up to NL vertices (a bounded depth's all; else BDPT_LIGHT_CAP, where it stops: the
+ * host asks for 2 where every surface is diffuse, harness/transport/source.py's light_cap); the
  * camera subpath is connected vertex by vertex as it is traced and keeps only its last two
  * vertices, so the private memory does not grow with depth. The lanes' subpaths end at different
  * lengths, so at each camera vertex (and the camera itself, t = 1) the connections of all lanes

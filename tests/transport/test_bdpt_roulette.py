@@ -1,8 +1,9 @@
 """BDPT at unbounded depth (bdpt.cl, docs/theory.md §9): Russian roulette on both subpaths, the
 light subpath stored up to a cap, and MIS weights that sum to 1 over the strategies that exist.
-The suite checks the default cap against every unbounded truth; here a cap of 1 to 3 light
-vertices (most long paths have strategies beyond it) must keep the furnace unbiased, and the
-same kernel with the weights not renormalised must fail, at the same seed."""
+The suite checks the default caps (2 where every surface is diffuse, else 8) against every
+unbounded truth; here a cap of 1 to 3 light vertices (most long paths have strategies beyond it)
+must keep the furnace unbiased, and the same kernel with the weights not renormalised must fail,
+at the same seed."""
 import json
 import os
 import subprocess
@@ -14,7 +15,7 @@ from harness.images.stats import compare_to_truth
 from harness.transport.launch import render_sums
 from harness.transport.run import image_truth
 from harness.transport.scene_files import builtin_scenes, resolve_scene
-from harness.transport.source import TransportSpec
+from harness.transport.source import DIFFUSE_LIGHT_CAP, TransportSpec, kernel_spec, light_cap
 
 ALPHA = 0.01            # family-wise over the caps (Bonferroni)
 CAPS = (1, 2, 3)
@@ -33,6 +34,25 @@ def test_small_light_caps_keep_the_furnace_unbiased_and_the_unrenormalised_twin_
         assert p > ALPHA / len(CAPS), (cap, p)
     twin = TransportSpec("bdpt", "balance", -1, defect="bdpt_cap_not_renormalised", light_cap=2)
     assert _whole_image_p(device, scene, twin, truth) < 1e-6
+
+
+def test_the_light_subpath_stops_early_only_where_every_surface_is_diffuse():
+    """Diffuse scenes (a point light's too: s = 1 reaches it from every camera vertex) take the
+    short light subpath; a specular chain, glossy transmission or a medium keeps abi.h's cap for
+    its caustics; a bounded depth keeps every light vertex; a cap asked for is kept."""
+    spec = TransportSpec("bdpt")
+    caps = {name: light_cap(resolve_scene(name), spec) for name in
+            ("cornell-box", "cornell-box-mesh", "spectral-cornell-box", "point-in-sphere", "furnace",
+             "caustic", "mirror", "rough-glass", "rough-sphere", "fog-box", "spectral-caustic")}
+    assert caps == {"cornell-box": 2, "cornell-box-mesh": 2, "spectral-cornell-box": 2, "point-in-sphere": 2,
+                    "furnace": 2, "caustic": 0, "mirror": 0, "rough-glass": 0, "rough-sphere": 0, "fog-box": 0,
+                    "spectral-caustic": 0}, caps
+    cornell = resolve_scene("cornell-box")
+    assert light_cap(cornell, TransportSpec("bdpt", max_depth=5)) == 0
+    assert light_cap(cornell, TransportSpec("bdpt", light_cap=5)) == 5
+    assert light_cap(cornell, TransportSpec("path_nee")) == 0
+    assert ("BDPT_LIGHT_CAP", str(DIFFUSE_LIGHT_CAP)) in kernel_spec(cornell, spec).defines
+    assert not any(k == "BDPT_LIGHT_CAP" for k, _ in kernel_spec(resolve_scene("caustic"), spec).defines)
 
 
 def test_render_bdpt_needs_no_max_depth():
