@@ -10,6 +10,7 @@ import numpy as np
 from ..core.jsonio import number as _num
 from ..images.io import auto_exposure, data_uri, png_bytes, srgb, z_map
 from ..images.stats import DESIGN_ALPHA
+from .source import light_vertices
 from .verdicts import TransportVerdict
 
 
@@ -77,6 +78,7 @@ def case_json(v: TransportVerdict, alpha: float, m: int) -> dict[str, Any]:
                     "adjusted_p_value": _num(k.adjusted_p), "reason": k.reason} for k in v.checks],
         "scene": c.scene.name, "scene_description": c.scene.description,
         "method": c.method, "mis": c.spec.mis, "max_depth": c.max_depth, "kernel": c.kernel,
+        **({"light_vertices": light_vertices(c.scene, c.spec)} if c.method == "bdpt" else {}),
         "wavelengths": (c.wavelengths or c.scene.spectral.wavelengths) if c.scene.spectral else None,
         "features": list(s.features), "width": mo.shape[1], "height": mo.shape[0], "spp": s.spp,
         "paths": r.trials, "seconds": s.seconds, "paths_per_second": _num(s.paths_per_second),

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.device import KernelSpec
-from .abi import DEFECTS, LANES, METHOD_CODE, MIS_CODE, PIXEL_WORDS
+from .abi import DEFECTS, KNOBS, LANES, METHOD_CODE, MIS_CODE, PIXEL_WORDS
 from .encode import c_float, c_float3, c_floats, medium_arrays, mesh_count, scene_arrays, spectra
 from .scene import Scene
 
@@ -94,6 +94,12 @@ def light_cap(scene: Scene, t: TransportSpec) -> int:
     if t.light_cap or t.method != "bdpt" or t.max_depth >= 0:
         return t.light_cap
     return DIFFUSE_LIGHT_CAP if set(scene.features()) <= DIFFUSE_ONLY else 0
+
+
+def light_vertices(scene: Scene, t: TransportSpec) -> int:
+    """The light vertices BDPT's kernel stores a sample (bdpt.cl's NL): the cap, or a bounded depth below it."""
+    cap = light_cap(scene, t) or int(next(v for k, v, _ in KNOBS if k == "BDPT_LIGHT_CAP"))
+    return min(t.max_depth, cap) if t.max_depth >= 1 else cap
 
 
 def kernel_spec(scene: Scene, t: TransportSpec) -> KernelSpec:

@@ -236,6 +236,9 @@ def test_transport_report_is_small_with_full_images_beside_it(transport_run):
     assert _png_size(by["furnace-path"]["images"]["render"]) == (32, 32)
     assert _png_size(by["big-bdpt"]["images"]["render"]) == (BIG, BIG)
     html = (d / "t.html").read_text(encoding="utf-8")
+    # what BDPT stored is said beside its depth (bdpt.cl's NL: the bounded depth of 2)
+    assert by["big-bdpt"]["light_vertices"] == 2 and "light_vertices" not in by["furnace-nee"]
+    assert "max depth 2, up to 2 light vertices a sample" in html
     # the default run's report (123 cases) is 1.8 MB, 15 kB a case; this one is 50 kB (the
     # page's style, 3 renders, their z maps and plots, 5 strategy pictures); it was 7.4 MB, 60 kB a case
     assert len(html.encode()) < 30_000 * len(result["cases"]) + 60_000, len(html.encode())

@@ -5,7 +5,6 @@ unbounded truth; here a cap of 1 to 3 light vertices (most long paths have strat
 must keep the furnace unbiased, and the same kernel with the weights not renormalised must fail,
 at the same seed."""
 import json
-import os
 import subprocess
 import sys
 
@@ -15,7 +14,7 @@ from harness.images.stats import compare_to_truth
 from harness.transport.launch import render_sums
 from harness.transport.run import image_truth
 from harness.transport.scene_files import builtin_scenes, resolve_scene
-from harness.transport.source import DIFFUSE_LIGHT_CAP, TransportSpec, kernel_spec, light_cap
+from harness.transport.source import DIFFUSE_LIGHT_CAP, TransportSpec, kernel_spec, light_cap, light_vertices
 
 ALPHA = 0.01            # family-wise over the caps (Bonferroni)
 CAPS = (1, 2, 3)
@@ -53,12 +52,19 @@ def test_the_light_subpath_stops_early_only_where_every_surface_is_diffuse():
     assert light_cap(cornell, TransportSpec("path_nee")) == 0
     assert ("BDPT_LIGHT_CAP", str(DIFFUSE_LIGHT_CAP)) in kernel_spec(cornell, spec).defines
     assert not any(k == "BDPT_LIGHT_CAP" for k, _ in kernel_spec(resolve_scene("caustic"), spec).defines)
+    # what the case's record says the kernel stores (bdpt.cl's NL)
+    assert [light_vertices(cornell, spec), light_vertices(resolve_scene("caustic"), spec),
+            light_vertices(cornell, TransportSpec("bdpt", max_depth=5)),
+            light_vertices(cornell, TransportSpec("bdpt", max_depth=12))] == [2, 8, 5, 8]
 
 
-def test_render_bdpt_needs_no_max_depth():
+def test_render_bdpt_needs_no_max_depth(tmp_path):
+    out = tmp_path / "r.json"
     r = subprocess.run([sys.executable, "-m", "harness", "render", "furnace", "--method", "bdpt", "--spp", "4",
-                        "--json", os.devnull], capture_output=True, text=True)
+                        "--json", str(out)], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+    d = json.loads(out.read_text())
+    assert d["max_depth"] == -1 and d["light_vertices"] == DIFFUSE_LIGHT_CAP     # the furnace is all diffuse
 
 
 @pytest.mark.slow       # a kernel per scene
