@@ -98,6 +98,7 @@ PIXEL_AT, PIXEL_WORDS = abi.layout(PIXEL_FIELDS)
 STAT_FIELDS = (("non_finite", 1), ("capped", 1), ("segments", 1))
 STAT_AT, STAT_WORDS = abi.layout(STAT_FIELDS)
 
+BDPT_LIGHT_CAP = 8              # bdpt at unbounded depth: light vertices stored a sample (source.light_cap may ask fewer)
 KNOBS = (("METHOD", "METHOD_PATH_NEE", ""), ("MIS", "MIS_POWER", ""),
          ("MAX_DEPTH", "-1", "-1: unbounded"), ("RR_DEPTH", "5", "Mitsuba's default"),
          ("DEFECT", "TDEFECT_NONE", ""),
@@ -107,7 +108,7 @@ KNOBS = (("METHOD", "METHOD_PATH_NEE", ""), ("MIS", "MIS_POWER", ""),
          ("NW", "4", "wavelengths per path (spectral scenes)"),
          ("STRATEGY_ON(s, t)", "1", "bdpt: the host writes the chosen set as a macro of (s, t)"),
          ("STRATEGY_IMAGES", "0", "bdpt, 1: also each strategy's weighted image, after the total"),
-         ("BDPT_LIGHT_CAP", "8", "bdpt: light vertices stored per lane at unbounded depth; strategies with more have none"),
+         ("BDPT_LIGHT_CAP", str(BDPT_LIGHT_CAP), "bdpt: light vertices stored per lane at unbounded depth; strategies with more have none"),
          ("BVH_STACK", "192", "BVH traversal's stack: up to 3 entries a level, bvh.py keeps trees within 64 levels"))
 
 

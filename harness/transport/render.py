@@ -106,7 +106,8 @@ def render(scene_name: str, *, method: str, mis: str, spp: int, seed: int, max_d
     m = sums.moments()
     out = {"scene": scene.name, "method": method, "mis": case.spec.mis, "spp": spp, "seed": seed,
            "max_depth": max_depth, **({"light_vertices": light_vertices(scene, case.spec)} if method == "bdpt" else {}),
-           "width": scene.camera.width, "height": scene.camera.height, "features": list(sums.features), "seconds": sums.seconds, "paths_per_second": sums.paths_per_second,
+           "width": scene.camera.width, "height": scene.camera.height,
+           "features": list(sums.features), "seconds": sums.seconds, "paths_per_second": sums.paths_per_second,
            "non_finite": sums.non_finite, "capped": sums.capped,
            "image_mean": [float(x) for x in m.mean.mean(axis=(0, 1))],
            "mean": m.mean.tolist()}

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.device import KernelSpec
-from .abi import DEFECTS, KNOBS, LANES, METHOD_CODE, MIS_CODE, PIXEL_WORDS
+from .abi import BDPT_LIGHT_CAP, DEFECTS, LANES, METHOD_CODE, MIS_CODE, PIXEL_WORDS
 from .encode import c_float, c_float3, c_floats, medium_arrays, mesh_count, scene_arrays, spectra
 from .scene import Scene
 
@@ -98,7 +98,7 @@ def light_cap(scene: Scene, t: TransportSpec) -> int:
 
 def light_vertices(scene: Scene, t: TransportSpec) -> int:
     """The light vertices BDPT's kernel stores a sample (bdpt.cl's NL): the cap, or a bounded depth below it."""
-    cap = light_cap(scene, t) or int(next(v for k, v, _ in KNOBS if k == "BDPT_LIGHT_CAP"))
+    cap = light_cap(scene, t) or BDPT_LIGHT_CAP
     return min(t.max_depth, cap) if t.max_depth >= 1 else cap
 
 
